@@ -1,0 +1,33 @@
+"""hrcd: human-robot collaborative disassembly planning for retired EV batteries.
+
+    import hrcd
+    product = hrcd.load_product("examples/ms372p5s_module.yaml")
+    plan = hrcd.solve(product)              # exact optimum (OR-Tools CP-SAT)
+
+See README.md and SPEC section 6 for the public API.
+"""
+
+from hrcd.generate import generate
+from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
+from hrcd.schedule import Plan, ScheduledTask, ScheduleError, make_plan, manual_plan, retime
+from hrcd.solver import SolverError, solve
+
+__all__ = [
+    "ROLES",
+    "Plan",
+    "Product",
+    "ProductError",
+    "RoleSpec",
+    "ScheduleError",
+    "ScheduledTask",
+    "SolverError",
+    "Task",
+    "generate",
+    "load_product",
+    "make_plan",
+    "manual_plan",
+    "parse_product",
+    "retime",
+    "solve",
+]
+__version__ = "0.1.0"

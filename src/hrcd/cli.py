@@ -1,0 +1,147 @@
+"""The ``hrcd`` command line (SPEC section 6): a thin layer over the Python API.
+
+Bad input never ends in a traceback: domain errors print one line on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Annotated, Literal
+
+import typer
+import yaml
+from rich.console import Console
+
+from hrcd.generate import generate as generate_product
+from hrcd.product import Product, ProductError, fmt_num, load_product
+from hrcd.report.text import print_plan, product_table
+from hrcd.schedule import ScheduleError, manual_plan
+from hrcd.solver import SolverError
+from hrcd.solver import solve as solve_product
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Plan human-robot collaborative disassembly of EV batteries.",
+)
+console = Console()
+err_console = Console(stderr=True)
+
+PAPER_MODULE = Path(__file__).resolve().parents[2] / "examples" / "ms372p5s_module.yaml"
+
+ProductArg = Annotated[Path, typer.Argument(help="product file (YAML, SPEC section 1)")]
+
+
+class UserError(Exception):
+    """A problem with what the user asked for; printed as one line, exit status 2."""
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file, so a failure leaves nothing half-written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        Path(tmp).replace(path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@app.command()
+def validate(product: ProductArg) -> None:
+    """Check a product file and print a summary table."""
+    p = load_product(product)
+    console.print(product_table(p))
+    who = {r: sum(1 for t in p.tasks if r in t.roles) for r in ("human", "robot")}
+    console.print(
+        f"{product}: valid ({p.mode} mode, {len(p.tasks)} tasks; the human can do {who['human']}, "
+        f"the robot {who['robot']}; time_cost {fmt_num(p.time_cost)} per step of "
+        f"{fmt_num(p.step_seconds)} s)"
+    )
+
+
+@app.command()
+def solve(
+    product: ProductArg,
+    json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
+    time_limit: Annotated[
+        float | None, typer.Option("--time-limit", min=0.0, help="seconds; then best found")
+    ] = None,
+) -> None:
+    """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap)."""
+    p = load_product(product)
+    plan = solve_product(p, time_limit=time_limit)
+    if json_out:
+        typer.echo(json.dumps(plan.to_json(), indent=2))
+        return
+    print_plan(console, p, plan, title=f"Optimal plan — {p.name}" if plan.optimal else p.name)
+
+
+@app.command()
+def generate(
+    n_tasks: Annotated[int, typer.Argument(min=1, help="number of tasks")],
+    mode: Annotated[str, typer.Option(help="layered or dag")] = "layered",
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    fail_prob: Annotated[float, typer.Option(min=0.0, max=0.99, help="robot per-screw")] = 0.0,
+    out: Annotated[Path | None, typer.Option(help="write the YAML here")] = None,
+) -> None:
+    """Write a seeded random product file (for tests, benchmarks, training)."""
+    if mode not in ("layered", "dag"):
+        raise UserError(f"--mode: expected 'layered' or 'dag', got '{mode}'")
+    m: Literal["layered", "dag"] = "layered" if mode == "layered" else "dag"
+    p = generate_product(n_tasks, m, seed, fail_prob=fail_prob)
+    text = yaml.safe_dump(p.to_dict(), sort_keys=False)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        write_atomic(out, text)
+        err_console.print(f"wrote {out}")
+
+
+@app.command()
+def demo(
+    product: Annotated[Path, typer.Option(help="product file")] = PAPER_MODULE,
+) -> None:
+    """The whole pipeline on the shipped paper module: validate, solve, compare with manual."""
+    p = load_product(product)
+    console.rule(f"[bold]hrcd demo — {p.name}")
+    console.print(product_table(p))
+    plan = solve_product(p)
+    print_plan(console, p, plan, title="Exact optimum (CP-SAT)")
+    _print_manual(p, plan.makespan, plan.objective)
+    console.print("[yellow]Training (QMIX-HRC) is not built yet; see README 'Status'.")
+
+
+def _print_manual(p: Product, hrc_makespan: int, hrc_objective: float) -> None:
+    try:
+        manual = manual_plan(p)
+    except ScheduleError as exc:
+        console.print(f"manual-only: not possible ({exc})")
+        return
+    s = p.step_seconds
+    console.print(
+        f"manual-only: {fmt_num(manual.makespan * s)} s, J = {fmt_num(manual.objective)}   "
+        f"HRC optimum: {fmt_num(hrc_makespan * s)} s, J = {fmt_num(hrc_objective)}"
+    )
+
+
+def main() -> None:
+    try:
+        app()
+    except (ProductError, ScheduleError, SolverError, UserError) as exc:
+        err_console.print(f"hrcd: error: {exc}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except OSError as exc:
+        err_console.print(f"hrcd: error: {exc}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Seeded random products of a given size and mode, for tests, benchmarks and training.
+
+The distributions are chosen to look like module-level disassembly: a few tasks per layer,
+base costs of a few units to a few tens, screw tasks the robot is good at, and a minority of
+tasks that only one role can do.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from hrcd.product import Product, parse_product
+
+__all__ = ["generate"]
+
+
+def generate(
+    n_tasks: int,
+    mode: Literal["layered", "dag"] = "layered",
+    seed: int = 0,
+    *,
+    fail_prob: float = 0.0,
+    single_role_share: float = 0.15,
+    max_duration: int = 5,
+    edge_prob: float | None = None,
+) -> Product:
+    """A random valid product with ``n_tasks`` tasks.
+
+    Layered mode draws about two tasks per level; DAG mode links each task to each earlier
+    one with ``edge_prob`` (default ``min(0.5, 2 / n_tasks)``). ``fail_prob`` is given to the
+    robot on every screw task it can do. About ``single_role_share`` of the tasks can be done
+    by only one role.
+    """
+    if n_tasks < 1:
+        raise ValueError("n_tasks must be >= 1")
+    rng = np.random.default_rng(seed)
+    p_edge = edge_prob if edge_prob is not None else min(0.5, 2.0 / max(n_tasks, 1))
+    n_levels = max(1, int(np.ceil(n_tasks / 2)))
+    tasks: list[dict[str, Any]] = []
+    for i in range(n_tasks):
+        screws = int(rng.choice([0, 0, 0, 1, 2, 4]))
+        t: dict[str, Any] = {
+            "id": f"t{i:02d}",
+            "base_cost": float(round(rng.uniform(1.0, 20.0), 1)),
+            "screws": screws,
+        }
+        if mode == "layered":
+            t["level"] = int(rng.integers(1, n_levels + 1)) if i else 1
+        else:
+            t["after"] = [f"t{j:02d}" for j in range(i) if rng.random() < p_edge]
+        # The robot is cheap on screw tasks and dear on handling, as in Table 5.
+        beta = int(rng.integers(2, 6)) if screws else int(rng.integers(1, 3))
+        alpha = int(rng.integers(1, 3)) if screws else int(rng.integers(1, 6))
+        h_dur = int(rng.integers(1, max_duration + 1))
+        r_dur = int(rng.integers(1, max_duration + 1))
+        human: dict[str, Any] | None = {"beta": beta, "duration": h_dur}
+        robot: dict[str, Any] | None = {"alpha": alpha, "duration": r_dur}
+        if rng.random() < single_role_share:
+            if rng.random() < 0.5:
+                robot = None
+            else:
+                human = None
+        if robot is not None and human is not None and screws and fail_prob > 0:
+            robot["fail_prob"] = fail_prob
+        t["human"], t["robot"] = human, robot
+        tasks.append(t)
+    name = f"generated-{mode}-{n_tasks}-seed{seed}"
+    data = {
+        "name": name,
+        "time_cost": float(rng.choice([0.5, 1.0, 2.0])),
+        "tasks": tasks,
+    }
+    return parse_product(data, source=name)

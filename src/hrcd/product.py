@@ -1,0 +1,417 @@
+"""Product files: the YAML schema of SPEC section 1, its validation, and the resolved model.
+
+A product file describes the disassembly tasks of one battery product, their precedence
+(layered ``level``, DAG ``after`` or the paper's priority matrix ``M_p``) and what each task
+costs and takes for the human operator and for the robot. :func:`load_product` reads and
+checks a file and returns a :class:`Product`; every problem raises :class:`ProductError`
+with one line that names the file, the task and the field.
+
+Costs follow the paper's Table 5: ``cost = multiplier * base_cost`` where the multiplier is
+β (human, 1..5) or α (robot, 1..99; 99 means the robot cannot do the task), unless an explicit
+``cost`` is given.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+__all__ = [
+    "ROLES",
+    "Product",
+    "ProductError",
+    "Role",
+    "RoleSpec",
+    "Task",
+    "load_product",
+    "parse_product",
+]
+
+Role = Literal["human", "robot"]
+ROLES: tuple[Role, Role] = ("human", "robot")
+ROBOT_CANNOT = 99.0
+"""α = 99 marks a task the robot cannot complete on its own (paper, section 4.3)."""
+
+
+class ProductError(ValueError):
+    """A product file is unreadable or invalid; the message is one line for the user."""
+
+
+# --------------------------------------------------------------------------- raw schema
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=False)
+
+
+class _HumanIn(_Strict):
+    beta: float = Field(1.0, ge=1.0, le=5.0)
+    cost: float | None = Field(None, ge=0.0)
+    duration: int | None = Field(None, ge=1)
+
+
+class _RobotIn(_Strict):
+    alpha: float = Field(1.0, ge=1.0, le=ROBOT_CANNOT)
+    cost: float | None = Field(None, ge=0.0)
+    duration: int | None = Field(None, ge=1)
+    fail_prob: float = Field(0.0, ge=0.0, lt=1.0)
+
+
+class _TaskIn(_Strict):
+    id: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    name: str | None = None
+    level: int | None = None
+    after: list[str] | None = None
+    base_cost: float = Field(ge=0.0)
+    screws: int = Field(0, ge=0)
+    human: _HumanIn | None = Field(default_factory=_HumanIn)
+    robot: _RobotIn | None = Field(default_factory=_RobotIn)
+
+
+class _ProductIn(_Strict):
+    name: str = Field(min_length=1)
+    description: str = ""
+    time_cost: float = Field(1.0, ge=0.0)
+    step_seconds: float = Field(1.0, gt=0.0)
+    tasks: list[_TaskIn] = Field(min_length=1)
+    priority_matrix: list[list[int]] | None = Field(None, alias="M_p")
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+# ------------------------------------------------------------------------ resolved model
+@dataclass(frozen=True)
+class RoleSpec:
+    """What one task costs and takes when one role does it."""
+
+    cost: float
+    duration: int
+    multiplier: float
+    fail_prob: float = 0.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """A disassembly task with its per-role specs (``None``: that role cannot do it)."""
+
+    id: str
+    name: str
+    base_cost: float
+    screws: int
+    level: int
+    """0-based execution layer: the ranked ``level`` (layered) or longest-path layer (DAG)."""
+    after: tuple[str, ...]
+    """Direct predecessors (layered mode: every task of the previous layer)."""
+    human: RoleSpec | None
+    robot: RoleSpec | None
+
+    def spec(self, role: Role) -> RoleSpec | None:
+        return self.human if role == "human" else self.robot
+
+    @property
+    def roles(self) -> tuple[Role, ...]:
+        return tuple(r for r in ROLES if self.spec(r) is not None)
+
+
+@dataclass(frozen=True)
+class Product:
+    """A validated product: tasks in file order, precedence resolved to direct predecessors."""
+
+    name: str
+    tasks: tuple[Task, ...]
+    mode: Literal["layered", "dag"]
+    time_cost: float = 1.0
+    step_seconds: float = 1.0
+    description: str = ""
+    source: str = field(default="<memory>", compare=False)
+
+    @cached_property
+    def index(self) -> dict[str, int]:
+        return {t.id: i for i, t in enumerate(self.tasks)}
+
+    def task(self, task_id: str) -> Task:
+        return self.tasks[self.index[task_id]]
+
+    @property
+    def n_levels(self) -> int:
+        return 1 + max(t.level for t in self.tasks)
+
+    @cached_property
+    def predecessors(self) -> tuple[tuple[int, ...], ...]:
+        """Direct predecessors of each task, as task indices."""
+        return tuple(tuple(self.index[p] for p in t.after) for t in self.tasks)
+
+    @cached_property
+    def levels(self) -> tuple[tuple[int, ...], ...]:
+        """Task indices of each layer, top to bottom."""
+        return tuple(
+            tuple(i for i, t in enumerate(self.tasks) if t.level == k) for k in range(self.n_levels)
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The product as a file would write it (explicit costs and durations)."""
+        tasks: list[dict[str, Any]] = []
+        for t in self.tasks:
+            d: dict[str, Any] = {"id": t.id, "name": t.name}
+            if self.mode == "layered":
+                d["level"] = t.level + 1
+            else:
+                d["after"] = list(t.after)
+            d["base_cost"] = t.base_cost
+            d["screws"] = t.screws
+            for role in ROLES:
+                s = t.spec(role)
+                if s is None:
+                    d[role] = None
+                    continue
+                key = "beta" if role == "human" else "alpha"
+                rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
+                if role == "robot":
+                    rd["fail_prob"] = s.fail_prob
+                d[role] = rd
+            tasks.append(d)
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        out["time_cost"] = self.time_cost
+        out["step_seconds"] = self.step_seconds
+        out["tasks"] = tasks
+        return out
+
+
+# ----------------------------------------------------------------------------- loading
+def load_product(path: str | Path) -> Product:
+    """Read and validate a product file; raise :class:`ProductError` with a one-line message."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProductError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProductError(f"{p}: cannot read: {exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ProductError(f"{p}:{where}: YAML syntax error: {problem}") from None
+    return parse_product(data, source=str(p))
+
+
+def parse_product(data: object, source: str = "<memory>") -> Product:
+    """Validate an already-parsed YAML/JSON document (a mapping) into a :class:`Product`."""
+    if not isinstance(data, Mapping):
+        kind = "empty" if data is None else type(data).__name__
+        raise ProductError(f"{source}: the file must be a mapping with 'name' and 'tasks' ({kind})")
+    try:
+        raw = _ProductIn.model_validate(data)
+    except ValidationError as exc:
+        raise ProductError(_describe(source, data, exc)) from None
+    return _resolve(raw, source)
+
+
+def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> str:
+    """One line for the first pydantic error: file, task id, field, problem."""
+    err = exc.errors()[0]
+    loc = list(err["loc"])
+    where = ""
+    if len(loc) >= 2 and loc[0] == "tasks" and isinstance(loc[1], int):
+        tasks = data.get("tasks")
+        tid: object = None
+        if isinstance(tasks, list) and loc[1] < len(tasks) and isinstance(tasks[loc[1]], Mapping):
+            tid = tasks[loc[1]].get("id")
+        where = f" task '{_printable(tid)}'" if isinstance(tid, str) else f" task #{loc[1] + 1}"
+        loc = loc[2:]
+    fld = ".".join(str(x) for x in loc)
+    msg = str(err["msg"])
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif err["type"] == "missing":
+        msg = "required field is missing"
+    elif err["type"] == "string_pattern_mismatch":
+        msg = "must use only letters, digits, '_', '.', '-'"
+    field_part = f" field '{_printable(fld)}'" if fld else ""
+    return f"{source}:{where}{field_part}: {_printable(msg)}"
+
+
+def _printable(s: str) -> str:
+    """Escape control characters so a message stays on one line."""
+    return s.encode("unicode_escape").decode("ascii") if not s.isprintable() else s
+
+
+def _fail(source: str, task: str | None, fld: str | None, msg: str) -> ProductError:
+    where = f" task '{task}'" if task else ""
+    field_part = f" field '{fld}'" if fld else ""
+    return ProductError(f"{source}:{where}{field_part}: {msg}")
+
+
+def _role_spec(t: _TaskIn, role: Role, src: str) -> RoleSpec | None:
+    default_duration = max(1, t.screws)
+    if role == "human":
+        h = t.human
+        if h is None:
+            return None
+        cost = h.cost if h.cost is not None else h.beta * t.base_cost
+        return RoleSpec(cost=cost, duration=h.duration or default_duration, multiplier=h.beta)
+    r = t.robot
+    if r is None or r.alpha >= ROBOT_CANNOT:
+        if r is not None and r.fail_prob > 0:
+            raise _fail(src, t.id, "robot.fail_prob", "set for a task the robot cannot do")
+        return None
+    if r.fail_prob > 0 and t.screws == 0:
+        raise _fail(src, t.id, "robot.fail_prob", "failures are per screw; the task has no screws")
+    if r.fail_prob > 0 and t.human is None:
+        raise _fail(
+            src, t.id, "robot.fail_prob", "robot failures are referred to the human, who is null"
+        )
+    cost = r.cost if r.cost is not None else r.alpha * t.base_cost
+    return RoleSpec(
+        cost=cost,
+        duration=r.duration or default_duration,
+        multiplier=r.alpha,
+        fail_prob=r.fail_prob,
+    )
+
+
+def _resolve(raw: _ProductIn, src: str) -> Product:
+    ids = [t.id for t in raw.tasks]
+    seen: set[str] = set()
+    for tid in ids:
+        if tid in seen:
+            raise _fail(src, tid, "id", "duplicate task id")
+        seen.add(tid)
+
+    with_level = [t.id for t in raw.tasks if t.level is not None]
+    with_after = [t.id for t in raw.tasks if t.after is not None]
+    if raw.priority_matrix is not None:
+        if with_level or with_after:
+            tid = (with_level + with_after)[0]
+            fld = "level" if with_level else "after"
+            raise _fail(src, tid, fld, "M_p is given; use either M_p or level/after, not both")
+        preds = _matrix_preds(raw.priority_matrix, ids, src)
+        mode: Literal["layered", "dag"] = "dag"
+    elif with_level and with_after:
+        raise _fail(src, with_after[0], "after", "mixes modes: other tasks use 'level'")
+    elif with_level:
+        if len(with_level) != len(ids):
+            missing = next(t.id for t in raw.tasks if t.level is None)
+            raise _fail(src, missing, "level", "missing (layered mode: every task needs a level)")
+        mode = "layered"
+        preds = {}
+    else:
+        mode = "dag"
+        known = set(ids)
+        preds = {}
+        for t in raw.tasks:
+            after = list(t.after or [])
+            for p in after:
+                if p not in known:
+                    raise _fail(src, t.id, "after", f"unknown predecessor '{p}'")
+                if p == t.id:
+                    raise _fail(src, t.id, "after", "a task cannot come after itself")
+            if len(set(after)) != len(after):
+                raise _fail(src, t.id, "after", "lists a predecessor twice")
+            preds[t.id] = after
+
+    specs = {t.id: (_role_spec(t, "human", src), _role_spec(t, "robot", src)) for t in raw.tasks}
+    for tid, (h, r) in specs.items():
+        if h is None and r is None:
+            raise _fail(src, tid, "human", "nobody can do this task (human null, robot null/α=99)")
+
+    if mode == "layered":
+        ranks = sorted({t.level for t in raw.tasks if t.level is not None})
+        rank = {lv: k for k, lv in enumerate(ranks)}
+        layer = {t.id: rank[t.level] for t in raw.tasks if t.level is not None}
+        by_layer: dict[int, list[str]] = {}
+        for tid in ids:
+            by_layer.setdefault(layer[tid], []).append(tid)
+        preds = {tid: by_layer.get(layer[tid] - 1, []) for tid in ids}
+    else:
+        layer = _longest_path_layers(ids, preds, src)
+
+    tasks = tuple(
+        Task(
+            id=t.id,
+            name=t.name or t.id,
+            base_cost=t.base_cost,
+            screws=t.screws,
+            level=layer[t.id],
+            after=tuple(preds[t.id]),
+            human=specs[t.id][0],
+            robot=specs[t.id][1],
+        )
+        for t in raw.tasks
+    )
+    return Product(
+        name=raw.name,
+        description=raw.description,
+        time_cost=raw.time_cost,
+        step_seconds=raw.step_seconds,
+        tasks=tasks,
+        mode=mode,
+        source=src,
+    )
+
+
+def _matrix_preds(m: Sequence[Sequence[int]], ids: list[str], src: str) -> dict[str, list[str]]:
+    n = len(ids)
+    if len(m) != n:
+        raise _fail(src, None, "M_p", f"must be {n}×{n} (one row per task), has {len(m)} rows")
+    preds: dict[str, list[str]] = {tid: [] for tid in ids}
+    for i, row in enumerate(m):
+        if len(row) != n:
+            raise _fail(src, ids[i], "M_p", f"row {i + 1} has {len(row)} entries, expected {n}")
+        for j, v in enumerate(row):
+            if v not in (0, 1):
+                raise _fail(src, ids[i], "M_p", f"entry [{i + 1}][{j + 1}] must be 0 or 1")
+            if v == 1:
+                if i == j:
+                    raise _fail(src, ids[i], "M_p", "a task cannot precede itself")
+                preds[ids[j]].append(ids[i])
+    return preds
+
+
+def _longest_path_layers(
+    ids: list[str], preds: Mapping[str, Iterable[str]], src: str
+) -> dict[str, int]:
+    """Longest-path layer of each task; a cycle is reported with its members in order."""
+    layer: dict[str, int] = {}
+    state: dict[str, int] = {}  # 1 = on the DFS stack, 2 = finished
+    for root in ids:
+        if root in state:
+            continue
+        stack: list[tuple[str, list[str]]] = [(root, list(preds[root]))]
+        state[root] = 1
+        path = [root]
+        while stack:
+            node, todo = stack[-1]
+            if todo:
+                p = todo.pop()
+                if state.get(p) == 1:
+                    cycle = [*path[path.index(p) :], p]
+                    raise _fail(
+                        src, p, "after", "precedence cycle: " + " -> ".join(reversed(cycle))
+                    )
+                if p not in state:
+                    state[p] = 1
+                    path.append(p)
+                    stack.append((p, list(preds[p])))
+                continue
+            stack.pop()
+            path.pop()
+            state[node] = 2
+            layer[node] = 1 + max((layer[p] for p in preds[node]), default=-1)
+    return layer
+
+
+def fmt_num(x: float) -> str:
+    """A cost or objective as a short number (integers without '.0')."""
+    if math.isfinite(x) and abs(x - round(x)) < 1e-9:
+        return str(round(x))
+    return f"{x:.6g}"

@@ -1,0 +1,67 @@
+"""Terminal tables: the product summary and the Fig. 10-style step table of a plan."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.table import Table
+
+from hrcd.product import ROLES, Product, fmt_num
+from hrcd.schedule import Plan
+
+__all__ = ["plan_summary", "plan_table", "print_plan", "product_table", "step_rows"]
+
+
+def product_table(product: Product) -> Table:
+    precedence = "level" if product.mode == "layered" else "after"
+    table = Table(
+        title=f"{product.name} — {len(product.tasks)} tasks, "
+        f"{product.n_levels} {'levels' if product.mode == 'layered' else 'DAG layers'}"
+    )
+    for col in ("id", precedence, "screws", "human cost/steps", "robot cost/steps/fail", "who"):
+        table.add_column(col)
+    for t in product.tasks:
+        prec = str(t.level + 1) if product.mode == "layered" else (", ".join(t.after) or "—")
+        h, r = t.human, t.robot
+        hs = f"{fmt_num(h.cost)} / {h.duration}" if h else "—"
+        rs = f"{fmt_num(r.cost)} / {r.duration} / {fmt_num(r.fail_prob)}" if r else "—"
+        table.add_row(t.id, prec, str(t.screws), hs, rs, " + ".join(t.roles))
+    return table
+
+
+def step_rows(product: Product, plan: Plan) -> list[tuple[int, float, float, str, str]]:
+    """(step, start s, end s, human task, robot task): one row per distinct start time."""
+    starts = sorted({e.start for e in plan.schedule})
+    rows = []
+    for k, s in enumerate(starts, 1):
+        at = {e.role: e for e in plan.schedule if e.start == s}
+        end = max(e.end for e in at.values())
+        cells = [product.task(at[r].task).name if r in at else "" for r in ROLES]
+        rows.append((k, s * product.step_seconds, end * product.step_seconds, cells[0], cells[1]))
+    return rows
+
+
+def plan_table(product: Product, plan: Plan, title: str = "Plan") -> Table:
+    table = Table(title=title)
+    for col in ("step", "time (s)", "human", "robot"):
+        table.add_column(col)
+    for k, s, e, h, r in step_rows(product, plan):
+        table.add_row(str(k), f"{fmt_num(s)}–{fmt_num(e)}", h, r)
+    return table
+
+
+def plan_summary(product: Product, plan: Plan) -> str:
+    seconds = plan.makespan * product.step_seconds
+    status = "proven optimal" if plan.optimal else "not proven optimal"
+    line = (
+        f"J = {fmt_num(plan.objective)}  (total cost {fmt_num(plan.total_cost)} + "
+        f"{fmt_num(product.time_cost)} × makespan {plan.makespan} steps = {fmt_num(seconds)} s)"
+        f"  — {status}"
+    )
+    if not plan.optimal and plan.bound is not None and plan.gap is not None:
+        line += f", bound {fmt_num(plan.bound)}, gap {plan.gap:.2%}"
+    return line
+
+
+def print_plan(console: Console, product: Product, plan: Plan, title: str = "Plan") -> None:
+    console.print(plan_table(product, plan, title))
+    console.print(plan_summary(product, plan))

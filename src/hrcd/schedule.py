@@ -1,0 +1,193 @@
+"""Plans, the objective J, feasibility checks and earliest-start retiming (SPEC section 2).
+
+    J = sum over tasks of cost(task, role) + time_cost * makespan
+
+Every part of hrcd (solver, environment, learned plans) reports and is compared on J.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from hrcd.product import ROLES, Product, Role
+
+__all__ = [
+    "Plan",
+    "ScheduleError",
+    "ScheduledTask",
+    "check_schedule",
+    "make_plan",
+    "manual_plan",
+    "retime",
+]
+
+
+class ScheduleError(ValueError):
+    """A schedule violates the problem's rules; the message says which rule and task."""
+
+
+@dataclass(frozen=True)
+class ScheduledTask:
+    task: str
+    role: Role
+    start: int
+    end: int
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A feasible schedule of a product with its objective J and how it was proven."""
+
+    product: str
+    schedule: tuple[ScheduledTask, ...]
+    objective: float
+    total_cost: float
+    makespan: int
+    optimal: bool
+    bound: float | None = None
+    """Best lower bound on J known when the plan was made (solver only)."""
+
+    @property
+    def gap(self) -> float | None:
+        """Relative optimality gap (J − bound) / J, when a bound is known."""
+        if self.bound is None:
+            return None
+        return 0.0 if self.objective == 0 else (self.objective - self.bound) / abs(self.objective)
+
+    def sequences(self) -> dict[Role, list[str]]:
+        """Each role's tasks in start order."""
+        out: dict[Role, list[str]] = {r: [] for r in ROLES}
+        for e in sorted(self.schedule, key=lambda e: (e.start, e.task)):
+            out[e.role].append(e.task)
+        return out
+
+    def allocation(self) -> dict[str, Role]:
+        return {e.task: e.role for e in self.schedule}
+
+    def to_json(self) -> dict[str, Any]:
+        """The plan JSON of SPEC section 6."""
+        out: dict[str, Any] = {
+            "product": self.product,
+            "objective": self.objective,
+            "total_cost": self.total_cost,
+            "makespan": self.makespan,
+            "optimal": self.optimal,
+        }
+        if self.bound is not None:
+            out["bound"] = self.bound
+        out["schedule"] = [
+            {"task": e.task, "role": e.role, "start": e.start, "end": e.end}
+            for e in sorted(self.schedule, key=lambda e: (e.start, e.role, e.task))
+        ]
+        return out
+
+
+def task_cost(product: Product, task_id: str, role: Role) -> float:
+    spec = product.task(task_id).spec(role)
+    if spec is None:
+        raise ScheduleError(f"task '{task_id}': the {role} cannot do it")
+    return spec.cost
+
+
+def check_schedule(product: Product, schedule: Iterable[ScheduledTask]) -> None:
+    """Raise :class:`ScheduleError` unless the schedule is feasible for the product."""
+    entries = list(schedule)
+    by_task: dict[str, ScheduledTask] = {}
+    for e in entries:
+        if e.task not in product.index:
+            raise ScheduleError(f"unknown task '{e.task}'")
+        if e.task in by_task:
+            raise ScheduleError(f"task '{e.task}' is scheduled twice")
+        by_task[e.task] = e
+        spec = product.task(e.task).spec(e.role)
+        if spec is None:
+            raise ScheduleError(f"task '{e.task}': the {e.role} cannot do it")
+        if e.start < 0 or e.end - e.start != spec.duration:
+            raise ScheduleError(
+                f"task '{e.task}': runs {e.start}..{e.end}, "
+                f"the {e.role} needs {spec.duration} steps"
+            )
+    missing = [t.id for t in product.tasks if t.id not in by_task]
+    if missing:
+        raise ScheduleError(f"task '{missing[0]}' is not scheduled")
+    for t in product.tasks:
+        for p in t.after:
+            if by_task[p].end > by_task[t.id].start:
+                raise ScheduleError(f"task '{t.id}' starts before its predecessor '{p}' ends")
+    for role in ROLES:
+        mine = sorted((e for e in entries if e.role == role), key=lambda e: e.start)
+        for a, b in itertools.pairwise(mine):
+            if b.start < a.end:
+                raise ScheduleError(f"the {role} does '{a.task}' and '{b.task}' at once")
+
+
+def make_plan(
+    product: Product,
+    schedule: Iterable[ScheduledTask],
+    *,
+    optimal: bool = False,
+    bound: float | None = None,
+) -> Plan:
+    """Check a schedule and compute its total cost, makespan and J."""
+    entries = tuple(schedule)
+    check_schedule(product, entries)
+    total = sum(task_cost(product, e.task, e.role) for e in entries)
+    makespan = max((e.end for e in entries), default=0)
+    return Plan(
+        product=product.name,
+        schedule=entries,
+        objective=total + product.time_cost * makespan,
+        total_cost=total,
+        makespan=makespan,
+        optimal=optimal,
+        bound=bound,
+    )
+
+
+def retime(product: Product, sequences: Mapping[Role, Sequence[str]]) -> Plan:
+    """The earliest-start schedule of given per-role task sequences.
+
+    Each task starts as soon as its role is free and its predecessors have ended; this is
+    the best schedule with those sequences (any feasible schedule with the same sequences
+    starts every task no earlier). Used to strip walking time from a learned rollout.
+    """
+    queues = {r: list(sequences.get(r, ())) for r in ROLES}
+    listed = [t for r in ROLES for t in queues[r]]
+    if sorted(listed) != sorted(t.id for t in product.tasks):
+        raise ScheduleError("the sequences must list every task exactly once")
+    end: dict[str, int] = {}
+    free = dict.fromkeys(ROLES, 0)
+    out: list[ScheduledTask] = []
+    while any(queues.values()):
+        progressed = False
+        for role in ROLES:
+            q = queues[role]
+            if not q:
+                continue
+            task = product.task(q[0])
+            if any(p not in end for p in task.after):
+                continue
+            spec = task.spec(role)
+            if spec is None:
+                raise ScheduleError(f"task '{task.id}': the {role} cannot do it")
+            start = max([free[role], *(end[p] for p in task.after)])
+            end[task.id] = free[role] = start + spec.duration
+            out.append(ScheduledTask(task.id, role, start, start + spec.duration))
+            q.pop(0)
+            progressed = True
+        if not progressed:
+            heads = ", ".join(f"{r}: '{queues[r][0]}'" for r in ROLES if queues[r])
+            raise ScheduleError(f"the sequences wait on each other ({heads})")
+    return make_plan(product, out)
+
+
+def manual_plan(product: Product) -> Plan:
+    """Every task by the human, in a precedence-respecting order (the manual-only baseline)."""
+    if any(t.human is None for t in product.tasks):
+        first = next(t.id for t in product.tasks if t.human is None)
+        raise ScheduleError(f"task '{first}': the human cannot do it, no manual-only plan")
+    order = sorted(range(len(product.tasks)), key=lambda i: (product.tasks[i].level, i))
+    return retime(product, {"human": [product.tasks[i].id for i in order], "robot": []})

@@ -1,0 +1,117 @@
+"""The exact optimum: allocation and sequencing with OR-Tools CP-SAT (SPEC section 3).
+
+The model is the flexible-job-shop pattern of OR-Tools' examples. Task ``i`` has a start
+``s[i]`` and end ``e[i]``; each role ``r`` that can do it has its own presence literal
+``x[i, r]`` and its *own* start/end variables tied to ``s[i]``/``e[i]`` only when present,
+with an optional interval of that role's duration. Sharing one start/end between two
+optional intervals of different sizes has returned a wrong "OPTIMAL" in ortools 9.15 with
+presolve on, which is why the variables are kept apart.
+
+    minimise   sum_{i,r} cost[i, r] * x[i, r]  +  w * makespan
+    s.t.       sum_r x[i, r] = 1                          one role per task
+               NoOverlap(intervals of role r)             one task at a time per role
+               e[p] <= s[i]  for p in after(i)            precedence
+               e[i] <= makespan
+
+Costs may be fractional (Table 5 has 7.2); CP-SAT needs integers, so every coefficient is
+scaled by the smallest power of ten that makes it integral (at most 10^6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+from ortools.sat.python import cp_model
+
+from hrcd.product import Product, Role
+from hrcd.schedule import Plan, ScheduledTask, make_plan
+
+__all__ = ["SolverError", "solve"]
+
+
+class SolverError(RuntimeError):
+    """CP-SAT found no schedule (cannot happen for a valid product unless time ran out)."""
+
+
+def _scale(values: list[float]) -> int:
+    for k in range(7):
+        f = 10**k
+        if all(abs(v * f - round(v * f)) < 1e-6 for v in values):
+            return int(f)
+    return 1_000_000
+
+
+def solve(
+    product: Product,
+    time_limit: float | None = None,
+    *,
+    workers: int | None = None,
+    seed: int = 0,
+) -> Plan:
+    """Optimal plan of ``product``; with ``time_limit`` (seconds) the best found and its bound.
+
+    ``Plan.optimal`` says whether CP-SAT proved optimality; ``Plan.bound`` is its lower bound
+    on J (equal to J when optimal).
+    """
+    tasks = product.tasks
+    options = [
+        (i, role, spec)
+        for i, t in enumerate(tasks)
+        for role in t.roles
+        if (spec := t.spec(role)) is not None
+    ]
+    scale = _scale([spec.cost for _, _, spec in options] + [product.time_cost])
+    horizon = sum(max(s.duration for s in (t.human, t.robot) if s is not None) for t in tasks)
+
+    m = cp_model.CpModel()
+    start = [m.new_int_var(0, horizon, f"s_{t.id}") for t in tasks]
+    end = [m.new_int_var(0, horizon, f"e_{t.id}") for t in tasks]
+    makespan = m.new_int_var(0, horizon, "makespan")
+    present: dict[tuple[int, Role], cp_model.IntVar] = {}
+    intervals: dict[Role, list[cp_model.IntervalVar]] = {"human": [], "robot": []}
+    for i, role, spec in options:
+        tid = tasks[i].id
+        x = m.new_bool_var(f"x_{tid}_{role}")
+        s_r = m.new_int_var(0, horizon, f"s_{tid}_{role}")
+        e_r = m.new_int_var(0, horizon, f"e_{tid}_{role}")
+        intervals[role].append(
+            m.new_optional_interval_var(s_r, spec.duration, e_r, x, f"iv_{tid}_{role}")
+        )
+        m.add(start[i] == s_r).only_enforce_if(x)
+        m.add(end[i] == e_r).only_enforce_if(x)
+        present[i, role] = x
+    for i in range(len(tasks)):
+        m.add_exactly_one(x for (j, _), x in present.items() if j == i)
+        m.add(end[i] <= makespan)
+        for p in product.predecessors[i]:
+            m.add(end[p] <= start[i])
+    for ivs in intervals.values():
+        m.add_no_overlap(ivs)
+    cost_terms = [round(spec.cost * scale) * present[i, role] for i, role, spec in options]
+    m.minimize(sum(cost_terms) + round(product.time_cost * scale) * makespan)
+
+    solver = cp_model.CpSolver()
+    solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
+    solver.parameters.random_seed = seed
+    if time_limit is not None:
+        solver.parameters.max_time_in_seconds = float(time_limit)
+    status = solver.solve(m)
+    if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        raise SolverError(
+            f"{product.source}: no schedule found ({solver.status_name(status)}); "
+            "raise --time-limit"
+        )
+    schedule = [
+        ScheduledTask(tasks[i].id, role, solver.value(start[i]), solver.value(end[i]))
+        for (i, role), x in present.items()
+        if solver.boolean_value(x)
+    ]
+    optimal = status == cp_model.OPTIMAL
+    plan = make_plan(product, schedule, optimal=optimal)
+    # The bound is CP-SAT's on the scaled objective; report it in J's units, never above J.
+    bound = plan.objective if optimal else min(plan.objective, solver.best_objective_bound / scale)
+    if not math.isfinite(bound):
+        bound = 0.0
+    return dataclasses.replace(plan, bound=bound)

@@ -1,0 +1,125 @@
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+import oracle
+from hrcd import generate, make_plan, parse_product, solve
+from hrcd.product import Product
+from hrcd.schedule import ScheduledTask
+
+
+def _random_products() -> list[Product]:
+    out = []
+    for seed in range(220):
+        n = 2 + seed % 6  # 2..7 tasks
+        mode = "layered" if seed % 2 else "dag"
+        out.append(generate(n, mode, seed, single_role_share=0.3, max_duration=4))
+    return out
+
+
+PRODUCTS = _random_products()
+
+
+@pytest.mark.parametrize("chunk", range(4))
+def test_solver_matches_enumerator(chunk: int) -> None:
+    """CP-SAT's J equals the independent enumerator's on 220 random small products."""
+    products = PRODUCTS[chunk::4]
+    single_role = 0
+    for p in products:
+        plan = solve(p)
+        assert plan.optimal
+        assert plan.objective == pytest.approx(oracle.optimum(p), abs=1e-6), p.name
+        # make_plan re-checks feasibility from scratch; J must be reproducible from the schedule
+        again = make_plan(p, plan.schedule)
+        assert again.objective == pytest.approx(plan.objective)
+        single_role += sum(1 for t in p.tasks if len(t.roles) == 1)
+    assert single_role > 0
+
+
+def test_both_modes_and_sizes_are_covered() -> None:
+    assert {p.mode for p in PRODUCTS} == {"layered", "dag"}
+    assert {len(p.tasks) for p in PRODUCTS} == set(range(2, 8))
+
+
+def test_alternatives_of_different_durations() -> None:
+    """The pattern SPEC section 3 warns about: one task, two roles, different sizes."""
+    p = parse_product(
+        {
+            "name": "x",
+            "time_cost": 5,
+            "tasks": [
+                {
+                    "id": "a",
+                    "base_cost": 1,
+                    "human": {"duration": 1},
+                    "robot": {"alpha": 2, "duration": 5},
+                },
+                {
+                    "id": "b",
+                    "base_cost": 1,
+                    "human": {"duration": 5},
+                    "robot": {"alpha": 2, "duration": 1},
+                },
+                {
+                    "id": "c",
+                    "base_cost": 1,
+                    "after": ["a", "b"],
+                    "human": {"duration": 2},
+                    "robot": {"duration": 3},
+                },
+            ],
+        }
+    )
+    plan = solve(p)
+    assert plan.objective == pytest.approx(oracle.optimum(p))
+    assert plan.allocation() == {"a": "human", "b": "robot", "c": "human"}
+
+
+def test_brute_force_on_a_tiny_product() -> None:
+    """A second, even plainer check: every allocation × every start time grid."""
+    p = generate(3, "dag", 5, max_duration=2)
+    best = float("inf")
+    horizon = 6
+    for roles in itertools.product(("human", "robot"), repeat=3):
+        if any(t.spec(r) is None for t, r in zip(p.tasks, roles, strict=True)):
+            continue
+        for starts in itertools.product(range(horizon), repeat=3):
+            sched = []
+            for t, r, s in zip(p.tasks, roles, starts, strict=True):
+                spec = t.spec(r)
+                assert spec is not None
+                sched.append(ScheduledTask(t.id, r, s, s + spec.duration))
+            try:
+                best = min(best, make_plan(p, sched).objective)
+            except ValueError:
+                continue
+    assert solve(p).objective == pytest.approx(best)
+
+
+def test_time_limit_reports_bound() -> None:
+    p = generate(40, "dag", 3)
+    plan = solve(p, time_limit=0.05)
+    assert plan.bound is not None and plan.bound <= plan.objective + 1e-9
+    assert plan.gap is not None and plan.gap >= 0
+    if not plan.optimal:
+        assert plan.to_json()["optimal"] is False
+
+
+def test_plan_json_shape(paper_path) -> None:  # type: ignore[no-untyped-def]
+    from hrcd import load_product
+
+    p = load_product(paper_path)
+    j = solve(p).to_json()
+    assert set(j) >= {"product", "objective", "total_cost", "makespan", "optimal", "schedule"}
+    assert j["objective"] == pytest.approx(j["total_cost"] + p.time_cost * j["makespan"])
+    assert {"task", "role", "start", "end"} == set(j["schedule"][0])
+    assert j["schedule"] == sorted(j["schedule"], key=lambda e: (e["start"], e["role"], e["task"]))
+
+
+def test_71_task_dag_solves_with_a_gap_or_optimal() -> None:
+    p = generate(71, "dag", 0)
+    plan = solve(p, time_limit=3)  # benchmarks/solver.py measures the full 60 s budget
+    assert plan.bound is not None
+    assert plan.optimal or plan.gap is not None
