@@ -7,6 +7,7 @@
 See README.md and SPEC section 6 for the public API.
 """
 
+from hrcd.env import env_optimum, make_env
 from hrcd.generate import generate
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
 from hrcd.schedule import Plan, ScheduledTask, ScheduleError, make_plan, manual_plan, retime
@@ -22,8 +23,10 @@ __all__ = [
     "ScheduledTask",
     "SolverError",
     "Task",
+    "env_optimum",
     "generate",
     "load_product",
+    "make_env",
     "make_plan",
     "manual_plan",
     "parse_product",

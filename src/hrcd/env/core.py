@@ -1,0 +1,338 @@
+"""The rules of the HRC grid world, for B environments at once (the only implementation).
+
+The single PettingZoo env is this core with B = 1, the vectorized env is it with B > 1 plus
+auto-reset, and the env-optimum search steps it too, so the three cannot drift apart.
+
+All mutable state of environment ``b`` lives in one integer row ``S[b]`` (the named arrays
+below are column views into it), which makes snapshots for search a plain copy.
+
+Time: step ``t`` goes from time t to t + 1. An agent that walks onto an available task block
+at step t starts the task at t and is busy until t + duration; it is free again at step
+t + duration, and so are the tasks that needed this one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from hrcd.env.layout import Layout
+from hrcd.product import Product
+
+__all__ = ["ACTIONS", "Core", "StepOut"]
+
+ACTIONS = ("down", "left", "right", "stay")
+DOWN, LEFT, RIGHT, STAY = range(4)
+HUMAN, ROBOT = 0, 1
+
+# task status
+PENDING, ACTIVE, FAULTY, DONE = 0, 1, 2, 3
+# what an observed cell holds (one-hot), plus a separate "other agent here" bit
+OUTSIDE, FLOOR, WAITING, BLOCK_PENDING, AVAIL_ME, AVAIL_OTHER, IN_PROGRESS, BLOCK_DONE, BLOCK_FAULTY = (
+    range(9)
+)
+N_CELL = 9
+CELL_FEATURES = N_CELL + 1
+
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+FloatArray = npt.NDArray[np.float32]
+
+
+@dataclass
+class StepOut:
+    reward: npt.NDArray[np.float64]
+    terminated: BoolArray
+    truncated: BoolArray
+    invalid: BoolArray
+    """(B, 2): the agent's action was not available (treated as stay, penalised)."""
+
+
+class Core:
+    """Batched dynamics, observations, state and masks of the HRC grid world."""
+
+    def __init__(
+        self,
+        product: Product,
+        num_envs: int,
+        *,
+        deterministic: bool = False,
+        max_steps: int | None = None,
+        invalid_penalty: float = 1.0,
+        agent_id: bool = False,
+        last_action: bool = False,
+    ) -> None:
+        self.product = product
+        self.with_agent_id, self.with_last_action = agent_id, last_action
+        self.layout = lay = Layout.of(product)
+        self.num_envs = B = num_envs
+        self.n = n = len(product.tasks)
+        self.deterministic = deterministic
+        self.invalid_penalty = invalid_penalty
+        tasks = product.tasks
+
+        # static task tables, indexed [role, task]
+        self.can_do = np.array([[t.spec(r) is not None for t in tasks] for r in ("human", "robot")])
+        self.cost = np.array(
+            [[(s.cost if (s := t.spec(r)) else 0.0) for t in tasks] for r in ("human", "robot")]
+        )
+        self.dur = np.array(
+            [[(s.duration if (s := t.spec(r)) else 1) for t in tasks] for r in ("human", "robot")],
+            dtype=np.int64,
+        )
+        self.screws = np.array([t.screws for t in tasks], dtype=np.int64)
+        self.fail_prob = np.array([t.robot.fail_prob if t.robot else 0.0 for t in tasks])
+        self.can_fail = (self.fail_prob > 0) & (not deterministic)
+        self.pred = np.zeros((n, n), dtype=np.float32)  # pred[j, i] = 1: j precedes i
+        for i, ps in enumerate(product.predecessors):
+            self.pred[list(ps), i] = 1.0
+        self.n_pred = self.pred.sum(axis=0)
+        self.row_of, self.col_of = lay.task_row, lay.task_col
+        self.max_screws = max(1, int(self.screws.max()))
+        # the robot's duration and cost share when it fails on screw f (0-based), per task
+        f = np.arange(self.max_screws)[None, :]
+        s = np.maximum(self.screws, 1)[:, None]
+        self.fail_dur = np.maximum(1, -(-(f + 1) * self.dur[ROBOT][:, None] // s))
+        self.fail_share = (f + 1) / s
+        worst = self.dur.max(axis=0) + np.where(self.can_fail, self.dur[HUMAN], 0)
+        self.max_steps = max_steps or int(2 * (worst.sum() + lay.height * lay.width))
+
+        # observation geometry: the grid padded by one "outside" cell on each side
+        H, W = lay.height, lay.width
+        self.pad_w = W + 2
+        pad_task = np.full((H + 2, W + 2), -1, dtype=np.int64)
+        pad_task[1:-1, 1:-1] = lay.cell_task
+        pad_base = np.full((H + 2, W + 2), OUTSIDE, dtype=np.int64)
+        pad_base[1:-1, 1:-1] = FLOOR
+        pad_base[1:-1, -2] = WAITING
+        self.pad_task, self.pad_base = pad_task.ravel(), pad_base.ravel()
+        self.view = np.array([dr * self.pad_w + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
+
+        # state layout: one int row per env; the named arrays are views into it
+        cols = {"status": n, "worker": n, "fail_at": n, "remaining": n, "row": 2, "col": 2,
+                "busy": 2, "job": 2, "job_fails": 2, "last_action": 2, "t": 1}
+        self.S = np.zeros((B, sum(cols.values())), dtype=np.int64)
+        views: dict[str, IntArray] = {}
+        at = 0
+        for name, width in cols.items():
+            views[name] = self.S[:, at : at + width]
+            at += width
+        self.status, self.worker = views["status"], views["worker"]
+        self.fail_at, self.remaining = views["fail_at"], views["remaining"]
+        self.row, self.col, self.busy = views["row"], views["col"], views["busy"]
+        self.job, self.job_fails = views["job"], views["job_fails"]
+        self.last_action, self.t = views["last_action"], views["t"][:, 0]
+        # the search key: everything that drives the dynamics (not last_action, not t)
+        self.key_width = at - 3
+
+        self.obs_size = 9 * CELL_FEATURES + 1 + 2 * agent_id + len(ACTIONS) * last_action
+        self.state_size = 5 * n + 8
+
+    # ----------------------------------------------------------------------------- reset
+    def reset(self, envs: IntArray, rngs: list[np.random.Generator]) -> None:
+        """Start new episodes in ``envs``, drawing robot failures from each env's generator."""
+        self.S[envs] = 0
+        self.worker[envs] = -1
+        self.job[envs] = -1
+        self.last_action[envs] = STAY  # "no previous action" reads as stay
+        lay = self.layout
+        self.row[envs] = lay.start_row
+        self.col[envs] = lay.start_col
+        fail_at = np.broadcast_to(self.screws, (len(envs), self.n)).copy()
+        if self.can_fail.any():
+            for j, rng in zip(range(len(envs)), rngs, strict=True):
+                # the first screw (0-based) the robot would fail on; screws = never
+                u = rng.random((self.n, self.max_screws))
+                fails = (u < self.fail_prob[:, None]) & (
+                    np.arange(self.max_screws)[None, :] < self.screws[:, None]
+                )
+                fails &= self.can_fail[:, None]
+                first = np.where(fails.any(axis=1), fails.argmax(axis=1), self.screws)
+                fail_at[j] = first
+        self.fail_at[envs] = fail_at
+
+    # ---------------------------------------------------------------------- derived views
+    def preds_done(self) -> BoolArray:
+        done = (self.status == DONE).astype(np.float32)
+        return np.asarray(done @ self.pred >= self.n_pred)
+
+    def startable(self, preds_done: BoolArray | None = None) -> BoolArray:
+        """(B, 2, n): the task is available to that agent right now."""
+        pd = self.preds_done() if preds_done is None else preds_done
+        pending = (self.status == PENDING) & pd
+        out = pending[:, None, :] & self.can_do[None, :, :]
+        out[:, HUMAN] |= self.status == FAULTY
+        return np.asarray(out)
+
+    def _may_leave(self) -> BoolArray:
+        """(B, 2): the agent may move down without leaving work nobody can finish.
+
+        Every unfinished task in the agent's row or above must be one the other agent can
+        and will finish: in progress by it, or pending/faulty with the other at or above
+        that row and able to do it alone. A task the robot may fail on keeps the human.
+        """
+        st, wk = self.status, self.worker
+        out = np.zeros((self.num_envs, 2), dtype=bool)
+        for me, other in ((HUMAN, ROBOT), (ROBOT, HUMAN)):
+            keep_human = me == HUMAN and self.can_fail
+            by_other = (st == ACTIVE) & (wk == other) & ~keep_human
+            other_above = self.row[:, other, None] <= self.row_of[None, :]
+            if other == HUMAN:
+                alone = (st == FAULTY) | ((st == PENDING) & self.can_do[HUMAN])
+            else:
+                alone = (st == PENDING) & self.can_do[ROBOT] & ~self.can_fail
+            ok = (st == DONE) | by_other | (alone & other_above)
+            mine = self.row_of[None, :] <= self.row[:, me, None]
+            out[:, me] = ~(mine & ~ok).any(axis=1)
+        return out
+
+    def _targets(self) -> tuple[IntArray, IntArray]:
+        """(B, 2, 4) row and column each action would lead to."""
+        r = np.stack([self.row + 1, self.row, self.row, self.row], axis=-1)
+        c = np.stack([self.col, self.col - 1, self.col + 1, self.col], axis=-1)
+        return r, c
+
+    def avail_actions(self, startable: BoolArray | None = None) -> BoolArray:
+        """(B, 2, 4) action mask; "stay" is always available."""
+        lay = self.layout
+        ok_start = self.startable() if startable is None else startable
+        r, c = self._targets()
+        inside = (r < lay.height) & (c >= 0) & (c < lay.width)
+        task = lay.cell_task[np.minimum(r, lay.height - 1), np.clip(c, 0, lay.width - 1)]
+        b = np.arange(self.num_envs)[:, None, None]
+        a = np.arange(2)[None, :, None]
+        status = self.status[b, np.maximum(task, 0)]
+        enter = (task < 0) | (status == DONE) | ok_start[b, a, np.maximum(task, 0)]
+        mask = inside & enter
+        mask[..., DOWN] &= self._may_leave()
+        mask &= (self.busy == 0)[..., None]
+        mask[..., STAY] = True
+        return mask
+
+    # ------------------------------------------------------------------------------ step
+    def step(self, actions: IntArray) -> StepOut:
+        """Advance every env one time step with ``actions`` of shape (B, 2)."""
+        B = self.num_envs
+        b = np.arange(B)
+        lay = self.layout
+        ok_start = self.startable()
+        mask = self.avail_actions(ok_start)
+        actions = np.asarray(actions, dtype=np.int64)
+        chosen = np.take_along_axis(mask, actions[..., None], axis=-1)[..., 0]
+        invalid = ~chosen
+        act = np.where(chosen, actions, STAY)
+        r_all, c_all = self._targets()
+        new_r = np.take_along_axis(r_all, act[..., None], axis=-1)[..., 0]
+        new_c = np.take_along_axis(c_all, act[..., None], axis=-1)[..., 0]
+        task = lay.cell_task[new_r, new_c]
+        moved = act != STAY
+        starts = moved & (task >= 0)
+        starts &= ok_start[b[:, None], np.arange(2)[None, :], np.maximum(task, 0)]
+        # both agents claim the same block: the human takes it, the robot stays put
+        clash = starts[:, HUMAN] & starts[:, ROBOT] & (task[:, HUMAN] == task[:, ROBOT])
+        starts[:, ROBOT] &= ~clash
+        moved[:, ROBOT] &= ~clash
+        self.row[:] = np.where(moved, new_r, self.row)
+        self.col[:] = np.where(moved, new_c, self.col)
+        self.last_action[:] = actions
+
+        reward = np.full(B, -self.product.time_cost)
+        reward -= self.invalid_penalty * invalid.sum(axis=1)
+        for agent in (HUMAN, ROBOT):
+            envs = np.nonzero(starts[:, agent])[0]
+            if len(envs):
+                reward[envs] -= self._start(envs, agent, task[envs, agent])
+
+        # time passes for everyone at work
+        working = self.job >= 0
+        self.busy[:] = np.where(working, self.busy - 1, 0)
+        finished = working & (self.busy == 0)
+        for agent in (HUMAN, ROBOT):
+            envs = np.nonzero(finished[:, agent])[0]
+            if len(envs):
+                k = self.job[envs, agent]
+                self.status[envs, k] = np.where(self.job_fails[envs, agent] == 1, FAULTY, DONE)
+                self.worker[envs, k] = -1
+                self.job[envs, agent] = -1
+                self.job_fails[envs, agent] = 0
+        self.t += 1
+        terminated = (self.status == DONE).all(axis=1)
+        truncated = ~terminated & (self.t >= self.max_steps)
+        return StepOut(reward, terminated, truncated, invalid)
+
+    def _start(self, envs: IntArray, agent: int, k: IntArray) -> npt.NDArray[np.float64]:
+        """Put ``agent`` to work on task ``k`` in ``envs``; return what it costs."""
+        faulty = self.status[envs, k] == FAULTY
+        s = np.maximum(self.screws[k], 1)
+        if agent == HUMAN:
+            rem = self.remaining[envs, k]
+            share = np.where(faulty, rem / s, 1.0)
+            dur = np.where(faulty, np.maximum(1, -(-rem * self.dur[HUMAN, k] // s)),
+                           self.dur[HUMAN, k])
+            fails = np.zeros(len(envs), dtype=np.int64)
+        else:
+            f = self.fail_at[envs, k]
+            fails = (f < self.screws[k]).astype(np.int64)
+            fi = np.minimum(f, self.max_screws - 1)
+            share = np.where(fails == 1, self.fail_share[k, fi], 1.0)
+            dur = np.where(fails == 1, self.fail_dur[k, fi], self.dur[ROBOT, k])
+            self.remaining[envs, k] = np.where(fails == 1, self.screws[k] - f, 0)
+        self.status[envs, k] = ACTIVE
+        self.worker[envs, k] = agent
+        self.job[envs, agent] = k
+        self.busy[envs, agent] = dur
+        self.job_fails[envs, agent] = fails
+        return np.asarray(share * self.cost[agent, k], dtype=np.float64)
+
+    # ------------------------------------------------------------------ what agents see
+    def task_codes(self, startable: BoolArray) -> IntArray:
+        """(B, 2, n): each task block as each agent sees it."""
+        st = self.status[:, None, :]
+        pending = st == PENDING
+        ready = self.preds_done()[:, None, :] & pending
+        other_can = startable[:, ::-1, :] & ready
+        code = np.select(
+            [st == DONE, st == ACTIVE, st == FAULTY, startable & pending, other_can],
+            [BLOCK_DONE, IN_PROGRESS, BLOCK_FAULTY, AVAIL_ME, AVAIL_OTHER],
+            default=BLOCK_PENDING,
+        )
+        return np.asarray(code)
+
+    def observe(self, startable: BoolArray | None = None) -> FloatArray:
+        """(B, 2, obs_size): the 3×3 cells around each agent, one-hot, + other-agent bit, busy."""
+        ok = self.startable() if startable is None else startable
+        codes = self.task_codes(ok)
+        flat = (self.row + 1) * self.pad_w + (self.col + 1)  # (B, 2) in the padded grid
+        cells = flat[..., None] + self.view  # (B, 2, 9)
+        task = self.pad_task[cells]
+        b = np.arange(self.num_envs)[:, None, None]
+        a = np.arange(2)[None, :, None]
+        code = np.where(task >= 0, codes[b, a, np.maximum(task, 0)], self.pad_base[cells])
+        onehot = np.eye(N_CELL, dtype=np.float32)[code]  # (B, 2, 9, N_CELL)
+        other = (cells == flat[:, ::-1, None]).astype(np.float32)[..., None]
+        grid = np.concatenate([onehot, other], axis=-1).reshape(self.num_envs, 2, -1)
+        parts = [grid, (self.busy > 0).astype(np.float32)[..., None]]
+        if self.with_agent_id:  # PyMARL's obs_agent_id
+            parts.append(np.broadcast_to(np.eye(2, dtype=np.float32), (self.num_envs, 2, 2)))
+        if self.with_last_action:  # PyMARL's obs_last_action
+            parts.append(np.eye(len(ACTIONS), dtype=np.float32)[self.last_action])
+        return np.concatenate(parts, axis=-1)
+
+    def global_state(self) -> FloatArray:
+        """(B, state_size): every task's status, both agents' positions and timers, level, time."""
+        st, wk = self.status, self.worker
+        status = np.stack(
+            [st == PENDING, (st == ACTIVE) & (wk == HUMAN), (st == ACTIVE) & (wk == ROBOT),
+             st == FAULTY, st == DONE], axis=-1,
+        ).reshape(self.num_envs, -1)
+        lay = self.layout
+        unfinished = st != DONE
+        level = np.where(unfinished.any(axis=1),
+                         np.where(unfinished, self.row_of, lay.height).min(axis=1), lay.height)
+        agents = np.concatenate([
+            self.row / max(1, lay.height - 1), self.col / max(1, lay.width - 1),
+            self.busy / max(1, int(self.dur.max()))], axis=1)
+        extra = np.stack([level / lay.height, self.t / self.max_steps], axis=1)
+        return np.concatenate([status, agents, extra], axis=1).astype(np.float32)

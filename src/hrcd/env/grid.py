@@ -1,0 +1,168 @@
+"""The partially observable two-agent HRC disassembly grid world (paper section 4.1).
+
+| Import             | ``hrcd.make_env(product, deterministic=False, seed=None)``                |
+|--------------------|---------------------------------------------------------------------------|
+| API                | PettingZoo ``ParallelEnv`` (also ``hrcd.env.PyMARLEnv``, ``VecEnv``)      |
+| Agents             | ``human``, ``robot``                                                      |
+| Actions            | ``Discrete(4)``: 0 down, 1 left, 2 right, 3 stay                          |
+| Observation        | ``Dict(observation=Box(0, 1, (91 [+2] [+4],)), action_mask=Box(0, 1, (4,)))`` |
+| State              | ``Box(0, 1, (5·n + 8,))`` via ``state()`` (for the mixer only)            |
+| Reward             | shared: −(cost of tasks started) − time_cost per step (− invalid penalty) |
+| Termination        | every task done; truncation at ``max_steps`` (bootstrap, not terminal)    |
+| Version            | ``hrcd_v0``                                                               |
+
+**Layout** (:mod:`hrcd.env.layout`). Row 0 is an entry row where the agents start, human at
+(0, 0) and robot at (0, 1). Row k (k = 1..L) holds the task blocks of layer k, left-aligned
+in file order (layers are the ranked levels, or the longest-path layers of a DAG). The last
+column is the waiting area. A finished block becomes floor. Agents may share a cell.
+
+**Moving.** ``left``/``right`` within the row, ``down`` to the same column of the next row.
+An agent enters a cell that is floor, waiting area, a done block, or a block available to it;
+walking onto an available block starts that task (paper: "walking represents the execution
+of tasks"). A block is *available* to an agent when all its predecessors are done and the
+agent can do it; a *faulty* block is available to the human only. While working, only
+``stay`` is available. ``down`` is also refused while leaving would strand work: every
+unfinished task in the agent's row or above must be one the other agent is doing, or can do
+alone from where it is; the human never leaves the robot alone on a task it may fail. This
+rule makes every reachable state able to finish (tested exhaustively), and lets an agent go
+ahead to the next layer while the other finishes. If both agents walk onto the same block in
+the same step, the human takes it and the robot stays where it was.
+
+**Observation.** For each of the 3×3 cells around the agent (row-major, the agent in the
+middle), a one-hot of {outside, floor, waiting area, block pending, block available to me,
+block available to the other only, in progress, done, faulty} and a bit for the other agent
+being there; then the agent's own busy flag. Options as in PyMARL: ``agent_id`` appends a
+one-hot agent id, ``last_action`` the one-hot previous action.
+
+**State.** Per task one-hot {pending, in progress by the human, in progress by the robot,
+faulty, done}; each agent's row, column and busy timer (normalised); the current layer (the
+first with unfinished work); time / max_steps.
+
+**Reward.** A task's cost is charged when it starts; each step costs ``time_cost`` until the
+last task is done. With no failures an episode's return is −J of the schedule it executed
+(walking makes it longer than the retimed plan). An action outside the mask is a no-op that
+costs ``invalid_penalty`` (for baselines that ignore the mask).
+
+**Screws and failures.** A task with n screws is n sub-tasks in a row. The robot fails screw
+j with the task's ``fail_prob``; it is then released at the end of that screw and the task
+becomes *faulty*: the human must verify and complete the remaining n − j screws, at that share
+of its cost and duration. The robot is charged for the screws it worked (failed one included).
+Failures are drawn at reset from the env's seeded generator; ``deterministic=True`` turns them
+off.
+
+Version history: v0 — first release.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from hrcd.env.core import ACTIONS, Core
+from hrcd.env.render import render_ansi, render_rgb
+from hrcd.product import ROLES, Product
+
+__all__ = ["HRCEnv", "make_env"]
+
+
+class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):
+    """PettingZoo parallel env over a one-environment :class:`~hrcd.env.core.Core`."""
+
+    metadata = {"name": "hrcd_v0", "render_modes": ["ansi", "rgb_array"],
+                "is_parallelizable": True}
+
+    def __init__(
+        self,
+        product: Product,
+        *,
+        deterministic: bool = False,
+        seed: int | None = None,
+        max_steps: int | None = None,
+        invalid_penalty: float = 1.0,
+        agent_id: bool = False,
+        last_action: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        self.product = product
+        self.core = Core(product, 1, deterministic=deterministic, max_steps=max_steps,
+                         invalid_penalty=invalid_penalty, agent_id=agent_id,
+                         last_action=last_action)
+        self.possible_agents = list(ROLES)
+        self.agents: list[str] = []
+        self.render_mode = render_mode
+        self._rng = np.random.default_rng(seed)
+        obs_space = spaces.Dict({
+            "observation": spaces.Box(0.0, 1.0, (self.core.obs_size,), np.float32),
+            "action_mask": spaces.Box(0, 1, (len(ACTIONS),), np.int8),
+        })
+        self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
+        self.action_spaces = {a: spaces.Discrete(len(ACTIONS)) for a in self.possible_agents}
+        self.state_space = spaces.Box(0.0, 1.0, (self.core.state_size,), np.float32)
+        self._mask = np.ones((1, 2, len(ACTIONS)), dtype=bool)
+
+    def observation_space(self, agent: str) -> spaces.Space[Any]:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space[Any]:
+        return self.action_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, npt.NDArray[Any]]], dict[str, dict[str, Any]]]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.core.reset(np.array([0]), [self._rng])
+        self.agents = list(self.possible_agents)
+        return self._observations(), {a: {} for a in self.agents}
+
+    def _observations(self) -> dict[str, dict[str, npt.NDArray[Any]]]:
+        startable = self.core.startable()
+        obs = self.core.observe(startable)[0]
+        self._mask = self.core.avail_actions(startable)
+        mask = self._mask[0].astype(np.int8)
+        return {a: {"observation": obs[i], "action_mask": mask[i]}
+                for i, a in enumerate(self.possible_agents)}
+
+    def step(self, actions: dict[str, int]) -> tuple[
+        dict[str, dict[str, npt.NDArray[Any]]], dict[str, float], dict[str, bool],
+        dict[str, bool], dict[str, dict[str, Any]],
+    ]:
+        joint = np.array([[int(actions.get(a, 3)) for a in self.possible_agents]])
+        out = self.core.step(joint)
+        obs = self._observations()
+        r = float(out.reward[0])
+        term, trunc = bool(out.terminated[0]), bool(out.truncated[0])
+        infos = {a: {"invalid_action": bool(out.invalid[0, i])}
+                 for i, a in enumerate(self.possible_agents)}
+        agents = self.agents
+        if term or trunc:
+            self.agents = []
+        return (
+            {a: obs[a] for a in agents},
+            dict.fromkeys(agents, r),
+            dict.fromkeys(agents, term),
+            dict.fromkeys(agents, trunc),
+            {a: infos[a] for a in agents},
+        )
+
+    def state(self) -> npt.NDArray[np.float32]:
+        return self.core.global_state()[0]
+
+    def render(self) -> Any:
+        if self.render_mode == "rgb_array":
+            return render_rgb(self.core)
+        return render_ansi(self.core)
+
+    def close(self) -> None:
+        pass
+
+
+def make_env(
+    product: Product, deterministic: bool = False, seed: int | None = None, **kwargs: Any
+) -> HRCEnv:
+    """The PettingZoo ``ParallelEnv`` of a product (see this module's docstring)."""
+    return HRCEnv(product, deterministic=deterministic, seed=seed, **kwargs)

@@ -1,0 +1,146 @@
+"""The best achievable episode return of the deterministic env, by A* over its own dynamics.
+
+States are the core's state rows (time excluded: it does not change what can happen next);
+transitions are every joint action the masks allow, stepped by :class:`~hrcd.env.core.Core`
+itself, so the search and the env cannot disagree. The step cost is minus the reward, never
+negative. The heuristic is admissible: the cheapest role's cost of every task not yet
+started (the human's share for faulty ones), plus ``time_cost`` times a critical-path bound
+on the time still needed; the search stops when no queued state's cost-so-far plus bound
+can beat the best finished episode, so the answer is exact.
+
+The result is ≤ −J* in return: walking between blocks can only add time.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, PENDING, Core
+from hrcd.product import Product
+
+__all__ = ["EnvOptimum", "env_optimum"]
+
+JOINT = np.array(list(itertools.product(range(4), repeat=2)), dtype=np.int64)  # (16, 2)
+
+
+@dataclass(frozen=True)
+class EnvOptimum:
+    best_return: float
+    """The largest achievable return (−cost of the best episode)."""
+    actions: tuple[tuple[int, int], ...]
+    """One optimal joint action sequence (human, robot), replayable from ``reset()``."""
+    expanded: int
+    seconds: float
+
+
+class _Bound:
+    """Admissible cost-to-go of a batch of state rows."""
+
+    def __init__(self, core: Core) -> None:
+        self.core = core
+        can = core.can_do
+        self.min_cost = np.where(can, core.cost, np.inf).min(axis=0)
+        self.min_dur = np.where(can, core.dur, np.iinfo(np.int64).max).min(axis=0)
+        self.order = np.argsort(core.row_of, kind="stable")
+        self.preds = [np.nonzero(core.pred[:, k])[0] for k in range(core.n)]
+
+    def __call__(self, core: Core) -> npt.NDArray[np.float64]:
+        st = core.status
+        s = np.maximum(core.screws, 1)
+        rem = core.remaining
+        faulty_cost = core.cost[HUMAN] * rem / s
+        faulty_dur = np.maximum(1, -(-rem * core.dur[HUMAN] // s))
+        cost = np.where(st == PENDING, self.min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
+        left = np.where(st == PENDING, self.min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
+        b = np.arange(core.num_envs)
+        for a in range(2):
+            working = core.job[:, a] >= 0
+            left[b[working], core.job[working, a]] = core.busy[working, a]
+        finish = np.zeros(left.shape, dtype=np.int64)
+        for k in self.order:
+            ps = self.preds[k]
+            start = finish[:, ps].max(axis=1) if len(ps) else 0
+            finish[:, k] = start + left[:, k]
+        lb_time = finish.max(axis=1)
+        assert not np.any((st == ACTIVE) & (left == 0))
+        return np.asarray(cost.sum(axis=1) + core.product.time_cost * lb_time)
+
+
+def env_optimum(
+    product: Product, *, batch: int = 64, heuristic: bool = True, max_expansions: int = 2_000_000
+) -> EnvOptimum:
+    """Exact best return of ``make_env(product, deterministic=True)`` from its reset state.
+
+    Up to ``batch`` of the most promising states are expanded in one batched core step (16
+    joint actions each). Popping several at once means a finished state is not final when
+    first seen: the search stops once no queued state's bound can beat the best finish.
+    ``heuristic=False`` makes it plain (batched) Dijkstra, a check on the bound.
+    """
+    t0 = time.perf_counter()
+    root = Core(product, 1, deterministic=True)
+    root.reset(np.array([0]), [np.random.default_rng(0)])
+    core = Core(product, batch * len(JOINT), deterministic=True, max_steps=10**9)
+    bound = _Bound(core)
+    kw = core.key_width
+    start = root.S[0].copy()
+    start_key = start[:kw].tobytes()
+    rows: dict[bytes, npt.NDArray[np.int64]] = {start_key: start}
+    best_g: dict[bytes, float] = {start_key: 0.0}
+    parent: dict[bytes, tuple[bytes, int]] = {}
+    heap: list[tuple[float, float, int, bytes]] = [(0.0, 0.0, 0, start_key)]
+    counter = itertools.count(1)
+    actions = np.tile(JOINT, (batch, 1))
+    best_end, best_key = np.inf, b""
+    expanded = 0
+    while heap and heap[0][0] < best_end - 1e-9:
+        popped: list[tuple[float, bytes]] = []
+        while heap and len(popped) < batch and heap[0][0] < best_end - 1e-9:
+            _, g, _, key = heapq.heappop(heap)
+            if g <= best_g[key] + 1e-9:
+                popped.append((g, key))
+        if not popped:
+            break
+        expanded += len(popped)
+        if expanded > max_expansions:
+            raise RuntimeError(f"env_optimum: more than {max_expansions} states expanded")
+        for i in range(batch):
+            core.S[i * len(JOINT) : (i + 1) * len(JOINT)] = rows[popped[min(i, len(popped) - 1)][1]]
+        core.S[:, -1] = 0  # time plays no part (and never truncates here)
+        mask = core.avail_actions()
+        slots = np.arange(len(actions))
+        valid = mask[slots, 0, actions[:, 0]] & mask[slots, 1, actions[:, 1]]
+        valid[len(popped) * len(JOINT) :] = False
+        out = core.step(actions)
+        h = bound(core) if heuristic else np.zeros(len(actions))
+        for slot in np.nonzero(valid)[0]:
+            g, key = popped[slot // len(JOINT)]
+            child = core.S[slot]
+            ck = child[:kw].tobytes()
+            cg = g - float(out.reward[slot])
+            if cg >= best_g.get(ck, np.inf) - 1e-9:
+                continue
+            best_g[ck] = cg
+            rows[ck] = child.copy()
+            parent[ck] = (key, int(slot % len(JOINT)))
+            if out.terminated[slot]:
+                if cg < best_end:
+                    best_end, best_key = cg, ck
+            else:
+                heapq.heappush(heap, (cg + float(h[slot]), cg, next(counter), ck))
+    if not best_key:
+        raise RuntimeError("env_optimum: no finishing episode (a deadlock in the env rules)")
+    return EnvOptimum(-best_end, _path(parent, best_key), expanded, time.perf_counter() - t0)
+
+
+def _path(parent: dict[bytes, tuple[bytes, int]], key: bytes) -> tuple[tuple[int, int], ...]:
+    out = []
+    while key in parent:
+        key, j = parent[key]
+        out.append((int(JOINT[j, 0]), int(JOINT[j, 1])))
+    return tuple(reversed(out))

@@ -1,0 +1,60 @@
+"""Text and image renderings of a grid-world state (kept out of the env module itself)."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, ROBOT, Core
+
+__all__ = ["render_ansi", "render_rgb"]
+
+_STATUS_CHAR = {0: " ", ACTIVE: "*", FAULTY: "!", DONE: "."}
+_COLOURS = {
+    "floor": (235, 235, 235), "waiting": (200, 220, 245), "pending": (150, 150, 150),
+    "ready": (250, 200, 90), "active": (240, 130, 60), "faulty": (210, 50, 50),
+    "done": (225, 240, 220), "human": (40, 110, 200), "robot": (60, 160, 80),
+}
+
+
+def render_ansi(core: Core, b: int = 0) -> str:
+    """A text picture: ``[i s]`` task block i with status (' ' pending, * active, ! faulty,
+    . done), ``~`` waiting area, ``H``/``R`` the agents (``B`` both)."""
+    lay = core.layout
+    lines = [f"t={int(core.t[b])}  {core.product.name}"]
+    for r in range(lay.height):
+        cells = []
+        for c in range(lay.width):
+            k = int(lay.cell_task[r, c])
+            here = [a for a in (HUMAN, ROBOT) if core.row[b, a] == r and core.col[b, a] == c]
+            who = "B" if len(here) == 2 else ("H" if here == [HUMAN] else "R" if here else " ")
+            if k >= 0:
+                cells.append(f"[{k:>2}{_STATUS_CHAR[int(core.status[b, k])]}{who}]")
+            else:
+                cells.append(f" {'~' if c == lay.waiting_col else ' '}{'~' if c == lay.waiting_col else '.'}{who}  ")
+        lines.append(f"{r:>2} " + "".join(cells))
+    return "\n".join(lines)
+
+
+def render_rgb(core: Core, b: int = 0, cell: int = 32) -> npt.NDArray[np.uint8]:
+    """An RGB image (H·cell, W·cell, 3): blocks coloured by status, agents as squares."""
+    lay = core.layout
+    img = np.zeros((lay.height * cell, lay.width * cell, 3), dtype=np.uint8)
+    ready = core.startable()[b].any(axis=0)
+    for r in range(lay.height):
+        for c in range(lay.width):
+            k = int(lay.cell_task[r, c])
+            if k < 0:
+                colour = _COLOURS["waiting" if c == lay.waiting_col else "floor"]
+            else:
+                st = int(core.status[b, k])
+                colour = _COLOURS[
+                    {ACTIVE: "active", FAULTY: "faulty", DONE: "done"}.get(
+                        st, "ready" if ready[k] else "pending")
+                ]
+            img[r * cell + 1 : (r + 1) * cell - 1, c * cell + 1 : (c + 1) * cell - 1] = colour
+    q = cell // 4
+    for a, name, dx in ((HUMAN, "human", 0), (ROBOT, "robot", cell // 2)):
+        r0, c0 = int(core.row[b, a]) * cell + q, int(core.col[b, a]) * cell + dx + cell // 8
+        img[r0 : r0 + 2 * q, c0 : c0 + q + q // 2] = _COLOURS[name]
+    return img
