@@ -7,5 +7,15 @@ from hrcd.env.optimum import EnvOptimum, env_optimum
 from hrcd.env.pymarl import PyMARLEnv
 from hrcd.env.vector import VecEnv, VecStep
 
-__all__ = ["ACTIONS", "Core", "EnvOptimum", "HRCEnv", "Layout", "PyMARLEnv", "VecEnv",
-           "VecStep", "env_optimum", "make_env"]
+__all__ = [
+    "ACTIONS",
+    "Core",
+    "EnvOptimum",
+    "HRCEnv",
+    "Layout",
+    "PyMARLEnv",
+    "VecEnv",
+    "VecStep",
+    "env_optimum",
+    "make_env",
+]

@@ -30,9 +30,17 @@ HUMAN, ROBOT = 0, 1
 # task status
 PENDING, ACTIVE, FAULTY, DONE = 0, 1, 2, 3
 # what an observed cell holds (one-hot), plus a separate "other agent here" bit
-OUTSIDE, FLOOR, WAITING, BLOCK_PENDING, AVAIL_ME, AVAIL_OTHER, IN_PROGRESS, BLOCK_DONE, BLOCK_FAULTY = (
-    range(9)
-)
+(
+    OUTSIDE,
+    FLOOR,
+    WAITING,
+    BLOCK_PENDING,
+    AVAIL_ME,
+    AVAIL_OTHER,
+    IN_PROGRESS,
+    BLOCK_DONE,
+    BLOCK_FAULTY,
+) = range(9)
 N_CELL = 9
 CELL_FEATURES = N_CELL + 1
 
@@ -92,10 +100,10 @@ class Core:
         self.row_of, self.col_of = lay.task_row, lay.task_col
         self.max_screws = max(1, int(self.screws.max()))
         # the robot's duration and cost share when it fails on screw f (0-based), per task
-        f = np.arange(self.max_screws)[None, :]
-        s = np.maximum(self.screws, 1)[:, None]
-        self.fail_dur = np.maximum(1, -(-(f + 1) * self.dur[ROBOT][:, None] // s))
-        self.fail_share = (f + 1) / s
+        screw = np.arange(self.max_screws)[None, :]
+        per = np.maximum(self.screws, 1)[:, None]
+        self.fail_dur = np.maximum(1, -(-(screw + 1) * self.dur[ROBOT][:, None] // per))
+        self.fail_share = (screw + 1) / per
         worst = self.dur.max(axis=0) + np.where(self.can_fail, self.dur[HUMAN], 0)
         self.max_steps = max_steps or int(2 * (worst.sum() + lay.height * lay.width))
 
@@ -111,8 +119,19 @@ class Core:
         self.view = np.array([dr * self.pad_w + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
 
         # state layout: one int row per env; the named arrays are views into it
-        cols = {"status": n, "worker": n, "fail_at": n, "remaining": n, "row": 2, "col": 2,
-                "busy": 2, "job": 2, "job_fails": 2, "last_action": 2, "t": 1}
+        cols = {
+            "status": n,
+            "worker": n,
+            "fail_at": n,
+            "remaining": n,
+            "row": 2,
+            "col": 2,
+            "busy": 2,
+            "job": 2,
+            "job_fails": 2,
+            "last_action": 2,
+            "t": 1,
+        }
         self.S = np.zeros((B, sum(cols.values())), dtype=np.int64)
         views: dict[str, IntArray] = {}
         at = 0
@@ -166,7 +185,7 @@ class Core:
         out[:, HUMAN] |= self.status == FAULTY
         return np.asarray(out)
 
-    def _may_leave(self) -> BoolArray:
+    def _may_leave(self, row: IntArray | None = None) -> BoolArray:
         """(B, 2): the agent may move down without leaving work nobody can finish.
 
         Every unfinished task in the agent's row or above must be one the other agent can
@@ -174,17 +193,18 @@ class Core:
         that row and able to do it alone. A task the robot may fail on keeps the human.
         """
         st, wk = self.status, self.worker
-        out = np.zeros((self.num_envs, 2), dtype=bool)
+        row = self.row if row is None else row
+        out = np.zeros((len(row), 2), dtype=bool)
         for me, other in ((HUMAN, ROBOT), (ROBOT, HUMAN)):
             keep_human = me == HUMAN and self.can_fail
             by_other = (st == ACTIVE) & (wk == other) & ~keep_human
-            other_above = self.row[:, other, None] <= self.row_of[None, :]
+            other_above = row[:, other, None] <= self.row_of[None, :]
             if other == HUMAN:
                 alone = (st == FAULTY) | ((st == PENDING) & self.can_do[HUMAN])
             else:
                 alone = (st == PENDING) & self.can_do[ROBOT] & ~self.can_fail
             ok = (st == DONE) | by_other | (alone & other_above)
-            mine = self.row_of[None, :] <= self.row[:, me, None]
+            mine = self.row_of[None, :] <= row[:, me, None]
             out[:, me] = ~(mine & ~ok).any(axis=1)
         return out
 
@@ -209,7 +229,7 @@ class Core:
         mask[..., DOWN] &= self._may_leave()
         mask &= (self.busy == 0)[..., None]
         mask[..., STAY] = True
-        return mask
+        return np.asarray(mask)
 
     # ------------------------------------------------------------------------------ step
     def step(self, actions: IntArray) -> StepOut:
@@ -234,6 +254,18 @@ class Core:
         clash = starts[:, HUMAN] & starts[:, ROBOT] & (task[:, HUMAN] == task[:, ROBOT])
         starts[:, ROBOT] &= ~clash
         moved[:, ROBOT] &= ~clash
+        # both go down at once: the human's move is settled first, and the robot may only
+        # follow if that still leaves nobody's work stranded
+        both_down = moved.all(axis=1) & (act == DOWN).all(axis=1)
+        if both_down.any():
+            after = np.where(
+                both_down[:, None],
+                np.stack([new_r[:, HUMAN], self.row[:, ROBOT]], axis=1),
+                self.row,
+            )
+            stranding = both_down & ~self._may_leave(after)[:, ROBOT]
+            starts[:, ROBOT] &= ~stranding
+            moved[:, ROBOT] &= ~stranding
         self.row[:] = np.where(moved, new_r, self.row)
         self.col[:] = np.where(moved, new_c, self.col)
         self.last_action[:] = actions
@@ -269,8 +301,9 @@ class Core:
         if agent == HUMAN:
             rem = self.remaining[envs, k]
             share = np.where(faulty, rem / s, 1.0)
-            dur = np.where(faulty, np.maximum(1, -(-rem * self.dur[HUMAN, k] // s)),
-                           self.dur[HUMAN, k])
+            dur = np.where(
+                faulty, np.maximum(1, -(-rem * self.dur[HUMAN, k] // s)), self.dur[HUMAN, k]
+            )
             fails = np.zeros(len(envs), dtype=np.int64)
         else:
             f = self.fail_at[envs, k]
@@ -324,15 +357,29 @@ class Core:
         """(B, state_size): every task's status, both agents' positions and timers, level, time."""
         st, wk = self.status, self.worker
         status = np.stack(
-            [st == PENDING, (st == ACTIVE) & (wk == HUMAN), (st == ACTIVE) & (wk == ROBOT),
-             st == FAULTY, st == DONE], axis=-1,
+            [
+                st == PENDING,
+                (st == ACTIVE) & (wk == HUMAN),
+                (st == ACTIVE) & (wk == ROBOT),
+                st == FAULTY,
+                st == DONE,
+            ],
+            axis=-1,
         ).reshape(self.num_envs, -1)
         lay = self.layout
         unfinished = st != DONE
-        level = np.where(unfinished.any(axis=1),
-                         np.where(unfinished, self.row_of, lay.height).min(axis=1), lay.height)
-        agents = np.concatenate([
-            self.row / max(1, lay.height - 1), self.col / max(1, lay.width - 1),
-            self.busy / max(1, int(self.dur.max()))], axis=1)
+        level = np.where(
+            unfinished.any(axis=1),
+            np.where(unfinished, self.row_of, lay.height).min(axis=1),
+            lay.height,
+        )
+        agents = np.concatenate(
+            [
+                self.row / max(1, lay.height - 1),
+                self.col / max(1, lay.width - 1),
+                self.busy / max(1, int(self.dur.max())),
+            ],
+            axis=1,
+        )
         extra = np.stack([level / lay.height, self.t / self.max_steps], axis=1)
         return np.concatenate([status, agents, extra], axis=1).astype(np.float32)

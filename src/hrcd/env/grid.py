@@ -5,7 +5,7 @@
 | API                | PettingZoo ``ParallelEnv`` (also ``hrcd.env.PyMARLEnv``, ``VecEnv``)      |
 | Agents             | ``human``, ``robot``                                                      |
 | Actions            | ``Discrete(4)``: 0 down, 1 left, 2 right, 3 stay                          |
-| Observation        | ``Dict(observation=Box(0, 1, (91 [+2] [+4],)), action_mask=Box(0, 1, (4,)))`` |
+| Observation        | ``Dict(observation=Box(0, 1, (91 [+2] [+4],)), action_mask=(4,) 0/1)`` |
 | State              | ``Box(0, 1, (5·n + 8,))`` via ``state()`` (for the mixer only)            |
 | Reward             | shared: −(cost of tasks started) − time_cost per step (− invalid penalty) |
 | Termination        | every task done; truncation at ``max_steps`` (bootstrap, not terminal)    |
@@ -25,8 +25,9 @@ agent can do it; a *faulty* block is available to the human only. While working,
 unfinished task in the agent's row or above must be one the other agent is doing, or can do
 alone from where it is; the human never leaves the robot alone on a task it may fail. This
 rule makes every reachable state able to finish (tested exhaustively), and lets an agent go
-ahead to the next layer while the other finishes. If both agents walk onto the same block in
-the same step, the human takes it and the robot stays where it was.
+ahead to the next layer while the other finishes. Moves are settled human first: if both
+walk onto the same block in the same step, the human takes it and the robot stays where it
+was; if both go down at once and the robot's leaving would then strand work, it stays too.
 
 **Observation.** For each of the 3×3 cells around the agent (row-major, the agent in the
 middle), a one-hot of {outside, floor, waiting area, block pending, block available to me,
@@ -55,7 +56,7 @@ Version history: v0 — first release.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -69,11 +70,14 @@ from hrcd.product import ROLES, Product
 __all__ = ["HRCEnv", "make_env"]
 
 
-class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):
+class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignore[misc]
     """PettingZoo parallel env over a one-environment :class:`~hrcd.env.core.Core`."""
 
-    metadata = {"name": "hrcd_v0", "render_modes": ["ansi", "rgb_array"],
-                "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "hrcd_v0",
+        "render_modes": ["ansi", "rgb_array"],
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
@@ -88,17 +92,25 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):
         render_mode: str | None = None,
     ) -> None:
         self.product = product
-        self.core = Core(product, 1, deterministic=deterministic, max_steps=max_steps,
-                         invalid_penalty=invalid_penalty, agent_id=agent_id,
-                         last_action=last_action)
-        self.possible_agents = list(ROLES)
+        self.core = Core(
+            product,
+            1,
+            deterministic=deterministic,
+            max_steps=max_steps,
+            invalid_penalty=invalid_penalty,
+            agent_id=agent_id,
+            last_action=last_action,
+        )
+        self.possible_agents: list[str] = list(ROLES)
         self.agents: list[str] = []
         self.render_mode = render_mode
         self._rng = np.random.default_rng(seed)
-        obs_space = spaces.Dict({
-            "observation": spaces.Box(0.0, 1.0, (self.core.obs_size,), np.float32),
-            "action_mask": spaces.Box(0, 1, (len(ACTIONS),), np.int8),
-        })
+        obs_space = spaces.Dict(
+            {
+                "observation": spaces.Box(0.0, 1.0, (self.core.obs_size,), np.float32),
+                "action_mask": spaces.Box(0, 1, (len(ACTIONS),), np.int8),
+            }
+        )
         self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
         self.action_spaces = {a: spaces.Discrete(len(ACTIONS)) for a in self.possible_agents}
         self.state_space = spaces.Box(0.0, 1.0, (self.core.state_size,), np.float32)
@@ -124,20 +136,29 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):
         obs = self.core.observe(startable)[0]
         self._mask = self.core.avail_actions(startable)
         mask = self._mask[0].astype(np.int8)
-        return {a: {"observation": obs[i], "action_mask": mask[i]}
-                for i, a in enumerate(self.possible_agents)}
+        return {
+            a: {"observation": obs[i], "action_mask": mask[i]}
+            for i, a in enumerate(self.possible_agents)
+        }
 
-    def step(self, actions: dict[str, int]) -> tuple[
-        dict[str, dict[str, npt.NDArray[Any]]], dict[str, float], dict[str, bool],
-        dict[str, bool], dict[str, dict[str, Any]],
+    def step(
+        self, actions: dict[str, int]
+    ) -> tuple[
+        dict[str, dict[str, npt.NDArray[Any]]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
     ]:
         joint = np.array([[int(actions.get(a, 3)) for a in self.possible_agents]])
         out = self.core.step(joint)
         obs = self._observations()
         r = float(out.reward[0])
         term, trunc = bool(out.terminated[0]), bool(out.truncated[0])
-        infos = {a: {"invalid_action": bool(out.invalid[0, i])}
-                 for i, a in enumerate(self.possible_agents)}
+        infos = {
+            a: {"invalid_action": bool(out.invalid[0, i])}
+            for i, a in enumerate(self.possible_agents)
+        }
         agents = self.agents
         if term or trunc:
             self.agents = []
@@ -150,7 +171,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):
         )
 
     def state(self) -> npt.NDArray[np.float32]:
-        return self.core.global_state()[0]
+        return np.asarray(self.core.global_state()[0], dtype=np.float32)
 
     def render(self) -> Any:
         if self.render_mode == "rgb_array":

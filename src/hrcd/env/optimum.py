@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, PENDING, Core
+from hrcd.env.core import ACTIVE, FAULTY, HUMAN, PENDING, Core
 from hrcd.product import Product
 
 __all__ = ["EnvOptimum", "env_optimum"]

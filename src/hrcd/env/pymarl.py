@@ -19,11 +19,24 @@ __all__ = ["PyMARLEnv"]
 
 
 class PyMARLEnv:
-    def __init__(self, product: Product, *, seed: int | None = None, deterministic: bool = False,
-                 max_steps: int | None = None, agent_id: bool = False,
-                 last_action: bool = False) -> None:
-        self.core = Core(product, 1, deterministic=deterministic, max_steps=max_steps,
-                         agent_id=agent_id, last_action=last_action)
+    def __init__(
+        self,
+        product: Product,
+        *,
+        seed: int | None = None,
+        deterministic: bool = False,
+        max_steps: int | None = None,
+        agent_id: bool = False,
+        last_action: bool = False,
+    ) -> None:
+        self.core = Core(
+            product,
+            1,
+            deterministic=deterministic,
+            max_steps=max_steps,
+            agent_id=agent_id,
+            last_action=last_action,
+        )
         self.n_agents = 2
         self.n_actions = len(ACTIONS)
         self.episode_limit = self.core.max_steps
@@ -54,7 +67,7 @@ class PyMARLEnv:
         return self.core.obs_size
 
     def get_state(self) -> npt.NDArray[np.float32]:
-        return self.core.global_state()[0]
+        return np.asarray(self.core.global_state()[0], dtype=np.float32)
 
     def get_state_size(self) -> int:
         return self.core.state_size
@@ -70,9 +83,13 @@ class PyMARLEnv:
         return self.n_actions
 
     def get_env_info(self) -> dict[str, int]:
-        return {"state_shape": self.get_state_size(), "obs_shape": self.get_obs_size(),
-                "n_actions": self.n_actions, "n_agents": self.n_agents,
-                "episode_limit": self.episode_limit}
+        return {
+            "state_shape": self.get_state_size(),
+            "obs_shape": self.get_obs_size(),
+            "n_actions": self.n_actions,
+            "n_agents": self.n_agents,
+            "episode_limit": self.episode_limit,
+        }
 
     def render(self) -> str:
         return render_ansi(self.core)

@@ -11,9 +11,15 @@ __all__ = ["render_ansi", "render_rgb"]
 
 _STATUS_CHAR = {0: " ", ACTIVE: "*", FAULTY: "!", DONE: "."}
 _COLOURS = {
-    "floor": (235, 235, 235), "waiting": (200, 220, 245), "pending": (150, 150, 150),
-    "ready": (250, 200, 90), "active": (240, 130, 60), "faulty": (210, 50, 50),
-    "done": (225, 240, 220), "human": (40, 110, 200), "robot": (60, 160, 80),
+    "floor": (235, 235, 235),
+    "waiting": (200, 220, 245),
+    "pending": (150, 150, 150),
+    "ready": (250, 200, 90),
+    "active": (240, 130, 60),
+    "faulty": (210, 50, 50),
+    "done": (225, 240, 220),
+    "human": (40, 110, 200),
+    "robot": (60, 160, 80),
 }
 
 
@@ -31,7 +37,8 @@ def render_ansi(core: Core, b: int = 0) -> str:
             if k >= 0:
                 cells.append(f"[{k:>2}{_STATUS_CHAR[int(core.status[b, k])]}{who}]")
             else:
-                cells.append(f" {'~' if c == lay.waiting_col else ' '}{'~' if c == lay.waiting_col else '.'}{who}  ")
+                ground = "~~" if c == lay.waiting_col else " ."
+                cells.append(f" {ground}{who}  ")
         lines.append(f"{r:>2} " + "".join(cells))
     return "\n".join(lines)
 
@@ -50,7 +57,8 @@ def render_rgb(core: Core, b: int = 0, cell: int = 32) -> npt.NDArray[np.uint8]:
                 st = int(core.status[b, k])
                 colour = _COLOURS[
                     {ACTIVE: "active", FAULTY: "faulty", DONE: "done"}.get(
-                        st, "ready" if ready[k] else "pending")
+                        st, "ready" if ready[k] else "pending"
+                    )
                 ]
             img[r * cell + 1 : (r + 1) * cell - 1, c * cell + 1 : (c + 1) * cell - 1] = colour
     q = cell // 4

@@ -51,17 +51,26 @@ class VecEnv:
         agent_id: bool = False,
         last_action: bool = False,
     ) -> None:
-        self.core = Core(product, num_envs, deterministic=deterministic, max_steps=max_steps,
-                         invalid_penalty=invalid_penalty, agent_id=agent_id,
-                         last_action=last_action)
+        self.core = Core(
+            product,
+            num_envs,
+            deterministic=deterministic,
+            max_steps=max_steps,
+            invalid_penalty=invalid_penalty,
+            agent_id=agent_id,
+            last_action=last_action,
+        )
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
         self.obs_size, self.state_size = self.core.obs_size, self.core.state_size
 
     def _observe(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         startable = self.core.startable()
-        return (self.core.observe(startable), self.core.global_state(),
-                self.core.avail_actions(startable))
+        return (
+            self.core.observe(startable),
+            self.core.global_state(),
+            self.core.avail_actions(startable),
+        )
 
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.core.reset(np.arange(self.num_envs), self.rngs)
@@ -76,5 +85,14 @@ class VecEnv:
             envs = np.nonzero(done)[0]
             self.core.reset(envs, [self.rngs[i] for i in envs])
             obs, state, avail = self._observe()
-        return VecStep(obs, state, avail, out.reward, out.terminated, out.truncated,
-                       final_obs, final_state, final_avail)
+        return VecStep(
+            obs,
+            state,
+            avail,
+            out.reward,
+            out.terminated,
+            out.truncated,
+            final_obs,
+            final_state,
+            final_avail,
+        )

@@ -1,0 +1,261 @@
+"""The grid world: PettingZoo conformance, rules, locality, failures, determinism."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from hrcd import generate, load_product, make_plan, parse_product, solve
+from hrcd.env import PyMARLEnv, make_env
+from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, PENDING, ROBOT, Core
+from hrcd.product import Product
+from hrcd.schedule import ScheduledTask
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def products() -> list[Product]:
+    return [
+        load_product(EXAMPLES / "ms372p5s_module.yaml"),
+        load_product(EXAMPLES / "pack_top_cover.yaml"),
+        generate(6, "layered", 1, fail_prob=0.3),
+        generate(7, "dag", 2, fail_prob=0.3),
+    ]
+
+
+@pytest.mark.parametrize("product", products(), ids=lambda p: p.name)
+def test_pettingzoo_api_and_seed(product: Product) -> None:
+    parallel_api_test(make_env(product, seed=0), num_cycles=300)
+    parallel_seed_test(lambda: make_env(product))
+
+
+def random_rollout(env, rng: np.random.Generator, masked: bool = True):  # type: ignore[no-untyped-def]
+    obs, _ = env.reset(seed=int(rng.integers(1 << 30)))
+    trace = []
+    while env.agents:
+        acts = {}
+        for a in env.agents:
+            m = obs[a]["action_mask"]
+            assert m.any() and m[3] == 1, "stay must always be available"
+            acts[a] = int(rng.choice(np.flatnonzero(m))) if masked else int(rng.integers(4))
+        obs, rew, term, trunc, _ = env.step(acts)
+        trace.append((acts, rew.get("human"), term.get("human"), trunc.get("human")))
+    return trace
+
+
+def test_same_seed_same_trajectory() -> None:
+    p = generate(8, "dag", 4, fail_prob=0.4)
+    runs = []
+    for _ in range(2):
+        env = make_env(p, seed=7)
+        env.reset(seed=7)
+        rng = np.random.default_rng(3)
+        trace = []
+        for _ in range(3):
+            trace.append(random_rollout(env, rng))
+        runs.append(trace)
+    assert runs[0] == runs[1]
+
+
+def executed_schedule(core: Core, before: np.ndarray, product: Product, t: int) -> list:  # type: ignore[type-arg]
+    """Tasks that went PENDING -> ACTIVE (or straight to DONE) during step t."""
+    out = []
+    for k in range(core.n):
+        if before[k] == PENDING and core.status[0, k] != PENDING:
+            role = "human" if core.job[0, HUMAN] == k else "robot"
+            if core.status[0, k] == DONE:  # a one-step task already finished
+                role = (
+                    "human"
+                    if core.last_action[0, HUMAN] != 3
+                    and (core.row[0, HUMAN], core.col[0, HUMAN]) == (core.row_of[k], core.col_of[k])
+                    else "robot"
+                )
+            spec = product.tasks[k].spec(role)
+            assert spec is not None
+            out.append(ScheduledTask(product.tasks[k].id, role, t, t + spec.duration))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_return_is_minus_j_of_the_executed_schedule(seed: int) -> None:
+    p = generate(7, "layered" if seed % 2 else "dag", seed)
+    env = make_env(p, deterministic=True, seed=seed)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    ret, sched, t = 0.0, [], 0
+    while env.agents:
+        before = env.core.status[0].copy()
+        acts = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
+        obs, rew, term, _, _ = env.step(acts)
+        sched += executed_schedule(env.core, before, p, t)
+        ret += rew["human"]
+        t += 1
+    if term["human"]:
+        plan = make_plan(p, sched)
+        assert ret == pytest.approx(-(plan.total_cost + p.time_cost * t))
+        assert t >= plan.makespan
+        assert -ret >= solve(p).objective - 1e-9
+
+
+def test_invalid_actions_are_penalised_no_ops() -> None:
+    p = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    env = make_env(p, deterministic=True, invalid_penalty=5.0)
+    env.reset()
+    row, col = env.core.row.copy(), env.core.col.copy()
+    # robot at (0, 1): "right" leads to the waiting cell (valid); "down" to floor (valid)
+    # human at (0, 0): "left" is outside the grid
+    _, rew, _, _, info = env.step({"human": 1, "robot": 3})
+    assert info["human"]["invalid_action"] and not info["robot"]["invalid_action"]
+    assert rew["human"] == pytest.approx(-p.time_cost - 5.0)
+    assert (env.core.row == row).all() and (env.core.col == col).all()
+
+
+def test_observation_is_local() -> None:
+    """Changing cells outside the 3×3 view changes nothing the agent sees."""
+    p = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    core = Core(p, 1, deterministic=True)
+    core.reset(np.array([0]), [np.random.default_rng(0)])
+    core.row[0] = (3, 8)
+    core.col[0] = (0, 2)
+    base = core.observe()[0, HUMAN].copy()
+    visible = {
+        k for k in range(core.n) if abs(core.row_of[k] - 3) <= 1 and abs(core.col_of[k] - 0) <= 1
+    }
+    # a visible block's availability depends on its predecessors, wherever they are
+    ancestors: set[int] = set()
+    todo = list(visible)
+    while todo:
+        for j in np.nonzero(core.pred[:, todo.pop()])[0]:
+            if int(j) not in ancestors:
+                ancestors.add(int(j))
+                todo.append(int(j))
+    far = [k for k in range(core.n) if k not in visible | ancestors]
+    assert len(far) >= 4
+    for k in far:
+        for status in (ACTIVE, DONE, FAULTY):
+            saved = core.status[0, k]
+            core.status[0, k] = status
+            assert (core.observe()[0, HUMAN] == base).all()
+            core.status[0, k] = saved
+    core.row[0, ROBOT], core.col[0, ROBOT] = 7, 0  # the other agent far away: unseen
+    assert (core.observe()[0, HUMAN] == base).all()
+    core.row[0, ROBOT] = 4  # ... and next to the human: seen
+    assert not (core.observe()[0, HUMAN] == base).all()
+    core.row[0, ROBOT] = 8
+    core.status[0, 2] = DONE  # task 2 sits at (3, 0): the human's own cell changes
+    assert not (core.observe()[0, HUMAN] == base).all()
+
+
+def test_down_waits_for_the_level_in_layered_mode() -> None:
+    p = parse_product(
+        {
+            "name": "l",
+            "tasks": [
+                {"id": "a", "level": 1, "base_cost": 1, "human": {"duration": 4}, "robot": None},
+                {"id": "b", "level": 2, "base_cost": 1, "human": None, "robot": {"duration": 1}},
+            ],
+        }
+    )
+    env = make_env(p, deterministic=True)
+    obs, _ = env.reset()
+    assert obs["human"]["action_mask"][0] == 1  # walk onto a: starts it
+    obs, *_ = env.step({"human": 0, "robot": 3})
+    assert env.core.status[0, 0] == ACTIVE
+    # the robot (starting in the waiting column) walks ahead: rows 1 and 2, beside b
+    obs, *_ = env.step({"human": 3, "robot": 0})
+    assert obs["robot"]["action_mask"][1] == 0  # (1, 0) is a, in progress: no entry
+    obs, *_ = env.step({"human": 3, "robot": 0})
+    assert (env.core.row[0, ROBOT], env.core.col[0, ROBOT]) == (2, 1)
+    assert obs["robot"]["action_mask"][1] == 0  # b waits for level 1 to finish
+    obs, *_ = env.step({"human": 3, "robot": 3})
+    assert env.core.status[0, 0] == DONE  # started at step 0, 4 steps: done from t = 4
+    assert obs["robot"]["action_mask"][1] == 1
+
+
+def test_robot_failure_is_referred_to_the_human() -> None:
+    p = parse_product(
+        {
+            "name": "f",
+            "time_cost": 0,
+            "tasks": [
+                {
+                    "id": "s",
+                    "level": 1,
+                    "base_cost": 10,
+                    "screws": 4,
+                    "human": {"duration": 8},
+                    "robot": {"duration": 4, "fail_prob": 0.99},
+                }
+            ],
+        }
+    )
+    env = make_env(p, seed=0)
+    env.reset(seed=0)
+    core = env.core
+    assert core.fail_at[0, 0] == 0  # fails on the first screw (p = 0.99)
+    core.row[0] = (1, 1)
+    core.col[0] = (1, 1)  # both in the waiting cell beside the block
+    _, rew, *_ = env.step({"human": 3, "robot": 1})
+    assert rew["human"] == pytest.approx(-10 * 1 / 4)  # one screw worked
+    assert core.status[0, 0] == FAULTY  # released at the end of the failed (1-step) screw
+    assert (core.row[0, ROBOT], core.col[0, ROBOT]) == (1, 0)
+    obs, *_ = env.step({"human": 3, "robot": 3})
+    assert obs["robot"]["action_mask"][1] == 0  # a faulty block is the human's
+    _, rew, *_ = env.step({"human": 1, "robot": 3})
+    # the human verifies and completes all 4 screws (the failed one included)
+    assert rew["human"] == pytest.approx(-10.0)
+    assert core.busy[0, HUMAN] == 8 - 1
+    for _ in range(7):
+        _, _, term, _, _ = env.step({"human": 3, "robot": 3})
+    assert term["human"]
+
+
+def test_deterministic_turns_failures_off() -> None:
+    p = generate(6, "layered", 3, fail_prob=0.9)
+    core = Core(p, 4, deterministic=True)
+    core.reset(np.arange(4), [np.random.default_rng(i) for i in range(4)])
+    assert (core.fail_at == core.screws).all()
+
+
+def test_truncation_is_not_termination() -> None:
+    p = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    env = make_env(p, deterministic=True, max_steps=5)
+    env.reset()
+    for _ in range(5):
+        _, _, term, trunc, _ = env.step({"human": 3, "robot": 3})
+    assert trunc["human"] and not term["human"] and env.agents == []
+
+
+def test_pymarl_interface() -> None:
+    p = generate(5, "dag", 0, fail_prob=0.2)
+    env = PyMARLEnv(p, seed=0, agent_id=True, last_action=True)
+    info = env.get_env_info()
+    obs, state = env.reset()
+    assert info["n_agents"] == 2 and info["n_actions"] == 4
+    assert len(obs) == 2 and obs[0].shape == (info["obs_shape"],) == (91 + 2 + 4,)
+    assert state.shape == (info["state_shape"],)
+    rng = np.random.default_rng(0)
+    terminated, steps = False, 0
+    while not terminated:
+        avail = env.get_avail_actions()
+        acts = [int(rng.choice(np.flatnonzero(avail[i]))) for i in range(2)]
+        _, terminated, step_info = env.step(acts)
+        steps += 1
+    assert steps <= info["episode_limit"]
+    assert step_info.get("episode_limit", False) == (steps == info["episode_limit"])
+
+
+def test_render_modes() -> None:
+    p = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    text = make_env(p, render_mode="ansi").render  # type: ignore[attr-defined]
+    env = make_env(p, render_mode="ansi")
+    env.reset()
+    assert "H" in env.render() and "[ 9" in env.render()
+    env = make_env(p, render_mode="rgb_array")
+    env.reset()
+    img = env.render()
+    assert img.dtype == np.uint8 and img.shape == (9 * 32, 3 * 32, 3)
+    assert text is not None
