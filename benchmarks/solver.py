@@ -18,7 +18,7 @@ from hrcd import generate, solve
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--time-limit", type=float, default=55.0)
     ap.add_argument("--sizes", default="10,20,40,71")
     args = ap.parse_args()
     print(f"{'tasks':>5} {'mode':>8} {'median s':>9} {'max s':>7} {'optimal':>8} {'max gap':>8}")

@@ -98,9 +98,10 @@ def test_brute_force_on_a_tiny_product() -> None:
     assert solve(p).objective == pytest.approx(best)
 
 
-def test_time_limit_reports_bound() -> None:
+@pytest.mark.parametrize("limit", [0.001, 0.05, 0.5])
+def test_time_limit_reports_bound(limit: float) -> None:
     p = generate(40, "dag", 3)
-    plan = solve(p, time_limit=0.05)
+    plan = solve(p, time_limit=limit)
     assert plan.bound is not None and plan.bound <= plan.objective + 1e-9
     assert plan.gap is not None and plan.gap >= 0
     if not plan.optimal:

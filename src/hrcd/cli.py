@@ -12,10 +12,12 @@ import tempfile
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 import typer
 import yaml
 from rich.console import Console
 
+from hrcd.env import env_optimum
 from hrcd.generate import generate as generate_product
 from hrcd.product import Product, ProductError, fmt_num, load_product
 from hrcd.report.text import print_plan, product_table
@@ -106,6 +108,33 @@ def generate(
 
 
 @app.command()
+def render(
+    product: ProductArg,
+    out: Annotated[Path | None, typer.Option(help="write a PNG picture here")] = None,
+) -> None:
+    """Show the grid world of a product: text, or a labelled PNG with --out."""
+    from hrcd.env import Core
+    from hrcd.env.render import render_ansi, save_figure
+
+    p = load_product(product)
+    core = Core(p, 1, deterministic=True)
+    core.reset(np.array([0]), [np.random.default_rng(0)])
+    if out is None:
+        typer.echo(render_ansi(core))
+        return
+    if out.suffix.lower() != ".png":
+        raise UserError(f"--out {out}: the picture is written as PNG (name it .png)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    try:
+        save_figure(core, str(tmp))
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    err_console.print(f"wrote {out}")
+
+
+@app.command()
 def demo(
     product: Annotated[Path, typer.Option(help="product file")] = PAPER_MODULE,
 ) -> None:
@@ -116,6 +145,12 @@ def demo(
     plan = solve_product(p)
     print_plan(console, p, plan, title="Exact optimum (CP-SAT)")
     _print_manual(p, plan.makespan, plan.objective)
+    best = env_optimum(p)
+    console.print(
+        f"grid world (deterministic): best episode return {fmt_num(best.best_return)} "
+        f"(= −J* − walking; −J* = {fmt_num(-plan.objective)}), exact search in "
+        f"{best.seconds:.2f} s over {best.expanded} states"
+    )
     console.print("[yellow]Training (QMIX-HRC) is not built yet; see README 'Status'.")
 
 

@@ -12,6 +12,7 @@ presolve on, which is why the variables are kept apart.
                NoOverlap(intervals of role r)             one task at a time per role
                e[p] <= s[i]  for p in after(i)            precedence
                e[i] <= makespan
+               sum_i d[i, r] * x[i, r] <= makespan         (redundant, for the bound)
 
 Costs may be fractional (Table 5 has 7.2); CP-SAT needs integers, so every coefficient is
 scaled by the smallest power of ten that makes it integral (at most 10^6).
@@ -26,13 +27,24 @@ import os
 from ortools.sat.python import cp_model
 
 from hrcd.product import Product, Role
-from hrcd.schedule import Plan, ScheduledTask, make_plan
+from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
 
 __all__ = ["SolverError", "solve"]
 
 
 class SolverError(RuntimeError):
     """CP-SAT found no schedule (cannot happen for a valid product unless time ran out)."""
+
+
+def _greedy(product: Product) -> Plan:
+    """Every task to its cheaper role, sequenced in layer order, retimed earliest-start."""
+    order = sorted(range(len(product.tasks)), key=lambda i: (product.tasks[i].level, i))
+    seqs: dict[Role, list[str]] = {"human": [], "robot": []}
+    for i in order:
+        t = product.tasks[i]
+        role = min(t.roles, key=lambda r: spec.cost if (spec := t.spec(r)) else math.inf)
+        seqs[role].append(t.id)
+    return retime(product, seqs)
 
 
 def _scale(values: list[float]) -> int:
@@ -89,8 +101,25 @@ def solve(
             m.add(end[p] <= start[i])
     for ivs in intervals.values():
         m.add_no_overlap(ivs)
+    # Redundant but tightening: each role's total work fits in the makespan. It lifts
+    # CP-SAT's lower bound a lot on large products, where the gap is otherwise loose.
+    for role in ("human", "robot"):
+        work = [spec.duration * present[i, r] for i, r, spec in options if r == role]
+        m.add(sum(work) <= makespan)
     cost_terms = [round(spec.cost * scale) * present[i, role] for i, role, spec in options]
     m.minimize(sum(cost_terms) + round(product.time_cost * scale) * makespan)
+
+    # A feasible start: each task to its cheaper role, in layer order. CP-SAT improves on it,
+    # and it is what a very short time limit returns if nothing better was found.
+    greedy = _greedy(product)
+    at = {e.task: e for e in greedy.schedule}
+    for i, t in enumerate(tasks):
+        e = at[t.id]
+        m.add_hint(start[i], e.start)
+        m.add_hint(end[i], e.end)
+        for role in t.roles:
+            m.add_hint(present[i, role], role == e.role)
+    m.add_hint(makespan, greedy.makespan)
 
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
@@ -98,11 +127,11 @@ def solve(
     if time_limit is not None:
         solver.parameters.max_time_in_seconds = float(time_limit)
     status = solver.solve(m)
+    if status == cp_model.UNKNOWN:  # time ran out before CP-SAT had a schedule of its own
+        bound = max(0.0, min(greedy.objective, solver.best_objective_bound / scale))
+        return dataclasses.replace(greedy, bound=bound if math.isfinite(bound) else 0.0)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        raise SolverError(
-            f"{product.source}: no schedule found ({solver.status_name(status)}); "
-            "raise --time-limit"
-        )
+        raise SolverError(f"{product.source}: CP-SAT says {solver.status_name(status)}")
     schedule = [
         ScheduledTask(tasks[i].id, role, solver.value(start[i]), solver.value(end[i]))
         for (i, role), x in present.items()

@@ -147,6 +147,13 @@ class Core:
         self.key_width = at - 3
 
         self.obs_size = 9 * CELL_FEATURES + 1 + 2 * agent_id + len(ACTIONS) * last_action
+        # offsets of each agent's 9 viewed cells in a flat (B, 2, obs_size) buffer
+        self._obs_base = (np.arange(B * 2) * self.obs_size)[:, None] + np.arange(9) * CELL_FEATURES
+        # leave rule tables, indexed [me, task] (me = the agent that would move down)
+        self._other = np.array([ROBOT, HUMAN])
+        self._keep_human = np.stack([self.can_fail, np.zeros(n, dtype=bool)])
+        self._alone_pending = np.stack([self.can_do[ROBOT] & ~self.can_fail, self.can_do[HUMAN]])
+        self._alone_faulty = np.stack([np.zeros(n, dtype=bool), np.ones(n, dtype=bool)])
         self.state_size = 5 * n + 8
 
     # ----------------------------------------------------------------------------- reset
@@ -192,21 +199,16 @@ class Core:
         and will finish: in progress by it, or pending/faulty with the other at or above
         that row and able to do it alone. A task the robot may fail on keeps the human.
         """
-        st, wk = self.status, self.worker
+        st, wk = self.status[:, None, :], self.worker[:, None, :]  # (B, me, n)
         row = self.row if row is None else row
-        out = np.zeros((len(row), 2), dtype=bool)
-        for me, other in ((HUMAN, ROBOT), (ROBOT, HUMAN)):
-            keep_human = me == HUMAN and self.can_fail
-            by_other = (st == ACTIVE) & (wk == other) & ~keep_human
-            other_above = row[:, other, None] <= self.row_of[None, :]
-            if other == HUMAN:
-                alone = (st == FAULTY) | ((st == PENDING) & self.can_do[HUMAN])
-            else:
-                alone = (st == PENDING) & self.can_do[ROBOT] & ~self.can_fail
-            ok = (st == DONE) | by_other | (alone & other_above)
-            mine = self.row_of[None, :] <= row[:, me, None]
-            out[:, me] = ~(mine & ~ok).any(axis=1)
-        return out
+        done = st == DONE
+        by_other = (st == ACTIVE) & (wk == self._other[None, :, None]) & ~self._keep_human[None]
+        alone = ((st == PENDING) & self._alone_pending[None]) | (
+            (st == FAULTY) & self._alone_faulty[None])
+        other_above = row[:, ::-1, None] <= self.row_of[None, None, :]
+        ok = done | by_other | (alone & other_above)
+        mine = self.row_of[None, None, :] <= row[:, :, None]
+        return np.asarray(~(mine & ~ok).any(axis=-1))
 
     def _targets(self) -> tuple[IntArray, IntArray]:
         """(B, 2, 4) row and column each action would lead to."""
@@ -337,21 +339,28 @@ class Core:
         """(B, 2, obs_size): the 3×3 cells around each agent, one-hot, + other-agent bit, busy."""
         ok = self.startable() if startable is None else startable
         codes = self.task_codes(ok)
-        flat = (self.row + 1) * self.pad_w + (self.col + 1)  # (B, 2) in the padded grid
-        cells = flat[..., None] + self.view  # (B, 2, 9)
+        flat_pos = (self.row + 1) * self.pad_w + (self.col + 1)  # (B, 2) in the padded grid
+        cells = flat_pos[..., None] + self.view  # (B, 2, 9)
         task = self.pad_task[cells]
         b = np.arange(self.num_envs)[:, None, None]
         a = np.arange(2)[None, :, None]
         code = np.where(task >= 0, codes[b, a, np.maximum(task, 0)], self.pad_base[cells])
-        onehot = np.eye(N_CELL, dtype=np.float32)[code]  # (B, 2, 9, N_CELL)
-        other = (cells == flat[:, ::-1, None]).astype(np.float32)[..., None]
-        grid = np.concatenate([onehot, other], axis=-1).reshape(self.num_envs, 2, -1)
-        parts = [grid, (self.busy > 0).astype(np.float32)[..., None]]
+        B, size = self.num_envs, self.obs_size
+        obs = np.zeros((B, 2, size), dtype=np.float32)
+        flat = obs.reshape(-1)  # one-hot by index: far cheaper than building eye(9)[code]
+        flat[(self._obs_base + code.reshape(B * 2, 9)).ravel()] = 1.0
+        other = cells == flat_pos[:, ::-1, None]
+        flat[(self._obs_base + N_CELL)[other.reshape(B * 2, 9)]] = 1.0
+        at = 9 * CELL_FEATURES
+        obs[..., at] = self.busy > 0
+        at += 1
         if self.with_agent_id:  # PyMARL's obs_agent_id
-            parts.append(np.broadcast_to(np.eye(2, dtype=np.float32), (self.num_envs, 2, 2)))
+            obs[:, 0, at] = obs[:, 1, at + 1] = 1.0
+            at += 2
         if self.with_last_action:  # PyMARL's obs_last_action
-            parts.append(np.eye(len(ACTIONS), dtype=np.float32)[self.last_action])
-        return np.concatenate(parts, axis=-1)
+            b2 = np.arange(B)[:, None]
+            obs[b2, np.arange(2)[None, :], at + self.last_action] = 1.0
+        return obs
 
     def global_state(self) -> FloatArray:
         """(B, state_size): every task's status, both agents' positions and timers, level, time."""

@@ -7,7 +7,7 @@ import numpy.typing as npt
 
 from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, ROBOT, Core
 
-__all__ = ["render_ansi", "render_rgb"]
+__all__ = ["render_ansi", "render_rgb", "save_figure"]
 
 _STATUS_CHAR = {0: " ", ACTIVE: "*", FAULTY: "!", DONE: "."}
 _COLOURS = {
@@ -66,3 +66,42 @@ def render_rgb(core: Core, b: int = 0, cell: int = 32) -> npt.NDArray[np.uint8]:
         r0, c0 = int(core.row[b, a]) * cell + q, int(core.col[b, a]) * cell + dx + cell // 8
         img[r0 : r0 + 2 * q, c0 : c0 + q + q // 2] = _COLOURS[name]
     return img
+
+
+def save_figure(core: Core, path: str, b: int = 0, title: str | None = None) -> None:
+    """A labelled picture of the grid (task ids on their blocks) written as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lay = core.layout
+    cell = 32
+    img = render_rgb(core, b, cell)
+    fig, ax = plt.subplots(figsize=(4.5 + 0.45 * lay.width, 1.2 + 0.45 * lay.height), dpi=120)
+    ax.imshow(img)
+    for k in range(core.n):
+        r, c = int(lay.task_row[k]), int(lay.task_col[k])
+        ax.text(c * cell + cell / 2, r * cell + cell / 2, str(k), ha="center", va="center",
+                fontsize=8)
+    legend = "\n".join(f"{k:>2}  {t.id}" for k, t in enumerate(core.product.tasks))
+    ax.text(lay.width * cell + 10, 0, legend, ha="left", va="top", fontsize=7,
+            family="monospace")
+    for r in range(lay.height):
+        ax.text(-6, r * cell + cell / 2, "entry" if r == 0 else f"layer {r}", ha="right",
+                va="center", fontsize=7)
+    ax.text(lay.waiting_col * cell + cell / 2, lay.height * cell + 2, "waiting\narea",
+            ha="center", va="top", fontsize=7)
+    q = cell // 4
+    for a, name in ((HUMAN, "H"), (ROBOT, "R")):
+        x = int(core.col[b, a]) * cell + (0 if a == HUMAN else cell // 2) + cell // 8 + 3 * q / 4
+        y = int(core.row[b, a]) * cell + 2 * q
+        ax.text(x, y, name, color="white", ha="center", va="center", fontsize=7,
+                fontweight="bold")
+    ax.set_xlim(-60, lay.width * cell + 190)
+    ax.set_ylim(lay.height * cell + 26, -4)
+    ax.set_axis_off()
+    ax.set_title(title or core.product.name, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

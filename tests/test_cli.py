@@ -1,0 +1,61 @@
+"""The command line as a user types it (subprocess: exit codes, stdout, files)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from hrcd import load_product
+
+
+def hrcd(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hrcd.cli", *args], capture_output=True,
+                          text=True, check=False)
+
+
+def test_validate_and_solve(paper_path: Path) -> None:
+    r = hrcd("validate", str(paper_path))
+    assert r.returncode == 0 and "valid (layered mode, 10 tasks" in r.stdout
+    r = hrcd("solve", str(paper_path), "--json")
+    assert r.returncode == 0
+    plan = json.loads(r.stdout)
+    assert plan["optimal"] is True and plan["objective"] == 155.2 and plan["makespan"] == 24
+    r = hrcd("solve", str(paper_path))
+    assert r.returncode == 0 and "proven optimal" in r.stdout and "Loosen the M4" in r.stdout
+
+
+def test_generate_round_trips(tmp_path: Path) -> None:
+    out = tmp_path / "g.yaml"
+    r = hrcd("generate", "9", "--mode", "dag", "--seed", "4", "--fail-prob", "0.1",
+             "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    p = load_product(out)
+    assert len(p.tasks) == 9 and p.mode == "dag"
+    assert yaml.safe_load(out.read_text())["name"] == "generated-dag-9-seed4"
+    r = hrcd("generate", "3", "--mode", "ring")
+    assert r.returncode == 2 and "--mode" in r.stderr
+
+
+def test_render(tmp_path: Path, paper_path: Path) -> None:
+    png = tmp_path / "grid.png"
+    r = hrcd("render", str(paper_path), "--out", str(png))
+    assert r.returncode == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = hrcd("render", str(paper_path), "--out", str(tmp_path / "grid.jpg"))
+    assert r.returncode == 2 and not (tmp_path / "grid.jpg").exists()
+    assert "[ 9" in hrcd("render", str(paper_path)).stdout
+
+
+def test_demo_runs_the_pipeline() -> None:
+    r = hrcd("demo")
+    assert r.returncode == 0, r.stderr
+    assert "Exact optimum" in r.stdout and "manual-only" in r.stdout
+    assert "best episode return -159.2" in r.stdout
+
+
+def test_bad_option_exits_2(paper_path: Path) -> None:
+    r = hrcd("solve", str(paper_path), "--time-limit", "-1")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
