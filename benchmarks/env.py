@@ -10,8 +10,10 @@ environment advancing one time step (both agents acting). Each row is the median
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -57,9 +59,11 @@ def main() -> None:
     ap.add_argument("--batches", default="1,64,1024,4096")
     args = ap.parse_args()
     product = load_product(args.product)
-    rows = [("PettingZoo single env", lambda: single_rate(product, args.seconds))]
+    rows: list[tuple[str, Callable[[], float]]] = [
+        ("PettingZoo single env", lambda: single_rate(product, args.seconds))
+    ]
     for b in (int(x) for x in args.batches.split(",")):
-        rows.append((f"VecEnv B={b}", lambda b=b: vec_rate(product, b, args.seconds)))
+        rows.append((f"VecEnv B={b}", functools.partial(vec_rate, product, b, args.seconds)))
     print(f"product: {product.name} ({len(product.tasks)} tasks), one core (numpy)")
     print(f"{'env':<24} {'steps/s (median)':>18} {'× single':>10}")
     base = None

@@ -32,8 +32,11 @@ def main() -> None:
                 times.append(time.perf_counter() - t0)
                 optimal += plan.optimal
                 gaps.append(plan.gap or 0.0)
-            print(f"{n:>5} {mode:>8} {statistics.median(times):>9.2f} {max(times):>7.2f} "
-                  f"{optimal:>5}/{args.seeds} {max(gaps):>8.2%}", flush=True)
+            print(
+                f"{n:>5} {mode:>8} {statistics.median(times):>9.2f} {max(times):>7.2f} "
+                f"{optimal:>5}/{args.seeds} {max(gaps):>8.2%}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -13,8 +13,9 @@ from hrcd import load_product
 
 
 def hrcd(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hrcd.cli", *args], capture_output=True,
-                          text=True, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "hrcd.cli", *args], capture_output=True, text=True, check=False
+    )
 
 
 def test_validate_and_solve(paper_path: Path) -> None:
@@ -30,8 +31,9 @@ def test_validate_and_solve(paper_path: Path) -> None:
 
 def test_generate_round_trips(tmp_path: Path) -> None:
     out = tmp_path / "g.yaml"
-    r = hrcd("generate", "9", "--mode", "dag", "--seed", "4", "--fail-prob", "0.1",
-             "--out", str(out))
+    r = hrcd(
+        "generate", "9", "--mode", "dag", "--seed", "4", "--fail-prob", "0.1", "--out", str(out)
+    )
     assert r.returncode == 0, r.stderr
     p = load_product(out)
     assert len(p.tasks) == 9 and p.mode == "dag"

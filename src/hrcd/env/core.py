@@ -204,7 +204,8 @@ class Core:
         done = st == DONE
         by_other = (st == ACTIVE) & (wk == self._other[None, :, None]) & ~self._keep_human[None]
         alone = ((st == PENDING) & self._alone_pending[None]) | (
-            (st == FAULTY) & self._alone_faulty[None])
+            (st == FAULTY) & self._alone_faulty[None]
+        )
         other_above = row[:, ::-1, None] <= self.row_of[None, None, :]
         ok = done | by_other | (alone & other_above)
         mine = self.row_of[None, None, :] <= row[:, :, None]

@@ -82,22 +82,33 @@ def save_figure(core: Core, path: str, b: int = 0, title: str | None = None) -> 
     ax.imshow(img)
     for k in range(core.n):
         r, c = int(lay.task_row[k]), int(lay.task_col[k])
-        ax.text(c * cell + cell / 2, r * cell + cell / 2, str(k), ha="center", va="center",
-                fontsize=8)
+        ax.text(
+            c * cell + cell / 2, r * cell + cell / 2, str(k), ha="center", va="center", fontsize=8
+        )
     legend = "\n".join(f"{k:>2}  {t.id}" for k, t in enumerate(core.product.tasks))
-    ax.text(lay.width * cell + 10, 0, legend, ha="left", va="top", fontsize=7,
-            family="monospace")
+    ax.text(lay.width * cell + 10, 0, legend, ha="left", va="top", fontsize=7, family="monospace")
     for r in range(lay.height):
-        ax.text(-6, r * cell + cell / 2, "entry" if r == 0 else f"layer {r}", ha="right",
-                va="center", fontsize=7)
-    ax.text(lay.waiting_col * cell + cell / 2, lay.height * cell + 2, "waiting\narea",
-            ha="center", va="top", fontsize=7)
+        ax.text(
+            -6,
+            r * cell + cell / 2,
+            "entry" if r == 0 else f"layer {r}",
+            ha="right",
+            va="center",
+            fontsize=7,
+        )
+    ax.text(
+        lay.waiting_col * cell + cell / 2,
+        lay.height * cell + 2,
+        "waiting\narea",
+        ha="center",
+        va="top",
+        fontsize=7,
+    )
     q = cell // 4
     for a, name in ((HUMAN, "H"), (ROBOT, "R")):
         x = int(core.col[b, a]) * cell + (0 if a == HUMAN else cell // 2) + cell // 8 + 3 * q / 4
         y = int(core.row[b, a]) * cell + 2 * q
-        ax.text(x, y, name, color="white", ha="center", va="center", fontsize=7,
-                fontweight="bold")
+        ax.text(x, y, name, color="white", ha="center", va="center", fontsize=7, fontweight="bold")
     ax.set_xlim(-60, lay.width * cell + 190)
     ax.set_ylim(lay.height * cell + 26, -4)
     ax.set_axis_off()
