@@ -139,6 +139,8 @@ def demo(
     product: Annotated[Path, typer.Option(help="product file")] = PAPER_MODULE,
 ) -> None:
     """The whole pipeline on the shipped paper module: validate, solve, compare with manual."""
+    if not product.exists():
+        raise UserError(f"{product}: not found (the demo runs from a checkout of hrcd)")
     p = load_product(product)
     console.rule(f"[bold]hrcd demo — {p.name}")
     console.print(product_table(p))

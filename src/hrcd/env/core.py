@@ -235,13 +235,22 @@ class Core:
         return np.asarray(mask)
 
     # ------------------------------------------------------------------------------ step
-    def step(self, actions: IntArray) -> StepOut:
-        """Advance every env one time step with ``actions`` of shape (B, 2)."""
+    def step(
+        self,
+        actions: IntArray,
+        startable: BoolArray | None = None,
+        mask: BoolArray | None = None,
+    ) -> StepOut:
+        """Advance every env one time step with ``actions`` of shape (B, 2).
+
+        ``startable`` and ``mask`` may be passed when the caller computed them for the
+        current state already (the vectorized env does, for the observation).
+        """
         B = self.num_envs
         b = np.arange(B)
         lay = self.layout
-        ok_start = self.startable()
-        mask = self.avail_actions(ok_start)
+        ok_start = self.startable() if startable is None else startable
+        mask = self.avail_actions(ok_start) if mask is None else mask
         actions = np.asarray(actions, dtype=np.int64)
         chosen = np.take_along_axis(mask, actions[..., None], axis=-1)[..., 0]
         invalid = ~chosen

@@ -65,19 +65,17 @@ class VecEnv:
         self.obs_size, self.state_size = self.core.obs_size, self.core.state_size
 
     def _observe(self) -> tuple[FloatArray, FloatArray, BoolArray]:
-        startable = self.core.startable()
-        return (
-            self.core.observe(startable),
-            self.core.global_state(),
-            self.core.avail_actions(startable),
-        )
+        # kept for the next step(), which would otherwise compute them again
+        self._startable = self.core.startable()
+        self._avail = self.core.avail_actions(self._startable)
+        return self.core.observe(self._startable), self.core.global_state(), self._avail
 
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.core.reset(np.arange(self.num_envs), self.rngs)
         return self._observe()
 
     def step(self, actions: npt.NDArray[np.int64]) -> VecStep:
-        out = self.core.step(actions)
+        out = self.core.step(actions, self._startable, self._avail)
         obs, state, avail = self._observe()
         done = out.terminated | out.truncated
         final_obs, final_state, final_avail = obs.copy(), state.copy(), avail.copy()
