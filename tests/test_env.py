@@ -10,7 +10,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from hrcd import generate, load_product, make_plan, parse_product, solve
 from hrcd.env import PyMARLEnv, make_env
-from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, PENDING, ROBOT, Core
+from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, ROBOT, Core
 from hrcd.product import Product
 from hrcd.schedule import ScheduledTask
 
@@ -60,41 +60,28 @@ def test_same_seed_same_trajectory() -> None:
     assert runs[0] == runs[1]
 
 
-def executed_schedule(core: Core, before: np.ndarray, product: Product, t: int) -> list:  # type: ignore[type-arg]
-    """Tasks that went PENDING -> ACTIVE (or straight to DONE) during step t."""
-    out = []
-    for k in range(core.n):
-        if before[k] == PENDING and core.status[0, k] != PENDING:
-            role = "human" if core.job[0, HUMAN] == k else "robot"
-            if core.status[0, k] == DONE:  # a one-step task already finished
-                role = (
-                    "human"
-                    if core.last_action[0, HUMAN] != 3
-                    and (core.row[0, HUMAN], core.col[0, HUMAN]) == (core.row_of[k], core.col_of[k])
-                    else "robot"
-                )
-            spec = product.tasks[k].spec(role)
-            assert spec is not None
-            out.append(ScheduledTask(product.tasks[k].id, role, t, t + spec.duration))
-    return out
-
-
 @pytest.mark.parametrize("seed", range(6))
 def test_return_is_minus_j_of_the_executed_schedule(seed: int) -> None:
     p = generate(7, "layered" if seed % 2 else "dag", seed)
     env = make_env(p, deterministic=True, seed=seed)
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    ret, sched, t = 0.0, [], 0
+    ret, t = 0.0, 0
     while env.agents:
-        before = env.core.status[0].copy()
         acts = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
         obs, rew, term, _, _ = env.step(acts)
-        sched += executed_schedule(env.core, before, p, t)
         ret += rew["human"]
         t += 1
     if term["human"]:
-        plan = make_plan(p, sched)
+        core = env.core
+        sched = []
+        for k, task in enumerate(p.tasks):
+            role = ("human", "robot")[core.started_by[0, k]]
+            spec = task.spec(role)
+            assert spec is not None
+            start = int(core.start_t[0, k])
+            sched.append(ScheduledTask(task.id, role, start, start + spec.duration))
+        plan = make_plan(p, sched)  # checks the executed schedule is feasible
         assert ret == pytest.approx(-(plan.total_cost + p.time_cost * t))
         assert t >= plan.makespan
         assert -ret >= solve(p).objective - 1e-9

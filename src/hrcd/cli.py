@@ -21,7 +21,7 @@ from hrcd.env import env_optimum
 from hrcd.generate import generate as generate_product
 from hrcd.product import Product, ProductError, fmt_num, load_product
 from hrcd.report.text import print_plan, product_table
-from hrcd.schedule import ScheduleError, manual_plan
+from hrcd.schedule import Plan, ScheduleError, manual_plan
 from hrcd.solver import SolverError
 from hrcd.solver import solve as solve_product
 
@@ -132,6 +132,70 @@ def render(
     finally:
         tmp.unlink(missing_ok=True)
     err_console.print(f"wrote {out}")
+
+
+@app.command()
+def train(
+    product: ProductArg,
+    algo: Annotated[str, typer.Option(help="qmix, vdn, iql or dqn")] = "qmix",
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    out: Annotated[Path | None, typer.Option(help="run directory")] = None,
+    episodes: Annotated[int | None, typer.Option(min=1, help="episode budget")] = None,
+    seconds: Annotated[float | None, typer.Option(min=0.0, help="wall-clock budget")] = None,
+    device: Annotated[str, typer.Option(help="cpu, or cuda when present")] = "cpu",
+) -> None:
+    """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
+    from hrcd.learn.run import run_training
+
+    if algo not in ("qmix", "vdn", "iql", "dqn"):
+        raise UserError(f"--algo: expected qmix, vdn, iql or dqn, got '{algo}'")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise UserError("--device cuda: no CUDA device is available here")
+    p = load_product(product)
+    run_dir = out or Path("runs") / f"{product.stem}-{algo}-seed{seed}"
+    result = run_training(
+        p,
+        product,
+        run_dir,
+        algo=algo,
+        seed=seed,
+        episodes=episodes,
+        seconds=seconds,
+        device=device,
+        console=console,
+    )
+    if result.plan is not None:
+        print_plan(console, p, result.plan, title=f"Learned plan ({algo})")
+    console.print(_gap_line(result.plan, result.optimum))
+    console.print(f"run directory: {run_dir}")
+
+
+@app.command()
+def plan(
+    run_dir: Annotated[Path, typer.Argument(help="a directory written by hrcd train")],
+    json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
+) -> None:
+    """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON)."""
+    from hrcd.learn.run import load_run
+
+    p, learned, optimum = load_run(run_dir)
+    if learned is None:
+        raise UserError(f"{run_dir}: the greedy rollout does not finish; no plan yet")
+    if json_out:
+        typer.echo(json.dumps(learned.to_json(), indent=2))
+        return
+    print_plan(console, p, learned, title=f"Learned plan — {p.name}")
+    console.print(_gap_line(learned, optimum))
+
+
+def _gap_line(learned: Plan | None, optimum: float) -> str:
+    if learned is None:
+        return f"no finished greedy plan; J* = {fmt_num(optimum)}"
+    gap = (learned.objective - optimum) / optimum
+    return f"plan J = {fmt_num(learned.objective)}, J* = {fmt_num(optimum)}, gap {gap:.2%}"
 
 
 @app.command()

@@ -129,7 +129,10 @@ class Core:
             "busy": 2,
             "job": 2,
             "job_fails": 2,
+            # bookkeeping from here on: it does not drive the dynamics (not in the key)
             "last_action": 2,
+            "started_by": n,
+            "start_t": n,
             "t": 1,
         }
         self.S = np.zeros((B, sum(cols.values())), dtype=np.int64)
@@ -143,12 +146,18 @@ class Core:
         self.row, self.col, self.busy = views["row"], views["col"], views["busy"]
         self.job, self.job_fails = views["job"], views["job_fails"]
         self.last_action, self.t = views["last_action"], views["t"][:, 0]
+        self.started_by, self.start_t = views["started_by"], views["start_t"]
         # the search key: everything that drives the dynamics (not last_action, not t)
-        self.key_width = at - 3
+        self.key_width = at - 3 - 2 * n
 
         self.obs_size = 9 * CELL_FEATURES + 1 + 2 * agent_id + len(ACTIONS) * last_action
         # offsets of each agent's 9 viewed cells in a flat (B, 2, obs_size) buffer
         self._obs_base = (np.arange(B * 2) * self.obs_size)[:, None] + np.arange(9) * CELL_FEATURES
+        # cost-to-go bound tables
+        self._min_cost = np.where(self.can_do, self.cost, np.inf).min(axis=0)
+        self._min_dur = np.where(self.can_do, self.dur, np.iinfo(np.int64).max).min(axis=0)
+        self._topo = np.argsort(self.row_of, kind="stable")
+        self._pred_idx = [np.nonzero(self.pred[:, k])[0] for k in range(n)]
         # leave rule tables, indexed [me, task] (me = the agent that would move down)
         self._other = np.array([ROBOT, HUMAN])
         self._keep_human = np.stack([self.can_fail, np.zeros(n, dtype=bool)])
@@ -163,6 +172,7 @@ class Core:
         self.worker[envs] = -1
         self.job[envs] = -1
         self.last_action[envs] = STAY  # "no previous action" reads as stay
+        self.started_by[envs] = -1
         lay = self.layout
         self.row[envs] = lay.start_row
         self.col[envs] = lay.start_col
@@ -306,6 +316,15 @@ class Core:
         truncated = ~terminated & (self.t >= self.max_steps)
         return StepOut(reward, terminated, truncated, invalid)
 
+    def sequences(self, b: int = 0) -> dict[str, list[str]]:
+        """Each role's tasks in the order it started them (faulty takeovers not counted)."""
+        out: dict[str, list[str]] = {"human": [], "robot": []}
+        for agent, role in ((HUMAN, "human"), (ROBOT, "robot")):
+            mine = np.nonzero(self.started_by[b] == agent)[0]
+            for k in mine[np.argsort(self.start_t[b, mine], kind="stable")]:
+                out[role].append(self.product.tasks[int(k)].id)
+        return out
+
     def _start(self, envs: IntArray, agent: int, k: IntArray) -> npt.NDArray[np.float64]:
         """Put ``agent`` to work on task ``k`` in ``envs``; return what it costs."""
         faulty = self.status[envs, k] == FAULTY
@@ -324,12 +343,41 @@ class Core:
             share = np.where(fails == 1, self.fail_share[k, fi], 1.0)
             dur = np.where(fails == 1, self.fail_dur[k, fi], self.dur[ROBOT, k])
             self.remaining[envs, k] = np.where(fails == 1, self.screws[k] - f, 0)
+        fresh = self.status[envs, k] == PENDING
+        self.started_by[envs[fresh], k[fresh]] = agent
+        self.start_t[envs[fresh], k[fresh]] = self.t[envs[fresh]]
         self.status[envs, k] = ACTIVE
         self.worker[envs, k] = agent
         self.job[envs, agent] = k
         self.busy[envs, agent] = dur
         self.job_fails[envs, agent] = fails
         return np.asarray(share * self.cost[agent, k], dtype=np.float64)
+
+    def cost_to_go(self) -> npt.NDArray[np.float64]:
+        """(B,) an admissible lower bound on the cost still to pay (minus the return to come).
+
+        The cheapest role's cost of every task not started (the human's share of faulty
+        ones) plus ``time_cost`` times the longest chain of remaining work (cheapest
+        durations; running tasks count their remaining busy time). The env optimum's A*
+        heuristic, and the potential the trainer shapes its rewards with.
+        """
+        st = self.status
+        s = np.maximum(self.screws, 1)
+        rem = self.remaining
+        faulty_cost = self.cost[HUMAN] * rem / s
+        faulty_dur = np.maximum(1, -(-rem * self.dur[HUMAN] // s))
+        cost = np.where(st == PENDING, self._min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
+        left = np.where(st == PENDING, self._min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
+        b = np.arange(self.num_envs)
+        for a in range(2):
+            working = self.job[:, a] >= 0
+            left[b[working], self.job[working, a]] = self.busy[working, a]
+        finish = np.zeros(left.shape, dtype=np.int64)
+        for k in self._topo:
+            ps = self._pred_idx[k]
+            start = finish[:, ps].max(axis=1) if len(ps) else 0
+            finish[:, k] = start + left[:, k]
+        return np.asarray(cost.sum(axis=1) + self.product.time_cost * finish.max(axis=1))
 
     # ------------------------------------------------------------------ what agents see
     def task_codes(self, startable: BoolArray) -> IntArray:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import ACTIVE, FAULTY, HUMAN, PENDING, Core
+from hrcd.env.core import Core
 from hrcd.product import Product
 
 __all__ = ["EnvOptimum", "env_optimum"]
@@ -39,39 +39,6 @@ class EnvOptimum:
     seconds: float
 
 
-class _Bound:
-    """Admissible cost-to-go of a batch of state rows."""
-
-    def __init__(self, core: Core) -> None:
-        self.core = core
-        can = core.can_do
-        self.min_cost = np.where(can, core.cost, np.inf).min(axis=0)
-        self.min_dur = np.where(can, core.dur, np.iinfo(np.int64).max).min(axis=0)
-        self.order = np.argsort(core.row_of, kind="stable")
-        self.preds = [np.nonzero(core.pred[:, k])[0] for k in range(core.n)]
-
-    def __call__(self, core: Core) -> npt.NDArray[np.float64]:
-        st = core.status
-        s = np.maximum(core.screws, 1)
-        rem = core.remaining
-        faulty_cost = core.cost[HUMAN] * rem / s
-        faulty_dur = np.maximum(1, -(-rem * core.dur[HUMAN] // s))
-        cost = np.where(st == PENDING, self.min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
-        left = np.where(st == PENDING, self.min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
-        b = np.arange(core.num_envs)
-        for a in range(2):
-            working = core.job[:, a] >= 0
-            left[b[working], core.job[working, a]] = core.busy[working, a]
-        finish = np.zeros(left.shape, dtype=np.int64)
-        for k in self.order:
-            ps = self.preds[k]
-            start = finish[:, ps].max(axis=1) if len(ps) else 0
-            finish[:, k] = start + left[:, k]
-        lb_time = finish.max(axis=1)
-        assert not np.any((st == ACTIVE) & (left == 0))
-        return np.asarray(cost.sum(axis=1) + core.product.time_cost * lb_time)
-
-
 def env_optimum(
     product: Product, *, batch: int = 64, heuristic: bool = True, max_expansions: int = 2_000_000
 ) -> EnvOptimum:
@@ -86,7 +53,6 @@ def env_optimum(
     root = Core(product, 1, deterministic=True)
     root.reset(np.array([0]), [np.random.default_rng(0)])
     core = Core(product, batch * len(JOINT), deterministic=True, max_steps=10**9)
-    bound = _Bound(core)
     kw = core.key_width
     start = root.S[0].copy()
     start_key = start[:kw].tobytes()
@@ -117,7 +83,7 @@ def env_optimum(
         valid = mask[slots, 0, actions[:, 0]] & mask[slots, 1, actions[:, 1]]
         valid[len(popped) * len(JOINT) :] = False
         out = core.step(actions)
-        h = bound(core) if heuristic else np.zeros(len(actions))
+        h = core.cost_to_go() if heuristic else np.zeros(len(actions))
         for slot in np.nonzero(valid)[0]:
             g, key = popped[slot // len(JOINT)]
             child = core.S[slot]

@@ -34,6 +34,9 @@ class VecStep:
     """The last obs of the episode that ended (rows where terminated | truncated)."""
     final_state: FloatArray
     final_avail: BoolArray
+    cost_to_go: npt.NDArray[np.float64]
+    """(B,) :meth:`Core.cost_to_go` of the state ``obs`` belongs to."""
+    final_cost_to_go: npt.NDArray[np.float64]
 
 
 class VecEnv:
@@ -79,10 +82,13 @@ class VecEnv:
         obs, state, avail = self._observe()
         done = out.terminated | out.truncated
         final_obs, final_state, final_avail = obs.copy(), state.copy(), avail.copy()
+        final_ctg = self.core.cost_to_go()
+        ctg = final_ctg
         if done.any():
             envs = np.nonzero(done)[0]
             self.core.reset(envs, [self.rngs[i] for i in envs])
             obs, state, avail = self._observe()
+            ctg = self.core.cost_to_go()
         return VecStep(
             obs,
             state,
@@ -93,4 +99,6 @@ class VecEnv:
             final_obs,
             final_state,
             final_avail,
+            ctg,
+            final_ctg,
         )

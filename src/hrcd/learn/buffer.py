@@ -1,0 +1,94 @@
+"""Episode replay (PyMARL's ``EpisodeBatch``): whole episodes, padded to a fixed length."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch import Tensor
+
+__all__ = ["EpisodeBatch", "EpisodeBuffer"]
+
+
+class EpisodeBatch(NamedTuple):
+    """B episodes of up to T steps. Index t of obs/state/avail is what was seen before step t;
+    index T is what was seen after the last step (for the bootstrap)."""
+
+    obs: Tensor  # (B, T+1, 2, obs) float
+    state: Tensor  # (B, T+1, state) float
+    avail: Tensor  # (B, T+1, 2, A) bool
+    actions: Tensor  # (B, T, 2) long
+    reward: Tensor  # (B, T) float
+    terminated: Tensor  # (B, T) bool: the episode ended for real at this step (no bootstrap)
+    filled: Tensor  # (B, T) bool: the step happened (padding is False)
+
+    def to(self, device: torch.device) -> EpisodeBatch:
+        return EpisodeBatch(*(x.to(device) for x in self))
+
+
+class EpisodeBuffer:
+    """A ring buffer of ``capacity`` episodes of at most ``max_steps`` steps."""
+
+    def __init__(self, capacity: int, max_steps: int, n_obs: int, n_state: int, n_actions: int):
+        c, t = capacity, max_steps
+        self.capacity, self.max_steps = c, t
+        # observations are one-hot: bytes keep 5000 episodes in a few hundred MB
+        self.obs = torch.zeros((c, t + 1, 2, n_obs), dtype=torch.uint8)
+        self.state = torch.zeros((c, t + 1, n_state), dtype=torch.float32)
+        self.avail = torch.zeros((c, t + 1, 2, n_actions), dtype=torch.bool)
+        self.actions = torch.zeros((c, t, 2), dtype=torch.long)
+        self.reward = torch.zeros((c, t), dtype=torch.float32)
+        self.terminated = torch.zeros((c, t), dtype=torch.bool)
+        self.filled = torch.zeros((c, t), dtype=torch.bool)
+        self.length = torch.zeros(c, dtype=torch.long)
+        self.size = 0
+        self.next = 0
+
+    def add(self, batch: EpisodeBatch) -> None:
+        for i in range(batch.obs.shape[0]):
+            j = self.next
+            self.obs[j] = batch.obs[i].to(torch.uint8)
+            self.state[j] = batch.state[i]
+            self.avail[j] = batch.avail[i]
+            self.actions[j] = batch.actions[i]
+            self.reward[j] = batch.reward[i]
+            self.terminated[j] = batch.terminated[i]
+            self.filled[j] = batch.filled[i]
+            self.length[j] = int(batch.filled[i].sum())
+            self.next = (j + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, n: int, rng: np.random.Generator) -> EpisodeBatch:
+        """n distinct episodes, trimmed to the longest of them (PyMARL's max_t_filled)."""
+        idx = torch.as_tensor(rng.choice(self.size, size=n, replace=False))
+        t = int(self.length[idx].max())
+        return EpisodeBatch(
+            self.obs[idx, : t + 1].float(),
+            self.state[idx, : t + 1],
+            self.avail[idx, : t + 1],
+            self.actions[idx, :t],
+            self.reward[idx, :t],
+            self.terminated[idx, :t],
+            self.filled[idx, :t],
+        )
+
+
+def as_batch(
+    obs: npt.NDArray[np.float32],
+    state: npt.NDArray[np.float32],
+    avail: npt.NDArray[np.bool_],
+    actions: npt.NDArray[np.int64],
+    reward: npt.NDArray[np.float64],
+    terminated: npt.NDArray[np.bool_],
+    filled: npt.NDArray[np.bool_],
+) -> EpisodeBatch:
+    """Wrap time-major NumPy arrays (T, B, ...) from the runner as a batch-major batch."""
+
+    def bt(x: npt.NDArray[np.generic]) -> Tensor:
+        return torch.from_numpy(np.ascontiguousarray(np.swapaxes(x, 0, 1)))
+
+    return EpisodeBatch(
+        bt(obs), bt(state), bt(avail), bt(actions), bt(reward).float(), bt(terminated), bt(filled)
+    )

@@ -1,0 +1,99 @@
+"""Training configuration: the paper's Table 6 defaults, one documented field each."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+__all__ = ["ALGOS", "TrainConfig"]
+
+Algo = Literal["qmix", "vdn", "iql", "dqn"]
+ALGOS: tuple[Algo, ...] = ("qmix", "vdn", "iql", "dqn")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What one training run does. Defaults follow the paper's Table 6 where it has a value."""
+
+    algo: Algo = "qmix"
+    """qmix (recurrent agents + monotonic mixer), vdn (sum mixer), iql (recurrent, no mixer),
+    dqn (feed-forward independent agents, the paper's baseline)."""
+    seed: int = 0
+    """Seeds torch, the exploration generator and the environments."""
+    episodes: int = 4000
+    """Budget: training episodes at most."""
+    seconds: float | None = None
+    """Budget: wall seconds at most (whichever budget ends first)."""
+    rnn: Literal["lstm", "gru"] = "lstm"
+    """Recurrent cell of the agents (Table 6: LSTM); ignored by dqn."""
+    hidden_dim: int = 64
+    """Agent hidden size (Table 6: LSTM hidden dim 64)."""
+    mixing_embed_dim: int = 32
+    """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
+    hypernet_layers: int = 1
+    """Hypernetwork depth, 1 or 2 (Table 6: 1)."""
+    hypernet_embed: int = 64
+    """Hidden size of 2-layer hypernetworks."""
+    gamma: float | None = None
+    """Discount. None: Table 6's 0.99, raised where the product needs it so that finishing
+    beats stalling: max(0.99, 1 − time_cost / (2·J*)). (Stalling forever costs
+    time_cost / (1 − γ); with 0.99 that is 200 × time_cost, less than J* of many products.)"""
+    shaping: bool = True
+    """Shape rewards with the potential Φ = −(admissible cost-to-go bound) (policy-invariant)."""
+    lr: float = 5e-4
+    """Adam learning rate (Table 6: 0.0005)."""
+    batch_size: int = 32
+    """Episodes per update (Table 6)."""
+    buffer_size: int = 5000
+    """Episodes kept in replay (Table 6)."""
+    target_update_interval: int = 200
+    """Episodes between hard target-network copies (Table 6: 200; episodes, as in PyMARL)."""
+    grad_clip: float = 10.0
+    """Gradient norm clip."""
+    td_lambda: float = 0.8
+    """TD(λ) targets over the stored episodes (0: one-step targets as in the original QMIX).
+    Ours: λ-returns carry a task's cost back through the episode in one update."""
+    double_q: bool = True
+    """Double-Q targets: argmax from the online net, value from the target net."""
+    epsilon_start: float = 1.0
+    """ε at the start of training."""
+    epsilon_finish: float = 0.05
+    """ε after annealing."""
+    epsilon_anneal_episodes: int = 300
+    """Episodes over which ε falls linearly."""
+    num_envs: int = 8
+    """Episodes collected at once in the vectorized env per iteration."""
+    updates_per_iteration: int = 4
+    """Gradient updates per collected iteration (once the buffer holds a batch)."""
+    eval_interval: int = 8
+    """Episodes between greedy evaluations of the plan."""
+    stop_after_optimal: int = 15
+    """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never)."""
+    train_failures: bool = True
+    """Train with the product's robot failures on; plans are always read off the
+    deterministic env."""
+    episode_limit: int | None = None
+    """Step limit of training episodes (default: the env's own limit)."""
+    use_masks: bool | None = None
+    """Mask unavailable actions when acting and in targets (default: all but dqn, which like
+    the paper's DQN ignores them and pays the invalid-action penalty)."""
+    device: str = "cpu"
+    """Torch device: cpu, or cuda when asked and present."""
+    checkpoint_interval: int = 200
+    """Episodes between checkpoints (and always at the end)."""
+
+    @property
+    def masked(self) -> bool:
+        return self.algo != "dqn" if self.use_masks is None else self.use_masks
+
+    @property
+    def recurrent(self) -> bool:
+        return self.algo != "dqn"
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})

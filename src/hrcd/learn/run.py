@@ -1,0 +1,108 @@
+"""Run directories: what ``hrcd train`` writes and ``hrcd plan`` reads back.
+
+DIR/config.json     TrainConfig + the product file it trained on
+DIR/product.yaml    a copy of that product (so the directory stands alone)
+DIR/metrics.csv     one row per evaluation (trainer.METRICS)
+DIR/checkpoint.pt   weights, optimiser, counters, RNG states (loads with weights_only)
+DIR/plan.json       the final greedy plan (SPEC section 6), when the rollout finishes
+DIR/curve.png       the Fig. 9-style learning curve
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from hrcd.learn.config import TrainConfig
+from hrcd.learn.runner import greedy_plan
+from hrcd.learn.trainer import Trainer, TrainResult
+from hrcd.product import Product, load_product
+from hrcd.report.plots import learning_curve
+from hrcd.schedule import Plan
+
+__all__ = ["load_run", "run_training"]
+
+
+def run_training(
+    product: Product,
+    product_path: Path,
+    run_dir: Path,
+    *,
+    console: Console | None = None,
+    episodes: int | None = None,
+    **overrides: Any,
+) -> TrainResult:
+    cfg = replace(TrainConfig(), **overrides)
+    if episodes is not None:
+        cfg = replace(cfg, episodes=episodes)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for stale in ("metrics.csv", "plan.json"):
+        (run_dir / stale).unlink(missing_ok=True)
+    shutil.copyfile(product_path, run_dir / "product.yaml")
+    _write_json(run_dir / "config.json", {"product": str(product_path), **cfg.to_dict()})
+    trainer = Trainer(product, cfg, run_dir)
+    show = console is not None and console.is_terminal
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} episodes"),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=not show,
+    ) as bar:
+        task = bar.add_task(cfg.algo, total=cfg.episodes, status="")
+        best = [float("inf")]
+
+        def progress(row: dict[str, float]) -> None:
+            j = row["plan_objective"]
+            if j == j:  # not NaN
+                best[0] = min(best[0], j)
+            bar.update(
+                task,
+                completed=int(row["episode"]),
+                status=f"plan J {j:.6g}  best {best[0]:.6g}  J* {trainer.optimum:.6g}  "
+                f"gap {row['gap']:.1%}",
+            )
+
+        result = trainer.run(progress)
+    if result.plan is not None:
+        _write_json(run_dir / "plan.json", result.plan.to_json())
+    if result.metrics:
+        learning_curve(
+            result.metrics,
+            result.optimum,
+            run_dir / "curve.png",
+            title=f"{product.name} — {cfg.algo}, seed {cfg.seed}",
+        )
+    return result
+
+
+def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
+    """The product, the checkpoint's greedy plan and J* of a run directory."""
+    ckpt = run_dir / "checkpoint.pt"
+    if not ckpt.exists():
+        raise FileNotFoundError(f"{run_dir}: no checkpoint.pt (not a training run directory)")
+    product = load_product(run_dir / "product.yaml")
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)  # never executes code
+    cfg = TrainConfig.from_dict(state["config"])
+    trainer = Trainer(product, replace(cfg, buffer_size=1, episodes=1), None)
+    trainer.load_state_dict(state)
+    return (
+        product,
+        greedy_plan(product, trainer.agent, trainer.device, trainer.vec.core.max_steps),
+        trainer.optimum,
+    )
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)

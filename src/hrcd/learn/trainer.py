@@ -1,0 +1,386 @@
+"""One trainer for QMIX-HRC, VDN, IQL and DQN: they differ only in the agent and the mixer.
+
+    algo   agent            mixer    acts / targets on
+    qmix   DRQN (LSTM/GRU)  QMixer   available actions
+    vdn    DRQN             sum      available actions
+    iql    DRQN             none     available actions
+    dqn    feed-forward     none     all actions (the paper's baseline; invalid = no-op + penalty)
+
+The loop (paper Fig. 8, PyMARL's episode runner + QLearner): collect ``num_envs`` episodes
+with ε-greedy agents in the vectorized env, store them whole, sample ``batch_size`` episodes,
+unroll the agents over time, and regress Q_tot(s_t, a_t) on
+
+    y_t = r_t + γ · (1 − terminated_t) · Q̄_tot(s_{t+1}, argmax_a Q(o_{t+1}, a))
+
+(double Q; Q̄ is the target network, copied every ``target_update_interval`` updates), the
+squared TD error masked to the steps that happened. A time-out is not terminal, so the last
+step of a truncated episode still bootstraps from the observation that followed it.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from hrcd.env.vector import VecEnv
+from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
+from hrcd.learn.config import TrainConfig
+from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
+from hrcd.learn.runner import Agent, collect, greedy_plan
+from hrcd.product import Product
+from hrcd.schedule import Plan
+from hrcd.solver import solve
+
+__all__ = ["METRICS", "TrainResult", "Trainer", "td_loss"]
+
+METRICS = (
+    "episode",
+    "env_steps",
+    "wall_seconds",
+    "train_return",
+    "plan_objective",
+    "gap",
+    "epsilon",
+    "loss",
+)
+
+
+@dataclass
+class TrainResult:
+    config: TrainConfig
+    plan: Plan | None
+    """The greedy plan at the end of training (None if the greedy rollout did not finish)."""
+    optimum: float
+    """J* of the product (CP-SAT)."""
+    metrics: list[dict[str, float]]
+    converged_episode: int | None
+    """First evaluation episode from which the greedy plan stayed at J* to the end."""
+    run_dir: Path | None = None
+
+    @property
+    def gap(self) -> float | None:
+        return None if self.plan is None else (self.plan.objective - self.optimum) / self.optimum
+
+
+def unroll(agent: Agent, obs: Tensor) -> Tensor:
+    """Q-values (B, T, 2, A) of an agent over whole episodes (B, T, 2, obs), hidden reset at 0."""
+    B, T = obs.shape[:2]
+    per_agent = obs.transpose(1, 2).reshape(B * 2, T, -1)  # one sequence per (episode, agent)
+    q, _ = agent.forward_seq(per_agent)
+    return q.view(B, 2, T, -1).transpose(1, 2)
+
+
+def lambda_targets(
+    reward: Tensor,
+    terminated: Tensor,
+    filled: Tensor,
+    next_value: Tensor,
+    gamma: float,
+    lam: float,
+) -> Tensor:
+    """TD(λ) targets over whole episodes, computed backwards.
+
+    ``next_value[t]`` is the target network's value of the state after step t. Where step
+    t + 1 did not happen (the episode ended at t), the target is the one-step one, which
+    bootstraps after a time-out and not after termination. λ = 0 is one-step Q-learning.
+    """
+    T = reward.shape[1]
+    not_done = 1.0 - terminated.float()
+    out = torch.zeros_like(reward)
+    g = torch.zeros_like(reward[:, 0])
+    for t in reversed(range(T)):
+        more = filled[:, t + 1].float() if t + 1 < T else torch.zeros_like(g)
+        blend = (1.0 - lam * more) * next_value[:, t] + lam * more * g
+        g = reward[:, t] + gamma * not_done[:, t] * blend
+        out[:, t] = g
+    return out
+
+
+def td_loss(
+    batch: EpisodeBatch,
+    agent: Agent,
+    target_agent: Agent,
+    mixer: nn.Module | None,
+    target_mixer: nn.Module | None,
+    gamma: float,
+    double_q: bool,
+    masked: bool,
+    lam: float = 0.0,
+) -> Tensor:
+    """The masked TD(λ) loss of one batch (see the module docstring)."""
+    q = unroll(agent, batch.obs)  # (B, T+1, 2, A)
+    with torch.no_grad():
+        q_next_target = unroll(target_agent, batch.obs)[:, 1:]
+    chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, 2)
+    filled = batch.filled.float()
+    # padded steps have no mask stored: let every action through there (they are zeroed anyway)
+    avail_next = batch.avail[:, 1:] | ~batch.filled[..., None, None]
+    if not masked:
+        avail_next = torch.ones_like(avail_next)
+    with torch.no_grad():
+        if double_q:
+            best = q[:, 1:].detach().masked_fill(~avail_next, -math.inf).argmax(-1, keepdim=True)
+            target = q_next_target.gather(-1, best).squeeze(-1)
+        else:
+            target = q_next_target.masked_fill(~avail_next, -math.inf).max(-1).values
+    if mixer is not None and target_mixer is not None:
+        q_taken = mixer(chosen, batch.state[:, :-1])  # (B, T)
+        with torch.no_grad():
+            next_tot = target_mixer(target, batch.state[:, 1:])
+            y = lambda_targets(batch.reward, batch.terminated, batch.filled, next_tot, gamma, lam)
+        td = (q_taken - y) * filled
+        loss: Tensor = (td**2).sum() / filled.sum()
+        return loss
+    # independent learners: each agent regresses its own Q on the shared team reward
+    with torch.no_grad():
+        y = torch.stack(
+            [
+                lambda_targets(
+                    batch.reward, batch.terminated, batch.filled, target[..., a], gamma, lam
+                )
+                for a in range(2)
+            ],
+            dim=-1,
+        )
+    td = (chosen - y) * filled[..., None]
+    return (td**2).sum() / (2 * filled.sum())
+
+
+class Trainer:
+    """Builds the parts for ``config.algo`` and runs the training loop."""
+
+    def __init__(self, product: Product, config: TrainConfig, run_dir: Path | None = None) -> None:
+        self.product, self.cfg, self.run_dir = product, config, run_dir
+        # --- seeding: one labelled block; every source of randomness derives from the seed
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.device = torch.device(config.device)
+        self.vec = VecEnv(
+            product,
+            config.num_envs,
+            seed=config.seed * 1000,
+            deterministic=not config.train_failures,
+            max_steps=config.episode_limit,
+            agent_id=True,
+            last_action=True,
+        )
+        n_obs, n_state, n_act = self.vec.obs_size, self.vec.state_size, 4
+        self.agent: Agent = (
+            RNNAgent(n_obs, n_act, config.hidden_dim, config.rnn)
+            if config.recurrent
+            else MLPAgent(n_obs, n_act, config.hidden_dim)
+        ).to(self.device)
+        self.mixer: nn.Module | None = None
+        if config.algo == "qmix":
+            self.mixer = QMixer(
+                2, n_state, config.mixing_embed_dim, config.hypernet_layers, config.hypernet_embed
+            ).to(self.device)
+        elif config.algo == "vdn":
+            self.mixer = VDNMixer()
+        self.target_agent = copy.deepcopy(self.agent)
+        self.target_mixer = copy.deepcopy(self.mixer)
+        params = list(self.agent.parameters())
+        if self.mixer is not None:
+            params += list(self.mixer.parameters())
+        self.params = params
+        self.optimizer = torch.optim.Adam(params, lr=config.lr)
+        capacity = min(config.buffer_size, config.episodes + config.num_envs)
+        self.buffer = EpisodeBuffer(capacity, self.vec.core.max_steps, n_obs, n_state, n_act)
+        self.optimum = solve(product).objective
+        self.gamma = (
+            config.gamma
+            if config.gamma is not None
+            else max(0.99, 1.0 - product.time_cost / (2.0 * max(self.optimum, 1e-9)))
+        )
+        self.episode = self.env_steps = self.updates = self.last_target_update = 0
+        self.wall = 0.0
+        self.metrics: list[dict[str, float]] = []
+        self.optimal_streak = 0
+
+    def epsilon(self) -> float:
+        c = self.cfg
+        frac = min(1.0, self.episode / max(1, c.epsilon_anneal_episodes))
+        return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
+
+    def update(self) -> float:
+        batch = self.buffer.sample(self.cfg.batch_size, self.rng).to(self.device)
+        loss = td_loss(
+            batch,
+            self.agent,
+            self.target_agent,
+            self.mixer,
+            self.target_mixer,
+            self.gamma,
+            self.cfg.double_q,
+            self.cfg.masked,
+            self.cfg.td_lambda,
+        )
+        self.optimizer.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]
+        nn.utils.clip_grad_norm_(self.params, self.cfg.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        return float(loss.item())
+
+    def update_targets(self) -> None:
+        self.target_agent.load_state_dict(self.agent.state_dict())
+        if self.mixer is not None and self.target_mixer is not None:
+            self.target_mixer.load_state_dict(self.mixer.state_dict())
+        self.last_target_update = self.episode
+
+    def evaluate(self) -> Plan | None:
+        return greedy_plan(self.product, self.agent, self.device, self.vec.core.max_steps)
+
+    def run(self, progress: Callable[[dict[str, float]], None] | None = None) -> TrainResult:
+        c = self.cfg
+        start = time.perf_counter() - self.wall
+        returns: list[float] = []
+        losses: list[float] = []
+        next_eval = self.episode + c.eval_interval
+        next_ckpt = self.episode + c.checkpoint_interval
+        plan = None
+        while self.episode < c.episodes:
+            if c.seconds is not None and time.perf_counter() - start >= c.seconds:
+                break
+            eps = self.epsilon()
+            batch, rets, lengths = collect(
+                self.vec,
+                self.agent,
+                eps,
+                self.rng,
+                c.masked,
+                self.device,
+                self.gamma if c.shaping else None,
+            )
+            self.buffer.add(batch)
+            self.episode += c.num_envs
+            self.env_steps += int(lengths.sum())
+            returns += rets.tolist()
+            if self.buffer.size >= c.batch_size:
+                losses += [self.update() for _ in range(c.updates_per_iteration)]
+            if self.episode - self.last_target_update >= c.target_update_interval:
+                self.update_targets()
+            if self.episode >= next_eval:
+                next_eval += c.eval_interval
+                self.wall = time.perf_counter() - start
+                plan = self.evaluate()
+                row = self._row(plan, returns, losses, eps)
+                returns, losses = [], []
+                self.metrics.append(row)
+                if self.run_dir is not None:
+                    self._append_csv(row)
+                if progress is not None:
+                    progress(row)
+                optimal = plan is not None and plan.objective <= self.optimum + 1e-6
+                self.optimal_streak = self.optimal_streak + 1 if optimal else 0
+                if c.stop_after_optimal and self.optimal_streak >= c.stop_after_optimal:
+                    break
+            if self.run_dir is not None and self.episode >= next_ckpt:
+                next_ckpt += c.checkpoint_interval
+                self.wall = time.perf_counter() - start
+                self.save_checkpoint()
+        self.wall = time.perf_counter() - start
+        if plan is None or not self.metrics or self.metrics[-1]["episode"] != self.episode:
+            plan = self.evaluate()
+        if self.run_dir is not None:
+            self.save_checkpoint()
+        return TrainResult(
+            c,
+            plan,
+            self.optimum,
+            self.metrics,
+            converged_episode(self.metrics, self.optimum),
+            self.run_dir,
+        )
+
+    def _row(
+        self, plan: Plan | None, returns: list[float], losses: list[float], eps: float
+    ) -> dict[str, float]:
+        j = plan.objective if plan is not None else math.nan
+        return {
+            "episode": self.episode,
+            "env_steps": self.env_steps,
+            "wall_seconds": round(self.wall, 3),
+            "train_return": float(np.mean(returns)) if returns else math.nan,
+            "plan_objective": j,
+            "gap": (j - self.optimum) / self.optimum,
+            "epsilon": round(eps, 6),
+            "loss": float(np.mean(losses)) if losses else math.nan,
+        }
+
+    # ------------------------------------------------------------------ run directory
+    def _append_csv(self, row: dict[str, float]) -> None:
+        assert self.run_dir is not None
+        path = self.run_dir / "metrics.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRICS)
+            if new:
+                w.writeheader()
+            w.writerow({k: row[k] for k in METRICS})
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "config": self.cfg.to_dict(),
+            "agent": self.agent.state_dict(),
+            "mixer": self.mixer.state_dict() if self.mixer is not None else {},
+            "target_agent": self.target_agent.state_dict(),
+            "target_mixer": self.target_mixer.state_dict() if self.target_mixer else {},
+            "optimizer": self.optimizer.state_dict(),
+            "counters": {
+                "episode": self.episode,
+                "env_steps": self.env_steps,
+                "updates": self.updates,
+                "wall": self.wall,
+                "last_target_update": self.last_target_update,
+                "optimal_streak": self.optimal_streak,
+            },
+            "torch_rng": torch.get_rng_state(),
+            "rng": json.dumps(self.rng.bit_generator.state),
+            "env_rngs": json.dumps([r.bit_generator.state for r in self.vec.rngs]),
+        }
+
+    def save_checkpoint(self) -> None:
+        assert self.run_dir is not None
+        tmp = self.run_dir / "checkpoint.pt.tmp"
+        torch.save(self.state_dict(), tmp)
+        tmp.replace(self.run_dir / "checkpoint.pt")
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.target_agent.load_state_dict(state["target_agent"])
+        if self.mixer is not None and self.target_mixer is not None and state["mixer"]:
+            self.mixer.load_state_dict(state["mixer"])
+            self.target_mixer.load_state_dict(state["target_mixer"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        k = state["counters"]
+        self.episode, self.env_steps, self.updates = k["episode"], k["env_steps"], k["updates"]
+        self.wall, self.optimal_streak = k["wall"], k["optimal_streak"]
+        self.last_target_update = k["last_target_update"]
+        torch.set_rng_state(state["torch_rng"])
+        self.rng.bit_generator.state = json.loads(state["rng"])
+        for r, s in zip(self.vec.rngs, json.loads(state["env_rngs"]), strict=True):
+            r.bit_generator.state = s
+
+
+def converged_episode(metrics: list[dict[str, float]], optimum: float) -> int | None:
+    """The episode of the first evaluation from which every later plan is at J* (Table 7)."""
+    first: int | None = None
+    for row in metrics:
+        at_opt = not math.isnan(row["plan_objective"]) and row["plan_objective"] <= optimum + 1e-6
+        if at_opt and first is None:
+            first = int(row["episode"])
+        elif not at_opt:
+            first = None
+    return first

@@ -1,0 +1,210 @@
+"""QMIX-HRC and its baselines: the parts that go wrong in QMIX implementations, and runs."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hrcd import generate, load_product
+from hrcd.learn import TrainConfig, Trainer, train
+from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
+from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
+from hrcd.learn.run import load_run, run_training
+from hrcd.learn.runner import select_actions
+from hrcd.learn.trainer import converged_episode, lambda_targets, td_loss
+
+SMALL = generate(4, "layered", 2)
+
+
+@pytest.mark.parametrize("layers", [1, 2])
+def test_mixer_is_monotonic(layers: int) -> None:
+    torch.manual_seed(0)
+    mixer = QMixer(2, 7, 32, hyper_layers=layers)
+    qs = torch.randn(256, 2, requires_grad=True)
+    states = torch.randn(256, 7)
+    mixer(qs, states).sum().backward()
+    assert qs.grad is not None and (qs.grad >= 0).all()
+    assert VDNMixer()(qs, states).shape == (256,)
+
+
+def test_lambda_targets_one_step_termination_and_truncation() -> None:
+    r = torch.tensor([[-1.0, -2.0, -3.0, 0.0]])
+    nv = torch.tensor([[10.0, 20.0, 30.0, 99.0]])
+    filled = torch.tensor([[True, True, True, False]])
+    term = torch.tensor([[False, False, True, False]])
+    g = 0.5
+    one = lambda_targets(r, term, filled, nv, g, 0.0)
+    assert torch.allclose(one[0, :3], torch.tensor([-1 + g * 10, -2 + g * 20, -3.0]))
+    # a time-out instead of termination bootstraps from the next state's value
+    trunc = lambda_targets(r, torch.zeros_like(term), filled, nv, g, 0.0)
+    assert trunc[0, 2] == pytest.approx(-3 + g * 30)
+    # λ = 1 is the Monte-Carlo return of the episode
+    mc = lambda_targets(r, term, filled, nv, g, 1.0)
+    assert mc[0, 0] == pytest.approx(-1 + g * (-2 + g * -3))
+
+
+def _batch(T: int = 6, B: int = 3, obs: int = 5, state: int = 4) -> EpisodeBatch:
+    g = torch.Generator().manual_seed(0)
+    filled = torch.zeros(B, T, dtype=torch.bool)
+    lengths = [6, 3, 1]
+    for i, n in enumerate(lengths):
+        filled[i, :n] = True
+    term = torch.zeros(B, T, dtype=torch.bool)
+    term[1, 2] = True
+    return EpisodeBatch(
+        torch.randint(0, 2, (B, T + 1, 2, obs), generator=g).float(),
+        torch.randn(B, T + 1, state, generator=g),
+        torch.rand(B, T + 1, 2, 4, generator=g) > 0.3,
+        torch.randint(0, 4, (B, T, 2), generator=g),
+        torch.randn(B, T, generator=g) * filled,
+        term,
+        filled,
+    )
+
+
+@pytest.mark.parametrize("algo", ["qmix", "vdn", "iql", "dqn"])
+def test_padding_does_not_reach_the_loss(algo: str) -> None:
+    torch.manual_seed(0)
+    b = _batch()
+    agent = MLPAgent(5, 4, 16) if algo == "dqn" else RNNAgent(5, 4, 16)
+    mixer = {"qmix": QMixer(2, 4, 8), "vdn": VDNMixer()}.get(algo)
+    base = td_loss(b, agent, agent, mixer, mixer, 0.9, True, algo != "dqn", 0.5)
+    pad = ~b.filled
+    noisy = b._replace(
+        reward=torch.where(pad, torch.full_like(b.reward, 1e6), b.reward),
+        actions=torch.where(pad[..., None], 3 - b.actions, b.actions),
+    )
+    obs = b.obs.clone()
+    obs[2, 3:] = 1.0  # after episode 2 ended (step 1 is the final obs, index 1)
+    noisy = noisy._replace(obs=obs)
+    again = td_loss(noisy, agent, agent, mixer, mixer, 0.9, True, algo != "dqn", 0.5)
+    assert again.item() == pytest.approx(base.item(), rel=1e-6)
+
+
+def test_unavailable_actions_never_enter_masked_targets() -> None:
+    """A huge Q on an unavailable next action changes the target only without masks."""
+    torch.manual_seed(0)
+    b = _batch()
+    agent = MLPAgent(5, 4, 16)
+    with torch.no_grad():
+        agent.net[-1].bias[:] = torch.tensor([0.0, 0.0, 0.0, 1e4])
+    avail = b.avail.clone()
+    avail[..., 3] = False
+    avail[..., 0] = True
+    b = b._replace(avail=avail, actions=torch.zeros_like(b.actions))  # chosen Q stays small
+    masked = td_loss(b, agent, agent, None, None, 0.9, True, True)
+    unmasked = td_loss(b, agent, agent, None, None, 0.9, True, False)
+    assert masked.item() < unmasked.item() / 100
+
+
+def test_step_and_sequence_forward_agree_and_hidden_resets() -> None:
+    torch.manual_seed(0)
+    for cell in ("lstm", "gru"):
+        agent = RNNAgent(5, 4, 8, cell)
+        obs = torch.randn(3, 7, 5)
+        seq, _ = agent.forward_seq(obs)
+        h = agent.init_hidden(3, torch.device("cpu"))
+        steps = []
+        for t in range(7):
+            q, h = agent(obs[:, t], h)
+            steps.append(q)
+        assert torch.allclose(seq, torch.stack(steps, 1), atol=1e-6)
+
+
+def test_select_actions_respects_masks() -> None:
+    rng = np.random.default_rng(0)
+    avail = np.zeros((50, 2, 4), dtype=bool)
+    avail[..., 3] = True
+    avail[:25, :, 1] = True
+    q = torch.randn(50, 2, 4) + torch.tensor([5.0, 0, 0, 0])
+    for eps in (0.0, 0.5, 1.0):
+        a = select_actions(q, avail, eps, rng, masked=True)
+        assert avail[np.arange(50)[:, None], np.arange(2)[None], a].all()
+    assert (select_actions(q, avail, 0.0, rng, masked=False) == 0).all()
+
+
+def test_buffer_ring_and_trim() -> None:
+    buf = EpisodeBuffer(2, 6, 5, 4, 4)
+    b = _batch()
+    buf.add(b)
+    assert buf.size == 2 and buf.next == 1  # the third episode overwrote the first
+    assert buf.length.tolist() == [1, 3]
+    s = buf.sample(2, np.random.default_rng(0))
+    assert s.actions.shape[1] == 3 and s.obs.shape[1] == 4
+
+
+def test_epsilon_anneals_linearly() -> None:
+    tr = Trainer(SMALL, TrainConfig(episodes=8, epsilon_anneal_episodes=100))
+    tr.episode = 50
+    assert tr.epsilon() == pytest.approx(1.0 + 0.5 * (0.05 - 1.0))
+    tr.episode = 1000
+    assert tr.epsilon() == pytest.approx(0.05)
+
+
+def test_converged_episode_means_stays_at_optimum() -> None:
+    rows = [
+        {"episode": e, "plan_objective": j}
+        for e, j in [(8, 12.0), (16, 10.0), (24, 11.0), (32, 10.0), (40, 10.0)]
+    ]
+    assert converged_episode(rows, 10.0) == 32  # type: ignore[arg-type]
+    assert converged_episode(rows[:3], 10.0) is None  # type: ignore[arg-type]
+
+
+def test_same_seed_same_metrics() -> None:
+    kw = {"episodes": 48, "eval_interval": 8, "stop_after_optimal": 0}
+    a = train(SMALL, "qmix", seed=3, **kw)
+    b = train(SMALL, "qmix", seed=3, **kw)
+
+    def strip(metrics: list[dict[str, float]]) -> str:  # NaN-safe comparison
+        return repr([{k: v for k, v in m.items() if k != "wall_seconds"} for m in metrics])
+
+    assert strip(a.metrics) == strip(b.metrics)
+    c = train(SMALL, "qmix", seed=4, **kw)
+    assert [m["loss"] for m in c.metrics] != [m["loss"] for m in a.metrics]
+
+
+@pytest.mark.parametrize("algo", ["qmix", "vdn", "iql", "dqn"])
+def test_run_directory(tmp_path: Path, algo: str, paper_path: Path) -> None:
+    p = load_product(paper_path)
+    run = tmp_path / algo
+    result = run_training(
+        p, paper_path, run, algo=algo, seed=0, episodes=40, eval_interval=8, checkpoint_interval=16
+    )
+    assert {f.name for f in run.iterdir()} >= {
+        "config.json",
+        "product.yaml",
+        "metrics.csv",
+        "checkpoint.pt",
+        "curve.png",
+    }
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [8, 16, 24, 32, 40]
+    assert json.loads((run / "config.json").read_text())["algo"] == algo
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert state["counters"]["episode"] == 40
+    _, plan, optimum = load_run(run)
+    assert optimum == pytest.approx(155.2)
+    if result.plan is not None:
+        assert plan is not None and plan.objective == pytest.approx(result.plan.objective)
+        assert json.loads((run / "plan.json").read_text())["objective"] == result.plan.objective
+
+
+def test_config_defaults_follow_table6() -> None:
+    c = TrainConfig()
+    assert (
+        c.batch_size,
+        c.buffer_size,
+        c.lr,
+        c.hidden_dim,
+        c.mixing_embed_dim,
+        c.hypernet_layers,
+        c.target_update_interval,
+        c.rnn,
+    ) == (32, 5000, 5e-4, 64, 32, 1, 200, "lstm")
+    assert replace(c, algo="dqn").masked is False and c.masked is True
