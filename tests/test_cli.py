@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -52,7 +53,7 @@ def test_render(tmp_path: Path, paper_path: Path) -> None:
 
 
 def test_demo_runs_the_pipeline() -> None:
-    r = hrcd("demo")
+    r = hrcd("demo", "--no-train")
     assert r.returncode == 0, r.stderr
     assert "Exact optimum" in r.stdout and "manual-only" in r.stdout
     assert "best episode return -159.2" in r.stdout
@@ -61,3 +62,73 @@ def test_demo_runs_the_pipeline() -> None:
 def test_bad_option_exits_2(paper_path: Path) -> None:
     r = hrcd("solve", str(paper_path), "--time-limit", "-1")
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_train_then_plan(tmp_path: Path, paper_path: Path) -> None:
+    run = tmp_path / "run"
+    r = hrcd(
+        "train",
+        str(paper_path),
+        "--algo",
+        "iql",
+        "--seed",
+        "1",
+        "--episodes",
+        "24",
+        "--out",
+        str(run),
+    )
+    assert r.returncode == 0, r.stderr
+    assert "J* = 155.2" in r.stdout and (run / "checkpoint.pt").exists()
+    r = hrcd("plan", str(run), "--json")
+    if (run / "plan.json").exists():
+        assert r.returncode == 0 and json.loads(r.stdout) == json.loads(
+            (run / "plan.json").read_text()
+        )
+    else:
+        assert r.returncode == 2 and "does not finish" in r.stderr
+    r = hrcd("plan", str(tmp_path / "nothing"))
+    assert r.returncode == 2 and "no checkpoint.pt" in r.stderr
+    r = hrcd("train", str(paper_path), "--algo", "ppo")
+    assert r.returncode == 2 and "--algo" in r.stderr
+
+
+def test_resume_after_sigkill(tmp_path: Path, paper_path: Path) -> None:
+    """Kill training with SIGKILL after a checkpoint; resume; the CSV stays continuous."""
+    import signal
+    import time
+
+    run = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "hrcd.cli",
+        "train",
+        str(paper_path),
+        "--algo",
+        "qmix",
+        "--episodes",
+        "64",
+        "--checkpoint-interval",
+        "16",
+        "--out",
+        str(run),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (run / "checkpoint.pt").exists():
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert (run / "checkpoint.pt").exists()
+    import torch
+
+    saved = torch.load(run / "checkpoint.pt", weights_only=True)["counters"]["episode"]
+    r = hrcd("train", "--resume", str(run))
+    assert r.returncode == 0, r.stderr
+    episodes = [int(row["episode"]) for row in csv.DictReader((run / "metrics.csv").open())]
+    step = episodes[0]
+    assert episodes == list(range(step, episodes[-1] + 1, step))  # continuous: no gaps, repeats
+    assert episodes[-1] == 64 or (run / "plan.json").exists()
+    assert saved >= 16

@@ -174,7 +174,15 @@ def test_run_directory(tmp_path: Path, algo: str, paper_path: Path) -> None:
     p = load_product(paper_path)
     run = tmp_path / algo
     result = run_training(
-        p, paper_path, run, algo=algo, seed=0, episodes=40, eval_interval=8, checkpoint_interval=16
+        p,
+        paper_path,
+        run,
+        algo=algo,
+        seed=0,
+        episodes=40,
+        eval_interval=8,
+        checkpoint_interval=16,
+        num_envs=8,
     )
     assert {f.name for f in run.iterdir()} >= {
         "config.json",
@@ -200,11 +208,11 @@ def test_config_defaults_follow_table6() -> None:
     assert (
         c.batch_size,
         c.buffer_size,
-        c.lr,
         c.hidden_dim,
         c.mixing_embed_dim,
         c.hypernet_layers,
-        c.target_update_interval,
         c.rnn,
-    ) == (32, 5000, 5e-4, 64, 32, 1, 200, "lstm")
+    ) == (32, 5000, 64, 32, 1, "lstm")
+    # the documented deviations (docs/learning.md): Table 6 says 200 and 5e-4
+    assert (c.target_update_interval, c.lr) == (8, 1e-3)
     assert replace(c, algo="dqn").masked is False and c.masked is True

@@ -7,6 +7,8 @@
 See README.md and SPEC section 6 for the public API.
 """
 
+from typing import TYPE_CHECKING, Any
+
 from hrcd.env import env_optimum, make_env
 from hrcd.generate import generate
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
@@ -32,5 +34,23 @@ __all__ = [
     "parse_product",
     "retime",
     "solve",
+    "train",
 ]
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:
+    from hrcd.learn import TrainResult
+
+
+def train(
+    product: Product,
+    algo: str = "qmix",
+    seed: int = 0,
+    episodes: int | None = None,
+    seconds: float | None = None,
+    **kwargs: Any,
+) -> "TrainResult":
+    """Train ``algo`` on ``product`` (see :func:`hrcd.learn.train`); torch loads on first use."""
+    from hrcd.learn import train as _train
+
+    return _train(product, algo, seed, episodes, seconds, **kwargs)

@@ -136,17 +136,28 @@ def render(
 
 @app.command()
 def train(
-    product: ProductArg,
+    product: Annotated[Path | None, typer.Argument(help="product file (YAML)")] = None,
     algo: Annotated[str, typer.Option(help="qmix, vdn, iql or dqn")] = "qmix",
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     out: Annotated[Path | None, typer.Option(help="run directory")] = None,
     episodes: Annotated[int | None, typer.Option(min=1, help="episode budget")] = None,
     seconds: Annotated[float | None, typer.Option(min=0.0, help="wall-clock budget")] = None,
     device: Annotated[str, typer.Option(help="cpu, or cuda when present")] = "cpu",
+    checkpoint_interval: Annotated[int, typer.Option(min=1, help="episodes")] = 200,
+    resume: Annotated[Path | None, typer.Option(help="continue the run in this dir")] = None,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
-    from hrcd.learn.run import run_training
+    from hrcd.learn.run import resume_training, run_training
 
+    if resume is not None:
+        result = resume_training(resume, console=console)
+        p = load_product(resume / "product.yaml")
+        if result.plan is not None:
+            print_plan(console, p, result.plan, title=f"Learned plan ({result.config.algo})")
+        console.print(_gap_line(result.plan, result.optimum))
+        return
+    if product is None:
+        raise UserError("give a PRODUCT file (or --resume DIR)")
     if algo not in ("qmix", "vdn", "iql", "dqn"):
         raise UserError(f"--algo: expected qmix, vdn, iql or dqn, got '{algo}'")
     if device.startswith("cuda"):
@@ -166,6 +177,7 @@ def train(
         seconds=seconds,
         device=device,
         console=console,
+        checkpoint_interval=checkpoint_interval,
     )
     if result.plan is not None:
         print_plan(console, p, result.plan, title=f"Learned plan ({algo})")
@@ -201,8 +213,13 @@ def _gap_line(learned: Plan | None, optimum: float) -> str:
 @app.command()
 def demo(
     product: Annotated[Path, typer.Option(help="product file")] = PAPER_MODULE,
+    out: Annotated[Path, typer.Option(help="run directory of the QMIX training")] = Path(
+        "hrcd-demo"
+    ),
+    seconds: Annotated[float, typer.Option(min=0.0, help="training budget (wall seconds)")] = 180,
+    train_qmix: Annotated[bool, typer.Option("--train/--no-train", help="train QMIX-HRC")] = True,
 ) -> None:
-    """The whole pipeline on the shipped paper module: validate, solve, compare with manual."""
+    """The pipeline on the shipped paper module: validate, solve, search, train QMIX, plan."""
     if not product.exists():
         raise UserError(f"{product}: not found (the demo runs from a checkout of hrcd)")
     p = load_product(product)
@@ -217,7 +234,26 @@ def demo(
         f"(= −J* − walking; −J* = {fmt_num(-plan.objective)}), exact search in "
         f"{best.seconds:.2f} s over {best.expanded} states"
     )
-    console.print("[yellow]Training (QMIX-HRC) is not built yet; see README 'Status'.")
+    if not train_qmix:
+        return
+    from hrcd.learn.run import run_training
+
+    console.rule("[bold]QMIX-HRC training")
+    result = run_training(p, product, out, algo="qmix", seed=0, seconds=seconds, console=console)
+    last = result.metrics[-1] if result.metrics else None
+    if last is not None:
+        console.print(
+            f"{int(last['episode'])} episodes, {int(last['env_steps'])} env steps, "
+            f"{last['wall_seconds']:.0f} s"
+        )
+    if result.plan is not None:
+        print_plan(console, p, result.plan, title="Learned plan (QMIX-HRC, greedy, retimed)")
+    console.print(_gap_line(result.plan, result.optimum))
+    if result.converged_episode is not None:
+        console.print(
+            f"the greedy plan reached J* at episode {result.converged_episode} and stayed there"
+        )
+    console.print(f"run directory (config, metrics.csv, checkpoint, plan.json, curve.png): {out}")
 
 
 def _print_manual(p: Product, hrc_makespan: int, hrc_objective: float) -> None:

@@ -272,10 +272,12 @@ class Core:
         moved = act != STAY
         starts = moved & (task >= 0)
         starts &= ok_start[b[:, None], np.arange(2)[None, :], np.maximum(task, 0)]
-        # both agents claim the same block: the human takes it, the robot stays put
+        # Both agents claim the same block: neither gets it and both stay put. (Giving it to
+        # one of them makes that agent's move pay off whatever the other does, so the other
+        # could never learn to take the block: a bias no training fixes.)
         clash = starts[:, HUMAN] & starts[:, ROBOT] & (task[:, HUMAN] == task[:, ROBOT])
-        starts[:, ROBOT] &= ~clash
-        moved[:, ROBOT] &= ~clash
+        starts &= ~clash[:, None]
+        moved &= ~clash[:, None]
         # both go down at once: the human's move is settled first, and the robot may only
         # follow if that still leaves nobody's work stranded
         both_down = moved.all(axis=1) & (act == DOWN).all(axis=1)
@@ -378,6 +380,18 @@ class Core:
             start = finish[:, ps].max(axis=1) if len(ps) else 0
             finish[:, k] = start + left[:, k]
         return np.asarray(cost.sum(axis=1) + self.product.time_cost * finish.max(axis=1))
+
+    def potential(self, lag_weight: float = 0.0) -> npt.NDArray[np.float64]:
+        """(B,) a shaping potential: −cost_to_go, minus ``lag_weight`` × time_cost per row
+        that each agent is behind the first unfinished layer (an agent left behind cannot
+        help). Any function of the state shapes rewards without changing optimal policies."""
+        phi = -self.cost_to_go()
+        if lag_weight:
+            unfinished = self.status != DONE
+            frontier = np.where(unfinished, self.row_of, self.layout.height).min(axis=1)
+            lag = np.maximum(0, frontier[:, None] - self.row).sum(axis=1)
+            phi -= lag_weight * self.product.time_cost * lag
+        return phi
 
     # ------------------------------------------------------------------ what agents see
     def task_codes(self, startable: BoolArray) -> IntArray:

@@ -25,9 +25,10 @@ agent can do it; a *faulty* block is available to the human only. While working,
 unfinished task in the agent's row or above must be one the other agent is doing, or can do
 alone from where it is; the human never leaves the robot alone on a task it may fail. This
 rule makes every reachable state able to finish (tested exhaustively), and lets an agent go
-ahead to the next layer while the other finishes. Moves are settled human first: if both
-walk onto the same block in the same step, the human takes it and the robot stays where it
-was; if both go down at once and the robot's leaving would then strand work, it stays too.
+ahead to the next layer while the other finishes. If both walk onto the same block in the
+same step, neither gets it and both stay where they were (a clash costs both a step, so each
+can learn to leave a block to the other). If both go down at once and the robot's leaving
+would then strand work, the human's move is settled first and the robot stays.
 
 **Observation.** For each of the 3×3 cells around the agent (row-major, the agent in the
 middle), a one-hot of {outside, floor, waiting area, block pending, block available to me,

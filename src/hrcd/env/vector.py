@@ -34,9 +34,9 @@ class VecStep:
     """The last obs of the episode that ended (rows where terminated | truncated)."""
     final_state: FloatArray
     final_avail: BoolArray
-    cost_to_go: npt.NDArray[np.float64]
-    """(B,) :meth:`Core.cost_to_go` of the state ``obs`` belongs to."""
-    final_cost_to_go: npt.NDArray[np.float64]
+    potential: npt.NDArray[np.float64]
+    """(B,) :meth:`Core.potential` of the state ``obs`` belongs to (for reward shaping)."""
+    final_potential: npt.NDArray[np.float64]
 
 
 class VecEnv:
@@ -53,7 +53,9 @@ class VecEnv:
         invalid_penalty: float = 1.0,
         agent_id: bool = False,
         last_action: bool = False,
+        lag_weight: float = 0.0,
     ) -> None:
+        self.lag_weight = lag_weight
         self.core = Core(
             product,
             num_envs,
@@ -82,13 +84,13 @@ class VecEnv:
         obs, state, avail = self._observe()
         done = out.terminated | out.truncated
         final_obs, final_state, final_avail = obs.copy(), state.copy(), avail.copy()
-        final_ctg = self.core.cost_to_go()
-        ctg = final_ctg
+        final_phi = self.core.potential(self.lag_weight)
+        phi = final_phi
         if done.any():
             envs = np.nonzero(done)[0]
             self.core.reset(envs, [self.rngs[i] for i in envs])
             obs, state, avail = self._observe()
-            ctg = self.core.cost_to_go()
+            phi = self.core.potential(self.lag_weight)
         return VecStep(
             obs,
             state,
@@ -99,6 +101,6 @@ class VecEnv:
             final_obs,
             final_state,
             final_avail,
-            ctg,
-            final_ctg,
+            phi,
+            final_phi,
         )

@@ -40,17 +40,21 @@ class TrainConfig:
     time_cost / (1 − γ); with 0.99 that is 200 × time_cost, less than J* of many products.)"""
     shaping: bool = True
     """Shape rewards with the potential Φ = −(admissible cost-to-go bound) (policy-invariant)."""
-    lr: float = 5e-4
-    """Adam learning rate (Table 6: 0.0005)."""
+    shaping_lag: float = 1.0
+    """Potential term per row an agent trails the first unfinished layer (× time_cost)."""
+    lr: float = 1e-3
+    """Adam learning rate. Table 6: 0.0005; 0.001 reached J* sooner here (docs/learning.md)."""
     batch_size: int = 32
     """Episodes per update (Table 6)."""
     buffer_size: int = 5000
     """Episodes kept in replay (Table 6)."""
-    target_update_interval: int = 200
-    """Episodes between hard target-network copies (Table 6: 200; episodes, as in PyMARL)."""
+    target_update_interval: int = 8
+    """Episodes between hard target-network copies. Table 6 says 200 (episodes, as in
+    PyMARL); measured on the paper module, 200 or 40 never left the manual-only plan in
+    150 s, 8 reached J* (docs/learning.md)."""
     grad_clip: float = 10.0
     """Gradient norm clip."""
-    td_lambda: float = 0.8
+    td_lambda: float = 0.5
     """TD(λ) targets over the stored episodes (0: one-step targets as in the original QMIX).
     Ours: λ-returns carry a task's cost back through the episode in one update."""
     double_q: bool = True
@@ -59,21 +63,22 @@ class TrainConfig:
     """ε at the start of training."""
     epsilon_finish: float = 0.05
     """ε after annealing."""
-    epsilon_anneal_episodes: int = 300
+    epsilon_anneal_episodes: int = 1200
     """Episodes over which ε falls linearly."""
-    num_envs: int = 8
+    num_envs: int = 16
     """Episodes collected at once in the vectorized env per iteration."""
-    updates_per_iteration: int = 4
+    updates_per_iteration: int = 16
     """Gradient updates per collected iteration (once the buffer holds a batch)."""
-    eval_interval: int = 8
+    eval_interval: int = 16
     """Episodes between greedy evaluations of the plan."""
     stop_after_optimal: int = 15
     """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never)."""
-    train_failures: bool = True
-    """Train with the product's robot failures on; plans are always read off the
-    deterministic env."""
+    train_failures: bool = False
+    """Train with the product's robot failures on. Off by default: plans are read off the
+    deterministic env, and with failures on the same budget reached J* less often."""
     episode_limit: int | None = None
-    """Step limit of training episodes (default: the env's own limit)."""
+    """Step limit of training episodes (default: 2.5 × the optimal makespan + the grid's
+    height + width: long enough to finish with walking, short enough not to waste time)."""
     use_masks: bool | None = None
     """Mask unavailable actions when acting and in targets (default: all but dqn, which like
     the paper's DQN ignores them and pays the invalid-action penalty)."""

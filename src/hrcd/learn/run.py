@@ -10,6 +10,7 @@ DIR/curve.png       the Fig. 9-style learning curve
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from dataclasses import replace
@@ -22,12 +23,12 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from hrcd.learn.config import TrainConfig
 from hrcd.learn.runner import greedy_plan
-from hrcd.learn.trainer import Trainer, TrainResult
+from hrcd.learn.trainer import METRICS, Trainer, TrainResult
 from hrcd.product import Product, load_product
 from hrcd.report.plots import learning_curve
 from hrcd.schedule import Plan
 
-__all__ = ["load_run", "run_training"]
+__all__ = ["load_run", "resume_training", "run_training"]
 
 
 def run_training(
@@ -47,7 +48,47 @@ def run_training(
         (run_dir / stale).unlink(missing_ok=True)
     shutil.copyfile(product_path, run_dir / "product.yaml")
     _write_json(run_dir / "config.json", {"product": str(product_path), **cfg.to_dict()})
-    trainer = Trainer(product, cfg, run_dir)
+    return _run(Trainer(product, cfg, run_dir), console)
+
+
+def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainResult:
+    """Continue an interrupted run from its last checkpoint.
+
+    What came after the checkpoint is lost (at most one checkpoint interval) and its rows
+    are dropped from metrics.csv, so the CSV stays continuous. The replay buffer is not in
+    the checkpoint: it refills from the resumed policy.
+    """
+    _, trainer = _restore(run_dir)
+    csv_path = run_dir / "metrics.csv"
+    rows = []
+    if csv_path.exists():
+        with csv_path.open() as f:
+            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    rows = [r for r in rows if r["episode"] <= trainer.episode]
+    trainer.metrics = rows
+    with csv_path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=METRICS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: int(r[k]) if k in ("episode", "env_steps") else r[k] for k in METRICS})
+    return _run(trainer, console)
+
+
+def _restore(run_dir: Path, **overrides: Any) -> tuple[Product, Trainer]:
+    ckpt = run_dir / "checkpoint.pt"
+    if not ckpt.exists():
+        raise FileNotFoundError(f"{run_dir}: no checkpoint.pt (not a training run directory)")
+    product = load_product(run_dir / "product.yaml")
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)  # never executes code
+    cfg = replace(TrainConfig.from_dict(state["config"]), **overrides)
+    trainer = Trainer(product, cfg, run_dir if not overrides else None)
+    trainer.load_state_dict(state)
+    return product, trainer
+
+
+def _run(trainer: Trainer, console: Console | None) -> TrainResult:
+    cfg, run_dir, product = trainer.cfg, trainer.run_dir, trainer.product
+    assert run_dir is not None
     show = console is not None and console.is_terminal
     with Progress(
         TextColumn("[bold]{task.description}"),
@@ -58,7 +99,7 @@ def run_training(
         console=console,
         disable=not show,
     ) as bar:
-        task = bar.add_task(cfg.algo, total=cfg.episodes, status="")
+        task = bar.add_task(cfg.algo, total=cfg.episodes, status="", completed=trainer.episode)
         best = [float("inf")]
 
         def progress(row: dict[str, float]) -> None:
@@ -87,14 +128,7 @@ def run_training(
 
 def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
     """The product, the checkpoint's greedy plan and J* of a run directory."""
-    ckpt = run_dir / "checkpoint.pt"
-    if not ckpt.exists():
-        raise FileNotFoundError(f"{run_dir}: no checkpoint.pt (not a training run directory)")
-    product = load_product(run_dir / "product.yaml")
-    state = torch.load(ckpt, map_location="cpu", weights_only=True)  # never executes code
-    cfg = TrainConfig.from_dict(state["config"])
-    trainer = Trainer(product, replace(cfg, buffer_size=1, episodes=1), None)
-    trainer.load_state_dict(state)
+    product, trainer = _restore(run_dir, buffer_size=1, episodes=1)
     return (
         product,
         greedy_plan(product, trainer.agent, trainer.device, trainer.vec.core.max_steps),

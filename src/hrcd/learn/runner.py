@@ -46,7 +46,7 @@ def collect(
 ) -> tuple[EpisodeBatch, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """One episode in each of the B envs; returns the batch, the returns and the lengths.
 
-    With ``shaping_gamma`` the stored rewards are shaped with the potential Φ = −cost_to_go
+    With ``shaping_gamma`` the stored rewards are shaped with the env's potential Φ
     (Ng et al., 1999): r + γΦ(s') − Φ(s). It leaves the optimal policy unchanged and tells
     the agents at once that a task started is progress. The returns are the env's own.
     """
@@ -62,7 +62,7 @@ def collect(
     active = np.ones(B, dtype=bool)
     hidden: Hidden = agent.init_hidden(B * 2, device)
     OBS[0], S[0], M[0] = obs, state, avail
-    phi = -vec.core.cost_to_go()
+    phi = vec.core.potential(vec.lag_weight)
     stored = np.zeros((T, B))
     lengths = np.full(B, T, dtype=np.int64)
     with torch.no_grad():
@@ -73,14 +73,14 @@ def collect(
             A[t], R[t], filled[t] = actions, np.where(active, out.reward, 0.0), active
             term[t] = out.terminated & active
             done = (out.terminated | out.truncated) & active
-            phi_next = -np.where(done, out.final_cost_to_go, out.cost_to_go)
+            phi_next = np.where(done, out.final_potential, out.potential)
             shaped = (
                 out.reward
                 if shaping_gamma is None
                 else (out.reward + shaping_gamma * phi_next - phi)
             )
             stored[t] = np.where(active, shaped, 0.0)
-            phi = -out.cost_to_go
+            phi = out.potential
             # what follows step t: the next obs, or the episode's final obs if it ended
             OBS[t + 1] = np.where(done[:, None, None], out.final_obs, out.obs)
             S[t + 1] = np.where(done[:, None], out.final_state, out.state)

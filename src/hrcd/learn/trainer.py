@@ -10,11 +10,14 @@ The loop (paper Fig. 8, PyMARL's episode runner + QLearner): collect ``num_envs`
 with ε-greedy agents in the vectorized env, store them whole, sample ``batch_size`` episodes,
 unroll the agents over time, and regress Q_tot(s_t, a_t) on
 
-    y_t = r_t + γ · (1 − terminated_t) · Q̄_tot(s_{t+1}, argmax_a Q(o_{t+1}, a))
+    y_t = r_t + γ · (1 − terminated_t) · [(1 − λ) · Q̄_tot(s_{t+1}, a*_{t+1}) + λ · y_{t+1}]
+    a*_{t+1} = argmax over available a of Q(o_{t+1}, a)          (double Q)
 
-(double Q; Q̄ is the target network, copied every ``target_update_interval`` updates), the
-squared TD error masked to the steps that happened. A time-out is not terminal, so the last
-step of a truncated episode still bootstraps from the observation that followed it.
+(TD(λ) over the stored episode; Q̄ is the target network, copied every
+``target_update_interval`` episodes), the squared TD error masked to the steps that
+happened. A time-out is not terminal, so the last step of a truncated episode still
+bootstraps from the observation that followed it. Rewards are shaped with the env's
+potential (``TrainConfig.shaping``), which leaves optimal policies unchanged.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from hrcd.env.layout import Layout
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig
@@ -67,6 +71,7 @@ class TrainResult:
     converged_episode: int | None
     """First evaluation episode from which the greedy plan stayed at J* to the end."""
     run_dir: Path | None = None
+    updates: int = 0
 
     @property
     def gap(self) -> float | None:
@@ -166,14 +171,24 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.device = torch.device(config.device)
+        best = solve(product)
+        self.optimum = best.objective
+        self.gamma = (
+            config.gamma
+            if config.gamma is not None
+            else max(0.99, 1.0 - product.time_cost / (2.0 * max(self.optimum, 1e-9)))
+        )
+        layout = Layout.of(product)
+        limit = config.episode_limit or int(2.5 * best.makespan + layout.height + layout.width)
         self.vec = VecEnv(
             product,
             config.num_envs,
             seed=config.seed * 1000,
             deterministic=not config.train_failures,
-            max_steps=config.episode_limit,
+            max_steps=limit,
             agent_id=True,
             last_action=True,
+            lag_weight=config.shaping_lag if config.shaping else 0.0,
         )
         n_obs, n_state, n_act = self.vec.obs_size, self.vec.state_size, 4
         self.agent: Agent = (
@@ -197,12 +212,6 @@ class Trainer:
         self.optimizer = torch.optim.Adam(params, lr=config.lr)
         capacity = min(config.buffer_size, config.episodes + config.num_envs)
         self.buffer = EpisodeBuffer(capacity, self.vec.core.max_steps, n_obs, n_state, n_act)
-        self.optimum = solve(product).objective
-        self.gamma = (
-            config.gamma
-            if config.gamma is not None
-            else max(0.99, 1.0 - product.time_cost / (2.0 * max(self.optimum, 1e-9)))
-        )
         self.episode = self.env_steps = self.updates = self.last_target_update = 0
         self.wall = 0.0
         self.metrics: list[dict[str, float]] = []
@@ -272,7 +281,7 @@ class Trainer:
             if self.episode - self.last_target_update >= c.target_update_interval:
                 self.update_targets()
             if self.episode >= next_eval:
-                next_eval += c.eval_interval
+                next_eval = (self.episode // c.eval_interval + 1) * c.eval_interval
                 self.wall = time.perf_counter() - start
                 plan = self.evaluate()
                 row = self._row(plan, returns, losses, eps)
@@ -287,7 +296,7 @@ class Trainer:
                 if c.stop_after_optimal and self.optimal_streak >= c.stop_after_optimal:
                     break
             if self.run_dir is not None and self.episode >= next_ckpt:
-                next_ckpt += c.checkpoint_interval
+                next_ckpt = (self.episode // c.checkpoint_interval + 1) * c.checkpoint_interval
                 self.wall = time.perf_counter() - start
                 self.save_checkpoint()
         self.wall = time.perf_counter() - start
@@ -302,6 +311,7 @@ class Trainer:
             self.metrics,
             converged_episode(self.metrics, self.optimum),
             self.run_dir,
+            self.updates,
         )
 
     def _row(

@@ -1,0 +1,82 @@
+"""Time to the optimum: QMIX-HRC, VDN, IQL and DQN over seeds on one product.
+
+    python benchmarks/train.py [--product examples/ms372p5s_module.yaml] [--seeds 10]
+                               [--algos qmix,vdn,iql,dqn] [--seconds 120]
+
+For each algorithm and seed, a run with the default config and the given wall budget.
+"Reached" means the greedy plan hit J* and stayed there to the end of the run (the run stops
+early after ``stop_after_optimal`` optimal evaluations in a row). Prints, per algorithm, how
+many seeds reached J*, and over those the median [IQR] of the episodes, env steps and wall
+seconds to the first evaluation of the final optimal streak, the final gap over all seeds,
+and training updates per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import statistics
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hrcd import load_product
+from hrcd.learn import TrainResult, train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def iqr(xs: list[float]) -> str:
+    if not xs:
+        return "—"
+    q1, med, q3 = np.percentile(xs, [25, 50, 75])
+    return f"{med:,.0f} [{q1:,.0f}–{q3:,.0f}]"
+
+
+def _one(job: tuple[str, str, int, float, int]) -> TrainResult:
+    path, algo, seed, seconds, jobs = job
+    torch.set_num_threads(max(1, 2 // jobs))  # the 2-core budget, shared by the jobs
+    return train(load_product(path), algo, seed=seed, seconds=seconds)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--product", default=str(ROOT / "examples" / "ms372p5s_module.yaml"))
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--algos", default="qmix,vdn,iql,dqn")
+    ap.add_argument("--seconds", type=float, default=120.0)
+    ap.add_argument("--jobs", type=int, default=2, help="seeds run in parallel processes")
+    args = ap.parse_args()
+    product = load_product(args.product)
+    print(f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds")
+    print(
+        f"{'algo':<6} {'reached':>8} {'episodes':>20} {'env steps':>24} {'seconds':>16} "
+        f"{'final gap':>10} {'updates/s':>10}"
+    )
+    for algo in args.algos.split(","):
+        eps, steps, secs, gaps, rates, reached = [], [], [], [], [], 0
+        jobs = [(args.product, algo, seed, args.seconds, args.jobs) for seed in range(args.seeds)]
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            results = pool.map(_one, jobs)
+        for r in results:
+            gaps.append(r.gap if r.gap is not None else float("inf"))
+            last = r.metrics[-1] if r.metrics else None
+            if last is not None and last["wall_seconds"] > 0:
+                rates.append(r.updates / last["wall_seconds"])
+            if r.converged_episode is not None:
+                reached += 1
+                row = next(m for m in r.metrics if m["episode"] == r.converged_episode)
+                eps.append(row["episode"])
+                steps.append(row["env_steps"])
+                secs.append(row["wall_seconds"])
+        med_gap = statistics.median(gaps)
+        print(
+            f"{algo:<6} {reached:>5}/{args.seeds} {iqr(eps):>20} {iqr(steps):>24} "
+            f"{iqr(secs):>16} {med_gap:>10.2%} {statistics.median(rates or [0]):>10.1f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
