@@ -51,14 +51,14 @@ def plan_table(product: Product, plan: Plan, title: str = "Plan") -> Table:
 
 def plan_summary(product: Product, plan: Plan) -> str:
     seconds = plan.makespan * product.step_seconds
-    status = "proven optimal" if plan.optimal else "not proven optimal"
     line = (
         f"J = {fmt_num(plan.objective)}  (total cost {fmt_num(plan.total_cost)} + "
         f"{fmt_num(product.time_cost)} × makespan {plan.makespan} steps = {fmt_num(seconds)} s)"
-        f"  — {status}"
     )
-    if not plan.optimal and plan.bound is not None and plan.gap is not None:
-        line += f", bound {fmt_num(plan.bound)}, gap {plan.gap:.2%}"
+    if plan.optimal:
+        line += "  — proven optimal"
+    elif plan.bound is not None and plan.gap is not None:  # the solver ran out of time
+        line += f"  — not proven optimal, bound {fmt_num(plan.bound)}, gap {plan.gap:.2%}"
     return line
 
 
