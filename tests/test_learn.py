@@ -216,3 +216,23 @@ def test_config_defaults_follow_table6() -> None:
     # the documented deviations (docs/learning.md): Table 6 says 200 and 5e-4
     assert (c.target_update_interval, c.lr) == (8, 1e-3)
     assert replace(c, algo="dqn").masked is False and c.masked is True
+
+
+def test_tensorboard_extra_logs_every_evaluation(tmp_path: Path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    result = train(
+        SMALL,
+        "vdn",
+        seed=0,
+        episodes=32,
+        out=tmp_path,
+        tensorboard=True,
+        num_envs=8,
+        eval_interval=8,
+        stop_after_optimal=0,
+    )
+    acc = EventAccumulator(str(tmp_path / "tb"))
+    acc.Reload()
+    steps = [e.step for e in acc.Scalars("epsilon")]
+    assert steps == [int(m["episode"]) for m in result.metrics] == [8, 16, 24, 32]

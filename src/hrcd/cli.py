@@ -5,6 +5,7 @@ Bad input never ends in a traceback: domain errors print one line on stderr and 
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import sys
@@ -145,6 +146,7 @@ def train(
     device: Annotated[str, typer.Option(help="cpu, or cuda when present")] = "cpu",
     checkpoint_interval: Annotated[int, typer.Option(min=1, help="episodes")] = 200,
     resume: Annotated[Path | None, typer.Option(help="continue the run in this dir")] = None,
+    tensorboard: Annotated[bool, typer.Option(help="log scalars to DIR/tb")] = False,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
     from hrcd.learn.run import resume_training, run_training
@@ -158,6 +160,8 @@ def train(
         return
     if product is None:
         raise UserError("give a PRODUCT file (or --resume DIR)")
+    if tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise UserError("--tensorboard needs the extra: pip install -e '.[tensorboard]'")
     if algo not in ("qmix", "vdn", "iql", "dqn"):
         raise UserError(f"--algo: expected qmix, vdn, iql or dqn, got '{algo}'")
     if device.startswith("cuda"):
@@ -178,6 +182,7 @@ def train(
         device=device,
         console=console,
         checkpoint_interval=checkpoint_interval,
+        tensorboard=tensorboard,
     )
     if result.plan is not None:
         print_plan(console, p, result.plan, title=f"Learned plan ({algo})")

@@ -84,6 +84,8 @@ class TrainConfig:
     the paper's DQN ignores them and pays the invalid-action penalty)."""
     device: str = "cpu"
     """Torch device: cpu, or cuda when asked and present."""
+    tensorboard: bool = False
+    """Also log every evaluation row as TensorBoard scalars in DIR/tb (the `tensorboard` extra)."""
     checkpoint_interval: int = 200
     """Episodes between checkpoints (and always at the end)."""
 

@@ -258,6 +258,7 @@ class Trainer:
         losses: list[float] = []
         next_eval = self.episode + c.eval_interval
         next_ckpt = self.episode + c.checkpoint_interval
+        writer = self._tensorboard()
         plan = None
         while self.episode < c.episodes:
             if c.seconds is not None and time.perf_counter() - start >= c.seconds:
@@ -289,6 +290,9 @@ class Trainer:
                 self.metrics.append(row)
                 if self.run_dir is not None:
                     self._append_csv(row)
+                if writer is not None:
+                    for key in METRICS[1:]:
+                        writer.add_scalar(key, row[key], int(row["episode"]))
                 if progress is not None:
                     progress(row)
                 optimal = plan is not None and plan.objective <= self.optimum + 1e-6
@@ -304,6 +308,8 @@ class Trainer:
             plan = self.evaluate()
         if self.run_dir is not None:
             self.save_checkpoint()
+        if writer is not None:
+            writer.close()
         return TrainResult(
             c,
             plan,
@@ -328,6 +334,17 @@ class Trainer:
             "epsilon": round(eps, 6),
             "loss": float(np.mean(losses)) if losses else math.nan,
         }
+
+    def _tensorboard(self) -> Any:
+        if not self.cfg.tensorboard or self.run_dir is None:
+            return None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:  # torch's writer needs the tensorboard package
+            raise RuntimeError(
+                "tensorboard logging needs the extra: pip install -e '.[tensorboard]'"
+            ) from None
+        return SummaryWriter(log_dir=str(self.run_dir / "tb"))
 
     # ------------------------------------------------------------------ run directory
     def _append_csv(self, row: dict[str, float]) -> None:
