@@ -398,8 +398,8 @@ class Core:
         """(B, 2, n): each task block as each agent sees it."""
         st = self.status[:, None, :]
         pending = st == PENDING
-        ready = self.preds_done()[:, None, :] & pending
-        other_can = startable[:, ::-1, :] & ready
+        # a pending task startable by someone has its predecessors done: no need to recount
+        other_can = startable[:, ::-1, :] & pending
         code = np.select(
             [st == DONE, st == ACTIVE, st == FAULTY, startable & pending, other_can],
             [BLOCK_DONE, IN_PROGRESS, BLOCK_FAULTY, AVAIL_ME, AVAIL_OTHER],

@@ -35,7 +35,8 @@ class VecStep:
     final_state: FloatArray
     final_avail: BoolArray
     potential: npt.NDArray[np.float64]
-    """(B,) :meth:`Core.potential` of the state ``obs`` belongs to (for reward shaping)."""
+    """(B,) :meth:`Core.potential` of the state ``obs`` belongs to, when the env was made
+    with ``lag_weight`` (for reward shaping); zeros otherwise."""
     final_potential: npt.NDArray[np.float64]
 
 
@@ -53,7 +54,7 @@ class VecEnv:
         invalid_penalty: float = 1.0,
         agent_id: bool = False,
         last_action: bool = False,
-        lag_weight: float = 0.0,
+        lag_weight: float | None = None,
     ) -> None:
         self.lag_weight = lag_weight
         self.core = Core(
@@ -75,6 +76,12 @@ class VecEnv:
         self._avail = self.core.avail_actions(self._startable)
         return self.core.observe(self._startable), self.core.global_state(), self._avail
 
+    def _potential(self) -> npt.NDArray[np.float64]:
+        # only shaping needs it, and it loops over the tasks: keep it off the plain hot path
+        if self.lag_weight is None:
+            return np.zeros(self.num_envs)
+        return self.core.potential(self.lag_weight)
+
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.core.reset(np.arange(self.num_envs), self.rngs)
         return self._observe()
@@ -84,13 +91,13 @@ class VecEnv:
         obs, state, avail = self._observe()
         done = out.terminated | out.truncated
         final_obs, final_state, final_avail = obs.copy(), state.copy(), avail.copy()
-        final_phi = self.core.potential(self.lag_weight)
+        final_phi = self._potential()
         phi = final_phi
         if done.any():
             envs = np.nonzero(done)[0]
             self.core.reset(envs, [self.rngs[i] for i in envs])
             obs, state, avail = self._observe()
-            phi = self.core.potential(self.lag_weight)
+            phi = self._potential()
         return VecStep(
             obs,
             state,

@@ -188,7 +188,7 @@ class Trainer:
             max_steps=limit,
             agent_id=True,
             last_action=True,
-            lag_weight=config.shaping_lag if config.shaping else 0.0,
+            lag_weight=config.shaping_lag if config.shaping else None,
         )
         n_obs, n_state, n_act = self.vec.obs_size, self.vec.state_size, 4
         self.agent: Agent = (
