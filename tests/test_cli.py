@@ -55,7 +55,9 @@ def test_render(tmp_path: Path, paper_path: Path) -> None:
 def test_demo_runs_the_pipeline() -> None:
     r = hrcd("demo", "--no-train")
     assert r.returncode == 0, r.stderr
-    assert "Exact optimum" in r.stdout and "manual-only" in r.stdout
+    assert (
+        "Exact optimum" in r.stdout and "manual only" in r.stdout and "Table 8 analogue" in r.stdout
+    )
     assert "best episode return -159.2" in r.stdout
 
 

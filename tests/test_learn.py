@@ -17,7 +17,8 @@ from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.run import load_run, run_training
 from hrcd.learn.runner import select_actions
-from hrcd.learn.trainer import converged_episode, lambda_targets, td_loss
+from hrcd.learn.trainer import lambda_targets, td_loss
+from hrcd.report.convergence import converged_episode
 
 SMALL = generate(4, "layered", 2)
 

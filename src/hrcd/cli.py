@@ -21,8 +21,10 @@ from rich.console import Console
 from hrcd.env import env_optimum
 from hrcd.generate import generate as generate_product
 from hrcd.product import Product, ProductError, fmt_num, load_product
+from hrcd.report.html import ReportError
+from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.text import print_plan, product_table
-from hrcd.schedule import Plan, ScheduleError, manual_plan
+from hrcd.schedule import Plan, ScheduleError
 from hrcd.solver import SolverError
 from hrcd.solver import solve as solve_product
 
@@ -208,6 +210,55 @@ def plan(
     console.print(_gap_line(learned, optimum))
 
 
+@app.command()
+def compare(
+    product: ProductArg,
+    algos: Annotated[str, typer.Option(help="comma-separated: qmix, dqn, vdn, iql")] = "qmix,dqn",
+    seeds: Annotated[int, typer.Option(min=1, help="seeds 0..N-1 per algorithm")] = 10,
+    out: Annotated[Path | None, typer.Option(help="comparison directory")] = None,
+    episodes: Annotated[int | None, typer.Option(min=1, help="episode budget per run")] = None,
+    seconds: Annotated[float | None, typer.Option(min=0.0, help="wall budget per run")] = None,
+    jobs: Annotated[int | None, typer.Option(min=1, help="parallel runs (default: cores)")] = None,
+) -> None:
+    """Table 7 analogue over seeds (CSV + markdown) and Fig. 9 curves with IQR bands."""
+    names = [a.strip() for a in algos.split(",") if a.strip()]
+    bad = [a for a in names if a not in ("qmix", "vdn", "iql", "dqn")]
+    if bad or not names:
+        raise UserError(f"--algos: expected some of qmix, dqn, vdn, iql, got '{algos}'")
+    if len(set(names)) != len(names):
+        raise UserError(f"--algos: '{algos}' names an algorithm twice")
+    load_product(product)  # a bad file fails here, before any process starts
+    from hrcd.learn.compare import run_comparison
+
+    out_dir = out or Path("runs") / f"{product.stem}-compare"
+    comp = run_comparison(
+        product,
+        out_dir,
+        names,
+        seeds,
+        episodes=episodes,
+        seconds=seconds,
+        jobs=jobs,
+        console=console,
+    )
+    console.print((out_dir / "table7.md").read_text(), markup=False, highlight=False)
+    console.print(f"J* = {fmt_num(comp.optimum)}; wrote table7.csv, table7.md, curves.png")
+    console.print(f"comparison directory: {out_dir}  (hrcd report {out_dir} for the HTML page)")
+
+
+@app.command()
+def report(
+    directory: Annotated[Path, typer.Argument(help="a run (hrcd train) or comparison directory")],
+    out: Annotated[Path | None, typer.Option(help="HTML file (default DIR/report.html)")] = None,
+) -> None:
+    """One self-contained HTML report of a run or a comparison (figures embedded)."""
+    from hrcd.report.html import write_report
+
+    if not directory.is_dir():
+        raise UserError(f"{directory}: not a directory")
+    console.print(f"wrote {write_report(directory, out)}")
+
+
 def _gap_line(learned: Plan | None, optimum: float) -> str:
     if learned is None:
         return f"no finished greedy plan; J* = {fmt_num(optimum)}"
@@ -232,7 +283,7 @@ def demo(
     console.print(product_table(p))
     plan = solve_product(p)
     print_plan(console, p, plan, title="Exact optimum (CP-SAT)")
-    _print_manual(p, plan.makespan, plan.objective)
+    _print_manual(p, [("HRC optimum", plan)])
     best = env_optimum(p)
     console.print(
         f"grid world (deterministic): best episode return {fmt_num(best.best_return)} "
@@ -258,26 +309,31 @@ def demo(
         console.print(
             f"the greedy plan reached J* at episode {result.converged_episode} and stayed there"
         )
+    if result.plan is not None:
+        _print_manual(p, [("HRC optimum", plan), ("learned (QMIX-HRC)", result.plan)])
     console.print(f"run directory (config, metrics.csv, checkpoint, plan.json, curve.png): {out}")
+    from hrcd.report.html import write_report
+
+    console.print(f"report: {write_report(out)}")
 
 
-def _print_manual(p: Product, hrc_makespan: int, hrc_objective: float) -> None:
-    try:
-        manual = manual_plan(p)
-    except ScheduleError as exc:
-        console.print(f"manual-only: not possible ({exc})")
-        return
-    s = p.step_seconds
-    console.print(
-        f"manual-only: {fmt_num(manual.makespan * s)} s, J = {fmt_num(manual.objective)}   "
-        f"HRC optimum: {fmt_num(hrc_makespan * s)} s, J = {fmt_num(hrc_objective)}"
-    )
+def _print_manual(p: Product, plans: list[tuple[str, Plan]]) -> None:
+    """The Table 8 analogue in the terminal: manual-only vs the given plans."""
+    from rich.table import Table
+
+    header, rows = manual_vs_hrc(p, plans)
+    table = Table(title="Manual-only vs human-robot collaboration (Table 8 analogue)")
+    for col in header:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
 
 
 def main() -> None:
     try:
         app()
-    except (ProductError, ScheduleError, SolverError, UserError) as exc:
+    except (ProductError, ScheduleError, SolverError, UserError, ReportError) as exc:
         err_console.print(f"hrcd: error: {exc}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except OSError as exc:

@@ -21,6 +21,7 @@ __all__ = [
     "check_schedule",
     "make_plan",
     "manual_plan",
+    "plan_from_json",
     "retime",
 ]
 
@@ -191,3 +192,24 @@ def manual_plan(product: Product) -> Plan:
         raise ScheduleError(f"task '{first}': the human cannot do it, no manual-only plan")
     order = sorted(range(len(product.tasks)), key=lambda i: (product.tasks[i].level, i))
     return retime(product, {"human": [product.tasks[i].id for i in order], "robot": []})
+
+
+def plan_from_json(product: Product, data: Mapping[str, Any]) -> Plan:
+    """A plan read back from its JSON (SPEC section 6), checked again against the product."""
+    try:
+        entries = [
+            ScheduledTask(str(e["task"]), e["role"], int(e["start"]), int(e["end"]))
+            for e in data["schedule"]
+        ]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ScheduleError(f"not a plan JSON ({exc!r} in 'schedule')") from None
+    bad = next((e.role for e in entries if e.role not in ROLES), None)
+    if bad is not None:
+        raise ScheduleError(f"unknown role '{bad}' in 'schedule'")
+    bound = data.get("bound")
+    return make_plan(
+        product,
+        entries,
+        optimal=bool(data.get("optimal", False)),
+        bound=None if bound is None else float(bound),
+    )

@@ -5,6 +5,7 @@ DIR/product.yaml    a copy of that product (so the directory stands alone)
 DIR/metrics.csv     one row per evaluation (trainer.METRICS)
 DIR/checkpoint.pt   weights, optimiser, counters, RNG states (loads with weights_only)
 DIR/plan.json       the final greedy plan (SPEC section 6), when the rollout finishes
+DIR/result.json     J*, where the greedy plan converged, the final plan's J and gap, counters
 DIR/curve.png       the Fig. 9-style learning curve
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -28,7 +30,7 @@ from hrcd.product import Product, load_product
 from hrcd.report.plots import learning_curve
 from hrcd.schedule import Plan
 
-__all__ = ["load_run", "resume_training", "run_training"]
+__all__ = ["load_run", "read_metrics", "resume_training", "run_training"]
 
 
 def run_training(
@@ -38,8 +40,10 @@ def run_training(
     *,
     console: Console | None = None,
     episodes: int | None = None,
+    on_row: Callable[[dict[str, float]], None] | None = None,
     **overrides: Any,
 ) -> TrainResult:
+    """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes."""
     cfg = replace(TrainConfig(), **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
@@ -48,7 +52,7 @@ def run_training(
         (run_dir / stale).unlink(missing_ok=True)
     shutil.copyfile(product_path, run_dir / "product.yaml")
     _write_json(run_dir / "config.json", {"product": str(product_path), **cfg.to_dict()})
-    return _run(Trainer(product, cfg, run_dir), console)
+    return _run(Trainer(product, cfg, run_dir), console, on_row)
 
 
 def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainResult:
@@ -60,11 +64,7 @@ def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainRe
     """
     _, trainer = _restore(run_dir)
     csv_path = run_dir / "metrics.csv"
-    rows = []
-    if csv_path.exists():
-        with csv_path.open() as f:
-            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
-    rows = [r for r in rows if r["episode"] <= trainer.episode]
+    rows = [r for r in read_metrics(run_dir) if r["episode"] <= trainer.episode]
     trainer.metrics = rows
     with csv_path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=METRICS)
@@ -72,6 +72,15 @@ def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainRe
         for r in rows:
             w.writerow({k: int(r[k]) if k in ("episode", "env_steps") else r[k] for k in METRICS})
     return _run(trainer, console)
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, float]]:
+    """The rows of DIR/metrics.csv (empty if there is none yet)."""
+    path = run_dir / "metrics.csv"
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
 def _restore(run_dir: Path, **overrides: Any) -> tuple[Product, Trainer]:
@@ -86,7 +95,11 @@ def _restore(run_dir: Path, **overrides: Any) -> tuple[Product, Trainer]:
     return product, trainer
 
 
-def _run(trainer: Trainer, console: Console | None) -> TrainResult:
+def _run(
+    trainer: Trainer,
+    console: Console | None,
+    on_row: Callable[[dict[str, float]], None] | None = None,
+) -> TrainResult:
     cfg, run_dir, product = trainer.cfg, trainer.run_dir, trainer.product
     assert run_dir is not None
     show = console is not None and console.is_terminal
@@ -112,10 +125,27 @@ def _run(trainer: Trainer, console: Console | None) -> TrainResult:
                 status=f"plan J {j:.6g}  best {best[0]:.6g}  J* {trainer.optimum:.6g}  "
                 f"gap {row['gap']:.1%}",
             )
+            if on_row is not None:
+                on_row(row)
 
         result = trainer.run(progress)
     if result.plan is not None:
         _write_json(run_dir / "plan.json", result.plan.to_json())
+    _write_json(
+        run_dir / "result.json",
+        {
+            "algo": cfg.algo,
+            "seed": cfg.seed,
+            "optimum": result.optimum,
+            "converged_episode": result.converged_episode,
+            "plan_objective": None if result.plan is None else result.plan.objective,
+            "gap": result.gap,
+            "episodes": trainer.episode,
+            "env_steps": trainer.env_steps,
+            "updates": result.updates,
+            "wall_seconds": round(trainer.wall, 3),
+        },
+    )
     if result.metrics:
         learning_curve(
             result.metrics,

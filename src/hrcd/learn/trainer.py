@@ -43,6 +43,7 @@ from hrcd.learn.config import TrainConfig
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.runner import Agent, collect, greedy_plan
 from hrcd.product import Product
+from hrcd.report.convergence import converged_episode
 from hrcd.schedule import Plan
 from hrcd.solver import solve
 
@@ -399,15 +400,3 @@ class Trainer:
         self.rng.bit_generator.state = json.loads(state["rng"])
         for r, s in zip(self.vec.rngs, json.loads(state["env_rngs"]), strict=True):
             r.bit_generator.state = s
-
-
-def converged_episode(metrics: list[dict[str, float]], optimum: float) -> int | None:
-    """The episode of the first evaluation from which every later plan is at J* (Table 7)."""
-    first: int | None = None
-    for row in metrics:
-        at_opt = not math.isnan(row["plan_objective"]) and row["plan_objective"] <= optimum + 1e-6
-        if at_opt and first is None:
-            first = int(row["episode"])
-        elif not at_opt:
-            first = None
-    return first

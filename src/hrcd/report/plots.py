@@ -1,21 +1,48 @@
-"""Figures: the Fig. 9-style learning curve of a run."""
+"""Figures (PNG, via matplotlib's Agg backend): learning curves and the plan's Gantt chart."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["learning_curve"]
+import numpy as np
+
+from hrcd.product import ROLES, Product
+from hrcd.schedule import Plan
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["comparison_curves", "gantt_chart", "learning_curve"]
+
+COLORS = {"qmix": "tab:blue", "dqn": "tab:orange", "vdn": "tab:green", "iql": "tab:purple"}
+ROLE_COLORS = {"human": "#f2a541", "robot": "#3c8dbc"}
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Figure, path: Path) -> None:
+    """Write atomically: a reader never sees half a PNG."""
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    _pyplot().close(fig)
+    tmp.replace(path)
 
 
 def learning_curve(
     metrics: list[dict[str, float]], optimum: float, path: Path, title: str = ""
 ) -> None:
     """Cost per episode (−training return) and the greedy plan's J, with J* as a line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     ep = [m["episode"] for m in metrics]
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     ax.plot(
@@ -39,7 +66,107 @@ def learning_curve(
     ax.set_title(title)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    _save(fig, path)
+
+
+def _on_grid(
+    runs: Sequence[Sequence[dict[str, float]]], key: str, sign: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The runs' ``key`` on the union of their evaluation episodes, a row per run.
+
+    A run that stopped early (its plan stayed at J*) holds its last value; before a run's
+    first evaluation, and where the greedy rollout did not finish, the value is NaN.
+    """
+    grid = np.array(sorted({r["episode"] for run in runs for r in run}))
+    out = np.full((len(runs), len(grid)), np.nan)
+    for i, run in enumerate(runs):
+        if not run:
+            continue
+        ep = np.array([r["episode"] for r in run])
+        val = np.array([sign * r[key] for r in run])
+        at = np.searchsorted(ep, grid, side="right") - 1  # the latest evaluation so far
+        ok = at >= 0
+        out[i, ok] = val[at[ok]]
+    return grid, out
+
+
+def comparison_curves(
+    metrics: Mapping[str, Sequence[Sequence[dict[str, float]]]],
+    optimum: float,
+    path: Path,
+    title: str = "",
+) -> None:
+    """The Fig. 9 analogue over seeds: per algorithm the median and the IQR band of
+    (left) the cost of the training episodes and (right) the greedy plan's J; J* as a line.
+    Quantiles at an episode are over the runs that have a value there (NaN left out)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110, sharey=True)
+    panels = (
+        ("train_return", -1.0, "training episodes: cost (−return)"),
+        ("plan_objective", 1.0, "greedy plan J (walking removed)"),
+    )
+    import warnings
+
+    for ax, (key, sign, label) in zip(axes, panels, strict=True):
+        for algo, runs in metrics.items():
+            runs = [r for r in runs if r]
+            if not runs:
+                continue
+            grid, vals = _on_grid(runs, key, sign)
+            with warnings.catch_warnings():  # all-NaN columns: no runs there yet
+                warnings.simplefilter("ignore", RuntimeWarning)
+                q1, med, q3 = np.nanpercentile(vals, [25, 50, 75], axis=0)
+            color = COLORS.get(algo)
+            ax.plot(grid, med, color=color, lw=1.8, label=f"{algo} median ({len(runs)} seeds)")
+            ax.fill_between(grid, q1, q3, color=color, alpha=0.25, lw=0)
+        ax.axhline(optimum, color="tab:red", ls="--", lw=1.3, label=f"J* = {optimum:g}")
+        ax.set_title(label, fontsize=10)
+        ax.set_xlabel("training episode")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[0].set_ylabel("cost (band: inter-quartile range over seeds)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _boundaries(product: Product, plan: Plan) -> list[tuple[float, str]]:
+    """(time, label): when the last task of each level (layered) or DAG layer ends."""
+    ends: dict[int, int] = {}
+    for e in plan.schedule:
+        lvl = product.task(e.task).level
+        ends[lvl] = max(ends.get(lvl, 0), e.end)
+    word = "level" if product.mode == "layered" else "layer"
+    return [(ends[k] * product.step_seconds, f"{word} {k + 1}") for k in sorted(ends)]
+
+
+def gantt_chart(product: Product, plan: Plan, path: Path, title: str = "") -> None:
+    """Human and robot lanes, one bar per task with its name, times in seconds, and a dashed
+    line where each level (layered) or DAG layer is finished."""
+    plt = _pyplot()
+    s = product.step_seconds
+    span = max(plan.makespan * s, s)
+    height = 1.6 + 0.9 * len(ROLES)
+    fig, ax = plt.subplots(figsize=(max(8.0, min(16.0, 0.35 * len(plan.schedule) + 6)), height))
+    fig.set_dpi(110)
+    for lane, role in enumerate(ROLES):
+        y = len(ROLES) - 1 - lane
+        for e in (e for e in plan.schedule if e.role == role):
+            x, w = e.start * s, (e.end - e.start) * s
+            ax.broken_barh([(x, w)], (y - 0.38, 0.76), facecolor=ROLE_COLORS[role], edgecolor="k")
+            name = product.task(e.task).name
+            # a label that does not fit its bar is shortened rather than spilling over
+            room = max(1, math.floor(w / span * fig.get_figwidth() * 10.5))
+            text = name if len(name) <= room else name[: max(1, room - 1)] + "…"
+            ax.text(x + w / 2, y, text, ha="center", va="center", fontsize=7)
+    for t, label in _boundaries(product, plan):
+        ax.axvline(t, color="0.35", ls=":", lw=0.9)
+        ax.text(t, len(ROLES) - 0.45, label, rotation=90, fontsize=6, ha="right", va="top")
+    ax.set_yticks(range(len(ROLES)), list(reversed(ROLES)))
+    ax.set_ylim(-0.6, len(ROLES) - 0.4)
+    ax.set_xlim(0, span * 1.01)
+    ax.set_xlabel("time (s)")
+    ax.set_title(title or f"{product.name}: J = {plan.objective:g}, {plan.makespan * s:g} s")
+    ax.grid(axis="x", color="0.9")
+    ax.set_axisbelow(True)
+    fig.tight_layout()
+    _save(fig, path)

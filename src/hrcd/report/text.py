@@ -8,23 +8,43 @@ from rich.table import Table
 from hrcd.product import ROLES, Product, fmt_num
 from hrcd.schedule import Plan
 
-__all__ = ["plan_summary", "plan_table", "print_plan", "product_table", "step_rows"]
+__all__ = [
+    "plan_summary",
+    "plan_table",
+    "print_plan",
+    "product_rows",
+    "product_table",
+    "product_title",
+    "step_rows",
+]
 
 
-def product_table(product: Product) -> Table:
+def product_rows(product: Product) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of the product summary: one row per task."""
     precedence = "level" if product.mode == "layered" else "after"
-    table = Table(
-        title=f"{product.name} — {len(product.tasks)} tasks, "
-        f"{product.n_levels} {'levels' if product.mode == 'layered' else 'DAG layers'}"
-    )
-    for col in ("id", precedence, "screws", "human cost/steps", "robot cost/steps/fail", "who"):
-        table.add_column(col)
+    header = ["id", precedence, "screws", "human cost/steps", "robot cost/steps/fail", "who"]
+    rows = []
     for t in product.tasks:
         prec = str(t.level + 1) if product.mode == "layered" else (", ".join(t.after) or "—")
         h, r = t.human, t.robot
         hs = f"{fmt_num(h.cost)} / {h.duration}" if h else "—"
         rs = f"{fmt_num(r.cost)} / {r.duration} / {fmt_num(r.fail_prob)}" if r else "—"
-        table.add_row(t.id, prec, str(t.screws), hs, rs, " + ".join(t.roles))
+        rows.append([t.id, prec, str(t.screws), hs, rs, " + ".join(t.roles)])
+    return header, rows
+
+
+def product_title(product: Product) -> str:
+    layers = "levels" if product.mode == "layered" else "DAG layers"
+    return f"{product.name} — {len(product.tasks)} tasks, {product.n_levels} {layers}"
+
+
+def product_table(product: Product) -> Table:
+    table = Table(title=product_title(product))
+    header, rows = product_rows(product)
+    for col in header:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row)
     return table
 
 

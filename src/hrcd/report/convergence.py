@@ -1,0 +1,234 @@
+"""Table 7 analogue: convergence metrics of training runs against the exact optimum J*.
+
+Definitions (docs/reproduction.md repeats them):
+
+- **converged at**: the first evaluation from which the greedy plan's J equals J* at every
+  later evaluation of the run; reported in training episodes, env steps and wall seconds.
+  A run that never gets there has not converged (it counts against the success rate).
+- **stability**: mean |J_episode − J*| over the training episodes after convergence, where
+  J_episode is the cost (−return) of an ε-greedy training episode in the env. In the
+  deterministic env every episode costs at least J* (an episode's plan is feasible and walking
+  only adds time), so the mean of |J_episode − J*| is the mean episode cost minus J*, which
+  the metrics rows (mean cost per evaluation window) give exactly.
+- **final gap**: (J_plan − J*) / J* of the greedy plan at the end of the run; inf when the
+  greedy rollout does not finish.
+
+Over seeds we report the median and the inter-quartile range (25th–75th percentile).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "RunSummary",
+    "converged_episode",
+    "summarize_run",
+    "table7",
+    "write_table7",
+]
+
+_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """One training run, reduced to the Table 7 quantities."""
+
+    algo: str
+    seed: int
+    converged: bool
+    episodes: float
+    """Training episodes until convergence (NaN if not converged)."""
+    env_steps: float
+    seconds: float
+    stability: float
+    """Mean |J_episode − J*| after convergence (NaN if not converged or nothing after)."""
+    final_objective: float
+    """J of the final greedy plan (inf if its rollout did not finish)."""
+    final_gap: float
+    episodes_run: int
+    seconds_run: float
+
+    def to_dict(self) -> dict[str, float | int | str | bool]:
+        return asdict(self)
+
+
+def converged_episode(metrics: Sequence[dict[str, float]], optimum: float) -> int | None:
+    """The episode of the first evaluation from which every later plan is at J*."""
+    first: int | None = None
+    for row in metrics:
+        j = row["plan_objective"]
+        at_opt = not math.isnan(j) and j <= optimum + _TOL
+        if at_opt and first is None:
+            first = int(row["episode"])
+        elif not at_opt:
+            first = None
+    return first
+
+
+def summarize_run(
+    algo: str,
+    seed: int,
+    metrics: Sequence[dict[str, float]],
+    optimum: float,
+    final_objective: float | None,
+) -> RunSummary:
+    ep = converged_episode(metrics, optimum)
+    nan = math.nan
+    final = math.inf if final_objective is None else final_objective
+    last = metrics[-1] if metrics else {"episode": 0, "wall_seconds": 0.0}
+    if ep is None:
+        return RunSummary(
+            algo,
+            seed,
+            False,
+            nan,
+            nan,
+            nan,
+            nan,
+            final,
+            (final - optimum) / optimum,
+            int(last["episode"]),
+            float(last["wall_seconds"]),
+        )
+    at = next(r for r in metrics if r["episode"] == ep)
+    after = [-r["train_return"] for r in metrics if r["episode"] > ep]
+    after = [c for c in after if not math.isnan(c)]
+    stability = float(np.mean([abs(c - optimum) for c in after])) if after else nan
+    return RunSummary(
+        algo,
+        seed,
+        True,
+        float(ep),
+        float(at["env_steps"]),
+        float(at["wall_seconds"]),
+        stability,
+        final,
+        (final - optimum) / optimum,
+        int(last["episode"]),
+        float(last["wall_seconds"]),
+    )
+
+
+def _quartiles(xs: Sequence[float]) -> tuple[float, float, float]:
+    vals = [x for x in xs if not math.isnan(x)]
+    if not vals:
+        return (nan := math.nan, nan, nan)
+    q1, med, q3 = np.percentile(vals, [25, 50, 75])
+    return float(med), float(q1), float(q3)
+
+
+TABLE7_COLUMNS = (
+    "algo",
+    "seeds",
+    "success_rate",
+    "episodes_median",
+    "episodes_q1",
+    "episodes_q3",
+    "env_steps_median",
+    "env_steps_q1",
+    "env_steps_q3",
+    "seconds_median",
+    "seconds_q1",
+    "seconds_q3",
+    "stability_median",
+    "stability_q1",
+    "stability_q3",
+    "final_gap_median",
+    "final_gap_q1",
+    "final_gap_q3",
+)
+
+
+def table7(summaries: Sequence[RunSummary]) -> list[dict[str, float | str | int]]:
+    """One row per algorithm (in first-seen order): success rate and median/IQR over seeds.
+
+    Episodes, env steps, seconds and stability are over the seeds that converged; the final
+    gap is over all seeds (an unfinished rollout counts as an infinite gap).
+    """
+    rows: list[dict[str, float | str | int]] = []
+    for algo in dict.fromkeys(s.algo for s in summaries):
+        runs = [s for s in summaries if s.algo == algo]
+        row: dict[str, float | str | int] = {
+            "algo": algo,
+            "seeds": len(runs),
+            "success_rate": sum(s.converged for s in runs) / len(runs),
+        }
+        for key in ("episodes", "env_steps", "seconds", "stability", "final_gap"):
+            vals = [float(getattr(s, key)) for s in runs]
+            if key == "final_gap":  # percentiles of values that may be inf: sort, don't average
+                med, q1, q3 = (_order_stat(vals, q) for q in (0.5, 0.25, 0.75))
+            else:
+                med, q1, q3 = _quartiles(vals)
+            row[f"{key}_median"], row[f"{key}_q1"], row[f"{key}_q3"] = med, q1, q3
+        rows.append(row)
+    return rows
+
+
+def _order_stat(vals: Sequence[float], q: float) -> float:
+    """A percentile by the nearest-rank rule (well defined when some values are inf)."""
+    s = sorted(vals)
+    return s[min(len(s) - 1, max(0, math.ceil(q * len(s)) - 1))]
+
+
+def _cell(med: float, q1: float, q3: float, fmt: str) -> str:
+    if math.isnan(med):
+        return "—"
+    if math.isinf(med):
+        return "unfinished"
+
+    def f(x: float) -> str:
+        return "∞" if math.isinf(x) else format(x, fmt)
+
+    return f"{f(med)} [{f(q1)}–{f(q3)}]"
+
+
+def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
+    """The Table 7 analogue as a markdown table: median [IQR] over seeds."""
+    head = (
+        "| algo | reached J* | episodes to J* | env steps to J* | seconds to J* | "
+        "stability mean abs(J_ep − J*) | final gap |"
+    )
+    lines = [head, "|" + "---|" * 7]
+    for r in rows:
+
+        def q(key: str, fmt: str, r: dict[str, float | str | int] = r) -> str:
+            return _cell(
+                float(r[f"{key}_median"]), float(r[f"{key}_q1"]), float(r[f"{key}_q3"]), fmt
+            )
+
+        n = int(r["seeds"])
+        reached = round(float(r["success_rate"]) * n)
+        lines.append(
+            f"| {r['algo']} | {reached}/{n} | {q('episodes', ',.0f')} | "
+            f"{q('env_steps', ',.0f')} | {q('seconds', '.1f')} | {q('stability', '.2f')} | "
+            f"{q('final_gap', '.2%')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_table7(
+    rows: Sequence[dict[str, float | str | int]], csv_path: Path, md_path: Path
+) -> None:
+    for path, write in ((csv_path, _write_csv), (md_path, _write_md)):
+        tmp = path.with_name(f".{path.name}.tmp")
+        write(tmp, rows)
+        tmp.replace(path)
+
+
+def _write_csv(path: Path, rows: Sequence[dict[str, float | str | int]]) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=TABLE7_COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _write_md(path: Path, rows: Sequence[dict[str, float | str | int]]) -> None:
+    path.write_text(markdown_table7(rows))

@@ -1,0 +1,276 @@
+"""``hrcd report DIR``: one self-contained HTML page for a training run or a comparison.
+
+Everything is inside the file: figures are PNGs embedded as ``data:`` URIs, the style sheet
+is inline, there is no script and no external link, so the page opens offline, can be
+mailed, and renders the same anywhere. Sections: the product, the exact optimum (CP-SAT),
+the learned plan(s) with their gap, the learning curves, the Table 7 analogue (comparisons),
+and the Table 8 analogue (manual-only vs HRC).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from hrcd import __version__
+from hrcd.product import Product, fmt_num, load_product
+from hrcd.report.convergence import markdown_table7
+from hrcd.report.manual import manual_vs_hrc
+from hrcd.report.plots import comparison_curves, gantt_chart, learning_curve
+from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
+from hrcd.schedule import Plan, plan_from_json
+from hrcd.solver import solve
+
+__all__ = ["ReportError", "write_report"]
+
+
+class ReportError(ValueError):
+    """The directory is neither a run (hrcd train) nor a comparison (hrcd compare)."""
+
+
+STYLE = """
+body { font: 15px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; color: #1d2330;
+       max-width: 1180px; margin: 0 auto; padding: 24px 32px 64px; background: #fbfbfd; }
+h1 { font-size: 26px; margin-bottom: 0; } h2 { margin-top: 38px; border-bottom: 2px solid #dde;
+     padding-bottom: 4px; } h3 { margin-bottom: 6px; }
+.sub { color: #5a6275; margin-top: 4px; }
+.cards { display: flex; gap: 14px; flex-wrap: wrap; margin: 18px 0; }
+.card { background: #fff; border: 1px solid #e1e4ec; border-radius: 8px; padding: 10px 16px;
+        min-width: 150px; } .card b { display: block; font-size: 22px; }
+.card span { color: #5a6275; font-size: 13px; }
+table { border-collapse: collapse; margin: 8px 0 14px; background: #fff; font-size: 13.5px; }
+th, td { border: 1px solid #e1e4ec; padding: 4px 9px; text-align: left; vertical-align: top; }
+th { background: #f0f2f7; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
+img { max-width: 100%; border: 1px solid #e1e4ec; border-radius: 6px; background: #fff; }
+.ok { color: #1b7f3b; font-weight: 600; } .bad { color: #b3261e; font-weight: 600; }
+footer { margin-top: 48px; color: #7a8194; font-size: 12.5px; }
+"""
+
+
+def _esc(x: object) -> str:
+    return html.escape(str(x))
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    head = "".join(f"<th>{_esc(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{_esc(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _figure(draw: Callable[[Path], None], alt: str) -> str:
+    """Draw a PNG with ``draw(path)`` and return it as an <img> with a data: URI."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "figure.png"
+        draw(path)
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<p><img alt="{_esc(alt)}" src="data:image/png;base64,{data}"></p>'
+
+
+def _card(value: str, label: str) -> str:
+    return f'<div class="card"><b>{_esc(value)}</b><span>{_esc(label)}</span></div>'
+
+
+def _plan_section(product: Product, plan: Plan, title: str, optimum: float | None) -> str:
+    gap = ""
+    if optimum is not None:
+        g = (plan.objective - optimum) / optimum
+        cls = "ok" if g <= 1e-9 else "bad"
+        gap = f' — <span class="{cls}">gap to J* {g:.2%}</span>'
+    rows = [[k, f"{fmt_num(s)}–{fmt_num(e)}", h, r] for k, s, e, h, r in step_rows(product, plan)]
+    return (
+        f"<h3>{_esc(title)}</h3><p>{_esc(plan_summary(product, plan))}{gap}</p>"
+        + _figure(lambda p: gantt_chart(product, plan, p, title=title), f"Gantt chart: {title}")
+        + _table(["step", "time (s)", "human", "robot"], rows)
+    )
+
+
+def _product_section(product: Product, optimum: Plan) -> str:
+    header, rows = product_rows(product)
+    return (
+        f"<h2>Product</h2><p>{_esc(product_title(product))}; {product.mode} precedence; "
+        f"time_cost {fmt_num(product.time_cost)} per step of {fmt_num(product.step_seconds)} s."
+        f"</p>{_table(header, rows)}"
+        "<h2>Exact optimum (OR-Tools CP-SAT)</h2>"
+        + _plan_section(product, optimum, "Optimal plan" if optimum.optimal else "Best plan", None)
+    )
+
+
+def _manual_section(product: Product, plans: Sequence[tuple[str, Plan]]) -> str:
+    header, rows = manual_vs_hrc(product, plans)
+    return (
+        "<h2>Manual-only vs human-robot collaboration (Table 8 analogue)</h2>"
+        "<p>Manual only: every task by the human in a precedence order. Screw tasks: the "
+        "working time spent on tasks with screws. Human share: the human's busy time over "
+        "both agents' busy time.</p>" + _table(header, rows)
+    )
+
+
+def _page(title: str, body: str) -> str:
+    return (
+        "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+        f"<meta name='viewport' content='width=device-width, initial-scale=1'>"
+        f"<title>{_esc(title)}</title><style>{STYLE}</style></head><body>{body}"
+        f"<footer>Written by hrcd {_esc(__version__)} (hrcd report). Self-contained: no "
+        "network, no scripts.</footer></body></html>\n"
+    )
+
+
+def _run_report(directory: Path) -> tuple[str, str]:
+    from hrcd.learn.run import read_metrics
+
+    product = load_product(directory / "product.yaml")
+    optimum = solve(product)
+    result = json.loads((directory / "result.json").read_text())
+    cfg = json.loads((directory / "config.json").read_text())
+    metrics = read_metrics(directory)
+    learned = None
+    if (directory / "plan.json").exists():
+        learned = plan_from_json(product, json.loads((directory / "plan.json").read_text()))
+    algo, seed = result["algo"], result["seed"]
+    conv = result["converged_episode"]
+    cards = [
+        _card(fmt_num(optimum.objective), "J* (CP-SAT)"),
+        _card(fmt_num(learned.objective) if learned else "unfinished", f"learned plan J ({algo})"),
+        _card("—" if result["gap"] is None else f"{result['gap']:.2%}", "gap to J*"),
+        _card("not reached" if conv is None else f"{conv:,}", "episodes to J* (and stayed)"),
+        _card(f"{result['episodes']:,}", "episodes trained"),
+        _card(f"{result['wall_seconds']:.0f} s", "training wall time"),
+    ]
+    title = f"{product.name} — {algo}, seed {seed}"
+    body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd training run {_esc(directory)}</p>"
+    body += '<div class="cards">' + "".join(cards) + "</div>"
+    body += _product_section(product, optimum)
+    body += "<h2>Learned plan (greedy rollout, retimed, walking removed)</h2>"
+    if learned is not None:
+        body += _plan_section(
+            product, learned, f"Learned plan ({algo}, seed {seed})", optimum.objective
+        )
+    else:
+        body += "<p class='bad'>The greedy rollout did not finish within the step limit.</p>"
+    if metrics:
+        body += "<h2>Learning curve</h2>" + _figure(
+            lambda p: learning_curve(metrics, optimum.objective, p, title=title), "learning curve"
+        )
+    plans = [("HRC optimum", optimum)] + ([(f"learned ({algo})", learned)] if learned else [])
+    body += _manual_section(product, plans)
+    settings = [[k, json.dumps(v)] for k, v in cfg.items()]
+    body += "<h2>Training configuration</h2>" + _table(["setting", "value"], settings)
+    return title, body
+
+
+def _comparison_report(directory: Path) -> tuple[str, str]:
+    from hrcd.learn.compare import load_comparison
+    from hrcd.learn.run import read_metrics
+
+    comp = load_comparison(directory)
+    product = comp.product
+    optimum = solve(product)
+    title = f"{product.name} — comparison of {', '.join(r['algo'] for r in comp.table)}"  # type: ignore[misc]
+    seeds = max(int(r["seeds"]) for r in comp.table)
+    body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd comparison {_esc(directory)}: "
+    body += f"{seeds} seeds per algorithm; budget {_esc(_budget(comp.budget))}</p>"
+    cards = [_card(fmt_num(optimum.objective), "J* (CP-SAT)")]
+    for r in comp.table:
+        cards.append(
+            _card(
+                f"{round(float(r['success_rate']) * int(r['seeds']))}/{r['seeds']}",
+                f"{r['algo']}: seeds that reached J*",
+            )
+        )
+    body += '<div class="cards">' + "".join(cards) + "</div>"
+    body += _product_section(product, optimum)
+    body += "<h2>Convergence over seeds (Table 7 analogue)</h2>"
+    body += "<p>Median [inter-quartile range] over seeds. Episodes, env steps and seconds: "
+    body += "until the greedy plan reached J* and stayed there, over the seeds that did. "
+    body += "Stability: mean |J_episode − J*| of the training episodes after that point. "
+    body += "Final gap: the greedy plan at the end, over all seeds.</p>"
+    body += _markdown_table(markdown_table7(comp.table))
+    body += "<h2>Learning curves (Fig. 9 analogue)</h2>"
+    metrics = {
+        a: [read_metrics(comp.run_dir(s.algo, s.seed)) for s in comp.summaries if s.algo == a]
+        for a in dict.fromkeys(s.algo for s in comp.summaries)
+    }
+    body += _figure(
+        lambda p: comparison_curves(metrics, optimum.objective, p, title=product.name), "curves"
+    )
+    per_seed = [
+        [
+            s.algo,
+            s.seed,
+            "yes" if s.converged else "no",
+            "—" if math.isnan(s.episodes) else f"{s.episodes:,.0f}",
+            "—" if math.isnan(s.seconds) else f"{s.seconds:.1f}",
+            "—" if math.isnan(s.stability) else f"{s.stability:.2f}",
+            "unfinished" if math.isinf(s.final_objective) else fmt_num(s.final_objective),
+            "—" if math.isinf(s.final_gap) else f"{s.final_gap:.2%}",
+        ]
+        for s in comp.summaries
+    ]
+    body += "<h3>Every run</h3>" + _table(
+        ["algo", "seed", "reached J*", "episodes", "seconds", "stability", "final J", "gap"],
+        per_seed,
+    )
+    body += "<h2>Learned plans</h2>"
+    plans: list[tuple[str, Plan]] = [("HRC optimum", optimum)]
+    for algo in metrics:
+        best = _best_plan(
+            comp.run_dir, product, [s.seed for s in comp.summaries if s.algo == algo], algo
+        )
+        if best is None:
+            body += f"<p class='bad'>{_esc(algo)}: no seed's greedy rollout finished.</p>"
+            continue
+        seed, learned = best
+        body += _plan_section(
+            product, learned, f"{algo}, seed {seed} (best final plan)", optimum.objective
+        )
+        plans.append((f"learned ({algo})", learned))
+    body += _manual_section(product, plans)
+    return title, body
+
+
+def _budget(budget: dict[str, object]) -> str:
+    parts = [f"{budget[k]} {k}" for k in ("episodes", "seconds") if budget.get(k) is not None]
+    return (" and ".join(parts) or "default episodes") + f"; {budget.get('jobs')} parallel jobs"
+
+
+def _best_plan(
+    run_dir: Callable[[str, int], Path], product: Product, seeds: Sequence[int], algo: str
+) -> tuple[int, Plan] | None:
+    best: tuple[int, Plan] | None = None
+    for seed in seeds:
+        path = run_dir(algo, seed) / "plan.json"
+        if not path.exists():
+            continue
+        plan = plan_from_json(product, json.loads(path.read_text()))
+        if best is None or plan.objective < best[1].objective:
+            best = (seed, plan)
+    return best
+
+
+def _markdown_table(md: str) -> str:
+    """Our own markdown tables (header, rule, rows) as HTML."""
+    lines = [ln.strip().strip("|").split("|") for ln in md.strip().splitlines()]
+    header, rows = [c.strip() for c in lines[0]], [[c.strip() for c in r] for r in lines[2:]]
+    return _table(header, rows)
+
+
+def write_report(directory: Path, out: Path | None = None) -> Path:
+    """Write the report of a run or comparison directory; returns the HTML file's path."""
+    if (directory / "compare.json").exists():
+        title, body = _comparison_report(directory)
+    elif (directory / "result.json").exists():
+        title, body = _run_report(directory)
+    else:
+        raise ReportError(
+            f"{directory}: not a run (no result.json) or comparison (no compare.json) directory"
+        )
+    path = out or directory / "report.html"
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(_page(title, body), encoding="utf-8")
+    tmp.replace(path)
+    return path
