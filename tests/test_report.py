@@ -64,6 +64,7 @@ def rows(*plan: float, cost: float = 12.0) -> list[dict[str, float]]:
             "env_steps": 400.0 * (i + 1),
             "wall_seconds": 2.0 * (i + 1),
             "train_return": -cost,
+            "train_deviation": cost - 10.0,
             "plan_objective": j,
         }
         for i, j in enumerate(plan)
@@ -73,7 +74,7 @@ def rows(*plan: float, cost: float = 12.0) -> list[dict[str, float]]:
 # ---------------------------------------------------------------- Table 7 analogue
 def test_summary_converges_at_the_start_of_the_final_optimal_streak() -> None:
     metrics = rows(math.nan, 10.0, 11.0, 10.0, 10.0)
-    metrics[4]["train_return"] = -14.0
+    metrics[4]["train_deviation"] = 4.0
     s = summarize_run("qmix", 3, metrics, 10.0, 10.0)
     assert s.converged and (s.episodes, s.env_steps, s.seconds) == (64.0, 1600.0, 8.0)
     assert s.stability == pytest.approx(4.0)  # only the window after convergence counts
@@ -256,7 +257,9 @@ def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:
     text = (tmp_path / "run.html").read_text()
     assert f"gap to J* {result.gap:.2%}" in text and "Learned plan (qmix, seed 0)" in text
     assert "manual only" in text and "Training configuration" in text
-    check_in_browser(tmp_path / "run.html", tmp_path, n_images=3)  # 2 Gantt charts, curve
+    assert "The learned policy in the grid world" in text  # the frame strip of the rollout
+    # two Gantt charts (optimum, learned), the rollout's frames, the learning curve
+    check_in_browser(tmp_path / "run.html", tmp_path, n_images=4)
 
 
 def test_compare_and_report_reject_bad_input(tmp_path: Path, paper_path: Path) -> None:

@@ -19,6 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -156,12 +158,16 @@ def _run(
     return result
 
 
-def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
-    """The product, the checkpoint's greedy plan and J* of a run directory."""
+def load_run(
+    run_dir: Path, frames: list[npt.NDArray[np.uint8]] | None = None
+) -> tuple[Product, Plan | None, float]:
+    """The product, the checkpoint's greedy plan and J* of a run directory (with ``frames``:
+    also the pictures of that greedy rollout, see :func:`greedy_plan`)."""
     product, trainer = _restore(run_dir, buffer_size=1, episodes=1)
+    limit = trainer.vec.core.max_steps
     return (
         product,
-        greedy_plan(product, trainer.agent, trainer.device, trainer.vec.core.max_steps),
+        greedy_plan(product, trainer.agent, trainer.device, limit, frames),
         trainer.optimum,
     )
 

@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from hrcd.env.core import Core
+from hrcd.env.render import render_rgb
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
 from hrcd.learn.modules import Hidden, MLPAgent, RNNAgent
@@ -94,12 +95,17 @@ def collect(
 
 
 def greedy_plan(
-    product: Product, agent: Agent, device: torch.device, max_steps: int | None = None
+    product: Product,
+    agent: Agent,
+    device: torch.device,
+    max_steps: int | None = None,
+    frames: list[npt.NDArray[np.uint8]] | None = None,
 ) -> Plan | None:
     """Greedy rollout in the deterministic env, retimed without walking (SPEC section 5).
 
     Only available actions are taken (the env's executor never runs an unavailable one).
-    ``None`` when the rollout does not finish within the step limit.
+    ``None`` when the rollout does not finish within the step limit. With ``frames``, an
+    RGB picture of the grid is appended before every step and after the last.
     """
     core = Core(
         product, 1, deterministic=True, max_steps=max_steps, agent_id=True, last_action=True
@@ -108,15 +114,19 @@ def greedy_plan(
     hidden: Hidden = agent.init_hidden(2, device)
     with torch.no_grad():
         while True:
+            if frames is not None:
+                frames.append(render_rgb(core))
             ok = core.startable()
             avail = core.avail_actions(ok)
             q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(2, -1), hidden)
             qv = np.where(avail[0], q.cpu().numpy(), -np.inf)
             out = core.step(qv.argmax(axis=-1)[None, :], ok, avail)
-            if out.terminated[0]:
+            if out.terminated[0] or out.truncated[0]:
+                if frames is not None:
+                    frames.append(render_rgb(core))
+                if out.truncated[0]:
+                    return None
                 break
-            if out.truncated[0]:
-                return None
     try:
         return retime(product, core.sequences())  # type: ignore[arg-type]
     except ScheduleError:

@@ -54,6 +54,7 @@ METRICS = (
     "env_steps",
     "wall_seconds",
     "train_return",
+    "train_deviation",
     "plan_objective",
     "gap",
     "epsilon",
@@ -330,6 +331,10 @@ class Trainer:
             "env_steps": self.env_steps,
             "wall_seconds": round(self.wall, 3),
             "train_return": float(np.mean(returns)) if returns else math.nan,
+            # mean |J_episode − J*| of the same episodes (Table 7's stability, per window)
+            "train_deviation": (
+                float(np.mean(np.abs(-np.asarray(returns) - self.optimum))) if returns else math.nan
+            ),
             "plan_objective": j,
             "gap": (j - self.optimum) / self.optimum,
             "epsilon": round(eps, 6),

@@ -6,10 +6,11 @@ Definitions (docs/reproduction.md repeats them):
   later evaluation of the run; reported in training episodes, env steps and wall seconds.
   A run that never gets there has not converged (it counts against the success rate).
 - **stability**: mean |J_episode − J*| over the training episodes after convergence, where
-  J_episode is the cost (−return) of an ε-greedy training episode in the env. In the
-  deterministic env every episode costs at least J* (an episode's plan is feasible and walking
-  only adds time), so the mean of |J_episode − J*| is the mean episode cost minus J*, which
-  the metrics rows (mean cost per evaluation window) give exactly.
+  J_episode is the cost (−return, unshaped) of an ε-greedy training episode in the env. The
+  metrics rows carry it per evaluation window (``train_deviation``: the mean over that
+  window's episodes; the windows hold equally many episodes), so the stability is the mean
+  of the rows after the converged one. An episode cut off by the step limit counts with the
+  cost it ran up.
 - **final gap**: (J_plan − J*) / J* of the greedy plan at the end of the run; inf when the
   greedy rollout does not finish.
 
@@ -99,9 +100,9 @@ def summarize_run(
             float(last["wall_seconds"]),
         )
     at = next(r for r in metrics if r["episode"] == ep)
-    after = [-r["train_return"] for r in metrics if r["episode"] > ep]
-    after = [c for c in after if not math.isnan(c)]
-    stability = float(np.mean([abs(c - optimum) for c in after])) if after else nan
+    after = [r.get("train_deviation", nan) for r in metrics if r["episode"] > ep]
+    after = [d for d in after if not math.isnan(d)]
+    stability = float(np.mean(after)) if after else nan
     return RunSummary(
         algo,
         seed,

@@ -17,11 +17,13 @@ import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from hrcd import __version__
 from hrcd.product import Product, fmt_num, load_product
 from hrcd.report.convergence import markdown_table7
 from hrcd.report.manual import manual_vs_hrc
-from hrcd.report.plots import comparison_curves, gantt_chart, learning_curve
+from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
 from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
 from hrcd.schedule import Plan, plan_from_json
 from hrcd.solver import solve
@@ -89,6 +91,23 @@ def _plan_section(product: Product, plan: Plan, title: str, optimum: float | Non
     )
 
 
+def _rollout_section(run_dir: Path, title: str) -> str:
+    """Frames of the checkpoint's greedy rollout in the grid world (walking included)."""
+    from hrcd.learn.run import load_run
+
+    if not (run_dir / "checkpoint.pt").exists():
+        return ""
+    frames: list[np.ndarray] = []
+    load_run(run_dir, frames)
+    return (
+        f"<h3>{_esc(title)}</h3><p>The greedy rollout in the grid world itself, walking "
+        "included (the plan above is that rollout's task order, retimed without walking). "
+        "Grey: pending; yellow: ready; orange: active; red: faulty; pale green: done. "
+        "The human is the blue square, the robot the green one.</p>"
+        + _figure(lambda p: frame_strip(frames, p), f"rollout: {title}")
+    )
+
+
 def _product_section(product: Product, optimum: Plan) -> str:
     header, rows = product_rows(product)
     return (
@@ -147,9 +166,9 @@ def _run_report(directory: Path) -> tuple[str, str]:
     body += _product_section(product, optimum)
     body += "<h2>Learned plan (greedy rollout, retimed, walking removed)</h2>"
     if learned is not None:
-        body += _plan_section(
-            product, learned, f"Learned plan ({algo}, seed {seed})", optimum.objective
-        )
+        label = f"Learned plan ({algo}, seed {seed})"
+        body += _plan_section(product, learned, label, optimum.objective)
+        body += _rollout_section(directory, "The learned policy in the grid world")
     else:
         body += "<p class='bad'>The greedy rollout did not finish within the step limit.</p>"
     if metrics:
@@ -225,9 +244,10 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
             body += f"<p class='bad'>{_esc(algo)}: no seed's greedy rollout finished.</p>"
             continue
         seed, learned = best
-        body += _plan_section(
-            product, learned, f"{algo}, seed {seed} (best final plan)", optimum.objective
-        )
+        label = f"{algo}, seed {seed} (best final plan)"
+        body += _plan_section(product, learned, label, optimum.objective)
+        caption = f"{algo}, seed {seed} in the grid world"
+        body += _rollout_section(comp.run_dir(algo, seed), caption)
         plans.append((f"learned ({algo})", learned))
     body += _manual_section(product, plans)
     return title, body

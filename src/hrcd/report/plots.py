@@ -15,7 +15,7 @@ from hrcd.schedule import Plan
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["comparison_curves", "gantt_chart", "learning_curve"]
+__all__ = ["comparison_curves", "frame_strip", "gantt_chart", "learning_curve"]
 
 COLORS = {"qmix": "tab:blue", "dqn": "tab:orange", "vdn": "tab:green", "iql": "tab:purple"}
 ROLE_COLORS = {"human": "#f2a541", "robot": "#3c8dbc"}
@@ -168,5 +168,35 @@ def gantt_chart(product: Product, plan: Plan, path: Path, title: str = "") -> No
     ax.set_title(title or f"{product.name}: J = {plan.objective:g}, {plan.makespan * s:g} s")
     ax.grid(axis="x", color="0.9")
     ax.set_axisbelow(True)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def frame_strip(
+    frames: Sequence[np.ndarray], path: Path, title: str = "", max_frames: int = 12
+) -> None:
+    """Pictures of a grid-world rollout: the steps where the picture changed, at most
+    ``max_frames`` of them evenly spread (always the first and the last), labelled by step.
+    Colours: grey pending, yellow ready, orange active, red faulty, pale green done; the
+    human is the blue square, the robot the green one."""
+    plt = _pyplot()
+    changed = [
+        t for t in range(len(frames)) if t == 0 or not np.array_equal(frames[t], frames[t - 1])
+    ]
+    if len(changed) > max_frames:
+        pick = np.linspace(0, len(changed) - 1, max_frames).round().astype(int)
+        changed = [changed[i] for i in pick]
+    cols = min(6, len(changed))
+    rows = math.ceil(len(changed) / cols)
+    h, w = frames[0].shape[:2]
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(cols * (0.9 + w / 70), rows * (0.5 + h / 70)), dpi=110, squeeze=False
+    )
+    for ax in axes.flat:
+        ax.set_axis_off()
+    for ax, t in zip(axes.flat, changed, strict=False):
+        ax.imshow(frames[t])
+        ax.set_title(f"step {t}", fontsize=8)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     _save(fig, path)
