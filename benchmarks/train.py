@@ -1,7 +1,11 @@
 """Time to the optimum: QMIX-HRC, VDN, IQL and DQN over seeds on one product.
 
     python benchmarks/train.py [--product examples/ms372p5s_module.yaml] [--seeds 10]
-                               [--algos qmix,vdn,iql,dqn] [--seconds 120]
+                               [--algos qmix,vdn,iql,dqn] [--seconds 120] [--jobs 2]
+                               [--set FIELD=VALUE ...]
+
+``--set`` overrides a TrainConfig field for every run (e.g. ``--set episode_limit=50``), to
+measure a setting against the defaults with the same seeds.
 
 For each algorithm and seed, a run with the default config and the given wall budget.
 "Reached" means the greedy plan hit J* and stayed there to the end of the run (the run stops
@@ -14,15 +18,18 @@ and training updates per second.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import statistics
+from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from hrcd import load_product
-from hrcd.learn import TrainResult, train
+from hrcd.learn import TrainConfig, TrainResult, train
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,10 +41,22 @@ def iqr(xs: list[float]) -> str:
     return f"{med:,.0f} [{q1:,.0f}–{q3:,.0f}]"
 
 
-def _one(job: tuple[str, str, int, float, int]) -> TrainResult:
-    path, algo, seed, seconds, jobs = job
+def _one(job: tuple[str, str, int, float, int, dict[str, Any]]) -> TrainResult:
+    path, algo, seed, seconds, jobs, overrides = job
     torch.set_num_threads(max(1, 2 // jobs))  # the 2-core budget, shared by the jobs
-    return train(load_product(path), algo, seed=seed, seconds=seconds)
+    return train(load_product(path), algo, seed=seed, seconds=seconds, **overrides)
+
+
+def _override(text: str) -> tuple[str, Any]:
+    """FIELD=VALUE with VALUE read as JSON where it parses (numbers, true, null), else text."""
+    key, _, raw = text.partition("=")
+    known = {f.name for f in fields(TrainConfig)}
+    if key not in known:
+        raise SystemExit(f"--set {text}: no TrainConfig field '{key}'")
+    try:
+        return key, json.loads(raw)
+    except json.JSONDecodeError:
+        return key, raw
 
 
 def main() -> None:
@@ -47,16 +66,24 @@ def main() -> None:
     ap.add_argument("--algos", default="qmix,vdn,iql,dqn")
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--jobs", type=int, default=2, help="seeds run in parallel processes")
+    ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     args = ap.parse_args()
+    overrides = dict(_override(s) for s in args.set)
     product = load_product(args.product)
-    print(f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds")
+    print(
+        f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds; "
+        f"overrides {overrides or 'none'}"
+    )
     print(
         f"{'algo':<6} {'reached':>8} {'episodes':>20} {'env steps':>24} {'seconds':>16} "
         f"{'final gap':>10} {'updates/s':>10}"
     )
     for algo in args.algos.split(","):
         eps, steps, secs, gaps, rates, reached = [], [], [], [], [], 0
-        jobs = [(args.product, algo, seed, args.seconds, args.jobs) for seed in range(args.seeds)]
+        jobs = [
+            (args.product, algo, seed, args.seconds, args.jobs, overrides)
+            for seed in range(args.seeds)
+        ]
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
             results = pool.map(_one, jobs)
         for r in results:

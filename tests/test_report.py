@@ -78,9 +78,11 @@ def test_summary_converges_at_the_start_of_the_final_optimal_streak() -> None:
     s = summarize_run("qmix", 3, metrics, 10.0, 10.0)
     assert s.converged and (s.episodes, s.env_steps, s.seconds) == (64.0, 1600.0, 8.0)
     assert s.stability == pytest.approx(4.0)  # only the window after convergence counts
+    assert s.late_deviation == pytest.approx(3.0)  # rows 64 and 80: after 0.75 × 80 episodes
     assert s.final_gap == 0.0 and s.episodes_run == 80
     never = summarize_run("dqn", 0, rows(math.nan, 11.0), 10.0, None)
     assert not never.converged and math.isnan(never.episodes) and math.isinf(never.final_gap)
+    assert math.isnan(never.stability) and never.late_deviation == pytest.approx(2.0)
 
 
 def test_table7_medians_iqr_and_success_rate() -> None:
@@ -95,6 +97,7 @@ def test_table7_medians_iqr_and_success_rate() -> None:
     assert dqn["final_gap_median"] == pytest.approx(0.2)
     md = markdown_table7([qmix, dqn])
     assert "| qmix | 4/5 | 40 [28–52] |" in md and "| dqn | 0/1 | — |" in md
+    assert "| 2.00 [2.00–2.00] | 20.00%" in md  # dqn: late deviation over all seeds, gap
     assert "20.00%" in md  # dqn's final gap
 
 

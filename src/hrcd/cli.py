@@ -241,7 +241,7 @@ def compare(
         jobs=jobs,
         console=console,
     )
-    console.print((out_dir / "table7.md").read_text(), markup=False, highlight=False)
+    typer.echo((out_dir / "table7.md").read_text(), nl=False)  # markdown: never re-wrapped
     console.print(f"J* = {fmt_num(comp.optimum)}; wrote table7.csv, table7.md, curves.png")
     console.print(f"comparison directory: {out_dir}  (hrcd report {out_dir} for the HTML page)")
 

@@ -11,6 +11,8 @@ Definitions (docs/reproduction.md repeats them):
   window's episodes; the windows hold equally many episodes), so the stability is the mean
   of the rows after the converged one. An episode cut off by the step limit counts with the
   cost it ran up.
+- **late deviation**: the same mean over the last quarter of a run's training episodes,
+  whether or not it converged, so that runs which never reach J* can be compared too.
 - **final gap**: (J_plan − J*) / J* of the greedy plan at the end of the run; inf when the
   greedy rollout does not finish.
 
@@ -51,6 +53,8 @@ class RunSummary:
     seconds: float
     stability: float
     """Mean |J_episode − J*| after convergence (NaN if not converged or nothing after)."""
+    late_deviation: float
+    """Mean |J_episode − J*| over the last quarter of the run's episodes, converged or not."""
     final_objective: float
     """J of the final greedy plan (inf if its rollout did not finish)."""
     final_gap: float
@@ -74,6 +78,12 @@ def converged_episode(metrics: Sequence[dict[str, float]], optimum: float) -> in
     return first
 
 
+def _mean_deviation(rows: Sequence[dict[str, float]]) -> float:
+    vals = [r.get("train_deviation", math.nan) for r in rows]
+    vals = [v for v in vals if not math.isnan(v)]
+    return float(np.mean(vals)) if vals else math.nan
+
+
 def summarize_run(
     algo: str,
     seed: int,
@@ -85,36 +95,21 @@ def summarize_run(
     nan = math.nan
     final = math.inf if final_objective is None else final_objective
     last = metrics[-1] if metrics else {"episode": 0, "wall_seconds": 0.0}
-    if ep is None:
-        return RunSummary(
-            algo,
-            seed,
-            False,
-            nan,
-            nan,
-            nan,
-            nan,
-            final,
-            (final - optimum) / optimum,
-            int(last["episode"]),
-            float(last["wall_seconds"]),
-        )
-    at = next(r for r in metrics if r["episode"] == ep)
-    after = [r.get("train_deviation", nan) for r in metrics if r["episode"] > ep]
-    after = [d for d in after if not math.isnan(d)]
-    stability = float(np.mean(after)) if after else nan
+    at = next((r for r in metrics if r["episode"] == ep), None)
+    late_from = 0.75 * last["episode"]
     return RunSummary(
         algo,
         seed,
-        True,
-        float(ep),
-        float(at["env_steps"]),
-        float(at["wall_seconds"]),
-        stability,
-        final,
-        (final - optimum) / optimum,
-        int(last["episode"]),
-        float(last["wall_seconds"]),
+        converged=at is not None,
+        episodes=nan if at is None else at["episode"],
+        env_steps=nan if at is None else at["env_steps"],
+        seconds=nan if at is None else at["wall_seconds"],
+        stability=nan if ep is None else _mean_deviation([r for r in metrics if r["episode"] > ep]),
+        late_deviation=_mean_deviation([r for r in metrics if r["episode"] > late_from]),
+        final_objective=final,
+        final_gap=(final - optimum) / optimum,
+        episodes_run=int(last["episode"]),
+        seconds_run=float(last["wall_seconds"]),
     )
 
 
@@ -142,6 +137,9 @@ TABLE7_COLUMNS = (
     "stability_median",
     "stability_q1",
     "stability_q3",
+    "late_deviation_median",
+    "late_deviation_q1",
+    "late_deviation_q3",
     "final_gap_median",
     "final_gap_q1",
     "final_gap_q3",
@@ -151,8 +149,8 @@ TABLE7_COLUMNS = (
 def table7(summaries: Sequence[RunSummary]) -> list[dict[str, float | str | int]]:
     """One row per algorithm (in first-seen order): success rate and median/IQR over seeds.
 
-    Episodes, env steps, seconds and stability are over the seeds that converged; the final
-    gap is over all seeds (an unfinished rollout counts as an infinite gap).
+    Episodes, env steps, seconds and stability are over the seeds that converged; the late
+    deviation and the final gap over all seeds (an unfinished rollout: an infinite gap).
     """
     rows: list[dict[str, float | str | int]] = []
     for algo in dict.fromkeys(s.algo for s in summaries):
@@ -162,7 +160,7 @@ def table7(summaries: Sequence[RunSummary]) -> list[dict[str, float | str | int]
             "seeds": len(runs),
             "success_rate": sum(s.converged for s in runs) / len(runs),
         }
-        for key in ("episodes", "env_steps", "seconds", "stability", "final_gap"):
+        for key in ("episodes", "env_steps", "seconds", "stability", "late_deviation", "final_gap"):
             vals = [float(getattr(s, key)) for s in runs]
             if key == "final_gap":  # percentiles of values that may be inf: sort, don't average
                 med, q1, q3 = (_order_stat(vals, q) for q in (0.5, 0.25, 0.75))
@@ -195,9 +193,9 @@ def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
     """The Table 7 analogue as a markdown table: median [IQR] over seeds."""
     head = (
         "| algo | reached J* | episodes to J* | env steps to J* | seconds to J* | "
-        "stability mean abs(J_ep − J*) | final gap |"
+        "stability: mean abs(J_ep − J*) after | abs(J_ep − J*), last quarter | final gap |"
     )
-    lines = [head, "|" + "---|" * 7]
+    lines = [head, "|" + "---|" * 8]
     for r in rows:
 
         def q(key: str, fmt: str, r: dict[str, float | str | int] = r) -> str:
@@ -210,6 +208,7 @@ def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
         lines.append(
             f"| {r['algo']} | {reached}/{n} | {q('episodes', ',.0f')} | "
             f"{q('env_steps', ',.0f')} | {q('seconds', '.1f')} | {q('stability', '.2f')} | "
+            f"{q('late_deviation', '.2f')} | "
             f"{q('final_gap', '.2%')} |"
         )
     return "\n".join(lines) + "\n"

@@ -206,7 +206,8 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     body += "<h2>Convergence over seeds (Table 7 analogue)</h2>"
     body += "<p>Median [inter-quartile range] over seeds. Episodes, env steps and seconds: "
     body += "until the greedy plan reached J* and stayed there, over the seeds that did. "
-    body += "Stability: mean |J_episode − J*| of the training episodes after that point. "
+    body += "Stability: mean |J_episode − J*| of the training episodes after that point; "
+    body += "late deviation: the same over the last quarter of each run's episodes. "
     body += "Final gap: the greedy plan at the end, over all seeds.</p>"
     body += _markdown_table(markdown_table7(comp.table))
     body += "<h2>Learning curves (Fig. 9 analogue)</h2>"
@@ -225,13 +226,24 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
             "—" if math.isnan(s.episodes) else f"{s.episodes:,.0f}",
             "—" if math.isnan(s.seconds) else f"{s.seconds:.1f}",
             "—" if math.isnan(s.stability) else f"{s.stability:.2f}",
+            "—" if math.isnan(s.late_deviation) else f"{s.late_deviation:.2f}",
             "unfinished" if math.isinf(s.final_objective) else fmt_num(s.final_objective),
             "—" if math.isinf(s.final_gap) else f"{s.final_gap:.2%}",
         ]
         for s in comp.summaries
     ]
     body += "<h3>Every run</h3>" + _table(
-        ["algo", "seed", "reached J*", "episodes", "seconds", "stability", "final J", "gap"],
+        [
+            "algo",
+            "seed",
+            "reached J*",
+            "episodes",
+            "seconds",
+            "stability",
+            "late deviation",
+            "final J",
+            "gap",
+        ],
         per_seed,
     )
     body += "<h2>Learned plans</h2>"
@@ -254,8 +266,13 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
 
 
 def _budget(budget: dict[str, object]) -> str:
-    parts = [f"{budget[k]} {k}" for k in ("episodes", "seconds") if budget.get(k) is not None]
-    return (" and ".join(parts) or "default episodes") + f"; {budget.get('jobs')} parallel jobs"
+    from hrcd.learn.config import TrainConfig
+
+    episodes = budget.get("episodes")
+    text = f"{episodes} episodes" if episodes else f"{TrainConfig.episodes} episodes (default)"
+    if budget.get("seconds") is not None:
+        text += f" or {budget['seconds']} s, whichever ends first,"
+    return f"{text} per run; {budget.get('jobs')} parallel jobs"
 
 
 def _best_plan(
