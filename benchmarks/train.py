@@ -18,10 +18,8 @@ and training updates per second.
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import statistics
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +27,8 @@ import numpy as np
 import torch
 
 from hrcd import load_product
-from hrcd.learn import TrainConfig, TrainResult, train
+from hrcd.learn import TrainResult, train
+from hrcd.learn.config import parse_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,18 +46,6 @@ def _one(job: tuple[str, str, int, float, int, dict[str, Any]]) -> TrainResult:
     return train(load_product(path), algo, seed=seed, seconds=seconds, **overrides)
 
 
-def _override(text: str) -> tuple[str, Any]:
-    """FIELD=VALUE with VALUE read as JSON where it parses (numbers, true, null), else text."""
-    key, _, raw = text.partition("=")
-    known = {f.name for f in fields(TrainConfig)}
-    if key not in known:
-        raise SystemExit(f"--set {text}: no TrainConfig field '{key}'")
-    try:
-        return key, json.loads(raw)
-    except json.JSONDecodeError:
-        return key, raw
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--product", default=str(ROOT / "examples" / "ms372p5s_module.yaml"))
@@ -68,7 +55,10 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2, help="seeds run in parallel processes")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     args = ap.parse_args()
-    overrides = dict(_override(s) for s in args.set)
+    try:
+        overrides = parse_overrides(args.set)
+    except ValueError as exc:
+        raise SystemExit(f"--set {exc}") from None
     product = load_product(args.product)
     print(
         f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds; "

@@ -237,3 +237,14 @@ def test_tensorboard_extra_logs_every_evaluation(tmp_path: Path) -> None:
     acc.Reload()
     steps = [e.step for e in acc.Scalars("epsilon")]
     assert steps == [int(m["episode"]) for m in result.metrics] == [8, 16, 24, 32]
+
+
+def test_parse_overrides_reads_json_values_and_names_bad_fields() -> None:
+    from hrcd.learn.config import parse_overrides
+
+    got = parse_overrides(["lr=0.002", "rnn=gru", "gamma=null", "shaping=false"])
+    assert got == {"lr": 0.002, "rnn": "gru", "gamma": None, "shaping": False}
+    with pytest.raises(ValueError, match="'epsilon=1'"):
+        parse_overrides(["epsilon=1"])
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        parse_overrides(["lr"])

@@ -15,6 +15,7 @@ depend on how many run beside it: same seed, same rows (only the wall seconds di
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing
 import os
 import queue
@@ -77,6 +78,16 @@ def _train_one(job: dict[str, Any], threads: int, events: Any) -> dict[str, Any]
         "optimum": result.optimum,
         "final_objective": None if result.plan is None else result.plan.objective,
     }
+
+
+def _status(latest: dict[tuple[str, int], tuple[int, float]], algo: str) -> str:
+    """The running seeds of ``algo``: their episode and greedy plan J."""
+    parts = []
+    for (a, seed), (episode, j) in sorted(latest.items()):
+        if a == algo:
+            plan = "no plan yet" if math.isnan(j) else f"J {j:.5g}"
+            parts.append(f"s{seed} ep {episode} {plan}")
+    return "  ".join(parts)
 
 
 def run_comparison(
@@ -147,12 +158,7 @@ def run_comparison(
                     latest.pop((res["algo"], res["seed"]), None)
                     bar.advance(bars[res["algo"]])
                 for a in algos:
-                    running = [
-                        f"s{s} ep {e} J {j:.5g}"
-                        for (b, s), (e, j) in sorted(latest.items())
-                        if b == a
-                    ]
-                    bar.update(bars[a], status="  ".join(running))
+                    bar.update(bars[a], status=_status(latest, a))
     optimum = finished[0]["optimum"]
     finals = {(r["algo"], r["seed"]): r["final_objective"] for r in finished}
     budget = {"episodes": episodes, "seconds": seconds, "jobs": n_jobs, "threads_per_job": threads}

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
-__all__ = ["ALGOS", "TrainConfig"]
+__all__ = ["ALGOS", "TrainConfig", "parse_overrides"]
 
 Algo = Literal["qmix", "vdn", "iql", "dqn"]
 ALGOS: tuple[Algo, ...] = ("qmix", "vdn", "iql", "dqn")
@@ -104,3 +105,19 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["FIELD=VALUE", ...]`` as TrainConfig overrides; VALUE is read as JSON where it
+    parses (numbers, true/false, null) and kept as text otherwise (``rnn=gru``)."""
+    known = {f.name for f in fields(TrainConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in known:
+            raise ValueError(f"'{item}': expected FIELD=VALUE with a TrainConfig field")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out

@@ -1,0 +1,85 @@
+"""QMIX-HRC on generated products: the gap of the learned plan to J*, product by product.
+
+    python benchmarks/generated.py [--products 6] [--tasks 8-12] [--seconds 300] [--jobs 2]
+                                   [--algo qmix] [--set FIELD=VALUE ...]
+
+Products are ``hrcd.generate(n, mode, seed)`` with n spread over the task range, the modes
+alternating (layered, dag) and the product seed = its index; every run uses training seed 0,
+the default config (plus ``--set`` overrides) and the wall budget. Prints one row per product
+(tasks, mode, J*, the final greedy plan's J, gap, where it converged) and the median gap,
+counting a plan that does not finish as an infinite gap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import statistics
+from typing import Any
+
+import torch
+
+from hrcd import generate
+from hrcd.learn import train
+from hrcd.learn.config import parse_overrides
+
+
+def _one(job: tuple[int, str, int, str, float, int, dict[str, Any]]) -> dict[str, Any]:
+    n, mode, pseed, algo, seconds, jobs, overrides = job
+    torch.set_num_threads(max(1, 2 // jobs))
+    product = generate(n, mode, pseed)  # type: ignore[arg-type]
+    r = train(product, algo, seed=0, seconds=seconds, **overrides)
+    return {
+        "name": product.name,
+        "tasks": n,
+        "mode": mode,
+        "optimum": r.optimum,
+        "plan": None if r.plan is None else r.plan.objective,
+        "gap": math.inf if r.gap is None else r.gap,
+        "converged": r.converged_episode,
+        "episodes": r.metrics[-1]["episode"] if r.metrics else 0,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--products", type=int, default=6)
+    ap.add_argument("--tasks", default="8-12", help="task range, e.g. 8-12")
+    ap.add_argument("--seconds", type=float, default=300.0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--algo", default="qmix")
+    ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
+    args = ap.parse_args()
+    lo, hi = (int(x) for x in args.tasks.split("-"))
+    try:
+        overrides = parse_overrides(args.set)
+    except ValueError as exc:
+        raise SystemExit(f"--set {exc}") from None
+    jobs = []
+    for i in range(args.products):
+        n = lo + round(i * (hi - lo) / max(1, args.products - 1))
+        mode = ("layered", "dag")[i % 2]
+        jobs.append((n, mode, i, args.algo, args.seconds, args.jobs, overrides))
+    print(
+        f"{args.algo}, training seed 0, {args.seconds:g} s per product, overrides "
+        f"{overrides or 'none'}"
+    )
+    print(f"{'product':<26} {'J*':>8} {'plan J':>8} {'gap':>8} {'converged':>10} {'episodes':>9}")
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        rows = pool.map(_one, jobs)
+    for r in rows:
+        plan = "—" if r["plan"] is None else f"{r['plan']:.6g}"
+        gap = "unfinished" if math.isinf(r["gap"]) else f"{r['gap']:.2%}"
+        conv = "—" if r["converged"] is None else str(r["converged"])
+        print(
+            f"{r['name']:<26} {r['optimum']:>8.6g} {plan:>8} {gap:>8} {conv:>10} "
+            f"{int(r['episodes']):>9}"
+        )
+    med = statistics.median(r["gap"] for r in rows)
+    reached = sum(r["gap"] <= 1e-9 for r in rows)
+    print(f"median gap {med:.2%}; at J*: {reached}/{len(rows)}")
+
+
+if __name__ == "__main__":
+    main()
