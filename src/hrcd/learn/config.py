@@ -64,8 +64,10 @@ class TrainConfig:
     """ε at the start of training."""
     epsilon_finish: float = 0.05
     """ε after annealing."""
-    epsilon_anneal_episodes: int = 1200
-    """Episodes over which ε falls linearly."""
+    epsilon_anneal_episodes: int = 2000
+    """Episodes over which ε falls linearly. Measured on the paper module, 10 seeds, 4,000
+    episodes: over 1,200, 8/10 seeds reached J* (median episode 2,416); over 2,000, 10/10
+    (median episode 1,696); over 600, most seeds locked in at a worse plan."""
     num_envs: int = 16
     """Episodes collected at once in the vectorized env per iteration."""
     updates_per_iteration: int = 16
