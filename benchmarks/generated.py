@@ -70,7 +70,8 @@ def main() -> None:
         rows = pool.map(_one, jobs)
     for r in rows:
         plan = "—" if r["plan"] is None else f"{r['plan']:.6g}"
-        gap = "unfinished" if math.isinf(r["gap"]) else f"{r['gap']:.2%}"
+        # (J − J*) can come out as −1e-15 at J*: print that as 0
+        gap = "unfinished" if math.isinf(r["gap"]) else f"{max(0.0, r['gap']):.2%}"
         conv = "—" if r["converged"] is None else str(r["converged"])
         print(
             f"{r['name']:<26} {r['optimum']:>8.6g} {plan:>8} {gap:>8} {conv:>10} "

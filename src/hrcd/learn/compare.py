@@ -153,7 +153,9 @@ def run_comparison(
                     pass
                 for f in [f for f in pending if f.done()]:
                     pending.discard(f)
-                    res = f.result()  # a worker's exception surfaces here
+                    if f.exception() is not None:  # a worker failed: start no more runs
+                        pool.shutdown(wait=False, cancel_futures=True)
+                    res = f.result()  # and its exception surfaces here
                     finished.append(res)
                     latest.pop((res["algo"], res["seed"]), None)
                     bar.advance(bars[res["algo"]])
