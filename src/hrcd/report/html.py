@@ -189,7 +189,8 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     comp = load_comparison(directory)
     product = comp.product
     optimum = solve(product)
-    title = f"{product.name} — comparison of {', '.join(r['algo'] for r in comp.table)}"  # type: ignore[misc]
+    algos = ", ".join(str(r["algo"]) for r in comp.table)
+    title = f"{product.name} — comparison of {algos}"
     seeds = max(int(r["seeds"]) for r in comp.table)
     body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd comparison {_esc(directory)}: "
     body += f"{seeds} seeds per algorithm; budget {_esc(_budget(comp.budget))}</p>"
