@@ -204,6 +204,29 @@ def test_run_directory(tmp_path: Path, algo: str, paper_path: Path) -> None:
         assert json.loads((run / "plan.json").read_text())["objective"] == result.plan.objective
 
 
+def test_resume_keeps_rows_written_before_a_column_was_added(tmp_path: Path) -> None:
+    from hrcd.learn.run import resume_training
+
+    path = tmp_path / "p.yaml"
+    path.write_text(json.dumps(SMALL.to_dict()))
+    run = tmp_path / "run"
+    kw = {"eval_interval": 8, "checkpoint_interval": 16, "num_envs": 8, "stop_after_optimal": 0}
+    run_training(SMALL, path, run, episodes=16, **kw)  # type: ignore[arg-type]
+    with (run / "metrics.csv").open() as f:  # the file as an older hrcd wrote it
+        old = [{k: v for k, v in r.items() if k != "train_deviation"} for r in csv.DictReader(f)]
+    with (run / "metrics.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(old[0]))
+        w.writeheader()
+        w.writerows(old)
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["config"]["episodes"] = 32  # a larger budget, so the resumed run trains on
+    torch.save(state, run / "checkpoint.pt")
+    resume_training(run)
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [8, 16, 24, 32]
+    assert rows[0]["train_deviation"] == "nan" and rows[-1]["train_deviation"] != "nan"
+
+
 def test_config_defaults_follow_table6() -> None:
     c = TrainConfig()
     assert (

@@ -16,6 +16,7 @@ import json
 import shutil
 from collections.abc import Callable
 from dataclasses import replace
+from math import nan
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +51,7 @@ def run_training(
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
     run_dir.mkdir(parents=True, exist_ok=True)
-    for stale in ("metrics.csv", "plan.json"):
+    for stale in ("metrics.csv", "plan.json", "result.json"):
         (run_dir / stale).unlink(missing_ok=True)
     shutil.copyfile(product_path, run_dir / "product.yaml")
     _write_json(run_dir / "config.json", {"product": str(product_path), **cfg.to_dict()})
@@ -72,7 +73,10 @@ def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainRe
         w = csv.DictWriter(f, fieldnames=METRICS)
         w.writeheader()
         for r in rows:
-            w.writerow({k: int(r[k]) if k in ("episode", "env_steps") else r[k] for k in METRICS})
+            # a column added since the run started reads as NaN in its older rows
+            w.writerow(
+                {k: int(r[k]) if k in ("episode", "env_steps") else r.get(k, nan) for k in METRICS}
+            )
     return _run(trainer, console)
 
 
