@@ -189,7 +189,7 @@ def train(
     if result.plan is not None:
         print_plan(console, p, result.plan, title=f"Learned plan ({algo})")
     console.print(_gap_line(result.plan, result.optimum))
-    console.print(f"run directory: {run_dir}")
+    console.print(f"run directory: {run_dir}  (hrcd report {run_dir} for the HTML page)")
 
 
 @app.command()
