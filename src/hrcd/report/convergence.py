@@ -116,7 +116,7 @@ def summarize_run(
 def _quartiles(xs: Sequence[float]) -> tuple[float, float, float]:
     vals = [x for x in xs if not math.isnan(x)]
     if not vals:
-        return (nan := math.nan, nan, nan)
+        return math.nan, math.nan, math.nan
     q1, med, q3 = np.percentile(vals, [25, 50, 75])
     return float(med), float(q1), float(q3)
 
