@@ -268,17 +268,23 @@ def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:
 def test_compare_and_report_reject_bad_input(tmp_path: Path, paper_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\ntasks: []\n")
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    shutil.copyfile(paper_path, damaged / "product.yaml")
+    (damaged / "result.json").write_text('{"algo": "qmix", "se')
     for args in (
         ("compare", str(bad)),
         ("compare", str(paper_path), "--algos", "qmix,ppo"),
         ("compare", str(paper_path), "--algos", "qmix,qmix"),
         ("report", str(tmp_path / "missing")),
         ("report", str(tmp_path)),
+        ("report", str(damaged)),
     ):
         r = hrcd(*args)
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
     assert not (tmp_path / "report.html").exists() and not list(tmp_path.glob("runs"))
+    assert not list(damaged.glob("*.html"))
 
 
 def test_report_page_needs_no_browser_features_beyond_html(tmp_path: Path) -> None:

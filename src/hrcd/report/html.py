@@ -299,14 +299,17 @@ def _markdown_table(md: str) -> str:
 
 def write_report(directory: Path, out: Path | None = None) -> Path:
     """Write the report of a run or comparison directory; returns the HTML file's path."""
-    if (directory / "compare.json").exists():
-        title, body = _comparison_report(directory)
-    elif (directory / "result.json").exists():
-        title, body = _run_report(directory)
-    else:
-        raise ReportError(
-            f"{directory}: not a run (no result.json) or comparison (no compare.json) directory"
-        )
+    try:
+        if (directory / "compare.json").exists():
+            title, body = _comparison_report(directory)
+        elif (directory / "result.json").exists():
+            title, body = _run_report(directory)
+        else:
+            raise ReportError(
+                f"{directory}: not a run (no result.json) or comparison (no compare.json) directory"
+            )
+    except (json.JSONDecodeError, KeyError) as exc:  # a file edited or cut short by hand
+        raise ReportError(f"{directory}: a file of the run is damaged ({exc!r})") from None
     path = out or directory / "report.html"
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(_page(title, body), encoding="utf-8")
