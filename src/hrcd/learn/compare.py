@@ -45,9 +45,16 @@ class Comparison:
     summaries: list[RunSummary]
     table: list[dict[str, float | str | int]]
     budget: dict[str, Any]
+    metrics: dict[str, list[list[dict[str, float]]]]
+    """Per algorithm, every seed's metrics rows (in seed order)."""
 
     def run_dir(self, algo: str, seed: int) -> Path:
-        return self.out / "runs" / f"{algo}-seed{seed}"
+        return run_dir(self.out, algo, seed)
+
+
+def run_dir(out: Path, algo: str, seed: int) -> Path:
+    """Where a comparison keeps the run directory of (algo, seed)."""
+    return out / "runs" / f"{algo}-seed{seed}"
 
 
 def _train_one(job: dict[str, Any], threads: int, events: Any) -> dict[str, Any]:
@@ -118,7 +125,7 @@ def run_comparison(
             "seed": seed,
             "episodes": episodes,
             "seconds": seconds,
-            "run_dir": str(out / "runs" / f"{algo}-seed{seed}"),
+            "run_dir": str(run_dir(out, algo, seed)),
         }
         for algo in algos
         for seed in range(seeds)
@@ -189,10 +196,10 @@ def load_comparison(out: Path) -> Comparison:
     metrics: dict[str, list[list[dict[str, float]]]] = {a: [] for a in meta["algos"]}
     for entry in meta["final_objective"]:
         algo, seed = entry["algo"], int(entry["seed"])
-        rows = read_metrics(out / "runs" / f"{algo}-seed{seed}")
+        rows = read_metrics(run_dir(out, algo, seed))
         metrics[algo].append(rows)
         summaries.append(summarize_run(algo, seed, rows, optimum, entry["objective"]))
     table = table7(summaries)
     write_table7(table, out / "table7.csv", out / "table7.md")
     comparison_curves(metrics, optimum, out / "curves.png", title=product.name)
-    return Comparison(product, out, optimum, summaries, table, dict(meta["budget"]))
+    return Comparison(product, out, optimum, summaries, table, dict(meta["budget"]), metrics)

@@ -30,10 +30,13 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "TABLE7_HEADER",
     "RunSummary",
     "converged_episode",
+    "markdown_table7",
     "summarize_run",
     "table7",
+    "table7_cells",
     "write_table7",
 ]
 
@@ -189,13 +192,21 @@ def _cell(med: float, q1: float, q3: float, fmt: str) -> str:
     return f"{f(med)} [{f(q1)}–{f(q3)}]"
 
 
-def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
-    """The Table 7 analogue as a markdown table: median [IQR] over seeds."""
-    head = (
-        "| algo | reached J* | episodes to J* | env steps to J* | seconds to J* | "
-        "stability: mean abs(J_ep − J*) after | abs(J_ep − J*), last quarter | final gap |"
-    )
-    lines = [head, "|" + "---|" * 8]
+TABLE7_HEADER = (
+    "algo",
+    "reached J*",
+    "episodes to J*",
+    "env steps to J*",
+    "seconds to J*",
+    "stability: mean abs(J_ep − J*) after",
+    "abs(J_ep − J*), last quarter",
+    "final gap",
+)
+
+
+def table7_cells(rows: Sequence[dict[str, float | str | int]]) -> list[list[str]]:
+    """The Table 7 rows as text cells (TABLE7_HEADER's columns): median [IQR] over seeds."""
+    out = []
     for r in rows:
 
         def q(key: str, fmt: str, r: dict[str, float | str | int] = r) -> str:
@@ -205,12 +216,25 @@ def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
 
         n = int(r["seeds"])
         reached = round(float(r["success_rate"]) * n)
-        lines.append(
-            f"| {r['algo']} | {reached}/{n} | {q('episodes', ',.0f')} | "
-            f"{q('env_steps', ',.0f')} | {q('seconds', '.1f')} | {q('stability', '.2f')} | "
-            f"{q('late_deviation', '.2f')} | "
-            f"{q('final_gap', '.2%')} |"
+        out.append(
+            [
+                str(r["algo"]),
+                f"{reached}/{n}",
+                q("episodes", ",.0f"),
+                q("env_steps", ",.0f"),
+                q("seconds", ".1f"),
+                q("stability", ".2f"),
+                q("late_deviation", ".2f"),
+                q("final_gap", ".2%"),
+            ]
         )
+    return out
+
+
+def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
+    """The Table 7 analogue as a markdown table."""
+    lines = ["| " + " | ".join(TABLE7_HEADER) + " |", "|" + "---|" * len(TABLE7_HEADER)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in table7_cells(rows)]
     return "\n".join(lines) + "\n"
 
 

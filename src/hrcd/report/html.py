@@ -21,9 +21,9 @@ import numpy as np
 
 from hrcd import __version__
 from hrcd.product import Product, fmt_num, load_product
-from hrcd.report.convergence import markdown_table7
+from hrcd.report.convergence import TABLE7_HEADER, table7_cells
 from hrcd.report.manual import manual_vs_hrc
-from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
+from hrcd.report.plots import frame_strip, gantt_chart, learning_curve
 from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
 from hrcd.schedule import Plan, plan_from_json
 from hrcd.solver import solve
@@ -69,7 +69,12 @@ def _figure(draw: Callable[[Path], None], alt: str) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "figure.png"
         draw(path)
-        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        return _png(path, alt)
+
+
+def _png(path: Path, alt: str) -> str:
+    """A PNG file as an <img> with a data: URI."""
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
     return f'<p><img alt="{_esc(alt)}" src="data:image/png;base64,{data}"></p>'
 
 
@@ -184,7 +189,6 @@ def _run_report(directory: Path) -> tuple[str, str]:
 
 def _comparison_report(directory: Path) -> tuple[str, str]:
     from hrcd.learn.compare import load_comparison
-    from hrcd.learn.run import read_metrics
 
     comp = load_comparison(directory)
     product = comp.product
@@ -210,15 +214,9 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     body += "Stability: mean |J_episode − J*| of the training episodes after that point; "
     body += "late deviation: the same over the last quarter of each run's episodes. "
     body += "Final gap: the greedy plan at the end, over all seeds.</p>"
-    body += _markdown_table(markdown_table7(comp.table))
+    body += _table(TABLE7_HEADER, table7_cells(comp.table))
     body += "<h2>Learning curves (Fig. 9 analogue)</h2>"
-    metrics = {
-        a: [read_metrics(comp.run_dir(s.algo, s.seed)) for s in comp.summaries if s.algo == a]
-        for a in dict.fromkeys(s.algo for s in comp.summaries)
-    }
-    body += _figure(
-        lambda p: comparison_curves(metrics, optimum.objective, p, title=product.name), "curves"
-    )
+    body += _png(directory / "curves.png", "curves")  # load_comparison has just drawn it
     per_seed = [
         [
             s.algo,
@@ -249,7 +247,7 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     )
     body += "<h2>Learned plans</h2>"
     plans: list[tuple[str, Plan]] = [("HRC optimum", optimum)]
-    for algo in metrics:
+    for algo in comp.metrics:
         best = _best_plan(
             comp.run_dir, product, [s.seed for s in comp.summaries if s.algo == algo], algo
         )
@@ -288,13 +286,6 @@ def _best_plan(
         if best is None or plan.objective < best[1].objective:
             best = (seed, plan)
     return best
-
-
-def _markdown_table(md: str) -> str:
-    """Our own markdown tables (header, rule, rows) as HTML."""
-    lines = [ln.strip().strip("|").split("|") for ln in md.strip().splitlines()]
-    header, rows = [c.strip() for c in lines[0]], [[c.strip() for c in r] for r in lines[2:]]
-    return _table(header, rows)
 
 
 def write_report(directory: Path, out: Path | None = None) -> Path:
