@@ -50,6 +50,30 @@ def test_lambda_targets_one_step_termination_and_truncation() -> None:
     assert mc[0, 0] == pytest.approx(-1 + g * (-2 + g * -3))
 
 
+def test_lambda_targets_match_the_recursion_written_out() -> None:
+    # the textbook backward loop over t, one step at a time, as an independent reference
+    g = torch.Generator().manual_seed(1)
+    B, T, gamma = 16, 40, 0.97
+    lengths = torch.randint(1, T + 1, (B,), generator=g)
+    filled = torch.arange(T)[None] < lengths[:, None]
+    term = torch.zeros(B, T, dtype=torch.bool)
+    term[::2][torch.arange(0, B, 2) // 2, lengths[::2] - 1] = True  # even rows end for real
+    r = torch.randn(B, T, generator=g) * filled
+    v = torch.randn(B, T, generator=g) * 10
+    for lam in (0.0, 0.5, 1.0):
+        ref = torch.zeros(B, T)
+        for b in range(B):
+            nxt = 0.0
+            for t in reversed(range(T)):
+                more = t + 1 < T and bool(filled[b, t + 1])
+                boot = lam * nxt if more else 0.0
+                boot += (1 - lam) * float(v[b, t]) if more else float(v[b, t])
+                nxt = float(r[b, t]) + (0.0 if term[b, t] else gamma * boot)
+                ref[b, t] = nxt
+        got = lambda_targets(r, term, filled, v, gamma, lam)
+        assert torch.allclose(got * filled, ref * filled, atol=1e-4)
+
+
 def _batch(T: int = 6, B: int = 3, obs: int = 5, state: int = 4) -> EpisodeBatch:
     g = torch.Generator().manual_seed(0)
     filled = torch.zeros(B, T, dtype=torch.bool)

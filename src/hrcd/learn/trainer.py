@@ -96,22 +96,27 @@ def lambda_targets(
     gamma: float,
     lam: float,
 ) -> Tensor:
-    """TD(λ) targets over whole episodes, computed backwards.
+    """TD(λ) targets over whole episodes, computed backwards (no gradient flows through them).
 
     ``next_value[t]`` is the target network's value of the state after step t. Where step
     t + 1 did not happen (the episode ended at t), the target is the one-step one, which
     bootstraps after a time-out and not after termination. λ = 0 is one-step Q-learning.
+
+    The recursion g_t = a_t + c_t · g_{t+1}, with a_t = r_t + γ(1 − term_t)(1 − λ·more_t)·V_t
+    and c_t = γ(1 − term_t)·λ·more_t (more_t: step t + 1 happened), runs over NumPy rows:
+    a torch op per step cost ~20× more in dispatch than the arithmetic (8 % of a run).
     """
-    T = reward.shape[1]
-    not_done = 1.0 - terminated.float()
-    out = torch.zeros_like(reward)
-    g = torch.zeros_like(reward[:, 0])
-    for t in reversed(range(T)):
-        more = filled[:, t + 1].float() if t + 1 < T else torch.zeros_like(g)
-        blend = (1.0 - lam * more) * next_value[:, t] + lam * more * g
-        g = reward[:, t] + gamma * not_done[:, t] * blend
-        out[:, t] = g
-    return out
+    not_done = 1.0 - terminated.cpu().numpy().astype(np.float32)
+    more = np.zeros_like(not_done)
+    more[:, :-1] = filled[:, 1:].cpu().numpy()
+    value = next_value.detach().cpu().numpy()
+    a = (reward.cpu().numpy() + gamma * not_done * (1.0 - lam * more) * value).T.copy()
+    c = (gamma * lam * not_done * more).T.copy()
+    g = np.zeros_like(a[0])
+    for t in range(a.shape[0] - 1, -1, -1):
+        g = a[t] + c[t] * g
+        a[t] = g
+    return torch.from_numpy(a.T.copy()).to(reward.device)
 
 
 def td_loss(
