@@ -80,8 +80,11 @@ class TrainConfig:
     """Train with the product's robot failures on. Off by default: plans are read off the
     deterministic env, and with failures on the same budget reached J* less often."""
     episode_limit: int | None = None
-    """Step limit of training episodes (default: 2.5 × the optimal makespan + the grid's
-    height + width: long enough to finish with walking, short enough not to waste time)."""
+    """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
+    makespan + the grid's height + width)."""
+    episode_limit_makespans: float = 2.5
+    """The default step limit in optimal makespans, plus the walk across the grid: long
+    enough to finish with walking, short enough not to spend updates on stalling."""
     use_masks: bool | None = None
     """Mask unavailable actions when acting and in targets (default: all but dqn, which like
     the paper's DQN ignores them and pays the invalid-action penalty)."""

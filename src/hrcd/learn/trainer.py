@@ -186,7 +186,9 @@ class Trainer:
             else max(0.99, 1.0 - product.time_cost / (2.0 * max(self.optimum, 1e-9)))
         )
         layout = Layout.of(product)
-        limit = config.episode_limit or int(2.5 * best.makespan + layout.height + layout.width)
+        limit = config.episode_limit or int(
+            config.episode_limit_makespans * best.makespan + layout.height + layout.width
+        )
         self.vec = VecEnv(
             product,
             config.num_envs,
