@@ -1,8 +1,12 @@
 """Time to the optimum: QMIX-HRC, VDN, IQL and DQN over seeds on one product.
 
     python benchmarks/train.py [--product examples/ms372p5s_module.yaml] [--seeds 10]
-                               [--algos qmix,vdn,iql,dqn] [--seconds 120] [--jobs 2]
+                               [--algos qmix,vdn,iql,dqn] [--seconds 120] [--jobs 1]
                                [--set FIELD=VALUE ...]
+
+``--jobs 1`` (the default) runs the seeds one after another, each on every core (torch threads
+= cores): the time a user waits for ``hrcd train``. ``--jobs 2`` runs two at a time, the
+cores shared out between them (throughput, not latency).
 
 ``--set`` overrides a TrainConfig field for every run (e.g. ``--set episode_limit=50``), to
 measure a setting against the defaults with the same seeds.
@@ -19,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
 import statistics
 from pathlib import Path
 from typing import Any
@@ -40,9 +45,13 @@ def iqr(xs: list[float]) -> str:
     return f"{med:,.0f} [{q1:,.0f}–{q3:,.0f}]"
 
 
+def threads_per_run(jobs: int) -> int:
+    return max(1, (os.cpu_count() or 1) // jobs)
+
+
 def _one(job: tuple[str, str, int, float, int, dict[str, Any]]) -> TrainResult:
     path, algo, seed, seconds, jobs, overrides = job
-    torch.set_num_threads(max(1, 2 // jobs))  # the 2-core budget, shared by the jobs
+    torch.set_num_threads(threads_per_run(jobs))
     return train(load_product(path), algo, seed=seed, seconds=seconds, **overrides)
 
 
@@ -52,7 +61,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--algos", default="qmix,vdn,iql,dqn")
     ap.add_argument("--seconds", type=float, default=120.0)
-    ap.add_argument("--jobs", type=int, default=2, help="seeds run in parallel processes")
+    ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     args = ap.parse_args()
     try:
@@ -62,6 +71,7 @@ def main() -> None:
     product = load_product(args.product)
     print(
         f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds; "
+        f"{args.jobs} at a time, {threads_per_run(args.jobs)} torch threads each; "
         f"overrides {overrides or 'none'}"
     )
     print(

@@ -128,6 +128,26 @@ def test_unavailable_actions_never_enter_masked_targets() -> None:
     assert masked.item() < unmasked.item() / 100
 
 
+@pytest.mark.parametrize("algo", ["vdn", "iql"])
+def test_hysteresis_scales_only_the_errors_of_estimates_above_target(algo: str) -> None:
+    torch.manual_seed(0)
+    b = _batch()
+    agent = RNNAgent(5, 4, 16)
+    mixer = VDNMixer() if algo == "vdn" else None
+
+    def loss(h: float) -> float:
+        return td_loss(b, agent, agent, mixer, mixer, 0.9, True, True, 0.5, h).item()
+
+    mixed = loss(1.0), loss(0.0), loss(0.25)
+    assert mixed[1] < mixed[0]  # some estimates are above their targets and count less
+    # the loss is linear in the weight: L(h) = L(0) + h · (L(1) − L(0))
+    assert mixed[2] == pytest.approx(mixed[1] + 0.25 * (mixed[0] - mixed[1]), rel=1e-5)
+    with torch.no_grad():  # every Q = 100: every estimate is above r + 0.9 · 100
+        agent.fc2.weight.zero_()
+        agent.fc2.bias.fill_(100.0)
+    assert loss(1.0) > 1.0 and loss(0.0) == 0.0
+
+
 def test_step_and_sequence_forward_agree_and_hidden_resets() -> None:
     torch.manual_seed(0)
     for cell in ("lstm", "gru"):

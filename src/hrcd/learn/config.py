@@ -58,6 +58,9 @@ class TrainConfig:
     td_lambda: float = 0.5
     """TD(λ) targets over the stored episodes (0: one-step targets as in the original QMIX).
     Ours: λ-returns carry a task's cost back through the episode in one update."""
+    hysteresis: float = 1.0
+    """Weight of the squared TD error where the estimate is above its target (1: plain
+    Q-learning; < 1: hysteretic, optimistic about the partner's exploration)."""
     double_q: bool = True
     """Double-Q targets: argmax from the online net, value from the target net."""
     epsilon_start: float = 1.0

@@ -129,8 +129,14 @@ def td_loss(
     double_q: bool,
     masked: bool,
     lam: float = 0.0,
+    hysteresis: float = 1.0,
 ) -> Tensor:
-    """The masked TD(λ) loss of one batch (see the module docstring)."""
+    """The masked TD(λ) loss of one batch (see the module docstring).
+
+    ``hysteresis`` < 1 weighs the squared error of estimates above their target by that
+    factor (hysteretic Q-learning, Matignon et al., 2007): a partner's exploratory misstep
+    lowers a good joint action's value less than a good outcome raises it.
+    """
     q = unroll(agent, batch.obs)  # (B, T+1, 2, A)
     with torch.no_grad():
         q_next_target = unroll(target_agent, batch.obs)[:, 1:]
@@ -152,7 +158,7 @@ def td_loss(
             next_tot = target_mixer(target, batch.state[:, 1:])
             y = lambda_targets(batch.reward, batch.terminated, batch.filled, next_tot, gamma, lam)
         td = (q_taken - y) * filled
-        loss: Tensor = (td**2).sum() / filled.sum()
+        loss: Tensor = (_hysteretic(td, hysteresis) * td**2).sum() / filled.sum()
         return loss
     # independent learners: each agent regresses its own Q on the shared team reward
     with torch.no_grad():
@@ -166,7 +172,11 @@ def td_loss(
             dim=-1,
         )
     td = (chosen - y) * filled[..., None]
-    return (td**2).sum() / (2 * filled.sum())
+    return (_hysteretic(td, hysteresis) * td**2).sum() / (2 * filled.sum())
+
+
+def _hysteretic(td: Tensor, weight: float) -> Tensor | float:
+    return 1.0 if weight == 1.0 else torch.where(td > 0, weight, 1.0)
 
 
 class Trainer:
@@ -243,6 +253,7 @@ class Trainer:
             self.cfg.double_q,
             self.cfg.masked,
             self.cfg.td_lambda,
+            self.cfg.hysteresis,
         )
         self.optimizer.zero_grad()
         loss.backward()  # type: ignore[no-untyped-call]
