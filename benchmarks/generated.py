@@ -6,8 +6,14 @@
 Products are ``hrcd.generate(n, mode, seed)`` with n spread over the task range, the modes
 alternating (layered, dag) and the product seed = its index; every run uses training seed 0,
 the default config (plus ``--set`` overrides) and the wall budget. Prints one row per product
-(tasks, mode, J*, the final greedy plan's J, gap, where it converged) and the median gap,
-counting a plan that does not finish as an infinite gap.
+and the median gap, counting a plan that does not finish as an infinite gap:
+
+- ``J*``: CP-SAT's optimum; ``env best``: the cost of the grid world's best episode (exact
+  search, walking included) and, after the slash, the J of that episode's retimed plan;
+- ``episode``: the cost of the learned policy's greedy episode, ``plan J`` its retimed plan;
+- ``gap``: plan J against J*; ``vs env``: the episode cost against the env's best, which is
+  what the agents optimise (the env's best plan can itself be above J*: the episode with the
+  least walking need not carry the best schedule).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from typing import Any
 
 import torch
 
-from hrcd import generate
+from hrcd import env_optimum, generate
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 
@@ -30,7 +36,11 @@ def _one(job: tuple[int, str, int, str, float, int, dict[str, Any]]) -> dict[str
     torch.set_num_threads(max(1, 2 // jobs))
     product = generate(n, mode, pseed)  # type: ignore[arg-type]
     r = train(product, algo, seed=0, seconds=seconds, **overrides)
+    best = env_optimum(product)
     return {
+        "env_best": -best.best_return,
+        "env_plan": best.plan.objective,
+        "episode_cost": r.episode_cost if r.plan is not None else math.inf,
         "name": product.name,
         "tasks": n,
         "mode": mode,
@@ -65,7 +75,10 @@ def main() -> None:
         f"{args.algo}, training seed 0, {args.seconds:g} s per product, overrides "
         f"{overrides or 'none'}"
     )
-    print(f"{'product':<26} {'J*':>8} {'plan J':>8} {'gap':>8} {'converged':>10} {'episodes':>9}")
+    print(
+        f"{'product':<26} {'J*':>7} {'env best':>15} {'episode':>8} {'plan J':>8} {'gap':>8} "
+        f"{'vs env':>7} {'converged':>10} {'episodes':>9}"
+    )
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(_one, jobs)
     for r in rows:
@@ -73,13 +86,20 @@ def main() -> None:
         # (J − J*) can come out as −1e-15 at J*: print that as 0
         gap = "unfinished" if math.isinf(r["gap"]) else f"{max(0.0, r['gap']):.2%}"
         conv = "—" if r["converged"] is None else str(r["converged"])
+        env = f"{r['env_best']:.6g} / {r['env_plan']:.6g}"
+        vs_env = r["episode_cost"] / r["env_best"] - 1.0
         print(
-            f"{r['name']:<26} {r['optimum']:>8.6g} {plan:>8} {gap:>8} {conv:>10} "
-            f"{int(r['episodes']):>9}"
+            f"{r['name']:<26} {r['optimum']:>7.6g} {env:>15} {r['episode_cost']:>8.6g} {plan:>8} "
+            f"{gap:>8} {max(0.0, vs_env):>7.2%} {conv:>10} {int(r['episodes']):>9}"
         )
     med = statistics.median(r["gap"] for r in rows)
     reached = sum(r["gap"] <= 1e-9 for r in rows)
-    print(f"median gap {med:.2%}; at J*: {reached}/{len(rows)}")
+    env_gap = statistics.median(max(0.0, r["env_plan"] / r["optimum"] - 1.0) for r in rows)
+    at_env = sum(r["episode_cost"] <= r["env_best"] + 1e-6 for r in rows)
+    print(
+        f"median gap {med:.2%}; at J*: {reached}/{len(rows)}; the env's best episodes' plans: "
+        f"median gap {env_gap:.2%}; the learned episode at the env's best: {at_env}/{len(rows)}"
+    )
 
 
 if __name__ == "__main__":

@@ -101,6 +101,8 @@ def test_env_optimum_is_exact_and_replays(seed: int) -> None:
     dijkstra = env_optimum(p, heuristic=False)
     assert best.best_return == pytest.approx(dijkstra.best_return)
     assert best.best_return <= -solve(p).objective + 1e-9
+    # the episode's plan is no better than J*, and walking only added to it
+    assert -solve(p).objective + 1e-9 >= -best.plan.objective >= best.best_return - 1e-9
     env = make_env(p, deterministic=True)
     env.reset()
     ret = 0.0

@@ -8,7 +8,8 @@ started (the human's share for faulty ones), plus ``time_cost`` times a critical
 on the time still needed; the search stops when no queued state's cost-so-far plus bound
 can beat the best finished episode, so the answer is exact.
 
-The result is ≤ −J* in return: walking between blocks can only add time.
+The result is ≤ −J* in return: walking between blocks can only add time. The best episode's
+own plan (retimed, walking removed) is reported too; its J is ≥ J*.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy.typing as npt
 
 from hrcd.env.core import Core
 from hrcd.product import Product
+from hrcd.schedule import Plan, retime
 
 __all__ = ["EnvOptimum", "env_optimum"]
 
@@ -37,6 +39,9 @@ class EnvOptimum:
     """One optimal joint action sequence (human, robot), replayable from ``reset()``."""
     expanded: int
     seconds: float
+    plan: Plan
+    """That episode's task sequences retimed without walking. Its J can exceed J*: the
+    episode with the least walking need not carry the best schedule."""
 
 
 def env_optimum(
@@ -101,7 +106,16 @@ def env_optimum(
                 heapq.heappush(heap, (cg + float(h[slot]), cg, next(counter), ck))
     if not best_key:
         raise RuntimeError("env_optimum: no finishing episode (a deadlock in the env rules)")
-    return EnvOptimum(-best_end, _path(parent, best_key), expanded, time.perf_counter() - t0)
+    path = _path(parent, best_key)
+    return EnvOptimum(-best_end, path, expanded, time.perf_counter() - t0, _replay(product, path))
+
+
+def _replay(product: Product, actions: tuple[tuple[int, int], ...]) -> Plan:
+    core = Core(product, 1, deterministic=True, max_steps=len(actions) + 1)
+    core.reset(np.array([0]), [np.random.default_rng(0)])
+    for joint in actions:
+        core.step(np.array([joint]))
+    return retime(product, core.sequences())  # type: ignore[arg-type]
 
 
 def _path(parent: dict[bytes, tuple[bytes, int]], key: bytes) -> tuple[tuple[int, int], ...]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 import torch
@@ -15,7 +17,7 @@ from hrcd.learn.modules import Hidden, MLPAgent, RNNAgent
 from hrcd.product import Product
 from hrcd.schedule import Plan, ScheduleError, retime
 
-__all__ = ["collect", "greedy_plan", "select_actions"]
+__all__ = ["Rollout", "collect", "greedy_plan", "greedy_rollout", "select_actions"]
 
 Agent = RNNAgent | MLPAgent
 
@@ -94,24 +96,35 @@ def collect(
     return as_batch(OBS, S, M, A, stored, term, filled), R.sum(axis=0), lengths
 
 
-def greedy_plan(
+@dataclass(frozen=True)
+class Rollout:
+    """The greedy policy's episode in the deterministic env."""
+
+    plan: Plan | None
+    """Its task sequences retimed without walking; None if it did not finish."""
+    cost: float
+    """−return of the episode: the plan's J plus what walking and waiting added."""
+
+
+def greedy_rollout(
     product: Product,
     agent: Agent,
     device: torch.device,
     max_steps: int | None = None,
     frames: list[npt.NDArray[np.uint8]] | None = None,
-) -> Plan | None:
+) -> Rollout:
     """Greedy rollout in the deterministic env, retimed without walking (SPEC section 5).
 
     Only available actions are taken (the env's executor never runs an unavailable one).
-    ``None`` when the rollout does not finish within the step limit. With ``frames``, an
-    RGB picture of the grid is appended before every step and after the last.
+    The plan is ``None`` when the rollout does not finish within the step limit. With
+    ``frames``, an RGB picture of the grid is appended before every step and after the last.
     """
     core = Core(
         product, 1, deterministic=True, max_steps=max_steps, agent_id=True, last_action=True
     )
     core.reset(np.array([0]), [np.random.default_rng(0)])
     hidden: Hidden = agent.init_hidden(2, device)
+    cost = 0.0
     with torch.no_grad():
         while True:
             if frames is not None:
@@ -121,13 +134,25 @@ def greedy_plan(
             q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(2, -1), hidden)
             qv = np.where(avail[0], q.cpu().numpy(), -np.inf)
             out = core.step(qv.argmax(axis=-1)[None, :], ok, avail)
+            cost -= float(out.reward[0])
             if out.terminated[0] or out.truncated[0]:
                 if frames is not None:
                     frames.append(render_rgb(core))
                 if out.truncated[0]:
-                    return None
+                    return Rollout(None, cost)
                 break
     try:
-        return retime(product, core.sequences())  # type: ignore[arg-type]
+        return Rollout(retime(product, core.sequences()), cost)  # type: ignore[arg-type]
     except ScheduleError:
-        return None
+        return Rollout(None, cost)
+
+
+def greedy_plan(
+    product: Product,
+    agent: Agent,
+    device: torch.device,
+    max_steps: int | None = None,
+    frames: list[npt.NDArray[np.uint8]] | None = None,
+) -> Plan | None:
+    """The plan of :func:`greedy_rollout` (None if the rollout did not finish)."""
+    return greedy_rollout(product, agent, device, max_steps, frames).plan

@@ -41,7 +41,7 @@ from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
-from hrcd.learn.runner import Agent, collect, greedy_plan
+from hrcd.learn.runner import Agent, Rollout, collect, greedy_rollout
 from hrcd.product import Product
 from hrcd.report.convergence import converged_episode
 from hrcd.schedule import Plan
@@ -74,6 +74,8 @@ class TrainResult:
     """First evaluation episode from which the greedy plan stayed at J* to the end."""
     run_dir: Path | None = None
     updates: int = 0
+    episode_cost: float | None = None
+    """−return of the final greedy episode in the grid world (J plus walking and waiting)."""
 
     @property
     def gap(self) -> float | None:
@@ -268,8 +270,8 @@ class Trainer:
             self.target_mixer.load_state_dict(self.mixer.state_dict())
         self.last_target_update = self.episode
 
-    def evaluate(self) -> Plan | None:
-        return greedy_plan(self.product, self.agent, self.device, self.vec.core.max_steps)
+    def evaluate(self) -> Rollout:
+        return greedy_rollout(self.product, self.agent, self.device, self.vec.core.max_steps)
 
     def run(self, progress: Callable[[dict[str, float]], None] | None = None) -> TrainResult:
         c = self.cfg
@@ -279,7 +281,7 @@ class Trainer:
         next_eval = self.episode + c.eval_interval
         next_ckpt = self.episode + c.checkpoint_interval
         writer = self._tensorboard()
-        plan = None
+        rollout: Rollout | None = None
         while self.episode < c.episodes:
             if c.seconds is not None and time.perf_counter() - start >= c.seconds:
                 break
@@ -304,7 +306,8 @@ class Trainer:
             if self.episode >= next_eval:
                 next_eval = (self.episode // c.eval_interval + 1) * c.eval_interval
                 self.wall = time.perf_counter() - start
-                plan = self.evaluate()
+                rollout = self.evaluate()
+                plan = rollout.plan
                 row = self._row(plan, returns, losses, eps)
                 returns, losses = [], []
                 self.metrics.append(row)
@@ -324,20 +327,21 @@ class Trainer:
                 self.wall = time.perf_counter() - start
                 self.save_checkpoint()
         self.wall = time.perf_counter() - start
-        if plan is None or not self.metrics or self.metrics[-1]["episode"] != self.episode:
-            plan = self.evaluate()
+        if rollout is None or not self.metrics or self.metrics[-1]["episode"] != self.episode:
+            rollout = self.evaluate()
         if self.run_dir is not None:
             self.save_checkpoint()
         if writer is not None:
             writer.close()
         return TrainResult(
             c,
-            plan,
+            rollout.plan,
             self.optimum,
             self.metrics,
             converged_episode(self.metrics, self.optimum),
             self.run_dir,
             self.updates,
+            rollout.cost,
         )
 
     def _row(
