@@ -11,7 +11,8 @@ and the median gap, counting a plan that does not finish as an infinite gap:
 - ``J*``: CP-SAT's optimum; ``env best``: the cost of the grid world's best episode (exact
   search, walking included) and, after the slash, the J of that episode's retimed plan;
 - ``episode``: the cost of the learned policy's greedy episode, ``plan J`` its retimed plan;
-- ``gap``: plan J against J*; ``vs env``: the episode cost against the env's best, which is
+- ``gap``: plan J against J*; ``best``: the gap of the best plan of any evaluation (what
+  ``best_plan.json`` holds); ``vs env``: the episode cost against the env's best, which is
   what the agents optimise (the env's best plan can itself be above J*: the episode with the
   least walking need not carry the best schedule).
 """
@@ -47,6 +48,7 @@ def _one(job: tuple[int, str, int, str, float, int, dict[str, Any]]) -> dict[str
         "optimum": r.optimum,
         "plan": None if r.plan is None else r.plan.objective,
         "gap": math.inf if r.gap is None else r.gap,
+        "best_gap": math.inf if r.best_gap is None else r.best_gap,
         "converged": r.converged_episode,
         "episodes": r.metrics[-1]["episode"] if r.metrics else 0,
     }
@@ -76,8 +78,8 @@ def main() -> None:
         f"{overrides or 'none'}"
     )
     print(
-        f"{'product':<26} {'J*':>7} {'env best':>15} {'episode':>8} {'plan J':>8} {'gap':>8} "
-        f"{'vs env':>7} {'converged':>10} {'episodes':>9}"
+        f"{'product':<26} {'J*':>7} {'env best':>15} {'episode':>8} {'plan J':>8} {'gap':>10} "
+        f"{'best':>7} {'vs env':>7} {'converged':>10} {'episodes':>9}"
     )
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(_one, jobs)
@@ -85,19 +87,22 @@ def main() -> None:
         plan = "—" if r["plan"] is None else f"{r['plan']:.6g}"
         # (J − J*) can come out as −1e-15 at J*: print that as 0
         gap = "unfinished" if math.isinf(r["gap"]) else f"{max(0.0, r['gap']):.2%}"
+        best = "—" if math.isinf(r["best_gap"]) else f"{max(0.0, r['best_gap']):.2%}"
         conv = "—" if r["converged"] is None else str(r["converged"])
         env = f"{r['env_best']:.6g} / {r['env_plan']:.6g}"
         vs_env = r["episode_cost"] / r["env_best"] - 1.0
         print(
             f"{r['name']:<26} {r['optimum']:>7.6g} {env:>15} {r['episode_cost']:>8.6g} {plan:>8} "
-            f"{gap:>8} {max(0.0, vs_env):>7.2%} {conv:>10} {int(r['episodes']):>9}"
+            f"{gap:>10} {best:>7} {max(0.0, vs_env):>7.2%} {conv:>10} {int(r['episodes']):>9}"
         )
     med = statistics.median(r["gap"] for r in rows)
+    med_best = statistics.median(r["best_gap"] for r in rows)
     reached = sum(r["gap"] <= 1e-9 for r in rows)
     env_gap = statistics.median(max(0.0, r["env_plan"] / r["optimum"] - 1.0) for r in rows)
     at_env = sum(r["episode_cost"] <= r["env_best"] + 1e-6 for r in rows)
     print(
-        f"median gap {med:.2%}; at J*: {reached}/{len(rows)}; the env's best episodes' plans: "
+        f"median gap {med:.2%} (best plans: {max(0.0, med_best):.2%}); "
+        f"at J*: {reached}/{len(rows)}; the env's best episodes' plans: "
         f"median gap {env_gap:.2%}; the learned episode at the env's best: {at_env}/{len(rows)}"
     )
 

@@ -248,6 +248,52 @@ def test_run_directory(tmp_path: Path, algo: str, paper_path: Path) -> None:
         assert json.loads((run / "plan.json").read_text())["objective"] == result.plan.objective
 
 
+def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
+    tmp_path: Path,
+    paper_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """A run that ends on a worse policy still hands over the best plan it evaluated."""
+    from hrcd.cli import main
+    from hrcd.learn.runner import Rollout
+    from hrcd.schedule import manual_plan
+    from hrcd.solver import solve
+
+    p = load_product(paper_path)
+    best, worse = solve(p), manual_plan(p)
+    # evaluations at episodes 8, 16, ...: unfinished, manual only, the optimum, worse again
+    script = iter([None, worse, best, worse] + [None] * 10)
+    monkeypatch.setattr(Trainer, "evaluate", lambda self: Rollout(next(script), 0.0))
+    run = tmp_path / "run"
+    result = run_training(
+        p, paper_path, run, seed=0, episodes=40, eval_interval=8, num_envs=8, buffer_size=64
+    )
+    assert result.plan is None  # the last evaluation did not finish
+    assert result.best_plan is not None and result.best_episode == 24
+    assert result.best_plan.objective == pytest.approx(best.objective)
+    saved = json.loads((run / "result.json").read_text())
+    assert saved["best_episode"] == 24 and saved["best_gap"] == pytest.approx(0.0, abs=1e-9)
+    assert json.loads((run / "best_plan.json").read_text())["objective"] == best.objective
+    assert not (run / "plan.json").exists()
+    # the checkpoint carries it: a trainer restored from it knows the best plan
+    restored = Trainer(p, TrainConfig(num_envs=8, buffer_size=64))
+    restored.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True))
+    assert restored.best is not None and restored.best[0] == 24
+    assert restored.best[1].objective == pytest.approx(best.objective)
+    # hrcd plan --best reads it; a damaged file is a one-line error, exit 2
+    monkeypatch.setattr("sys.argv", ["hrcd", "plan", str(run), "--best", "--json"])
+    with pytest.raises(SystemExit) as done:
+        main()
+    assert done.value.code == 0
+    assert json.loads(capsys.readouterr().out)["objective"] == pytest.approx(best.objective)
+    (run / "best_plan.json").write_text("{not json")
+    with pytest.raises(SystemExit) as done:
+        main()
+    assert done.value.code == 2
+    assert "best_plan.json: not valid JSON" in capsys.readouterr().err
+
+
 def test_resume_keeps_rows_written_before_a_column_was_added(tmp_path: Path) -> None:
     from hrcd.learn.run import resume_training
 

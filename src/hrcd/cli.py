@@ -196,13 +196,20 @@ def train(
 def plan(
     run_dir: Annotated[Path, typer.Argument(help="a directory written by hrcd train")],
     json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
+    best: Annotated[
+        bool, typer.Option("--best", help="the best plan of any evaluation (best_plan.json)")
+    ] = False,
 ) -> None:
     """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON)."""
-    from hrcd.learn.run import load_run
+    from hrcd.learn.run import load_best_plan, load_run
 
-    p, learned, optimum = load_run(run_dir)
+    if best:
+        p, learned, optimum = load_best_plan(run_dir)
+    else:
+        p, learned, optimum = load_run(run_dir)
     if learned is None:
-        raise UserError(f"{run_dir}: the greedy rollout does not finish; no plan yet")
+        what = "no evaluation's" if best else "the greedy"
+        raise UserError(f"{run_dir}: {what} rollout finished; no plan yet")
     if json_out:
         typer.echo(json.dumps(learned.to_json(), indent=2))
         return

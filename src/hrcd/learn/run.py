@@ -5,6 +5,8 @@ DIR/product.yaml    a copy of that product (so the directory stands alone)
 DIR/metrics.csv     one row per evaluation (trainer.METRICS)
 DIR/checkpoint.pt   weights, optimiser, counters, RNG states (loads with weights_only)
 DIR/plan.json       the final greedy plan (SPEC section 6), when the rollout finishes
+DIR/best_plan.json  the best greedy plan of any evaluation (same format; its episode is in
+                    result.json): a run can end on a worse policy than one it had
 DIR/result.json     J*, where the greedy plan converged, the final plan's J and gap, counters
 DIR/curve.png       the Fig. 9-style learning curve
 """
@@ -31,9 +33,9 @@ from hrcd.learn.runner import greedy_plan
 from hrcd.learn.trainer import METRICS, Trainer, TrainResult
 from hrcd.product import Product, load_product
 from hrcd.report.plots import learning_curve
-from hrcd.schedule import Plan
+from hrcd.schedule import Plan, ScheduleError, plan_from_json
 
-__all__ = ["load_run", "read_metrics", "resume_training", "run_training"]
+__all__ = ["load_best_plan", "load_run", "read_metrics", "resume_training", "run_training"]
 
 
 def run_training(
@@ -51,7 +53,7 @@ def run_training(
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
     run_dir.mkdir(parents=True, exist_ok=True)
-    for stale in ("metrics.csv", "plan.json", "result.json"):
+    for stale in ("metrics.csv", "plan.json", "best_plan.json", "result.json"):
         (run_dir / stale).unlink(missing_ok=True)
     shutil.copyfile(product_path, run_dir / "product.yaml")
     _write_json(run_dir / "config.json", {"product": str(product_path), **cfg.to_dict()})
@@ -137,6 +139,8 @@ def _run(
         result = trainer.run(progress)
     if result.plan is not None:
         _write_json(run_dir / "plan.json", result.plan.to_json())
+    if result.best_plan is not None:
+        _write_json(run_dir / "best_plan.json", result.best_plan.to_json())
     _write_json(
         run_dir / "result.json",
         {
@@ -146,6 +150,9 @@ def _run(
             "converged_episode": result.converged_episode,
             "plan_objective": None if result.plan is None else result.plan.objective,
             "gap": result.gap,
+            "best_plan_objective": None if result.best_plan is None else result.best_plan.objective,
+            "best_gap": result.best_gap,
+            "best_episode": result.best_episode,
             "episodes": trainer.episode,
             "env_steps": trainer.env_steps,
             "updates": result.updates,
@@ -174,6 +181,31 @@ def load_run(
         greedy_plan(product, trainer.agent, trainer.device, limit, frames),
         trainer.optimum,
     )
+
+
+def load_best_plan(run_dir: Path) -> tuple[Product, Plan | None, float]:
+    """The product, DIR/best_plan.json (None if no evaluation finished) and J* of a run."""
+    result_path = run_dir / "result.json"
+    if not result_path.exists():
+        raise FileNotFoundError(f"{run_dir}: no result.json (not a finished training run)")
+    product = load_product(run_dir / "product.yaml")
+    optimum = _read_json(result_path).get("optimum")
+    if not isinstance(optimum, int | float):
+        raise ScheduleError(f"{result_path}: no numeric 'optimum'")
+    path = run_dir / "best_plan.json"
+    if not path.exists():
+        return product, None, float(optimum)
+    return product, plan_from_json(product, _read_json(path)), float(optimum)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ScheduleError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ScheduleError(f"{path}: expected a JSON object")
+    return data
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:

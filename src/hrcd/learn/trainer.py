@@ -44,7 +44,7 @@ from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.runner import Agent, Rollout, collect, greedy_rollout
 from hrcd.product import Product
 from hrcd.report.convergence import converged_episode
-from hrcd.schedule import Plan
+from hrcd.schedule import Plan, plan_from_json
 from hrcd.solver import solve
 
 __all__ = ["METRICS", "TrainResult", "Trainer", "td_loss"]
@@ -76,10 +76,20 @@ class TrainResult:
     updates: int = 0
     episode_cost: float | None = None
     """−return of the final greedy episode in the grid world (J plus walking and waiting)."""
+    best_plan: Plan | None = None
+    """The best greedy plan of any evaluation (the final one, or one seen before it)."""
+    best_episode: int | None = None
+    """The training episode of the evaluation that gave ``best_plan``."""
 
     @property
     def gap(self) -> float | None:
         return None if self.plan is None else (self.plan.objective - self.optimum) / self.optimum
+
+    @property
+    def best_gap(self) -> float | None:
+        if self.best_plan is None:
+            return None
+        return (self.best_plan.objective - self.optimum) / self.optimum
 
 
 def unroll(agent: Agent, obs: Tensor) -> Tensor:
@@ -237,6 +247,9 @@ class Trainer:
         self.wall = 0.0
         self.metrics: list[dict[str, float]] = []
         self.optimal_streak = 0
+        # the best greedy plan evaluated so far, and its episode: a run can end on a worse
+        # policy than one it had, and the plan is what the user came for
+        self.best: tuple[int, Plan] | None = None
 
     def epsilon(self) -> float:
         c = self.cfg
@@ -308,6 +321,7 @@ class Trainer:
                 self.wall = time.perf_counter() - start
                 rollout = self.evaluate()
                 plan = rollout.plan
+                self._keep_best(plan)
                 row = self._row(plan, returns, losses, eps)
                 returns, losses = [], []
                 self.metrics.append(row)
@@ -329,6 +343,7 @@ class Trainer:
         self.wall = time.perf_counter() - start
         if rollout is None or not self.metrics or self.metrics[-1]["episode"] != self.episode:
             rollout = self.evaluate()
+            self._keep_best(rollout.plan)
         if self.run_dir is not None:
             self.save_checkpoint()
         if writer is not None:
@@ -342,7 +357,13 @@ class Trainer:
             self.run_dir,
             self.updates,
             rollout.cost,
+            best_plan=self.best[1] if self.best else None,
+            best_episode=self.best[0] if self.best else None,
         )
+
+    def _keep_best(self, plan: Plan | None) -> None:
+        if plan is not None and (self.best is None or plan.objective < self.best[1].objective):
+            self.best = (self.episode, plan)
 
     def _row(
         self, plan: Plan | None, returns: list[float], losses: list[float], eps: float
@@ -404,6 +425,11 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "rng": json.dumps(self.rng.bit_generator.state),
             "env_rngs": json.dumps([r.bit_generator.state for r in self.vec.rngs]),
+            "best": (
+                ""
+                if self.best is None
+                else json.dumps({"episode": self.best[0], "plan": self.best[1].to_json()})
+            ),
         }
 
     def save_checkpoint(self) -> None:
@@ -427,3 +453,6 @@ class Trainer:
         self.rng.bit_generator.state = json.loads(state["rng"])
         for r, s in zip(self.vec.rngs, json.loads(state["env_rngs"]), strict=True):
             r.bit_generator.state = s
+        if state.get("best"):  # checkpoints from before the best plan was kept have none
+            best = json.loads(state["best"])
+            self.best = (int(best["episode"]), plan_from_json(self.product, best["plan"]))
