@@ -292,6 +292,17 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
         main()
     assert done.value.code == 2
     assert "best_plan.json: not valid JSON" in capsys.readouterr().err
+    # hrcd train says where the better plan is when the run ends on a worse one
+    script = iter([worse, best] + [None] * 10)
+    monkeypatch.setattr(
+        "sys.argv",
+        ["hrcd", "train", str(paper_path), "--out", str(tmp_path / "cli"), "--episodes", "40"],
+    )
+    with pytest.raises(SystemExit) as done:
+        main()
+    out = capsys.readouterr().out
+    assert done.value.code == 0 and "no finished greedy plan" in out
+    assert "a better plan was evaluated at episode 32" in " ".join(out.split())
 
 
 def test_resume_keeps_rows_written_before_a_column_was_added(tmp_path: Path) -> None:

@@ -11,7 +11,7 @@ import os
 import sys
 import tempfile
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 import typer
@@ -27,6 +27,9 @@ from hrcd.report.text import print_plan, product_table
 from hrcd.schedule import Plan, ScheduleError
 from hrcd.solver import SolverError
 from hrcd.solver import solve as solve_product
+
+if TYPE_CHECKING:  # the learner imports torch: only the commands that train load it
+    from hrcd.learn.trainer import TrainResult
 
 app = typer.Typer(
     add_completion=False,
@@ -158,7 +161,7 @@ def train(
         p = load_product(resume / "product.yaml")
         if result.plan is not None:
             print_plan(console, p, result.plan, title=f"Learned plan ({result.config.algo})")
-        console.print(_gap_line(result.plan, result.optimum))
+        _print_result(result, resume)
         return
     if product is None:
         raise UserError("give a PRODUCT file (or --resume DIR)")
@@ -188,7 +191,7 @@ def train(
     )
     if result.plan is not None:
         print_plan(console, p, result.plan, title=f"Learned plan ({algo})")
-    console.print(_gap_line(result.plan, result.optimum))
+    _print_result(result, run_dir)
     console.print(f"run directory: {run_dir}  (hrcd report {run_dir} for the HTML page)")
 
 
@@ -264,6 +267,17 @@ def report(
     if not directory.is_dir():
         raise UserError(f"{directory}: not a directory")
     console.print(f"wrote {write_report(directory, out)}")
+
+
+def _print_result(result: TrainResult, run_dir: Path) -> None:
+    """The final plan's gap, and the best evaluated plan where it beats the final one."""
+    console.print(_gap_line(result.plan, result.optimum))
+    best, final = result.best_plan, result.plan
+    if best is not None and (final is None or best.objective < final.objective - 1e-9):
+        console.print(
+            f"a better plan was evaluated at episode {result.best_episode}: "
+            f"{_gap_line(best, result.optimum)} (hrcd plan {run_dir} --best)"
+        )
 
 
 def _gap_line(learned: Plan | None, optimum: float) -> str:
