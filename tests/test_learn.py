@@ -276,6 +276,9 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
     assert saved["best_episode"] == 24 and saved["best_gap"] == pytest.approx(0.0, abs=1e-9)
     assert json.loads((run / "best_plan.json").read_text())["objective"] == best.objective
     assert not (run / "plan.json").exists()
+    from hrcd.report.html import write_report
+
+    assert "Best plan of any evaluation (episode 24)" in write_report(run).read_text()
     # the checkpoint carries it: a trainer restored from it knows the best plan
     restored = Trainer(p, TrainConfig(num_envs=8, buffer_size=64))
     restored.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True))

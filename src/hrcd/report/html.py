@@ -176,6 +176,13 @@ def _run_report(directory: Path) -> tuple[str, str]:
         body += _rollout_section(directory, "The learned policy in the grid world")
     else:
         body += "<p class='bad'>The greedy rollout did not finish within the step limit.</p>"
+    best_path = directory / "best_plan.json"
+    if best_path.exists():  # the run ended on a worse policy than one it had: show that plan
+        best = plan_from_json(product, json.loads(best_path.read_text()))
+        if learned is None or best.objective < learned.objective - 1e-9:
+            label = f"Best plan of any evaluation (episode {result.get('best_episode')})"
+            body += f"<h2>{_esc(label)}</h2>"
+            body += _plan_section(product, best, label, optimum.objective)
     if metrics:
         body += "<h2>Learning curve</h2>" + _figure(
             lambda p: learning_curve(metrics, optimum.objective, p, title=title), "learning curve"
