@@ -325,7 +325,7 @@ def demo(
         )
     if result.plan is not None:
         print_plan(console, p, result.plan, title="Learned plan (QMIX-HRC, greedy, retimed)")
-    console.print(_gap_line(result.plan, result.optimum))
+    _print_result(result, out)
     if result.converged_episode is not None:
         console.print(
             f"the greedy plan reached J* at episode {result.converged_episode} and stayed there"
