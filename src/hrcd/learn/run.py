@@ -29,7 +29,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from hrcd.learn.config import TrainConfig
-from hrcd.learn.runner import greedy_plan
+from hrcd.learn.runner import greedy_rollout
 from hrcd.learn.trainer import METRICS, Trainer, TrainResult
 from hrcd.product import Product, load_product
 from hrcd.report.plots import learning_curve
@@ -173,12 +173,12 @@ def load_run(
     run_dir: Path, frames: list[npt.NDArray[np.uint8]] | None = None
 ) -> tuple[Product, Plan | None, float]:
     """The product, the checkpoint's greedy plan and J* of a run directory (with ``frames``:
-    also the pictures of that greedy rollout, see :func:`greedy_plan`)."""
+    also the pictures of that greedy rollout, see :func:`greedy_rollout`)."""
     product, trainer = _restore(run_dir, buffer_size=1, episodes=1)
     limit = trainer.vec.core.max_steps
     return (
         product,
-        greedy_plan(product, trainer.agent, trainer.device, limit, frames),
+        greedy_rollout(product, trainer.agent, trainer.device, limit, frames).plan,
         trainer.optimum,
     )
 

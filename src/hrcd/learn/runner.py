@@ -17,7 +17,7 @@ from hrcd.learn.modules import Hidden, MLPAgent, RNNAgent
 from hrcd.product import Product
 from hrcd.schedule import Plan, ScheduleError, retime
 
-__all__ = ["Rollout", "collect", "greedy_plan", "greedy_rollout", "select_actions"]
+__all__ = ["Rollout", "collect", "greedy_rollout", "select_actions"]
 
 Agent = RNNAgent | MLPAgent
 
@@ -145,14 +145,3 @@ def greedy_rollout(
         return Rollout(retime(product, core.sequences()), cost)  # type: ignore[arg-type]
     except ScheduleError:
         return Rollout(None, cost)
-
-
-def greedy_plan(
-    product: Product,
-    agent: Agent,
-    device: torch.device,
-    max_steps: int | None = None,
-    frames: list[npt.NDArray[np.uint8]] | None = None,
-) -> Plan | None:
-    """The plan of :func:`greedy_rollout` (None if the rollout did not finish)."""
-    return greedy_rollout(product, agent, device, max_steps, frames).plan
