@@ -17,7 +17,7 @@ from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.run import load_run, run_training
 from hrcd.learn.runner import select_actions
-from hrcd.learn.trainer import lambda_targets, td_loss
+from hrcd.learn.trainer import lambda_targets, sequences, td_loss, unroll
 from hrcd.report.convergence import converged_episode
 
 SMALL = generate(4, "layered", 2)
@@ -32,6 +32,23 @@ def test_mixer_is_monotonic(layers: int) -> None:
     mixer(qs, states).sum().backward()
     assert qs.grad is not None and (qs.grad >= 0).all()
     assert VDNMixer()(qs, states).shape == (256,)
+
+
+def test_mixer_computes_the_qmix_formula() -> None:
+    """Q_tot = elu(q · |W1(s)| + b1(s)) · |Wf(s)| + V(s), written out one sample at a time."""
+    torch.manual_seed(0)
+    mixer = QMixer(2, 7, 8)
+    qs, states = torch.randn(5, 3, 2), torch.randn(5, 3, 7)
+    with torch.no_grad():
+        out = mixer(qs, states)
+    assert out.shape == (5, 3)
+    for i in range(5):
+        for j in range(3):
+            s, q = states[i, j], qs[i, j]
+            w1 = mixer.hyper_w1(s).abs().view(2, 8)
+            hidden = torch.nn.functional.elu(q @ w1 + mixer.hyper_b1(s))
+            y = (hidden @ mixer.hyper_wf(s).abs() + mixer.v(s)[0]).detach()
+            assert float(out[i, j]) == pytest.approx(float(y), abs=1e-5)
 
 
 def test_lambda_targets_one_step_termination_and_truncation() -> None:
@@ -152,14 +169,29 @@ def test_step_and_sequence_forward_agree_and_hidden_resets() -> None:
     torch.manual_seed(0)
     for cell in ("lstm", "gru"):
         agent = RNNAgent(5, 4, 8, cell)
-        obs = torch.randn(3, 7, 5)
+        obs = torch.randn(7, 3, 5)  # time-major
         seq, _ = agent.forward_seq(obs)
         h = agent.init_hidden(3, torch.device("cpu"))
         steps = []
         for t in range(7):
-            q, h = agent(obs[:, t], h)
+            q, h = agent(obs[t], h)
             steps.append(q)
-        assert torch.allclose(seq, torch.stack(steps, 1), atol=1e-6)
+        assert torch.allclose(seq, torch.stack(steps), atol=1e-6)
+
+
+def test_unroll_keeps_episodes_and_agents_apart() -> None:
+    """unroll over a batch = each (episode, agent) stepped alone from a fresh hidden state."""
+    torch.manual_seed(0)
+    agent = RNNAgent(5, 4, 8)
+    obs = torch.randn(3, 6, 2, 5)  # (B, T, agents, obs)
+    q = unroll(agent, sequences(obs))
+    assert q.shape == (3, 6, 2, 4)
+    for b in range(3):
+        for i in range(2):
+            h = agent.init_hidden(1, torch.device("cpu"))
+            for t in range(6):
+                step, h = agent(obs[b, t, i][None], h)
+                assert torch.allclose(q[b, t, i], step[0], atol=1e-6)
 
 
 def test_select_actions_respects_masks() -> None:

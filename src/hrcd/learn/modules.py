@@ -13,17 +13,16 @@ Hidden = tuple[Tensor, Tensor] | Tensor | None
 class RNNAgent(nn.Module):
     """DRQN agent: fc → LSTM/GRU → fc, shared by both agents (agent id in the input).
 
-    ``forward`` takes one step (acting); ``forward_seq`` a whole episode in one fused call
-    (training), both from the same recurrent layer.
+    ``forward`` takes one step (acting); ``forward_seq`` whole episodes in one fused call
+    (training), both from the same recurrent layer. Sequences are time-major, the layout
+    PyTorch's fused recurrent kernels use: batch-first input costs them two transposed copies.
     """
 
     def __init__(self, obs_dim: int, n_actions: int, hidden: int, cell: str = "lstm") -> None:
         super().__init__()
         self.fc1 = nn.Linear(obs_dim, hidden)
         self.rnn: nn.LSTM | nn.GRU = (
-            nn.LSTM(hidden, hidden, batch_first=True)
-            if cell == "lstm"
-            else nn.GRU(hidden, hidden, batch_first=True)
+            nn.LSTM(hidden, hidden) if cell == "lstm" else nn.GRU(hidden, hidden)
         )
         self.fc2 = nn.Linear(hidden, n_actions)
         self.hidden = hidden
@@ -33,14 +32,14 @@ class RNNAgent(nn.Module):
         return (h, h.clone()) if isinstance(self.rnn, nn.LSTM) else h
 
     def forward(self, obs: Tensor, hidden: Hidden) -> tuple[Tensor, Hidden]:
-        q, hidden = self.forward_seq(obs.unsqueeze(1), hidden)
-        return q.squeeze(1), hidden
+        q, hidden = self.forward_seq(obs.unsqueeze(0), hidden)
+        return q.squeeze(0), hidden
 
     def forward_seq(self, obs: Tensor, hidden: Hidden = None) -> tuple[Tensor, Hidden]:
-        """obs (N, T, obs_dim) → Q (N, T, A), hidden state reset when ``hidden`` is None."""
+        """obs (T, N, obs_dim) → Q (T, N, A), hidden state reset when ``hidden`` is None."""
         x = torch.relu(self.fc1(obs))
         if hidden is None:
-            hidden = self.init_hidden(obs.shape[0], obs.device)
+            hidden = self.init_hidden(obs.shape[1], obs.device)
         y, hidden = self.rnn(x, hidden)
         return self.fc2(y), hidden
 
@@ -101,12 +100,13 @@ class QMixer(nn.Module):
         """qs (..., n_agents), states (..., state_dim) → Q_tot (...)."""
         lead = qs.shape[:-1]
         s = states.reshape(-1, states.shape[-1])
-        q = qs.reshape(-1, 1, self.n_agents)
+        q = qs.reshape(-1, self.n_agents, 1)
         w1 = torch.abs(self.hyper_w1(s)).view(-1, self.n_agents, self.embed)
-        b1 = self.hyper_b1(s).view(-1, 1, self.embed)
-        hidden = nn.functional.elu(torch.bmm(q, w1) + b1)
-        wf = torch.abs(self.hyper_wf(s)).view(-1, self.embed, 1)
-        y = torch.bmm(hidden, wf) + self.v(s).view(-1, 1, 1)
+        # the per-sample products as broadcasts: a bmm of thousands of 1×2 by 2×32 matrices
+        # took ~10× longer on CPU
+        hidden = nn.functional.elu((q * w1).sum(dim=1) + self.hyper_b1(s))
+        wf = torch.abs(self.hyper_wf(s))
+        y = (hidden * wf).sum(dim=-1) + self.v(s).squeeze(-1)
         out: Tensor = y.view(*lead)
         return out
 

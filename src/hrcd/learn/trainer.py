@@ -92,12 +92,17 @@ class TrainResult:
         return (self.best_plan.objective - self.optimum) / self.optimum
 
 
-def unroll(agent: Agent, obs: Tensor) -> Tensor:
-    """Q-values (B, T, 2, A) of an agent over whole episodes (B, T, 2, obs), hidden reset at 0."""
+def sequences(obs: Tensor) -> Tensor:
+    """Episodes (B, T, 2, obs) as time-major sequences (T, B·2, obs), one per (episode, agent)."""
     B, T = obs.shape[:2]
-    per_agent = obs.transpose(1, 2).reshape(B * 2, T, -1)  # one sequence per (episode, agent)
-    q, _ = agent.forward_seq(per_agent)
-    return q.view(B, 2, T, -1).transpose(1, 2)
+    return obs.transpose(0, 1).reshape(T, B * 2, -1)
+
+
+def unroll(agent: Agent, seqs: Tensor) -> Tensor:
+    """Q-values (B, T, 2, A) of an agent over ``sequences(obs)``, hidden state reset at 0."""
+    q, _ = agent.forward_seq(seqs)
+    T, N, A = q.shape
+    return q.view(T, N // 2, 2, A).transpose(0, 1)
 
 
 def lambda_targets(
@@ -149,9 +154,10 @@ def td_loss(
     factor (hysteretic Q-learning, Matignon et al., 2007): a partner's exploratory misstep
     lowers a good joint action's value less than a good outcome raises it.
     """
-    q = unroll(agent, batch.obs)  # (B, T+1, 2, A)
+    seqs = sequences(batch.obs)  # one copy for both networks
+    q = unroll(agent, seqs)  # (B, T+1, 2, A)
     with torch.no_grad():
-        q_next_target = unroll(target_agent, batch.obs)[:, 1:]
+        q_next_target = unroll(target_agent, seqs)[:, 1:]
     chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, 2)
     filled = batch.filled.float()
     # padded steps have no mask stored: let every action through there (they are zeroed anyway)
