@@ -372,9 +372,9 @@ def test_config_defaults_follow_table6() -> None:
         c.mixing_embed_dim,
         c.hypernet_layers,
         c.rnn,
-    ) == (32, 5000, 64, 32, 1, "lstm")
-    # the documented deviations (docs/learning.md): Table 6 says 200 and 5e-4
-    assert (c.target_update_interval, c.lr) == (8, 1e-3)
+    ) == (32, 500, 64, 32, 1, "lstm")
+    # the documented deviations (docs/learning.md): Table 6 says 5000 episodes, 200 and 5e-4
+    assert (c.target_update_interval, c.lr, c.updates_per_iteration) == (8, 2e-3, 8)
     assert replace(c, algo="dqn").masked is False and c.masked is True
 
 

@@ -253,7 +253,7 @@ def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:
     path = tmp_path / "p.yaml"
     path.write_text(json.dumps(product.to_dict()))
     # ε falls fast so that this short run ends with a finished (not yet optimal) greedy plan
-    result = run_training(product, path, tmp_path / "run", episodes=320, epsilon_anneal_episodes=96)
+    result = run_training(product, path, tmp_path / "run", episodes=384, epsilon_anneal_episodes=96)
     assert result.plan is not None
     r = hrcd("report", str(tmp_path / "run"), "--out", str(tmp_path / "run.html"))
     assert r.returncode == 0, r.stderr

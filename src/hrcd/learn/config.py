@@ -43,16 +43,21 @@ class TrainConfig:
     """Shape rewards with the potential Φ = −(admissible cost-to-go bound) (policy-invariant)."""
     shaping_lag: float = 1.0
     """Potential term per row an agent trails the first unfinished layer (× time_cost)."""
-    lr: float = 1e-3
-    """Adam learning rate. Table 6: 0.0005; 0.001 reached J* sooner here (docs/learning.md)."""
+    lr: float = 2e-3
+    """Adam learning rate. Table 6: 0.0005, which stayed at worse plans here; 0.002 with
+    ``updates_per_iteration`` = 8 reached J* as reliably as 0.001 with 16, in half the
+    updates (docs/learning.md)."""
     batch_size: int = 32
     """Episodes per update (Table 6)."""
-    buffer_size: int = 5000
-    """Episodes kept in replay (Table 6)."""
+    buffer_size: int = 500
+    """Episodes kept in replay. Table 6: 5000; with 500 (the latest ~30 iterations) the
+    paper module reached J* in ~30 % fewer episodes, and updates get cheaper as the recent
+    episodes get shorter (docs/learning.md)."""
     target_update_interval: int = 8
-    """Episodes between hard target-network copies. Table 6 says 200 (episodes, as in
-    PyMARL); measured on the paper module, 200 or 40 never left the manual-only plan in
-    150 s, 8 reached J* (docs/learning.md)."""
+    """Episodes between hard target-network copies, checked after each collected iteration
+    (so any value up to ``num_envs`` copies once per iteration). Table 6 says 200 (episodes,
+    as in PyMARL); measured on the paper module, 200 or 40 never left the manual-only plan
+    in 150 s, 8 reached J* (docs/learning.md)."""
     grad_clip: float = 10.0
     """Gradient norm clip."""
     td_lambda: float = 0.5
@@ -73,7 +78,7 @@ class TrainConfig:
     (median episode 1,696); over 600, most seeds locked in at a worse plan."""
     num_envs: int = 16
     """Episodes collected at once in the vectorized env per iteration."""
-    updates_per_iteration: int = 16
+    updates_per_iteration: int = 8
     """Gradient updates per collected iteration (once the buffer holds a batch)."""
     eval_interval: int = 16
     """Episodes between greedy evaluations of the plan."""
