@@ -1,12 +1,13 @@
 """QMIX-HRC on generated products: the gap of the learned plan to J*, product by product.
 
     python benchmarks/generated.py [--products 6] [--tasks 8-12] [--seconds 300] [--jobs 2]
-                                   [--algo qmix] [--set FIELD=VALUE ...]
+                                   [--algo qmix] [--seed 0] [--set FIELD=VALUE ...]
 
 Products are ``hrcd.generate(n, mode, seed)`` with n spread over the task range, the modes
-alternating (layered, dag) and the product seed = its index; every run uses training seed 0,
-the default config (plus ``--set`` overrides) and the wall budget. Prints one row per product
-and the median gap, counting a plan that does not finish as an infinite gap:
+alternating (layered, dag) and the product seed = its index; every run uses the training
+seed ``--seed`` (0), the default config (plus ``--set`` overrides) and the wall budget.
+Prints one row per product and the median gap, counting a plan that does not finish as an
+infinite gap:
 
 - ``J*``: CP-SAT's optimum; ``env best``: the cost of the grid world's best episode (exact
   search, walking included) and, after the slash, the J of that episode's retimed plan;
@@ -32,11 +33,11 @@ from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 
 
-def _one(job: tuple[int, str, int, str, float, int, dict[str, Any]]) -> dict[str, Any]:
-    n, mode, pseed, algo, seconds, jobs, overrides = job
+def _one(job: tuple[int, str, int, str, int, float, int, dict[str, Any]]) -> dict[str, Any]:
+    n, mode, pseed, algo, seed, seconds, jobs, overrides = job
     torch.set_num_threads(max(1, 2 // jobs))
     product = generate(n, mode, pseed)  # type: ignore[arg-type]
-    r = train(product, algo, seed=0, seconds=seconds, **overrides)
+    r = train(product, algo, seed=seed, seconds=seconds, **overrides)
     best = env_optimum(product)
     return {
         "env_best": -best.best_return,
@@ -61,6 +62,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--algo", default="qmix")
+    ap.add_argument("--seed", type=int, default=0, help="training seed of every run")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     args = ap.parse_args()
     lo, hi = (int(x) for x in args.tasks.split("-"))
@@ -72,9 +74,9 @@ def main() -> None:
     for i in range(args.products):
         n = lo + round(i * (hi - lo) / max(1, args.products - 1))
         mode = ("layered", "dag")[i % 2]
-        jobs.append((n, mode, i, args.algo, args.seconds, args.jobs, overrides))
+        jobs.append((n, mode, i, args.algo, args.seed, args.seconds, args.jobs, overrides))
     print(
-        f"{args.algo}, training seed 0, {args.seconds:g} s per product, overrides "
+        f"{args.algo}, training seed {args.seed}, {args.seconds:g} s per product, overrides "
         f"{overrides or 'none'}"
     )
     print(
