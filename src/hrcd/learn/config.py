@@ -74,8 +74,10 @@ class TrainConfig:
     """ε after annealing."""
     epsilon_anneal_episodes: int = 2000
     """Episodes over which ε falls linearly. Measured on the paper module, 10 seeds, 4,000
-    episodes: over 1,200, 8/10 seeds reached J* (median episode 2,416); over 2,000, 10/10
-    (median episode 1,696); over 600, most seeds locked in at a worse plan."""
+    episodes, with the earlier defaults (lr 0.001, 16 updates, buffer 5000): over 1,200,
+    8/10 seeds reached J* (median episode 2,416); over 2,000, 10/10 (median episode 1,696);
+    over 600, most seeds locked in at a worse plan. With the current ones, 1,500 was no
+    better than 2,000 (6 seeds: median episode 1,360 vs 1,288)."""
     num_envs: int = 16
     """Episodes collected at once in the vectorized env per iteration."""
     updates_per_iteration: int = 8
