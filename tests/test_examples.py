@@ -1,4 +1,4 @@
-"""The shipped examples reproduce the paper's claims (SPEC sections 2 and 7)."""
+"""The shipped examples reproduce the paper's claims (Fig. 10, Table 8)."""
 
 from __future__ import annotations
 

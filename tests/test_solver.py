@@ -44,7 +44,7 @@ def test_both_modes_and_sizes_are_covered() -> None:
 
 
 def test_alternatives_of_different_durations() -> None:
-    """The pattern SPEC section 3 warns about: one task, two roles, different sizes."""
+    """The pattern seen to give a wrong OPTIMAL in ortools 9.15: one task, two roles, different sizes."""
     p = parse_product(
         {
             "name": "x",

@@ -4,7 +4,7 @@
     product = hrcd.load_product("examples/ms372p5s_module.yaml")
     plan = hrcd.solve(product)              # exact optimum (OR-Tools CP-SAT)
 
-See README.md and SPEC section 6 for the public API.
+README.md documents the public API.
 """
 
 from typing import TYPE_CHECKING, Any

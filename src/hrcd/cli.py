@@ -1,4 +1,4 @@
-"""The ``hrcd`` command line (SPEC section 6): a thin layer over the Python API.
+"""The ``hrcd`` command line: a thin layer over the Python API.
 
 Bad input never ends in a traceback: domain errors print one line on stderr and exit 2.
 """
@@ -42,7 +42,7 @@ err_console = Console(stderr=True)
 
 PAPER_MODULE = Path(__file__).resolve().parents[2] / "examples" / "ms372p5s_module.yaml"
 
-ProductArg = Annotated[Path, typer.Argument(help="product file (YAML, SPEC section 1)")]
+ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
 
 
 class UserError(Exception):

@@ -1,4 +1,4 @@
-"""Product files: the YAML schema of SPEC section 1, its validation, and the resolved model.
+"""Product files: the YAML schema (README, "Product files"), its validation, and the resolved model.
 
 A product file describes the disassembly tasks of one battery product, their precedence
 (layered ``level``, DAG ``after`` or the paper's priority matrix ``M_p``) and what each task

@@ -1,4 +1,4 @@
-"""Plans, the objective J, feasibility checks and earliest-start retiming (SPEC section 2).
+"""Plans, the objective J, feasibility checks and earliest-start retiming.
 
     J = sum over tasks of cost(task, role) + time_cost * makespan
 
@@ -69,7 +69,7 @@ class Plan:
         return {e.task: e.role for e in self.schedule}
 
     def to_json(self) -> dict[str, Any]:
-        """The plan JSON of SPEC section 6."""
+        """The plan JSON (README, "Plan JSON")."""
         out: dict[str, Any] = {
             "product": self.product,
             "objective": self.objective,
@@ -195,7 +195,7 @@ def manual_plan(product: Product) -> Plan:
 
 
 def plan_from_json(product: Product, data: Mapping[str, Any]) -> Plan:
-    """A plan read back from its JSON (SPEC section 6), checked again against the product."""
+    """A plan read back from its JSON (:meth:`Plan.to_json`), checked again against the product."""
     try:
         entries = [
             ScheduledTask(str(e["task"]), e["role"], int(e["start"]), int(e["end"]))

@@ -1,4 +1,4 @@
-"""The exact optimum: allocation and sequencing with OR-Tools CP-SAT (SPEC section 3).
+"""The exact optimum: allocation and sequencing with OR-Tools CP-SAT.
 
 The model is the flexible-job-shop pattern of OR-Tools' examples. Task ``i`` has a start
 ``s[i]`` and end ``e[i]``; each role ``r`` that can do it has its own presence literal

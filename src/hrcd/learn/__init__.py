@@ -1,4 +1,4 @@
-"""Learning: QMIX-HRC and its baselines (VDN, IQL, DQN) in one trainer (SPEC section 5)."""
+"""Learning: QMIX-HRC and its baselines (VDN, IQL, DQN) in one trainer."""
 
 from __future__ import annotations
 

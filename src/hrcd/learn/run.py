@@ -4,7 +4,7 @@ DIR/config.json     TrainConfig + the product file it trained on
 DIR/product.yaml    a copy of that product (so the directory stands alone)
 DIR/metrics.csv     one row per evaluation (trainer.METRICS)
 DIR/checkpoint.pt   weights, optimiser, counters, RNG states (loads with weights_only)
-DIR/plan.json       the final greedy plan (SPEC section 6), when the rollout finishes
+DIR/plan.json       the final greedy plan (plan JSON), when the rollout finishes
 DIR/best_plan.json  the best greedy plan of any evaluation (same format; its episode is in
                     result.json): a run can end on a worse policy than one it had
 DIR/result.json     J*, where the greedy plan converged, the final plan's J and gap, counters

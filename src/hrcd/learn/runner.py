@@ -113,7 +113,7 @@ def greedy_rollout(
     max_steps: int | None = None,
     frames: list[npt.NDArray[np.uint8]] | None = None,
 ) -> Rollout:
-    """Greedy rollout in the deterministic env, retimed without walking (SPEC section 5).
+    """Greedy rollout in the deterministic env, retimed without walking.
 
     Only available actions are taken (the env's executor never runs an unavailable one).
     The plan is ``None`` when the rollout does not finish within the step limit. With
