@@ -12,13 +12,13 @@ import pytest
 import torch
 
 from hrcd import generate, load_product
-from hrcd.learn import TrainConfig, Trainer, train
+from hrcd.learn import TrainConfig, Trainer, TrainSetup, train
+from hrcd.learn.acting import select_actions
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
+from hrcd.learn.learner import lambda_targets, td_loss, time_major, unroll
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
-from hrcd.learn.run import load_run, run_training
-from hrcd.learn.runner import select_actions
-from hrcd.learn.trainer import lambda_targets, sequences, td_loss, unroll
-from hrcd.report.convergence import converged_episode
+from hrcd.learn.training import load_run, run_training, solve_setup
+from hrcd.runs import converged_episode
 
 SMALL = generate(4, "layered", 2)
 
@@ -184,7 +184,7 @@ def test_unroll_keeps_episodes_and_agents_apart() -> None:
     torch.manual_seed(0)
     agent = RNNAgent(5, 4, 8)
     obs = torch.randn(3, 6, 2, 5)  # (B, T, agents, obs)
-    q = unroll(agent, sequences(obs))
+    q = unroll(agent, time_major(obs))
     assert q.shape == (3, 6, 2, 4)
     for b in range(3):
         for i in range(2):
@@ -217,7 +217,8 @@ def test_buffer_ring_and_trim() -> None:
 
 
 def test_epsilon_anneals_linearly() -> None:
-    tr = Trainer(SMALL, TrainConfig(episodes=8, epsilon_anneal_episodes=100))
+    cfg = TrainConfig(episodes=8, epsilon_anneal_episodes=100)
+    tr = Trainer(SMALL, cfg, solve_setup(SMALL, cfg)[0])
     tr.episode = 50
     assert tr.epsilon() == pytest.approx(1.0 + 0.5 * (0.05 - 1.0))
     tr.episode = 1000
@@ -288,7 +289,7 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
 ) -> None:
     """A run that ends on a worse policy still hands over the best plan it evaluated."""
     from hrcd.cli import main
-    from hrcd.learn.runner import Rollout
+    from hrcd.learn.acting import GreedyRollout
     from hrcd.schedule import manual_plan
     from hrcd.solver import solve
 
@@ -296,7 +297,7 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
     best, worse = solve(p), manual_plan(p)
     # evaluations at episodes 8, 16, ...: unfinished, manual only, the optimum, worse again
     script = iter([None, worse, best, worse] + [None] * 10)
-    monkeypatch.setattr(Trainer, "evaluate", lambda self: Rollout(next(script), 0.0))
+    monkeypatch.setattr(Trainer, "evaluate", lambda self: GreedyRollout(next(script), 0.0, ()))
     run = tmp_path / "run"
     result = run_training(
         p, paper_path, run, seed=0, episodes=40, eval_interval=8, num_envs=8, buffer_size=64
@@ -312,7 +313,8 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
 
     assert "Best plan of any evaluation (episode 24)" in write_report(run).read_text()
     # the checkpoint carries it: a trainer restored from it knows the best plan
-    restored = Trainer(p, TrainConfig(num_envs=8, buffer_size=64))
+    cfg = TrainConfig(num_envs=8, buffer_size=64)
+    restored = Trainer(p, cfg, TrainSetup(best.objective, 0.99, 60))
     restored.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True))
     assert restored.best is not None and restored.best[0] == 24
     assert restored.best[1].objective == pytest.approx(best.objective)
@@ -326,7 +328,7 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
     with pytest.raises(SystemExit) as done:
         main()
     assert done.value.code == 2
-    assert "best_plan.json: not valid JSON" in capsys.readouterr().err
+    assert "best_plan.json: not readable JSON" in capsys.readouterr().err
     # hrcd train says where the better plan is when the run ends on a worse one
     script = iter([worse, best] + [None] * 10)
     monkeypatch.setattr(
@@ -341,7 +343,7 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
 
 
 def test_resume_keeps_rows_written_before_a_column_was_added(tmp_path: Path) -> None:
-    from hrcd.learn.run import resume_training
+    from hrcd.learn.training import resume_training
 
     path = tmp_path / "p.yaml"
     path.write_text(json.dumps(SMALL.to_dict()))
@@ -407,3 +409,32 @@ def test_parse_overrides_reads_json_values_and_names_bad_fields() -> None:
         parse_overrides(["epsilon=1"])
     with pytest.raises(ValueError, match="FIELD=VALUE"):
         parse_overrides(["lr"])
+
+
+GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_metrics.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["paper-qmix", "paper-dqn", "dag6-qmix-gru-failures"])
+def test_metrics_rows_as_before_the_architecture_pass(case: str, paper_path: Path) -> None:
+    """tests/data/golden_metrics.json was written by the trainer before it was split into
+    learner, loop and sinks: the same seed must still give the very same rows."""
+    p = (
+        load_product(paper_path)
+        if case.startswith("paper")
+        else generate(6, "dag", 3, fail_prob=0.2)
+    )
+    kw: dict[str, object] = {
+        "paper-qmix": {"episodes": 320},
+        "paper-dqn": {"episodes": 160},
+        "dag6-qmix-gru-failures": {"episodes": 160, "train_failures": True, "rnn": "gru"},
+    }[case]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the golden rows were written with one thread
+    try:
+        result = train(p, case.split("-")[1], seed=1, **kw)  # type: ignore[arg-type]
+    finally:
+        torch.set_num_threads(threads)
+    rows = [{k: v for k, v in m.items() if k != "wall_seconds"} for m in result.metrics]
+    assert repr(rows) == repr(GOLDEN[case]["rows"])
+    assert result.episode_cost == GOLDEN[case]["episode_cost"]

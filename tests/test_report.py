@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from hrcd import generate, load_product, solve
-from hrcd.report.convergence import markdown_table7, summarize_run, table7
 from hrcd.report.manual import manual_vs_hrc, plan_figures
 from hrcd.report.plots import _boundaries, _on_grid, gantt_chart
+from hrcd.runs.convergence import markdown_table7, summarize_run, table7
 from hrcd.schedule import ScheduleError, manual_plan, plan_from_json
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -247,7 +247,7 @@ def test_compare_then_report(tmp_path: Path) -> None:
 
 
 def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:
-    from hrcd.learn.run import run_training
+    from hrcd.learn.training import run_training
 
     product = generate(3, "layered", 0)
     path = tmp_path / "p.yaml"
@@ -310,6 +310,15 @@ def test_report_page_needs_no_browser_features_beyond_html(tmp_path: Path) -> No
     assert r.returncode == 0, r.stderr
     text = (out / "report.html").read_text()
     assert text.startswith("<!DOCTYPE html>") and "<script" not in text and "<style>" in text
-    with (out / "table7.csv").open() as f:
-        (row,) = csv.DictReader(f)
-    assert np.isnan(float(row["episodes_median"])) and row["success_rate"] == "0.0"
+    # the report reads the comparison and writes nothing else into it
+    assert sorted(f.name for f in out.iterdir()) == [
+        "compare.json",
+        "product.yaml",
+        "report.html",
+        "runs",
+    ]
+    from hrcd.runs import read_comparison
+
+    (row,) = read_comparison(out).table
+    assert np.isnan(float(row["episodes_median"])) and row["success_rate"] == 0.0
+    assert "0/1" in text

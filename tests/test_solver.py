@@ -44,7 +44,8 @@ def test_both_modes_and_sizes_are_covered() -> None:
 
 
 def test_alternatives_of_different_durations() -> None:
-    """The pattern seen to give a wrong OPTIMAL in ortools 9.15: one task, two roles, different sizes."""
+    """One task, two roles of different sizes: the pattern seen to give a wrong OPTIMAL
+    in ortools 9.15."""
     p = parse_product(
         {
             "name": "x",

@@ -4,12 +4,13 @@
     product = hrcd.load_product("examples/ms372p5s_module.yaml")
     plan = hrcd.solve(product)              # exact optimum (OR-Tools CP-SAT)
 
-README.md documents the public API.
+README.md documents the public API. The grid world (``make_env``, ``env_optimum``) and the
+learner (``train``) load on first use, so that reading and solving products imports
+neither PettingZoo nor torch.
 """
 
 from typing import TYPE_CHECKING, Any
 
-from hrcd.env import env_optimum, make_env
 from hrcd.generate import generate
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
 from hrcd.schedule import Plan, ScheduledTask, ScheduleError, make_plan, manual_plan, retime
@@ -39,18 +40,17 @@ __all__ = [
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from hrcd.learn import TrainResult
+    from hrcd.env import env_optimum, make_env
+    from hrcd.learn import train
 
 
-def train(
-    product: Product,
-    algo: str = "qmix",
-    seed: int = 0,
-    episodes: int | None = None,
-    seconds: float | None = None,
-    **kwargs: Any,
-) -> "TrainResult":
-    """Train ``algo`` on ``product`` (see :func:`hrcd.learn.train`); torch loads on first use."""
-    from hrcd.learn import train as _train
+def __getattr__(name: str) -> Any:
+    if name in ("make_env", "env_optimum"):
+        import hrcd.env
 
-    return _train(product, algo, seed, episodes, seconds, **kwargs)
+        return getattr(hrcd.env, name)
+    if name == "train":
+        from hrcd.learn import train
+
+        return train
+    raise AttributeError(f"module 'hrcd' has no attribute '{name}'")

@@ -7,9 +7,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
 
@@ -18,18 +16,20 @@ import typer
 import yaml
 from rich.console import Console
 
-from hrcd.env import env_optimum
+from hrcd.algorithms import ALGOS
+from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import generate as generate_product
 from hrcd.product import Product, ProductError, fmt_num, load_product
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.text import print_plan, product_table
-from hrcd.schedule import Plan, ScheduleError
+from hrcd.runs import RunDir, RunError
+from hrcd.schedule import Plan, ScheduleError, at_optimum, gap
 from hrcd.solver import SolverError
 from hrcd.solver import solve as solve_product
 
 if TYPE_CHECKING:  # the learner imports torch: only the commands that train load it
-    from hrcd.learn.trainer import TrainResult
+    from hrcd.learn.loop import TrainResult
 
 app = typer.Typer(
     add_completion=False,
@@ -47,19 +47,6 @@ ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the RE
 
 class UserError(Exception):
     """A problem with what the user asked for; printed as one line, exit status 2."""
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file, so a failure leaves nothing half-written."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        Path(tmp).replace(path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 @app.command()
@@ -130,13 +117,8 @@ def render(
         return
     if out.suffix.lower() != ".png":
         raise UserError(f"--out {out}: the picture is written as PNG (name it .png)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    try:
+    with atomic_path(out) as tmp:
         save_figure(core, str(tmp))
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)
     err_console.print(f"wrote {out}")
 
 
@@ -154,7 +136,7 @@ def train(
     tensorboard: Annotated[bool, typer.Option(help="log scalars to DIR/tb")] = False,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
-    from hrcd.learn.run import resume_training, run_training
+    from hrcd.learn.training import resume_training, run_training
 
     if resume is not None:
         result = resume_training(resume, console=console)
@@ -167,8 +149,8 @@ def train(
         raise UserError("give a PRODUCT file (or --resume DIR)")
     if tensorboard and importlib.util.find_spec("tensorboard") is None:
         raise UserError("--tensorboard needs the extra: pip install -e '.[tensorboard]'")
-    if algo not in ("qmix", "vdn", "iql", "dqn"):
-        raise UserError(f"--algo: expected qmix, vdn, iql or dqn, got '{algo}'")
+    if algo not in ALGOS:
+        raise UserError(f"--algo: expected one of {', '.join(ALGOS)}, got '{algo}'")
     if device.startswith("cuda"):
         import torch
 
@@ -204,15 +186,22 @@ def plan(
     ] = False,
 ) -> None:
     """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON)."""
-    from hrcd.learn.run import load_best_plan, load_run
-
     if best:
-        p, learned, optimum = load_best_plan(run_dir)
+        run = RunDir(run_dir)
+        p = run.read_product()
+        optimum = float(run.read_result()["optimum"])
+        learned = run.read_plan(p, best=True)
     else:
+        from hrcd.learn.training import load_run
+
         p, learned, optimum = load_run(run_dir)
     if learned is None:
-        what = "no evaluation's" if best else "the greedy"
-        raise UserError(f"{run_dir}: {what} rollout finished; no plan yet")
+        what = (
+            "no evaluation's greedy rollout finished"
+            if best
+            else "the greedy rollout does not finish"
+        )
+        raise UserError(f"{run_dir}: {what}; no plan yet")
     if json_out:
         typer.echo(json.dumps(learned.to_json(), indent=2))
         return
@@ -232,9 +221,9 @@ def compare(
 ) -> None:
     """Table 7 analogue over seeds (CSV + markdown) and Fig. 9 curves with IQR bands."""
     names = [a.strip() for a in algos.split(",") if a.strip()]
-    bad = [a for a in names if a not in ("qmix", "vdn", "iql", "dqn")]
+    bad = [a for a in names if a not in ALGOS]
     if bad or not names:
-        raise UserError(f"--algos: expected some of qmix, dqn, vdn, iql, got '{algos}'")
+        raise UserError(f"--algos: expected some of {', '.join(ALGOS)}, got '{algos}'")
     if len(set(names)) != len(names):
         raise UserError(f"--algos: '{algos}' names an algorithm twice")
     load_product(product)  # a bad file fails here, before any process starts
@@ -273,7 +262,7 @@ def _print_result(result: TrainResult, run_dir: Path) -> None:
     """The final plan's gap, and the best evaluated plan where it beats the final one."""
     console.print(_gap_line(result.plan, result.optimum))
     best, final = result.best_plan, result.plan
-    if best is not None and (final is None or best.objective < final.objective - 1e-9):
+    if best is not None and (final is None or not at_optimum(final.objective, best.objective)):
         console.print(
             f"a better plan was evaluated at episode {result.best_episode}: "
             f"{_gap_line(best, result.optimum)} (hrcd plan {run_dir} --best)"
@@ -283,8 +272,8 @@ def _print_result(result: TrainResult, run_dir: Path) -> None:
 def _gap_line(learned: Plan | None, optimum: float) -> str:
     if learned is None:
         return f"no finished greedy plan; J* = {fmt_num(optimum)}"
-    gap = (learned.objective - optimum) / optimum
-    return f"plan J = {fmt_num(learned.objective)}, J* = {fmt_num(optimum)}, gap {gap:.2%}"
+    g = gap(learned.objective, optimum)
+    return f"plan J = {fmt_num(learned.objective)}, J* = {fmt_num(optimum)}, gap {g:.2%}"
 
 
 @app.command()
@@ -305,6 +294,8 @@ def demo(
     plan = solve_product(p)
     print_plan(console, p, plan, title="Exact optimum (CP-SAT)")
     _print_manual(p, [("HRC optimum", plan)])
+    from hrcd.env import env_optimum
+
     best = env_optimum(p)
     console.print(
         f"grid world (deterministic): best episode return {fmt_num(best.best_return)} "
@@ -313,7 +304,7 @@ def demo(
     )
     if not train_qmix:
         return
-    from hrcd.learn.run import run_training
+    from hrcd.learn.training import run_training
 
     console.rule("[bold]QMIX-HRC training")
     result = run_training(p, product, out, algo="qmix", seed=0, seconds=seconds, console=console)
@@ -354,7 +345,7 @@ def _print_manual(p: Product, plans: list[tuple[str, Plan]]) -> None:
 def main() -> None:
     try:
         app()
-    except (ProductError, ScheduleError, SolverError, UserError, ReportError) as exc:
+    except (ProductError, ScheduleError, SolverError, UserError, ReportError, RunError) as exc:
         err_console.print(f"hrcd: error: {exc}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except OSError as exc:

@@ -8,6 +8,7 @@ Every part of hrcd (solver, environment, learned plans) reports and is compared 
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -15,15 +16,38 @@ from typing import Any
 from hrcd.product import ROLES, Product, Role
 
 __all__ = [
+    "OPTIMUM_TOLERANCE",
     "Plan",
     "ScheduleError",
     "ScheduledTask",
+    "at_optimum",
     "check_schedule",
+    "gap",
     "make_plan",
     "manual_plan",
     "plan_from_json",
     "retime",
 ]
+
+
+OPTIMUM_TOLERANCE = 1e-6
+"""Relative tolerance under which an objective counts as equal to J* (float sums of costs
+such as 7.2 differ from the solver's in the last bits)."""
+
+
+def at_optimum(objective: float, optimum: float) -> bool:
+    """``objective`` is J* (within :data:`OPTIMUM_TOLERANCE`); NaN (no plan) never is."""
+    return objective <= optimum + OPTIMUM_TOLERANCE * max(1.0, abs(optimum))
+
+
+def gap(objective: float, optimum: float) -> float:
+    """The relative gap (J − J*) / J* of a plan; where J* = 0, 0 at it and inf above it.
+    NaN (no plan) stays NaN."""
+    if optimum == 0:
+        return (
+            objective if math.isnan(objective) else (0.0 if at_optimum(objective, 0) else math.inf)
+        )
+    return (objective - optimum) / optimum
 
 
 class ScheduleError(ValueError):
@@ -58,7 +82,7 @@ class Plan:
             return None
         return 0.0 if self.objective == 0 else (self.objective - self.bound) / abs(self.objective)
 
-    def sequences(self) -> dict[Role, list[str]]:
+    def task_orders(self) -> dict[Role, list[str]]:
         """Each role's tasks in start order."""
         out: dict[Role, list[str]] = {r: [] for r in ROLES}
         for e in sorted(self.schedule, key=lambda e: (e.start, e.task)):
@@ -148,17 +172,17 @@ def make_plan(
     )
 
 
-def retime(product: Product, sequences: Mapping[Role, Sequence[str]]) -> Plan:
-    """The earliest-start schedule of given per-role task sequences.
+def retime(product: Product, orders: Mapping[Role, Sequence[str]]) -> Plan:
+    """The earliest-start schedule of given per-role task orders.
 
     Each task starts as soon as its role is free and its predecessors have ended; this is
-    the best schedule with those sequences (any feasible schedule with the same sequences
+    the best schedule with those orders (any feasible schedule with the same orders
     starts every task no earlier). Used to strip walking time from a learned rollout.
     """
-    queues = {r: list(sequences.get(r, ())) for r in ROLES}
+    queues = {r: list(orders.get(r, ())) for r in ROLES}
     listed = [t for r in ROLES for t in queues[r]]
     if sorted(listed) != sorted(t.id for t in product.tasks):
-        raise ScheduleError("the sequences must list every task exactly once")
+        raise ScheduleError("the task orders must list every task exactly once")
     end: dict[str, int] = {}
     free = dict.fromkeys(ROLES, 0)
     out: list[ScheduledTask] = []
@@ -181,7 +205,7 @@ def retime(product: Product, sequences: Mapping[Role, Sequence[str]]) -> Plan:
             progressed = True
         if not progressed:
             heads = ", ".join(f"{r}: '{queues[r][0]}'" for r in ROLES if queues[r])
-            raise ScheduleError(f"the sequences wait on each other ({heads})")
+            raise ScheduleError(f"the task orders wait on each other ({heads})")
     return make_plan(product, out)
 
 

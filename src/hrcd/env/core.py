@@ -3,8 +3,9 @@
 The single PettingZoo env is this core with B = 1, the vectorized env is it with B > 1 plus
 auto-reset, and the env-optimum search steps it too, so the three cannot drift apart.
 
-All mutable state of environment ``b`` lives in one integer row ``S[b]`` (the named arrays
-below are column views into it), which makes snapshots for search a plain copy.
+All mutable state of environment ``b`` lives in one integer row ``S[b]``, laid out by
+:mod:`hrcd.env.state`; the named arrays below are column views into it, and
+:meth:`Core.snapshot` / :meth:`Core.restore` copy whole rows for the searches.
 
 Time: step ``t`` goes from time t to t + 1. An agent that walks onto an available task block
 at step t starts the task at t and is busy until t + duration; it is free again at step
@@ -19,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.layout import Layout
+from hrcd.env.state import StateLayout
 from hrcd.product import Product
 
 __all__ = ["ACTIONS", "Core", "StepOut"]
@@ -43,6 +45,14 @@ PENDING, ACTIVE, FAULTY, DONE = 0, 1, 2, 3
 ) = range(9)
 N_CELL = 9
 CELL_FEATURES = N_CELL + 1
+"""Per viewed cell: the one-hot of what it holds, and the other-agent bit."""
+VIEW_CELLS = 9
+"""The 3×3 cells around the agent, row-major."""
+# the global state (for the mixer): per task a one-hot of these, per agent its row, column
+# and busy timer, then the current layer and the time
+TASK_STATES = ("pending", "active_human", "active_robot", "faulty", "done")
+AGENT_STATE_FEATURES = 3
+ENV_STATE_FEATURES = 2
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -118,41 +128,23 @@ class Core:
         self.pad_task, self.pad_base = pad_task.ravel(), pad_base.ravel()
         self.view = np.array([dr * self.pad_w + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
 
-        # state layout: one int row per env; the named arrays are views into it
-        cols = {
-            "status": n,
-            "worker": n,
-            "fail_at": n,
-            "remaining": n,
-            "row": 2,
-            "col": 2,
-            "busy": 2,
-            "job": 2,
-            "job_fails": 2,
-            # bookkeeping from here on: it does not drive the dynamics (not in the key)
-            "last_action": 2,
-            "started_by": n,
-            "start_t": n,
-            "t": 1,
-        }
-        self.S = np.zeros((B, sum(cols.values())), dtype=np.int64)
-        views: dict[str, IntArray] = {}
-        at = 0
-        for name, width in cols.items():
-            views[name] = self.S[:, at : at + width]
-            at += width
-        self.status, self.worker = views["status"], views["worker"]
-        self.fail_at, self.remaining = views["fail_at"], views["remaining"]
-        self.row, self.col, self.busy = views["row"], views["col"], views["busy"]
-        self.job, self.job_fails = views["job"], views["job_fails"]
-        self.last_action, self.t = views["last_action"], views["t"][:, 0]
-        self.started_by, self.start_t = views["started_by"], views["start_t"]
-        # the search key: everything that drives the dynamics (not last_action, not t)
-        self.key_width = at - 3 - 2 * n
+        # the state: one int row per env (hrcd.env.state); the named arrays are views into it
+        self.state_layout = StateLayout(n)
+        self.S = np.zeros((B, self.state_layout.row_width), dtype=np.int64)
+        v = self.state_layout.views(self.S)
+        self.status, self.worker = v["status"], v["worker"]
+        self.fail_at, self.remaining = v["fail_at"], v["remaining"]
+        self.row, self.col, self.busy = v["row"], v["col"], v["busy"]
+        self.job, self.job_fails = v["job"], v["job_fails"]
+        self.last_action, self.t = v["last_action"], v["t"][:, 0]
+        self.started_by, self.start_t = v["started_by"], v["start_t"]
+        self.key_width = self.state_layout.key_width
 
-        self.obs_size = 9 * CELL_FEATURES + 1 + 2 * agent_id + len(ACTIONS) * last_action
+        self.obs_size = VIEW_CELLS * CELL_FEATURES + 1 + 2 * agent_id + len(ACTIONS) * last_action
         # offsets of each agent's 9 viewed cells in a flat (B, 2, obs_size) buffer
-        self._obs_base = (np.arange(B * 2) * self.obs_size)[:, None] + np.arange(9) * CELL_FEATURES
+        self._obs_base = (np.arange(B * 2) * self.obs_size)[:, None] + np.arange(
+            VIEW_CELLS
+        ) * CELL_FEATURES
         # cost-to-go bound tables
         self._min_cost = np.where(self.can_do, self.cost, np.inf).min(axis=0)
         self._min_dur = np.where(self.can_do, self.dur, np.iinfo(np.int64).max).min(axis=0)
@@ -163,7 +155,7 @@ class Core:
         self._keep_human = np.stack([self.can_fail, np.zeros(n, dtype=bool)])
         self._alone_pending = np.stack([self.can_do[ROBOT] & ~self.can_fail, self.can_do[HUMAN]])
         self._alone_faulty = np.stack([np.zeros(n, dtype=bool), np.ones(n, dtype=bool)])
-        self.state_size = 5 * n + 8
+        self.state_size = len(TASK_STATES) * n + AGENT_STATE_FEATURES * 2 + ENV_STATE_FEATURES
 
     # ----------------------------------------------------------------------------- reset
     def reset(self, envs: IntArray, rngs: list[np.random.Generator]) -> None:
@@ -188,6 +180,18 @@ class Core:
                 first = np.where(fails.any(axis=1), fails.argmax(axis=1), self.screws)
                 fail_at[j] = first
         self.fail_at[envs] = fail_at
+
+    def snapshot(self, b: int) -> IntArray:
+        """A copy of environment ``b``'s whole state row."""
+        return np.array(self.S[b])
+
+    def restore(self, envs: IntArray | slice, rows: IntArray) -> None:
+        """Set the state of ``envs`` to ``rows`` (one row, or one per env) from :meth:`snapshot`."""
+        self.S[envs] = rows
+
+    def key(self, b: int) -> bytes:
+        """What decides environment ``b``'s future (its dynamics fields), as a hashable key."""
+        return self.S[b, : self.key_width].tobytes()
 
     # ---------------------------------------------------------------------- derived views
     def preds_done(self) -> BoolArray:
@@ -318,7 +322,7 @@ class Core:
         truncated = ~terminated & (self.t >= self.max_steps)
         return StepOut(reward, terminated, truncated, invalid)
 
-    def sequences(self, b: int = 0) -> dict[str, list[str]]:
+    def task_orders(self, b: int = 0) -> dict[str, list[str]]:
         """Each role's tasks in the order it started them (faulty takeovers not counted)."""
         out: dict[str, list[str]] = {"human": [], "robot": []}
         for agent, role in ((HUMAN, "human"), (ROBOT, "robot")):
@@ -420,10 +424,10 @@ class Core:
         B, size = self.num_envs, self.obs_size
         obs = np.zeros((B, 2, size), dtype=np.float32)
         flat = obs.reshape(-1)  # one-hot by index: far cheaper than building eye(9)[code]
-        flat[(self._obs_base + code.reshape(B * 2, 9)).ravel()] = 1.0
+        flat[(self._obs_base + code.reshape(B * 2, VIEW_CELLS)).ravel()] = 1.0
         other = cells == flat_pos[:, ::-1, None]
-        flat[(self._obs_base + N_CELL)[other.reshape(B * 2, 9)]] = 1.0
-        at = 9 * CELL_FEATURES
+        flat[(self._obs_base + N_CELL)[other.reshape(B * 2, VIEW_CELLS)]] = 1.0
+        at = VIEW_CELLS * CELL_FEATURES
         obs[..., at] = self.busy > 0
         at += 1
         if self.with_agent_id:  # PyMARL's obs_agent_id

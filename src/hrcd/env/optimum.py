@@ -23,8 +23,9 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import Core
+from hrcd.env.replay import replay
 from hrcd.product import Product
-from hrcd.schedule import Plan, retime
+from hrcd.schedule import Plan
 
 __all__ = ["EnvOptimum", "env_optimum"]
 
@@ -58,9 +59,8 @@ def env_optimum(
     root = Core(product, 1, deterministic=True)
     root.reset(np.array([0]), [np.random.default_rng(0)])
     core = Core(product, batch * len(JOINT), deterministic=True, max_steps=10**9)
-    kw = core.key_width
-    start = root.S[0].copy()
-    start_key = start[:kw].tobytes()
+    start = root.snapshot(0)
+    start_key = root.key(0)
     rows: dict[bytes, npt.NDArray[np.int64]] = {start_key: start}
     best_g: dict[bytes, float] = {start_key: 0.0}
     parent: dict[bytes, tuple[bytes, int]] = {}
@@ -81,23 +81,25 @@ def env_optimum(
         if expanded > max_expansions:
             raise RuntimeError(f"env_optimum: more than {max_expansions} states expanded")
         for i in range(batch):
-            core.S[i * len(JOINT) : (i + 1) * len(JOINT)] = rows[popped[min(i, len(popped) - 1)][1]]
-        core.S[:, -1] = 0  # time plays no part (and never truncates here)
+            core.restore(
+                slice(i * len(JOINT), (i + 1) * len(JOINT)),
+                rows[popped[min(i, len(popped) - 1)][1]],
+            )
+        core.t[:] = 0  # time plays no part (and never truncates here)
         mask = core.avail_actions()
         slots = np.arange(len(actions))
         valid = mask[slots, 0, actions[:, 0]] & mask[slots, 1, actions[:, 1]]
         valid[len(popped) * len(JOINT) :] = False
         out = core.step(actions)
         h = core.cost_to_go() if heuristic else np.zeros(len(actions))
-        for slot in np.nonzero(valid)[0]:
+        for slot in np.nonzero(valid)[0].tolist():
             g, key = popped[slot // len(JOINT)]
-            child = core.S[slot]
-            ck = child[:kw].tobytes()
+            ck = core.key(slot)
             cg = g - float(out.reward[slot])
             if cg >= best_g.get(ck, np.inf) - 1e-9:
                 continue
             best_g[ck] = cg
-            rows[ck] = child.copy()
+            rows[ck] = core.snapshot(slot)
             parent[ck] = (key, int(slot % len(JOINT)))
             if out.terminated[slot]:
                 if cg < best_end:
@@ -107,15 +109,9 @@ def env_optimum(
     if not best_key:
         raise RuntimeError("env_optimum: no finishing episode (a deadlock in the env rules)")
     path = _path(parent, best_key)
-    return EnvOptimum(-best_end, path, expanded, time.perf_counter() - t0, _replay(product, path))
-
-
-def _replay(product: Product, actions: tuple[tuple[int, int], ...]) -> Plan:
-    core = Core(product, 1, deterministic=True, max_steps=len(actions) + 1)
-    core.reset(np.array([0]), [np.random.default_rng(0)])
-    for joint in actions:
-        core.step(np.array([joint]))
-    return retime(product, core.sequences())  # type: ignore[arg-type]
+    plan = replay(product, path).plan
+    assert plan is not None  # the search's best episode finishes
+    return EnvOptimum(-best_end, path, expanded, time.perf_counter() - t0, plan)
 
 
 def _path(parent: dict[bytes, tuple[bytes, int]], key: bytes) -> tuple[tuple[int, int], ...]:

@@ -1,4 +1,15 @@
-"""Learning: QMIX-HRC and its baselines (VDN, IQL, DQN) in one trainer."""
+"""Learning: QMIX-HRC and its baselines (VDN, IQL, DQN) in one trainer.
+
+modules.py    agent networks and mixers
+buffer.py     episode replay
+learner.py    the networks of one algorithm, targets, optimiser, TD(λ) loss
+acting.py     ε-greedy collection in the vectorized env, the greedy rollout
+loop.py       the run loop: collect, update, evaluate, stop
+sinks.py      where evaluation rows go: metrics.csv, TensorBoard, progress, callbacks
+training.py   training into a run directory, resuming, loading a policy back
+parallel.py   independent runs in parallel processes
+compare.py    ``hrcd compare``
+"""
 
 from __future__ import annotations
 
@@ -6,11 +17,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hrcd.learn.config import ALGOS, TrainConfig
-from hrcd.learn.trainer import Trainer, TrainResult
+from hrcd.algorithms import ALGOS
+from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.loop import Trainer, TrainResult
+from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
+from hrcd.learn.training import solve_setup
 from hrcd.product import Product
+from hrcd.runs import RunDir
 
-__all__ = ["ALGOS", "TrainConfig", "TrainResult", "Trainer", "train"]
+__all__ = ["ALGOS", "TrainConfig", "TrainResult", "TrainSetup", "Trainer", "train"]
 
 
 def train(
@@ -22,13 +37,20 @@ def train(
     out: str | Path | None = None,
     **overrides: Any,
 ) -> TrainResult:
-    """Train ``algo`` on ``product``; ``out`` gets the run directory files (see the README)."""
-    if algo not in ALGOS:
-        raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got '{algo}'")
-    cfg = replace(TrainConfig(), algo=algo, seed=seed, seconds=seconds, **overrides)
+    """Train ``algo`` on ``product``; ``out`` gets metrics.csv and the checkpoint as the run
+    goes (``hrcd train`` writes the whole run directory)."""
+    base = TrainConfig.from_dict({"algo": algo, "seed": seed, "seconds": seconds})
+    cfg = replace(base, **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
-    run_dir = Path(out) if out is not None else None
-    if run_dir is not None:
-        run_dir.mkdir(parents=True, exist_ok=True)
-    return Trainer(product, cfg, run_dir).run()
+    setup, _ = solve_setup(product, cfg)
+    sinks: list[Sink] = []
+    checkpoint = None
+    if out is not None:
+        run = RunDir(Path(out))
+        run.path.mkdir(parents=True, exist_ok=True)
+        sinks.append(CSVSink(run))
+        if cfg.tensorboard:
+            sinks.append(TensorBoardSink(run.tensorboard_dir))
+        checkpoint = run.checkpoint_path
+    return Trainer(product, cfg, setup, sinks=sinks, checkpoint=checkpoint).run()

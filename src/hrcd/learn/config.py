@@ -1,4 +1,6 @@
-"""Training configuration: the paper's Table 6 defaults, one documented field each."""
+"""Training configuration: one documented field each, the paper's Table 6 where it has a
+value. Where a default differs from Table 6 the field says why; the measurements behind it
+are in docs/learning.md."""
 
 from __future__ import annotations
 
@@ -6,10 +8,12 @@ import json
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
-__all__ = ["ALGOS", "TrainConfig", "parse_overrides"]
+from hrcd.algorithms import ALGOS, algorithm
+from hrcd.product import Product
+
+__all__ = ["ALGOS", "TrainConfig", "TrainSetup", "parse_overrides"]
 
 Algo = Literal["qmix", "vdn", "iql", "dqn"]
-ALGOS: tuple[Algo, ...] = ("qmix", "vdn", "iql", "dqn")
 
 
 @dataclass(frozen=True)
@@ -45,19 +49,17 @@ class TrainConfig:
     """Potential term per row an agent trails the first unfinished layer (× time_cost)."""
     lr: float = 2e-3
     """Adam learning rate. Table 6: 0.0005, which stayed at worse plans here; 0.002 with
-    ``updates_per_iteration`` = 8 reached J* as reliably as 0.001 with 16, in half the
-    updates (docs/learning.md)."""
+    ``updates_per_iteration`` = 8 reaches J* as reliably as 0.001 with twice the updates."""
     batch_size: int = 32
     """Episodes per update (Table 6)."""
     buffer_size: int = 500
-    """Episodes kept in replay. Table 6: 5000; with 500 (the latest ~30 iterations) the
-    paper module reached J* in ~30 % fewer episodes, and updates get cheaper as the recent
-    episodes get shorter (docs/learning.md)."""
+    """Episodes kept in replay. Table 6: 5000, which keeps the first random episodes to the
+    end of a run; the latest ~30 iterations learn faster, and their shorter episodes make
+    updates cheaper."""
     target_update_interval: int = 8
     """Episodes between hard target-network copies, checked after each collected iteration
     (so any value up to ``num_envs`` copies once per iteration). Table 6 says 200 (episodes,
-    as in PyMARL); measured on the paper module, 200 or 40 never left the manual-only plan
-    in 150 s, 8 reached J* (docs/learning.md)."""
+    as in PyMARL), with which the paper module never left the manual-only plan."""
     grad_clip: float = 10.0
     """Gradient norm clip."""
     td_lambda: float = 0.5
@@ -73,11 +75,8 @@ class TrainConfig:
     epsilon_finish: float = 0.05
     """ε after annealing."""
     epsilon_anneal_episodes: int = 2000
-    """Episodes over which ε falls linearly. Measured on the paper module, 10 seeds, 4,000
-    episodes, with the earlier defaults (lr 0.001, 16 updates, buffer 5000): over 1,200,
-    8/10 seeds reached J* (median episode 2,416); over 2,000, 10/10 (median episode 1,696);
-    over 600, most seeds locked in at a worse plan. With the current ones, 1,500 was no
-    better than 2,000 (6 seeds: median episode 1,360 vs 1,288)."""
+    """Episodes over which ε falls linearly. Leaving a worse plan needs both agents to change
+    at one step; shorter schedules lock more seeds into such a plan."""
     num_envs: int = 16
     """Episodes collected at once in the vectorized env per iteration."""
     updates_per_iteration: int = 8
@@ -105,13 +104,16 @@ class TrainConfig:
     checkpoint_interval: int = 200
     """Episodes between checkpoints (and always at the end)."""
 
+    def __post_init__(self) -> None:
+        algorithm(self.algo)  # an unknown name fails here, with the choices
+
     @property
     def masked(self) -> bool:
-        return self.algo != "dqn" if self.use_masks is None else self.use_masks
+        return algorithm(self.algo).masked if self.use_masks is None else self.use_masks
 
     @property
     def recurrent(self) -> bool:
-        return self.algo != "dqn"
+        return algorithm(self.algo).recurrent
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -120,6 +122,36 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
+
+
+@dataclass(frozen=True)
+class TrainSetup:
+    """What a run needs to know of its product's optimum: the trainer is given these and
+    never calls the solver (the caller solves once, and a checkpoint stores them)."""
+
+    optimum: float
+    """J* of the product: every gap and the stability are measured against it."""
+    gamma: float
+    """The discount actually used (``TrainConfig.gamma`` or the product-derived default)."""
+    step_limit: int
+    """Step limit of training episodes and greedy rollouts."""
+
+    @classmethod
+    def derive(
+        cls, product: Product, config: TrainConfig, optimum: float, makespan: int, grid: int
+    ) -> TrainSetup:
+        """The defaults of ``config`` made concrete for a product whose optimum has J
+        ``optimum`` and ``makespan``; ``grid`` is the grid's height + width (the walk)."""
+        gamma = (
+            config.gamma
+            if config.gamma is not None
+            else max(0.99, 1.0 - product.time_cost / (2.0 * max(optimum, 1e-9)))
+        )
+        limit = config.episode_limit or int(config.episode_limit_makespans * makespan + grid)
+        return cls(optimum, gamma, limit)
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:

@@ -20,12 +20,15 @@ from pathlib import Path
 import numpy as np
 
 from hrcd import __version__
-from hrcd.product import Product, fmt_num, load_product
-from hrcd.report.convergence import TABLE7_HEADER, table7_cells
+from hrcd.env.replay import replay
+from hrcd.files import write_atomic
+from hrcd.product import Product, fmt_num
 from hrcd.report.manual import manual_vs_hrc
-from hrcd.report.plots import frame_strip, gantt_chart, learning_curve
+from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
 from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
-from hrcd.schedule import Plan, plan_from_json
+from hrcd.runs import RunDir, read_comparison
+from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
+from hrcd.schedule import Plan, at_optimum, gap
 from hrcd.solver import solve
 
 __all__ = ["ReportError", "write_report"]
@@ -83,27 +86,27 @@ def _card(value: str, label: str) -> str:
 
 
 def _plan_section(product: Product, plan: Plan, title: str, optimum: float | None) -> str:
-    gap = ""
+    to_optimum = ""
     if optimum is not None:
-        g = (plan.objective - optimum) / optimum
-        cls = "ok" if g <= 1e-9 else "bad"
-        gap = f' — <span class="{cls}">gap to J* {g:.2%}</span>'
+        cls = "ok" if at_optimum(plan.objective, optimum) else "bad"
+        g = gap(plan.objective, optimum)
+        to_optimum = f' — <span class="{cls}">gap to J* {g:.2%}</span>'
     rows = [[k, f"{fmt_num(s)}–{fmt_num(e)}", h, r] for k, s, e, h, r in step_rows(product, plan)]
     return (
-        f"<h3>{_esc(title)}</h3><p>{_esc(plan_summary(product, plan))}{gap}</p>"
+        f"<h3>{_esc(title)}</h3><p>{_esc(plan_summary(product, plan))}{to_optimum}</p>"
         + _figure(lambda p: gantt_chart(product, plan, p, title=title), f"Gantt chart: {title}")
         + _table(["step", "time (s)", "human", "robot"], rows)
     )
 
 
-def _rollout_section(run_dir: Path, title: str) -> str:
-    """Frames of the checkpoint's greedy rollout in the grid world (walking included)."""
-    from hrcd.learn.run import load_run
-
-    if not (run_dir / "checkpoint.pt").exists():
+def _rollout_section(run: RunDir, product: Product, title: str) -> str:
+    """Frames of the final greedy rollout in the grid world (walking included), replayed
+    from the joint actions the run stored (runs from before they were stored: none)."""
+    rollout = run.read_rollout()
+    if rollout is None:
         return ""
     frames: list[np.ndarray] = []
-    load_run(run_dir, frames)
+    replay(product, rollout.actions, max_steps=rollout.max_steps, frames=frames)
     return (
         f"<h3>{_esc(title)}</h3><p>The greedy rollout in the grid world itself, walking "
         "included (the plan above is that rollout's task order, retimed without walking). "
@@ -144,17 +147,19 @@ def _page(title: str, body: str) -> str:
     )
 
 
-def _run_report(directory: Path) -> tuple[str, str]:
-    from hrcd.learn.run import read_metrics
+def _optimum(run: RunDir, product: Product) -> Plan:
+    """The stored CP-SAT optimum; directories from before it was stored solve again."""
+    return run.read_optimum(product) or solve(product)
 
-    product = load_product(directory / "product.yaml")
-    optimum = solve(product)
-    result = json.loads((directory / "result.json").read_text())
-    cfg = json.loads((directory / "config.json").read_text())
-    metrics = read_metrics(directory)
-    learned = None
-    if (directory / "plan.json").exists():
-        learned = plan_from_json(product, json.loads((directory / "plan.json").read_text()))
+
+def _run_report(directory: Path) -> tuple[str, str]:
+    run = RunDir(directory)
+    product = run.read_product()
+    result = run.read_result()
+    optimum = _optimum(run, product)
+    cfg = run.read_config()
+    metrics = run.read_metrics()
+    learned = run.read_plan(product)
     algo, seed = result["algo"], result["seed"]
     conv = result["converged_episode"]
     cards = [
@@ -173,16 +178,15 @@ def _run_report(directory: Path) -> tuple[str, str]:
     if learned is not None:
         label = f"Learned plan ({algo}, seed {seed})"
         body += _plan_section(product, learned, label, optimum.objective)
-        body += _rollout_section(directory, "The learned policy in the grid world")
+        body += _rollout_section(run, product, "The learned policy in the grid world")
     else:
         body += "<p class='bad'>The greedy rollout did not finish within the step limit.</p>"
-    best_path = directory / "best_plan.json"
-    if best_path.exists():  # the run ended on a worse policy than one it had: show that plan
-        best = plan_from_json(product, json.loads(best_path.read_text()))
-        if learned is None or best.objective < learned.objective - 1e-9:
-            label = f"Best plan of any evaluation (episode {result.get('best_episode')})"
-            body += f"<h2>{_esc(label)}</h2>"
-            body += _plan_section(product, best, label, optimum.objective)
+    best = run.read_plan(product, best=True)
+    # the run ended on a worse policy than one it had: show that plan too
+    if best is not None and (learned is None or not at_optimum(learned.objective, best.objective)):
+        label = f"Best plan of any evaluation (episode {result.get('best_episode')})"
+        body += f"<h2>{_esc(label)}</h2>"
+        body += _plan_section(product, best, label, optimum.objective)
     if metrics:
         body += "<h2>Learning curve</h2>" + _figure(
             lambda p: learning_curve(metrics, optimum.objective, p, title=title), "learning curve"
@@ -195,11 +199,9 @@ def _run_report(directory: Path) -> tuple[str, str]:
 
 
 def _comparison_report(directory: Path) -> tuple[str, str]:
-    from hrcd.learn.compare import load_comparison
-
-    comp = load_comparison(directory)
+    comp = read_comparison(directory)
     product = comp.product
-    optimum = solve(product)
+    optimum = comp.optimum_plan or solve(product)
     algos = ", ".join(str(r["algo"]) for r in comp.table)
     title = f"{product.name} — comparison of {algos}"
     seeds = max(int(r["seeds"]) for r in comp.table)
@@ -223,7 +225,9 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     body += "Final gap: the greedy plan at the end, over all seeds.</p>"
     body += _table(TABLE7_HEADER, table7_cells(comp.table))
     body += "<h2>Learning curves (Fig. 9 analogue)</h2>"
-    body += _png(directory / "curves.png", "curves")  # load_comparison has just drawn it
+    body += _figure(
+        lambda p: comparison_curves(comp.metrics, comp.optimum, p, title=product.name), "curves"
+    )
     per_seed = [
         [
             s.algo,
@@ -255,7 +259,7 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     body += "<h2>Learned plans</h2>"
     plans: list[tuple[str, Plan]] = [("HRC optimum", optimum)]
     for algo in comp.metrics:
-        best = _best_plan(
+        best = _best_final_plan(
             comp.run_dir, product, [s.seed for s in comp.summaries if s.algo == algo], algo
         )
         if best is None:
@@ -265,31 +269,29 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
         label = f"{algo}, seed {seed} (best final plan)"
         body += _plan_section(product, learned, label, optimum.objective)
         caption = f"{algo}, seed {seed} in the grid world"
-        body += _rollout_section(comp.run_dir(algo, seed), caption)
+        body += _rollout_section(comp.run_dir(algo, seed), product, caption)
         plans.append((f"learned ({algo})", learned))
     body += _manual_section(product, plans)
     return title, body
 
 
 def _budget(budget: dict[str, object]) -> str:
-    from hrcd.learn.config import TrainConfig
-
     episodes = budget.get("episodes")
-    text = f"{episodes} episodes" if episodes else f"{TrainConfig.episodes} episodes (default)"
+    text = f"{episodes} episodes" if episodes else "the default episodes"
     if budget.get("seconds") is not None:
         text += f" or {budget['seconds']} s, whichever ends first,"
     return f"{text} per run; {budget.get('jobs')} parallel jobs"
 
 
-def _best_plan(
-    run_dir: Callable[[str, int], Path], product: Product, seeds: Sequence[int], algo: str
+def _best_final_plan(
+    run_dir: Callable[[str, int], RunDir], product: Product, seeds: Sequence[int], algo: str
 ) -> tuple[int, Plan] | None:
+    """The seed whose final greedy plan is best, and that plan."""
     best: tuple[int, Plan] | None = None
     for seed in seeds:
-        path = run_dir(algo, seed) / "plan.json"
-        if not path.exists():
+        plan = run_dir(algo, seed).read_plan(product)
+        if plan is None:
             continue
-        plan = plan_from_json(product, json.loads(path.read_text()))
         if best is None or plan.objective < best[1].objective:
             best = (seed, plan)
     return best
@@ -297,19 +299,14 @@ def _best_plan(
 
 def write_report(directory: Path, out: Path | None = None) -> Path:
     """Write the report of a run or comparison directory; returns the HTML file's path."""
-    try:
-        if (directory / "compare.json").exists():
-            title, body = _comparison_report(directory)
-        elif (directory / "result.json").exists():
-            title, body = _run_report(directory)
-        else:
-            raise ReportError(
-                f"{directory}: not a run (no result.json) or comparison (no compare.json) directory"
-            )
-    except (json.JSONDecodeError, KeyError) as exc:  # a file edited or cut short by hand
-        raise ReportError(f"{directory}: a file of the run is damaged ({exc!r})") from None
+    if (directory / "compare.json").exists():
+        title, body = _comparison_report(directory)
+    elif (directory / "result.json").exists():
+        title, body = _run_report(directory)
+    else:
+        raise ReportError(
+            f"{directory}: not a run (no result.json) or comparison (no compare.json) directory"
+        )
     path = out or directory / "report.html"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(_page(title, body), encoding="utf-8")
-    tmp.replace(path)
+    write_atomic(path, _page(title, body))
     return path

@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hrcd.algorithms import ALGORITHMS
+from hrcd.files import atomic_path
 from hrcd.product import ROLES, Product
 from hrcd.schedule import Plan
 
@@ -17,7 +19,6 @@ if TYPE_CHECKING:
 
 __all__ = ["comparison_curves", "frame_strip", "gantt_chart", "learning_curve"]
 
-COLORS = {"qmix": "tab:blue", "dqn": "tab:orange", "vdn": "tab:green", "iql": "tab:purple"}
 ROLE_COLORS = {"human": "#f2a541", "robot": "#3c8dbc"}
 
 
@@ -32,10 +33,11 @@ def _pyplot() -> Any:
 
 def _save(fig: Figure, path: Path) -> None:
     """Write atomically: a reader never sees half a PNG."""
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    _pyplot().close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        _pyplot().close(fig)
 
 
 def learning_curve(
@@ -116,7 +118,7 @@ def comparison_curves(
             with warnings.catch_warnings():  # all-NaN columns: no runs there yet
                 warnings.simplefilter("ignore", RuntimeWarning)
                 q1, med, q3 = np.nanpercentile(vals, [25, 50, 75], axis=0)
-            color = COLORS.get(algo)
+            color = ALGORITHMS[algo].color if algo in ALGORITHMS else None
             ax.plot(grid, med, color=color, lw=1.8, label=f"{algo} median ({len(runs)} seeds)")
             ax.fill_between(grid, q1, q3, color=color, alpha=0.25, lw=0)
         ax.axhline(optimum, color="tab:red", ls="--", lw=1.3, label=f"J* = {optimum:g}")

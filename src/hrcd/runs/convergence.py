@@ -22,12 +22,16 @@ Over seeds we report the median and the inter-quartile range (25th–75th percen
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from hrcd.files import write_atomic
+from hrcd.schedule import at_optimum, gap
 
 __all__ = [
     "TABLE7_HEADER",
@@ -39,8 +43,6 @@ __all__ = [
     "table7_cells",
     "write_table7",
 ]
-
-_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,7 @@ def converged_episode(metrics: Sequence[dict[str, float]], optimum: float) -> in
     first: int | None = None
     for row in metrics:
         j = row["plan_objective"]
-        at_opt = not math.isnan(j) and j <= optimum + _TOL
+        at_opt = at_optimum(j, optimum)
         if at_opt and first is None:
             first = int(row["episode"])
         elif not at_opt:
@@ -110,7 +112,7 @@ def summarize_run(
         stability=nan if ep is None else _mean_deviation([r for r in metrics if r["episode"] > ep]),
         late_deviation=_mean_deviation([r for r in metrics if r["episode"] > late_from]),
         final_objective=final,
-        final_gap=(final - optimum) / optimum,
+        final_gap=gap(final, optimum),
         episodes_run=int(last["episode"]),
         seconds_run=float(last["wall_seconds"]),
     )
@@ -241,18 +243,9 @@ def markdown_table7(rows: Sequence[dict[str, float | str | int]]) -> str:
 def write_table7(
     rows: Sequence[dict[str, float | str | int]], csv_path: Path, md_path: Path
 ) -> None:
-    for path, write in ((csv_path, _write_csv), (md_path, _write_md)):
-        tmp = path.with_name(f".{path.name}.tmp")
-        write(tmp, rows)
-        tmp.replace(path)
-
-
-def _write_csv(path: Path, rows: Sequence[dict[str, float | str | int]]) -> None:
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=TABLE7_COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
-
-
-def _write_md(path: Path, rows: Sequence[dict[str, float | str | int]]) -> None:
-    path.write_text(markdown_table7(rows))
+    text = io.StringIO()
+    w = csv.DictWriter(text, fieldnames=TABLE7_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(csv_path, text.getvalue())
+    write_atomic(md_path, markdown_table7(rows))

@@ -1,4 +1,5 @@
-"""Acting: ε-greedy episode collection in the vectorized env, and the greedy plan."""
+"""Acting (PyMARL's controller and episode runner): ε-greedy episode collection in the
+vectorized env, and the greedy rollout a plan is read from."""
 
 from __future__ import annotations
 
@@ -10,16 +11,15 @@ import torch
 from torch import Tensor
 
 from hrcd.env.core import Core
-from hrcd.env.render import render_rgb
+from hrcd.env.replay import plan_of
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
-from hrcd.learn.modules import Hidden, MLPAgent, RNNAgent
+from hrcd.learn.learner import Agent
+from hrcd.learn.modules import Hidden
 from hrcd.product import Product
-from hrcd.schedule import Plan, ScheduleError, retime
+from hrcd.schedule import Plan
 
-__all__ = ["Rollout", "collect", "greedy_rollout", "select_actions"]
-
-Agent = RNNAgent | MLPAgent
+__all__ = ["GreedyRollout", "collect", "greedy_rollout", "select_actions"]
 
 
 def select_actions(
@@ -97,13 +97,15 @@ def collect(
 
 
 @dataclass(frozen=True)
-class Rollout:
+class GreedyRollout:
     """The greedy policy's episode in the deterministic env."""
 
     plan: Plan | None
-    """Its task sequences retimed without walking; None if it did not finish."""
+    """Its task orders retimed without walking; None if it did not finish."""
     cost: float
     """−return of the episode: the plan's J plus what walking and waiting added."""
+    actions: tuple[tuple[int, int], ...]
+    """The joint actions it took (replayable with :func:`hrcd.env.replay.replay`)."""
 
 
 def greedy_rollout(
@@ -111,13 +113,11 @@ def greedy_rollout(
     agent: Agent,
     device: torch.device,
     max_steps: int | None = None,
-    frames: list[npt.NDArray[np.uint8]] | None = None,
-) -> Rollout:
+) -> GreedyRollout:
     """Greedy rollout in the deterministic env, retimed without walking.
 
     Only available actions are taken (the env's executor never runs an unavailable one).
-    The plan is ``None`` when the rollout does not finish within the step limit. With
-    ``frames``, an RGB picture of the grid is appended before every step and after the last.
+    The plan is ``None`` when the rollout does not finish within the step limit.
     """
     core = Core(
         product, 1, deterministic=True, max_steps=max_steps, agent_id=True, last_action=True
@@ -125,23 +125,18 @@ def greedy_rollout(
     core.reset(np.array([0]), [np.random.default_rng(0)])
     hidden: Hidden = agent.init_hidden(2, device)
     cost = 0.0
+    actions: list[tuple[int, int]] = []
     with torch.no_grad():
         while True:
-            if frames is not None:
-                frames.append(render_rgb(core))
             ok = core.startable()
             avail = core.avail_actions(ok)
             q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(2, -1), hidden)
             qv = np.where(avail[0], q.cpu().numpy(), -np.inf)
-            out = core.step(qv.argmax(axis=-1)[None, :], ok, avail)
+            joint = qv.argmax(axis=-1)
+            actions.append((int(joint[0]), int(joint[1])))
+            out = core.step(joint[None, :], ok, avail)
             cost -= float(out.reward[0])
             if out.terminated[0] or out.truncated[0]:
-                if frames is not None:
-                    frames.append(render_rgb(core))
-                if out.truncated[0]:
-                    return Rollout(None, cost)
                 break
-    try:
-        return Rollout(retime(product, core.sequences()), cost)  # type: ignore[arg-type]
-    except ScheduleError:
-        return Rollout(None, cost)
+    plan = plan_of(core) if out.terminated[0] else None
+    return GreedyRollout(plan, cost, tuple(actions))

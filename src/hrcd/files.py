@@ -1,0 +1,53 @@
+"""Files written whole or not at all.
+
+Every writer in hrcd goes through :func:`atomic_path`: the data goes to a temporary file in
+the target's directory, which is renamed over the target only once it is complete (a rename
+within one directory is atomic on POSIX). A reader never sees half a file, and a failure or
+a kill leaves the old file (or none) behind.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["atomic_path", "write_atomic"]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` that replaces it when the block ends without error.
+
+    The temporary name keeps the suffix, so writers that choose the format by it (matplotlib)
+    work. On an error the temporary file is removed and ``path`` is left as it was. The file
+    gets the permissions a plain ``open`` would give it (``mkstemp`` alone makes it 0600).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        tmp.chmod(0o666 & ~_umask())
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``data`` (text as UTF-8) to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        if isinstance(data, str):
+            tmp.write_text(data, encoding="utf-8")
+        else:
+            tmp.write_bytes(data)

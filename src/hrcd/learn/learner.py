@@ -1,0 +1,228 @@
+"""The learner (PyMARL's ``QLearner``): the networks of one algorithm, their target copies,
+the optimiser, and the TD loss they are trained on.
+
+The algorithms differ only in the parts built here from :mod:`hrcd.algorithms`: a recurrent
+or feed-forward agent, and a QMIX mixer, a sum (VDN) or none (independent learners). Each
+update regresses Q_tot(s_t, a_t) on
+
+    y_t = r_t + γ · (1 − terminated_t) · [(1 − λ) · Q̄_tot(s_{t+1}, a*_{t+1}) + λ · y_{t+1}]
+    a*_{t+1} = argmax over available a of Q(o_{t+1}, a)          (double Q)
+
+(TD(λ) over the stored episode; Q̄ is the target network), the squared TD error masked to
+the steps that happened. A time-out is not terminal, so the last step of a truncated
+episode still bootstraps from the observation that followed it.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from hrcd.algorithms import algorithm
+from hrcd.learn.buffer import EpisodeBatch
+from hrcd.learn.config import TrainConfig
+from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
+
+__all__ = [
+    "Agent",
+    "QLearner",
+    "build_agent",
+    "build_mixer",
+    "lambda_targets",
+    "td_loss",
+    "time_major",
+    "unroll",
+]
+
+Agent = RNNAgent | MLPAgent
+
+
+def build_agent(config: TrainConfig, n_obs: int, n_actions: int) -> Agent:
+    """The agent network of ``config.algo`` (both agents share it; the id is in the input)."""
+    if algorithm(config.algo).recurrent:
+        return RNNAgent(n_obs, n_actions, config.hidden_dim, config.rnn)
+    return MLPAgent(n_obs, n_actions, config.hidden_dim)
+
+
+def build_mixer(config: TrainConfig, n_state: int) -> nn.Module | None:
+    """The mixer of ``config.algo``: QMixer, the VDN sum, or None (independent learners)."""
+    kind = algorithm(config.algo).mixer
+    if kind == "qmix":
+        return QMixer(
+            2, n_state, config.mixing_embed_dim, config.hypernet_layers, config.hypernet_embed
+        )
+    return VDNMixer() if kind == "vdn" else None
+
+
+def time_major(obs: Tensor) -> Tensor:
+    """Episodes (B, T, 2, obs) as time-major sequences (T, B·2, obs), one per (episode, agent)."""
+    B, T = obs.shape[:2]
+    return obs.transpose(0, 1).reshape(T, B * 2, -1)
+
+
+def unroll(agent: Agent, seqs: Tensor) -> Tensor:
+    """Q-values (B, T, 2, A) of an agent over ``time_major(obs)``, hidden state reset at 0."""
+    q, _ = agent.forward_seq(seqs)
+    T, N, A = q.shape
+    return q.view(T, N // 2, 2, A).transpose(0, 1)
+
+
+def lambda_targets(
+    reward: Tensor,
+    terminated: Tensor,
+    filled: Tensor,
+    next_value: Tensor,
+    gamma: float,
+    lam: float,
+) -> Tensor:
+    """TD(λ) targets over whole episodes, computed backwards (no gradient flows through them).
+
+    ``next_value[t]`` is the target network's value of the state after step t. Where step
+    t + 1 did not happen (the episode ended at t), the target is the one-step one, which
+    bootstraps after a time-out and not after termination. λ = 0 is one-step Q-learning.
+
+    The recursion g_t = a_t + c_t · g_{t+1}, with a_t = r_t + γ(1 − term_t)(1 − λ·more_t)·V_t
+    and c_t = γ(1 − term_t)·λ·more_t (more_t: step t + 1 happened), runs over NumPy rows:
+    a torch op per step cost ~20× more in dispatch than the arithmetic (8 % of a run).
+    """
+    not_done = 1.0 - terminated.cpu().numpy().astype(np.float32)
+    more = np.zeros_like(not_done)
+    more[:, :-1] = filled[:, 1:].cpu().numpy()
+    value = next_value.detach().cpu().numpy()
+    a = (reward.cpu().numpy() + gamma * not_done * (1.0 - lam * more) * value).T.copy()
+    c = (gamma * lam * not_done * more).T.copy()
+    g = np.zeros_like(a[0])
+    for t in range(a.shape[0] - 1, -1, -1):
+        g = a[t] + c[t] * g
+        a[t] = g
+    return torch.from_numpy(a.T.copy()).to(reward.device)
+
+
+def td_loss(
+    batch: EpisodeBatch,
+    agent: Agent,
+    target_agent: Agent,
+    mixer: nn.Module | None,
+    target_mixer: nn.Module | None,
+    gamma: float,
+    double_q: bool,
+    masked: bool,
+    lam: float = 0.0,
+    hysteresis: float = 1.0,
+) -> Tensor:
+    """The masked TD(λ) loss of one batch (see the module docstring).
+
+    ``hysteresis`` < 1 weighs the squared error of estimates above their target by that
+    factor (hysteretic Q-learning, Matignon et al., 2007): a partner's exploratory misstep
+    lowers a good joint action's value less than a good outcome raises it.
+    """
+    seqs = time_major(batch.obs)  # one copy for both networks
+    q = unroll(agent, seqs)  # (B, T+1, 2, A)
+    with torch.no_grad():
+        q_next_target = unroll(target_agent, seqs)[:, 1:]
+    chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, 2)
+    filled = batch.filled.float()
+    # padded steps have no mask stored: let every action through there (they are zeroed anyway)
+    avail_next = batch.avail[:, 1:] | ~batch.filled[..., None, None]
+    if not masked:
+        avail_next = torch.ones_like(avail_next)
+    with torch.no_grad():
+        if double_q:
+            best = q[:, 1:].detach().masked_fill(~avail_next, -math.inf).argmax(-1, keepdim=True)
+            target = q_next_target.gather(-1, best).squeeze(-1)
+        else:
+            target = q_next_target.masked_fill(~avail_next, -math.inf).max(-1).values
+    if mixer is not None and target_mixer is not None:
+        q_taken = mixer(chosen, batch.state[:, :-1])  # (B, T)
+        with torch.no_grad():
+            next_tot = target_mixer(target, batch.state[:, 1:])
+            y = lambda_targets(batch.reward, batch.terminated, batch.filled, next_tot, gamma, lam)
+        td = (q_taken - y) * filled
+        loss: Tensor = (_hysteretic(td, hysteresis) * td**2).sum() / filled.sum()
+        return loss
+    # independent learners: each agent regresses its own Q on the shared team reward
+    with torch.no_grad():
+        y = torch.stack(
+            [
+                lambda_targets(
+                    batch.reward, batch.terminated, batch.filled, target[..., a], gamma, lam
+                )
+                for a in range(2)
+            ],
+            dim=-1,
+        )
+    td = (chosen - y) * filled[..., None]
+    return (_hysteretic(td, hysteresis) * td**2).sum() / (2 * filled.sum())
+
+
+def _hysteretic(td: Tensor, weight: float) -> Tensor | float:
+    return 1.0 if weight == 1.0 else torch.where(td > 0, weight, 1.0)
+
+
+class QLearner:
+    """Online and target networks, the optimiser, and one gradient step on a batch."""
+
+    def __init__(
+        self, config: TrainConfig, n_obs: int, n_state: int, n_actions: int, gamma: float
+    ) -> None:
+        self.cfg, self.gamma = config, gamma
+        self.device = torch.device(config.device)
+        self.agent: Agent = build_agent(config, n_obs, n_actions).to(self.device)
+        mixer = build_mixer(config, n_state)
+        self.mixer = mixer.to(self.device) if mixer is not None else None
+        self.target_agent = copy.deepcopy(self.agent)
+        self.target_mixer = copy.deepcopy(self.mixer)
+        self.params = list(self.agent.parameters())
+        if self.mixer is not None:
+            self.params += list(self.mixer.parameters())
+        self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
+        self.updates = 0
+
+    def update(self, batch: EpisodeBatch) -> float:
+        """One gradient step on ``batch``; returns the loss."""
+        c = self.cfg
+        loss = td_loss(
+            batch.to(self.device),
+            self.agent,
+            self.target_agent,
+            self.mixer,
+            self.target_mixer,
+            self.gamma,
+            c.double_q,
+            c.masked,
+            c.td_lambda,
+            c.hysteresis,
+        )
+        self.optimizer.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]
+        nn.utils.clip_grad_norm_(self.params, c.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        return float(loss.item())
+
+    def update_targets(self) -> None:
+        self.target_agent.load_state_dict(self.agent.state_dict())
+        if self.mixer is not None and self.target_mixer is not None:
+            self.target_mixer.load_state_dict(self.mixer.state_dict())
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "agent": self.agent.state_dict(),
+            "mixer": self.mixer.state_dict() if self.mixer is not None else {},
+            "target_agent": self.target_agent.state_dict(),
+            "target_mixer": self.target_mixer.state_dict() if self.target_mixer else {},
+            "optimizer": self.optimizer.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.target_agent.load_state_dict(state["target_agent"])
+        if self.mixer is not None and self.target_mixer is not None and state["mixer"]:
+            self.mixer.load_state_dict(state["mixer"])
+            self.target_mixer.load_state_dict(state["target_mixer"])
+        self.optimizer.load_state_dict(state["optimizer"])

@@ -1,0 +1,272 @@
+"""The training loop (paper Fig. 8; EPyMARL's run loop): collect, update, evaluate, stop.
+
+Every iteration collects ``num_envs`` episodes with ε-greedy agents in the vectorized env
+and stores them whole; once the buffer holds a batch, the learner takes
+``updates_per_iteration`` gradient steps on sampled episodes; the target networks are copied
+every ``target_update_interval`` episodes. Every ``eval_interval`` episodes the greedy
+policy is rolled out in the deterministic env and its plan's J compared with J*; the row of
+figures goes to every sink. The run stops at its episode or wall budget, or once the greedy
+plan has been at J* for ``stop_after_optimal`` evaluations in a row.
+
+The loop is given J*, γ and the step limit (:class:`~hrcd.learn.config.TrainSetup`): it
+never calls the solver.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hrcd.env.vector import VecEnv
+from hrcd.files import atomic_path
+from hrcd.learn.acting import GreedyRollout, collect, greedy_rollout
+from hrcd.learn.buffer import EpisodeBuffer
+from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.learner import Agent, QLearner
+from hrcd.learn.sinks import Sink
+from hrcd.product import Product
+from hrcd.runs import converged_episode
+from hrcd.schedule import Plan, at_optimum, gap, plan_from_json
+
+__all__ = ["TrainResult", "Trainer"]
+
+
+@dataclass
+class TrainResult:
+    config: TrainConfig
+    plan: Plan | None
+    """The greedy plan at the end of training (None if the greedy rollout did not finish)."""
+    optimum: float
+    """J* of the product (CP-SAT)."""
+    metrics: list[dict[str, float]]
+    converged_episode: int | None
+    """First evaluation episode from which the greedy plan stayed at J* to the end."""
+    run_dir: Path | None = None
+    updates: int = 0
+    episode_cost: float | None = None
+    """−return of the final greedy episode in the grid world (J plus walking and waiting)."""
+    best_plan: Plan | None = None
+    """The best greedy plan of any evaluation (the final one, or one seen before it)."""
+    best_episode: int | None = None
+    """The training episode of the evaluation that gave ``best_plan``."""
+    rollout: GreedyRollout | None = None
+    """The final greedy rollout, its joint actions included."""
+    setup: TrainSetup | None = None
+
+    @property
+    def gap(self) -> float | None:
+        return None if self.plan is None else gap(self.plan.objective, self.optimum)
+
+    @property
+    def best_gap(self) -> float | None:
+        return None if self.best_plan is None else gap(self.best_plan.objective, self.optimum)
+
+
+class Trainer:
+    """The run loop of one algorithm on one product (see the module docstring)."""
+
+    def __init__(
+        self,
+        product: Product,
+        config: TrainConfig,
+        setup: TrainSetup,
+        *,
+        sinks: Sequence[Sink] = (),
+        checkpoint: Path | None = None,
+    ) -> None:
+        self.product, self.cfg, self.setup = product, config, setup
+        self.sinks, self.checkpoint = list(sinks), checkpoint
+        # --- seeding: one labelled block; every source of randomness derives from the seed
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.vec = VecEnv(
+            product,
+            config.num_envs,
+            seed=config.seed * 1000,
+            deterministic=not config.train_failures,
+            max_steps=setup.step_limit,
+            agent_id=True,
+            last_action=True,
+            lag_weight=config.shaping_lag if config.shaping else None,
+        )
+        self.learner = QLearner(config, self.vec.obs_size, self.vec.state_size, 4, setup.gamma)
+        capacity = min(config.buffer_size, config.episodes + config.num_envs)
+        self.buffer = EpisodeBuffer(
+            capacity, self.vec.core.max_steps, self.vec.obs_size, self.vec.state_size, 4
+        )
+        self.episode = self.env_steps = self.last_target_update = 0
+        self.wall = 0.0
+        self.metrics: list[dict[str, float]] = []
+        self.optimal_streak = 0
+        # the best greedy plan evaluated so far, and its episode: a run can end on a worse
+        # policy than one it had, and the plan is what the user came for
+        self.best: tuple[int, Plan] | None = None
+
+    @property
+    def agent(self) -> Agent:
+        return self.learner.agent
+
+    @property
+    def optimum(self) -> float:
+        return self.setup.optimum
+
+    def epsilon(self) -> float:
+        c = self.cfg
+        frac = min(1.0, self.episode / max(1, c.epsilon_anneal_episodes))
+        return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
+
+    def evaluate(self) -> GreedyRollout:
+        return greedy_rollout(self.product, self.agent, self.learner.device, self.setup.step_limit)
+
+    def run(self) -> TrainResult:
+        c = self.cfg
+        start = time.perf_counter() - self.wall
+        returns: list[float] = []
+        losses: list[float] = []
+        next_eval = self.episode + c.eval_interval
+        next_ckpt = self.episode + c.checkpoint_interval
+        rollout: GreedyRollout | None = None
+        try:
+            while self.episode < c.episodes:
+                if c.seconds is not None and time.perf_counter() - start >= c.seconds:
+                    break
+                eps = self.epsilon()
+                batch, rets, lengths = collect(
+                    self.vec,
+                    self.agent,
+                    eps,
+                    self.rng,
+                    c.masked,
+                    self.learner.device,
+                    self.setup.gamma if c.shaping else None,
+                )
+                self.buffer.add(batch)
+                self.episode += c.num_envs
+                self.env_steps += int(lengths.sum())
+                returns += rets.tolist()
+                if self.buffer.size >= c.batch_size:
+                    losses += [
+                        self.learner.update(self.buffer.sample(c.batch_size, self.rng))
+                        for _ in range(c.updates_per_iteration)
+                    ]
+                if self.episode - self.last_target_update >= c.target_update_interval:
+                    self.learner.update_targets()
+                    self.last_target_update = self.episode
+                if self.episode >= next_eval:
+                    next_eval = (self.episode // c.eval_interval + 1) * c.eval_interval
+                    self.wall = time.perf_counter() - start
+                    rollout = self.evaluate()
+                    self._keep_best(rollout.plan)
+                    row = self._row(rollout.plan, returns, losses, eps)
+                    returns, losses = [], []
+                    self.metrics.append(row)
+                    for sink in self.sinks:
+                        sink.write(row)
+                    optimal = rollout.plan is not None and at_optimum(
+                        rollout.plan.objective, self.optimum
+                    )
+                    self.optimal_streak = self.optimal_streak + 1 if optimal else 0
+                    if c.stop_after_optimal and self.optimal_streak >= c.stop_after_optimal:
+                        break
+                if self.checkpoint is not None and self.episode >= next_ckpt:
+                    next_ckpt = (self.episode // c.checkpoint_interval + 1) * c.checkpoint_interval
+                    self.wall = time.perf_counter() - start
+                    self.save_checkpoint()
+            self.wall = time.perf_counter() - start
+            if rollout is None or not self.metrics or self.metrics[-1]["episode"] != self.episode:
+                rollout = self.evaluate()
+                self._keep_best(rollout.plan)
+            if self.checkpoint is not None:
+                self.save_checkpoint()
+        finally:
+            for sink in self.sinks:
+                sink.close()
+        return TrainResult(
+            c,
+            rollout.plan,
+            self.optimum,
+            self.metrics,
+            converged_episode(self.metrics, self.optimum),
+            self.checkpoint.parent if self.checkpoint is not None else None,
+            self.learner.updates,
+            rollout.cost,
+            best_plan=self.best[1] if self.best else None,
+            best_episode=self.best[0] if self.best else None,
+            rollout=rollout,
+            setup=self.setup,
+        )
+
+    def _keep_best(self, plan: Plan | None) -> None:
+        if plan is not None and (self.best is None or plan.objective < self.best[1].objective):
+            self.best = (self.episode, plan)
+
+    def _row(
+        self, plan: Plan | None, returns: list[float], losses: list[float], eps: float
+    ) -> dict[str, float]:
+        j = plan.objective if plan is not None else math.nan
+        return {
+            "episode": self.episode,
+            "env_steps": self.env_steps,
+            "wall_seconds": round(self.wall, 3),
+            "train_return": float(np.mean(returns)) if returns else math.nan,
+            # mean |J_episode − J*| of the same episodes (Table 7's stability, per window)
+            "train_deviation": (
+                float(np.mean(np.abs(-np.asarray(returns) - self.optimum))) if returns else math.nan
+            ),
+            "plan_objective": j,
+            "gap": gap(j, self.optimum),
+            "epsilon": round(eps, 6),
+            "loss": float(np.mean(losses)) if losses else math.nan,
+        }
+
+    # -------------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "config": self.cfg.to_dict(),
+            "setup": self.setup.to_dict(),
+            **self.learner.state_dict(),
+            "counters": {
+                "episode": self.episode,
+                "env_steps": self.env_steps,
+                "updates": self.learner.updates,
+                "wall": self.wall,
+                "last_target_update": self.last_target_update,
+                "optimal_streak": self.optimal_streak,
+            },
+            "torch_rng": torch.get_rng_state(),
+            "rng": json.dumps(self.rng.bit_generator.state),
+            "env_rngs": json.dumps([r.bit_generator.state for r in self.vec.rngs]),
+            "best": (
+                ""
+                if self.best is None
+                else json.dumps({"episode": self.best[0], "plan": self.best[1].to_json()})
+            ),
+        }
+
+    def save_checkpoint(self) -> None:
+        assert self.checkpoint is not None
+        with atomic_path(self.checkpoint) as tmp:
+            torch.save(self.state_dict(), tmp)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state)
+        k = state["counters"]
+        self.episode, self.env_steps = k["episode"], k["env_steps"]
+        self.learner.updates = k["updates"]
+        self.wall, self.optimal_streak = k["wall"], k["optimal_streak"]
+        self.last_target_update = k["last_target_update"]
+        torch.set_rng_state(state["torch_rng"])
+        self.rng.bit_generator.state = json.loads(state["rng"])
+        for r, s in zip(self.vec.rngs, json.loads(state["env_rngs"]), strict=True):
+            r.bit_generator.state = s
+        if state.get("best"):  # checkpoints from before the best plan was kept have none
+            best = json.loads(state["best"])
+            self.best = (int(best["episode"]), plan_from_json(self.product, best["plan"]))

@@ -1,0 +1,198 @@
+"""Training into a run directory (``hrcd train``, ``--resume``) and loading a trained policy
+back (``hrcd plan``). The directory's files are :mod:`hrcd.runs`' format."""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from rich.console import Console
+
+from hrcd.env.core import Core
+from hrcd.env.layout import Layout
+from hrcd.learn.acting import greedy_rollout
+from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.learner import Agent, build_agent
+from hrcd.learn.loop import Trainer, TrainResult
+from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
+from hrcd.product import Product
+from hrcd.report.plots import learning_curve
+from hrcd.runs import Rollout, RunDir, RunError
+from hrcd.schedule import Plan
+from hrcd.solver import solve
+
+__all__ = [
+    "load_checkpoint",
+    "load_policy",
+    "load_run",
+    "resume_training",
+    "run_training",
+    "solve_setup",
+]
+
+
+def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
+    """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
+    best = solve(product)
+    lay = Layout.of(product)
+    setup = TrainSetup.derive(
+        product, config, best.objective, best.makespan, lay.height + lay.width
+    )
+    return setup, best
+
+
+def run_training(
+    product: Product,
+    product_path: Path,
+    run_dir: Path,
+    *,
+    console: Console | None = None,
+    episodes: int | None = None,
+    on_row: Callable[[Mapping[str, float]], None] | None = None,
+    **overrides: Any,
+) -> TrainResult:
+    """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes."""
+    cfg = replace(TrainConfig(), **overrides)
+    if episodes is not None:
+        cfg = replace(cfg, episodes=episodes)
+    run = RunDir(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    run.clear_outputs()
+    run.write_product(product_path)
+    run.write_config(product_path, cfg.to_dict())
+    setup, optimum = solve_setup(product, cfg)
+    run.write_optimum(optimum)
+    trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
+    return _train(trainer, run, console, on_row)
+
+
+def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainResult:
+    """Continue an interrupted run from its last checkpoint.
+
+    What came after the checkpoint is lost (at most one checkpoint interval) and its rows
+    are dropped from metrics.csv, so the CSV stays continuous. The replay buffer is not in
+    the checkpoint: it refills from the resumed policy.
+    """
+    run = RunDir(run_dir)
+    state = load_checkpoint(run)
+    product = run.read_product()
+    cfg = TrainConfig.from_dict(state["config"])
+    trainer = Trainer(product, cfg, _setup(state, product, cfg), checkpoint=run.checkpoint_path)
+    _load(trainer, state, run)
+    trainer.metrics = [r for r in run.read_metrics() if r["episode"] <= trainer.episode]
+    run.write_metrics(trainer.metrics)
+    return _train(trainer, run, console)
+
+
+def _train(
+    trainer: Trainer,
+    run: RunDir,
+    console: Console | None,
+    on_row: Callable[[Mapping[str, float]], None] | None = None,
+) -> TrainResult:
+    cfg, product = trainer.cfg, trainer.product
+    sinks: list[Sink] = [CSVSink(run)]
+    if cfg.tensorboard:
+        sinks.append(TensorBoardSink(run.tensorboard_dir))
+    if on_row is not None:
+        sinks.append(CallbackSink(on_row))
+    sinks.append(ProgressSink(console, cfg.algo, cfg.episodes, trainer.episode, trainer.optimum))
+    trainer.sinks = sinks
+    result = trainer.run()
+    if result.plan is not None:
+        run.write_plan(result.plan)
+    if result.best_plan is not None:
+        run.write_plan(result.best_plan, best=True)
+    if result.rollout is not None:
+        r = result.rollout
+        run.write_rollout(Rollout(r.actions, r.cost, trainer.setup.step_limit))
+    run.write_result(
+        {
+            "algo": cfg.algo,
+            "seed": cfg.seed,
+            "optimum": result.optimum,
+            "converged_episode": result.converged_episode,
+            "plan_objective": None if result.plan is None else result.plan.objective,
+            "gap": result.gap,
+            "best_plan_objective": None if result.best_plan is None else result.best_plan.objective,
+            "best_gap": result.best_gap,
+            "best_episode": result.best_episode,
+            "episodes": trainer.episode,
+            "env_steps": trainer.env_steps,
+            "updates": result.updates,
+            "wall_seconds": round(trainer.wall, 3),
+        }
+    )
+    if result.metrics:
+        learning_curve(
+            result.metrics,
+            result.optimum,
+            run.curve_path,
+            title=f"{product.name} — {cfg.algo}, seed {cfg.seed}",
+        )
+    return result
+
+
+# ------------------------------------------------------------------------ loading back
+def load_checkpoint(run: RunDir) -> dict[str, Any]:
+    """The checkpoint's contents, loaded with ``weights_only`` (it never executes code)."""
+    path = run.checkpoint_path
+    if not path.exists():
+        raise RunError(f"{run.path}: no checkpoint.pt (not a training run directory)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, OSError, ValueError) as exc:
+        # never pass on torch's advice to load with weights_only=False: that runs the file
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights_only" in reason or "Weights only" in reason:
+            reason = "it holds objects other than tensors and plain data"
+        raise RunError(f"{path}: not a readable hrcd checkpoint ({reason})") from None
+    if not isinstance(state, dict) or not {"config", "agent", "counters"} <= state.keys():
+        raise RunError(f"{path}: not an hrcd checkpoint (no config, agent or counters)")
+    return state
+
+
+def _setup(state: Mapping[str, Any], product: Product, cfg: TrainConfig) -> TrainSetup:
+    if "setup" in state:
+        return TrainSetup(**state["setup"])
+    return solve_setup(product, cfg)[0]  # a checkpoint from before the setup was stored
+
+
+def _load(trainer: Trainer, state: dict[str, Any], run: RunDir) -> None:
+    try:
+        trainer.load_state_dict(state)
+    except (RuntimeError, KeyError, ValueError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+        raise RunError(
+            f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})"
+        ) from None
+
+
+def load_policy(run_dir: Path) -> tuple[Product, TrainConfig, TrainSetup, Agent]:
+    """The product, config, setup and trained agent network of a run: only the weights, no
+    optimiser, replay buffer or vectorized env."""
+    run = RunDir(run_dir)
+    state = load_checkpoint(run)
+    product = run.read_product()
+    cfg = TrainConfig.from_dict(state["config"])
+    obs_size = Core(product, 1, agent_id=True, last_action=True).obs_size
+    agent = build_agent(cfg, obs_size, 4)
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError) as exc:
+        reason = str(exc).strip().splitlines()[0]
+        raise RunError(
+            f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})"
+        ) from None
+    return product, cfg, _setup(state, product, cfg), agent
+
+
+def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
+    """The product, the checkpoint's greedy plan and J* of a run directory."""
+    product, _, setup, agent = load_policy(run_dir)
+    rollout = greedy_rollout(product, agent, torch.device("cpu"), setup.step_limit)
+    return product, rollout.plan, setup.optimum
