@@ -22,20 +22,18 @@ from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing
 import statistics
 from typing import Any
-
-import torch
 
 from hrcd import env_optimum, generate
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
+from hrcd.learn.parallel import run_parallel
+from hrcd.schedule import at_optimum
 
 
-def _one(job: tuple[int, str, int, str, int, float, int, dict[str, Any]]) -> dict[str, Any]:
-    n, mode, pseed, algo, seed, seconds, jobs, overrides = job
-    torch.set_num_threads(max(1, 2 // jobs))
+def _one(job: tuple[int, str, int, str, int, float, dict[str, Any]]) -> dict[str, Any]:
+    n, mode, pseed, algo, seed, seconds, overrides = job
     product = generate(n, mode, pseed)  # type: ignore[arg-type]
     r = train(product, algo, seed=seed, seconds=seconds, **overrides)
     best = env_optimum(product)
@@ -74,7 +72,7 @@ def main() -> None:
     for i in range(args.products):
         n = lo + round(i * (hi - lo) / max(1, args.products - 1))
         mode = ("layered", "dag")[i % 2]
-        jobs.append((n, mode, i, args.algo, args.seed, args.seconds, args.jobs, overrides))
+        jobs.append((n, mode, i, args.algo, args.seed, args.seconds, overrides))
     print(
         f"{args.algo}, training seed {args.seed}, {args.seconds:g} s per product, overrides "
         f"{overrides or 'none'}"
@@ -83,8 +81,7 @@ def main() -> None:
         f"{'product':<26} {'J*':>7} {'env best':>15} {'episode':>8} {'plan J':>8} {'gap':>10} "
         f"{'best':>7} {'vs env':>7} {'converged':>10} {'episodes':>9}"
     )
-    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        rows = pool.map(_one, jobs)
+    rows = run_parallel(_one, jobs, args.jobs)
     for r in rows:
         plan = "—" if r["plan"] is None else f"{r['plan']:.6g}"
         # (J − J*) can come out as −1e-15 at J*: print that as 0
@@ -99,9 +96,9 @@ def main() -> None:
         )
     med = statistics.median(r["gap"] for r in rows)
     med_best = statistics.median(r["best_gap"] for r in rows)
-    reached = sum(r["gap"] <= 1e-9 for r in rows)
+    reached = sum(r["plan"] is not None and at_optimum(r["plan"], r["optimum"]) for r in rows)
     env_gap = statistics.median(max(0.0, r["env_plan"] / r["optimum"] - 1.0) for r in rows)
-    at_env = sum(r["episode_cost"] <= r["env_best"] + 1e-6 for r in rows)
+    at_env = sum(at_optimum(r["episode_cost"], r["env_best"]) for r in rows)
     print(
         f"median gap {med:.2%} (best plans: {max(0.0, med_best):.2%}); "
         f"at J*: {reached}/{len(rows)}; the env's best episodes' plans: "

@@ -22,18 +22,16 @@ and training updates per second.
 from __future__ import annotations
 
 import argparse
-import multiprocessing
-import os
 import statistics
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from hrcd import load_product
 from hrcd.learn import TrainResult, train
 from hrcd.learn.config import parse_overrides
+from hrcd.learn.parallel import run_parallel, threads_per_job
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,13 +43,8 @@ def iqr(xs: list[float]) -> str:
     return f"{med:,.0f} [{q1:,.0f}–{q3:,.0f}]"
 
 
-def threads_per_run(jobs: int) -> int:
-    return max(1, (os.cpu_count() or 1) // jobs)
-
-
-def _one(job: tuple[str, str, int, float, int, dict[str, Any]]) -> TrainResult:
-    path, algo, seed, seconds, jobs, overrides = job
-    torch.set_num_threads(threads_per_run(jobs))
+def _one(job: tuple[str, str, int, float, dict[str, Any]]) -> TrainResult:
+    path, algo, seed, seconds, overrides = job
     return train(load_product(path), algo, seed=seed, seconds=seconds, **overrides)
 
 
@@ -71,7 +64,7 @@ def main() -> None:
     product = load_product(args.product)
     print(
         f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds; "
-        f"{args.jobs} at a time, {threads_per_run(args.jobs)} torch threads each; "
+        f"{args.jobs} at a time, {threads_per_job(args.jobs)} torch threads each; "
         f"overrides {overrides or 'none'}"
     )
     print(
@@ -80,12 +73,8 @@ def main() -> None:
     )
     for algo in args.algos.split(","):
         eps, steps, secs, gaps, rates, reached = [], [], [], [], [], 0
-        jobs = [
-            (args.product, algo, seed, args.seconds, args.jobs, overrides)
-            for seed in range(args.seeds)
-        ]
-        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            results = pool.map(_one, jobs)
+        jobs = [(args.product, algo, seed, args.seconds, overrides) for seed in range(args.seeds)]
+        results = run_parallel(_one, jobs, args.jobs)
         for r in results:
             gaps.append(r.gap if r.gap is not None else float("inf"))
             last = r.metrics[-1] if r.metrics else None

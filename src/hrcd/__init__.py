@@ -15,6 +15,7 @@ from hrcd.generate import generate
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
 from hrcd.schedule import Plan, ScheduledTask, ScheduleError, make_plan, manual_plan, retime
 from hrcd.solver import SolverError, solve
+from hrcd.version import __version__ as __version__
 
 __all__ = [
     "ROLES",
@@ -37,7 +38,6 @@ __all__ = [
     "solve",
     "train",
 ]
-__version__ = "0.1.0"
 
 if TYPE_CHECKING:
     from hrcd.env import env_optimum, make_env

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hrcd import __version__
 from hrcd.env.replay import replay
 from hrcd.files import write_atomic
 from hrcd.product import Product, fmt_num
@@ -30,6 +29,7 @@ from hrcd.runs import RunDir, read_comparison
 from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
 from hrcd.schedule import Plan, at_optimum, gap
 from hrcd.solver import solve
+from hrcd.version import __version__
 
 __all__ = ["ReportError", "write_report"]
 
