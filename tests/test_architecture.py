@@ -82,7 +82,7 @@ def test_plan_loads_only_the_policy(trained: Path, monkeypatch: pytest.MonkeyPat
 
     monkeypatch.setattr(training, "solve", refuse)
     monkeypatch.setattr(Trainer, "__init__", refuse)
-    product, plan, optimum = training.load_run(trained)
+    _, plan, optimum = training.load_run(trained)
     assert optimum == json.loads((trained / "result.json").read_text())["optimum"]
     if (trained / "plan.json").exists():
         assert plan is not None and plan.to_json() == json.loads(
