@@ -9,6 +9,7 @@ import pytest
 
 from hrcd import generate, load_product
 from hrcd.env import VecEnv, make_env
+from hrcd.env.vector import Backend
 from hrcd.product import Product
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -20,10 +21,16 @@ CASES = [
 ]
 
 
+BACKENDS = ["numpy", "numba"]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("product", CASES, ids=lambda p: p.name)
-def test_vector_equals_single(product: Product) -> None:
+def test_vector_equals_single(product: Product, backend: Backend) -> None:
     B, steps, seed = 6, 700, 100
-    vec = VecEnv(product, B, seed=seed, agent_id=True, last_action=True, max_steps=60)
+    vec = VecEnv(
+        product, B, seed=seed, agent_id=True, last_action=True, max_steps=60, backend=backend
+    )
     singles = [
         make_env(product, seed=seed + i, agent_id=True, last_action=True, max_steps=60)
         for i in range(B)
@@ -58,3 +65,37 @@ def test_vector_equals_single(product: Product) -> None:
             s_obs[i] = obs
         v_obs, v_state, v_avail = out.obs, out.state, out.avail
     assert episodes >= 2 * B
+
+
+COMPILED_CASES = [
+    *CASES,
+    load_product(EXAMPLES / "pack_top_cover.yaml"),
+    generate(12, "dag", 3, fail_prob=0.3),
+    generate(23, "layered", 4, fail_prob=0.2),
+    generate(40, "dag", 5, fail_prob=0.1, single_role_share=0.3),
+    generate(150, "dag", 6, fail_prob=0.05),  # NumPy sums 128+ terms in halves
+]
+
+
+@pytest.mark.parametrize("product", COMPILED_CASES, ids=lambda p: p.name)
+def test_compiled_equals_numpy(product: Product) -> None:
+    """The compiled kernels and the NumPy core, side by side over long random runs with
+    failures on: identical obs, state, masks, rewards, dones and shaping potentials."""
+    B, steps = 32, 400 if len(product.tasks) < 100 else 120
+    kw = {"seed": 7, "agent_id": True, "last_action": True, "lag_weight": 1.0, "max_steps": 80}
+    ref = VecEnv(product, B, backend="numpy", **kw)  # type: ignore[arg-type]
+    fast = VecEnv(product, B, backend="numba", **kw)  # type: ignore[arg-type]
+    a, b = ref.reset(), fast.reset()
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
+    rng = np.random.default_rng(1)
+    avail, dones = a[2], 0
+    for _ in range(steps):
+        legal = np.argmax(rng.random(avail.shape) * avail, axis=-1)
+        actions = np.where(rng.random((B, 2)) < 0.05, rng.integers(0, 4, (B, 2)), legal)
+        r, f = ref.step(actions), fast.step(actions)
+        for name in r.__dataclass_fields__:
+            assert np.array_equal(getattr(r, name), getattr(f, name)), name
+        assert np.array_equal(ref.core.S, fast.core.S)
+        avail, dones = r.avail, dones + int((r.terminated | r.truncated).sum())
+    assert dones >= B  # episodes ended (and auto-reset) along the way

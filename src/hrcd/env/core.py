@@ -114,6 +114,7 @@ class Core:
         per = np.maximum(self.screws, 1)[:, None]
         self.fail_dur = np.maximum(1, -(-(screw + 1) * self.dur[ROBOT][:, None] // per))
         self.fail_share = (screw + 1) / per
+        self._can_fail_screw = (screw < self.screws[:, None]) & self.can_fail[:, None]
         worst = self.dur.max(axis=0) + np.where(self.can_fail, self.dur[HUMAN], 0)
         self.max_steps = max_steps or int(2 * (worst.sum() + lay.height * lay.width))
 
@@ -168,18 +169,14 @@ class Core:
         lay = self.layout
         self.row[envs] = lay.start_row
         self.col[envs] = lay.start_col
-        fail_at = np.broadcast_to(self.screws, (len(envs), self.n)).copy()
         if self.can_fail.any():
-            for j, rng in zip(range(len(envs)), rngs, strict=True):
-                # the first screw (0-based) the robot would fail on; screws = never
-                u = rng.random((self.n, self.max_screws))
-                fails = (u < self.fail_prob[:, None]) & (
-                    np.arange(self.max_screws)[None, :] < self.screws[:, None]
-                )
-                fails &= self.can_fail[:, None]
-                first = np.where(fails.any(axis=1), fails.argmax(axis=1), self.screws)
-                fail_at[j] = first
-        self.fail_at[envs] = fail_at
+            # the first screw (0-based) the robot would fail on; screws = never. Each env
+            # draws from its own generator, the comparisons run on all of them at once.
+            u = np.stack([rng.random((self.n, self.max_screws)) for rng in rngs])
+            fails = (u < self.fail_prob[None, :, None]) & self._can_fail_screw[None]
+            self.fail_at[envs] = np.where(fails.any(axis=2), fails.argmax(axis=2), self.screws)
+        else:
+            self.fail_at[envs] = self.screws
 
     def snapshot(self, b: int) -> IntArray:
         """A copy of environment ``b``'s whole state row."""

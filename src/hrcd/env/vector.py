@@ -3,11 +3,17 @@
 Environment ``i`` of ``VecEnv(product, B, seed=s)`` draws its failures from a generator
 seeded ``s + i``, exactly as ``make_env(product, seed=s + i)`` followed by ``reset()`` calls
 without a seed would; the equivalence test steps both side by side.
+
+``backend="numba"`` steps the environments with the compiled kernels of
+:mod:`hrcd.env.compiled` (the ``fast`` extra) instead of the NumPy core; the results are
+identical (tested). ``"auto"`` (the default) takes numba where it is installed.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -15,7 +21,20 @@ import numpy.typing as npt
 from hrcd.env.core import Core
 from hrcd.product import Product
 
-__all__ = ["VecEnv", "VecStep"]
+__all__ = ["Backend", "VecEnv", "VecStep", "resolve_backend"]
+
+Backend = Literal["auto", "numpy", "numba"]
+
+
+def resolve_backend(backend: Backend) -> Literal["numpy", "numba"]:
+    """``auto`` → numba where it is installed, else numpy; numba without it is an error."""
+    has_numba = importlib.util.find_spec("numba") is not None
+    if backend == "numba" and not has_numba:
+        raise RuntimeError("backend 'numba' needs the fast extra: pip install -e '.[fast]'")
+    if backend == "auto":
+        return "numba" if has_numba else "numpy"
+    return backend
+
 
 FloatArray = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
@@ -55,6 +74,7 @@ class VecEnv:
         agent_id: bool = False,
         last_action: bool = False,
         lag_weight: float | None = None,
+        backend: Backend = "auto",
     ) -> None:
         self.lag_weight = lag_weight
         self.core = Core(
@@ -69,6 +89,8 @@ class VecEnv:
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
         self.obs_size, self.state_size = self.core.obs_size, self.core.state_size
+        self.backend = resolve_backend(backend)
+        self._compiled = _CompiledSteps(self) if self.backend == "numba" else None
 
     def _observe(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         # kept for the next step(), which would otherwise compute them again
@@ -84,13 +106,18 @@ class VecEnv:
 
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.core.reset(np.arange(self.num_envs), self.rngs)
+        if self._compiled is not None:
+            return self._compiled.reset()
         return self._observe()
 
     def step(self, actions: npt.NDArray[np.int64]) -> VecStep:
+        if self._compiled is not None:
+            return self._compiled.step(actions)
         out = self.core.step(actions, self._startable, self._avail)
         obs, state, avail = self._observe()
         done = out.terminated | out.truncated
-        final_obs, final_state, final_avail = obs.copy(), state.copy(), avail.copy()
+        # every observation below is a fresh array: the reset's does not overwrite these
+        final_obs, final_state, final_avail = obs, state, avail
         final_phi = self._potential()
         phi = final_phi
         if done.any():
@@ -110,4 +137,85 @@ class VecEnv:
             final_avail,
             phi,
             final_phi,
+        )
+
+
+class _Frame:
+    """One set of the arrays a compiled step hands out (and the masks the next step uses)."""
+
+    def __init__(self, B: int, n: int, obs_size: int, state_size: int) -> None:
+        self.startable = np.zeros((B, 2, n), dtype=bool)
+        self.avail = np.zeros((B, 2, 4), dtype=bool)
+        self.obs = np.zeros((B, 2, obs_size), dtype=np.float32)
+        self.state = np.zeros((B, state_size), dtype=np.float32)
+        self.potential = np.zeros(B)
+
+    def copy_from(self, other: _Frame) -> None:
+        for name in ("startable", "avail", "obs", "state", "potential"):
+            np.copyto(getattr(self, name), getattr(other, name))
+
+
+class _CompiledSteps:
+    """VecEnv's step with the compiled kernels. The arrays of a step live in a ring of two
+    frames, so no page of them is allocated again: a step's arrays stay valid through the
+    next step (what a collector needs: the potential before and after a step) and are
+    overwritten by the one after it."""
+
+    def __init__(self, vec: VecEnv) -> None:
+        from hrcd.env.compiled import Kernels
+
+        self.vec, self.kernels = vec, Kernels(vec.core)
+        B, n = vec.num_envs, vec.core.n
+        self.all = np.arange(B, dtype=np.int64)
+        # ring[slot] = (final, post): before and after the auto-reset
+        self.ring = [
+            tuple(_Frame(B, n, vec.obs_size, vec.state_size) for _ in range(2)) for _ in range(2)
+        ]
+        self.slot = 0
+        self.current = self.ring[0][1]
+
+    def _fill(self, frame: _Frame, envs: npt.NDArray[np.int64]) -> None:
+        K = self.kernels
+        K.startable(envs, frame.startable)
+        K.masks(envs, frame.startable, frame.avail)
+        K.observe(envs, frame.startable, frame.obs)
+        K.global_state(envs, frame.state)
+        if self.vec.lag_weight is not None:
+            K.potential(envs, self.vec.lag_weight, frame.potential)
+
+    def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
+        self.current = self.ring[self.slot][1]
+        self._fill(self.current, self.all)
+        return self.current.obs, self.current.state, self.current.avail
+
+    def step(self, actions: npt.NDArray[np.int64]) -> VecStep:
+        vec, B, prev = self.vec, self.vec.num_envs, self.current
+        reward, terminated = np.empty(B), np.empty(B, dtype=bool)
+        truncated, invalid = np.empty(B, dtype=bool), np.empty((B, 2), dtype=bool)
+        acts = np.ascontiguousarray(actions, dtype=np.int64)
+        self.kernels.step(acts, prev.startable, prev.avail, reward, terminated, truncated, invalid)
+        self.slot ^= 1
+        final, post = self.ring[self.slot]
+        self._fill(final, self.all)
+        done = terminated | truncated
+        if done.any():
+            envs = np.nonzero(done)[0]
+            vec.core.reset(envs, [vec.rngs[i] for i in envs])
+            post.copy_from(final)
+            self._fill(post, envs.astype(np.int64))
+        else:
+            post = final
+        self.current = post
+        return VecStep(
+            post.obs,
+            post.state,
+            post.avail,
+            reward,
+            terminated,
+            truncated,
+            final.obs,
+            final.state,
+            final.avail,
+            post.potential,
+            final.potential,
         )
