@@ -524,6 +524,28 @@ def _potential(S: Any, T: Any, envs: Any, lag_weight: float, out: Any) -> None:
         out[b] = phi
 
 
+def _fill(
+    S: Any,
+    T: Any,
+    envs: Any,
+    lag_weight: float,
+    with_potential: bool,
+    startable: Any,
+    avail: Any,
+    obs: Any,
+    state: Any,
+    potential: Any,
+) -> None:
+    """Everything an agent or the trainer sees of ``envs``, in one call (a call into numba
+    costs a few microseconds of argument checks: at B = 16 that was most of a step)."""
+    _startable(S, T, envs, startable)
+    _masks(S, T, envs, startable, avail)
+    _observe(S, T, envs, startable, obs)
+    _global_state(S, T, envs, state)
+    if with_potential:
+        _potential(S, T, envs, lag_weight, potential)
+
+
 _COMPILED: dict[str, Any] = {}
 
 
@@ -535,6 +557,7 @@ def _compile() -> dict[str, Any]:
         jit = numba.njit(cache=True, nogil=True)
         names: tuple[str, ...] = ("_startable", "_may_leave", "_masks", "_start", "_step")
         names += ("_observe", "_global_state", "_block_sum", "_pairwise_sum", "_potential")
+        names += ("_fill",)
         g = globals()
         # the kernels call each other by their global names: compile callees first and
         # rebind the names, so numba resolves the calls to compiled functions
@@ -569,6 +592,30 @@ class Kernels:
 
     def potential(self, envs: IntArray, lag_weight: float, out: npt.NDArray[np.float64]) -> None:
         self.k["_potential"](self.core.S, self.tables, envs, lag_weight, out)
+
+    def fill(
+        self,
+        envs: IntArray,
+        lag_weight: float | None,
+        startable: BoolArray,
+        avail: BoolArray,
+        obs: npt.NDArray[np.float32],
+        state: npt.NDArray[np.float32],
+        potential: npt.NDArray[np.float64],
+    ) -> None:
+        """startable, masks, observations, states and (with ``lag_weight``) potentials."""
+        self.k["_fill"](
+            self.core.S,
+            self.tables,
+            envs,
+            0.0 if lag_weight is None else lag_weight,
+            lag_weight is not None,
+            startable,
+            avail,
+            obs,
+            state,
+            potential,
+        )
 
     def step(
         self,

@@ -175,13 +175,10 @@ class _CompiledSteps:
         self.current = self.ring[0][1]
 
     def _fill(self, frame: _Frame, envs: npt.NDArray[np.int64]) -> None:
-        K = self.kernels
-        K.startable(envs, frame.startable)
-        K.masks(envs, frame.startable, frame.avail)
-        K.observe(envs, frame.startable, frame.obs)
-        K.global_state(envs, frame.state)
-        if self.vec.lag_weight is not None:
-            K.potential(envs, self.vec.lag_weight, frame.potential)
+        f = frame
+        self.kernels.fill(
+            envs, self.vec.lag_weight, f.startable, f.avail, f.obs, f.state, f.potential
+        )
 
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.current = self.ring[self.slot][1]

@@ -97,6 +97,9 @@ class TrainConfig:
     use_masks: bool | None = None
     """Mask unavailable actions when acting and in targets (default: all but dqn, which like
     the paper's DQN ignores them and pays the invalid-action penalty)."""
+    env_backend: Literal["auto", "numpy", "numba"] = "auto"
+    """The vectorized env's implementation: the compiled kernels (numba, the ``fast`` extra)
+    or the NumPy core; ``auto`` takes numba where installed. Both give identical episodes."""
     device: str = "cpu"
     """Torch device: cpu, or cuda when asked and present."""
     tensorboard: bool = False

@@ -96,6 +96,7 @@ class Trainer:
             agent_id=True,
             last_action=True,
             lag_weight=config.shaping_lag if config.shaping else None,
+            backend=config.env_backend,
         )
         self.learner = QLearner(config, self.vec.obs_size, self.vec.state_size, 4, setup.gamma)
         capacity = min(config.buffer_size, config.episodes + config.num_envs)
