@@ -88,7 +88,7 @@ def lambda_targets(
 
     The recursion g_t = a_t + c_t · g_{t+1}, with a_t = r_t + γ(1 − term_t)(1 − λ·more_t)·V_t
     and c_t = γ(1 − term_t)·λ·more_t (more_t: step t + 1 happened), runs over NumPy rows:
-    a torch op per step cost ~20× more in dispatch than the arithmetic (8 % of a run).
+    a torch op per step costs far more in dispatch than its arithmetic (docs/learning.md).
     """
     not_done = 1.0 - terminated.cpu().numpy().astype(np.float32)
     more = np.zeros_like(not_done)
