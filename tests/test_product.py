@@ -165,7 +165,7 @@ def test_priority_matrix_form() -> None:
         (with_task(0, human=None, robot={"alpha": 99}), "nobody can do this task"),
         (with_task(1, human=None), "task 'b' field 'robot.fail_prob': robot failures are referred"),
         (with_task(0, robot={"fail_prob": 0.2}), "task 'a' field 'robot.fail_prob': failures are"),
-        (with_task(0, id="bad id!"), "field 'id': must use only letters"),
+        (with_task(0, id="bad id!"), "field 'id': must be 1 to 64 letters"),
         (
             {"name": "m", "tasks": [{"id": "a", "base_cost": 1}], "M_p": [[0, 1]]},
             "task 'a' field 'M_p': row 1 has 2 entries",

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal, NoReturn
 
 import numpy as np
 import typer
@@ -19,6 +20,7 @@ from rich.console import Console
 from hrcd.algorithms import ALGOS
 from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import generate as generate_product
+from hrcd.limits import TooLargeError
 from hrcd.product import Product, ProductError, fmt_num, load_product
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc
@@ -71,6 +73,8 @@ def solve(
     ] = None,
 ) -> None:
     """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap)."""
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit <= 1e6):
+        raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
     p = load_product(product)
     plan = solve_product(p, time_limit=time_limit)
     if json_out:
@@ -133,6 +137,9 @@ def train(
     device: Annotated[str, typer.Option(help="cpu, or cuda when present")] = "cpu",
     checkpoint_interval: Annotated[int, typer.Option(min=1, help="episodes")] = 200,
     resume: Annotated[Path | None, typer.Option(help="continue the run in this dir")] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace a run already in --out")
+    ] = False,
     tensorboard: Annotated[bool, typer.Option(help="log scalars to DIR/tb")] = False,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
@@ -170,6 +177,7 @@ def train(
         console=console,
         checkpoint_interval=checkpoint_interval,
         tensorboard=tensorboard,
+        overwrite=overwrite,
     )
     if result.plan is not None:
         print_plan(console, p, result.plan, title=f"Learned plan ({algo})")
@@ -218,8 +226,14 @@ def compare(
     episodes: Annotated[int | None, typer.Option(min=1, help="episode budget per run")] = None,
     seconds: Annotated[float | None, typer.Option(min=0.0, help="wall budget per run")] = None,
     jobs: Annotated[int | None, typer.Option(min=1, help="parallel runs (default: cores)")] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="start afresh in an existing --out")
+    ] = False,
 ) -> None:
-    """Table 7 analogue over seeds (CSV + markdown) and Fig. 9 curves with IQR bands."""
+    """Table 7 analogue over seeds (CSV + markdown) and Fig. 9 curves with IQR bands.
+
+    Into an existing comparison directory, finished runs are kept and interrupted ones
+    resumed (same product and budget), unless --overwrite."""
     names = [a.strip() for a in algos.split(",") if a.strip()]
     bad = [a for a in names if a not in ALGOS]
     if bad or not names:
@@ -239,6 +253,7 @@ def compare(
         seconds=seconds,
         jobs=jobs,
         console=console,
+        overwrite=overwrite,
     )
     typer.echo((out_dir / "table7.md").read_text(), nl=False)  # markdown: never re-wrapped
     console.print(f"J* = {fmt_num(comp.optimum)}; wrote table7.csv, table7.md, curves.png")
@@ -307,7 +322,9 @@ def demo(
     from hrcd.learn.training import run_training
 
     console.rule("[bold]QMIX-HRC training")
-    result = run_training(p, product, out, algo="qmix", seed=0, seconds=seconds, console=console)
+    result = run_training(
+        p, product, out, algo="qmix", seed=0, seconds=seconds, console=console, overwrite=True
+    )
     last = result.metrics[-1] if result.metrics else None
     if last is not None:
         console.print(
@@ -342,15 +359,39 @@ def _print_manual(p: Product, plans: list[tuple[str, Plan]]) -> None:
     console.print(table)
 
 
+def _fail(message: str) -> NoReturn:
+    """One line on stderr and exit status 2: how every bad input ends."""
+    err_console.print(f"hrcd: error: {message}", highlight=False, soft_wrap=True)
+    sys.exit(2)
+
+
 def main() -> None:
     try:
-        app()
-    except (ProductError, ScheduleError, SolverError, UserError, ReportError, RunError) as exc:
-        err_console.print(f"hrcd: error: {exc}", highlight=False, soft_wrap=True)
-        sys.exit(2)
+        code = app(standalone_mode=False)
+    except typer.Abort:  # Ctrl-C
+        _fail("interrupted")
+    except typer.TyperException as exc:  # click's usage errors, as typer re-exports them
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            typer.echo(ctx.get_help())  # plain `hrcd`: the help, as the user asked for
+            sys.exit(0)
+        # a bad option value or command: one line, not click's usage box
+        where = f"hrcd {ctx.info_name}: " if ctx is not None and ctx.parent is not None else ""
+        text = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        _fail(f"{where}{text}".replace("\n", " "))
+    except (
+        ProductError,
+        ScheduleError,
+        SolverError,
+        UserError,
+        ReportError,
+        RunError,
+        TooLargeError,
+    ) as exc:
+        _fail(str(exc))
     except OSError as exc:
-        err_console.print(f"hrcd: error: {exc}", highlight=False, soft_wrap=True)
-        sys.exit(2)
+        _fail(str(exc))
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

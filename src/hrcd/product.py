@@ -14,6 +14,7 @@ Costs follow the paper's Table 5: ``cost = multiplier * base_cost`` where the mu
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -44,44 +45,141 @@ class ProductError(ValueError):
     """A product file is unreadable or invalid; the message is one line for the user."""
 
 
+# ----------------------------------------------------------------------------- limits
+# Every number is finite and bounded so that each later stage stays bounded too: CP-SAT
+# scales costs to integers (by up to 10^6) and sums them with time_cost × makespan in 64 bits,
+# the env's arrays grow with tasks, screws and durations, rendering with the grid.
+MAX_FILE_BYTES = 8 * 1024 * 1024
+"""A product file larger than this is refused before it is parsed."""
+MAX_TASKS = 1000
+MAX_BASE_COST = 1e5
+MAX_COST = 1e7
+"""An explicit ``cost``, and any multiplier × base_cost."""
+MAX_DURATION = 1000
+"""Time steps of one task for one role."""
+MAX_SCREWS = 100
+MAX_TIME_COST = 1e5
+MIN_STEP_SECONDS, MAX_STEP_SECONDS = 1e-3, 1e5
+MAX_ID_LENGTH, MAX_NAME_LENGTH = 64, 200
+ID_PATTERN = rf"^[A-Za-z0-9_][A-Za-z0-9_.-]{{0,{MAX_ID_LENGTH - 1}}}$"
+"""Letters, digits, '_', '.', '-', not starting with '.' or '-' (so never an option or a path
+like '..')."""
+
+
 # --------------------------------------------------------------------------- raw schema
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=False)
+    # strict: no bool for a number, no "1" for 1; floats must be finite
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
 class _HumanIn(_Strict):
     beta: float = Field(1.0, ge=1.0, le=5.0)
-    cost: float | None = Field(None, ge=0.0)
-    duration: int | None = Field(None, ge=1)
+    cost: float | None = Field(None, ge=0.0, le=MAX_COST)
+    duration: int | None = Field(None, ge=1, le=MAX_DURATION)
 
 
 class _RobotIn(_Strict):
     alpha: float = Field(1.0, ge=1.0, le=ROBOT_CANNOT)
-    cost: float | None = Field(None, ge=0.0)
-    duration: int | None = Field(None, ge=1)
+    cost: float | None = Field(None, ge=0.0, le=MAX_COST)
+    duration: int | None = Field(None, ge=1, le=MAX_DURATION)
     fail_prob: float = Field(0.0, ge=0.0, lt=1.0)
 
 
 class _TaskIn(_Strict):
-    id: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
-    name: str | None = None
-    level: int | None = None
+    id: str = Field(pattern=ID_PATTERN)
+    name: str | None = Field(None, max_length=MAX_NAME_LENGTH)
+    level: int | None = Field(None, ge=-(10**9), le=10**9)
     after: list[str] | None = None
-    base_cost: float = Field(ge=0.0)
-    screws: int = Field(0, ge=0)
+    base_cost: float = Field(ge=0.0, le=MAX_BASE_COST)
+    screws: int = Field(0, ge=0, le=MAX_SCREWS)
     human: _HumanIn | None = Field(default_factory=_HumanIn)
     robot: _RobotIn | None = Field(default_factory=_RobotIn)
 
 
 class _ProductIn(_Strict):
-    name: str = Field(min_length=1)
-    description: str = ""
-    time_cost: float = Field(1.0, ge=0.0)
-    step_seconds: float = Field(1.0, gt=0.0)
-    tasks: list[_TaskIn] = Field(min_length=1)
+    name: str = Field(min_length=1, max_length=MAX_NAME_LENGTH)
+    description: str = Field("", max_length=20_000)
+    time_cost: float = Field(1.0, ge=0.0, le=MAX_TIME_COST)
+    step_seconds: float = Field(1.0, ge=MIN_STEP_SECONDS, le=MAX_STEP_SECONDS)
+    tasks: list[_TaskIn] = Field(min_length=1, max_length=MAX_TASKS)
     priority_matrix: list[list[int]] | None = Field(None, alias="M_p")
 
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    model_config = ConfigDict(
+        extra="forbid", populate_by_name=True, strict=True, allow_inf_nan=False
+    )
+
+
+# ------------------------------------------------------------------------- YAML loader
+class _Yaml12Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2's core schema for scalars, and strict mappings.
+
+    YAML 1.1 (PyYAML's default) reads ``1:30`` as 90, ``012`` as 10 and ``yes``/``on`` as
+    true; 1.2 reads them as text, and only ``true``/``false`` are booleans. A key given twice
+    is an error, not the last value silently winning.
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        self.flatten_mapping(node)
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:
+                continue  # an unhashable key: the base class reports it
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key '{key}'", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def _yaml12_int(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> int:
+    text = str(loader.construct_scalar(node))
+    digits = text.lstrip("+-")
+    if len(digits) > 40:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"a number with {len(digits)} digits", node.start_mark
+        )
+    sign = -1 if text.startswith("-") else 1
+    if digits.startswith("0o"):
+        return sign * int(digits[2:], 8)
+    if digits.startswith("0x"):
+        return sign * int(digits[2:], 16)
+    return sign * int(digits, 10)
+
+
+def _yaml12_float(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> float:
+    text = str(loader.construct_scalar(node)).lower()
+    if text.lstrip("+-") == ".inf":
+        return -math.inf if text.startswith("-") else math.inf
+    if text == ".nan":
+        return math.nan
+    return float(text)
+
+
+_BOOL, _INT, _FLOAT = "tag:yaml.org,2002:bool", "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_Yaml12Loader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag not in (_BOOL, _INT, _FLOAT)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_Yaml12Loader.add_implicit_resolver(
+    _BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
+)
+_Yaml12Loader.add_implicit_resolver(
+    _INT, re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$"), list("-+0123456789")
+)
+_Yaml12Loader.add_implicit_resolver(
+    _FLOAT,
+    re.compile(
+        r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+    ),
+    list("-+.0123456789"),
+)
+_Yaml12Loader.add_constructor(_INT, _yaml12_int)
+_Yaml12Loader.add_constructor(_FLOAT, _yaml12_float)
 
 
 # ------------------------------------------------------------------------ resolved model
@@ -189,18 +287,29 @@ def load_product(path: str | Path) -> Product:
     """Read and validate a product file; raise :class:`ProductError` with a one-line message."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)  # bounded: /dev/zero is a file too
     except FileNotFoundError:
         raise ProductError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProductError(f"{p}: cannot read: {exc}") from None
+    except OSError as exc:
+        raise ProductError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ProductError(f"{p}: larger than {MAX_FILE_BYTES // 2**20} MiB (not a product file)")
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProductError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        data = yaml.load(text, Loader=_Yaml12Loader)  # a SafeLoader: builds plain data only
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        where = f" line {mark.line + 1}, column {mark.column + 1}:" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ProductError(f"{p}:{where}: YAML syntax error: {problem}") from None
+        raise ProductError(f"{p}:{where} YAML syntax error: {_printable(problem)}") from None
+    except RecursionError:
+        raise ProductError(f"{p}: nested too deeply (not a product file)") from None
+    except ValueError as exc:  # a scalar YAML accepts but Python cannot hold
+        raise ProductError(f"{p}: unreadable value ({_printable(str(exc))})") from None
     return parse_product(data, source=str(p))
 
 
@@ -213,6 +322,8 @@ def parse_product(data: object, source: str = "<memory>") -> Product:
         raw = _ProductIn.model_validate(data)
     except ValidationError as exc:
         raise ProductError(_describe(source, data, exc)) from None
+    except RecursionError:
+        raise ProductError(f"{source}: nested too deeply (not a product file)") from None
     return _resolve(raw, source)
 
 
@@ -235,7 +346,10 @@ def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> str
     elif err["type"] == "missing":
         msg = "required field is missing"
     elif err["type"] == "string_pattern_mismatch":
-        msg = "must use only letters, digits, '_', '.', '-'"
+        msg = (
+            f"must be 1 to {MAX_ID_LENGTH} letters, digits, '_', '.', '-', not starting "
+            "with '.' or '-'"
+        )
     field_part = f" field '{_printable(fld)}'" if fld else ""
     return f"{source}:{where}{field_part}: {_printable(msg)}"
 

@@ -43,8 +43,22 @@ def render_ansi(core: Core, b: int = 0) -> str:
     return "\n".join(lines)
 
 
-def render_rgb(core: Core, b: int = 0, cell: int = 32) -> npt.NDArray[np.uint8]:
-    """An RGB image (H·cell, W·cell, 3): blocks coloured by status, agents as squares."""
+MAX_PIXELS = 4096
+"""The longer side of a rendered grid at most (cells shrink to fit, down to 4 px)."""
+MAX_LABELLED_TASKS = 150
+"""Above this many tasks the PNG leaves out the per-block ids and the legend."""
+
+
+def cell_size(core: Core, largest: int = 32) -> int:
+    """Pixels per cell: ``largest``, or less so that the grid fits in MAX_PIXELS."""
+    lay = core.layout
+    return max(4, min(largest, MAX_PIXELS // max(lay.height, lay.width)))
+
+
+def render_rgb(core: Core, b: int = 0, cell: int | None = None) -> npt.NDArray[np.uint8]:
+    """An RGB image (H·cell, W·cell, 3): blocks coloured by status, agents as squares.
+    ``cell`` defaults to :func:`cell_size` (large grids render smaller)."""
+    cell = cell_size(core) if cell is None else cell
     lay = core.layout
     img = np.zeros((lay.height * cell, lay.width * cell, 3), dtype=np.uint8)
     ready = core.startable()[b].any(axis=0)
@@ -76,18 +90,22 @@ def save_figure(core: Core, path: str, b: int = 0, title: str | None = None) -> 
     import matplotlib.pyplot as plt
 
     lay = core.layout
-    cell = 32
+    cell = cell_size(core)
     img = render_rgb(core, b, cell)
-    fig, ax = plt.subplots(figsize=(4.5 + 0.45 * lay.width, 1.2 + 0.45 * lay.height), dpi=120)
+    labelled = core.n <= MAX_LABELLED_TASKS
+    size = (min(24.0, 4.5 + 0.45 * lay.width), min(24.0, 1.2 + 0.45 * lay.height))
+    fig, ax = plt.subplots(figsize=size, dpi=120)
     ax.imshow(img)
-    for k in range(core.n):
+    for k in range(core.n if labelled else 0):
         r, c = int(lay.task_row[k]), int(lay.task_col[k])
         ax.text(
             c * cell + cell / 2, r * cell + cell / 2, str(k), ha="center", va="center", fontsize=8
         )
     legend = "\n".join(f"{k:>2}  {t.id}" for k, t in enumerate(core.product.tasks))
+    if not labelled:
+        legend = f"{core.n} tasks:\nids left out\n(hrcd render\nwithout --out\nlists them)"
     ax.text(lay.width * cell + 10, 0, legend, ha="left", va="top", fontsize=7, family="monospace")
-    for r in range(lay.height):
+    for r in range(lay.height if labelled else 0):
         ax.text(
             -6,
             r * cell + cell / 2,

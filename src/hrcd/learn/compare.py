@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,12 +21,20 @@ from rich.console import Console
 from hrcd.algorithms import algorithm
 from hrcd.learn.config import TrainConfig
 from hrcd.learn.parallel import report_event, run_parallel, threads_per_job
-from hrcd.learn.training import run_training
-from hrcd.product import load_product
+from hrcd.learn.training import resume_training, run_training
+from hrcd.product import Product, load_product
 from hrcd.report.plots import comparison_curves
 from hrcd.report.progress import ProgressDisplay
-from hrcd.runs import ComparisonData, RunDir, read_comparison, run_dir, write_comparison_meta
+from hrcd.runs import (
+    ComparisonData,
+    RunDir,
+    RunError,
+    read_comparison,
+    run_dir,
+    write_comparison_meta,
+)
 from hrcd.runs.convergence import write_table7
+from hrcd.schedule import Plan
 from hrcd.solver import solve
 
 __all__ = ["Comparison", "load_comparison", "run_comparison"]
@@ -36,6 +45,9 @@ Comparison = ComparisonData
 def _train_one(job: dict[str, Any]) -> dict[str, Any]:
     """One run in a worker process; its evaluation rows go to the parent's progress display."""
     algo, seed = job["algo"], job["seed"]
+    if job["resume"]:
+        result = resume_training(Path(job["run_dir"]))
+        return {"algo": algo, "seed": seed, "final_objective": _objective(result.plan)}
     result = run_training(
         load_product(job["product"]),
         Path(job["product"]),
@@ -45,12 +57,13 @@ def _train_one(job: dict[str, Any]) -> dict[str, Any]:
         episodes=job["episodes"],
         seconds=job["seconds"],
         on_row=lambda row: report_event((algo, seed, int(row["episode"]), row["plan_objective"])),
+        overwrite=True,  # the parent decided: nothing worth keeping is there
     )
-    return {
-        "algo": algo,
-        "seed": seed,
-        "final_objective": None if result.plan is None else result.plan.objective,
-    }
+    return {"algo": algo, "seed": seed, "final_objective": _objective(result.plan)}
+
+
+def _objective(plan: Plan | None) -> float | None:
+    return None if plan is None else plan.objective
 
 
 def _status(latest: dict[tuple[str, int], tuple[int, float]], algo: str) -> str:
@@ -73,33 +86,79 @@ def run_comparison(
     seconds: float | None = None,
     jobs: int | None = None,
     console: Console | None = None,
+    overwrite: bool = False,
 ) -> Comparison:
-    """Train every (algorithm, seed) pair and write the Table 7 and Fig. 9 analogues."""
+    """Train every (algorithm, seed) pair and write the Table 7 and Fig. 9 analogues.
+
+    Into a directory that holds an earlier comparison of the same product and budget, the
+    finished runs are kept, interrupted ones resumed from their checkpoints, and only the
+    rest trained; a different product or budget there is refused unless ``overwrite``,
+    which starts afresh.
+    """
     for a in algos:
         algorithm(a)  # an unknown name fails before any process starts
     product = load_product(product_path)
-    out.mkdir(parents=True, exist_ok=True)
     here = RunDir(out)
+    with here.lock():
+        return _run_locked(
+            product_path, out, algos, seeds, episodes, seconds, jobs, console, overwrite, product
+        )
+
+
+def _run_locked(
+    product_path: Path,
+    out: Path,
+    algos: Sequence[str],
+    seeds: int,
+    episodes: int | None,
+    seconds: float | None,
+    jobs: int | None,
+    console: Console | None,
+    overwrite: bool,
+    product: Product,
+) -> Comparison:
+    here = RunDir(out)
+    budget_episodes = episodes if episodes is not None else TrainConfig.episodes
+    if overwrite:
+        shutil.rmtree(out / "runs", ignore_errors=True)
+        (out / "compare.json").unlink(missing_ok=True)
+    elif here.product_path.exists() and here.product_path.read_bytes() != product_path.read_bytes():
+        raise RunError(f"{out}: holds a comparison of another product; use --overwrite")
     here.write_product(product_path)
     optimum = solve(product)
     here.write_optimum(optimum)
-    n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(algos) * seeds))
-    todo = [
-        {
-            "product": str(product_path),
-            "algo": algo,
-            "seed": seed,
-            "episodes": episodes,
-            "seconds": seconds,
-            "run_dir": str(run_dir(out, algo, seed).path),
-        }
-        for algo in algos
-        for seed in range(seeds)
-    ]
+    todo, kept = [], {}
+    for algo in algos:
+        for seed in range(seeds):
+            rd = run_dir(out, algo, seed)
+            if rd.has_run() and not overwrite:
+                cfg = rd.read_config()
+                if (cfg.get("episodes"), cfg.get("seconds")) != (budget_episodes, seconds):
+                    raise RunError(
+                        f"{rd.path}: trained with another budget ({cfg.get('episodes')} "
+                        f"episodes, {cfg.get('seconds')} s); use --overwrite"
+                    )
+                if rd.result_path.exists():
+                    kept[(algo, seed)] = rd.read_result()["plan_objective"]
+                    continue
+            todo.append(
+                {
+                    "product": str(product_path),
+                    "algo": algo,
+                    "seed": seed,
+                    "episodes": episodes,
+                    "seconds": seconds,
+                    "run_dir": str(rd.path),
+                    "resume": rd.checkpoint_path.exists() and not overwrite,
+                }
+            )
+    n_jobs = max(1, min(jobs or os.cpu_count() or 1, max(1, len(todo))))
+    if kept and console is not None:
+        console.print(f"{out}: keeping {len(kept)} finished runs, training {len(todo)}")
     latest: dict[tuple[str, int], tuple[int, float]] = {}
     with ProgressDisplay(console, "seeds") as bars:
         for a in algos:
-            bars.add(a, seeds)
+            bars.add(a, seeds, sum(1 for k in kept if k[0] == a))
 
         def on_event(event: tuple[str, int, int, float]) -> None:
             algo, seed, episode, j = event
@@ -111,9 +170,9 @@ def run_comparison(
             bars.update(job["algo"], advance=1, status=_status(latest, job["algo"]))
 
         finished = run_parallel(_train_one, todo, n_jobs, on_event=on_event, on_done=on_done)
-    finals = {(r["algo"], r["seed"]): r["final_objective"] for r in finished}
+    finals = {**kept, **{(r["algo"], r["seed"]): r["final_objective"] for r in finished}}
     budget = {
-        "episodes": episodes if episodes is not None else TrainConfig.episodes,
+        "episodes": budget_episodes,
         "seconds": seconds,
         "jobs": n_jobs,
         "threads_per_job": threads_per_job(n_jobs),

@@ -32,6 +32,7 @@ from hrcd.learn.buffer import EpisodeBuffer
 from hrcd.learn.config import TrainConfig, TrainSetup
 from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.sinks import Sink
+from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
 from hrcd.runs import converged_episode
 from hrcd.schedule import Plan, at_optimum, gap, plan_from_json
@@ -70,6 +71,42 @@ class TrainResult:
         return None if self.best_plan is None else gap(self.best_plan.objective, self.optimum)
 
 
+def memory_estimate(
+    config: TrainConfig, step_limit: int, capacity: int, obs_size: int, state_size: int
+) -> int:
+    """Bytes a run allocates for its episodes: the replay buffer, one iteration's collection
+    and a sampled batch (three copies: the batch, its float observations, the unroll)."""
+    T = step_limit
+    per_step = 2 * obs_size + 4 * state_size + 8 + 24  # obs bytes, state, masks, the rest
+    replay = capacity * (T + 1) * per_step
+    collect = config.num_envs * (T + 1) * (8 * obs_size + 4 * state_size + 48)
+    batch = (
+        3 * config.batch_size * (T + 1) * (8 * obs_size + 4 * state_size + 8 * config.hidden_dim)
+    )
+    return replay + collect + batch
+
+
+def check_memory(
+    product: Product,
+    config: TrainConfig,
+    setup: TrainSetup,
+    capacity: int,
+    obs_size: int,
+    state_size: int,
+) -> None:
+    """Refuse a run whose episode arrays would not fit in memory, before allocating them."""
+    need = memory_estimate(config, setup.step_limit, capacity, obs_size, state_size)
+    limit = memory_limit()
+    if need > limit:
+        raise TooLargeError(
+            f"{product.source}: training would need about {format_bytes(need)} for its "
+            f"episodes (up to {setup.step_limit:,} steps each, a replay of {capacity} "
+            f"episodes, {len(product.tasks)} tasks in the state); the limit here is "
+            f"{format_bytes(limit)}: lower TrainConfig.buffer_size or episode_limit, or set "
+            "HRCD_MEMORY_GIB"
+        )
+
+
 class Trainer:
     """The run loop of one algorithm on one product (see the module docstring)."""
 
@@ -98,8 +135,9 @@ class Trainer:
             lag_weight=config.shaping_lag if config.shaping else None,
             backend=config.env_backend,
         )
-        self.learner = QLearner(config, self.vec.obs_size, self.vec.state_size, 4, setup.gamma)
         capacity = min(config.buffer_size, config.episodes + config.num_envs)
+        check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
+        self.learner = QLearner(config, self.vec.obs_size, self.vec.state_size, 4, setup.gamma)
         self.buffer = EpisodeBuffer(
             capacity, self.vec.core.max_steps, self.vec.obs_size, self.vec.state_size, 4
         )

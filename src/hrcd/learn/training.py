@@ -53,21 +53,32 @@ def run_training(
     console: Console | None = None,
     episodes: int | None = None,
     on_row: Callable[[Mapping[str, float]], None] | None = None,
+    overwrite: bool = False,
     **overrides: Any,
 ) -> TrainResult:
-    """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes."""
+    """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes.
+
+    A directory that already holds a run is refused unless ``overwrite`` (continue one with
+    :func:`resume_training`); one that another process is writing is refused in any case.
+    """
     cfg = replace(TrainConfig(), **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
     run = RunDir(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    run.clear_outputs()
-    run.write_product(product_path)
-    run.write_config(product_path, cfg.to_dict())
-    setup, optimum = solve_setup(product, cfg)
-    run.write_optimum(optimum)
-    trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
-    return _train(trainer, run, console, on_row)
+    with run.lock():
+        if run.has_run() and not overwrite:
+            raise RunError(
+                f"{run_dir}: already holds a training run; continue it with --resume "
+                f"{run_dir}, or replace it with --overwrite"
+            )
+        run.clear_outputs()
+        run.checkpoint_path.unlink(missing_ok=True)
+        run.write_product(product_path)
+        run.write_config(product_path, cfg.to_dict())
+        setup, optimum = solve_setup(product, cfg)
+        run.write_optimum(optimum)
+        trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
+        return _train(trainer, run, console, on_row)
 
 
 def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainResult:
@@ -81,11 +92,13 @@ def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainRe
     state = load_checkpoint(run)
     product = run.read_product()
     cfg = TrainConfig.from_dict(state["config"])
-    trainer = Trainer(product, cfg, _setup(state, product, cfg), checkpoint=run.checkpoint_path)
-    _load(trainer, state, run)
-    trainer.metrics = [r for r in run.read_metrics() if r["episode"] <= trainer.episode]
-    run.write_metrics(trainer.metrics)
-    return _train(trainer, run, console)
+    with run.lock():
+        setup = _setup(state, product, cfg)
+        trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
+        _load(trainer, state, run)
+        trainer.metrics = [r for r in run.read_metrics() if r["episode"] <= trainer.episode]
+        run.write_metrics(trainer.metrics)
+        return _train(trainer, run, console)
 
 
 def _train(

@@ -14,6 +14,7 @@
                           counters
     DIR/curve.png         the Fig. 9-style learning curve
     DIR/tb/               TensorBoard events (with ``--tensorboard``)
+    DIR/.lock             held by the process writing the run (its pid inside)
 
 This module owns the format: it reads and writes every file (atomically), and turns a
 missing or damaged file into one :class:`RunError` line naming the file and the problem.
@@ -22,10 +23,13 @@ It needs neither torch nor the learner.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import json
 import math
-from collections.abc import Mapping, Sequence
+import os
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,6 +167,34 @@ class RunDir:
     def clear_outputs(self) -> None:
         for name in self.OUTPUTS:
             (self.path / name).unlink(missing_ok=True)
+
+    def has_run(self) -> bool:
+        """Whether a run was trained here (finished or not)."""
+        return any(
+            (self.path / name).exists() for name in ("checkpoint.pt", "metrics.csv", "result.json")
+        )
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold the directory for one writer: a second process gets a :class:`RunError`
+        with the first one's pid at once, rather than both writing into the same files."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        path = self.path / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.read(fd, 32).decode("ascii", "replace").strip() or "?"
+            os.close(fd)
+            raise RunError(
+                f"{self.path}: in use by process {owner} (another hrcd writes this run)"
+            ) from None
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            yield
+        finally:
+            os.close(fd)  # closing releases the lock
 
     # ------------------------------------------------------------------------- product
     def read_product(self) -> Product:

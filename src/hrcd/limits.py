@@ -1,0 +1,39 @@
+"""How much memory one hrcd command may plan to use, and the error when it would need more.
+
+Training and rendering estimate what they will allocate from the product before they
+allocate it, and refuse with a :class:`TooLargeError` (one line: what it would need, the
+limit, what to lower) rather than let the machine run out of memory. The limit is half the
+machine's physical memory, or ``HRCD_MEMORY_GIB`` where that is set.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["TooLargeError", "format_bytes", "memory_limit"]
+
+
+class TooLargeError(ValueError):
+    """A product or setting would need more memory than the limit (one line for the user)."""
+
+
+def memory_limit() -> int:
+    """Bytes one command may plan to allocate."""
+    override = os.environ.get("HRCD_MEMORY_GIB")
+    if override:
+        try:
+            return int(float(override) * 2**30)
+        except ValueError:
+            raise TooLargeError(f"HRCD_MEMORY_GIB={override!r}: expected a number of GiB") from None
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # no sysconf here: assume a small machine
+        physical = 8 * 2**30
+    return physical // 2
+
+
+def format_bytes(n: float) -> str:
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("kiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.1f} {unit}"
+    return f"{n:.0f} B"
