@@ -124,6 +124,9 @@ def solve(
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
     solver.parameters.random_seed = seed
+    # CP-SAT's own Ctrl-C handler would replace Python's for the rest of the process, so
+    # a later Ctrl-C kills hrcd outright (no cleanup of worker processes or files)
+    solver.parameters.catch_sigint_signal = False
     if time_limit is not None:
         solver.parameters.max_time_in_seconds = float(time_limit)
     status = solver.solve(m)

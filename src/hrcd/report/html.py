@@ -160,6 +160,7 @@ def _run_report(directory: Path) -> tuple[str, str]:
     cfg = run.read_config()
     metrics = run.read_metrics()
     learned = run.read_plan(product)
+    run.read_rollout()  # a damaged rollout.json is reported whether or not a plan is shown
     algo, seed = result["algo"], result["seed"]
     conv = result["converged_episode"]
     cards = [

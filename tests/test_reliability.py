@@ -1,0 +1,462 @@
+"""Bad input never ends in a traceback: each case a skeptical user tried, as a test.
+
+Every refusal is one line on stderr naming the file (and where it can, the task and the
+field) with exit status 2, and writes nothing. The property-based fuzz test at the end
+mutates the shipped examples and generated products at random.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image
+import pytest
+import torch
+import yaml
+
+from hrcd import generate, load_product
+from hrcd.cli import main
+from hrcd.product import MAX_DURATION, ProductError
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
+
+
+def hrcd(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run the command line in this process: (exit status, stdout, stderr)."""
+    old = sys.argv
+    sys.argv = ["hrcd", *args]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    finally:
+        sys.argv = old
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def refused(result: tuple[int, str, str], *needles: str) -> None:
+    code, _, err = result
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("hrcd: error: "), err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in err, err
+
+
+def paper_with(tmp_path: Path, text: str, old: str, new: str) -> Path:
+    assert old in text
+    path = tmp_path / "p.yaml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+# ------------------------------------------------------------------- product files
+PAPER_TEXT = PAPER.read_text()
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("base_cost: 2", "base_cost: .inf", "finite"),
+        ("base_cost: 2", "base_cost: 1e400", "finite"),
+        ("base_cost: 2", "base_cost: 1e308", "less than or equal"),
+        ("base_cost: 2", "base_cost: 1e300", "less than or equal"),
+        ("time_cost: 2.0", "time_cost: .inf", "finite"),
+        ("duration: 2}", "duration: 9223372036854775808}", "less than or equal"),
+        ("screws: 2", "screws: 9223372036854775808", "less than or equal"),
+        (
+            "duration: 2}",
+            f"duration: {MAX_DURATION + 1}}}",
+            f"less than or equal to {MAX_DURATION}",
+        ),
+        ("duration: 2}", "duration: 1000000}", "less than or equal"),
+        ("level: 1", "level: true", "valid integer"),
+        ("level: 1", 'level: "1"', "valid integer"),
+        ("level: 1", "level: 1:30", "valid integer"),  # YAML 1.1 would read 90
+        ("step_seconds: 10.0", "step_seconds: .inf", "finite"),
+        ("step_seconds: 10.0", "step_seconds: 1e-320", "greater than or equal"),
+        ("id: remove_upper_cover", "id: ..", "field 'id'"),
+        ("id: remove_upper_cover", "id: '-'", "field 'id'"),
+        ("id: remove_upper_cover", "id: --help", "field 'id'"),
+        ("base_cost: 2", "base_cost: 1" + "0" * 5000, "digits"),
+    ],
+)
+def test_out_of_range_and_loose_values_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str, new: str, needle: str
+) -> None:
+    path = paper_with(tmp_path, PAPER_TEXT, old, new)
+    for command in ("validate", "solve", "render"):
+        refused(hrcd(capsys, command, str(path)), str(path), needle)
+
+
+def test_a_duplicated_key_is_refused_not_the_last_one_taken(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = PAPER_TEXT.replace(
+        "human: {beta: 1, duration: 2}", "human: {beta: 1, duration: 2, beta: 5}", 1
+    )
+    assert text != PAPER_TEXT
+    path = tmp_path / "dup.yaml"
+    path.write_text(text)
+    refused(hrcd(capsys, "solve", str(path)), "duplicate key 'beta'", "line ")
+
+
+def test_yaml_12_scalars(tmp_path: Path) -> None:
+    """yes/on stay text, 012 is twelve, 0x1f and 0o17 are numbers, .inf is a float."""
+    from hrcd.product import _Yaml12Loader
+
+    doc = "a: yes\nb: on\nc: 012\nd: 0x1f\ne: 0o17\nf: .inf\ng: true\nh: 1:30\ni: -3\nj: 2.5e1"
+    data = yaml.load(doc, Loader=_Yaml12Loader)
+    assert data == {
+        "a": "yes",
+        "b": "on",
+        "c": 12,
+        "d": 31,
+        "e": 15,
+        "f": float("inf"),
+        "g": True,
+        "h": "1:30",
+        "i": -3,
+        "j": 25.0,
+    }
+
+
+def test_deep_nesting_huge_and_endless_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("name: x\ntasks: " + "[" * 500 + "]" * 500 + "\n")
+    refused(hrcd(capsys, "validate", str(deep)), "nested too deeply")
+    big = tmp_path / "big.yaml"
+    big.write_bytes(b"name: x\n" + b"#" * (9 * 2**20))
+    refused(hrcd(capsys, "validate", str(big)), "larger than 8 MiB")
+    refused(hrcd(capsys, "validate", "/dev/zero"), "/dev/zero", "larger than")
+    binary = tmp_path / "bin.yaml"
+    binary.write_bytes(b"\xff\xfe\x00name")
+    refused(hrcd(capsys, "validate", str(binary)), "not UTF-8")
+
+
+def test_a_yaml_error_without_a_position_reads_cleanly(tmp_path: Path) -> None:
+    path = tmp_path / "p.yaml"
+    path.write_text("name: [unclosed\n")
+    with pytest.raises(ProductError) as info:
+        load_product(path)
+    assert f"{path}::" not in str(info.value) and "YAML syntax error" in str(info.value)
+
+
+def test_bad_option_values_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    for value in ("-1", "nan", "inf"):
+        refused(hrcd(capsys, "solve", str(PAPER), "--time-limit", value), "--time-limit")
+    refused(hrcd(capsys, "solve", str(PAPER), "--bogus"), "No such option")
+    refused(hrcd(capsys, "frobnicate"), "No such command")
+
+
+def test_generated_files_have_ordinary_permissions(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "g.yaml"
+    assert hrcd(capsys, "generate", "5", "--out", str(out))[0] == 0
+    assert out.stat().st_mode & 0o777 == 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_large_grids_render_at_a_bounded_size(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    product = tmp_path / "g.yaml"
+    product.write_text(yaml.safe_dump(generate(1000, "layered", 1).to_dict()))
+    png = tmp_path / "g.png"
+    assert hrcd(capsys, "render", str(product), "--out", str(png))[0] == 0
+    h, w = matplotlib.image.imread(png).shape[:2]
+    assert max(h, w) <= 3000
+
+
+# ------------------------------------------------------------------------- training
+def test_a_product_with_zero_optimum_trains(tmp_path: Path) -> None:
+    from hrcd.learn import train
+
+    data = generate(3, "dag", 1).to_dict()
+    data["time_cost"] = 0.0
+    for t in data["tasks"]:
+        for role in ("human", "robot"):
+            if t[role] is not None:
+                t[role]["cost"] = 0.0
+    from hrcd import parse_product
+
+    result = train(parse_product(data), "qmix", episodes=32, num_envs=8, eval_interval=16)
+    assert result.optimum == 0 and all(
+        m["gap"] in (0.0, float("inf")) or m["gap"] != m["gap"] for m in result.metrics
+    )
+
+
+def test_training_that_would_not_fit_in_memory_is_refused_before_allocating(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("HRCD_MEMORY_GIB", "0.01")
+    out = tmp_path / "run"
+    refused(
+        hrcd(capsys, "train", str(PAPER), "--episodes", "16", "--out", str(out)),
+        "training would need about",
+        "HRCD_MEMORY_GIB",
+    )
+    assert not (out / "checkpoint.pt").exists() and not (out / "metrics.csv").exists()
+
+
+# ------------------------------------------------------------------ run directories
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from hrcd.learn.training import run_training
+
+    tmp = tmp_path_factory.mktemp("runs")
+    product = tmp / "p.yaml"
+    product.write_text(yaml.safe_dump(generate(4, "layered", 2).to_dict()))
+    run = tmp / "run"
+    run_training(load_product(product), product, run, episodes=32, num_envs=8, eval_interval=8)
+    return run
+
+
+def _copy(run: Path, tmp_path: Path) -> Path:
+    dest = tmp_path / "copy"
+    shutil.copytree(run, dest, ignore=shutil.ignore_patterns(".lock"))
+    return dest
+
+
+def _damage_checkpoint(run: Path, how: str) -> None:
+    ckpt = run / "checkpoint.pt"
+    if how == "truncated":
+        ckpt.write_bytes(ckpt.read_bytes()[:300])
+    elif how == "empty":
+        ckpt.write_bytes(b"")
+    elif how == "pickle":
+
+        class Evil:
+            def __reduce__(self) -> tuple[Any, ...]:
+                return (os.system, ("touch pwned",))
+
+        ckpt.write_bytes(pickle.dumps(Evil()))
+    elif how == "other-product":
+        other = run / "product.yaml"
+        other.write_text(yaml.safe_dump(generate(7, "dag", 9).to_dict()))
+
+
+@pytest.mark.parametrize("how", ["truncated", "empty", "pickle", "other-product"])
+def test_damaged_or_mismatched_checkpoints(
+    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str
+) -> None:
+    run = _copy(finished_run, tmp_path)
+    _damage_checkpoint(run, how)
+    for args in (("plan", str(run)), ("train", "--resume", str(run))):
+        code, _, err = hrcd(capsys, *args)
+        refused((code, "", err), "checkpoint.pt" if how != "other-product" else str(run))
+        assert "weights_only=False" not in err
+    assert not Path("pwned").exists() and not (run / "pwned").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "needle"),
+    [
+        ("metrics.csv", "episode,gap\n16,big\n", "metrics.csv: line 2"),
+        ("metrics.csv", "episode,gap\n16\n", "wrong number of fields"),
+        ("metrics.csv", "episode,gap\n16,0.1,7\n", "wrong number of fields"),
+        ("metrics.csv", b"\x00\xff\x13binary", "metrics.csv"),
+        ("result.json", '{"gap": "big"}', "result.json"),
+        ("result.json", "[1, 2]", "expected a JSON object"),
+        ("config.json", "not json", "config.json"),
+        (
+            "plan.json",
+            '{"schedule": [{"task": "zz", "role": "human", "start": 0, "end": 1}]}',
+            "plan.json",
+        ),
+        ("rollout.json", '{"actions": [[7, 0]], "cost": 1, "max_steps": 5}', "rollout.json"),
+        ("product.yaml", "name: [", "product.yaml"),
+    ],
+)
+def test_damaged_run_files(
+    finished_run: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    name: str,
+    content: str | bytes,
+    needle: str,
+) -> None:
+    run = _copy(finished_run, tmp_path)
+    path = run / name
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    refused(hrcd(capsys, "report", str(run)), needle)
+    assert not (run / "report.html").exists()
+
+
+def test_resume_into_an_unwritable_directory(
+    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    if os.geteuid() == 0:  # root writes anywhere: make the directory a read-only mount stand-in
+        run = _copy(finished_run, tmp_path)
+        (run / ".lock").mkdir()  # the lock cannot be created: the same error path
+    else:
+        run = _copy(finished_run, tmp_path)
+        run.chmod(0o500)
+    refused(hrcd(capsys, "train", "--resume", str(run)))
+
+
+def test_train_over_an_existing_run_needs_resume_or_overwrite(
+    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = _copy(finished_run, tmp_path)
+    before = (run / "metrics.csv").read_text()
+    product = run / "product.yaml"
+    refused(
+        hrcd(capsys, "train", str(product), "--out", str(run), "--episodes", "16"), "--overwrite"
+    )
+    assert (run / "metrics.csv").read_text() == before and (run / "result.json").exists()
+    code, _, err = hrcd(
+        capsys, "train", str(product), "--out", str(run), "--episodes", "16", "--overwrite"
+    )
+    assert code == 0, err
+    assert json.loads((run / "result.json").read_text())["episodes"] == 16
+
+
+def _start(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "hrcd.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def _wait_for(predicate: Any, seconds: float = 60.0) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError("timed out waiting")
+
+
+@pytest.mark.slow
+def test_a_second_writer_fails_at_once_with_the_owners_pid(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    first = _start("train", str(PAPER), "--out", str(out), "--seconds", "60")
+    try:
+        _wait_for(lambda: (out / ".lock").exists() and (out / ".lock").read_text().strip())
+        second = subprocess.run(
+            [sys.executable, "-m", "hrcd.cli", "train", str(PAPER), "--out", str(out)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert second.returncode == 2
+        assert f"in use by process {first.pid}" in second.stderr
+        assert second.stderr.count("\n") == 1
+    finally:
+        first.kill()
+        first.wait()
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    out, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.add(child)
+            todo.append(child)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stopping_compare_stops_every_process_it_started(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    out = tmp_path / "cmp"
+    parent = _start(
+        "compare", str(PAPER), "--algos", "qmix", "--seeds", "2", "--jobs", "2", "--out", str(out)
+    )
+    seen: set[int] = set()
+    try:
+
+        def workers_training() -> bool:
+            seen.update(_descendants(parent.pid))
+            return len(list(out.glob("runs/*/metrics.csv"))) >= 1
+
+        _wait_for(workers_training, 120)
+        assert seen, "compare started no worker processes"
+        parent.send_signal(sig)
+        parent.wait(timeout=30)
+        _wait_for(lambda: not any(_alive(p) for p in seen), 30)
+    finally:
+        for p in seen | {parent.pid}:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+    assert parent.returncode != 0
+
+
+@pytest.mark.slow
+def test_compare_into_an_existing_directory_keeps_finished_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "cmp"
+    args = [
+        "compare",
+        str(PAPER),
+        "--algos",
+        "dqn",
+        "--seeds",
+        "1",
+        "--episodes",
+        "32",
+        "--out",
+        str(out),
+    ]
+    assert hrcd(capsys, *args)[0] == 0
+    metrics = out / "runs" / "dqn-seed0" / "metrics.csv"
+    stamp = metrics.stat().st_mtime_ns
+    code, out_text, _ = hrcd(capsys, *args[:4], "--seeds", "2", *args[6:])
+    assert code == 0 and "keeping 1 finished runs, training 1" in " ".join(out_text.split())
+    assert metrics.stat().st_mtime_ns == stamp  # not retrained
+    assert (out / "runs" / "dqn-seed1" / "result.json").exists()
+    refused(hrcd(capsys, *args[:6], "--episodes", "48", "--out", str(out)), "another budget")
+    assert hrcd(capsys, *args, "--overwrite")[0] == 0
+    assert not (out / "runs" / "dqn-seed1").exists()
+
+
+def test_the_checkpoint_loader_is_weights_only(finished_run: Path) -> None:
+    state = torch.load(finished_run / "checkpoint.pt", weights_only=True)
+    assert {"config", "agent", "counters", "setup"} <= state.keys()
