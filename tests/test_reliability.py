@@ -460,3 +460,35 @@ def test_compare_into_an_existing_directory_keeps_finished_runs(
 def test_the_checkpoint_loader_is_weights_only(finished_run: Path) -> None:
     state = torch.load(finished_run / "checkpoint.pt", weights_only=True)
     assert {"config", "agent", "counters", "setup"} <= state.keys()
+
+
+# --------------------------------------------------------------------- the fuzz test
+@pytest.mark.slow
+def test_fuzzed_products_and_run_directories(
+    finished_run: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """Mutated examples and generated products through validate, solve and render, and
+    damaged run directories through report and plan: accepted or refused in one line,
+    never a crash (fixed seed: tests/fuzzing.py; ``python tests/fuzzing.py --cases 1000``
+    is the long run)."""
+    from hypothesis import HealthCheck, given, settings
+
+    from fuzzing import check_product, check_run, product_texts, run_damage
+
+    tmp = tmp_path_factory.mktemp("fuzz")
+    seen: dict[str, int] = {"refused": 0, "accepted": 0}
+    common = {"derandomize": True, "database": None, "deadline": None}
+
+    @settings(max_examples=160, suppress_health_check=list(HealthCheck), **common)
+    @given(text=product_texts())
+    def products(text: str) -> None:
+        seen[check_product(text, tmp)] += 1
+
+    @settings(max_examples=50, suppress_health_check=list(HealthCheck), **common)
+    @given(damage=run_damage())
+    def runs(damage: tuple[str, str, bytes | None]) -> None:
+        seen[check_run(finished_run, damage, tmp)] += 1
+
+    products()
+    runs()
+    assert seen["refused"] > 50 and seen["accepted"] > 10  # both kinds were exercised
