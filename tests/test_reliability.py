@@ -74,6 +74,8 @@ PAPER_TEXT = PAPER.read_text()
         ("base_cost: 2", "base_cost: 1e308", "less than or equal"),
         ("base_cost: 2", "base_cost: 1e300", "less than or equal"),
         ("time_cost: 2.0", "time_cost: .inf", "finite"),
+        ("{beta: 1, duration: 2}", "{beta: 1, duration: 2, cost: .inf}", "finite"),
+        ("{beta: 1, duration: 2}", "{beta: 1, duration: 2, cost: 1e400}", "finite"),
         ("duration: 2}", "duration: 9223372036854775808}", "less than or equal"),
         ("screws: 2", "screws: 9223372036854775808", "less than or equal"),
         (
@@ -262,7 +264,13 @@ def test_damaged_or_mismatched_checkpoints(
 ) -> None:
     run = _copy(finished_run, tmp_path)
     _damage_checkpoint(run, how)
-    for args in (("plan", str(run)), ("train", "--resume", str(run))):
+    commands = [("plan", str(run)), ("train", "--resume", str(run))]
+    if how == "other-product":
+        (run / "plan.json").write_text(
+            json.dumps({"schedule": [{"task": "t00", "role": "human", "start": 0, "end": 1}] * 2})
+        )
+        commands.append(("report", str(run)))
+    for args in commands:
         code, _, err = hrcd(capsys, *args)
         refused((code, "", err), "checkpoint.pt" if how != "other-product" else str(run))
         assert "weights_only=False" not in err
@@ -276,7 +284,8 @@ def test_damaged_or_mismatched_checkpoints(
         ("metrics.csv", "episode,gap\n16\n", "wrong number of fields"),
         ("metrics.csv", "episode,gap\n16,0.1,7\n", "wrong number of fields"),
         ("metrics.csv", b"\x00\xff\x13binary", "metrics.csv"),
-        ("result.json", '{"gap": "big"}', "result.json"),
+        ("result.json", '{"gap": "big"}', "result.json: no 'algo'"),
+        ("result.json", "GAP-BIG", "'gap' has the wrong type"),
         ("result.json", "[1, 2]", "expected a JSON object"),
         ("config.json", "not json", "config.json"),
         (
@@ -298,6 +307,9 @@ def test_damaged_run_files(
 ) -> None:
     run = _copy(finished_run, tmp_path)
     path = run / name
+    if content == "GAP-BIG":  # the real file with one value of the wrong type
+        data = json.loads(path.read_text())
+        content = json.dumps({**data, "gap": "big"})
     if isinstance(content, bytes):
         path.write_bytes(content)
     else:

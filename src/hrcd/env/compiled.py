@@ -38,6 +38,7 @@ from hrcd.env.core import (
     RIGHT,
     ROBOT,
     STAY,
+    TASK_STATES,
     VIEW_CELLS,
     Core,
 )
@@ -65,6 +66,8 @@ BoolArray = npt.NDArray[np.bool_]
     F_T,
 ) = range(len(FIELDS))
 assert [f.name for f in FIELDS][F_T] == "t" and [f.name for f in FIELDS][F_ROW] == "row"
+N_TASK_STATES = len(TASK_STATES)
+assert TASK_STATES == ("pending", "active_human", "active_robot", "faulty", "done")
 
 
 def available() -> bool:
@@ -398,14 +401,15 @@ def _global_state(S: Any, T: Any, envs: Any, out: Any) -> None:
         level = H
         for k in range(n):
             st, wk = S[b, o_st + k], S[b, o_wk + k]
-            out[b, 5 * k + 0] = 1.0 if st == PENDING else 0.0
-            out[b, 5 * k + 1] = 1.0 if st == ACTIVE and wk == HUMAN else 0.0
-            out[b, 5 * k + 2] = 1.0 if st == ACTIVE and wk == ROBOT else 0.0
-            out[b, 5 * k + 3] = 1.0 if st == FAULTY else 0.0
-            out[b, 5 * k + 4] = 1.0 if st == DONE else 0.0
+            at = N_TASK_STATES * k  # in TASK_STATES order
+            out[b, at + 0] = 1.0 if st == PENDING else 0.0
+            out[b, at + 1] = 1.0 if st == ACTIVE and wk == HUMAN else 0.0
+            out[b, at + 2] = 1.0 if st == ACTIVE and wk == ROBOT else 0.0
+            out[b, at + 3] = 1.0 if st == FAULTY else 0.0
+            out[b, at + 4] = 1.0 if st == DONE else 0.0
             if st != DONE and T.row_of[k] < level:
                 level = T.row_of[k]
-        at = 5 * n
+        at = N_TASK_STATES * n
         for a in range(2):
             out[b, at + a] = S[b, off[F_ROW] + a] / max(1, H - 1)
             out[b, at + 2 + a] = S[b, off[F_COL] + a] / max(1, W - 1)
