@@ -125,3 +125,37 @@ def test_71_task_dag_solves_with_a_gap_or_optimal() -> None:
     plan = solve(p, time_limit=3)  # benchmarks/solver.py measures the full 60 s budget
     assert plan.bound is not None
     assert plan.optimal or plan.gap is not None
+
+
+LAYERED = [
+    generate(n, "layered", seed, single_role_share=0.3) for seed in range(40) for n in (6, 13)
+]
+
+
+@pytest.mark.parametrize("enumerate_up_to", [16, 0])  # enumeration, or CP-SAT on every level
+def test_level_decomposition_equals_the_joint_model(
+    enumerate_up_to: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Layered products split exactly into their levels: the same J as the joint model
+    wherever the joint model proves optimality (80 products of 6 and 13 tasks)."""
+    import hrcd.solver
+
+    monkeypatch.setattr(hrcd.solver, "ENUMERATE_UP_TO", enumerate_up_to)
+    compared = 0
+    for p in LAYERED:
+        levels = solve(p, method="levels")
+        joint = solve(p, method="joint", time_limit=20)
+        assert levels.optimal and levels.bound == levels.objective
+        make_plan(p, levels.schedule)  # feasible from scratch
+        if joint.optimal:
+            compared += 1
+            assert levels.objective == pytest.approx(joint.objective, abs=1e-6), p.name
+    assert compared >= 70
+
+
+def test_large_layered_products_are_proven_optimal_by_levels() -> None:
+    for n in (71, 200):
+        plan = solve(generate(n, "layered", 0))
+        assert plan.optimal and plan.gap == 0.0
+    with pytest.raises(Exception, match="only layered"):
+        solve(generate(5, "dag", 0), method="levels")

@@ -23,13 +23,20 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import time
+from typing import Literal
 
+import numpy as np
 from ortools.sat.python import cp_model
 
 from hrcd.product import Product, Role
 from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
 
-__all__ = ["SolverError", "solve"]
+__all__ = ["SolverError", "solve", "solve_by_levels"]
+
+ENUMERATE_UP_TO = 16
+"""A level with at most this many tasks two roles can do is solved by enumerating its 2^m
+allocations; a larger one by a small CP-SAT model."""
 
 
 class SolverError(RuntimeError):
@@ -61,12 +68,23 @@ def solve(
     *,
     workers: int | None = None,
     seed: int = 0,
+    method: Literal["auto", "joint", "levels"] = "auto",
 ) -> Plan:
     """Optimal plan of ``product``; with ``time_limit`` (seconds) the best found and its bound.
 
-    ``Plan.optimal`` says whether CP-SAT proved optimality; ``Plan.bound`` is its lower bound
-    on J (equal to J when optimal).
+    ``Plan.optimal`` says whether optimality is proven; ``Plan.bound`` is a lower bound on J
+    (equal to J when optimal). ``method``: ``joint`` is the CP-SAT model above, ``levels``
+    the exact decomposition of a layered product (:func:`solve_by_levels`); ``auto`` takes
+    the decomposition for layered products and the joint model otherwise.
     """
+    if method == "levels" or (method == "auto" and product.mode == "layered"):
+        return solve_by_levels(product, time_limit, workers=workers, seed=seed)
+    return _solve_joint(product, time_limit, workers=workers, seed=seed)
+
+
+def _solve_joint(
+    product: Product, time_limit: float | None, *, workers: int | None, seed: int
+) -> Plan:
     tasks = product.tasks
     options = [
         (i, role, spec)
@@ -147,3 +165,125 @@ def solve(
     if not math.isfinite(bound):
         bound = 0.0
     return dataclasses.replace(plan, bound=bound)
+
+
+def solve_by_levels(
+    product: Product,
+    time_limit: float | None = None,
+    *,
+    workers: int | None = None,
+    seed: int = 0,
+) -> Plan:
+    """The exact optimum of a layered product, one level at a time.
+
+    In layered mode every task of a level waits for every task of the levels before it, so
+    an optimal schedule runs the levels one after another, and within a level the order of
+    each agent's tasks does not matter (no precedence inside a level). J splits exactly:
+
+        J = sum over levels of [ cost of the level's allocation + w · max(H_level, R_level) ]
+
+    with H and R the human's and the robot's summed durations there, and each level's term
+    is minimised on its own: by enumerating the allocations of small levels, by CP-SAT on
+    larger ones. ``time_limit`` is shared out over the CP-SAT levels; a level not proven
+    optimal in its share makes the plan not optimal, with the bound the sum of the levels'.
+    """
+    if product.mode != "layered":
+        raise SolverError(f"{product.source}: only layered products split into levels")
+    big = [
+        lv
+        for lv in product.levels
+        if _free(product, lv) and len(_free(product, lv)) > ENUMERATE_UP_TO
+    ]
+    deadline = None if time_limit is None else time.monotonic() + time_limit
+    schedule: list[ScheduledTask] = []
+    bound, optimal, start = 0.0, True, 0
+    for level in product.levels:
+        share = None
+        if deadline is not None and level in big:
+            share = max(0.01, (deadline - time.monotonic()) / max(1, len(big)))
+            big.remove(level)
+        robot, level_bound, proven = _solve_level(product, level, share, workers, seed)
+        optimal &= proven
+        bound += level_bound
+        clock = {"human": start, "robot": start}
+        for i in level:
+            t = product.tasks[i]
+            role: Role = "robot" if i in robot else "human"
+            spec = t.spec(role)
+            assert spec is not None
+            schedule.append(ScheduledTask(t.id, role, clock[role], clock[role] + spec.duration))
+            clock[role] += spec.duration
+        start = max(clock.values())
+    plan = make_plan(product, schedule, optimal=optimal)
+    return dataclasses.replace(
+        plan, bound=plan.objective if optimal else min(bound, plan.objective)
+    )
+
+
+def _free(product: Product, level: tuple[int, ...]) -> list[int]:
+    """The tasks of ``level`` both roles can do."""
+    return [i for i in level if len(product.tasks[i].roles) == 2]
+
+
+def _solve_level(
+    product: Product,
+    level: tuple[int, ...],
+    time_limit: float | None,
+    workers: int | None,
+    seed: int,
+) -> tuple[set[int], float, bool]:
+    """(the tasks the robot does, a lower bound on the level's term, proven optimal)."""
+    w = product.time_cost
+    forced_robot = {i for i in level if product.tasks[i].roles == ("robot",)}
+    free = _free(product, level)
+    fixed_cost, fixed_h, fixed_r = 0.0, 0, 0
+    for i in level:
+        if i in free:
+            continue
+        role: Role = "robot" if i in forced_robot else "human"
+        spec = product.tasks[i].spec(role)
+        assert spec is not None
+        fixed_cost += spec.cost
+        fixed_h += spec.duration if role == "human" else 0
+        fixed_r += spec.duration if role == "robot" else 0
+    specs = [(product.tasks[i].human, product.tasks[i].robot) for i in free]
+    ch = np.array([h.cost for h, _ in specs if h is not None])
+    cr = np.array([r.cost for _, r in specs if r is not None])
+    dh = np.array([h.duration for h, _ in specs if h is not None], dtype=np.int64)
+    dr = np.array([r.duration for _, r in specs if r is not None], dtype=np.int64)
+    m = len(free)
+    if m <= ENUMERATE_UP_TO:
+        bits = ((np.arange(2**m)[:, None] >> np.arange(m)[None, :]) & 1).astype(bool)
+        cost = np.where(bits, cr, ch).sum(axis=1) if m else np.zeros(1)
+        h_load = fixed_h + np.where(bits, 0, dh).sum(axis=1) if m else np.full(1, fixed_h)
+        r_load = fixed_r + np.where(bits, dr, 0).sum(axis=1) if m else np.full(1, fixed_r)
+        value = fixed_cost + cost + w * np.maximum(h_load, r_load)
+        best = int(np.argmin(value))
+        robot = forced_robot | {free[k] for k in range(m) if bits[best, k]}
+        return robot, float(value[best]), True
+    scale = _scale([*ch.tolist(), *cr.tolist(), w])
+    model = cp_model.CpModel()
+    x = [model.new_bool_var(f"robot_{product.tasks[i].id}") for i in free]
+    horizon = int(fixed_h + fixed_r + dh.sum() + dr.sum())
+    span = model.new_int_var(max(fixed_h, fixed_r), horizon, "makespan")
+    model.add(fixed_h + sum(int(d) * (1 - xi) for d, xi in zip(dh, x, strict=True)) <= span)
+    model.add(fixed_r + sum(int(d) * xi for d, xi in zip(dr, x, strict=True)) <= span)
+    model.minimize(
+        sum(round(c * scale) * (1 - xi) for c, xi in zip(ch, x, strict=True))
+        + sum(round(c * scale) * xi for c, xi in zip(cr, x, strict=True))
+        + round(w * scale) * span
+    )
+    solver = cp_model.CpSolver()
+    solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
+    solver.parameters.random_seed = seed
+    solver.parameters.catch_sigint_signal = False
+    if time_limit is not None:
+        solver.parameters.max_time_in_seconds = float(time_limit)
+    status = solver.solve(model)
+    if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        # no allocation found in time: every free task to its cheaper role (always feasible)
+        robot = forced_robot | {i for i, c_h, c_r in zip(free, ch, cr, strict=True) if c_r < c_h}
+        return robot, fixed_cost + max(0.0, solver.best_objective_bound / scale), False
+    robot = forced_robot | {i for i, xi in zip(free, x, strict=True) if solver.boolean_value(xi)}
+    level_bound = fixed_cost + solver.best_objective_bound / scale
+    return robot, level_bound, status == cp_model.OPTIMAL
