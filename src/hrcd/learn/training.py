@@ -3,7 +3,6 @@ back (``hrcd plan``). The directory's files are :mod:`hrcd.runs`' format."""
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -91,9 +90,12 @@ def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainRe
     run = RunDir(run_dir)
     state = load_checkpoint(run)
     product = run.read_product()
-    cfg = TrainConfig.from_dict(state["config"])
+    cfg = _config(state, run)
     with run.lock():
-        setup = _setup(state, product, cfg)
+        try:
+            setup = _setup(state, product, cfg)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise _mismatch(run, exc) from None
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
         _load(trainer, state, run)
         trainer.metrics = [r for r in run.read_metrics() if r["episode"] <= trainer.episode]
@@ -158,7 +160,9 @@ def load_checkpoint(run: RunDir) -> dict[str, Any]:
         raise RunError(f"{run.path}: no checkpoint.pt (not a training run directory)")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, EOFError, OSError, ValueError) as exc:
+    except Exception as exc:  # a damaged file: torch's unpickler raises all kinds
+        if isinstance(exc, OSError) and exc.errno is not None:
+            raise RunError(f"{path}: cannot read: {exc.strerror}") from None
         # never pass on torch's advice to load with weights_only=False: that runs the file
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if "weights_only" in reason or "Weights only" in reason:
@@ -178,11 +182,8 @@ def _setup(state: Mapping[str, Any], product: Product, cfg: TrainConfig) -> Trai
 def _load(trainer: Trainer, state: dict[str, Any], run: RunDir) -> None:
     try:
         trainer.load_state_dict(state)
-    except (RuntimeError, KeyError, ValueError) as exc:
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
-        raise RunError(
-            f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})"
-        ) from None
+    except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as exc:
+        raise _mismatch(run, exc) from None
 
 
 def load_policy(run_dir: Path) -> tuple[Product, TrainConfig, TrainSetup, Agent]:
@@ -191,17 +192,27 @@ def load_policy(run_dir: Path) -> tuple[Product, TrainConfig, TrainSetup, Agent]
     run = RunDir(run_dir)
     state = load_checkpoint(run)
     product = run.read_product()
-    cfg = TrainConfig.from_dict(state["config"])
+    cfg = _config(state, run)
     obs_size = Core(product, 1, agent_id=True, last_action=True).obs_size
     agent = build_agent(cfg, obs_size, 4)
     try:
         agent.load_state_dict(state["agent"])
-    except (RuntimeError, KeyError) as exc:
-        reason = str(exc).strip().splitlines()[0]
-        raise RunError(
-            f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})"
-        ) from None
-    return product, cfg, _setup(state, product, cfg), agent
+        setup = _setup(state, product, cfg)
+    except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise _mismatch(run, exc) from None
+    return product, cfg, setup, agent
+
+
+def _config(state: Mapping[str, Any], run: RunDir) -> TrainConfig:
+    try:
+        return TrainConfig.from_dict(dict(state["config"]))
+    except (TypeError, ValueError, KeyError) as exc:
+        raise RunError(f"{run.checkpoint_path}: its config is damaged ({exc})") from None
+
+
+def _mismatch(run: RunDir, exc: Exception) -> RunError:
+    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+    return RunError(f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})")
 
 
 def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
