@@ -10,17 +10,32 @@ reaches the best found are cut; partial J never decreases, so the cut is exact.
 
 from __future__ import annotations
 
+import math
+
+from hrcd.midstate import DisassemblyState
 from hrcd.product import ROLES, Product, Role
 
 
-def optimum(product: Product, allocation: dict[str, Role] | None = None) -> float:
-    """Minimal J over all schedules (with ``allocation`` fixed, if given)."""
+def optimum(
+    product: Product,
+    allocation: dict[str, Role] | None = None,
+    state: DisassemblyState | None = None,
+) -> float:
+    """Minimal J over all schedules (with ``allocation`` fixed, if given), or over all rests
+    of a disassembly from ``state``: done tasks need nothing more, active ones hold their
+    role until time + left, a faulty one goes to the human at its remaining screws' share
+    of cost and duration, nothing starts before ``state.time``."""
+    st = state or DisassemblyState()
     tasks = product.tasks
-    n = len(tasks)
     preds = [set(t.after) for t in tasks]
     w = product.time_cost
     best = [float("inf")]
-    end: dict[str, int] = {}
+    end: dict[str, int] = dict.fromkeys(st.done, st.time)
+    free = dict.fromkeys(ROLES, st.time)
+    for a in st.active:
+        end[a.task] = free[a.role] = st.time + a.left
+    faulty = {f.task: f.screws_left for f in st.faulty}
+    n = len(tasks)
 
     def dfs(placed: int, free: dict[Role, int], cost: float, makespan: int) -> None:
         if cost + w * makespan >= best[0] - 1e-9:
@@ -35,8 +50,13 @@ def optimum(product: Product, allocation: dict[str, Role] | None = None) -> floa
             roles = (allocation[t.id],) if allocation else ROLES
             for role in roles:
                 spec = t.spec(role)
-                if spec is None:
+                if spec is None or (t.id in faulty and role != "human"):
                     continue
+                if t.id in faulty:  # written out here, not taken from hrcd.midstate
+                    left, screws = faulty[t.id], t.screws
+                    share_cost = spec.cost * left / screws
+                    steps = max(1, math.ceil(left * spec.duration / screws))
+                    spec = type(spec)(share_cost, steps, 1)
                 s = max(ready, free[role])
                 end[t.id] = s + spec.duration
                 dfs(
@@ -47,5 +67,7 @@ def optimum(product: Product, allocation: dict[str, Role] | None = None) -> floa
                 )
                 del end[t.id]
 
-    dfs(0, dict.fromkeys(ROLES, 0), 0.0, 0)
+    started = len(end)
+    span = max([st.time, *free.values()])
+    dfs(started, free, st.cost, span)
     return best[0]

@@ -12,6 +12,7 @@ neither PettingZoo nor torch.
 from typing import TYPE_CHECKING, Any
 
 from hrcd.generate import generate
+from hrcd.midstate import DisassemblyState, StateError, load_state
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
 from hrcd.schedule import Plan, ScheduledTask, ScheduleError, make_plan, manual_plan, retime
 from hrcd.solver import SolverError, solve
@@ -19,6 +20,7 @@ from hrcd.version import __version__ as __version__
 
 __all__ = [
     "ROLES",
+    "DisassemblyState",
     "Plan",
     "Product",
     "ProductError",
@@ -26,10 +28,12 @@ __all__ = [
     "ScheduleError",
     "ScheduledTask",
     "SolverError",
+    "StateError",
     "Task",
     "env_optimum",
     "generate",
     "load_product",
+    "load_state",
     "make_env",
     "make_plan",
     "manual_plan",

@@ -21,6 +21,7 @@ from hrcd.algorithms import ALGOS
 from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import generate as generate_product
 from hrcd.limits import TooLargeError
+from hrcd.midstate import StateError, load_state
 from hrcd.product import Product, ProductError, fmt_num, load_product
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc
@@ -71,16 +72,27 @@ def solve(
     time_limit: Annotated[
         float | None, typer.Option("--time-limit", min=0.0, help="seconds; then best found")
     ] = None,
+    from_state: Annotated[
+        Path | None,
+        typer.Option("--from", help="a mid-disassembly state (JSON): plan the rest from it"),
+    ] = None,
 ) -> None:
-    """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap)."""
+    """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
+
+    With --from STATE.json: the optimal rest of a disassembly under way (no further
+    failures assumed), J counted for the whole disassembly."""
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit <= 1e6):
         raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
     p = load_product(product)
-    plan = solve_product(p, time_limit=time_limit)
+    state = load_state(p, from_state) if from_state is not None else None
+    plan = solve_product(p, time_limit=time_limit, state=state)
     if json_out:
         typer.echo(json.dumps(plan.to_json(), indent=2))
         return
-    print_plan(console, p, plan, title=f"Optimal plan — {p.name}" if plan.optimal else p.name)
+    title = f"Optimal plan — {p.name}" if plan.optimal else p.name
+    if state is not None:
+        title = f"Rest of the plan from the state at step {state.time} — {p.name}"
+    print_plan(console, p, plan, title=title)
 
 
 @app.command()
@@ -387,6 +399,7 @@ def main() -> None:
         ReportError,
         RunError,
         TooLargeError,
+        StateError,
     ) as exc:
         _fail(str(exc))
     except OSError as exc:

@@ -29,7 +29,8 @@ from typing import Literal
 import numpy as np
 from ortools.sat.python import cp_model
 
-from hrcd.product import Product, Role
+from hrcd.midstate import DisassemblyState, takeover
+from hrcd.product import Product, Role, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
 
 __all__ = ["SolverError", "solve", "solve_by_levels"]
@@ -69,6 +70,7 @@ def solve(
     workers: int | None = None,
     seed: int = 0,
     method: Literal["auto", "joint", "levels"] = "auto",
+    state: DisassemblyState | None = None,
 ) -> Plan:
     """Optimal plan of ``product``; with ``time_limit`` (seconds) the best found and its bound.
 
@@ -76,68 +78,95 @@ def solve(
     (equal to J when optimal). ``method``: ``joint`` is the CP-SAT model above, ``levels``
     the exact decomposition of a layered product (:func:`solve_by_levels`); ``auto`` takes
     the decomposition for layered products and the joint model otherwise.
+
+    With ``state`` (:class:`~hrcd.midstate.DisassemblyState`) the plan is the optimal rest
+    of a disassembly under way, assuming no further failures: its schedule holds the
+    active tasks from ``state.time`` on and every task not yet done, and its J is that of
+    the whole disassembly (:mod:`hrcd.midstate`).
     """
+    if state is not None:
+        return _solve_joint(product, time_limit, workers=workers, seed=seed, state=state)
     if method == "levels" or (method == "auto" and product.mode == "layered"):
         return solve_by_levels(product, time_limit, workers=workers, seed=seed)
     return _solve_joint(product, time_limit, workers=workers, seed=seed)
 
 
 def _solve_joint(
-    product: Product, time_limit: float | None, *, workers: int | None, seed: int
+    product: Product,
+    time_limit: float | None,
+    *,
+    workers: int | None,
+    seed: int,
+    state: DisassemblyState | None = None,
 ) -> Plan:
-    tasks = product.tasks
-    options = [
-        (i, role, spec)
-        for i, t in enumerate(tasks)
-        for role in t.roles
-        if (spec := t.spec(role)) is not None
-    ]
+    fresh = state is None
+    st = state or DisassemblyState()
+    tasks, t0 = product.tasks, st.time
+    active = {a.task: a for a in st.active}
+    faulty = {f.task: f for f in st.faulty}
+    planned = [i for i, t in enumerate(tasks) if t.id not in active and t.id not in st.done]
+    options: list[tuple[int, Role, RoleSpec]] = []
+    for i in planned:
+        t = tasks[i]
+        if t.id in faulty:  # only the human completes a task the robot failed on
+            options.append((i, "human", takeover(product, t.id, faulty[t.id].screws_left)))
+        else:
+            options += [(i, role, spec) for role in t.roles if (spec := t.spec(role)) is not None]
     scale = _scale([spec.cost for _, _, spec in options] + [product.time_cost])
-    horizon = sum(max(s.duration for s in (t.human, t.robot) if s is not None) for t in tasks)
+    longest = {i: max(s.duration for j, _, s in options if j == i) for i in planned}
+    horizon = t0 + max((a.left for a in st.active), default=0) + sum(longest.values())
 
     m = cp_model.CpModel()
-    start = [m.new_int_var(0, horizon, f"s_{t.id}") for t in tasks]
-    end = [m.new_int_var(0, horizon, f"e_{t.id}") for t in tasks]
-    makespan = m.new_int_var(0, horizon, "makespan")
+    start = {i: m.new_int_var(t0, horizon, f"s_{tasks[i].id}") for i in planned}
+    end = {i: m.new_int_var(t0, horizon, f"e_{tasks[i].id}") for i in planned}
+    makespan = m.new_int_var(t0, horizon, "makespan")
     present: dict[tuple[int, Role], cp_model.IntVar] = {}
     intervals: dict[Role, list[cp_model.IntervalVar]] = {"human": [], "robot": []}
+    for a in st.active:  # running tasks stay where they are
+        intervals[a.role].append(m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}"))
+        m.add(makespan >= t0 + a.left)
     for i, role, spec in options:
         tid = tasks[i].id
         x = m.new_bool_var(f"x_{tid}_{role}")
-        s_r = m.new_int_var(0, horizon, f"s_{tid}_{role}")
-        e_r = m.new_int_var(0, horizon, f"e_{tid}_{role}")
+        s_r = m.new_int_var(t0, horizon, f"s_{tid}_{role}")
+        e_r = m.new_int_var(t0, horizon, f"e_{tid}_{role}")
         intervals[role].append(
             m.new_optional_interval_var(s_r, spec.duration, e_r, x, f"iv_{tid}_{role}")
         )
         m.add(start[i] == s_r).only_enforce_if(x)
         m.add(end[i] == e_r).only_enforce_if(x)
         present[i, role] = x
-    for i in range(len(tasks)):
+    for i in planned:
         m.add_exactly_one(x for (j, _), x in present.items() if j == i)
         m.add(end[i] <= makespan)
         for p in product.predecessors[i]:
-            m.add(end[p] <= start[i])
+            if p in end:
+                m.add(end[p] <= start[i])
+            elif tasks[p].id in active:
+                m.add(start[i] >= t0 + active[tasks[p].id].left)
     for ivs in intervals.values():
         m.add_no_overlap(ivs)
     # Redundant but tightening: each role's total work fits in the makespan. It lifts
     # CP-SAT's lower bound a lot on large products, where the gap is otherwise loose.
     for role in ("human", "robot"):
         work = [spec.duration * present[i, r] for i, r, spec in options if r == role]
-        m.add(sum(work) <= makespan)
+        running = sum(a.left for a in st.active if a.role == role)
+        m.add(t0 + running + sum(work) <= makespan)
     cost_terms = [round(spec.cost * scale) * present[i, role] for i, role, spec in options]
     m.minimize(sum(cost_terms) + round(product.time_cost * scale) * makespan)
 
     # A feasible start: each task to its cheaper role, in layer order. CP-SAT improves on it,
     # and it is what a very short time limit returns if nothing better was found.
-    greedy = _greedy(product)
-    at = {e.task: e for e in greedy.schedule}
-    for i, t in enumerate(tasks):
-        e = at[t.id]
-        m.add_hint(start[i], e.start)
-        m.add_hint(end[i], e.end)
-        for role in t.roles:
-            m.add_hint(present[i, role], role == e.role)
-    m.add_hint(makespan, greedy.makespan)
+    greedy = _greedy(product) if fresh else None
+    if greedy is not None:
+        at = {e.task: e for e in greedy.schedule}
+        for i, t in enumerate(tasks):
+            e = at[t.id]
+            m.add_hint(start[i], e.start)
+            m.add_hint(end[i], e.end)
+            for role in t.roles:
+                m.add_hint(present[i, role], role == e.role)
+        m.add_hint(makespan, greedy.makespan)
 
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
@@ -148,20 +177,36 @@ def _solve_joint(
     if time_limit is not None:
         solver.parameters.max_time_in_seconds = float(time_limit)
     status = solver.solve(m)
-    if status == cp_model.UNKNOWN:  # time ran out before CP-SAT had a schedule of its own
+    if status == cp_model.UNKNOWN and greedy is not None:  # time ran out before CP-SAT had one
         bound = max(0.0, min(greedy.objective, solver.best_objective_bound / scale))
         return dataclasses.replace(greedy, bound=bound if math.isfinite(bound) else 0.0)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         raise SolverError(f"{product.source}: CP-SAT says {solver.status_name(status)}")
+    optimal = status == cp_model.OPTIMAL
+    chosen = [
+        (i, role, spec) for i, role, spec in options if solver.boolean_value(present[i, role])
+    ]
     schedule = [
         ScheduledTask(tasks[i].id, role, solver.value(start[i]), solver.value(end[i]))
-        for (i, role), x in present.items()
-        if solver.boolean_value(x)
+        for i, role, _ in chosen
     ]
-    optimal = status == cp_model.OPTIMAL
-    plan = make_plan(product, schedule, optimal=optimal)
+    if fresh:
+        plan = make_plan(product, schedule, optimal=optimal)
+    else:  # the rest of a disassembly: J of the whole one, the active tasks from now on
+        schedule += [ScheduledTask(a.task, a.role, t0, t0 + a.left) for a in st.active]
+        span = max([t0, *(e.end for e in schedule)])
+        total = st.cost + sum(spec.cost for _, _, spec in chosen)
+        plan = Plan(
+            product.name,
+            tuple(schedule),
+            total + product.time_cost * span,
+            total,
+            span,
+            optimal,
+        )
     # The bound is CP-SAT's on the scaled objective; report it in J's units, never above J.
-    bound = plan.objective if optimal else min(plan.objective, solver.best_objective_bound / scale)
+    raw_bound = st.cost + solver.best_objective_bound / scale
+    bound = plan.objective if optimal else min(plan.objective, raw_bound)
     if not math.isfinite(bound):
         bound = 0.0
     return dataclasses.replace(plan, bound=bound)
