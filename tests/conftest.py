@@ -18,3 +18,20 @@ def paper_path() -> Path:
 @pytest.fixture
 def cover_path() -> Path:
     return EXAMPLES / "pack_top_cover.yaml"
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small finished training run directory (4 tasks, 32 episodes), shared by the tests
+    that read run directories; copy it before changing it."""
+    import yaml
+
+    from hrcd import generate, load_product
+    from hrcd.learn.training import run_training
+
+    tmp = tmp_path_factory.mktemp("finished")
+    product = tmp / "p.yaml"
+    product.write_text(yaml.safe_dump(generate(4, "layered", 2).to_dict()))
+    run = tmp / "run"
+    run_training(load_product(product), product, run, episodes=32, num_envs=8, eval_interval=8)
+    return run

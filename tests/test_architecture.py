@@ -8,13 +8,12 @@ imports that a package's ``__init__`` or a third-party library makes on the way.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-
-from hrcd import generate
 
 PROBE = """
 import sys
@@ -41,19 +40,6 @@ def probe(*args: str) -> dict[str, object]:
     return out
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small finished run directory (trained here, in the test process)."""
-    from hrcd.learn.training import run_training
-
-    tmp = tmp_path_factory.mktemp("run")
-    product = tmp / "p.yaml"
-    product.write_text(json.dumps(generate(4, "layered", 2).to_dict()))
-    run = tmp / "run"
-    run_training(generate(4, "layered", 2), product, run, episodes=32, num_envs=8, eval_interval=8)
-    return run
-
-
 def test_validate_solve_render_import_no_torch(paper_path: Path, tmp_path: Path) -> None:
     for args in (
         ("validate", str(paper_path)),
@@ -65,14 +51,16 @@ def test_validate_solve_render_import_no_torch(paper_path: Path, tmp_path: Path)
         assert got == {"code": 0, "loaded": []}, args
 
 
-def test_report_of_a_run_imports_no_torch(trained: Path) -> None:
-    assert probe("report", str(trained)) == {"code": 0, "loaded": []}
-    html = (trained / "report.html").read_text()
+def test_report_of_a_run_imports_no_torch(finished_run: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    assert probe("report", str(run)) == {"code": 0, "loaded": []}
+    html = (run / "report.html").read_text()
     # the rollout frames come from replaying the stored actions, not from the policy
-    assert "The learned policy in the grid world" in html or not (trained / "plan.json").exists()
+    assert "The learned policy in the grid world" in html or not (run / "plan.json").exists()
 
 
-def test_plan_loads_only_the_policy(trained: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """hrcd plan builds the agent network from the checkpoint: no trainer, no solver run."""
     import hrcd.learn.training as training
     from hrcd.learn.loop import Trainer
@@ -82,11 +70,11 @@ def test_plan_loads_only_the_policy(trained: Path, monkeypatch: pytest.MonkeyPat
 
     monkeypatch.setattr(training, "solve", refuse)
     monkeypatch.setattr(Trainer, "__init__", refuse)
-    _, plan, optimum = training.load_run(trained)
-    assert optimum == json.loads((trained / "result.json").read_text())["optimum"]
-    if (trained / "plan.json").exists():
+    _, plan, optimum = training.load_run(finished_run)
+    assert optimum == json.loads((finished_run / "result.json").read_text())["optimum"]
+    if (finished_run / "plan.json").exists():
         assert plan is not None and plan.to_json() == json.loads(
-            (trained / "plan.json").read_text()
+            (finished_run / "plan.json").read_text()
         )
 
 

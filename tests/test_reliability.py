@@ -222,21 +222,9 @@ def test_training_that_would_not_fit_in_memory_is_refused_before_allocating(
 
 
 # ------------------------------------------------------------------ run directories
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from hrcd.learn.training import run_training
-
-    tmp = tmp_path_factory.mktemp("runs")
-    product = tmp / "p.yaml"
-    product.write_text(yaml.safe_dump(generate(4, "layered", 2).to_dict()))
-    run = tmp / "run"
-    run_training(load_product(product), product, run, episodes=32, num_envs=8, eval_interval=8)
-    return run
-
-
 def _copy(run: Path, tmp_path: Path) -> Path:
     dest = tmp_path / "copy"
-    shutil.copytree(run, dest, ignore=shutil.ignore_patterns(".lock"))
+    shutil.copytree(run, dest, ignore=shutil.ignore_patterns(".lock", "report.html"))
     return dest
 
 

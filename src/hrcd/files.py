@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_atomic"]
+__all__ = ["atomic_path", "read_bounded", "write_atomic"]
 
 
 def _umask() -> int:
@@ -42,6 +42,23 @@ def atomic_path(path: Path) -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def read_bounded(path: Path, limit: int, what: str) -> bytes:
+    """A file's bytes, refusing one larger than ``limit`` without reading it all (/dev/zero
+    is a file too). Raises ValueError with one line naming the file; ``what`` says what the
+    file should have been ("a product file")."""
+    try:
+        with path.open("rb") as f:
+            raw = f.read(limit + 1)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > limit:
+        size = f"{limit // 2**20} MiB" if limit >= 2**20 else f"{limit} bytes"
+        raise ValueError(f"{path}: larger than {size} (not {what})")
+    return raw
 
 
 def write_atomic(path: Path, data: str | bytes) -> None:

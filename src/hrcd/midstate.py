@@ -30,6 +30,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from hrcd.files import read_bounded
 from hrcd.product import MAX_DURATION, Product, Role, RoleSpec
 
 __all__ = [
@@ -117,14 +118,9 @@ def load_state(product: Product, path: str | Path) -> DisassemblyState:
     """Read and check a state file against ``product``; :class:`StateError` otherwise."""
     p = Path(path)
     try:
-        with p.open("rb") as f:
-            raw = f.read(MAX_STATE_BYTES + 1)
-    except FileNotFoundError:
-        raise StateError(f"{p}: no such file") from None
-    except OSError as exc:
-        raise StateError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    if len(raw) > MAX_STATE_BYTES:
-        raise StateError(f"{p}: larger than 1 MiB (not a state file)")
+        raw = read_bounded(p, MAX_STATE_BYTES, "a state file")
+    except ValueError as exc:
+        raise StateError(str(exc)) from None
     try:
         data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:

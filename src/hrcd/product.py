@@ -24,6 +24,8 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from hrcd.files import read_bounded
+
 __all__ = [
     "ROLES",
     "Product",
@@ -287,14 +289,9 @@ def load_product(path: str | Path) -> Product:
     """Read and validate a product file; raise :class:`ProductError` with a one-line message."""
     p = Path(path)
     try:
-        with p.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)  # bounded: /dev/zero is a file too
-    except FileNotFoundError:
-        raise ProductError(f"{p}: no such file") from None
-    except OSError as exc:
-        raise ProductError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise ProductError(f"{p}: larger than {MAX_FILE_BYTES // 2**20} MiB (not a product file)")
+        raw = read_bounded(p, MAX_FILE_BYTES, "a product file")
+    except ValueError as exc:
+        raise ProductError(str(exc)) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

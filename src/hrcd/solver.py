@@ -55,6 +55,18 @@ def _greedy(product: Product) -> Plan:
     return retime(product, seqs)
 
 
+def _cp_solver(time_limit: float | None, workers: int | None, seed: int) -> cp_model.CpSolver:
+    solver = cp_model.CpSolver()
+    solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
+    solver.parameters.random_seed = seed
+    # CP-SAT's own Ctrl-C handler would replace Python's for the rest of the process, so
+    # a later Ctrl-C kills hrcd outright (no cleanup of worker processes or files)
+    solver.parameters.catch_sigint_signal = False
+    if time_limit is not None:
+        solver.parameters.max_time_in_seconds = float(time_limit)
+    return solver
+
+
 def _scale(values: list[float]) -> int:
     for k in range(7):
         f = 10**k
@@ -168,14 +180,7 @@ def _solve_joint(
                 m.add_hint(present[i, role], role == e.role)
         m.add_hint(makespan, greedy.makespan)
 
-    solver = cp_model.CpSolver()
-    solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
-    solver.parameters.random_seed = seed
-    # CP-SAT's own Ctrl-C handler would replace Python's for the rest of the process, so
-    # a later Ctrl-C kills hrcd outright (no cleanup of worker processes or files)
-    solver.parameters.catch_sigint_signal = False
-    if time_limit is not None:
-        solver.parameters.max_time_in_seconds = float(time_limit)
+    solver = _cp_solver(time_limit, workers, seed)
     status = solver.solve(m)
     if status == cp_model.UNKNOWN and greedy is not None:  # time ran out before CP-SAT had one
         bound = max(0.0, min(greedy.objective, solver.best_objective_bound / scale))
@@ -318,12 +323,7 @@ def _solve_level(
         + sum(round(c * scale) * xi for c, xi in zip(cr, x, strict=True))
         + round(w * scale) * span
     )
-    solver = cp_model.CpSolver()
-    solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
-    solver.parameters.random_seed = seed
-    solver.parameters.catch_sigint_signal = False
-    if time_limit is not None:
-        solver.parameters.max_time_in_seconds = float(time_limit)
+    solver = _cp_solver(time_limit, workers, seed)
     status = solver.solve(model)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         # no allocation found in time: every free task to its cheaper role (always feasible)
