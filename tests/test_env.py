@@ -246,3 +246,17 @@ def test_render_modes() -> None:
     img = env.render()
     assert img.dtype == np.uint8 and img.shape == (9 * 32, 3 * 32, 3)
     assert text is not None
+
+
+def test_stall_report_says_where_an_unfinished_episode_stands(paper_path: Path) -> None:
+    from hrcd.env import env_optimum
+    from hrcd.env.replay import stall_report
+
+    p = load_product(paper_path)
+    why = stall_report(p, [(3, 3)] * 20)  # both stay where they start
+    assert why.startswith("after 20 steps 10 tasks are left")
+    assert "'remove_upper_cover' available to the human and the robot" in why
+    assert "9 waiting on predecessors" in why
+    assert "the human has stood at the entry row, column 1 for 20 steps" in why
+    assert why.endswith("the learned policy stalls: a task it could start is left")
+    assert stall_report(p, env_optimum(p).actions) == "the episode finished"

@@ -18,6 +18,7 @@ import yaml
 from rich.console import Console
 
 from hrcd.algorithms import ALGOS
+from hrcd.env.replay import stall_report
 from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import generate as generate_product
 from hrcd.limits import TooLargeError
@@ -212,16 +213,15 @@ def plan(
         optimum = float(run.read_result()["optimum"])
         learned = run.read_plan(p, best=True)
     else:
-        from hrcd.learn.training import load_run
+        from hrcd.learn.training import load_rollout
 
-        p, learned, optimum = load_run(run_dir)
+        p, rollout, setup = load_rollout(run_dir)
+        learned, optimum = rollout.plan, setup.optimum
+        if learned is None:
+            why = stall_report(p, rollout.actions, setup.step_limit)
+            raise UserError(f"{run_dir}: the greedy rollout does not finish; no plan yet: {why}")
     if learned is None:
-        what = (
-            "no evaluation's greedy rollout finished"
-            if best
-            else "the greedy rollout does not finish"
-        )
-        raise UserError(f"{run_dir}: {what}; no plan yet")
+        raise UserError(f"{run_dir}: no evaluation's greedy rollout finished; no plan yet")
     if json_out:
         typer.echo(json.dumps(learned.to_json(), indent=2))
         return
@@ -288,6 +288,10 @@ def report(
 def _print_result(result: TrainResult, run_dir: Path) -> None:
     """The final plan's gap, and the best evaluated plan where it beats the final one."""
     console.print(_gap_line(result.plan, result.optimum))
+    if result.plan is None and result.rollout is not None and result.setup is not None:
+        product = load_product(run_dir / "product.yaml")
+        why = stall_report(product, result.rollout.actions, result.setup.step_limit)
+        console.print(f"why: {why}", highlight=False)
     best, final = result.best_plan, result.plan
     if best is not None and (final is None or not at_optimum(final.objective, best.objective)):
         console.print(

@@ -13,7 +13,7 @@ from rich.console import Console
 
 from hrcd.env.core import Core
 from hrcd.env.layout import Layout
-from hrcd.learn.acting import greedy_rollout
+from hrcd.learn.acting import GreedyRollout, greedy_rollout
 from hrcd.learn.config import TrainConfig, TrainSetup
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import Trainer, TrainResult
@@ -27,6 +27,7 @@ from hrcd.solver import solve
 __all__ = [
     "load_checkpoint",
     "load_policy",
+    "load_rollout",
     "load_run",
     "resume_training",
     "run_training",
@@ -215,8 +216,13 @@ def _mismatch(run: RunDir, exc: Exception) -> RunError:
     return RunError(f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})")
 
 
+def load_rollout(run_dir: Path) -> tuple[Product, GreedyRollout, TrainSetup]:
+    """The product, the checkpoint's greedy rollout and the run's setup (J*, step limit)."""
+    product, _, setup, agent = load_policy(run_dir)
+    return product, greedy_rollout(product, agent, torch.device("cpu"), setup.step_limit), setup
+
+
 def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
     """The product, the checkpoint's greedy plan and J* of a run directory."""
-    product, _, setup, agent = load_policy(run_dir)
-    rollout = greedy_rollout(product, agent, torch.device("cpu"), setup.step_limit)
+    product, rollout, setup = load_rollout(run_dir)
     return product, rollout.plan, setup.optimum

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hrcd.env.replay import replay
+from hrcd.env.replay import replay, stall_report
 from hrcd.files import write_atomic
 from hrcd.product import Product, fmt_num
 from hrcd.report.manual import manual_vs_hrc
@@ -160,7 +160,7 @@ def _run_report(directory: Path) -> tuple[str, str]:
     cfg = run.read_config()
     metrics = run.read_metrics()
     learned = run.read_plan(product)
-    run.read_rollout()  # a damaged rollout.json is reported whether or not a plan is shown
+    rollout = run.read_rollout()
     algo, seed = result["algo"], result["seed"]
     conv = result["converged_episode"]
     cards = [
@@ -181,7 +181,11 @@ def _run_report(directory: Path) -> tuple[str, str]:
         body += _plan_section(product, learned, label, optimum.objective)
         body += _rollout_section(run, product, "The learned policy in the grid world")
     else:
-        body += "<p class='bad'>The greedy rollout did not finish within the step limit.</p>"
+        body += "<p class='bad'>The greedy rollout did not finish within the step limit"
+        if rollout is not None:
+            why = stall_report(product, rollout.actions, rollout.max_steps)
+            body += f": {_esc(why)}"
+        body += ".</p>"
     best = run.read_plan(product, best=True)
     # the run ended on a worse policy than one it had: show that plan too
     if best is not None and (learned is None or not at_optimum(learned.objective, best.objective)):
