@@ -99,3 +99,15 @@ def test_compiled_equals_numpy(product: Product) -> None:
         assert np.array_equal(ref.core.S, fast.core.S)
         avail, dones = r.avail, dones + int((r.terminated | r.truncated).sum())
     assert dones >= B  # episodes ended (and auto-reset) along the way
+
+
+def test_compiled_sums_follow_numpys_order() -> None:
+    """The potential's cost sum in NumPy's own pairwise order, for every length up to 300
+    and a few long ones (NumPy splits runs above 128 in halves)."""
+    from hrcd.env.compiled import _compile
+
+    pairwise = _compile()["_pairwise_sum"]
+    rng = np.random.default_rng(0)
+    for n in [*range(1, 301), 511, 1000, 4099]:
+        x = rng.random(n) * 100
+        assert pairwise(x, n) == x.reshape(1, -1).sum(axis=1)[0], n

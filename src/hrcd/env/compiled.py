@@ -582,21 +582,6 @@ class Kernels:
         self.tables = tables_of(core)
         self.k = _compile()
 
-    def startable(self, envs: IntArray, out: BoolArray) -> None:
-        self.k["_startable"](self.core.S, self.tables, envs, out)
-
-    def masks(self, envs: IntArray, startable: BoolArray, out: BoolArray) -> None:
-        self.k["_masks"](self.core.S, self.tables, envs, startable, out)
-
-    def observe(self, envs: IntArray, startable: BoolArray, out: npt.NDArray[np.float32]) -> None:
-        self.k["_observe"](self.core.S, self.tables, envs, startable, out)
-
-    def global_state(self, envs: IntArray, out: npt.NDArray[np.float32]) -> None:
-        self.k["_global_state"](self.core.S, self.tables, envs, out)
-
-    def potential(self, envs: IntArray, lag_weight: float, out: npt.NDArray[np.float64]) -> None:
-        self.k["_potential"](self.core.S, self.tables, envs, lag_weight, out)
-
     def fill(
         self,
         envs: IntArray,

@@ -11,13 +11,13 @@ identical (tested). ``"auto"`` (the default) takes numba where it is installed.
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from hrcd.env.compiled import available
 from hrcd.env.core import Core
 from hrcd.product import Product
 
@@ -28,7 +28,7 @@ Backend = Literal["auto", "numpy", "numba"]
 
 def resolve_backend(backend: Backend) -> Literal["numpy", "numba"]:
     """``auto`` → numba where it is installed, else numpy; numba without it is an error."""
-    has_numba = importlib.util.find_spec("numba") is not None
+    has_numba = available()
     if backend == "numba" and not has_numba:
         raise RuntimeError("backend 'numba' needs the fast extra: pip install -e '.[fast]'")
     if backend == "auto":
