@@ -218,7 +218,7 @@ def test_training_that_would_not_fit_in_memory_is_refused_before_allocating(
         "training would need about",
         "HRCD_MEMORY_GIB",
     )
-    assert not (out / "checkpoint.pt").exists() and not (out / "metrics.csv").exists()
+    assert sorted(f.name for f in out.iterdir()) == [".lock"]  # nothing else written
 
 
 # ------------------------------------------------------------------ run directories

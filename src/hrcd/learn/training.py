@@ -71,13 +71,14 @@ def run_training(
                 f"{run_dir}: already holds a training run; continue it with --resume "
                 f"{run_dir}, or replace it with --overwrite"
             )
+        setup, optimum = solve_setup(product, cfg)
+        # built before anything is written: a run refused here (memory) leaves no files
+        trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
         run.clear_outputs()
         run.checkpoint_path.unlink(missing_ok=True)
         run.write_product(product_path)
         run.write_config(product_path, cfg.to_dict())
-        setup, optimum = solve_setup(product, cfg)
         run.write_optimum(optimum)
-        trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
         return _train(trainer, run, console, on_row)
 
 
