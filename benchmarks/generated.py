@@ -30,6 +30,7 @@ from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
 from hrcd.schedule import at_optimum
+from hrcd.schedule import gap as relative_gap
 
 
 def _one(job: tuple[int, str, int, str, int, float, dict[str, Any]]) -> dict[str, Any]:
@@ -89,7 +90,7 @@ def main() -> None:
         best = "—" if math.isinf(r["best_gap"]) else f"{max(0.0, r['best_gap']):.2%}"
         conv = "—" if r["converged"] is None else str(r["converged"])
         env = f"{r['env_best']:.6g} / {r['env_plan']:.6g}"
-        vs_env = r["episode_cost"] / r["env_best"] - 1.0
+        vs_env = relative_gap(r["episode_cost"], r["env_best"])
         print(
             f"{r['name']:<26} {r['optimum']:>7.6g} {env:>15} {r['episode_cost']:>8.6g} {plan:>8} "
             f"{gap:>10} {best:>7} {max(0.0, vs_env):>7.2%} {conv:>10} {int(r['episodes']):>9}"
@@ -97,7 +98,7 @@ def main() -> None:
     med = statistics.median(r["gap"] for r in rows)
     med_best = statistics.median(r["best_gap"] for r in rows)
     reached = sum(r["plan"] is not None and at_optimum(r["plan"], r["optimum"]) for r in rows)
-    env_gap = statistics.median(max(0.0, r["env_plan"] / r["optimum"] - 1.0) for r in rows)
+    env_gap = statistics.median(max(0.0, relative_gap(r["env_plan"], r["optimum"])) for r in rows)
     at_env = sum(at_optimum(r["episode_cost"], r["env_best"]) for r in rows)
     print(
         f"median gap {med:.2%} (best plans: {max(0.0, med_best):.2%}); "
