@@ -82,6 +82,9 @@ def test_train_then_plan(tmp_path: Path, paper_path: Path) -> None:
     )
     assert r.returncode == 0, r.stderr
     assert "J* = 155.2" in r.stdout and (run / "checkpoint.pt").exists()
+    said = " ".join(r.stdout.split())  # what the run chose, and from what
+    assert "iql: J* = 155.2; step limit 72 = 2.5 × the optimal makespan 24 + the grid's 12" in said
+    assert "budget 24 episodes; ε 1 → 0.05 over 2,000 episodes" in said
     r = hrcd("plan", str(run), "--json")
     if (run / "plan.json").exists():
         assert r.returncode == 0 and json.loads(r.stdout) == json.loads(

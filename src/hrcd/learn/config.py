@@ -157,6 +157,27 @@ class TrainSetup:
         return asdict(self)
 
 
+def describe_setup(config: TrainConfig, setup: TrainSetup, makespan: int, grid: int) -> str:
+    """One line saying what a run will do and where each number came from."""
+    if config.episode_limit:
+        limit = f"step limit {setup.step_limit} (episode_limit)"
+    else:
+        limit = (
+            f"step limit {setup.step_limit} = {config.episode_limit_makespans:g} × the optimal "
+            f"makespan {makespan} + the grid's {grid}"
+        )
+    gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
+    budget = f"{config.episodes:,} episodes" + (
+        f" or {config.seconds:g} s" if config.seconds is not None else ""
+    )
+    return (
+        f"{config.algo}: J* = {setup.optimum:g}; {limit}; {gamma} {setup.gamma:.4g}; budget "
+        f"{budget}; ε {config.epsilon_start:g} → {config.epsilon_finish:g} over "
+        f"{config.epsilon_anneal_episodes:,} episodes; stops after {config.stop_after_optimal} "
+        "optimal evaluations in a row"
+    )
+
+
 def parse_overrides(items: list[str]) -> dict[str, Any]:
     """``["FIELD=VALUE", ...]`` as TrainConfig overrides; VALUE is read as JSON where it
     parses (numbers, true/false, null) and kept as text otherwise (``rnn=gru``)."""

@@ -14,7 +14,7 @@ from rich.console import Console
 from hrcd.env.core import Core
 from hrcd.env.layout import Layout
 from hrcd.learn.acting import GreedyRollout, greedy_rollout
-from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.config import TrainConfig, TrainSetup, describe_setup
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import Trainer, TrainResult
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
@@ -38,11 +38,13 @@ __all__ = [
 def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
     """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
     best = solve(product)
+    return TrainSetup.derive(product, config, best.objective, best.makespan, _grid(product)), best
+
+
+def _grid(product: Product) -> int:
+    """The grid's height + width: the longest walk, which the step limit leaves room for."""
     lay = Layout.of(product)
-    setup = TrainSetup.derive(
-        product, config, best.objective, best.makespan, lay.height + lay.width
-    )
-    return setup, best
+    return lay.height + lay.width
 
 
 def run_training(
@@ -72,6 +74,8 @@ def run_training(
                 f"{run_dir}, or replace it with --overwrite"
             )
         setup, optimum = solve_setup(product, cfg)
+        if console is not None:
+            console.print(describe_setup(cfg, setup, optimum.makespan, _grid(product)))
         # built before anything is written: a run refused here (memory) leaves no files
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
         run.clear_outputs()
