@@ -8,6 +8,7 @@ mutates the shipped examples and generated products at random.
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import shutil
@@ -203,9 +204,10 @@ def test_a_product_with_zero_optimum_trains(tmp_path: Path) -> None:
     from hrcd import parse_product
 
     result = train(parse_product(data), "qmix", episodes=32, num_envs=8, eval_interval=16)
-    assert result.optimum == 0 and all(
-        m["gap"] in (0.0, float("inf")) or m["gap"] != m["gap"] for m in result.metrics
-    )
+    assert result.optimum == 0
+    # every finished plan costs 0 as well: a gap of 0, not a division by zero; NaN: no plan
+    assert all(m["gap"] == 0.0 or math.isnan(m["gap"]) for m in result.metrics)
+    assert result.gap in (0.0, None)
 
 
 def test_training_that_would_not_fit_in_memory_is_refused_before_allocating(
