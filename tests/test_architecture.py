@@ -78,14 +78,19 @@ def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.Monk
         )
 
 
+def _python(code: str) -> str:
+    """What ``code`` prints in a fresh interpreter."""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return r.stdout.strip()
+
+
 def test_product_imports_no_grid_world() -> None:
     code = (
         "import sys, hrcd.product, hrcd.solver, hrcd.schedule; "
         "print(sorted(m for m in ('pettingzoo', 'gymnasium', 'torch', 'hrcd.env') "
         "if m in sys.modules))"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert r.stdout.strip() == "[]"
+    assert _python(code) == "[]"
 
 
 def test_the_facade_loads_the_env_and_learner_on_first_use() -> None:
@@ -94,5 +99,4 @@ def test_the_facade_loads_the_env_and_learner_on_first_use() -> None:
         "b = 'pettingzoo' in sys.modules; t = 'torch' in sys.modules; hrcd.train; "
         "print(a, b, t, 'torch' in sys.modules)"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert r.stdout.split() == ["False", "True", "False", "True"]
+    assert _python(code).split() == ["False", "True", "False", "True"]

@@ -26,7 +26,6 @@ class Replay:
     """The episode's task orders retimed without walking; None if it did not finish."""
     cost: float
     """−return of the episode: the plan's J plus what walking and waiting added."""
-    finished: bool
 
 
 def plan_of(core: Core, b: int = 0) -> Plan | None:
@@ -62,7 +61,7 @@ def replay(
             break
     if frames is not None:
         frames.append(render_rgb(core))
-    return Replay(plan_of(core) if finished else None, cost, finished)
+    return Replay(plan_of(core) if finished else None, cost)
 
 
 def stall_report(
