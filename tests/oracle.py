@@ -53,9 +53,9 @@ def optimum(
                 if spec is None or (t.id in faulty and role != "human"):
                     continue
                 if t.id in faulty:  # written out here, not taken from hrcd.midstate
-                    left, screws = faulty[t.id], t.screws
-                    share_cost = spec.cost * left / screws
-                    steps = max(1, math.ceil(left * spec.duration / screws))
+                    left, units = faulty[t.id], max(1, t.screws)
+                    share_cost = spec.verify_cost + spec.cost * left / units
+                    steps = spec.verify + max(1, math.ceil(left * spec.duration / units))
                     spec = type(spec)(share_cost, steps, 1)
                 s = max(ready, free[role])
                 end[t.id] = s + spec.duration

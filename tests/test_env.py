@@ -200,11 +200,47 @@ def test_robot_failure_is_referred_to_the_human() -> None:
     assert term["human"]
 
 
+def test_a_screwless_failure_costs_the_whole_task_and_the_verification() -> None:
+    p = parse_product(
+        {
+            "name": "f",
+            "time_cost": 0,
+            "tasks": [
+                {
+                    "id": "lift",
+                    "level": 1,
+                    "base_cost": 10,
+                    "human": {"duration": 3, "verify": 2, "verify_cost": 1.5},
+                    "robot": {"alpha": 2, "duration": 4, "fail_prob": 0.99},
+                }
+            ],
+        }
+    )
+    env = make_env(p, seed=0)
+    env.reset(seed=0)
+    core = env.core
+    assert core.fail_at[0, 0] == 0  # the one unit fails
+    core.row[0] = (1, 1)
+    core.col[0] = (1, 1)
+    _, rew, *_ = env.step({"human": 3, "robot": 1})
+    assert rew["human"] == pytest.approx(-20.0)  # the robot's whole cost
+    assert core.busy[0, ROBOT] == 4 - 1  # and its whole duration
+    for _ in range(3):
+        env.step({"human": 3, "robot": 3})
+    assert core.status[0, 0] == FAULTY and core.remaining[0, 0] == 1
+    _, rew, *_ = env.step({"human": 1, "robot": 3})
+    assert rew["human"] == pytest.approx(-(1.5 + 10.0))  # verification, then the whole task
+    assert core.busy[0, HUMAN] == 2 + 3 - 1
+    for _ in range(4):
+        _, _, term, _, _ = env.step({"human": 3, "robot": 3})
+    assert term["human"]
+
+
 def test_deterministic_turns_failures_off() -> None:
     p = generate(6, "layered", 3, fail_prob=0.9)
     core = Core(p, 4, deterministic=True)
     core.reset(np.arange(4), [np.random.default_rng(i) for i in range(4)])
-    assert (core.fail_at == core.screws).all()
+    assert (core.fail_at == core.units).all()
 
 
 def test_truncation_is_not_termination() -> None:

@@ -41,21 +41,22 @@ def _random_run(product: Product, rng: np.random.Generator) -> list[dict[str, An
         spec = t.spec(role)  # type: ignore[arg-type]
         assert spec is not None
         s = max([free[role], *(done_at[p] for p in t.after)])
-        if role == "robot" and t.screws and t.human is not None and rng.random() < 0.4:
-            f = int(rng.integers(0, t.screws))  # fails on screw f (0-based)
-            d = max(1, -(-(f + 1) * spec.duration // t.screws))
+        if role == "robot" and t.human is not None and rng.random() < 0.4:
+            u = max(1, t.screws)  # a task without screws fails as one unit
+            f = int(rng.integers(0, u))  # fails on unit f (0-based)
+            d = max(1, -(-(f + 1) * spec.duration // u))
             jobs.append(
                 {
                     "task": t.id,
                     "role": "robot",
                     "start": s,
                     "end": s + d,
-                    "cost": spec.cost * (f + 1) / t.screws,
-                    "fails": t.screws - f,
+                    "cost": spec.cost * (f + 1) / u,
+                    "fails": u - f,
                 }
             )
             free["robot"] = s + d
-            take = takeover(product, t.id, t.screws - f)
+            take = takeover(product, t.id, u - f)
             h = max(free["human"], s + d) + int(rng.integers(0, 3))  # the human may be late
             jobs.append(
                 {
@@ -107,7 +108,16 @@ def _products() -> list[Product]:
         n = 3 + seed % 4  # 3..6 tasks
         mode = "layered" if seed % 2 else "dag"
         out.append(
-            generate(n, mode, 100 + seed, fail_prob=0.3, single_role_share=0.25, max_duration=4)
+            generate(
+                n,
+                mode,
+                100 + seed,
+                fail_prob=0.3,
+                fail_screwless=seed % 3 == 0,
+                max_verify=3 * (seed % 3 != 1),
+                single_role_share=0.25,
+                max_duration=4,
+            )
         )
     return out
 
@@ -188,7 +198,7 @@ BAD_STATES = [
     ({"time": -1}, "field 'time'"),
     ({"cost": float("inf")}, "field 'cost'"),
     ({"time": True}, "field 'time'"),
-    ({"faulty": [{"task": "remove_upper_cover", "screws_left": 1}]}, "has no screws"),
+    ({"faulty": [{"task": "remove_upper_cover", "screws_left": 2}]}, "without screws is one unit"),
     (
         {
             "done": ["remove_upper_cover"],

@@ -165,7 +165,10 @@ def test_priority_matrix_form() -> None:
         (with_task(0, human=None, robot=None), "task 'a' field 'human': nobody can do this task"),
         (with_task(0, human=None, robot={"alpha": 99}), "nobody can do this task"),
         (with_task(1, human=None), "task 'b' field 'robot.fail_prob': robot failures are referred"),
-        (with_task(0, robot={"fail_prob": 0.2}), "task 'a' field 'robot.fail_prob': failures are"),
+        (with_task(0, human={"verify": -1}), "task 'a' field 'human.verify'"),
+        (with_task(0, human={"verify": 1.5}), "task 'a' field 'human.verify'"),
+        (with_task(0, human={"verify_cost": -1}), "task 'a' field 'human.verify_cost'"),
+        (with_task(0, robot={"verify": 1}), "task 'a' field 'robot.verify': unknown key"),
         (with_task(0, id="bad id!"), "field 'id': must be 1 to 64 letters"),
         (
             {"name": "m", "tasks": [{"id": "a", "base_cost": 1}], "M_p": [[0, 1]]},
@@ -284,3 +287,47 @@ def test_random_mutations_never_traceback(data: st.DataObject) -> None:
         parse_product(doc2, "mut.yaml")
     except ProductError as exc:
         assert str(exc).startswith("mut.yaml:") and "\n" not in str(exc)
+
+
+def test_verification_and_screwless_failures_are_read_and_written_back() -> None:
+    data = {
+        "name": "v",
+        "tasks": [
+            {
+                "id": "lift",
+                "base_cost": 4,
+                "human": {"beta": 2, "duration": 3, "verify": 2, "verify_cost": 1.5},
+                "robot": {"alpha": 1, "duration": 2, "fail_prob": 0.25},
+            },
+            {"id": "b", "base_cost": 1, "after": ["lift"]},
+        ],
+    }
+    p = parse_product(data, "v.yaml")
+    lift = p.task("lift")
+    assert lift.screws == 0 and lift.units == 1 and lift.may_fail
+    assert lift.human is not None and (lift.human.verify, lift.human.verify_cost) == (2, 1.5)
+    assert not p.task("b").may_fail
+    again = parse_product(p.to_dict(), "again")
+    assert again.tasks == p.tasks
+
+
+def test_fail_scale_multiplies_and_caps() -> None:
+    from hrcd.product import scale_failures
+
+    p = load_product(PAPER)
+    probs = {t.id: t.robot.fail_prob for t in p.tasks if t.robot}
+    assert any(probs.values())
+    assert scale_failures(p, 1) is p
+    zero = scale_failures(p, 0)
+    assert all(t.robot is None or t.robot.fail_prob == 0 for t in zero.tasks)
+    big = scale_failures(p, 1000)
+    for t in big.tasks:
+        if t.robot is not None:
+            assert t.robot.fail_prob == (0.99 if probs[t.id] else 0.0)
+    four = scale_failures(p, 4)
+    for t in four.tasks:
+        if t.robot is not None:
+            assert t.robot.fail_prob == pytest.approx(min(0.99, 4 * probs[t.id]))
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ProductError, match="--fail-scale"):
+            scale_failures(p, bad)

@@ -18,6 +18,7 @@ CASES = [
     generate(8, "layered", 11, fail_prob=0.35),
     generate(9, "dag", 12, fail_prob=0.35),
     generate(5, "dag", 13, fail_prob=0.6, single_role_share=0.4),
+    generate(7, "dag", 14, fail_prob=0.4, fail_screwless=True, max_verify=3),
 ]
 
 
@@ -73,6 +74,7 @@ COMPILED_CASES = [
     generate(12, "dag", 3, fail_prob=0.3),
     generate(23, "layered", 4, fail_prob=0.2),
     generate(40, "dag", 5, fail_prob=0.1, single_role_share=0.3),
+    generate(30, "layered", 7, fail_prob=0.3, fail_screwless=True, max_verify=2),
     generate(150, "dag", 6, fail_prob=0.05),  # NumPy sums 128+ terms in halves
 ]
 

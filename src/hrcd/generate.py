@@ -22,6 +22,8 @@ def generate(
     seed: int = 0,
     *,
     fail_prob: float = 0.0,
+    fail_screwless: bool = False,
+    max_verify: int = 0,
     single_role_share: float = 0.15,
     max_duration: int = 5,
     edge_prob: float | None = None,
@@ -30,8 +32,11 @@ def generate(
 
     Layered mode draws about two tasks per level; DAG mode links each task to each earlier
     one with ``edge_prob`` (default ``min(0.5, 2 / n_tasks)``). ``fail_prob`` is given to the
-    robot on every screw task it can do. About ``single_role_share`` of the tasks can be done
-    by only one role.
+    robot on every screw task it can do (with ``fail_screwless``, on every task both roles can
+    do); each task that can fail gets a human verification of 0 to ``max_verify`` steps, at a
+    cost of up to half its base cost. About ``single_role_share`` of the tasks can be done by
+    only one role. The options added later draw their numbers after the others, so a product
+    without them is the same as before they existed.
     """
     if n_tasks < 1:
         raise ValueError("n_tasks must be >= 1")
@@ -62,8 +67,11 @@ def generate(
                 robot = None
             else:
                 human = None
-        if robot is not None and human is not None and screws and fail_prob > 0:
+        if robot is not None and human is not None and (screws or fail_screwless) and fail_prob:
             robot["fail_prob"] = fail_prob
+            if max_verify:
+                human["verify"] = int(rng.integers(0, max_verify + 1))
+                human["verify_cost"] = float(round(rng.uniform(0, 0.5) * t["base_cost"], 1))
         t["human"], t["robot"] = human, robot
         tasks.append(t)
     name = f"generated-{mode}-{n_tasks}-seed{seed}"

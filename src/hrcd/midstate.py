@@ -13,10 +13,10 @@ state=...)``, ``hrcd solve PRODUCT --from STATE.json``) keeps the active tasks w
 are, schedules everything else at or after ``time`` and reports J of the whole disassembly:
 ``cost`` + the cost of every task started from now + time_cost × makespan (from 0).
 
-A faulty task costs the human ``share`` × its human cost and takes ``max(1, ceil(share ×
-human duration))`` steps, ``share`` being screws_left / screws: the grid world's rule
-(:meth:`hrcd.env.core.Core._start`). Human verification steps and costs on top of that are
-not built yet.
+A faulty task costs the human ``verify_cost + share × human cost`` and takes ``verify +
+max(1, ceil(share × human duration))`` steps, ``share`` being screws_left / screws (a task
+without screws is one unit: ``screws_left`` 1, share 1). Every part of hrcd that deals with
+failures uses this rule: the grid world, the solvers, the simulator.
 """
 
 from __future__ import annotations
@@ -84,10 +84,11 @@ class DisassemblyState:
 def takeover(product: Product, task_id: str, screws_left: int) -> RoleSpec:
     """What completing a faulty task costs and takes the human (the module docstring)."""
     t = product.task(task_id)
-    assert t.human is not None
-    share = screws_left / max(1, t.screws)
-    duration = max(1, -(-screws_left * t.human.duration // max(1, t.screws)))
-    return RoleSpec(share * t.human.cost, duration, t.human.multiplier)
+    h = t.human
+    assert h is not None
+    share = screws_left / t.units
+    duration = h.verify + max(1, -(-screws_left * h.duration // t.units))
+    return RoleSpec(h.verify_cost + share * h.cost, duration, h.multiplier)
 
 
 # ------------------------------------------------------------------------------ parsing
@@ -166,16 +167,17 @@ def parse_state(product: Product, data: object, source: str = "<state>") -> Disa
         if a.role in busy:
             raise fail(a.task, f"the {a.role} is already doing '{busy[a.role]}'")
         busy[a.role] = a.task
-        if a.left > spec.duration:
-            raise fail(a.task, f"{a.left} steps left, but it takes the {a.role} {spec.duration}")
+        # the human may be completing a faulty task: its verification comes first
+        longest = spec.duration + spec.verify
+        if a.left > longest:
+            raise fail(a.task, f"{a.left} steps left, but it takes the {a.role} {longest}")
     for f in raw.faulty:
         t = product.task(f.task)
         if t.human is None:
             raise fail(f.task, "faulty, but the human cannot do it")
-        if t.screws < 1:
-            raise fail(f.task, "faulty, but it has no screws (failures are per screw)")
-        if f.screws_left > t.screws:
-            raise fail(f.task, f"{f.screws_left} screws left of {t.screws}")
+        if f.screws_left > t.units:
+            what = f"of {t.screws}" if t.screws else "(a task without screws is one unit: 1)"
+            raise fail(f.task, f"{f.screws_left} screws left {what}")
     for tid in seen:  # started tasks: their predecessors were finished
         missing = [p for p in product.task(tid).after if p not in done]
         if missing:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
@@ -35,6 +35,7 @@ __all__ = [
     "Task",
     "load_product",
     "parse_product",
+    "scale_failures",
 ]
 
 Role = Literal["human", "robot"]
@@ -78,6 +79,8 @@ class _HumanIn(_Strict):
     beta: float = Field(1.0, ge=1.0, le=5.0)
     cost: float | None = Field(None, ge=0.0, le=MAX_COST)
     duration: int | None = Field(None, ge=1, le=MAX_DURATION)
+    verify: int = Field(0, ge=0, le=MAX_DURATION)
+    verify_cost: float = Field(0.0, ge=0.0, le=MAX_COST)
 
 
 class _RobotIn(_Strict):
@@ -193,6 +196,12 @@ class RoleSpec:
     duration: int
     multiplier: float
     fail_prob: float = 0.0
+    """Robot only: the chance that one unit of the task fails (a screw; the whole attempt
+    of a task without screws)."""
+    verify: int = 0
+    """Human only: extra steps to verify a task the robot failed on before completing it."""
+    verify_cost: float = 0.0
+    """Human only: the extra cost of that verification."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +225,15 @@ class Task:
     @property
     def roles(self) -> tuple[Role, ...]:
         return tuple(r for r in ROLES if self.spec(r) is not None)
+
+    @property
+    def units(self) -> int:
+        """The pieces a robot attempt can fail on: its screws, or the task as one unit."""
+        return max(1, self.screws)
+
+    @property
+    def may_fail(self) -> bool:
+        return self.robot is not None and self.robot.fail_prob > 0
 
 
 @dataclass(frozen=True)
@@ -273,6 +291,8 @@ class Product:
                 rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
                 if role == "robot":
                     rd["fail_prob"] = s.fail_prob
+                elif s.verify or s.verify_cost:
+                    rd["verify"], rd["verify_cost"] = s.verify, s.verify_cost
                 d[role] = rd
             tasks.append(d)
         out: dict[str, Any] = {"name": self.name}
@@ -282,6 +302,29 @@ class Product:
         out["step_seconds"] = self.step_seconds
         out["tasks"] = tasks
         return out
+
+
+MAX_FAIL_PROB = 0.99
+"""A scaled failure probability is capped here: the robot always has a chance to succeed."""
+
+
+def scale_failures(product: Product, factor: float) -> Product:
+    """``product`` with every robot ``fail_prob`` multiplied by ``factor`` (capped at 0.99).
+
+    ``factor`` 0 gives the deterministic product, 1 the product as written.
+    """
+    if not (math.isfinite(factor) and factor >= 0):
+        raise ProductError(f"--fail-scale must be a finite number >= 0, not {factor}")
+    if factor == 1:
+        return product
+
+    def scaled(t: Task) -> Task:
+        if t.robot is None or t.robot.fail_prob == 0:
+            return t
+        p = min(MAX_FAIL_PROB, t.robot.fail_prob * factor)
+        return replace(t, robot=replace(t.robot, fail_prob=p))
+
+    return replace(product, tasks=tuple(scaled(t) for t in product.tasks))
 
 
 # ----------------------------------------------------------------------------- loading
@@ -369,14 +412,18 @@ def _role_spec(t: _TaskIn, role: Role, src: str) -> RoleSpec | None:
         if h is None:
             return None
         cost = h.cost if h.cost is not None else h.beta * t.base_cost
-        return RoleSpec(cost=cost, duration=h.duration or default_duration, multiplier=h.beta)
+        return RoleSpec(
+            cost=cost,
+            duration=h.duration or default_duration,
+            multiplier=h.beta,
+            verify=h.verify,
+            verify_cost=h.verify_cost,
+        )
     r = t.robot
     if r is None or r.alpha >= ROBOT_CANNOT:
         if r is not None and r.fail_prob > 0:
             raise _fail(src, t.id, "robot.fail_prob", "set for a task the robot cannot do")
         return None
-    if r.fail_prob > 0 and t.screws == 0:
-        raise _fail(src, t.id, "robot.fail_prob", "failures are per screw; the task has no screws")
     if r.fail_prob > 0 and t.human is None:
         raise _fail(
             src, t.id, "robot.fail_prob", "robot failures are referred to the human, who is null"

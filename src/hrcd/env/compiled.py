@@ -82,7 +82,9 @@ class Tables(NamedTuple):
     can_do: npt.NDArray[np.bool_]
     cost: npt.NDArray[np.float64]
     dur: npt.NDArray[np.int64]
-    screws: npt.NDArray[np.int64]
+    units: npt.NDArray[np.int64]
+    verify: npt.NDArray[np.int64]
+    verify_cost: npt.NDArray[np.float64]
     can_fail: npt.NDArray[np.bool_]
     pred_ptr: npt.NDArray[np.int64]
     pred_idx: npt.NDArray[np.int64]
@@ -128,7 +130,9 @@ def tables_of(core: Core) -> Tables:
         can_do=b(core.can_do),
         cost=b(core.cost, dtype=np.float64),
         dur=b(core.dur),
-        screws=b(core.screws),
+        units=b(core.units),
+        verify=b(core.verify),
+        verify_cost=b(core.verify_cost, dtype=np.float64),
         can_fail=b(np.broadcast_to(core.can_fail, (core.n,))),
         pred_ptr=ptr,
         pred_idx=idx,
@@ -233,24 +237,26 @@ def _start(S: Any, T: Any, b: int, agent: int, k: int) -> float:
     """Put ``agent`` to work on task ``k`` in env ``b``; return what it costs (Core._start)."""
     off = T.off
     st = S[b, off[F_STATUS] + k]
-    s = max(T.screws[k], 1)
+    s = T.units[k]
+    extra = 0.0
     if agent == HUMAN:
         if st == FAULTY:
             rem = S[b, off[F_REMAINING] + k]
             share = rem / s
-            dur = max(1, -(-rem * T.dur[HUMAN, k] // s))
+            extra = T.verify_cost[k]
+            dur = T.verify[k] + max(1, -(-rem * T.dur[HUMAN, k] // s))
         else:
             share = 1.0
             dur = T.dur[HUMAN, k]
         fails = 0
     else:
         f = S[b, off[F_FAIL_AT] + k]
-        fails = 1 if f < T.screws[k] else 0
+        fails = 1 if f < s else 0
         fi = min(f, T.max_screws - 1)
         if fails == 1:
             share = T.fail_share[k, fi]
             dur = T.fail_dur[k, fi]
-            S[b, off[F_REMAINING] + k] = T.screws[k] - f
+            S[b, off[F_REMAINING] + k] = s - f
         else:
             share = 1.0
             dur = T.dur[ROBOT, k]
@@ -263,7 +269,7 @@ def _start(S: Any, T: Any, b: int, agent: int, k: int) -> float:
     S[b, off[F_JOB] + agent] = k
     S[b, off[F_BUSY] + agent] = dur
     S[b, off[F_JOB_FAILS] + agent] = fails
-    return float(share * T.cost[agent, k])
+    return float(extra + share * T.cost[agent, k])
 
 
 def _step(
@@ -496,14 +502,14 @@ def _potential(S: Any, T: Any, envs: Any, lag_weight: float, out: Any) -> None:
         frontier = T.height
         for k in range(n):
             st = S[b, o_st + k]
-            s = max(T.screws[k], 1)
+            s = T.units[k]
             rem = S[b, o_rem + k]
             c, d = 0.0, 0
             if st == PENDING:
                 c, d = T.min_cost[k], T.min_dur[k]
             elif st == FAULTY:
-                c = T.cost[HUMAN, k] * rem / s
-                d = max(1, -(-rem * T.dur[HUMAN, k] // s))
+                c = T.verify_cost[k] + T.cost[HUMAN, k] * rem / s
+                d = T.verify[k] + max(1, -(-rem * T.dur[HUMAN, k] // s))
             cost[k], left[k] = c, d
             if st != DONE and T.row_of[k] < frontier:
                 frontier = T.row_of[k]

@@ -101,6 +101,11 @@ class Core:
             dtype=np.int64,
         )
         self.screws = np.array([t.screws for t in tasks], dtype=np.int64)
+        # what a robot attempt can fail on: each screw, or a task without screws as a whole
+        self.units = np.array([t.units for t in tasks], dtype=np.int64)
+        # a faulty task's human verification (steps, cost) before completing it
+        self.verify = np.array([t.human.verify if t.human else 0 for t in tasks], dtype=np.int64)
+        self.verify_cost = np.array([t.human.verify_cost if t.human else 0.0 for t in tasks])
         self.fail_prob = np.array([t.robot.fail_prob if t.robot else 0.0 for t in tasks])
         self.can_fail = (self.fail_prob > 0) & (not deterministic)
         self.pred = np.zeros((n, n), dtype=np.float32)  # pred[j, i] = 1: j precedes i
@@ -108,14 +113,14 @@ class Core:
             self.pred[list(ps), i] = 1.0
         self.n_pred = self.pred.sum(axis=0)
         self.row_of, self.col_of = lay.task_row, lay.task_col
-        self.max_screws = max(1, int(self.screws.max()))
-        # the robot's duration and cost share when it fails on screw f (0-based), per task
+        self.max_screws = int(self.units.max())
+        # the robot's duration and cost share when it fails on unit f (0-based), per task
         screw = np.arange(self.max_screws)[None, :]
-        per = np.maximum(self.screws, 1)[:, None]
+        per = self.units[:, None]
         self.fail_dur = np.maximum(1, -(-(screw + 1) * self.dur[ROBOT][:, None] // per))
         self.fail_share = (screw + 1) / per
-        self._can_fail_screw = (screw < self.screws[:, None]) & self.can_fail[:, None]
-        worst = self.dur.max(axis=0) + np.where(self.can_fail, self.dur[HUMAN], 0)
+        self._can_fail_screw = (screw < per) & self.can_fail[:, None]
+        worst = self.dur.max(axis=0) + np.where(self.can_fail, self.dur[HUMAN] + self.verify, 0)
         self.max_steps = max_steps or int(2 * (worst.sum() + lay.height * lay.width))
 
         # observation geometry: the grid padded by one "outside" cell on each side
@@ -170,13 +175,13 @@ class Core:
         self.row[envs] = lay.start_row
         self.col[envs] = lay.start_col
         if self.can_fail.any():
-            # the first screw (0-based) the robot would fail on; screws = never. Each env
+            # the first unit (0-based) the robot would fail on; units = never. Each env
             # draws from its own generator, the comparisons run on all of them at once.
             u = np.stack([rng.random((self.n, self.max_screws)) for rng in rngs])
             fails = (u < self.fail_prob[None, :, None]) & self._can_fail_screw[None]
-            self.fail_at[envs] = np.where(fails.any(axis=2), fails.argmax(axis=2), self.screws)
+            self.fail_at[envs] = np.where(fails.any(axis=2), fails.argmax(axis=2), self.units)
         else:
-            self.fail_at[envs] = self.screws
+            self.fail_at[envs] = self.units
 
     def snapshot(self, b: int) -> IntArray:
         """A copy of environment ``b``'s whole state row."""
@@ -331,21 +336,25 @@ class Core:
     def _start(self, envs: IntArray, agent: int, k: IntArray) -> npt.NDArray[np.float64]:
         """Put ``agent`` to work on task ``k`` in ``envs``; return what it costs."""
         faulty = self.status[envs, k] == FAULTY
-        s = np.maximum(self.screws[k], 1)
-        if agent == HUMAN:
+        s = self.units[k]
+        extra = np.zeros(len(envs))
+        if agent == HUMAN:  # a faulty task: verification, then the remaining share
             rem = self.remaining[envs, k]
             share = np.where(faulty, rem / s, 1.0)
+            extra = np.where(faulty, self.verify_cost[k], 0.0)
             dur = np.where(
-                faulty, np.maximum(1, -(-rem * self.dur[HUMAN, k] // s)), self.dur[HUMAN, k]
+                faulty,
+                self.verify[k] + np.maximum(1, -(-rem * self.dur[HUMAN, k] // s)),
+                self.dur[HUMAN, k],
             )
             fails = np.zeros(len(envs), dtype=np.int64)
         else:
             f = self.fail_at[envs, k]
-            fails = (f < self.screws[k]).astype(np.int64)
+            fails = (f < s).astype(np.int64)
             fi = np.minimum(f, self.max_screws - 1)
             share = np.where(fails == 1, self.fail_share[k, fi], 1.0)
             dur = np.where(fails == 1, self.fail_dur[k, fi], self.dur[ROBOT, k])
-            self.remaining[envs, k] = np.where(fails == 1, self.screws[k] - f, 0)
+            self.remaining[envs, k] = np.where(fails == 1, s - f, 0)
         fresh = self.status[envs, k] == PENDING
         self.started_by[envs[fresh], k[fresh]] = agent
         self.start_t[envs[fresh], k[fresh]] = self.t[envs[fresh]]
@@ -354,7 +363,7 @@ class Core:
         self.job[envs, agent] = k
         self.busy[envs, agent] = dur
         self.job_fails[envs, agent] = fails
-        return np.asarray(share * self.cost[agent, k], dtype=np.float64)
+        return np.asarray(extra + share * self.cost[agent, k], dtype=np.float64)
 
     def cost_to_go(self) -> npt.NDArray[np.float64]:
         """(B,) an admissible lower bound on the cost still to pay (minus the return to come).
@@ -365,10 +374,10 @@ class Core:
         heuristic, and the potential the trainer shapes its rewards with.
         """
         st = self.status
-        s = np.maximum(self.screws, 1)
+        s = self.units
         rem = self.remaining
-        faulty_cost = self.cost[HUMAN] * rem / s
-        faulty_dur = np.maximum(1, -(-rem * self.dur[HUMAN] // s))
+        faulty_cost = self.verify_cost + self.cost[HUMAN] * rem / s
+        faulty_dur = self.verify + np.maximum(1, -(-rem * self.dur[HUMAN] // s))
         cost = np.where(st == PENDING, self._min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
         left = np.where(st == PENDING, self._min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
         b = np.arange(self.num_envs)

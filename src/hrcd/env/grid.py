@@ -45,12 +45,13 @@ last task is done. With no failures an episode's return is −J of the schedule 
 (walking makes it longer than the retimed plan). An action outside the mask is a no-op that
 costs ``invalid_penalty`` (for baselines that ignore the mask).
 
-**Screws and failures.** A task with n screws is n sub-tasks in a row. The robot fails screw
-j with the task's ``fail_prob``; it is then released at the end of that screw and the task
-becomes *faulty*: the human must verify and complete the remaining n − j screws, at that share
-of its cost and duration. The robot is charged for the screws it worked (failed one included).
-Failures are drawn at reset from the env's seeded generator; ``deterministic=True`` turns them
-off.
+**Screws and failures.** A task with n screws is n sub-tasks in a row (a task without
+screws is one). The robot fails sub-task j with the task's ``fail_prob``; it is then released
+at the end of that sub-task and the task becomes *faulty*: the human first verifies it
+(``human.verify`` steps, ``human.verify_cost``) and then completes the remaining n − j
+sub-tasks, at that share of its cost and duration (at least one step). The robot is charged
+for the sub-tasks it worked (the failed one included). Failures are drawn at reset from the
+env's seeded generator; ``deterministic=True`` turns them off.
 
 Version history: v0 — first release.
 """
