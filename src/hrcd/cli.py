@@ -9,8 +9,10 @@ import importlib.util
 import json
 import math
 import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn
 
 import numpy as np
 import typer
@@ -23,7 +25,7 @@ from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import generate as generate_product
 from hrcd.limits import TooLargeError
 from hrcd.midstate import StateError, load_state
-from hrcd.product import Product, ProductError, fmt_num, load_product
+from hrcd.product import Product, ProductError, fmt_num, load_product, scale_failures
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.text import print_plan, product_table
@@ -77,14 +79,35 @@ def solve(
         Path | None,
         typer.Option("--from", help="a mid-disassembly state (JSON): plan the rest from it"),
     ] = None,
+    expected: Annotated[
+        bool, typer.Option("--expected", help="minimise E[J] under the robot's failures")
+    ] = False,
+    fail_scale: Annotated[
+        float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
+    ] = 1.0,
 ) -> None:
     """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
 
     With --from STATE.json: the optimal rest of a disassembly under way (no further
-    failures assumed), J counted for the whole disassembly."""
+    failures assumed), J counted for the whole disassembly. With --expected: the minimum
+    of the expected J over the robot's failures (exact dynamic programme up to about 12
+    tasks, a failure-aware plan with a simulated E[J] above)."""
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit <= 1e6):
         raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
-    p = load_product(product)
+    written = load_product(product)
+    p = scale_failures(written, fail_scale)  # also checks the value
+    if expected:
+        if from_state is not None:
+            raise UserError("--expected plans from the start; --from is not supported with it")
+        from hrcd.report.uncertain import print_expected
+        from hrcd.uncertain.expected import expected_optimum
+
+        result = expected_optimum(written, fail_scale, time_limit=time_limit)
+        if json_out:
+            typer.echo(json.dumps(result.to_json(), indent=2))
+        else:
+            print_expected(console, result)
+        return
     state = load_state(p, from_state) if from_state is not None else None
     plan = solve_product(p, time_limit=time_limit, state=state)
     if json_out:
@@ -94,6 +117,145 @@ def solve(
     if state is not None:
         title = f"Rest of the plan from the state at step {state.time} — {p.name}"
     print_plan(console, p, plan, title=title)
+    failing = [t.id for t in p.tasks if t.may_fail]
+    if failing:
+        console.print(
+            f"note: the robot may fail on {len(failing)} task(s) ({', '.join(failing[:4])}"
+            f"{', ...' if len(failing) > 4 else ''}); this plan assumes nothing fails. "
+            f"The expected J under failures: hrcd solve {product} --expected",
+            highlight=False,
+        )
+
+
+@app.command()
+def simulate(
+    product: ProductArg,
+    strategies: Annotated[
+        str,
+        typer.Option(help="comma-separated: static, replan, optimal, and trained run directories"),
+    ] = "static,replan,optimal",
+    episodes: Annotated[int, typer.Option(min=1, max=10_000_000, help="failure draws")] = 10_000,
+    seed: Annotated[int, typer.Option(help="seed of the draws")] = 0,
+    fail_scale: Annotated[
+        float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
+    ] = 1.0,
+    sweep: Annotated[
+        str | None,
+        typer.Option("--sweep-fail-scale", help="e.g. 0,1,2,4,6: E[J] against the scale"),
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="write simulation.json and figures here")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="print the simulation JSON")] = False,
+) -> None:
+    """Run strategies on the same robot-failure draws: E[J] with its 95 % CI, p50/p95,
+    makespan, the share of episodes with a takeover; clairvoyant (each draw solved knowing
+    its failures) is always added as the lower bound."""
+    from hrcd.uncertain.simulate import BUILT_IN
+    from hrcd.uncertain.simulate import simulate as run_simulation
+
+    p = load_product(product)
+    scales = _scales(sweep) if sweep is not None else [fail_scale]
+    for k in scales:
+        scale_failures(p, k)  # checks the value
+    names = [x.strip() for x in strategies.split(",") if x.strip()]
+    built = [x for x in names if x in BUILT_IN]
+    runners = {}
+    for x in names:
+        if x in BUILT_IN:
+            continue
+        run = Path(x)
+        if not RunDir(run).has_run():
+            raise UserError(
+                f"--strategies: '{x}' is neither {', '.join(BUILT_IN)} nor a run directory"
+            )
+        from hrcd.learn.uncertain import policy_runners
+
+        walk, retimed = policy_runners(run)
+        runners[run.name] = walk
+        runners[f"{run.name} (retimed)"] = retimed
+    plan = solve_product(p)
+    results = []
+    with _simulation_progress() as progress:
+        for k in scales:
+            results.append(
+                run_simulation(
+                    p,
+                    built,
+                    episodes=episodes,
+                    seed=seed,
+                    fail_scale=k,
+                    runners=runners,
+                    plan=plan,
+                    progress=progress,
+                )
+            )
+    if out is not None:
+        _write_simulation(p, results, scales if sweep is not None else None, out)
+    if json_out:
+        docs = [r.to_json() for r in results]
+        typer.echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2))
+        return
+    from hrcd.report.uncertain import print_simulation
+
+    for r in results:
+        print_simulation(console, r)
+    if out is not None:
+        console.print(f"wrote {out}/simulation.json and its figures; hrcd report {out}")
+
+
+def _scales(text: str) -> list[float]:
+    try:
+        scales = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(
+            f"--sweep-fail-scale: expected numbers such as 0,1,2,4, got '{text}'"
+        ) from None
+    if not scales:
+        raise UserError("--sweep-fail-scale: no scale given")
+    return scales
+
+
+@contextmanager
+def _simulation_progress() -> Iterator[Callable[[str, int, int], None] | None]:
+    """A progress bar per strategy on a terminal; nothing otherwise."""
+    if not err_console.is_terminal:
+        yield None
+        return
+    from rich.progress import Progress, TaskID
+
+    with Progress(console=err_console, transient=True) as prog:
+        tasks: dict[str, TaskID] = {}
+
+        def update(name: str, done: int, total: int) -> None:
+            if name not in tasks:
+                tasks[name] = prog.add_task(name, total=total)
+            prog.update(tasks[name], completed=done, total=total)
+
+        yield update
+
+
+def _write_simulation(
+    p: Product, results: list[Any], scales: list[float] | None, out: Path
+) -> None:
+    from hrcd.report.plots import fail_sweep, objective_histogram
+    from hrcd.runs.rundir import write_json
+    from hrcd.runs.simulation import SIMULATION_FIGURE, SIMULATION_FILE, SWEEP_FIGURE, SWEEP_FILE
+    from hrcd.schedule import manual_plan
+
+    out.mkdir(parents=True, exist_ok=True)
+    main = results[-1] if scales is None else max(results, key=lambda r: r.fail_scale)
+    write_json(out / SIMULATION_FILE, main.to_json())
+    objective_histogram(
+        {k: v.objectives for k, v in main.strategies.items()},
+        out / SIMULATION_FIGURE,
+        title=f"{p.name}: J of {main.episodes:,} episodes, failures ×{fmt_num(main.fail_scale)}",
+    )
+    if scales is not None:
+        means = {name: [r.strategies[name].mean for r in results] for name in main.strategies}
+        manual = manual_plan(p).objective
+        write_json(out / SWEEP_FILE, {"fail_scales": scales, "means": means, "manual": manual})
+        fail_sweep(
+            scales, means, manual, out / SWEEP_FIGURE, title=f"{p.name}: E[J] against failures"
+        )
 
 
 @app.command()

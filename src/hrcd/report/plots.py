@@ -17,7 +17,14 @@ from hrcd.schedule import Plan
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["comparison_curves", "frame_strip", "gantt_chart", "learning_curve"]
+__all__ = [
+    "comparison_curves",
+    "fail_sweep",
+    "frame_strip",
+    "gantt_chart",
+    "learning_curve",
+    "objective_histogram",
+]
 
 ROLE_COLORS = {"human": "#f2a541", "robot": "#3c8dbc"}
 
@@ -200,5 +207,55 @@ def frame_strip(
         ax.imshow(frames[t])
         ax.set_title(f"step {t}", fontsize=8)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+STRATEGY_STYLE = {
+    "static": ("#7f7f7f", "-"),
+    "replan": ("#3c8dbc", "-"),
+    "optimal": ("#2ca02c", "-"),
+    "clairvoyant": ("#9467bd", ":"),
+}
+
+
+def fail_sweep(
+    scales: Sequence[float],
+    means: Mapping[str, Sequence[float]],
+    manual: float,
+    path: Path,
+    title: str = "",
+) -> None:
+    """E[J] against the failure scale, one line per strategy, manual-only as a level line."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for name, ys in means.items():
+        color, style = STRATEGY_STYLE.get(name, (None, "--"))
+        ax.plot(scales, ys, style, color=color, marker="o", ms=3, label=name)
+    ax.axhline(manual, color="#d62728", lw=1, ls="--", label="manual only")
+    ax.set_xlabel("failure scale K (every fail_prob × K, capped at 0.99)")
+    ax.set_ylabel("E[J]")
+    ax.set_title(title or "Expected J under robot failures")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def objective_histogram(objectives: Mapping[str, Any], path: Path, title: str = "") -> None:
+    """Histogram of J per strategy over the simulated episodes."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    values = [np.asarray(v, dtype=float) for v in objectives.values()]
+    lo = min(float(v.min()) for v in values)
+    hi = max(float(v.max()) for v in values)
+    bins = np.linspace(lo, hi if hi > lo else lo + 1, 40)
+    for (name, v), _ in zip(objectives.items(), values, strict=True):
+        color, _style = STRATEGY_STYLE.get(name, (None, "--"))
+        ax.hist(np.asarray(v, dtype=float), bins=bins, histtype="step", color=color, label=name)
+    ax.set_xlabel("J of an episode")
+    ax.set_ylabel("episodes")
+    ax.set_title(title or "J over the simulated episodes")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     _save(fig, path)

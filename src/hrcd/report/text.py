@@ -28,6 +28,8 @@ def product_rows(product: Product) -> tuple[list[str], list[list[str]]]:
         prec = str(t.level + 1) if product.mode == "layered" else (", ".join(t.after) or "—")
         h, r = t.human, t.robot
         hs = f"{fmt_num(h.cost)} / {h.duration}" if h else "—"
+        if h and (h.verify or h.verify_cost):
+            hs += f" (verify +{fmt_num(h.verify_cost)} / +{h.verify})"
         rs = f"{fmt_num(r.cost)} / {r.duration} / {fmt_num(r.fail_prob)}" if r else "—"
         rows.append([t.id, prec, str(t.screws), hs, rs, " + ".join(t.roles)])
     return header, rows

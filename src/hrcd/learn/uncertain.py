@@ -1,0 +1,123 @@
+"""A trained run directory as a strategy under failures: its greedy policy in the grid world.
+
+Each distinct failure draw is one env of a batch, its robot outcomes set from the draw (so
+the policy meets the same failures as every other strategy). Two numbers per episode: the
+grid world's J (walking included: what the policy really takes), and its *retimed* J: the
+jobs each agent started, in its order, run at their earliest start without walking (the
+human's takeovers where the policy placed them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from hrcd.env.core import FAULTY, HUMAN, PENDING, Core
+from hrcd.learn.modules import Hidden
+from hrcd.learn.training import load_policy
+from hrcd.product import Role
+from hrcd.runs import RunError
+from hrcd.uncertain.process import Model
+from hrcd.uncertain.simulate import Outcomes
+from hrcd.uncertain.strategies import QueuePolicy, run_episode
+
+__all__ = ["policy_runners"]
+
+BATCH = 2048
+
+
+def policy_runners(
+    run_dir: Path,
+) -> tuple[Callable[[Model, npt.NDArray[np.int64]], Outcomes], ...]:
+    """(grid world J, retimed J) runners of the run's greedy policy."""
+    product, _, _, agent = load_policy(run_dir)
+    cache: dict[int, tuple[Outcomes, Outcomes]] = {}
+
+    def both(model: Model, draws: npt.NDArray[np.int64]) -> tuple[Outcomes, Outcomes]:
+        key = id(draws)
+        if key not in cache:
+            if [t.id for t in model.product.tasks] != [t.id for t in product.tasks]:
+                raise RunError(f"{run_dir}: trained on '{product.name}', not on this product")
+            cache[key] = _run(model, agent, draws)
+        return cache[key]
+
+    return (lambda m, d: both(m, d)[0], lambda m, d: both(m, d)[1])
+
+
+def _run(
+    model: Model, agent: torch.nn.Module, draws: npt.NDArray[np.int64]
+) -> tuple[Outcomes, Outcomes]:
+    unique, inverse = np.unique(draws, axis=0, return_inverse=True)
+    inv = inverse.reshape(-1)
+    walk = np.zeros(len(unique))
+    span = np.zeros(len(unique), dtype=np.int64)
+    take = np.zeros(len(unique), dtype=np.int64)
+    retimed = np.zeros(len(unique))
+    retimed_span = np.zeros(len(unique), dtype=np.int64)
+    for lo in range(0, len(unique), BATCH):
+        rows = unique[lo : lo + BATCH]
+        j, steps, failures, orders = _grid_episodes(model, agent, rows)
+        walk[lo : lo + len(rows)], span[lo : lo + len(rows)] = j, steps
+        take[lo : lo + len(rows)] = failures
+        for b, row in enumerate(rows):
+            ep = run_episode(model, QueuePolicy(model, orders[b], faulty_first=False), row)
+            retimed[lo + b], retimed_span[lo + b] = ep.objective, ep.makespan
+    return (walk[inv], span[inv], take[inv]), (retimed[inv], retimed_span[inv], take[inv])
+
+
+def _grid_episodes(
+    model: Model, agent: torch.nn.Module, rows: npt.NDArray[np.int64]
+) -> tuple[
+    npt.NDArray[np.float64],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    list[dict[Role, list[str]]],
+]:
+    B = len(rows)
+    core = Core(model.product, B, agent_id=True, last_action=True)
+    envs = np.arange(B)
+    core.reset(envs, [np.random.default_rng(0)] * B)
+    core.fail_at[:] = rows  # the common draws, not the env's own
+    cost = np.zeros(B)
+    steps = np.full(B, core.max_steps, dtype=np.int64)
+    finished = np.zeros(B, dtype=bool)
+    orders: list[dict[Role, list[str]]] = [{"human": [], "robot": []} for _ in range(B)]
+    takeovers = np.zeros(B, dtype=np.int64)
+    ids = model.ids
+    hidden: Hidden = agent.init_hidden(B * 2, torch.device("cpu"))  # type: ignore[operator]
+    with torch.no_grad():
+        for t in range(core.max_steps):
+            ok = core.startable()
+            avail = core.avail_actions(ok)
+            q, hidden = agent(torch.from_numpy(core.observe(ok)).view(B * 2, -1), hidden)
+            qv = np.where(avail.reshape(B * 2, -1), q.numpy(), -np.inf)
+            joint = qv.argmax(axis=-1).reshape(B, 2)
+            before = core.status.copy()
+            out = core.step(joint, ok, avail)
+            live = ~finished
+            cost += np.where(live, -out.reward, 0.0)
+            # what started this step (a one-step job is over already): a pending task that
+            # is no longer pending, by whoever started it; a faulty one, by the human
+            fresh = (before == PENDING) & (core.status != PENDING)
+            taken = (before == FAULTY) & (core.status != FAULTY)
+            for b, k in zip(*np.nonzero(fresh), strict=True):
+                role: Role = "human" if core.started_by[b, k] == HUMAN else "robot"
+                orders[b][role].append(ids[k])
+            for b, k in zip(*np.nonzero(taken), strict=True):
+                orders[b]["human"].append(ids[k])
+                takeovers[b] += 1
+            ended = live & out.terminated
+            steps[ended] = t + 1
+            finished |= ended
+            if finished.all():
+                break
+    if not finished.all():
+        raise RunError(
+            f"the policy did not finish {int((~finished).sum())} of {B} episodes with failures "
+            f"within {core.max_steps} steps"
+        )
+    return cost, steps, takeovers, orders

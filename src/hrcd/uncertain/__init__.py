@@ -1,0 +1,2 @@
+"""Planning under robot failures: the schedule-level process, its exact expected-cost
+optimum, strategies and their simulation."""

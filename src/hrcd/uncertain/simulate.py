@@ -1,0 +1,208 @@
+"""Strategies run on the same failure draws (common random numbers), and their statistics.
+
+Every strategy sees the same ``(episodes, tasks)`` table of the unit each robot attempt
+would fail on, so differences between strategies are not sampling noise between draws. A
+strategy is deterministic given a draw, so each distinct draw is run once and its result
+reused (small products repeat draws a lot: the paper module at ``fail_scale`` 4 has 21
+distinct ones in 20,000).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hrcd.product import Product
+from hrcd.schedule import Plan
+from hrcd.solver import solve
+from hrcd.uncertain.dp import DEFAULT_MAX_STATES, ExpectedDP
+from hrcd.uncertain.process import Model
+from hrcd.uncertain.strategies import (
+    Episode,
+    OptimalPolicy,
+    QueuePolicy,
+    ReplanPolicy,
+    Strategy,
+    clairvoyant_episode,
+    run_episode,
+)
+
+__all__ = [
+    "BUILT_IN",
+    "Outcomes",
+    "Simulation",
+    "StrategyStats",
+    "simulate",
+]
+
+BUILT_IN = ("static", "replan", "optimal", "clairvoyant")
+
+Outcomes = tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64]]
+"""Per episode: J, makespan, takeovers."""
+Runner = Callable[[Model, npt.NDArray[np.int64]], Outcomes]
+"""A strategy from outside this package (a trained policy): the draws → its outcomes."""
+
+
+@dataclass(frozen=True)
+class StrategyStats:
+    mean: float
+    ci95: float
+    """Half-width of the 95 % confidence interval of the mean (normal approximation)."""
+    p50: float
+    p95: float
+    makespan_mean: float
+    takeover_share: float
+    """Share of episodes in which at least one robot attempt failed."""
+    objectives: npt.NDArray[np.float64]
+
+    def to_json(self) -> dict[str, float]:
+        return {
+            "mean": self.mean,
+            "ci95": self.ci95,
+            "p50": self.p50,
+            "p95": self.p95,
+            "makespan_mean": self.makespan_mean,
+            "takeover_share": self.takeover_share,
+        }
+
+
+@dataclass(frozen=True)
+class Simulation:
+    product: str
+    fail_scale: float
+    episodes: int
+    seed: int
+    strategies: dict[str, StrategyStats]
+    expected_optimum: float | None
+    """E[J]* from the dynamic programme, where it was run."""
+    deterministic_objective: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "product": self.product,
+            "fail_scale": self.fail_scale,
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "expected_optimum": self.expected_optimum,
+            "deterministic_objective": self.deterministic_objective,
+            "strategies": {k: v.to_json() for k, v in self.strategies.items()},
+        }
+
+
+def stats(outcomes: Outcomes) -> StrategyStats:
+    j, span, takeovers = outcomes
+    n = len(j)
+    sd = float(j.std(ddof=1)) if n > 1 else 0.0
+    return StrategyStats(
+        mean=float(j.mean()),
+        ci95=1.96 * sd / math.sqrt(n),
+        p50=float(np.percentile(j, 50)),
+        p95=float(np.percentile(j, 95)),
+        makespan_mean=float(span.mean()),
+        takeover_share=float((takeovers > 0).mean()),
+        objectives=j,
+    )
+
+
+Progress = Callable[[str, int, int], None]
+"""Called as (strategy, distinct draws done, distinct draws) while a strategy runs."""
+
+
+def run_strategy(
+    model: Model,
+    strategy: Strategy,
+    draws: npt.NDArray[np.int64],
+    progress: Callable[[int, int], None] | None = None,
+) -> Outcomes:
+    """``strategy`` on every draw (each distinct draw once)."""
+    return _per_draw(draws, lambda row: run_episode(model, strategy, row), progress)
+
+
+def run_clairvoyant(
+    model: Model,
+    draws: npt.NDArray[np.int64],
+    progress: Callable[[int, int], None] | None = None,
+) -> Outcomes:
+    return _per_draw(draws, lambda row: clairvoyant_episode(model, row), progress)
+
+
+def _per_draw(
+    draws: npt.NDArray[np.int64],
+    episode: Callable[[Any], Episode],
+    progress: Callable[[int, int], None] | None,
+) -> Outcomes:
+    unique, inverse = np.unique(draws, axis=0, return_inverse=True)
+    eps = []
+    for i, row in enumerate(unique):
+        eps.append(episode(row))
+        if progress is not None and (i % 64 == 63 or i == len(unique) - 1):
+            progress(i + 1, len(unique))
+    inv = inverse.reshape(-1)
+    j = np.array([e.objective for e in eps])[inv]
+    span = np.array([e.makespan for e in eps], dtype=np.int64)[inv]
+    take = np.array([e.takeovers for e in eps], dtype=np.int64)[inv]
+    return j, span, take
+
+
+def simulate(
+    product: Product,
+    strategies: Iterable[str] = ("static", "replan", "optimal"),
+    *,
+    episodes: int = 10_000,
+    seed: int = 0,
+    fail_scale: float = 1.0,
+    runners: Mapping[str, Runner] | None = None,
+    plan: Plan | None = None,
+    max_states: int = DEFAULT_MAX_STATES,
+    progress: Progress | None = None,
+) -> Simulation:
+    """Run ``strategies`` (built-in names) and ``runners`` (outside strategies by name) on
+    the same ``episodes`` draws; ``clairvoyant`` is always added. ``plan`` is the
+    deterministic optimum (solved if not given)."""
+    model = Model(product, fail_scale)
+    plan = plan or solve(model.product)
+    draws = model.draw(episodes, seed)
+    names = list(dict.fromkeys([*strategies, "clairvoyant"]))
+    unknown = [x for x in names if x not in BUILT_IN]
+    if unknown:
+        raise ValueError(f"unknown strategy '{unknown[0]}' (built in: {', '.join(BUILT_IN)})")
+    dp: ExpectedDP | None = None
+    if "optimal" in names:
+        dp = ExpectedDP(model, max_states=max_states)
+        dp.value()
+
+    def tick(name: str) -> Callable[[int, int], None] | None:
+        return None if progress is None else (lambda i, n: progress(name, i, n))
+
+    out: dict[str, StrategyStats] = {}
+    for name in names:
+        if name == "clairvoyant":
+            res = run_clairvoyant(model, draws, tick(name))
+        elif name == "static":
+            res = run_strategy(model, QueuePolicy.of_plan(model, plan), draws, tick(name))
+        elif name == "replan":
+            res = run_strategy(model, ReplanPolicy(model, plan), draws, tick(name))
+        else:
+            assert dp is not None
+            res = run_strategy(model, OptimalPolicy(dp), draws, tick(name))
+        out[name] = stats(res)
+    for name, runner in (runners or {}).items():
+        if progress is not None:
+            progress(name, 0, 1)
+        out[name] = stats(runner(model, draws))
+        if progress is not None:
+            progress(name, 1, 1)
+    return Simulation(
+        product=product.name,
+        fail_scale=fail_scale,
+        episodes=episodes,
+        seed=seed,
+        strategies=out,
+        expected_optimum=dp.value() if dp is not None else None,
+        deterministic_objective=plan.objective,
+    )
