@@ -316,6 +316,16 @@ def train(
         bool, typer.Option("--overwrite", help="replace a run already in --out")
     ] = False,
     tensorboard: Annotated[bool, typer.Option(help="log scalars to DIR/tb")] = False,
+    settings: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="FIELD=VALUE of hrcd.learn.TrainConfig (repeatable)"),
+    ] = None,
+    fail_scale: Annotated[
+        float | None,
+        typer.Option(
+            "--fail-scale", help="train with the robot's failures on, every fail_prob × K"
+        ),
+    ] = None,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
     from hrcd.learn.training import resume_training, run_training
@@ -338,24 +348,43 @@ def train(
 
         if not torch.cuda.is_available():
             raise UserError("--device cuda: no CUDA device is available here")
+    from hrcd.learn.config import parse_overrides
+
+    try:
+        overrides = parse_overrides(settings or [])
+    except ValueError as exc:
+        raise UserError(f"--set {exc}") from None
     p = load_product(product)
+    stored = None
+    if fail_scale is not None:
+        p = scale_failures(p, fail_scale)
+        overrides["train_failures"] = True
+        # the run keeps the product it was trained on: plan, report and simulate read it
+        stored = f"# {product} with every fail_prob × {fmt_num(fail_scale)}\n" + yaml.safe_dump(
+            p.to_dict(), sort_keys=False
+        )
     run_dir = out or Path("runs") / f"{product.stem}-{algo}-seed{seed}"
+    for key, value in (
+        ("algo", algo),
+        ("seed", seed),
+        ("seconds", seconds),
+        ("device", device),
+        ("checkpoint_interval", checkpoint_interval),
+        ("tensorboard", tensorboard),
+    ):
+        overrides.setdefault(key, value)
     result = run_training(
         p,
         product,
         run_dir,
-        algo=algo,
-        seed=seed,
         episodes=episodes,
-        seconds=seconds,
-        device=device,
         console=console,
-        checkpoint_interval=checkpoint_interval,
-        tensorboard=tensorboard,
         overwrite=overwrite,
+        product_text=stored,
+        **overrides,
     )
     if result.plan is not None:
-        print_plan(console, p, result.plan, title=f"Learned plan ({algo})")
+        print_plan(console, p, result.plan, title=f"Learned plan ({result.config.algo})")
     _print_result(result, run_dir)
     console.print(f"run directory: {run_dir}  (hrcd report {run_dir} for the HTML page)")
 

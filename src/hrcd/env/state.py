@@ -8,8 +8,9 @@ reads the same row through the offsets.
     field        per    part         meaning
     status       task   dynamics     PENDING, ACTIVE, FAULTY or DONE
     worker       task   dynamics     the agent working it (−1: none)
-    fail_at      task   dynamics     the screw (0-based) the robot would fail on; screws = never
-    remaining    task   dynamics     screws left for the human after a failure
+    fail_at      task   dynamics     the unit (0-based screw; a screwless task is one) the robot
+                                     would fail on; units = never
+    remaining    task   dynamics     units left for the human after a failure
     row, col     agent  dynamics     position in the grid
     busy         agent  dynamics     steps of work left on the current job
     job          agent  dynamics     the task being worked (−1: none)

@@ -5,8 +5,10 @@ are in docs/learning.md."""
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Literal
+from types import UnionType
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 from hrcd.algorithms import ALGOS, algorithm
 from hrcd.product import Product
@@ -84,7 +86,9 @@ class TrainConfig:
     eval_interval: int = 16
     """Episodes between greedy evaluations of the plan."""
     stop_after_optimal: int = 15
-    """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never)."""
+    """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never).
+    Not with ``train_failures``: the greedy plan is evaluated without failures, and reaching
+    J* there says nothing of how the agents handle a takeover."""
     train_failures: bool = False
     """Train with the product's robot failures on. Off by default: plans are read off the
     deterministic env, and with failures on the same budget reached J* less often."""
@@ -109,6 +113,10 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         algorithm(self.algo)  # an unknown name fails here, with the choices
+
+    @property
+    def stops_early(self) -> bool:
+        return self.stop_after_optimal > 0 and not self.train_failures
 
     @property
     def masked(self) -> bool:
@@ -173,22 +181,68 @@ def describe_setup(config: TrainConfig, setup: TrainSetup, makespan: int, grid: 
     return (
         f"{config.algo}: J* = {setup.optimum:g}; {limit}; {gamma} {setup.gamma:.4g}; budget "
         f"{budget}; ε {config.epsilon_start:g} → {config.epsilon_finish:g} over "
-        f"{config.epsilon_anneal_episodes:,} episodes; stops after {config.stop_after_optimal} "
-        "optimal evaluations in a row"
+        f"{config.epsilon_anneal_episodes:,} episodes; "
+        + (
+            f"stops after {config.stop_after_optimal} optimal evaluations in a row"
+            if config.stops_early
+            else "runs the whole budget"
+            + (
+                " (failures on: the plan is evaluated without them)"
+                if config.train_failures
+                else ""
+            )
+        )
     )
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
     """``["FIELD=VALUE", ...]`` as TrainConfig overrides; VALUE is read as JSON where it
-    parses (numbers, true/false, null) and kept as text otherwise (``rnn=gru``)."""
-    known = {f.name for f in fields(TrainConfig)}
+    parses (numbers, true/false, null) and kept as text otherwise (``rnn=gru``). A value
+    of the wrong type for its field is a ``ValueError`` naming the field and the type."""
+    hints = get_type_hints(TrainConfig)
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
-        if not sep or key not in known:
+        if not sep or key not in hints:
             raise ValueError(f"'{item}': expected FIELD=VALUE with a TrainConfig field")
         try:
-            out[key] = json.loads(raw)
+            value = json.loads(raw)
         except json.JSONDecodeError:
-            out[key] = raw
+            value = raw
+        if isinstance(value, int) and not isinstance(value, bool) and _accepts(hints[key], 1.0):
+            value = float(value) if not _accepts(hints[key], 1) else value
+        if not _accepts(hints[key], value):
+            raise ValueError(f"'{item}': {key} must be {_describe(hints[key])}")
+        out[key] = value
     return out
+
+
+def _options(hint: Any) -> tuple[Any, ...]:
+    return get_args(hint) if get_origin(hint) in (Union, UnionType) else (hint,)
+
+
+def _accepts(hint: Any, value: object) -> bool:
+    for option in _options(hint):
+        if option is type(None) and value is None:
+            return True
+        if get_origin(option) is Literal and value in get_args(option):
+            return True
+        if option is bool and isinstance(value, bool):
+            return True
+        if option is int and isinstance(value, int) and not isinstance(value, bool):
+            return True
+        if option is float and isinstance(value, float) and math.isfinite(value):
+            return True
+        if option is str and isinstance(value, str):
+            return True
+    return False
+
+
+def _describe(hint: Any) -> str:
+    names = []
+    for option in _options(hint):
+        if get_origin(option) is Literal:
+            names.append(" or ".join(repr(a) for a in get_args(option)))
+        else:
+            names.append("null" if option is type(None) else option.__name__)
+    return " or ".join(names)

@@ -213,7 +213,7 @@ class Trainer:
                         rollout.plan.objective, self.optimum
                     )
                     self.optimal_streak = self.optimal_streak + 1 if optimal else 0
-                    if c.stop_after_optimal and self.optimal_streak >= c.stop_after_optimal:
+                    if c.stops_early and self.optimal_streak >= c.stop_after_optimal:
                         break
                 if self.checkpoint is not None and self.episode >= next_ckpt:
                     next_ckpt = (self.episode // c.checkpoint_interval + 1) * c.checkpoint_interval

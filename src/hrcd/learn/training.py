@@ -56,9 +56,13 @@ def run_training(
     episodes: int | None = None,
     on_row: Callable[[Mapping[str, float]], None] | None = None,
     overwrite: bool = False,
+    product_text: str | None = None,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes.
+
+    The run directory keeps a copy of ``product_path``, or ``product_text`` where the
+    product trained on is not the file (failures scaled, for example).
 
     A directory that already holds a run is refused unless ``overwrite`` (continue one with
     :func:`resume_training`); one that another process is writing is refused in any case.
@@ -80,7 +84,7 @@ def run_training(
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
         run.clear_outputs()
         run.checkpoint_path.unlink(missing_ok=True)
-        run.write_product(product_path)
+        run.write_product(product_path, product_text)
         run.write_config(product_path, cfg.to_dict())
         run.write_optimum(optimum)
         return _train(trainer, run, console, on_row)

@@ -1,7 +1,9 @@
 """A trained run directory as a strategy under failures: its greedy policy in the grid world.
 
 Each distinct failure draw is one env of a batch, its robot outcomes set from the draw (so
-the policy meets the same failures as every other strategy). Two numbers per episode: the
+the policy meets the same failures as every other strategy); an episode the policy does not
+finish within the env's step limit has no J (NaN: the simulation reports the share
+finished). Two numbers per episode: the
 grid world's J (walking included: what the policy really takes), and its *retimed* J: the
 jobs each agent started, in its order, run at their earliest start without walking (the
 human's takeovers where the policy placed them).
@@ -64,6 +66,9 @@ def _run(
         walk[lo : lo + len(rows)], span[lo : lo + len(rows)] = j, steps
         take[lo : lo + len(rows)] = failures
         for b, row in enumerate(rows):
+            if not np.isfinite(j[b]):
+                retimed[lo + b] = np.nan  # unfinished: nothing to retime
+                continue
             ep = run_episode(model, QueuePolicy(model, orders[b], faulty_first=False), row)
             retimed[lo + b], retimed_span[lo + b] = ep.objective, ep.makespan
     return (walk[inv], span[inv], take[inv]), (retimed[inv], retimed_span[inv], take[inv])
@@ -115,9 +120,5 @@ def _grid_episodes(
             finished |= ended
             if finished.all():
                 break
-    if not finished.all():
-        raise RunError(
-            f"the policy did not finish {int((~finished).sum())} of {B} episodes with failures "
-            f"within {core.max_steps} steps"
-        )
+    cost[~finished] = np.nan  # stalled at the step limit: no J to report
     return cost, steps, takeovers, orders

@@ -27,6 +27,13 @@ from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learn
 from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
 from hrcd.runs import RunDir, read_comparison
 from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
+from hrcd.runs.simulation import (
+    SIMULATION_FIGURE,
+    SIMULATION_FILE,
+    SWEEP_FIGURE,
+    read_simulation,
+    read_sweep,
+)
 from hrcd.schedule import Plan, at_optimum, gap
 from hrcd.solver import solve
 from hrcd.version import __version__
@@ -302,16 +309,69 @@ def _best_final_plan(
     return best
 
 
+def _uncertainty_section(directory: Path) -> str:
+    """What ``hrcd simulate --out`` left in the directory: the table, the sweep, the
+    histogram; empty if it holds no simulation."""
+    sim = read_simulation(directory)
+    if sim is None:
+        return ""
+
+    def num(x: float | None) -> str:
+        return "—" if x is None else fmt_num(round(x, 2))
+
+    rows = [
+        [
+            name,
+            num(st["mean"]),
+            num(st["ci95"]),
+            num(st["p50"]),
+            num(st["p95"]),
+            num(st["makespan_mean"]),
+            f"{100 * st['takeover_share']:.1f} %",
+            f"{100 * st['finished_share']:.1f} %",
+        ]
+        for name, st in sim["strategies"].items()
+    ]
+    exact = sim.get("expected_optimum")
+    body = (
+        "<h2>Under uncertainty</h2>"
+        f"<p>{int(sim['episodes']):,} episodes with the robot's failures × "
+        f"{fmt_num(sim['fail_scale'])} (every strategy on the same draws, seed "
+        f"{_esc(sim.get('seed'))}). J* if nothing fails: "
+        f"{fmt_num(sim['deterministic_objective'])}"
+        + (f"; exact E[J]*: {exact:.2f}" if isinstance(exact, int | float) else "")
+        + ". <i>static</i>: the deterministic optimum as planned, a faulty rest to the human "
+        "first; <i>replan</i>: CP-SAT from the state after each failure; <i>optimal</i>: the "
+        "exact expected-cost policy; <i>clairvoyant</i>: each draw solved knowing its failures "
+        "(a lower bound).</p>"
+        + _table(
+            ["strategy", "E[J]", "± 95 %", "p50", "p95", "makespan", "takeover share", "finished"],
+            rows,
+        )
+    )
+    if read_sweep(directory) is not None and (directory / SWEEP_FIGURE).exists():
+        body += _png(directory / SWEEP_FIGURE, "E[J] against the failure scale")
+    if (directory / SIMULATION_FIGURE).exists():
+        body += _png(directory / SIMULATION_FIGURE, "histogram of J")
+    return body
+
+
 def write_report(directory: Path, out: Path | None = None) -> Path:
-    """Write the report of a run or comparison directory; returns the HTML file's path."""
+    """Write the report of a run, comparison or simulation directory; returns the HTML
+    file's path."""
     if (directory / "compare.json").exists():
         title, body = _comparison_report(directory)
     elif (directory / "result.json").exists():
         title, body = _run_report(directory)
+    elif (directory / SIMULATION_FILE).exists():
+        sim = read_simulation(directory)
+        title, body = f"Under uncertainty — {sim['product'] if sim else ''}", ""
     else:
         raise ReportError(
-            f"{directory}: not a run (no result.json) or comparison (no compare.json) directory"
+            f"{directory}: not a run (no result.json), comparison (no compare.json) or "
+            "simulation (no simulation.json) directory"
         )
+    body += _uncertainty_section(directory)
     path = out or directory / "report.html"
     write_atomic(path, _page(title, body))
     return path

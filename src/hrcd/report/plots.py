@@ -246,13 +246,16 @@ def objective_histogram(objectives: Mapping[str, Any], path: Path, title: str = 
     """Histogram of J per strategy over the simulated episodes."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    values = [np.asarray(v, dtype=float) for v in objectives.values()]
-    lo = min(float(v.min()) for v in values)
-    hi = max(float(v.max()) for v in values)
+    finite = {
+        k: a[np.isfinite(a)] for k, v in objectives.items() if (a := np.asarray(v, float)).size
+    }
+    finite = {k: a for k, a in finite.items() if a.size}  # a policy that never finished: none
+    lo = min((float(a.min()) for a in finite.values()), default=0.0)
+    hi = max((float(a.max()) for a in finite.values()), default=1.0)
     bins = np.linspace(lo, hi if hi > lo else lo + 1, 40)
-    for (name, v), _ in zip(objectives.items(), values, strict=True):
+    for name, a in finite.items():
         color, _style = STRATEGY_STYLE.get(name, (None, "--"))
-        ax.hist(np.asarray(v, dtype=float), bins=bins, histtype="step", color=color, label=name)
+        ax.hist(a, bins=bins, histtype="step", color=color, label=name)
     ax.set_xlabel("J of an episode")
     ax.set_ylabel("episodes")
     ax.set_title(title or "J over the simulated episodes")

@@ -55,8 +55,12 @@ def print_expected(console: Console, r: ExpectedResult) -> None:
 
 def simulation_rows(sim: Simulation) -> tuple[list[str], list[list[str]]]:
     header = ["strategy", "E[J]", "± 95 %", "p50", "p95", "makespan", "takeover share"]
-    rows = [
-        [
+    stalls = any(s.finished_share < 1 for s in sim.strategies.values())
+    if stalls:
+        header.append("finished")
+    rows = []
+    for name, s in sim.strategies.items():
+        row = [
             name,
             f"{s.mean:.2f}",
             f"{s.ci95:.2f}",
@@ -65,8 +69,9 @@ def simulation_rows(sim: Simulation) -> tuple[list[str], list[list[str]]]:
             f"{s.makespan_mean:.2f}",
             f"{100 * s.takeover_share:.1f} %",
         ]
-        for name, s in sim.strategies.items()
-    ]
+        if stalls:
+            row.append(f"{100 * s.finished_share:.1f} %")
+        rows.append(row)
     return header, rows
 
 

@@ -205,8 +205,9 @@ class RunDir:
         except ProductError as exc:
             raise RunError(str(exc)) from None
 
-    def write_product(self, source: Path) -> None:
-        write_atomic(self.product_path, source.read_bytes())
+    def write_product(self, source: Path, text: str | None = None) -> None:
+        """A copy of the product file ``source``, or ``text`` in its place."""
+        write_atomic(self.product_path, source.read_bytes() if text is None else text)
 
     # -------------------------------------------------------------------------- config
     def read_config(self) -> dict[str, Any]:

@@ -27,7 +27,8 @@ __all__ = [
 
 SIMULATION_FILE, SIMULATION_FIGURE = "simulation.json", "simulation.png"
 SWEEP_FILE, SWEEP_FIGURE = "fail_sweep.json", "fail_sweep.png"
-_STATS = ("mean", "ci95", "p50", "p95", "makespan_mean", "takeover_share")
+_STATS = ("mean", "ci95", "p50", "p95", "makespan_mean")
+"""null where a learned policy finished no episode."""
 
 
 def _number(path: Path, where: str, value: object) -> float:
@@ -49,7 +50,11 @@ def read_simulation(directory: Path) -> dict[str, Any] | None:
         if not isinstance(stats, dict):
             raise RunError(f"{path}: strategy '{name}' must be an object")
         for key in _STATS:
-            _number(path, f"{name}.{key}", stats.get(key))
+            if stats.get(key) is not None:
+                _number(path, f"{name}.{key}", stats.get(key))
+        _number(path, f"{name}.takeover_share", stats.get("takeover_share"))
+        stats.setdefault("finished_share", 1.0)
+        _number(path, f"{name}.finished_share", stats["finished_share"])
     for key in ("fail_scale", "episodes", "deterministic_objective"):
         _number(path, key, data.get(key))
     return data

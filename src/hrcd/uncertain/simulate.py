@@ -59,15 +59,23 @@ class StrategyStats:
     takeover_share: float
     """Share of episodes in which at least one robot attempt failed."""
     objectives: npt.NDArray[np.float64]
+    """J of each episode (NaN where a learned policy did not finish)."""
+    finished_share: float = 1.0
+    """Share of episodes finished (below 1 only for a learned policy that stalls; the other
+    numbers are over the finished ones, NaN if none)."""
 
-    def to_json(self) -> dict[str, float]:
+    def to_json(self) -> dict[str, float | None]:
+        def num(x: float) -> float | None:
+            return x if math.isfinite(x) else None
+
         return {
-            "mean": self.mean,
-            "ci95": self.ci95,
-            "p50": self.p50,
-            "p95": self.p95,
-            "makespan_mean": self.makespan_mean,
+            "mean": num(self.mean),
+            "ci95": num(self.ci95),
+            "p50": num(self.p50),
+            "p95": num(self.p95),
+            "makespan_mean": num(self.makespan_mean),
             "takeover_share": self.takeover_share,
+            "finished_share": self.finished_share,
         }
 
 
@@ -95,17 +103,20 @@ class Simulation:
 
 
 def stats(outcomes: Outcomes) -> StrategyStats:
-    j, span, takeovers = outcomes
-    n = len(j)
+    j_all, span_all, takeovers = outcomes
+    ok = np.isfinite(j_all)
+    j, span, n = j_all[ok], span_all[ok], int(ok.sum())
+    nan = math.nan
     sd = float(j.std(ddof=1)) if n > 1 else 0.0
     return StrategyStats(
-        mean=float(j.mean()),
-        ci95=1.96 * sd / math.sqrt(n),
-        p50=float(np.percentile(j, 50)),
-        p95=float(np.percentile(j, 95)),
-        makespan_mean=float(span.mean()),
+        mean=float(j.mean()) if n else nan,
+        ci95=1.96 * sd / math.sqrt(n) if n else nan,
+        p50=float(np.percentile(j, 50)) if n else nan,
+        p95=float(np.percentile(j, 95)) if n else nan,
+        makespan_mean=float(span.mean()) if n else nan,
         takeover_share=float((takeovers > 0).mean()),
-        objectives=j,
+        objectives=j_all,
+        finished_share=n / len(j_all),
     )
 
 

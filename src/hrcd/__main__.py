@@ -1,0 +1,5 @@
+"""``python -m hrcd``: the command line."""
+
+from hrcd.cli import main
+
+main()
