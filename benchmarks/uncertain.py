@@ -20,15 +20,20 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
+import numpy as np
+import numpy.typing as npt
+
 from hrcd import generate, load_product, solve
-from hrcd.env.expected import env_expected_optimum
+from hrcd.env.expected import EnvExpected, env_expected_optimum
 from hrcd.product import Product
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import Model
 from hrcd.uncertain.simulate import run_strategy
 from hrcd.uncertain.strategies import (
+    Episode,
     OptimalPolicy,
     QueuePolicy,
     ReplanPolicy,
@@ -62,12 +67,13 @@ def part1(repeats: int) -> None:
         f"{'grid E*':>9} {'grid states':>11} {'grid s':>7}"
     )
     for name, p, k in cases:
-        dp_s, value = _median_seconds(lambda p=p, k=k: _dp(p, k), repeats)
+        dp_s, value = _median_seconds(partial(_dp, p, k), repeats)
         assert isinstance(value, tuple)
         grid = ""
         if len(p.tasks) <= 10:
-            g_s, g = _median_seconds(lambda p=p, k=k: env_expected_optimum(p, k), repeats)
-            grid = f"{g.expected_cost:>9.2f} {g.states:>11,} {g_s:>7.2f}"  # type: ignore[attr-defined]
+            g_s, g = _median_seconds(partial(env_expected_optimum, p, k), repeats)
+            assert isinstance(g, EnvExpected)
+            grid = f"{g.expected_cost:>9.2f} {g.states:>11,} {g_s:>7.2f}"
         print(
             f"{name:<22} {k:>3g} {solve(p).objective:>8.2f} {value[0]:>9.2f} {value[1]:>9,} "
             f"{dp_s:>7.2f} {grid}"
@@ -77,6 +83,10 @@ def part1(repeats: int) -> None:
 def _dp(p: Product, k: float) -> tuple[float, int]:
     dp = ExpectedDP(Model(p, k))
     return dp.value(), dp.states
+
+
+def _every(model: Model, strategy: Strategy, draws: npt.NDArray[np.int64]) -> list[Episode]:
+    return [run_episode(model, strategy, d) for d in draws]
 
 
 def part2(episodes: int, repeats: int) -> None:
@@ -96,10 +106,8 @@ def part2(episodes: int, repeats: int) -> None:
     for name, make in strategies.items():
         strategy = make()
         strategy_b = make()
-        t_all, _ = _median_seconds(
-            lambda s=strategy: [run_episode(model, s, d) for d in draws], repeats
-        )
-        t_once, _ = _median_seconds(lambda s=strategy_b: run_strategy(model, s, draws), repeats)
+        t_all, _ = _median_seconds(partial(_every, model, strategy, draws), repeats)
+        t_once, _ = _median_seconds(partial(run_strategy, model, strategy_b, draws), repeats)
         print(
             f"{name:<10} {episodes / t_all:>12,.0f} {episodes / t_once:>15,.0f} "
             f"{t_all / t_once:>6.1f}×"

@@ -316,3 +316,24 @@ def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
     assert "Under uncertainty" in html and "run (retimed)" in html and "data:image/png" in html
     other = _hrcd("simulate", str(PAPER), "--strategies", str(run), "--episodes", "10")
     assert other.returncode == 2 and "not on this product" in other.stderr
+
+
+def test_clairvoyant_by_cp_sat_agrees_with_the_dp() -> None:
+    """Two independent exact methods for a draw known in advance: the DP over the process
+    with the outcomes fixed, and CP-SAT with the failed attempts and takeovers as
+    intervals."""
+    from hrcd.solver import solve_knowing_failures
+
+    checked = failed = 0
+    for seed in range(16):
+        p = _small(seed, 4 + seed % 4)
+        model = Model(p)
+        for draw in model.draw(5, seed):
+            dp = clairvoyant_episode(model, draw)
+            plan = solve_knowing_failures(p, {model.ids[k]: int(draw[k]) for k in range(model.n)})
+            assert plan.optimal
+            assert plan.objective == pytest.approx(dp.objective, abs=1e-6), (p.name, draw)
+            assert plan.objective == pytest.approx(plan.total_cost + p.time_cost * plan.makespan)
+            failed += any(int(draw[k]) < model.units[k] for k in range(model.n))
+            checked += 1
+    assert checked == 80 and failed >= 30

@@ -524,6 +524,20 @@ def demo(
         f"(= −J* − walking; −J* = {fmt_num(-plan.objective)}), exact search in "
         f"{best.seconds:.2f} s over {best.expanded} states"
     )
+    if any(t.may_fail for t in p.tasks):
+        from hrcd.report.uncertain import print_simulation
+        from hrcd.uncertain.simulate import simulate as run_simulation
+
+        console.rule("[bold]Under robot failures (every fail_prob × 4)")
+        sim = run_simulation(p, episodes=20_000, fail_scale=4.0, plan=plan)
+        print_simulation(console, sim)
+        console.print(
+            "static: the plan above as planned, a faulty rest to the human first; replan: "
+            "CP-SAT from the state after each failure; optimal: the exact expected-cost "
+            "policy; clairvoyant: each draw solved knowing its failures (a lower bound). "
+            f"More: hrcd simulate {product} --help",
+            highlight=False,
+        )
     if not train_qmix:
         return
     from hrcd.learn.training import run_training

@@ -24,6 +24,7 @@ import dataclasses
 import math
 import os
 import time
+from collections.abc import Mapping
 from typing import Literal
 
 import numpy as np
@@ -33,7 +34,7 @@ from hrcd.midstate import DisassemblyState, takeover
 from hrcd.product import Product, Role, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
 
-__all__ = ["SolverError", "solve", "solve_by_levels"]
+__all__ = ["SolverError", "solve", "solve_by_levels", "solve_knowing_failures"]
 
 ENUMERATE_UP_TO = 16
 """A level with at most this many tasks two roles can do is solved by enumerating its 2^m
@@ -103,6 +104,22 @@ def solve(
     return _solve_joint(product, time_limit, workers=workers, seed=seed)
 
 
+def solve_knowing_failures(
+    product: Product,
+    fail_at: Mapping[str, int],
+    time_limit: float | None = None,
+    *,
+    workers: int | None = 1,
+    seed: int = 0,
+) -> Plan:
+    """The optimum when each robot attempt's outcome is known in advance (the clairvoyant
+    bound of a failure draw): a robot attempt on task ``t`` fails on unit ``fail_at[t]`` (a
+    task not listed, or ``fail_at[t] >= units``, succeeds), is charged its share and is
+    followed by the human's takeover (:func:`hrcd.midstate.takeover`). In the schedule a
+    failed task appears twice: the robot's attempt, then the human's rest."""
+    return _solve_joint(product, time_limit, workers=workers, seed=seed, failures=fail_at)
+
+
 def _solve_joint(
     product: Product,
     time_limit: float | None,
@@ -110,22 +127,45 @@ def _solve_joint(
     workers: int | None,
     seed: int,
     state: DisassemblyState | None = None,
+    failures: Mapping[str, int] | None = None,
 ) -> Plan:
-    fresh = state is None
+    fresh = state is None and not failures
     st = state or DisassemblyState()
     tasks, t0 = product.tasks, st.time
     active = {a.task: a for a in st.active}
     faulty = {f.task: f for f in st.faulty}
     planned = [i for i, t in enumerate(tasks) if t.id not in active and t.id not in st.done]
     options: list[tuple[int, Role, RoleSpec]] = []
+    rests: dict[int, RoleSpec] = {}  # a known robot failure: the human's takeover after it
     for i in planned:
         t = tasks[i]
         if t.id in faulty:  # only the human completes a task the robot failed on
             options.append((i, "human", takeover(product, t.id, faulty[t.id].screws_left)))
-        else:
-            options += [(i, role, spec) for role in t.roles if (spec := t.spec(role)) is not None]
-    scale = _scale([spec.cost for _, _, spec in options] + [product.time_cost])
-    longest = {i: max(s.duration for j, _, s in options if j == i) for i in planned}
+            continue
+        for role in t.roles:
+            spec = t.spec(role)
+            assert spec is not None
+            f = (failures or {}).get(t.id, t.units)
+            if role == "robot" and f < t.units and t.human is not None:
+                u = t.units
+                spec = RoleSpec(
+                    spec.cost * (f + 1) / u, max(1, -(-(f + 1) * spec.duration // u)), 1
+                )
+                rests[i] = takeover(product, t.id, u - f)
+            options.append((i, role, spec))
+    scale = _scale(
+        [spec.cost for _, _, spec in options]
+        + [r.cost for r in rests.values()]
+        + [product.time_cost]
+    )
+    longest = {
+        i: max(
+            s.duration + (rests[i].duration if i in rests and r == "robot" else 0)
+            for j, r, s in options
+            if j == i
+        )
+        for i in planned
+    }
     horizon = t0 + max((a.left for a in st.active), default=0) + sum(longest.values())
 
     m = cp_model.CpModel()
@@ -133,6 +173,8 @@ def _solve_joint(
     end = {i: m.new_int_var(t0, horizon, f"e_{tasks[i].id}") for i in planned}
     makespan = m.new_int_var(t0, horizon, "makespan")
     present: dict[tuple[int, Role], cp_model.IntVar] = {}
+    follow: dict[int, tuple[cp_model.IntVar, cp_model.IntVar]] = {}
+    robot_end: dict[tuple[int, Role], cp_model.IntVar] = {}
     intervals: dict[Role, list[cp_model.IntervalVar]] = {"human": [], "robot": []}
     for a in st.active:  # running tasks stay where they are
         intervals[a.role].append(m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}"))
@@ -146,8 +188,20 @@ def _solve_joint(
             m.new_optional_interval_var(s_r, spec.duration, e_r, x, f"iv_{tid}_{role}")
         )
         m.add(start[i] == s_r).only_enforce_if(x)
-        m.add(end[i] == e_r).only_enforce_if(x)
         present[i, role] = x
+        if role == "robot" and i in rests:  # the human completes it after the robot's release
+            rest = rests[i]
+            h_s = m.new_int_var(t0, horizon, f"rest_s_{tid}")
+            h_e = m.new_int_var(t0, horizon, f"rest_e_{tid}")
+            intervals["human"].append(
+                m.new_optional_interval_var(h_s, rest.duration, h_e, x, f"rest_{tid}")
+            )
+            m.add(h_s >= e_r).only_enforce_if(x)
+            m.add(end[i] == h_e).only_enforce_if(x)
+            follow[i] = (h_s, h_e)
+        else:
+            m.add(end[i] == e_r).only_enforce_if(x)
+        robot_end[i, role] = e_r
     for i in planned:
         m.add_exactly_one(x for (j, _), x in present.items() if j == i)
         m.add(end[i] <= makespan)
@@ -162,9 +216,12 @@ def _solve_joint(
     # CP-SAT's lower bound a lot on large products, where the gap is otherwise loose.
     for role in ("human", "robot"):
         work = [spec.duration * present[i, r] for i, r, spec in options if r == role]
+        if role == "human":
+            work += [rests[i].duration * present[i, "robot"] for i in rests]
         running = sum(a.left for a in st.active if a.role == role)
         m.add(t0 + running + sum(work) <= makespan)
     cost_terms = [round(spec.cost * scale) * present[i, role] for i, role, spec in options]
+    cost_terms += [round(rests[i].cost * scale) * present[i, "robot"] for i in rests]
     m.minimize(sum(cost_terms) + round(product.time_cost * scale) * makespan)
 
     # A feasible start: each task to its cheaper role, in layer order. CP-SAT improves on it,
@@ -191,16 +248,24 @@ def _solve_joint(
     chosen = [
         (i, role, spec) for i, role, spec in options if solver.boolean_value(present[i, role])
     ]
-    schedule = [
-        ScheduledTask(tasks[i].id, role, solver.value(start[i]), solver.value(end[i]))
-        for i, role, _ in chosen
-    ]
+    schedule = []
+    for i, role, _ in chosen:
+        tid = tasks[i].id
+        if role == "robot" and i in follow:  # a known failure: the attempt, then the rest
+            h_s, h_e = follow[i]
+            schedule.append(
+                ScheduledTask(tid, role, solver.value(start[i]), solver.value(robot_end[i, role]))
+            )
+            schedule.append(ScheduledTask(tid, "human", solver.value(h_s), solver.value(h_e)))
+        else:
+            schedule.append(ScheduledTask(tid, role, solver.value(start[i]), solver.value(end[i])))
     if fresh:
         plan = make_plan(product, schedule, optimal=optimal)
     else:  # the rest of a disassembly: J of the whole one, the active tasks from now on
         schedule += [ScheduledTask(a.task, a.role, t0, t0 + a.left) for a in st.active]
         span = max([t0, *(e.end for e in schedule)])
         total = st.cost + sum(spec.cost for _, _, spec in chosen)
+        total += sum(rests[i].cost for i, role, _ in chosen if role == "robot" and i in rests)
         plan = Plan(
             product.name,
             tuple(schedule),

@@ -91,3 +91,5 @@ def print_simulation(console: Console, sim: Simulation) -> None:
     if sim.expected_optimum is not None:
         extra += f"; E[J]* = {sim.expected_optimum:.2f} (exact)"
     console.print(extra, highlight=False)
+    for note in sim.notes:
+        console.print(f"note: {note}", highlight=False)

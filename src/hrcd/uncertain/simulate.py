@@ -17,18 +17,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from hrcd.limits import TooLargeError
 from hrcd.product import Product
 from hrcd.schedule import Plan
 from hrcd.solver import solve
 from hrcd.uncertain.dp import DEFAULT_MAX_STATES, ExpectedDP
 from hrcd.uncertain.process import Model
 from hrcd.uncertain.strategies import (
+    Clairvoyant,
     Episode,
     OptimalPolicy,
     QueuePolicy,
     ReplanPolicy,
     Strategy,
-    clairvoyant_episode,
     run_episode,
 )
 
@@ -89,6 +90,7 @@ class Simulation:
     expected_optimum: float | None
     """E[J]* from the dynamic programme, where it was run."""
     deterministic_objective: float
+    notes: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -99,6 +101,7 @@ class Simulation:
             "expected_optimum": self.expected_optimum,
             "deterministic_objective": self.deterministic_objective,
             "strategies": {k: v.to_json() for k, v in self.strategies.items()},
+            "notes": list(self.notes),
         }
 
 
@@ -139,7 +142,7 @@ def run_clairvoyant(
     draws: npt.NDArray[np.int64],
     progress: Callable[[int, int], None] | None = None,
 ) -> Outcomes:
-    return _per_draw(draws, lambda row: clairvoyant_episode(model, row), progress)
+    return _per_draw(draws, Clairvoyant(model).episode, progress)
 
 
 def _per_draw(
@@ -183,9 +186,18 @@ def simulate(
     if unknown:
         raise ValueError(f"unknown strategy '{unknown[0]}' (built in: {', '.join(BUILT_IN)})")
     dp: ExpectedDP | None = None
+    notes: list[str] = []
     if "optimal" in names:
         dp = ExpectedDP(model, max_states=max_states)
-        dp.value()
+        try:
+            dp.value()
+        except TooLargeError:
+            dp = None
+            names.remove("optimal")
+            notes.append(
+                f"optimal left out: the exact policy needs more than {max_states:,} states "
+                "(hrcd solve --expected gives a failure-aware plan instead)"
+            )
 
     def tick(name: str) -> Callable[[int, int], None] | None:
         return None if progress is None else (lambda i, n: progress(name, i, n))
@@ -216,4 +228,5 @@ def simulate(
         strategies=out,
         expected_optimum=dp.value() if dp is not None else None,
         deterministic_objective=plan.objective,
+        notes=tuple(notes),
     )

@@ -18,13 +18,16 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from hrcd.limits import TooLargeError
 from hrcd.product import Role
 from hrcd.schedule import Plan, ScheduledTask
-from hrcd.solver import solve
+from hrcd.solver import solve, solve_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, START, Model, Release, State
 
 __all__ = [
+    "CLAIRVOYANT_DP_STATES",
+    "Clairvoyant",
     "Episode",
     "OptimalPolicy",
     "QueuePolicy",
@@ -33,6 +36,10 @@ __all__ = [
     "clairvoyant_episode",
     "run_episode",
 ]
+
+
+CLAIRVOYANT_DP_STATES = 200_000
+"""Above this many states per draw the clairvoyant bound is solved by CP-SAT instead."""
 
 
 @dataclass(frozen=True)
@@ -227,7 +234,35 @@ def known_outcomes(model: Model, fail_at: npt.NDArray[np.int64]) -> Model:
     return known
 
 
+class Clairvoyant:
+    """The optimal disassembly of each draw, knowing every attempt's outcome in advance:
+    by the dynamic programme while it stays small (it is then exact and fast), else by
+    CP-SAT (:func:`hrcd.solver.solve_knowing_failures`; the two agree, tested)."""
+
+    def __init__(self, model: Model, max_states: int = CLAIRVOYANT_DP_STATES) -> None:
+        self.model = model
+        self.max_states = max_states
+        self.use_dp = True
+
+    def episode(self, fail_at: npt.NDArray[np.int64]) -> Episode:
+        if self.use_dp:
+            dp = ExpectedDP(known_outcomes(self.model, fail_at), max_states=self.max_states)
+            try:
+                dp.value()
+            except TooLargeError:
+                self.use_dp = False
+            else:
+                return run_episode(self.model, OptimalPolicy(dp), fail_at)
+        m = self.model
+        plan = solve_knowing_failures(m.product, {m.ids[k]: int(fail_at[k]) for k in range(m.n)})
+        seen: set[str] = set()
+        takeovers = 0
+        for e in plan.schedule:
+            takeovers += e.task in seen
+            seen.add(e.task)
+        return Episode(plan.objective, plan.makespan, takeovers)
+
+
 def clairvoyant_episode(model: Model, fail_at: npt.NDArray[np.int64]) -> Episode:
     """The optimal disassembly of one draw, knowing every attempt's outcome in advance."""
-    dp = ExpectedDP(known_outcomes(model, fail_at))
-    return run_episode(model, OptimalPolicy(dp), fail_at)
+    return Clairvoyant(model).episode(fail_at)
