@@ -60,7 +60,14 @@ def small_products() -> list[Product]:
         mode = "layered" if seed % 2 else "dag"
         out.append(
             generate(
-                3 + seed % 3, mode, 300 + seed, fail_prob=0.5, max_duration=2, single_role_share=0.4
+                3 + seed % 3,
+                mode,
+                300 + seed,
+                fail_prob=0.5,
+                fail_screwless=seed % 3 == 0,
+                max_verify=seed % 2,
+                max_duration=2,
+                single_role_share=0.4,
             )
         )
     return out
@@ -68,12 +75,10 @@ def small_products() -> list[Product]:
 
 @pytest.mark.parametrize("product", small_products(), ids=lambda p: p.name)
 def test_no_reachable_deadlock(product: Product) -> None:
-    """From every reachable state, for every way the robot's screws can fail, the episode
-    can still finish (every state reaches a terminal state)."""
-    choices = [
-        range(t.screws + 1) if (t.robot and t.robot.fail_prob > 0) else [t.screws]
-        for t in product.tasks
-    ]
+    """From every reachable state, for every way the robot's attempts can fail (each screw;
+    a task without screws as a whole), the episode can still finish (every state reaches a
+    terminal state)."""
+    choices = [range(t.units + 1) if t.may_fail else [t.units] for t in product.tasks]
     total = 0
     for fail_at in itertools.product(*choices):
         edges, terminal = reachable(product, np.array(fail_at))
