@@ -33,6 +33,7 @@ from hrcd.runs import RunDir, RunError
 from hrcd.schedule import Plan, ScheduleError, at_optimum, gap
 from hrcd.solver import SolverError
 from hrcd.solver import solve as solve_product
+from hrcd.station.errors import StationError
 
 if TYPE_CHECKING:  # the learner imports torch: only the commands that train load it
     from hrcd.learn.loop import TrainResult
@@ -49,6 +50,9 @@ err_console = Console(stderr=True)
 PAPER_MODULE = Path(__file__).resolve().parents[2] / "examples" / "ms372p5s_module.yaml"
 
 ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
+
+FAILURE_EPISODES, FAILURE_EPSILON_EPISODES = 8000, 4000
+"""``hrcd train --fail-scale``'s default budget and ε schedule."""
 
 
 class UserError(Exception):
@@ -259,6 +263,113 @@ def _write_simulation(
 
 
 @app.command()
+def station(
+    product: Annotated[Path | None, typer.Argument(help="product file (YAML)")] = None,
+    db: Annotated[
+        Path | None, typer.Option(help="SQLite file (default PRODUCT.station.db)")
+    ] = None,
+    host: Annotated[str, typer.Option(help="address to listen on")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=0, max=65535, help="port")] = 8000,
+    token_file: Annotated[
+        Path | None, typer.Option(help="the token: read if it exists, else written (0600)")
+    ] = None,
+    replay: Annotated[
+        Path | None, typer.Option(help="print a station file's event log and its J, and stop")
+    ] = None,
+) -> None:
+    """Serve a live disassembly: an operator page at /, a JSON API for the robot or PLC
+    (OpenAPI at /docs), a replan after every event, every event kept in SQLite."""
+    _needs_station_extra()
+    from hrcd.station.ledger import Ledger
+
+    if replay is not None:
+        if not replay.exists():
+            raise UserError(f"--replay: {replay}: no such station file")
+        from hrcd.station.replay import print_replay
+
+        print_replay(console, Ledger(replay))
+        return
+    if product is None:
+        raise UserError("give a PRODUCT file (or --replay DB)")
+    import uvicorn
+
+    from hrcd.station.app import create_app
+    from hrcd.station.service import Service
+    from hrcd.station.token import load_or_create_token
+
+    p = load_product(product)
+    db_path = db or product.with_suffix(".station.db")
+    token_path = token_file or db_path.with_name(db_path.name + ".token")
+    token = load_or_create_token(token_path)
+    _check_port(host, port)
+    service = Service(p, db_path)
+    url = f"http://{host}:{port}/"
+    console.print(
+        f"hrcd station — {p.name}: {url} (operator page; API docs {url}docs)\n"
+        f"token: {token_path}   station file: {db_path} ({service.version} events so far)",
+        highlight=False,
+    )
+    uvicorn.run(create_app(service, token), host=host, port=port, log_level="warning")
+
+
+@app.command(name="robot-sim")
+def robot_sim(
+    url: Annotated[str, typer.Argument(help="the station, e.g. http://127.0.0.1:8000")],
+    token_file: Annotated[Path, typer.Option(help="the station's token file")],
+    seconds_per_step: Annotated[
+        float, typer.Option(min=0.0, max=3600.0, help="real seconds per step (0: flat out)")
+    ] = 0.0,
+    seed: Annotated[int, typer.Option(help="seed of the robot's failure draws")] = 0,
+    human_sim: Annotated[
+        bool, typer.Option("--human-sim", help="simulate the operator too")
+    ] = False,
+    fail_scale: Annotated[
+        float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
+    ] = 1.0,
+) -> None:
+    """Work a station's plan as the robot (and the operator with --human-sim) through its
+    API, with the product's durations and failure model."""
+    _needs_station_extra()
+    from hrcd.station.sim import SimError, run_sim
+    from hrcd.station.token import read_token
+
+    try:
+        r = run_sim(
+            url,
+            read_token(token_file),
+            human=human_sim,
+            seconds_per_step=seconds_per_step,
+            seed=seed,
+            fail_scale=fail_scale,
+        )
+    except SimError as exc:
+        raise UserError(str(exc)) from None
+    console.print(
+        f"finished at step {r.time}: J = {r.objective:.2f}; {r.events} events, "
+        f"{r.failures} robot failure(s)",
+        highlight=False,
+    )
+
+
+def _needs_station_extra() -> None:
+    if importlib.util.find_spec("fastapi") is None or importlib.util.find_spec("httpx") is None:
+        raise UserError("the station needs its extra: pip install -e '.[station]'")
+
+
+def _check_port(host: str, port: int) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise UserError(
+                f"--host {host} --port {port}: cannot listen there ({exc.strerror})"
+            ) from None
+
+
+@app.command()
 def generate(
     n_tasks: Annotated[int, typer.Argument(min=1, help="number of tasks")],
     mode: Annotated[str, typer.Option(help="layered or dag")] = "layered",
@@ -323,7 +434,9 @@ def train(
     fail_scale: Annotated[
         float | None,
         typer.Option(
-            "--fail-scale", help="train with the robot's failures on, every fail_prob × K"
+            "--fail-scale",
+            help="train with the robot's failures on, every fail_prob × K (default budget "
+            "8,000 episodes, ε over 4,000)",
         ),
     ] = None,
 ) -> None:
@@ -359,6 +472,10 @@ def train(
     if fail_scale is not None:
         p = scale_failures(p, fail_scale)
         overrides["train_failures"] = True
+        # measured on the paper module at K = 4 (docs/learning.md): twice the budget and
+        # the exploration of a run without failures
+        overrides.setdefault("epsilon_anneal_episodes", FAILURE_EPSILON_EPISODES)
+        episodes = episodes or FAILURE_EPISODES
         # the run keeps the product it was trained on: plan, report and simulate read it
         stored = f"# {product} with every fail_prob × {fmt_num(fail_scale)}\n" + yaml.safe_dump(
             p.to_dict(), sort_keys=False
@@ -609,6 +726,7 @@ def main() -> None:
         RunError,
         TooLargeError,
         StateError,
+        StationError,
     ) as exc:
         _fail(str(exc))
     except OSError as exc:

@@ -1,0 +1,183 @@
+"""The station's SQLite file: the product, the first plan and every accepted event.
+
+WAL journal, ``synchronous=FULL``: an event is committed (with the state and plan after it)
+in one transaction before the station answers, so a ``kill -9`` loses nothing that was
+acknowledged. Opening an existing file replays its events through the same state machine
+and takes the last stored plan, so a restarted station is where it was, with the same plan.
+
+    meta(key PRIMARY KEY, value)       product (its YAML), started (wall clock), first_plan
+    events(seq PRIMARY KEY, wall, event, state, plan)     JSON each
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from hrcd.product import ROLES, Product, ProductError, parse_product
+from hrcd.schedule import Plan, ScheduledTask
+from hrcd.station.errors import StationError
+from hrcd.station.machine import Conflict, Event, Machine
+
+__all__ = ["Ledger", "LedgerError", "Record"]
+
+
+class LedgerError(StationError):
+    """The station file is unreadable or belongs to another product (one line)."""
+
+
+@dataclass(frozen=True)
+class Record:
+    seq: int
+    wall: float
+    event: Event
+    state: dict[str, Any]
+    plan: dict[str, Any] | None
+
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS events (
+    seq INTEGER PRIMARY KEY, wall REAL NOT NULL, event TEXT NOT NULL, state TEXT NOT NULL,
+    plan TEXT
+);
+"""
+
+
+class Ledger:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self.db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=FULL")
+            self.db.executescript(_SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise LedgerError(f"{path}: not a station file ({exc})") from None
+
+    def close(self) -> None:
+        self.db.close()
+
+    # --------------------------------------------------------------------------- meta
+    def meta(self, key: str) -> str | None:
+        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else str(row[0])
+
+    def create(self, product: Product, first: Plan) -> float:
+        """A new station for ``product``; returns its start on the wall clock."""
+        started = time.time()
+        text = yaml.safe_dump(product.to_dict(), sort_keys=False)
+        with self._transaction():
+            for key, value in (
+                ("product", text),
+                ("started", repr(started)),
+                ("first_plan", json.dumps(first.to_json())),
+            ):
+                self.db.execute("INSERT INTO meta (key, value) VALUES (?, ?)", (key, value))
+        return started
+
+    def product(self) -> Product | None:
+        text = self.meta("product")
+        if text is None:
+            return None
+        try:
+            return parse_product(yaml.safe_load(text), source=f"{self.path} (its product)")
+        except (yaml.YAMLError, ProductError) as exc:
+            raise LedgerError(f"{self.path}: its product is damaged ({exc})") from None
+
+    def started(self) -> float:
+        value = self.meta("started")
+        try:
+            return float(value or "")
+        except ValueError:
+            raise LedgerError(f"{self.path}: its start time is damaged") from None
+
+    def first_plan(self, product: Product) -> Plan:
+        return self._plan(product, self.meta("first_plan"))
+
+    # ------------------------------------------------------------------------- events
+    def append(self, event: Event, state: dict[str, Any], plan: Plan | None) -> None:
+        with self._transaction():
+            self.db.execute(
+                "INSERT INTO events (wall, event, state, plan) VALUES (?, ?, ?, ?)",
+                (
+                    time.time(),
+                    json.dumps(event.to_json()),
+                    json.dumps(state),
+                    None if plan is None else json.dumps(plan.to_json()),
+                ),
+            )
+
+    def records(self) -> Iterator[Record]:
+        rows = self.db.execute("SELECT seq, wall, event, state, plan FROM events ORDER BY seq")
+        for seq, wall, event, state, plan in rows:
+            try:
+                e = json.loads(event)
+                ev = Event(e["role"], e["task"], e["event"], int(e["time"]), e.get("screw"))
+                yield Record(
+                    int(seq), float(wall), ev, json.loads(state), plan and json.loads(plan)
+                )
+            except (ValueError, KeyError, TypeError) as exc:
+                raise LedgerError(f"{self.path}: event {seq} is damaged ({exc})") from None
+
+    def restore(self, product: Product) -> tuple[Machine, Plan | None, Plan | None]:
+        """The machine after every stored event, the plan stored with the last one and the
+        plan before it (what the last replan changed)."""
+        machine = Machine(product)
+        plan: Plan | None = self.first_plan(product)
+        before: Plan | None = None
+        for rec in self.records():
+            try:
+                machine.apply(rec.event)
+            except Conflict as exc:
+                raise LedgerError(f"{self.path}: event {rec.seq} does not replay ({exc})") from None
+            before = plan
+            plan = None if rec.plan is None else self._plan(product, json.dumps(rec.plan))
+        return machine, plan, before
+
+    # ------------------------------------------------------------------------ helpers
+    def _plan(self, product: Product, text: str | None) -> Plan:
+        """A stored plan of the rest as it was written (its J counts the whole disassembly,
+        its schedule only what was left: so not re-checked as a full plan)."""
+        if text is None:
+            raise LedgerError(f"{self.path}: no plan stored")
+        try:
+            d = json.loads(text)
+            schedule = tuple(
+                ScheduledTask(str(e["task"]), e["role"], int(e["start"]), int(e["end"]))
+                for e in d["schedule"]
+            )
+            if any(e.task not in product.index or e.role not in ROLES for e in schedule):
+                raise ValueError("a task or role the product does not have")
+            return Plan(
+                product.name,
+                schedule,
+                float(d["objective"]),
+                float(d["total_cost"]),
+                int(d["makespan"]),
+                bool(d["optimal"]),
+                None if d.get("bound") is None else float(d["bound"]),
+            )
+        except (ValueError, KeyError, TypeError) as exc:
+            raise LedgerError(f"{self.path}: a stored plan is damaged ({exc})") from None
+
+    def _transaction(self) -> Any:
+        return _Transaction(self.db)
+
+
+class _Transaction:
+    def __init__(self, db: sqlite3.Connection) -> None:
+        self.db = db
+
+    def __enter__(self) -> None:
+        self.db.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, kind: object, *_: object) -> None:
+        self.db.execute("ROLLBACK" if kind is not None else "COMMIT")

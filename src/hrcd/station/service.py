@@ -1,0 +1,131 @@
+"""One station: its state machine, its SQLite file and its current plan, behind one lock.
+
+Every request that changes something goes through :meth:`Service.post`: the event is
+checked, applied, re-planned and committed to the file before the answer; a conflict
+changes nothing. ``changes`` says, for the operator page, what the last replan changed.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from hrcd.product import Product
+from hrcd.schedule import Plan
+from hrcd.station.ledger import Ledger, LedgerError
+from hrcd.station.machine import Conflict, Event, Machine
+
+__all__ = ["EventIn", "Service"]
+
+EventIn = dict[str, Any]
+
+
+class Service:
+    def __init__(self, product: Product, db: Path) -> None:
+        self.ledger = Ledger(db)
+        stored = self.ledger.product()
+        previous: Plan | None = None
+        if stored is None:
+            self.machine = Machine(product)
+            first = self.machine.replan()
+            assert first is not None
+            self.plan: Plan | None = first
+            self.started = self.ledger.create(product, first)
+        else:
+            if stored.to_dict() != product.to_dict():
+                raise LedgerError(
+                    f"{db}: this station file is for '{stored.name}' as it was then; start a "
+                    "new --db for another or changed product"
+                )
+            self.machine, self.plan, previous = self.ledger.restore(stored)
+            self.started = self.ledger.started()
+        self.first = self.ledger.first_plan(self.machine.product)
+        self.product = self.machine.product
+        self.changes: list[str] = _changes(previous, self.plan)
+        self.version = sum(1 for _ in self.ledger.records())
+        self._lock = threading.Lock()
+
+    def close(self) -> None:
+        self.ledger.close()
+
+    def clock(self) -> int:
+        """The step the wall clock is at (the station's time never goes back)."""
+        elapsed = (time.time() - self.started) / self.product.step_seconds
+        return max(self.machine.time, math.floor(elapsed))
+
+    # ------------------------------------------------------------------------ reading
+    def state(self) -> dict[str, Any]:
+        with self._lock:
+            return self._state()
+
+    def _state(self) -> dict[str, Any]:
+        m = self.machine
+        out = m.state().to_json()
+        out["plan"] = None if self.plan is None else self.plan.to_json()
+        out["finished"] = m.finished
+        out["blocked"] = sorted(m.blocked)
+        out["objective_so_far"] = m.objective_so_far()
+        out["first_plan_objective"] = self.first.objective
+        out["changes"] = list(self.changes)
+        out["version"] = self.version
+        return out
+
+    def next(self, role: str) -> dict[str, Any]:
+        if role not in ("human", "robot"):
+            raise Conflict(f"role must be 'human' or 'robot', not '{role}'")
+        with self._lock:
+            return self.machine.next_for(role, self.plan)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------------ writing
+    def post(self, body: EventIn) -> dict[str, Any]:
+        """Check, apply, replan and commit one event; :class:`Conflict` changes nothing."""
+        with self._lock:
+            ev = Event(
+                body["role"],
+                body["task"],
+                body["event"],
+                self.clock() if body.get("time") is None else int(body["time"]),
+                body.get("screw"),
+            )
+            self.machine.check(ev)
+            before = self.plan
+            trial = Machine(
+                self.product,
+                self.machine.time,
+                self.machine.cost,
+                list(self.machine.done),
+                dict(self.machine.active),
+                dict(self.machine.faulty),
+                set(self.machine.blocked),
+                self.machine.finished_at,
+            )
+            trial.apply(ev)
+            plan = trial.replan()
+            # committed before the state changes in memory: an answer means it is on disk
+            self.ledger.append(ev, trial.state().to_json(), plan)
+            self.machine, self.plan = trial, plan
+            self.version += 1
+            self.changes = _changes(before, plan)
+            return self._state()
+
+
+def _changes(before: Plan | None, after: Plan | None) -> list[str]:
+    """What the replan changed, in words: tasks that moved to the other role or in time."""
+    if before is None or after is None:
+        return []
+    old = {e.task: e for e in before.schedule}
+    out = []
+    for e in sorted(after.schedule, key=lambda e: (e.start, e.task)):
+        was = old.get(e.task)
+        if was is None:
+            continue
+        if was.role != e.role:
+            out.append(f"{e.task}: now the {e.role}'s (was the {was.role}'s)")
+        elif was.start != e.start:
+            out.append(f"{e.task}: starts at step {e.start} (was {was.start})")
+    if not math.isclose(before.objective, after.objective):
+        out.append(f"planned J {before.objective:.2f} → {after.objective:.2f}")
+    return out

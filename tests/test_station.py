@@ -1,0 +1,311 @@
+"""The station, for real: uvicorn started here on 127.0.0.1, driven over HTTP with httpx,
+its SQLite file surviving a kill -9."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from hrcd import load_product
+from hrcd.product import Product
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _hrcd(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hrcd", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+class Station:
+    def __init__(self, tmp: Path, product: Path = PAPER) -> None:
+        self.tmp, self.product = tmp, product
+        self.db, self.token_file = tmp / "s.db", tmp / "token"
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc: subprocess.Popen[str] | None = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hrcd",
+                "station",
+                str(self.product),
+                "--db",
+                str(self.db),
+                "--port",
+                str(self.port),
+                "--token-file",
+                str(self.token_file),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.url + "/docs", timeout=1).status_code == 200:
+                    self.token = self.token_file.read_text().strip()
+                    self.http = httpx.Client(
+                        base_url=self.url, headers={"Authorization": f"Bearer {self.token}"}
+                    )
+                    return
+            except httpx.HTTPError:
+                pass
+            assert self.proc.poll() is None, self.proc.communicate()
+            time.sleep(0.2)
+        raise AssertionError("the station did not come up")
+
+    def kill(self, sig: int = signal.SIGKILL) -> None:
+        assert self.proc is not None
+        self.http.close()
+        os.kill(self.proc.pid, sig)
+        self.proc.wait(timeout=30)
+
+    def post(self, **body: Any) -> httpx.Response:
+        return self.http.post("/api/events", json=body)
+
+    def state(self) -> dict[str, Any]:
+        r = self.http.get("/api/state")
+        assert r.status_code == 200, r.text
+        return dict(r.json())
+
+
+@pytest.fixture()
+def station(tmp_path: Path) -> Iterator[Station]:
+    s = Station(tmp_path)
+    s.start()
+    yield s
+    if s.proc is not None and s.proc.poll() is None:
+        s.kill(signal.SIGTERM)
+
+
+def _expected_j(product: Product, events: list[dict[str, Any]]) -> float:
+    """J as the events imply it, written out from the product (not from hrcd.station)."""
+    cost, end, faulty, started = 0.0, 0, {}, {}
+    for e in events:
+        t = product.task(e["task"])
+        units = max(1, t.screws)
+        if e["event"] == "start":
+            if e["task"] in faulty:
+                h = t.human
+                assert h is not None
+                left = faulty.pop(e["task"])
+                cost += h.verify_cost + h.cost * left / units
+            else:
+                spec = t.spec(e["role"])
+                assert spec is not None
+                cost += spec.cost
+                started[e["task"]] = spec.cost
+        elif e["event"] == "fail":
+            k = e.get("screw") or 0
+            cost -= started[e["task"]] * (1 - (k + 1) / units)
+            faulty[e["task"]] = units - k
+        end = max(end, e["time"])
+    return cost + product.time_cost * end
+
+
+def _drive(st: Station, fail: str, block: str) -> list[dict[str, Any]]:
+    """Both roles follow /api/next with their own step clock; the robot fails on ``fail``
+    at screw 0, and ``block`` is reported blocked before the robot reaches it."""
+    sent: list[dict[str, Any]] = []
+    jobs: dict[str, tuple[str, int, str]] = {}
+    clock, blocked = 0, False
+    for _ in range(200):
+        state = st.state()
+        if state["finished"]:
+            return sent
+        if not blocked:
+            r = st.post(role="human", task=block, event="blocked", time=clock)
+            assert r.status_code == 200, r.text
+            blocked = True
+        for role in ("human", "robot"):
+            if role in jobs:
+                continue
+            nxt = st.http.get("/api/next", params={"role": role}).json()
+            if nxt["action"] != "start":
+                continue
+            r = st.post(role=role, task=nxt["task"], event="start", time=clock)
+            assert r.status_code == 200, r.text
+            sent.append({"role": role, "task": nxt["task"], "event": "start", "time": clock})
+            left = next(a["left"] for a in r.json()["active"] if a["role"] == role)
+            if role == "robot" and nxt["task"] == fail:
+                jobs[role] = (nxt["task"], clock + 1, "fail")
+            else:
+                jobs[role] = (nxt["task"], clock + left, "done")
+        end = min(j[1] for j in jobs.values())
+        clock = end
+        for role in [r for r, j in jobs.items() if j[1] == end]:
+            task, _, kind = jobs.pop(role)
+            body: dict[str, Any] = {"role": role, "task": task, "event": kind, "time": clock}
+            if kind == "fail":
+                body["screw"] = 0
+            r = st.post(**body)
+            assert r.status_code == 200, r.text
+            sent.append(body)
+    raise AssertionError("the disassembly did not finish")
+
+
+@pytest.mark.slow
+def test_a_whole_disassembly_with_a_failure_and_a_blocked_task(station: Station) -> None:
+    product = load_product(PAPER)
+    first = station.state()
+    assert first["plan"]["objective"] == pytest.approx(155.2) and not first["finished"]
+    events = _drive(station, fail="loosen_m6_screws", block="loosen_m4_screws")
+    final = station.state()
+    assert final["finished"] and final["plan"] is None
+    assert final["blocked"] == ["loosen_m4_screws"]
+    assert final["objective_so_far"] == pytest.approx(_expected_j(product, events))
+    roles = {(e["task"], e["role"]) for e in events if e["event"] == "start"}
+    assert ("loosen_m6_screws", "robot") in roles and ("loosen_m6_screws", "human") in roles
+    assert ("loosen_m4_screws", "robot") not in roles  # blocked: the human did it
+    assert station.http.get("/api/next", params={"role": "robot"}).json()["action"] == "finished"
+
+    # kill -9 and restart on the same file: the same state, the same (empty) plan
+    station.kill()
+    station.start()
+    assert station.state() == final
+    replay = _hrcd("station", "--replay", str(station.db))
+    assert replay.returncode == 0, replay.stderr
+    assert f"realized J = {final['objective_so_far']:.2f}" in replay.stdout
+    assert "the first plan's J = 155.20" in replay.stdout
+
+
+@pytest.mark.slow
+def test_restart_mid_disassembly_keeps_state_and_plan(station: Station) -> None:
+    for body in (
+        {"role": "human", "task": "remove_upper_cover", "event": "start", "time": 0},
+        {"role": "human", "task": "remove_upper_cover", "event": "done", "time": 2},
+        {"role": "robot", "task": "loosen_m6_screws", "event": "start", "time": 2},
+        {"role": "robot", "task": "loosen_m6_screws", "event": "fail", "screw": 1, "time": 4},
+        {"role": "human", "task": "loosen_m6_screws", "event": "start", "time": 4},
+    ):
+        assert station.post(**body).status_code == 200
+    assert station.post(role="human", task="loosen_m4_screws", event="blocked").status_code == 200
+    before = station.state()
+    assert before["active"] == [{"task": "loosen_m6_screws", "role": "human", "left": 2}]
+    assert before["changes"], "blocking a task moves the plan"
+    station.kill()
+    station.start()
+    assert station.state() == before
+
+
+@pytest.mark.slow
+def test_tokens_conflicts_and_bad_bodies(station: Station) -> None:
+    assert (station.token_file.stat().st_mode & 0o777) == 0o600
+    for path in ("/", "/docs", "/openapi.json"):
+        assert httpx.get(station.url + path).status_code == 200
+    page = httpx.get(station.url + "/").text
+    assert "http://" not in page.replace(station.url, "") and "https://" not in page  # no CDN
+    for method, path in (
+        ("GET", "/api/state"),
+        ("GET", "/api/next?role=human"),
+        ("POST", "/api/events"),
+        ("GET", "/api/product"),
+    ):
+        for headers in ({}, {"Authorization": "Bearer nope"}, {"Authorization": station.token}):
+            r = httpx.request(method, station.url + path, headers=headers, json={})
+            assert r.status_code == 401, (path, headers)
+    before = station.state()
+    conflicts = [
+        ({"role": "human", "task": "nope", "event": "start"}, "unknown task"),
+        ({"role": "human", "task": "remove_pcb", "event": "start"}, "not available"),
+        ({"role": "robot", "task": "remove_upper_cover", "event": "done"}, "not doing"),
+        ({"role": "robot", "task": "remove_upper_cover", "event": "fail"}, "not doing"),
+        ({"role": "human", "task": "remove_upper_cover", "event": "fail"}, "only the robot"),
+    ]
+    for body, needle in conflicts:
+        r = station.post(**body)
+        assert r.status_code == 409 and needle in r.json()["detail"], (body, r.text)
+        assert "\n" not in r.json()["detail"]
+        assert station.state() == before  # nothing changed
+    assert (
+        station.post(role="human", task="remove_upper_cover", event="start", time=0).status_code
+        == 200
+    )
+    assert (
+        station.post(role="human", task="remove_upper_cover", event="done", time=2).status_code
+        == 200
+    )
+    again = station.post(role="human", task="remove_upper_cover", event="done", time=3)
+    assert again.status_code == 409 and "done already" in again.json()["detail"]
+    back = station.post(role="robot", task="loosen_m6_screws", event="start", time=1)
+    assert back.status_code == 409 and "before the station's time" in back.json()["detail"]
+    robot_cannot = station.post(role="robot", task="remove_pcb", event="blocked", time=2)
+    assert robot_cannot.status_code == 200  # a task the robot never could: stays the human's
+    for body in (
+        {"role": "cat", "task": "x", "event": "start"},
+        {"task": "x"},
+        {"role": "human", "task": "x", "event": "start", "time": "3"},
+        {"role": "human", "task": "x", "event": "start", "extra": 1},
+    ):
+        r = station.post(**body)
+        assert r.status_code == 422 and "\n" not in r.json()["detail"], body
+
+
+@pytest.mark.slow
+def test_simulated_robot_and_operator_finish_the_plan(station: Station) -> None:
+    out = _hrcd(
+        "robot-sim",
+        station.url,
+        "--token-file",
+        str(station.token_file),
+        "--human-sim",
+        "--seed",
+        "3",
+        "--fail-scale",
+        "4",
+    )
+    assert out.returncode == 0, out.stderr
+    final = station.state()
+    assert final["finished"]
+    assert f"J = {final['objective_so_far']:.2f}" in out.stdout
+    failures = int(out.stdout.split(" robot failure")[0].rsplit(" ", 1)[1])
+    assert failures >= 1  # p = 0.2 per screw, seed 3: the loop went through a takeover
+    assert math.isfinite(final["objective_so_far"]) and final["objective_so_far"] > 155.2
+
+
+@pytest.mark.slow
+def test_station_errors_are_one_line(tmp_path: Path, station: Station) -> None:
+    busy = _hrcd("station", str(PAPER), "--db", str(tmp_path / "b.db"), "--port", str(station.port))
+    assert busy.returncode == 2 and "cannot listen" in busy.stderr and busy.stderr.count("\n") == 1
+    other = tmp_path / "other.yaml"
+    other.write_text((ROOT / "examples" / "pack_top_cover.yaml").read_text())
+    wrong = _hrcd("station", str(other), "--db", str(station.db), "--port", str(_free_port()))
+    assert wrong.returncode == 2 and "for 'Samsung" in wrong.stderr, wrong.stderr
+    junk = tmp_path / "junk.db"
+    junk.write_text("not sqlite at all " * 100)
+    bad = _hrcd("station", str(PAPER), "--db", str(junk), "--port", str(_free_port()))
+    assert (
+        bad.returncode == 2 and "not a station file" in bad.stderr and "Traceback" not in bad.stderr
+    )
+    missing = _hrcd("station", "--replay", str(tmp_path / "none.db"))
+    assert missing.returncode == 2 and "no such station file" in missing.stderr
+    unreachable = _hrcd(
+        "robot-sim", f"http://127.0.0.1:{_free_port()}", "--token-file", str(station.token_file)
+    )
+    assert unreachable.returncode == 2 and unreachable.stderr.count("\n") == 1
+    assert json.loads(station.http.get("/api/product").text)["name"].startswith("Samsung")
