@@ -309,3 +309,104 @@ def test_station_errors_are_one_line(tmp_path: Path, station: Station) -> None:
     )
     assert unreachable.returncode == 2 and unreachable.stderr.count("\n") == 1
     assert json.loads(station.http.get("/api/product").text)["name"].startswith("Samsung")
+
+
+@pytest.mark.slow
+def test_fuzzed_events_are_refused_and_change_nothing(station: Station) -> None:
+    """1,000 random invalid or malformed requests: every one a 4xx with a one-line reason,
+    the server keeps serving, the state is unchanged; a huge body is refused unread."""
+    import random
+
+    rng = random.Random(7)
+    assert (
+        station.post(role="human", task="remove_upper_cover", event="start", time=0).status_code
+        == 200
+    )
+    before = station.state()
+    tasks = [t.id for t in load_product(PAPER).tasks] + ["", "x" * 300, "../../etc", "🔧"]
+    values: list[Any] = [None, True, -1, 0, 3, 10**12, 1.5, "1", [], {}, "start", "robot"]
+    statuses: dict[int, int] = {}
+    for _ in range(1000):
+        kind = rng.random()
+        if kind < 0.15:  # not JSON, or not an object
+            content = rng.choice([b"{", b"[]", b"null", b"\xff\xfe", b'{"role": "human"', b"42"])
+            r = station.http.post(
+                "/api/events", content=content, headers={"Content-Type": "application/json"}
+            )
+        else:
+            body: dict[str, Any] = {
+                "role": rng.choice(["human", "robot", "cat", None]),
+                "task": rng.choice(tasks),
+                "event": rng.choice(["start", "done", "fail", "blocked", "explode"]),
+            }
+            for key in ("screw", "time", "extra"):
+                if rng.random() < 0.4:
+                    body[key] = rng.choice(values)
+            # and one thing that makes it invalid for sure
+            breaker = rng.randrange(9)
+            if breaker >= 7:  # well formed, but it does not fit: the human is busy at step 0
+                body = rng.choice(
+                    [
+                        {"role": "robot", "task": rng.choice(tasks[:10]), "event": "done"},
+                        {"role": "human", "task": rng.choice(tasks[1:10]), "event": "start"},
+                        {"role": "human", "task": rng.choice(tasks[:10]), "event": "fail"},
+                        {"role": "robot", "task": "remove_pcb", "event": "start"},
+                        {"role": "human", "task": "remove_upper_cover", "event": "blocked"},
+                    ]
+                )
+            elif breaker == 0:
+                body["role"] = rng.choice(["cat", "", None, 1])
+            elif breaker == 1:
+                body["task"] = rng.choice(["nope", "", "x" * 300, "../../etc", "🔧", 5])
+            elif breaker == 2:
+                body["event"] = rng.choice(["explode", "", None, ["start"]])
+            elif breaker == 3:
+                body["time"] = rng.choice([-1, "3", 1.5, True, 10**12])
+            elif breaker == 4:
+                body["screw"] = rng.choice([-1, "0", 2.5, False, 10**6])
+            elif breaker == 5:
+                body["extra"] = rng.choice(values)
+            else:
+                del body[rng.choice(["role", "task", "event"])]
+            r = station.post(**body)
+        assert 400 <= r.status_code < 500, (r.status_code, r.text)
+        assert "\n" not in r.text
+        statuses[r.status_code] = statuses.get(r.status_code, 0) + 1
+    huge = station.http.post(
+        "/api/events",
+        content=b'{"role": "' + b"h" * 200_000 + b'"}',
+        headers={"Content-Type": "application/json"},
+    )
+    assert huge.status_code == 413
+    assert station.state() == before
+    assert statuses.get(409, 0) > 150 and statuses.get(422, 0) > 500, statuses
+
+
+@pytest.mark.slow
+def test_two_robot_clients_at_once_are_serialized(station: Station) -> None:
+    """Eight clients post the same start at the same moment: one is accepted, the others
+    get 409, and the file holds exactly one start."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    assert (
+        station.post(role="human", task="remove_upper_cover", event="start", time=0).status_code
+        == 200
+    )
+    assert (
+        station.post(role="human", task="remove_upper_cover", event="done", time=2).status_code
+        == 200
+    )
+    body = {"role": "robot", "task": "loosen_m6_screws", "event": "start", "time": 2}
+    headers = {"Authorization": f"Bearer {station.token}"}
+
+    def one(_: int) -> int:
+        return httpx.post(station.url + "/api/events", json=body, headers=headers).status_code
+
+    with ThreadPoolExecutor(8) as pool:
+        codes = sorted(pool.map(one, range(8)))
+    assert codes == [200] + [409] * 7
+    import sqlite3
+
+    with sqlite3.connect(station.db) as db:
+        rows = [json.loads(r[0]) for r in db.execute("SELECT event FROM events ORDER BY seq")]
+    assert [r["event"] for r in rows] == ["start", "done", "start"]

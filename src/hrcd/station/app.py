@@ -15,6 +15,7 @@ is not an event (a missing field, a wrong type) is 422 with one line naming the 
 
 from __future__ import annotations
 
+import json
 import secrets
 from typing import Annotated, Any, Literal
 
@@ -22,6 +23,7 @@ from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from hrcd.station.machine import Conflict
 from hrcd.station.page import operator_page
@@ -39,6 +41,57 @@ class EventBody(BaseModel):
     event: Literal["start", "done", "fail", "blocked"]
     screw: int | None = Field(None, ge=0, le=1000)
     time: int | None = Field(None, ge=0, le=10**7)
+
+
+MAX_BODY_BYTES = 64 * 1024
+"""An event is a few hundred bytes; anything much larger is refused before it is parsed."""
+
+
+class _BodyLimit:
+    """Pure ASGI middleware: 413 for a request body over ``MAX_BODY_BYTES`` (declared or
+    streamed), so a huge body is never read into memory."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope.get("headers", ())).get(b"content-length")
+        if declared is not None and (not declared.isdigit() or int(declared) > MAX_BODY_BYTES):
+            await _too_large(send)
+            return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            seen += len(message.get("body", b""))
+            if seen > MAX_BODY_BYTES:
+                raise _BodyTooLargeError
+            return message
+
+        try:
+            await self.app(scope, limited, send)
+        except _BodyTooLargeError:
+            await _too_large(send)
+
+
+class _BodyTooLargeError(Exception):
+    pass
+
+
+async def _too_large(send: Send) -> None:
+    body = json.dumps({"detail": f"body larger than {MAX_BODY_BYTES} bytes"}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 413,
+            "headers": [(b"content-type", b"application/json")],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
 
 
 def create_app(service: Service, token: str) -> FastAPI:
@@ -86,4 +139,5 @@ def create_app(service: Service, token: str) -> FastAPI:
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
 
+    app.add_middleware(_BodyLimit)
     return app
