@@ -17,6 +17,7 @@ from hrcd.product import Product
 from hrcd.schedule import Plan
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
+from hrcd.station.planner import Planned, Planner
 
 __all__ = ["EventIn", "Service"]
 
@@ -28,23 +29,26 @@ class Service:
         self.ledger = Ledger(db)
         stored = self.ledger.product()
         previous: Plan | None = None
+        self.planner = Planner()
         if stored is None:
             self.machine = Machine(product)
-            first = self.machine.replan()
-            assert first is not None
-            self.plan: Plan | None = first
-            self.started = self.ledger.create(product, first)
+            self.planned = self.planner.plan(self.machine)
+            assert self.planned.plan is not None
+            self.started = self.ledger.create(product, self.planned.plan)
         else:
             if stored.to_dict() != product.to_dict():
                 raise LedgerError(
                     f"{db}: this station file is for '{stored.name}' as it was then; start a "
                     "new --db for another or changed product"
                 )
-            self.machine, self.plan, previous = self.ledger.restore(stored)
+            self.machine, plan, previous = self.ledger.restore(stored)
+            # the plan as stored; the policy (if any) is solved again: it is deterministic
+            fresh = self.planner.plan(self.machine)
+            self.planned = Planned(plan, fresh.method, fresh.expected_objective)
             self.started = self.ledger.started()
         self.first = self.ledger.first_plan(self.machine.product)
         self.product = self.machine.product
-        self.changes: list[str] = _changes(previous, self.plan)
+        self.changes: list[str] = _changes(previous, self.planned.plan)
         self.version = sum(1 for _ in self.ledger.records())
         self._lock = threading.Lock()
 
@@ -64,8 +68,11 @@ class Service:
     def _state(self) -> dict[str, Any]:
         m = self.machine
         out = m.state().to_json()
-        out["plan"] = None if self.plan is None else self.plan.to_json()
+        plan = self.planned.plan
+        out["plan"] = None if plan is None else plan.to_json()
         out["finished"] = m.finished
+        out["planner"] = self.planned.method
+        out["expected_objective"] = self.planned.expected_objective
         out["blocked"] = sorted(m.blocked)
         out["objective_so_far"] = m.objective_so_far()
         out["first_plan_objective"] = self.first.objective
@@ -77,7 +84,7 @@ class Service:
         if role not in ("human", "robot"):
             raise Conflict(f"role must be 'human' or 'robot', not '{role}'")
         with self._lock:
-            return self.machine.next_for(role, self.plan)  # type: ignore[arg-type]
+            return self.planner.next_for(self.machine, role, self.planned)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------------ writing
     def post(self, body: EventIn) -> dict[str, Any]:
@@ -91,7 +98,7 @@ class Service:
                 body.get("screw"),
             )
             self.machine.check(ev)
-            before = self.plan
+            before = self.planned.plan
             trial = Machine(
                 self.product,
                 self.machine.time,
@@ -103,12 +110,12 @@ class Service:
                 self.machine.finished_at,
             )
             trial.apply(ev)
-            plan = trial.replan()
+            planned = self.planner.plan(trial)
             # committed before the state changes in memory: an answer means it is on disk
-            self.ledger.append(ev, trial.state().to_json(), plan)
-            self.machine, self.plan = trial, plan
+            self.ledger.append(ev, trial.state().to_json(), planned.plan)
+            self.machine, self.planned = trial, planned
             self.version += 1
-            self.changes = _changes(before, plan)
+            self.changes = _changes(before, planned.plan)
             return self._state()
 
 

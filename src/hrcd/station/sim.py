@@ -44,16 +44,21 @@ class _Job:
 
 
 class _Client:
-    def __init__(self, url: str, token: str) -> None:
+    def __init__(self, url: str, token: str, latencies: list[float] | None) -> None:
         self.http = httpx.Client(
             base_url=url.rstrip("/"), headers={"Authorization": f"Bearer {token}"}, timeout=60
         )
+        self.latencies = latencies
 
     def get(self, path: str, **params: str) -> Any:
         return self._check(self.http.get(path, params=params))
 
     def post(self, body: dict[str, Any]) -> Any:
-        return self._check(self.http.post("/api/events", json=body))
+        t0 = time.perf_counter()
+        r = self.http.post("/api/events", json=body)
+        if self.latencies is not None:
+            self.latencies.append(time.perf_counter() - t0)
+        return self._check(r)
 
     @staticmethod
     def _check(r: httpx.Response) -> Any:
@@ -75,8 +80,11 @@ def run_sim(
     seed: int = 0,
     fail_scale: float = 1.0,
     max_steps: int = 100_000,
+    latencies: list[float] | None = None,
 ) -> SimResult:
-    client = _Client(url, token)
+    """Work the station at ``url`` to the end; ``latencies`` receives each event's round
+    trip in seconds (for the benchmark)."""
+    client = _Client(url, token, latencies)
     try:
         product = scale_failures(parse_product(client.get("/api/product")), fail_scale)
         return _loop(client, product, human, seconds_per_step, seed, max_steps)

@@ -174,14 +174,23 @@ def run_episode(
     strategy: Strategy,
     fail_at: npt.NDArray[np.int64],
     trace: list[ScheduledTask] | None = None,
+    *,
+    start: State = START,
+    time: int = 0,
 ) -> Episode:
     """One disassembly under ``strategy`` with the robot's outcomes fixed by ``fail_at``
     (per task, the unit its attempt fails on; ``units``: never). ``trace`` receives every
-    job as it ends (a faulty task appears twice: the robot's attempt, the human's rest)."""
+    job as it ends (a faulty task appears twice: the robot's attempt, the human's rest).
+
+    From a state under way (``start`` at step ``time``), the objective counts what is paid
+    from then on (a running robot job's charge included) plus time_cost × the end step."""
     strategy.reset()
-    begun = [0, 0]
-    s, t, cost, takeovers = START, 0, 0.0, 0
+    begun = [time, time]
+    s, t, cost, takeovers = start, time, 0.0, 0
     robot_end: tuple[int, int, float] = (0, 0, 0.0)  # (duration, units left, cost) of its job
+    if s[4] != IDLE:
+        dur, left, rcost = model.outcome(s[4], int(fail_at[s[4]]))
+        robot_end = (max(dur, s[5] + 1), left, rcost)  # an overdue job ends next step
     while s[0] != model.all_done:
         h, r = strategy.decide(s, t, cost)
         if s[2] == IDLE and s[4] == IDLE and h == IDLE and r == IDLE:

@@ -1,0 +1,162 @@
+"""The station under load: event latency over HTTP, and the replanning time per event.
+
+    python benchmarks/station.py [--packs 20] [--fail-scale 4]
+
+Part 1: ``--packs`` whole disassemblies of the paper module, each on a fresh station (a real
+uvicorn process, its own SQLite file; start-up not timed), worked flat out by the simulated
+robot and operator (``hrcd robot-sim --human-sim``) with failures × ``--fail-scale``. Every
+event's round trip is timed from the client: p50, p99, max, and events per second while a
+pack runs (each event is committed to SQLite and re-planned before the answer).
+
+Part 2: in-process, the planner's time per event over one simulated disassembly: the paper
+module (the exact policy), and generated 40-task and 71-task DAG products (CP-SAT from
+the state).
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from hrcd import generate, load_product
+from hrcd.product import Product
+from hrcd.station.machine import Event, Machine
+from hrcd.station.planner import Planner
+from hrcd.station.sim import run_sim
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _serve(tmp: Path, i: int) -> tuple[subprocess.Popen[bytes], str, str]:
+    port = _port()
+    db, tok = tmp / f"s{i}.db", tmp / f"s{i}.token"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hrcd",
+            "station",
+            str(PAPER),
+            "--db",
+            str(db),
+            "--port",
+            str(port),
+            "--token-file",
+            str(tok),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(300):
+        try:
+            if httpx.get(url + "/docs", timeout=1).status_code == 200:
+                return proc, url, tok.read_text().strip()
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    raise SystemExit("the station did not start")
+
+
+def part1(packs: int, fail_scale: float) -> None:
+    lat: list[float] = []
+    busy = 0.0
+    failures = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(packs):
+            proc, url, token = _serve(Path(tmp), i)
+            try:
+                before = len(lat)
+                t0 = time.perf_counter()
+                r = run_sim(url, token, human=True, seed=i, fail_scale=fail_scale, latencies=lat)
+                busy += time.perf_counter() - t0
+                failures += r.failures
+                assert len(lat) - before == r.events
+            finally:
+                proc.terminate()
+                proc.wait()
+    ms = np.array(lat) * 1000
+    print(
+        f"{packs} packs of the paper module, failures × {fail_scale:g} ({failures} robot "
+        f"failures), {len(lat)} events: latency p50 {np.percentile(ms, 50):.1f} ms, p99 "
+        f"{np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms; {len(lat) / busy:.0f} "
+        "requests-driven events/s while a pack runs (the simulator also polls /api/state "
+        "and /api/next between events)"
+    )
+
+
+def _replan_times(product: Product, seed: int) -> list[float]:
+    """Plan after every event of one disassembly that follows the plans (no failures)."""
+    machine, planner = Machine(product), Planner()
+    times: list[float] = []
+    plan = planner.plan(machine).plan
+    rng = np.random.default_rng(seed)
+    while not machine.finished:
+        assert plan is not None
+        started = False
+        for role in ("human", "robot"):
+            nxt = machine.next_for(role, plan)
+            if nxt["action"] == "start":
+                machine.apply(Event(role, nxt["task"], "start", machine.time))
+                t0 = time.perf_counter()
+                plan = planner.plan(machine).plan
+                times.append(time.perf_counter() - t0)
+                started = True
+        if started:
+            continue
+        job = min(machine.active.values(), key=lambda j: (j.start + j.duration, rng.random()))
+        machine.apply(
+            Event(job.role, job.task, "done", max(machine.time, job.start + job.duration))
+        )
+        t0 = time.perf_counter()
+        plan = planner.plan(machine).plan
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def part2() -> None:
+    print(
+        f"\n{'product':<28} {'tasks':>5} {'planner':>8} {'events':>7} {'median ms':>10} "
+        f"{'p95 ms':>8} {'max ms':>8}"
+    )
+    cases = [
+        ("paper module", load_product(PAPER)),
+        ("generated DAG, seed 3", generate(40, "dag", 3)),
+        ("generated DAG, seed 3", generate(71, "dag", 3)),
+    ]
+    for name, p in cases:
+        method = Planner().plan(Machine(p)).method
+        ms = np.array(_replan_times(p, 0)) * 1000
+        print(
+            f"{name:<28} {len(p.tasks):>5} {method:>8} {len(ms):>7} {statistics.median(ms):>10.1f} "
+            f"{np.percentile(ms, 95):>8.1f} {ms.max():>8.1f}",
+            flush=True,
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--packs", type=int, default=20)
+    ap.add_argument("--fail-scale", type=float, default=4.0)
+    args = ap.parse_args()
+    part1(args.packs, args.fail_scale)
+    part2()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""What the station plans after each event: the exact expected-cost policy where the
+product is small enough, CP-SAT from the mid-disassembly state otherwise.
+
+With the policy (:mod:`hrcd.uncertain.dp`, one per set of blocked tasks, kept): ``/api/next``
+is the policy's decision in the current state, and the plan shown is what the policy does
+from now if nothing else fails (its J is that; ``expected_objective`` adds what failures
+are expected to cost). With CP-SAT: the optimal rest assuming no further failures, and
+``/api/next`` starts each role's next planned task once it may start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hrcd.limits import TooLargeError
+from hrcd.product import Role
+from hrcd.schedule import Plan, ScheduledTask
+from hrcd.station.machine import REPLAN_SECONDS, Conflict, Event, Machine
+from hrcd.uncertain.dp import ExpectedDP
+from hrcd.uncertain.process import IDLE, Model, State
+from hrcd.uncertain.strategies import OptimalPolicy, run_episode
+
+__all__ = ["POLICY_MAX_STATES", "Planned", "Planner"]
+
+POLICY_MAX_STATES = 500_000
+"""A product whose policy needs more states than this is planned by CP-SAT (the policy is
+solved when the station starts and again when a task is blocked: it must be quick)."""
+
+
+@dataclass(frozen=True)
+class Planned:
+    plan: Plan | None
+    method: str
+    """``policy`` (the exact expected-cost policy) or ``cp-sat``."""
+    expected_objective: float | None = None
+
+
+class Planner:
+    def __init__(self, max_states: int = POLICY_MAX_STATES) -> None:
+        self.max_states = max_states
+        self._policies: dict[frozenset[str], tuple[Model, ExpectedDP] | None] = {}
+
+    def _policy(self, machine: Machine) -> tuple[Model, ExpectedDP] | None:
+        key = frozenset(machine.blocked)
+        if key not in self._policies:
+            model = Model(machine.planning_product())
+            dp = ExpectedDP(model, max_states=self.max_states)
+            try:
+                dp.value()
+                self._policies[key] = (model, dp)
+            except TooLargeError:
+                self._policies[key] = None
+        return self._policies[key]
+
+    def plan(self, machine: Machine) -> Planned:
+        if machine.finished:
+            return Planned(None, "done")
+        policy = self._policy(machine)
+        if policy is None:
+            return Planned(machine.replan(REPLAN_SECONDS), "cp-sat")
+        model, dp = policy
+        s = process_state(model, machine)
+        trace: list[ScheduledTask] = []
+        never = np.array(model.units)
+        ep = run_episode(model, OptimalPolicy(dp), never, trace, start=s, time=machine.time)
+        running = machine.active.get("robot")
+        already = model.robot_cost[model.product.index[running.task]] if running else 0.0
+        rest = ep.objective - model.time_cost * ep.makespan - already
+        span = max(ep.makespan, machine.time)
+        plan = Plan(
+            machine.product.name,
+            tuple(trace),
+            machine.cost + rest + model.time_cost * span,
+            machine.cost + rest,
+            span,
+            True,
+        )
+        expected = machine.cost - already + dp.value(s)
+        return Planned(plan, "policy", expected)
+
+    def method(self, machine: Machine) -> str:
+        if machine.finished:
+            return "done"
+        return "cp-sat" if self._policy(machine) is None else "policy"
+
+    def next_for(self, machine: Machine, role: Role, planned: Planned) -> dict[str, Any]:
+        policy = self._policy(machine) if planned.method == "policy" else None
+        if policy is None or machine.finished or role in machine.active:
+            return machine.next_for(role, planned.plan)
+        model, dp = policy
+        h, r = dp.decide(process_state(model, machine))
+        k = h if role == "human" else r
+        if k != IDLE:
+            task = model.ids[k]
+            try:
+                machine.check(Event(role, task, "start", machine.time))
+                return {"action": "start", "task": task}
+            except Conflict:
+                pass
+        waiting = machine.next_for(role, planned.plan)
+        return {"action": "wait", "task": waiting.get("task")}
+
+
+def process_state(model: Model, machine: Machine) -> State:
+    """The station's state as a state of the schedule-level process (an overdue job is
+    counted as ending at the next step)."""
+    index = model.product.index
+    done = sum(1 << index[t] for t in machine.done)
+    faulty = sum(left * model.radix[index[t]] for t, left in machine.faulty.items())
+    hj, hl, rj, re = IDLE, 0, IDLE, 0
+    human = machine.active.get("human")
+    if human is not None:
+        hj, hl = index[human.task], max(1, human.start + human.duration - machine.time)
+    robot = machine.active.get("robot")
+    if robot is not None:
+        rj = index[robot.task]
+        re = min(machine.time - robot.start, model.robot_dur[rj] - 1)
+    return (done, faulty, hj, hl, rj, re)
