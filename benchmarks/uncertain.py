@@ -6,8 +6,8 @@ strategies simulate.
 Part 1, one row per product: the schedule-level dynamic programme (E[J]*, its states, the
 median of ``--repeats`` wall times) and the grid world's expected optimum (value iteration
 over the env's own dynamics). Products: the paper module at fail_scale 1 and 4, and three
-generated 12-task DAG products with failures (p 0.2, screwless failures, verification up
-to 3 steps).
+generated 12-task DAG products with screw failures (p 0.2), and two where every task both
+roles can do may fail, with verification up to 3 steps (a larger state space).
 
 Part 2: episodes per second of ``static``, ``replan`` and ``optimal`` on the paper module at
 fail_scale 4, side by side: the per-episode stepper on every draw, and the simulator, which
@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from hrcd import generate, load_product, solve
 from hrcd.env.expected import EnvExpected, env_expected_optimum
+from hrcd.limits import TooLargeError
 from hrcd.product import Product
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import Model
@@ -60,14 +61,20 @@ def part1(repeats: int) -> None:
         ("paper module", paper, 4.0),
     ]
     for seed in range(3):
+        cases.append((f"12-task DAG seed {seed}", generate(12, "dag", seed, fail_prob=0.2), 1.0))
+    for seed in range(2):  # every task both can do may fail, with verification: larger
         p = generate(12, "dag", seed, fail_prob=0.2, fail_screwless=True, max_verify=3)
-        cases.append((f"12-task DAG seed {seed}", p, 1.0))
+        cases.append((f"12 DAG all-fail seed {seed}", p, 1.0))
     print(
         f"{'product':<22} {'K':>3} {'J*':>8} {'E[J]*':>9} {'states':>9} {'DP s':>7} "
         f"{'grid E*':>9} {'grid states':>11} {'grid s':>7}"
     )
     for name, p, k in cases:
-        dp_s, value = _median_seconds(partial(_dp, p, k), repeats)
+        try:
+            dp_s, value = _median_seconds(partial(_dp, p, k), repeats)
+        except TooLargeError as exc:
+            print(f"{name:<22} {k:>3g} {solve(p).objective:>8.2f}  {exc}")
+            continue
         assert isinstance(value, tuple)
         grid = ""
         if len(p.tasks) <= 10:
