@@ -410,3 +410,25 @@ def test_two_robot_clients_at_once_are_serialized(station: Station) -> None:
     with sqlite3.connect(station.db) as db:
         rows = [json.loads(r[0]) for r in db.execute("SELECT event FROM events ORDER BY seq")]
     assert [r["event"] for r in rows] == ["start", "done", "start"]
+
+
+@pytest.mark.slow
+def test_operator_page_in_a_real_browser(station: Station, tmp_path: Path) -> None:
+    """Headless Chromium loads the page with the token, the page's script reads the API and
+    draws the human's next task, the Gantt bars and the figures; no request leaves the
+    station (the page has no other address in it)."""
+    from test_report import chromium
+
+    dom = chromium(
+        "--virtual-time-budget=5000",
+        "--dump-dom",
+        f"{station.url}/#token={station.token}",
+        tmp=tmp_path,
+    ).stdout
+    assert "next: remove_upper_cover (start now)" in dom
+    assert dom.count('class="bar human"') >= 5 and 'class="bar robot"' in dom
+    assert '<b id="first">155.2</b>' in dom
+    wrong = chromium(
+        "--virtual-time-budget=3000", "--dump-dom", f"{station.url}/#token=wrong", tmp=tmp_path
+    ).stdout
+    assert "wrong token" in wrong
