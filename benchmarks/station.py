@@ -1,6 +1,10 @@
 """The station under load: event latency over HTTP, and the replanning time per event.
 
-    python benchmarks/station.py [--packs 20] [--fail-scale 4]
+    python benchmarks/station.py [--sustain 60] [--rate 200] [--packs 20] [--fail-scale 4]
+
+Part 0: one station under a paced stream of ``--rate`` events per second for ``--sustain``
+seconds (the events of one simulated pack, replayed pack after pack): achieved rate and
+latency.
 
 Part 1: ``--packs`` whole disassemblies of the paper module, each on a fresh station (a real
 uvicorn process, its own SQLite file; start-up not timed), worked flat out by the simulated
@@ -100,6 +104,49 @@ def part1(packs: int, fail_scale: float) -> None:
     )
 
 
+def sustained(seconds: float, rate: float, fail_scale: float) -> None:
+    """One station, events posted at ``rate`` per second for ``seconds``: the events of one
+    simulated pack (with its failures) replayed on pack after pack (``POST /api/packs``
+    between them), as a PLC would stream them."""
+    import json
+    import sqlite3
+
+    with tempfile.TemporaryDirectory() as tmp:
+        proc, url, token = _serve(Path(tmp), 0)
+        try:
+            run_sim(url, token, human=True, seed=1, fail_scale=fail_scale)
+            with sqlite3.connect(Path(tmp) / "s0.db") as db:
+                script = [json.loads(r[0]) for r in db.execute("SELECT event FROM events")]
+            http = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"})
+            lat: list[float] = []
+            errors = packs = 0
+            start = time.perf_counter()
+            slot = start
+            while time.perf_counter() - start < seconds:
+                assert http.post("/api/packs", json={}).status_code == 200
+                packs += 1
+                for body in script:
+                    slot += 1.0 / rate
+                    pause = slot - time.perf_counter()
+                    if pause > 0:
+                        time.sleep(pause)
+                    t0 = time.perf_counter()
+                    r = http.post("/api/events", json=body)
+                    lat.append(time.perf_counter() - t0)
+                    errors += r.status_code != 200
+            wall = time.perf_counter() - start
+        finally:
+            proc.terminate()
+            proc.wait()
+    ms = np.array(lat) * 1000
+    print(
+        f"sustained: {len(lat):,} events in {wall:.1f} s ({len(lat) / wall:.0f} events/s, "
+        f"target {rate:g}) over {packs} packs of {len(script)} events; {errors} refused; "
+        f"latency p50 {np.percentile(ms, 50):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms, "
+        f"max {ms.max():.1f} ms"
+    )
+
+
 def _replan_times(product: Product, seed: int) -> list[float]:
     """Plan after every event of one disassembly that follows the plans (no failures)."""
     machine, planner = Machine(product), Planner()
@@ -153,7 +200,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--packs", type=int, default=20)
     ap.add_argument("--fail-scale", type=float, default=4.0)
+    ap.add_argument("--sustain", type=float, default=60.0, help="seconds of the paced run")
+    ap.add_argument("--rate", type=float, default=200.0, help="events per second")
     args = ap.parse_args()
+    sustained(args.sustain, args.rate, args.fail_scale)
     part1(args.packs, args.fail_scale)
     part2()
 

@@ -287,6 +287,34 @@ def test_simulated_robot_and_operator_finish_the_plan(station: Station) -> None:
     assert failures >= 1  # p = 0.2 per screw, seed 3: the loop went through a takeover
     assert math.isfinite(final["objective_so_far"]) and final["objective_so_far"] > 155.2
 
+    # pack after pack: the next one only once this one is finished; the file keeps them all
+    more = _hrcd(
+        "robot-sim",
+        station.url,
+        "--token-file",
+        str(station.token_file),
+        "--human-sim",
+        "--packs",
+        "3",
+        "--seed",
+        "5",
+    )  # pack 1 is finished: it starts packs 2 and 3 and works them
+    assert more.returncode == 0, more.stderr
+    done3 = station.state()
+    assert done3["pack"] == 3 and done3["finished"]
+    fresh = station.http.post("/api/packs", json={})
+    assert fresh.status_code == 200 and fresh.json()["pack"] == 4
+    assert not fresh.json()["finished"] and fresh.json()["done"] == []
+    early = station.http.post("/api/packs", json={})
+    assert early.status_code == 409 and "pack 4 is not finished" in early.json()["detail"]
+    after = station.state()
+    station.kill()
+    station.start()
+    assert station.state() == after
+    replay = _hrcd("station", "--replay", str(station.db))
+    assert replay.returncode == 0, replay.stderr
+    assert replay.stdout.count("realized J") == 3 and "pack 4: not finished" in replay.stdout
+
 
 @pytest.mark.slow
 def test_station_errors_are_one_line(tmp_path: Path, station: Station) -> None:

@@ -326,6 +326,9 @@ def robot_sim(
     fail_scale: Annotated[
         float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
     ] = 1.0,
+    packs: Annotated[
+        int, typer.Option(min=1, max=100_000, help="packs to work, one after another")
+    ] = 1,
 ) -> None:
     """Work a station's plan as the robot (and the operator with --human-sim) through its
     API, with the product's durations and failure model."""
@@ -341,6 +344,7 @@ def robot_sim(
             seconds_per_step=seconds_per_step,
             seed=seed,
             fail_scale=fail_scale,
+            packs=packs,
         )
     except SimError as exc:
         raise UserError(str(exc)) from None

@@ -7,6 +7,7 @@
 | ``GET /api/state`` | the mid-disassembly state, ``plan`` (the rest), ``finished`` |
 | ``GET /api/next?role=human|robot`` | ``{"action": "start"|"wait"|"finished", "task"}`` |
 | ``GET /api/product`` | the product (as a product file would hold it) |
+| ``POST /api/packs`` | start the next pack once this one is finished (409 before) |
 | ``POST /api/events`` | one event; 200 and the new state, or 409 and why (state unchanged) |
 
 Every ``/api`` request carries ``Authorization: Bearer TOKEN`` (401 otherwise). A body that
@@ -140,4 +141,12 @@ def create_app(service: Service, token: str) -> FastAPI:
             raise HTTPException(409, str(exc)) from None
 
     app.add_middleware(_BodyLimit)
+
+    @app.post("/api/packs", dependencies=[Depends(authorized)])
+    def next_pack() -> dict[str, Any]:
+        try:
+            return service.next_pack()
+        except Conflict as exc:
+            raise HTTPException(409, str(exc)) from None
+
     return app

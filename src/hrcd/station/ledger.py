@@ -5,8 +5,9 @@ in one transaction before the station answers, so a ``kill -9`` loses nothing th
 acknowledged. Opening an existing file replays its events through the same state machine
 and takes the last stored plan, so a restarted station is where it was, with the same plan.
 
-    meta(key PRIMARY KEY, value)       product (its YAML), started (wall clock), first_plan
-    events(seq PRIMARY KEY, wall, event, state, plan)     JSON each
+    meta(key PRIMARY KEY, value)                    product (its YAML)
+    packs(pack PRIMARY KEY, started, first_plan)    one row per disassembly (pack 1, 2, ...)
+    events(seq PRIMARY KEY, pack, wall, event, state, plan)    event, state, plan: JSON
 """
 
 from __future__ import annotations
@@ -44,9 +45,12 @@ class Record:
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS packs (
+    pack INTEGER PRIMARY KEY, started REAL NOT NULL, first_plan TEXT NOT NULL
+);
 CREATE TABLE IF NOT EXISTS events (
-    seq INTEGER PRIMARY KEY, wall REAL NOT NULL, event TEXT NOT NULL, state TEXT NOT NULL,
-    plan TEXT
+    seq INTEGER PRIMARY KEY, pack INTEGER NOT NULL, wall REAL NOT NULL, event TEXT NOT NULL,
+    state TEXT NOT NULL, plan TEXT
 );
 """
 
@@ -65,23 +69,38 @@ class Ledger:
     def close(self) -> None:
         self.db.close()
 
-    # --------------------------------------------------------------------------- meta
+    # ----------------------------------------------------------------- product, packs
     def meta(self, key: str) -> str | None:
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else str(row[0])
 
     def create(self, product: Product, first: Plan) -> float:
-        """A new station for ``product``; returns its start on the wall clock."""
-        started = time.time()
+        """A new station for ``product`` and its first pack; returns the pack's start."""
         text = yaml.safe_dump(product.to_dict(), sort_keys=False)
         with self._transaction():
-            for key, value in (
-                ("product", text),
-                ("started", repr(started)),
-                ("first_plan", json.dumps(first.to_json())),
-            ):
-                self.db.execute("INSERT INTO meta (key, value) VALUES (?, ?)", (key, value))
+            self.db.execute("INSERT INTO meta (key, value) VALUES ('product', ?)", (text,))
+            return self._insert_pack(1, first)
+
+    def new_pack(self, first: Plan) -> tuple[int, float]:
+        """The next pack (the same product, a fresh disassembly): its number and start."""
+        with self._transaction():
+            pack = self.current_pack() + 1
+            return pack, self._insert_pack(pack, first)
+
+    def _insert_pack(self, pack: int, first: Plan) -> float:
+        started = time.time()
+        self.db.execute(
+            "INSERT INTO packs (pack, started, first_plan) VALUES (?, ?, ?)",
+            (pack, started, json.dumps(first.to_json())),
+        )
         return started
+
+    def current_pack(self) -> int:
+        row = self.db.execute("SELECT MAX(pack) FROM packs").fetchone()
+        return int(row[0] or 0)
+
+    def packs(self) -> list[int]:
+        return [int(r[0]) for r in self.db.execute("SELECT pack FROM packs ORDER BY pack")]
 
     def product(self) -> Product | None:
         text = self.meta("product")
@@ -92,22 +111,23 @@ class Ledger:
         except (yaml.YAMLError, ProductError) as exc:
             raise LedgerError(f"{self.path}: its product is damaged ({exc})") from None
 
-    def started(self) -> float:
-        value = self.meta("started")
-        try:
-            return float(value or "")
-        except ValueError:
-            raise LedgerError(f"{self.path}: its start time is damaged") from None
+    def started(self, pack: int) -> float:
+        row = self.db.execute("SELECT started FROM packs WHERE pack = ?", (pack,)).fetchone()
+        if row is None:
+            raise LedgerError(f"{self.path}: no pack {pack}")
+        return float(row[0])
 
-    def first_plan(self, product: Product) -> Plan:
-        return self._plan(product, self.meta("first_plan"))
+    def first_plan(self, product: Product, pack: int) -> Plan:
+        row = self.db.execute("SELECT first_plan FROM packs WHERE pack = ?", (pack,)).fetchone()
+        return self._plan(product, None if row is None else str(row[0]))
 
     # ------------------------------------------------------------------------- events
-    def append(self, event: Event, state: dict[str, Any], plan: Plan | None) -> None:
+    def append(self, pack: int, event: Event, state: dict[str, Any], plan: Plan | None) -> None:
         with self._transaction():
             self.db.execute(
-                "INSERT INTO events (wall, event, state, plan) VALUES (?, ?, ?, ?)",
+                "INSERT INTO events (pack, wall, event, state, plan) VALUES (?, ?, ?, ?, ?)",
                 (
+                    pack,
                     time.time(),
                     json.dumps(event.to_json()),
                     json.dumps(state),
@@ -115,8 +135,10 @@ class Ledger:
                 ),
             )
 
-    def records(self) -> Iterator[Record]:
-        rows = self.db.execute("SELECT seq, wall, event, state, plan FROM events ORDER BY seq")
+    def records(self, pack: int) -> Iterator[Record]:
+        rows = self.db.execute(
+            "SELECT seq, wall, event, state, plan FROM events WHERE pack = ? ORDER BY seq", (pack,)
+        )
         for seq, wall, event, state, plan in rows:
             try:
                 e = json.loads(event)
@@ -127,13 +149,13 @@ class Ledger:
             except (ValueError, KeyError, TypeError) as exc:
                 raise LedgerError(f"{self.path}: event {seq} is damaged ({exc})") from None
 
-    def restore(self, product: Product) -> tuple[Machine, Plan | None, Plan | None]:
-        """The machine after every stored event, the plan stored with the last one and the
-        plan before it (what the last replan changed)."""
+    def restore(self, product: Product, pack: int) -> tuple[Machine, Plan | None, Plan | None]:
+        """The machine after every stored event of ``pack``, the plan stored with the last
+        one and the plan before it (what the last replan changed)."""
         machine = Machine(product)
-        plan: Plan | None = self.first_plan(product)
+        plan: Plan | None = self.first_plan(product, pack)
         before: Plan | None = None
-        for rec in self.records():
+        for rec in self.records(pack):
             try:
                 machine.apply(rec.event)
             except Conflict as exc:

@@ -25,7 +25,7 @@ def operator_page(product_name: str) -> str:
 <html lang="en"><head><meta charset="utf-8"><title>hrcd station — {name}</title>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <style>{_asset("page.css")}</style></head>
-<body><header>hrcd station — {name}</header>
+<body><header>hrcd station — {name} — pack <span id="pack">1</span></header>
 <main>
 <section class="human"><h2>Human</h2><div class="now" id="human-now">…</div>
 <div class="next" id="human-next"></div>
@@ -40,6 +40,7 @@ def operator_page(product_name: str) -> str:
 <section class="wide"><div class="figures">
 <div>elapsed (steps)<b id="time">–</b></div><div>J so far<b id="so-far">–</b></div>
 <div>planned J now<b id="planned">–</b></div><div>first plan's J<b id="first">–</b></div></div>
+<button class="go" id="next-pack" style="display:none">Start the next pack</button>
 <div id="error"></div></section>
 <section class="wide"><h2>The rest of the plan (human above, robot below)</h2>
 <div class="gantt" id="gantt"></div></section>

@@ -5,6 +5,7 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
+from hrcd.product import Product
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Machine
 
@@ -15,12 +16,17 @@ def print_replay(console: Console, ledger: Ledger) -> None:
     product = ledger.product()
     if product is None:
         raise LedgerError(f"{ledger.path}: an empty station file (no product)")
-    first = ledger.first_plan(product)
+    for pack in ledger.packs():
+        _print_pack(console, ledger, product, pack)
+
+
+def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -> None:
+    first = ledger.first_plan(product, pack)
     machine = Machine(product)
-    table = Table(title=f"{product.name} — events of {ledger.path}")
+    table = Table(title=f"{product.name} — pack {pack} of {ledger.path}")
     for col in ("#", "step", "s", "role", "task", "event", "charged so far", "J so far"):
         table.add_column(col)
-    for rec in ledger.records():
+    for rec in ledger.records(pack):
         machine.apply(rec.event)
         ev = rec.event
         what = ev.event + (f" (screw {ev.screw})" if ev.screw is not None else "")
@@ -38,14 +44,14 @@ def print_replay(console: Console, ledger: Ledger) -> None:
     if machine.finished:
         j = machine.objective_so_far()
         console.print(
-            f"realized J = {j:.2f} (finished at step {machine.finished_at}); the first plan's "
-            f"J = {first.objective:.2f} ({j - first.objective:+.2f})",
+            f"pack {pack}: realized J = {j:.2f} (finished at step {machine.finished_at}); the "
+            f"first plan's J = {first.objective:.2f} ({j - first.objective:+.2f})",
             highlight=False,
         )
     else:
         console.print(
-            f"not finished: {len(product.tasks) - len(machine.done)} task(s) left at step "
-            f"{machine.time}; J so far {machine.objective_so_far():.2f}; the first plan's J = "
-            f"{first.objective:.2f}",
+            f"pack {pack}: not finished: {len(product.tasks) - len(machine.done)} task(s) left "
+            f"at step {machine.time}; J so far {machine.objective_so_far():.2f}; the first "
+            f"plan's J = {first.objective:.2f}",
             highlight=False,
         )

@@ -1,5 +1,8 @@
 """One station: its state machine, its SQLite file and its current plan, behind one lock.
 
+A station works one pack at a time; when a pack is finished, ``POST /api/packs`` starts the
+next pack of the same product (a fresh disassembly, numbered; the file keeps them all).
+
 Every request that changes something goes through :meth:`Service.post`: the event is
 checked, applied, re-planned and committed to the file before the answer; a conflict
 changes nothing. ``changes`` says, for the operator page, what the last replan changed.
@@ -35,21 +38,23 @@ class Service:
             self.planned = self.planner.plan(self.machine)
             assert self.planned.plan is not None
             self.started = self.ledger.create(product, self.planned.plan)
+            self.pack = 1
         else:
             if stored.to_dict() != product.to_dict():
                 raise LedgerError(
                     f"{db}: this station file is for '{stored.name}' as it was then; start a "
                     "new --db for another or changed product"
                 )
-            self.machine, plan, previous = self.ledger.restore(stored)
+            self.pack = self.ledger.current_pack()
+            self.machine, plan, previous = self.ledger.restore(stored, self.pack)
             # the plan as stored; the policy (if any) is solved again: it is deterministic
             fresh = self.planner.plan(self.machine)
             self.planned = Planned(plan, fresh.method, fresh.expected_objective)
-            self.started = self.ledger.started()
-        self.first = self.ledger.first_plan(self.machine.product)
+            self.started = self.ledger.started(self.pack)
+        self.first = self.ledger.first_plan(self.machine.product, self.pack)
         self.product = self.machine.product
         self.changes: list[str] = _changes(previous, self.planned.plan)
-        self.version = sum(1 for _ in self.ledger.records())
+        self.version = sum(1 for _ in self.ledger.records(self.pack))
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -78,6 +83,7 @@ class Service:
         out["first_plan_objective"] = self.first.objective
         out["changes"] = list(self.changes)
         out["version"] = self.version
+        out["pack"] = self.pack
         return out
 
     def next(self, role: str) -> dict[str, Any]:
@@ -112,10 +118,24 @@ class Service:
             trial.apply(ev)
             planned = self.planner.plan(trial)
             # committed before the state changes in memory: an answer means it is on disk
-            self.ledger.append(ev, trial.state().to_json(), planned.plan)
+            self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan)
             self.machine, self.planned = trial, planned
             self.version += 1
             self.changes = _changes(before, planned.plan)
+            return self._state()
+
+    def next_pack(self) -> dict[str, Any]:
+        """Start the next pack of the same product (once this one is finished)."""
+        with self._lock:
+            if not self.machine.finished:
+                left = len(self.product.tasks) - len(self.machine.done)
+                raise Conflict(f"pack {self.pack} is not finished ({left} task(s) left)")
+            machine = Machine(self.product)
+            planned = self.planner.plan(machine)
+            assert planned.plan is not None
+            self.pack, self.started = self.ledger.new_pack(planned.plan)
+            self.machine, self.planned, self.first = machine, planned, planned.plan
+            self.changes, self.version = [], 0
             return self._state()
 
 

@@ -54,8 +54,11 @@ class _Client:
         return self._check(self.http.get(path, params=params))
 
     def post(self, body: dict[str, Any]) -> Any:
+        return self.post_to("/api/events", body)
+
+    def post_to(self, path: str, body: dict[str, Any]) -> Any:
         t0 = time.perf_counter()
-        r = self.http.post("/api/events", json=body)
+        r = self.http.post(path, json=body)
         if self.latencies is not None:
             self.latencies.append(time.perf_counter() - t0)
         return self._check(r)
@@ -81,13 +84,21 @@ def run_sim(
     fail_scale: float = 1.0,
     max_steps: int = 100_000,
     latencies: list[float] | None = None,
+    packs: int = 1,
 ) -> SimResult:
-    """Work the station at ``url`` to the end; ``latencies`` receives each event's round
-    trip in seconds (for the benchmark)."""
+    """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
+    (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
+    in seconds (for the benchmark). The result is the last pack's, with all the events."""
     client = _Client(url, token, latencies)
     try:
         product = scale_failures(parse_product(client.get("/api/product")), fail_scale)
-        return _loop(client, product, human, seconds_per_step, seed, max_steps)
+        events = failures = 0
+        for i in range(packs):
+            if i:
+                client.post_to("/api/packs", {})
+            r = _loop(client, product, human, seconds_per_step, seed + i, max_steps)
+            events, failures = events + r.events, failures + r.failures
+        return SimResult(events, failures, r.objective, r.time)
     except httpx.HTTPError as exc:
         raise SimError(f"{url}: {exc}") from None
     finally:

@@ -38,6 +38,8 @@ function draw(state, next) {
   $("robot-fail").style.display = rNow ? "" : "none";
   const blockable = rNow || (next.robot.task);
   $("robot-blocked").style.display = blockable && !state.finished ? "" : "none";
+  $("next-pack").style.display = state.finished ? "" : "none";
+  $("pack").textContent = state.pack;
   $("time").textContent = state.time;
   $("so-far").textContent = state.objective_so_far.toFixed(1);
   $("planned").textContent = state.plan ? state.plan.objective.toFixed(1) : state.objective_so_far.toFixed(1);
@@ -70,4 +72,8 @@ $("robot-fail").onclick = () => post({role: "robot", task: doing(view.state, "ro
   screw: parseInt($("screw").value || "0", 10)});
 $("robot-blocked").onclick = () => post({role: "human", event: "blocked",
   task: doing(view.state, "robot") || view.next.robot.task});
+$("next-pack").onclick = async () => {
+  try { await api("/api/packs", {}); $("error").textContent = ""; refresh(); }
+  catch (e) { $("error").textContent = e.message; }
+};
 refresh(); setInterval(refresh, 1000);
