@@ -94,6 +94,14 @@ class Station:
         return dict(r.json())
 
 
+def _cover_removed(st: Station) -> None:
+    """The first task of the paper module, done by the human in steps 0–2."""
+    for event, t in (("start", 0), ("done", 2)):
+        assert (
+            st.post(role="human", task="remove_upper_cover", event=event, time=t).status_code == 200
+        )
+
+
 @pytest.fixture()
 def station(tmp_path: Path) -> Iterator[Station]:
     s = Station(tmp_path)
@@ -242,14 +250,7 @@ def test_tokens_conflicts_and_bad_bodies(station: Station) -> None:
         assert r.status_code == 409 and needle in r.json()["detail"], (body, r.text)
         assert "\n" not in r.json()["detail"]
         assert station.state() == before  # nothing changed
-    assert (
-        station.post(role="human", task="remove_upper_cover", event="start", time=0).status_code
-        == 200
-    )
-    assert (
-        station.post(role="human", task="remove_upper_cover", event="done", time=2).status_code
-        == 200
-    )
+    _cover_removed(station)
     again = station.post(role="human", task="remove_upper_cover", event="done", time=3)
     assert again.status_code == 409 and "done already" in again.json()["detail"]
     back = station.post(role="robot", task="loosen_m6_screws", event="start", time=1)
@@ -416,14 +417,7 @@ def test_two_robot_clients_at_once_are_serialized(station: Station) -> None:
     get 409, and the file holds exactly one start."""
     from concurrent.futures import ThreadPoolExecutor
 
-    assert (
-        station.post(role="human", task="remove_upper_cover", event="start", time=0).status_code
-        == 200
-    )
-    assert (
-        station.post(role="human", task="remove_upper_cover", event="done", time=2).status_code
-        == 200
-    )
+    _cover_removed(station)
     body = {"role": "robot", "task": "loosen_m6_screws", "event": "start", "time": 2}
     headers = {"Authorization": f"Bearer {station.token}"}
 

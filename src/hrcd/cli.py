@@ -50,6 +50,9 @@ err_console = Console(stderr=True)
 PAPER_MODULE = Path(__file__).resolve().parents[2] / "examples" / "ms372p5s_module.yaml"
 
 ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
+FailScale = Annotated[
+    float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
+]
 
 FAILURE_EPISODES, FAILURE_EPSILON_EPISODES = 8000, 4000
 """``hrcd train --fail-scale``'s default budget and ε schedule."""
@@ -86,9 +89,7 @@ def solve(
     expected: Annotated[
         bool, typer.Option("--expected", help="minimise E[J] under the robot's failures")
     ] = False,
-    fail_scale: Annotated[
-        float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
-    ] = 1.0,
+    fail_scale: FailScale = 1.0,
 ) -> None:
     """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
 
@@ -140,9 +141,7 @@ def simulate(
     ] = "static,replan,optimal",
     episodes: Annotated[int, typer.Option(min=1, max=10_000_000, help="failure draws")] = 10_000,
     seed: Annotated[int, typer.Option(help="seed of the draws")] = 0,
-    fail_scale: Annotated[
-        float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
-    ] = 1.0,
+    fail_scale: FailScale = 1.0,
     sweep: Annotated[
         str | None,
         typer.Option("--sweep-fail-scale", help="e.g. 0,1,2,4,6: E[J] against the scale"),
@@ -323,9 +322,7 @@ def robot_sim(
     human_sim: Annotated[
         bool, typer.Option("--human-sim", help="simulate the operator too")
     ] = False,
-    fail_scale: Annotated[
-        float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
-    ] = 1.0,
+    fail_scale: FailScale = 1.0,
     packs: Annotated[
         int, typer.Option(min=1, max=100_000, help="packs to work, one after another")
     ] = 1,

@@ -19,7 +19,8 @@ def print_expected(console: Console, r: ExpectedResult) -> None:
         else f"a-priori plan, simulated: ± {fmt_num(round(r.ci95 or 0, 2))} (95 % CI)"
     )
     console.print(f"[bold]{r.product}[/bold] — robot failures × {fmt_num(r.fail_scale)}")
-    console.print(f"E[J]* = {r.expected_objective:.2f}  ({how})", highlight=False)
+    label = "E[J]*" if r.method == "dp" else "E[J] of the failure-aware plan"
+    console.print(f"{label} = {r.expected_objective:.2f}  ({how})", highlight=False)
     saves = r.static_expected - r.expected_objective
     share = saves / r.static_expected if r.static_expected else 0.0
     console.print(
