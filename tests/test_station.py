@@ -321,10 +321,14 @@ def test_simulated_robot_and_operator_finish_the_plan(station: Station) -> None:
 def test_station_errors_are_one_line(tmp_path: Path, station: Station) -> None:
     busy = _hrcd("station", str(PAPER), "--db", str(tmp_path / "b.db"), "--port", str(station.port))
     assert busy.returncode == 2 and "cannot listen" in busy.stderr and busy.stderr.count("\n") == 1
+    twice = _hrcd("station", str(PAPER), "--db", str(station.db), "--port", str(_free_port()))
+    assert twice.returncode == 2 and "served by another station" in twice.stderr, twice.stderr
     other = tmp_path / "other.yaml"
     other.write_text((ROOT / "examples" / "pack_top_cover.yaml").read_text())
+    station.kill(signal.SIGTERM)  # the lock goes with the process
     wrong = _hrcd("station", str(other), "--db", str(station.db), "--port", str(_free_port()))
     assert wrong.returncode == 2 and "for 'Samsung" in wrong.stderr, wrong.stderr
+    station.start()
     junk = tmp_path / "junk.db"
     junk.write_text("not sqlite at all " * 100)
     bad = _hrcd("station", str(PAPER), "--db", str(junk), "--port", str(_free_port()))

@@ -301,14 +301,21 @@ def station(
     token_path = token_file or db_path.with_name(db_path.name + ".token")
     token = load_or_create_token(token_path)
     _check_port(host, port)
-    service = Service(p, db_path)
-    url = f"http://{host}:{port}/"
-    console.print(
-        f"hrcd station — {p.name}: {url} (operator page; API docs {url}docs)\n"
-        f"token: {token_path}   station file: {db_path} ({service.version} events so far)",
-        highlight=False,
-    )
-    uvicorn.run(create_app(service, token), host=host, port=port, log_level="warning")
+    from hrcd.files import LockedError, hold_lock
+
+    try:
+        with hold_lock(db_path.with_name(db_path.name + ".lock")):
+            service = Service(p, db_path)
+            url = f"http://{host}:{port}/"
+            console.print(
+                f"hrcd station — {p.name}: {url} (operator page; API docs {url}docs)\n"
+                f"token: {token_path}   station file: {db_path} (pack {service.pack}, "
+                f"{service.version} events so far)",
+                highlight=False,
+            )
+            uvicorn.run(create_app(service, token), host=host, port=port, log_level="warning")
+    except LockedError as exc:
+        raise UserError(f"{db_path}: served by another station (process {exc.owner})") from None
 
 
 @app.command(name="robot-sim")

@@ -8,13 +8,14 @@ a kill leaves the old file (or none) behind.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "read_bounded", "write_atomic"]
+__all__ = ["LockedError", "atomic_path", "hold_lock", "read_bounded", "write_atomic"]
 
 
 def _umask() -> int:
@@ -68,3 +69,31 @@ def write_atomic(path: Path, data: str | bytes) -> None:
             tmp.write_text(data, encoding="utf-8")
         else:
             tmp.write_bytes(data)
+
+
+class LockedError(RuntimeError):
+    """Another process holds the lock; ``owner`` is its pid as it wrote it."""
+
+    def __init__(self, owner: str) -> None:
+        super().__init__(owner)
+        self.owner = owner
+
+
+@contextmanager
+def hold_lock(path: Path) -> Iterator[None]:
+    """Hold ``path`` (a lock file, created) for this process: a second process gets a
+    :class:`LockedError` with the first one's pid at once. The lock goes with the process,
+    even on ``kill -9``."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        owner = os.read(fd, 32).decode("ascii", "replace").strip() or "?"
+        os.close(fd)
+        raise LockedError(owner) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock

@@ -25,16 +25,14 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import fcntl
 import json
 import math
-import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hrcd.files import write_atomic
+from hrcd.files import LockedError, hold_lock, write_atomic
 from hrcd.product import Product, ProductError, load_product
 from hrcd.schedule import Plan, ScheduleError, plan_from_json
 
@@ -179,22 +177,13 @@ class RunDir:
         """Hold the directory for one writer: a second process gets a :class:`RunError`
         with the first one's pid at once, rather than both writing into the same files."""
         self.path.mkdir(parents=True, exist_ok=True)
-        path = self.path / ".lock"
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            owner = os.read(fd, 32).decode("ascii", "replace").strip() or "?"
-            os.close(fd)
+            with hold_lock(self.path / ".lock"):
+                yield
+        except LockedError as exc:
             raise RunError(
-                f"{self.path}: in use by process {owner} (another hrcd writes this run)"
+                f"{self.path}: in use by process {exc.owner} (another hrcd writes this run)"
             ) from None
-        try:
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
-            yield
-        finally:
-            os.close(fd)  # closing releases the lock
 
     # ------------------------------------------------------------------------- product
     def read_product(self) -> Product:
