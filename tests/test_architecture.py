@@ -40,12 +40,14 @@ def probe(*args: str) -> dict[str, object]:
     return out
 
 
-def test_validate_solve_render_import_no_torch(paper_path: Path, tmp_path: Path) -> None:
+def test_validate_solve_render_simulate_import_no_torch(paper_path: Path, tmp_path: Path) -> None:
     for args in (
         ("validate", str(paper_path)),
         ("solve", str(paper_path), "--json"),
         ("render", str(paper_path)),
         ("render", str(paper_path), "--out", str(tmp_path / "g.png")),
+        ("solve", str(paper_path), "--expected", "--json"),
+        ("simulate", str(paper_path), "--episodes", "200", "--json"),
     ):
         got = probe(*args)
         assert got == {"code": 0, "loaded": []}, args

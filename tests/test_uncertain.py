@@ -337,3 +337,30 @@ def test_clairvoyant_by_cp_sat_agrees_with_the_dp() -> None:
             failed += any(int(draw[k]) < model.units[k] for k in range(model.n))
             checked += 1
     assert checked == 80 and failed >= 30
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "needle"),
+    [
+        ("simulation.json", "{", "not readable JSON"),
+        ("simulation.json", '{"strategies": {}}', "'strategies' must be a non-empty object"),
+        (
+            "simulation.json",
+            '{"strategies": {"static": {"mean": "x"}}, "fail_scale": 1, "episodes": 1}',
+            "'static.mean' must be a finite number",
+        ),
+        ("fail_sweep.json", '{"fail_scales": [0, 1], "means": {"static": [1]}}', "one E[J] per"),
+    ],
+)
+def test_a_damaged_simulation_directory_is_one_line(
+    tmp_path: Path, name: str, text: str, needle: str
+) -> None:
+    sim = tmp_path / "sim"
+    ok = _hrcd(
+        "simulate", str(PAPER), "--episodes", "100", "--sweep-fail-scale", "0,1", "--out", str(sim)
+    )
+    assert ok.returncode == 0, ok.stderr
+    (sim / name).write_text(text)
+    r = _hrcd("report", str(sim))
+    assert r.returncode == 2 and needle in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and not (sim / "report.html").exists()
