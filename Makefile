@@ -5,6 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
 BROWSER = $(shell command -v chromium || command -v chromium-browser)
+DRIVER  = $(shell command -v chromedriver)
 
 .PHONY: demo test lint install clean bench browser
 
@@ -27,14 +28,15 @@ lint: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 
-# The report test opens the HTML report in a real headless Chromium (Debian's package).
+# The report and station tests open pages in a real headless Chromium (Debian's package),
+# the station's through Selenium and chromedriver (Debian's chromium-driver).
 browser:
-ifeq ($(BROWSER),)
+ifeq ($(and $(BROWSER),$(DRIVER)),)
 	@if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-		echo "installing Debian's chromium for the report test"; \
-		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+		echo "installing Debian's chromium and chromium-driver for the browser tests"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; \
 	else \
-		echo "make test needs Chromium for the report test: sudo apt-get install chromium"; exit 1; \
+		echo "make test needs Chromium: sudo apt-get install chromium chromium-driver"; exit 1; \
 	fi
 endif
 

@@ -458,3 +458,92 @@ def test_operator_page_in_a_real_browser(station: Station, tmp_path: Path) -> No
         "--virtual-time-budget=3000", "--dump-dom", f"{station.url}/#token=wrong", tmp=tmp_path
     ).stdout
     assert "wrong token" in wrong
+
+
+@pytest.mark.slow
+def test_an_operator_clicks_through_the_page_while_the_robot_works(
+    station: Station, tmp_path: Path
+) -> None:
+    """Chromium (through Selenium and chromedriver) opens the operator page, clicks the
+    human's start and done buttons while the simulated robot works; the robot fails
+    (p = 0.99 per screw), the replanned takeover appears as the human's next task, the
+    disassembly finishes, and the screenshot is not blank."""
+    import shutil
+
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service as DriverService
+    from selenium.webdriver.common.by import By
+
+    driver_path = shutil.which("chromedriver")
+    assert driver_path is not None, "the station test needs chromium-driver (apt install)"
+    robot = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hrcd",
+            "robot-sim",
+            station.url,
+            "--token-file",
+            str(station.token_file),
+            "--seconds-per-step",
+            "0.2",
+            "--fail-scale",
+            "19.8",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    options = Options()
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--window-size=1200,900",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ):
+        options.add_argument(flag)
+    browser = webdriver.Chrome(options=options, service=DriverService(driver_path))
+    seen: set[str] = set()  # the human's next task as the page showed it
+    try:
+        browser.get(f"{station.url}/#token={station.token}")
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            state = station.state()
+            if state["finished"]:
+                break
+            seen.add(browser.find_element(By.ID, "human-next").text)
+            for button in ("human-done", "human-start"):
+                el = browser.find_element(By.ID, button)
+                if el.is_displayed():
+                    el.click()
+                    time.sleep(0.3)
+                    break
+            else:
+                time.sleep(0.3)
+        assert station.state()["finished"], station.state()
+        for _ in range(60):  # the page refreshes every second
+            if "finished" in browser.find_element(By.ID, "human-now").text:
+                break
+            time.sleep(0.5)
+        assert "finished" in browser.find_element(By.ID, "human-now").text
+        shot = tmp_path / "page.png"
+        assert browser.save_screenshot(str(shot))
+    finally:
+        browser.quit()
+        robot.wait(timeout=60)
+    assert robot.returncode == 0, robot.stderr
+    import sqlite3
+
+    with sqlite3.connect(station.db) as db:
+        events = [json.loads(r[0]) for r in db.execute("SELECT event FROM events ORDER BY seq")]
+    failed = {e["task"] for e in events if e["event"] == "fail"}
+    assert failed, "the robot never failed (p = 0.99 per screw)"
+    takeovers = {e["task"] for e in events if e["event"] == "start" and e["role"] == "human"}
+    assert failed <= takeovers
+    assert any(task in text for task in failed for text in seen), seen  # the page showed it
+    import matplotlib.image
+
+    pixels = matplotlib.image.imread(shot)
+    assert pixels.shape[0] >= 600 and pixels.std() > 0.05  # not a blank page

@@ -93,7 +93,10 @@ class ExpectedDP:
             return 0.0
         m = self.model
         if self.policy is not None:
-            c, post = m.start(s, *self.policy(s))
+            h, r = self.policy(s)
+            if h == IDLE and r == IDLE and s[2] == IDLE and s[4] == IDLE:
+                raise RuntimeError(f"the policy waits with nothing running in state {s}")
+            c, post = m.start(s, h, r)
             best = c + self._after(post)
         else:
             best = math.inf
