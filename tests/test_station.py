@@ -412,6 +412,7 @@ def test_fuzzed_events_are_refused_and_change_nothing(station: Station) -> None:
     )
     assert huge.status_code == 413
     assert station.state() == before
+    print("fuzzed requests by status:", dict(sorted(statuses.items())))
     assert statuses.get(409, 0) > 150 and statuses.get(422, 0) > 500, statuses
 
 
