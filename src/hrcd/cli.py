@@ -173,8 +173,9 @@ def simulate(
         from hrcd.learn.uncertain import policy_runners
 
         walk, retimed = policy_runners(run)
-        runners[run.name] = walk
-        runners[f"{run.name} (retimed)"] = retimed
+        name = run.name if run.name not in runners and run.name not in BUILT_IN else str(run)
+        runners[name] = walk
+        runners[f"{name} (retimed)"] = retimed
     plan = solve_product(p)
     results = []
     with _simulation_progress() as progress:
