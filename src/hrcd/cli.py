@@ -558,6 +558,12 @@ def compare(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="start afresh in an existing --out")
     ] = False,
+    engine: Annotated[
+        str, typer.Option(help="local (process pool) or ray (the ray extra)")
+    ] = "local",
+    address: Annotated[
+        str | None, typer.Option(help="with --engine ray: a running cluster ('auto')")
+    ] = None,
 ) -> None:
     """Table 7 analogue over seeds (CSV + markdown) and Fig. 9 curves with IQR bands.
 
@@ -569,6 +575,12 @@ def compare(
         raise UserError(f"--algos: expected some of {', '.join(ALGOS)}, got '{algos}'")
     if len(set(names)) != len(names):
         raise UserError(f"--algos: '{algos}' names an algorithm twice")
+    if engine not in ("local", "ray"):
+        raise UserError(f"--engine: expected 'local' or 'ray', got '{engine}'")
+    if address is not None and engine != "ray":
+        raise UserError("--address: only with --engine ray")
+    if engine == "ray" and importlib.util.find_spec("ray") is None:
+        raise UserError("--engine ray needs the extra: pip install -e '.[ray]'")
     load_product(product)  # a bad file fails here, before any process starts
     from hrcd.learn.compare import run_comparison
 
@@ -583,6 +595,8 @@ def compare(
         jobs=jobs,
         console=console,
         overwrite=overwrite,
+        engine=engine,
+        address=address,
     )
     typer.echo((out_dir / "table7.md").read_text(), nl=False)  # markdown: never re-wrapped
     console.print(f"J* = {fmt_num(comp.optimum)}; wrote table7.csv, table7.md, curves.png")

@@ -87,21 +87,37 @@ def run_comparison(
     jobs: int | None = None,
     console: Console | None = None,
     overwrite: bool = False,
+    engine: str = "local",
+    address: str | None = None,
 ) -> Comparison:
     """Train every (algorithm, seed) pair and write the Table 7 and Fig. 9 analogues.
 
     Into a directory that holds an earlier comparison of the same product and budget, the
     finished runs are kept, interrupted ones resumed from their checkpoints, and only the
     rest trained; a different product or budget there is refused unless ``overwrite``,
-    which starts afresh.
+    which starts afresh. ``engine``: ``local`` (a process pool) or ``ray`` (Ray tasks:
+    a local Ray for the call, or the cluster at ``address``).
     """
+    if engine not in ("local", "ray"):
+        raise ValueError(f"engine: expected 'local' or 'ray', got '{engine}'")
     for a in algos:
         algorithm(a)  # an unknown name fails before any process starts
     product = load_product(product_path)
     here = RunDir(out)
     with here.lock():
         return _run_locked(
-            product_path, out, algos, seeds, episodes, seconds, jobs, console, overwrite, product
+            product_path,
+            out,
+            algos,
+            seeds,
+            episodes,
+            seconds,
+            jobs,
+            console,
+            overwrite,
+            product,
+            engine,
+            address,
         )
 
 
@@ -116,6 +132,8 @@ def _run_locked(
     console: Console | None,
     overwrite: bool,
     product: Product,
+    engine: str,
+    address: str | None,
 ) -> Comparison:
     here = RunDir(out)
     budget_episodes = episodes if episodes is not None else TrainConfig.episodes
@@ -169,13 +187,19 @@ def _run_locked(
             latest.pop((job["algo"], job["seed"]), None)
             bars.update(job["algo"], advance=1, status=_status(latest, job["algo"]))
 
-        finished = run_parallel(_train_one, todo, n_jobs, on_event=on_event, on_done=on_done)
+        if engine == "ray":
+            from hrcd.learn.on_ray import run_on_ray
+
+            finished = run_on_ray(_train_one, todo, n_jobs, address=address, on_done=on_done)
+        else:
+            finished = run_parallel(_train_one, todo, n_jobs, on_event=on_event, on_done=on_done)
     finals = {**kept, **{(r["algo"], r["seed"]): r["final_objective"] for r in finished}}
     budget = {
         "episodes": budget_episodes,
         "seconds": seconds,
         "jobs": n_jobs,
         "threads_per_job": threads_per_job(n_jobs),
+        "engine": engine,
     }
     write_comparison_meta(out, product_path, algos, seeds, budget, optimum.objective, finals)
     return load_comparison(out)

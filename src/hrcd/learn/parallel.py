@@ -20,7 +20,7 @@ from multiprocessing.pool import AsyncResult
 from types import FrameType
 from typing import Any, TypeVar
 
-__all__ = ["report_event", "run_parallel", "threads_per_job"]
+__all__ = ["report_event", "run_parallel", "sigterm_stops", "threads_per_job"]
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -49,7 +49,7 @@ def report_event(event: object) -> None:
 
 
 @contextmanager
-def _sigterm_stops() -> Iterator[None]:
+def sigterm_stops() -> Iterator[None]:
     """Turn SIGTERM into SystemExit in the main thread, so the cleanup below runs."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -84,7 +84,7 @@ def run_parallel(
     pool = ctx.Pool(n, initializer=_init_worker, initargs=(threads_per_job(n), events))
     results: dict[int, R] = {}
     try:
-        with _sigterm_stops():
+        with sigterm_stops():
             pending: dict[int, AsyncResult[R]] = {
                 i: pool.apply_async(fn, (job,)) for i, job in enumerate(jobs)
             }
