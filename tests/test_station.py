@@ -472,6 +472,7 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
     import shutil
 
     from selenium import webdriver
+    from selenium.common.exceptions import WebDriverException
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service as DriverService
     from selenium.webdriver.common.by import By
@@ -517,10 +518,13 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
             seen.add(browser.find_element(By.ID, "human-next").text)
             for button in ("human-done", "human-start"):
                 el = browser.find_element(By.ID, button)
-                if el.is_displayed():
-                    el.click()
-                    time.sleep(0.3)
-                    break
+                try:
+                    if el.is_displayed():
+                        el.click()
+                        time.sleep(0.3)
+                        break
+                except WebDriverException:
+                    break  # the page redrew between looking and clicking: look again
             else:
                 time.sleep(0.3)
         assert station.state()["finished"], station.state()

@@ -306,6 +306,8 @@ def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
     assert set(data) == {"static", "clairvoyant", "run", "run (retimed)"}
     for name in ("run", "run (retimed)"):
         assert 0.0 <= data[name]["finished_share"] <= 1.0
+    # the retimed episodes are the grid world's finished ones, no more and no fewer
+    assert data["run (retimed)"]["finished_share"] == data["run"]["finished_share"]
     if data["run"]["finished_share"] == 1.0:
         # the same episodes without walking: never dearer, never below the lower bound
         assert data["run (retimed)"]["mean"] <= data["run"]["mean"] + 1e-9

@@ -37,15 +37,16 @@ def policy_runners(
 ) -> tuple[Callable[[Model, npt.NDArray[np.int64]], Outcomes], ...]:
     """(grid world J, retimed J) runners of the run's greedy policy."""
     product, _, _, agent = load_policy(run_dir)
-    cache: dict[int, tuple[Outcomes, Outcomes]] = {}
+    # the two runners share one batch of episodes: the last (model, draws) and its result,
+    # held (not keyed by id: a later array could reuse a freed one's address)
+    last: list[tuple[Model, npt.NDArray[np.int64], tuple[Outcomes, Outcomes]]] = []
 
     def both(model: Model, draws: npt.NDArray[np.int64]) -> tuple[Outcomes, Outcomes]:
-        key = id(draws)
-        if key not in cache:
+        if not last or last[0][0] is not model or last[0][1] is not draws:
             if [t.id for t in model.product.tasks] != [t.id for t in product.tasks]:
                 raise RunError(f"{run_dir}: trained on '{product.name}', not on this product")
-            cache[key] = _run(model, agent, draws)
-        return cache[key]
+            last[:] = [(model, draws, _run(model, agent, draws))]
+        return last[0][2]
 
     return (lambda m, d: both(m, d)[0], lambda m, d: both(m, d)[1])
 

@@ -135,6 +135,10 @@ class Ledger:
                 ),
             )
 
+    def count(self, pack: int) -> int:
+        row = self.db.execute("SELECT COUNT(*) FROM events WHERE pack = ?", (pack,)).fetchone()
+        return int(row[0])
+
     def records(self, pack: int) -> Iterator[Record]:
         rows = self.db.execute(
             "SELECT seq, wall, event, state, plan FROM events WHERE pack = ? ORDER BY seq", (pack,)

@@ -87,6 +87,16 @@ class Machine:
     blocked: set[str] = field(default_factory=set)
     finished_at: int | None = None
 
+    def copy(self) -> Machine:
+        """An independent copy (the containers too): a trial to apply an event to."""
+        return dataclasses.replace(
+            self,
+            done=list(self.done),
+            active=dict(self.active),
+            faulty=dict(self.faulty),
+            blocked=set(self.blocked),
+        )
+
     @property
     def finished(self) -> bool:
         return len(self.done) == len(self.product.tasks)

@@ -78,13 +78,27 @@ class Planner:
             span,
             True,
         )
-        expected = machine.cost - already + dp.value(s)
-        return Planned(plan, "policy", expected)
+        return Planned(plan, "policy", self._expected(machine, model, dp))
 
     def method(self, machine: Machine) -> str:
         if machine.finished:
             return "done"
         return "cp-sat" if self._policy(machine) is None else "policy"
+
+    def restored(self, machine: Machine, plan: Plan | None) -> Planned:
+        """A plan read back from the station file, with how it was made (no new solve)."""
+        method = self.method(machine)
+        if method != "policy":
+            return Planned(plan, method)
+        policy = self._policy(machine)
+        assert policy is not None
+        return Planned(plan, method, self._expected(machine, *policy))
+
+    def _expected(self, machine: Machine, model: Model, dp: ExpectedDP) -> float:
+        """E[J] of the whole disassembly from the machine's state under the policy."""
+        running = machine.active.get("robot")
+        already = model.robot_cost[model.product.index[running.task]] if running else 0.0
+        return machine.cost - already + dp.value(process_state(model, machine))
 
     def next_for(self, machine: Machine, role: Role, planned: Planned) -> dict[str, Any]:
         policy = self._policy(machine) if planned.method == "policy" else None

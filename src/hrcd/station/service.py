@@ -20,7 +20,7 @@ from hrcd.product import Product
 from hrcd.schedule import Plan
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
-from hrcd.station.planner import Planned, Planner
+from hrcd.station.planner import Planner
 
 __all__ = ["EventIn", "Service"]
 
@@ -47,14 +47,13 @@ class Service:
                 )
             self.pack = self.ledger.current_pack()
             self.machine, plan, previous = self.ledger.restore(stored, self.pack)
-            # the plan as stored; the policy (if any) is solved again: it is deterministic
-            fresh = self.planner.plan(self.machine)
-            self.planned = Planned(plan, fresh.method, fresh.expected_objective)
+            # the plan as stored (not solved again); the policy, if any, is: it is deterministic
+            self.planned = self.planner.restored(self.machine, plan)
             self.started = self.ledger.started(self.pack)
         self.first = self.ledger.first_plan(self.machine.product, self.pack)
         self.product = self.machine.product
         self.changes: list[str] = _changes(previous, self.planned.plan)
-        self.version = sum(1 for _ in self.ledger.records(self.pack))
+        self.version = self.ledger.count(self.pack)
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -105,16 +104,7 @@ class Service:
             )
             self.machine.check(ev)
             before = self.planned.plan
-            trial = Machine(
-                self.product,
-                self.machine.time,
-                self.machine.cost,
-                list(self.machine.done),
-                dict(self.machine.active),
-                dict(self.machine.faulty),
-                set(self.machine.blocked),
-                self.machine.finished_at,
-            )
+            trial = self.machine.copy()
             trial.apply(ev)
             planned = self.planner.plan(trial)
             # committed before the state changes in memory: an answer means it is on disk

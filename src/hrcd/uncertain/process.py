@@ -100,7 +100,7 @@ class Model:
         """For each elapsed step at which an attempt on ``k`` may end: the outcomes, with
         their probabilities given that the robot was still busy before that step."""
         by_step: dict[int, list[tuple[float, int, float]]] = {}
-        for prob, dur, left, cost in self._attempt(k):
+        for prob, dur, left, cost in self.attempts[k]:
             if prob > 0:
                 by_step.setdefault(dur, []).append((prob, left, cost))
         out: dict[int, list[Release]] = {}

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -230,8 +231,7 @@ def run_episode(
 
 def known_outcomes(model: Model, fail_at: npt.NDArray[np.int64]) -> Model:
     """A copy of ``model`` in which every robot attempt has the outcome ``fail_at`` gives."""
-    known = object.__new__(Model)
-    known.__dict__.update(model.__dict__)
+    known = copy.copy(model)
     releases: list[dict[int, list[Release]]] = []
     for k in range(model.n):
         if not model.robot_can[k]:
