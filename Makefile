@@ -41,7 +41,7 @@ ifeq ($(and $(BROWSER),$(DRIVER)),)
 endif
 
 test: lint browser
-	$(BIN)/python -m pytest -n 2 tests
+	$(BIN)/python -m pytest -n 2 --dist loadgroup tests
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/solver.py

@@ -604,6 +604,56 @@ def compare(
 
 
 @app.command()
+def sweep(
+    sweep_file: Annotated[
+        Path | None, typer.Argument(help="a sweep file (YAML); none with --resume")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="sweep directory")] = None,
+    address: Annotated[
+        str | None, typer.Option(help="a running Ray cluster ('auto'); default a local Ray")
+    ] = None,
+    jobs: Annotated[int | None, typer.Option(min=1, help="trials at once (default: CPUs)")] = None,
+    resume: Annotated[
+        Path | None, typer.Option(help="finish the interrupted sweep in this directory")
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="start afresh in an existing --out")
+    ] = False,
+) -> None:
+    """Products × settings × algorithms × seeds on Ray Tune: a table per configuration.
+
+    Every trial is an ordinary run directory under DIR/runs; DIR/table.md holds the Table 7
+    columns per product, configuration and algorithm and the best configuration of each."""
+    if importlib.util.find_spec("ray") is None:
+        raise UserError("hrcd sweep needs the extra: pip install -e '.[ray]'")
+    if (sweep_file is None) == (resume is None):
+        raise UserError("give a sweep file, or --resume DIR (not both)")
+    if resume is not None and (out is not None or overwrite):
+        raise UserError("--resume DIR: the sweep's own directory; no --out or --overwrite")
+    from hrcd.learn.on_tune import run_sweep
+    from hrcd.learn.sweep_spec import describe, load_sweep
+
+    if sweep_file is not None:
+        spec = load_sweep(sweep_file)  # a bad file fails here, before Ray starts
+        console.print(f"{sweep_file}: {describe(spec)}")
+        out_dir = out or Path("runs") / f"{sweep_file.stem}-sweep"
+    else:
+        assert resume is not None
+        out_dir = resume
+    data = run_sweep(
+        sweep_file,
+        out_dir,
+        address=address,
+        jobs=jobs,
+        console=console,
+        resume=resume is not None,
+        overwrite=overwrite,
+    )
+    typer.echo((data.out / "table.md").read_text(), nl=False)
+    console.print(f"sweep directory: {out_dir}  (hrcd report {out_dir} for the HTML page)")
+
+
+@app.command()
 def report(
     directory: Annotated[Path, typer.Argument(help="a run (hrcd train) or comparison directory")],
     out: Annotated[Path | None, typer.Option(help="HTML file (default DIR/report.html)")] = None,

@@ -13,7 +13,7 @@ from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 from hrcd.algorithms import ALGOS, algorithm
 from hrcd.product import Product
 
-__all__ = ["ALGOS", "TrainConfig", "TrainSetup", "parse_overrides"]
+__all__ = ["ALGOS", "TrainConfig", "TrainSetup", "check_override", "parse_overrides"]
 
 Algo = Literal["qmix", "vdn", "iql", "dqn"]
 
@@ -199,22 +199,40 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     """``["FIELD=VALUE", ...]`` as TrainConfig overrides; VALUE is read as JSON where it
     parses (numbers, true/false, null) and kept as text otherwise (``rnn=gru``). A value
     of the wrong type for its field is a ``ValueError`` naming the field and the type."""
-    hints = get_type_hints(TrainConfig)
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
-        if not sep or key not in hints:
+        if not sep:
             raise ValueError(f"'{item}': expected FIELD=VALUE with a TrainConfig field")
         try:
             value = json.loads(raw)
         except json.JSONDecodeError:
             value = raw
-        if isinstance(value, int) and not isinstance(value, bool) and _accepts(hints[key], 1.0):
-            value = float(value) if not _accepts(hints[key], 1) else value
-        if not _accepts(hints[key], value):
-            raise ValueError(f"'{item}': {key} must be {_describe(hints[key])}")
-        out[key] = value
+        try:
+            out[key] = check_override(key, value)
+        except ValueError as exc:
+            raise ValueError(f"'{item}': {exc}") from None
     return out
+
+
+def check_override(key: str, value: object) -> Any:
+    """``value`` as the TrainConfig field ``key`` takes it (an int where a float is asked
+    becomes a float), or a ``ValueError`` naming the field and the type it wants. The one
+    check behind ``hrcd train --set`` and the settings of a sweep file."""
+    hints = get_type_hints(TrainConfig)
+    if key not in hints:
+        raise ValueError(f"'{key}' is not a TrainConfig field")
+    hint = hints[key]
+    if (
+        isinstance(value, int)
+        and not isinstance(value, bool)
+        and not _accepts(hint, 1)
+        and _accepts(hint, 1.0)
+    ):
+        value = float(value)
+    if not _accepts(hint, value):
+        raise ValueError(f"{key} must be {_describe(hint)}")
+    return value
 
 
 def _options(hint: Any) -> tuple[Any, ...]:

@@ -50,7 +50,8 @@ def run_on_ray(
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(
-            address=address,
+            # "local": a Ray of our own even where `ray start` left one running here
+            address=address or "local",
             num_cpus=None if address else os.cpu_count(),
             include_dashboard=False,
             log_to_driver=False,

@@ -90,7 +90,12 @@ def run_training(
         return _train(trainer, run, console, on_row)
 
 
-def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainResult:
+def resume_training(
+    run_dir: Path,
+    *,
+    console: Console | None = None,
+    on_row: Callable[[Mapping[str, float]], None] | None = None,
+) -> TrainResult:
     """Continue an interrupted run from its last checkpoint.
 
     What came after the checkpoint is lost (at most one checkpoint interval) and its rows
@@ -110,7 +115,7 @@ def resume_training(run_dir: Path, *, console: Console | None = None) -> TrainRe
         _load(trainer, state, run)
         trainer.metrics = [r for r in run.read_metrics() if r["episode"] <= trainer.episode]
         run.write_metrics(trainer.metrics)
-        return _train(trainer, run, console)
+        return _train(trainer, run, console, on_row)
 
 
 def _train(

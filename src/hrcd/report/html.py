@@ -34,6 +34,7 @@ from hrcd.runs.simulation import (
     read_simulation,
     read_sweep,
 )
+from hrcd.runs.sweep import TRIALS_FILE, best_configurations, read_sweep_dir, sweep_cells
 from hrcd.schedule import Plan, at_optimum, gap
 from hrcd.solver import solve
 from hrcd.version import __version__
@@ -287,6 +288,58 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     return title, body
 
 
+def _sweep_report(directory: Path) -> tuple[str, str]:
+    data = read_sweep_dir(directory)
+    products = list(dict.fromkeys(t.product for t in data.trials))
+    title = f"Sweep — {len(data.trials)} trials over {len(products)} products"
+    done = sum(1 for o in data.outcomes.values() if o.get("status") == "finished")
+    body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd sweep {_esc(directory)} on Ray Tune: "
+    b = data.budget
+    per = f"{b.get('episodes') or 'the default'} episodes"
+    if b.get("seconds") is not None:
+        per += f" or {b['seconds']} s"
+    body += f"{len(data.configs)} configurations; {_esc(per)} and {b.get('cpus_per_trial')} "
+    body += f"CPU per trial{', ASHA' if b.get('asha') else ''}</p>"
+    nodes = {o.get("node_id") for o in data.outcomes.values() if o.get("node_id")}
+    cards = [
+        _card(f"{done}/{len(data.trials)}", "trials that ran their whole budget"),
+        _card(str(len(nodes)), "Ray nodes that ran them"),
+    ]
+    body += '<div class="cards">' + "".join(cards) + "</div>"
+    body += "<h2>Per product, configuration and algorithm (Table 7 columns)</h2>"
+    body += "<p>Median [inter-quartile range] over seeds, as in a comparison. <i>done</i>: "
+    body += "trials that ran their whole budget; ASHA stops the others early.</p>"
+    header, rows = sweep_cells(data)
+    body += _table(header, rows)
+    body += "<h3>Best configuration</h3><ul>"
+    for b in best_configurations(data.table):
+        reached = round(float(b["success_rate"]) * int(b["seeds"]))
+        final = float(b["final_gap_median"])
+        body += f"<li>{_esc(b['product'])}, {_esc(b['algo'])}: <b>{_esc(b['config'])}</b> "
+        body += f"({_esc(b['settings'])}): {reached}/{b['seeds']} seeds at J*, median final "
+        body += f"gap {'unfinished' if math.isinf(final) else f'{final:.2%}'}</li>"
+    body += "</ul>"
+    failed = [(k, o.get("error")) for k, o in data.outcomes.items() if o.get("status") == "error"]
+    if failed:
+        body += "<h3>Failed trials</h3>" + _table(["trial", "error"], failed)
+    body += "<h2>Learning curves per product (median and IQR over seeds)</h2>"
+    for product in products:
+        curves: dict[str, list[list[dict[str, float]]]] = {}
+        for t in data.trials:
+            if t.product == product and t.key in data.summaries:
+                curves.setdefault(f"{t.config} {t.algo}", []).append(
+                    data.run_dir(t.key).read_metrics()
+                )
+        body += _figure(_curves(curves, data.optima[product], product), f"curves of {product}")
+    return title, body
+
+
+def _curves(
+    curves: dict[str, list[list[dict[str, float]]]], optimum: float, title: str
+) -> Callable[[Path], None]:
+    return lambda path: comparison_curves(curves, optimum, path, title=title)
+
+
 def _budget(budget: dict[str, object]) -> str:
     episodes = budget.get("episodes")
     text = f"{episodes} episodes" if episodes else "the default episodes"
@@ -361,6 +414,8 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
     file's path."""
     if (directory / "compare.json").exists():
         title, body = _comparison_report(directory)
+    elif (directory / TRIALS_FILE).exists():
+        title, body = _sweep_report(directory)
     elif (directory / "result.json").exists():
         title, body = _run_report(directory)
     elif (directory / SIMULATION_FILE).exists():
@@ -368,8 +423,8 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
         title, body = f"Under uncertainty — {sim['product'] if sim else ''}", ""
     else:
         raise ReportError(
-            f"{directory}: not a run (no result.json), comparison (no compare.json) or "
-            "simulation (no simulation.json) directory"
+            f"{directory}: not a run (no result.json), comparison (no compare.json), sweep "
+            "(no trials.json) or simulation (no simulation.json) directory"
         )
     body += _uncertainty_section(directory)
     path = out or directory / "report.html"

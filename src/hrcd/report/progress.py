@@ -25,6 +25,7 @@ class ProgressDisplay:
             disable=console is None or not console.is_terminal,
         )
         self._tasks: dict[str, TaskID] = {}
+        self._console = console
 
     def __enter__(self) -> ProgressDisplay:
         self._progress.__enter__()
@@ -49,3 +50,8 @@ class ProgressDisplay:
         self._progress.update(
             self._tasks[name], completed=completed, advance=advance, status=status
         )
+
+    def note(self, text: str) -> None:
+        """A line above the bars (printed whether or not the console is a terminal)."""
+        if self._console is not None:
+            self._progress.console.print(text, highlight=False)

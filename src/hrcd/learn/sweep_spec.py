@@ -1,0 +1,312 @@
+"""Sweep files: what ``hrcd sweep SWEEP.yaml`` runs (the format is in docs/sweeps.md).
+
+A sweep is products × configurations × algorithms × seeds. Products are files (relative to
+the sweep file) or generated ones; configurations are TrainConfig settings, every
+combination of ``grid`` times ``random.samples`` draws from ``random.space``. The draws are
+made here, once, from ``random.seed``: every seed and product of a configuration trains with
+the same settings, and a resumed sweep with the very ones it started with. Every mistake is
+a :class:`~hrcd.runs.sweep.SweepError` naming the file and the item.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from hrcd.algorithms import ALGOS
+from hrcd.generate import generate
+from hrcd.learn.config import check_override
+from hrcd.product import Product, ProductError, load_product
+from hrcd.runs.sweep import SweepError, SweepTrial, trial_key
+
+__all__ = ["SweepSpec", "load_sweep"]
+
+TOP_KEYS = {
+    "products",
+    "algos",
+    "seeds",
+    "episodes",
+    "seconds",
+    "grid",
+    "random",
+    "asha",
+    "cpus_per_trial",
+    "retries",
+}
+BUDGET_FIELDS = {"algo", "seed", "episodes", "seconds"}  # set by the sweep's own keys
+SPACES = ("uniform", "loguniform", "randint", "choice")
+NAME = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
+
+
+@dataclass(frozen=True)
+class Asha:
+    grace_episodes: int
+    reduction_factor: int
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    path: Path
+    products: dict[str, Product]
+    """By name (the file's stem, or ``gen-N-MODE-sS`` for a generated one), in order."""
+    algos: list[str]
+    seeds: list[int]
+    episodes: int | None
+    seconds: float | None
+    configs: dict[str, dict[str, Any]]
+    """By id (c00, c01, ...): the TrainConfig settings of each configuration."""
+    asha: Asha | None = None
+    cpus_per_trial: int = 1
+    retries: int = 1
+    trials: list[SweepTrial] = field(default_factory=list)
+
+
+def load_sweep(path: Path) -> SweepSpec:
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise SweepError(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
+    return _parse(path, data)
+
+
+def _parse(path: Path, data: object) -> SweepSpec:
+    def fail(item: str, problem: str) -> SweepError:
+        return SweepError(f"{path}: {item}: {problem}")
+
+    if not isinstance(data, dict):
+        raise SweepError(f"{path}: the file must be a mapping (products, algos, seeds, ...)")
+    unknown = sorted(set(map(str, data)) - TOP_KEYS)
+    if unknown:
+        raise fail(unknown[0], f"unknown key (expected some of {', '.join(sorted(TOP_KEYS))})")
+    products = _products(path, data.get("products"), fail)
+    algos = data.get("algos", ["qmix"])
+    if (
+        not isinstance(algos, list)
+        or not algos
+        or any(a not in ALGOS for a in algos)
+        or len(set(algos)) != len(algos)
+    ):
+        raise fail("algos", f"expected a list of distinct names from {', '.join(ALGOS)}")
+    seeds = _seeds(data.get("seeds", 1), fail)
+    episodes = data.get("episodes")
+    if episodes is not None and (type(episodes) is not int or episodes < 1):
+        raise fail("episodes", f"expected a whole number >= 1, got {episodes!r}")
+    seconds = data.get("seconds")
+    if seconds is not None and (
+        not isinstance(seconds, int | float) or isinstance(seconds, bool) or not seconds > 0
+    ):
+        raise fail("seconds", f"expected seconds > 0, got {seconds!r}")
+    configs = _configs(data.get("grid"), data.get("random"), fail)
+    asha = _asha(data.get("asha"), len(configs), fail)
+    cpus = data.get("cpus_per_trial", 1)
+    if type(cpus) is not int or not 1 <= cpus <= 256:
+        raise fail("cpus_per_trial", f"expected a whole number from 1 to 256, got {cpus!r}")
+    retries = data.get("retries", 1)
+    if type(retries) is not int or not 0 <= retries <= 10:
+        raise fail("retries", f"expected a whole number from 0 to 10, got {retries!r}")
+    trials = [
+        SweepTrial(trial_key(p, c, a, s), p, c, a, s, configs[c])
+        for p, c, a, s in itertools.product(products, configs, algos, seeds)
+    ]
+    return SweepSpec(
+        path,
+        products,
+        list(algos),
+        seeds,
+        episodes,
+        None if seconds is None else float(seconds),
+        configs,
+        asha,
+        cpus,
+        retries,
+        trials,
+    )
+
+
+def _products(path: Path, items: object, fail: Any) -> dict[str, Product]:
+    if not isinstance(items, list) or not items:
+        raise fail("products", "expected a list of product files and generate: entries")
+    out: dict[str, Product] = {}
+    for i, item in enumerate(items):
+        where = f"products[{i}]"
+        if isinstance(item, str):
+            file = (path.parent / item) if not Path(item).is_absolute() else Path(item)
+            try:
+                named = {file.stem: load_product(file)}
+            except ProductError as exc:
+                raise fail(where, str(exc)) from None
+            if not NAME.match(file.stem):
+                raise fail(where, f"'{file.stem}': name files with letters, digits and _ . -")
+        elif isinstance(item, dict) and set(item) == {"generate"}:
+            named = _generated(item["generate"], where, fail)
+        else:
+            raise fail(where, "expected a file name or {generate: {tasks, mode, seeds}}")
+        for name, product in named.items():
+            if name in out:
+                raise fail(where, f"a second product named '{name}'")
+            out[name] = product
+    return out
+
+
+def _generated(spec: object, where: str, fail: Any) -> dict[str, Product]:
+    keys = {"tasks", "mode", "seeds", "fail_prob"}
+    if not isinstance(spec, dict) or not set(spec) <= keys or "tasks" not in spec:
+        raise fail(
+            where, f"generate: expected a mapping of {', '.join(sorted(keys))} (tasks needed)"
+        )
+    sizes = spec["tasks"] if isinstance(spec["tasks"], list) else [spec["tasks"]]
+    if not sizes or any(type(n) is not int or not 1 <= n <= 200 for n in sizes):
+        raise fail(where, "generate.tasks: expected whole numbers from 1 to 200")
+    mode = spec.get("mode", "layered")
+    if mode not in ("layered", "dag"):
+        raise fail(where, f"generate.mode: expected 'layered' or 'dag', got {mode!r}")
+    seeds = _seeds(
+        spec.get("seeds", 1), lambda item, problem: fail(where, f"generate.{item}: {problem}")
+    )
+    p = spec.get("fail_prob", 0.0)
+    if not isinstance(p, int | float) or isinstance(p, bool) or not 0 <= p <= 0.99:
+        raise fail(where, f"generate.fail_prob: expected 0 to 0.99, got {p!r}")
+    m: Literal["layered", "dag"] = "dag" if mode == "dag" else "layered"
+    return {
+        f"gen{n}-{mode}-s{s}": generate(n, m, s, fail_prob=float(p)) for n in sizes for s in seeds
+    }
+
+
+def _asha(value: object, n_configs: int, fail: Any) -> Asha | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict) or not set(value) <= {"grace_episodes", "reduction_factor"}:
+        raise fail("asha", "expected a mapping of grace_episodes and reduction_factor")
+    if n_configs < 2:
+        # ASHA ranks configurations; with one, all it could do is drop unlucky seeds
+        raise fail(
+            "asha", "searches hyperparameters: give grid or random more than one configuration"
+        )
+    grace, factor = value.get("grace_episodes", 200), value.get("reduction_factor", 3)
+    if type(grace) is not int or grace < 1:
+        raise fail("asha.grace_episodes", f"expected a whole number >= 1, got {grace!r}")
+    if type(factor) is not int or factor < 2:
+        raise fail("asha.reduction_factor", f"expected a whole number >= 2, got {factor!r}")
+    return Asha(grace, factor)
+
+
+def _seeds(value: object, fail: Any) -> list[int]:
+    if type(value) is int and 1 <= value <= 1000:
+        return list(range(value))
+    if (
+        isinstance(value, list)
+        and value
+        and all(type(s) is int and s >= 0 for s in value)
+        and len(set(value)) == len(value)
+    ):
+        return list(value)
+    raise fail(
+        "seeds", f"expected a count from 1 to 1000 or a list of distinct seeds, got {value!r}"
+    )
+
+
+def _setting(key: object, value: object, fail: Any, where: str) -> Any:
+    if not isinstance(key, str) or key in BUDGET_FIELDS:
+        raise fail(where, f"'{key}': set algos, seeds, episodes and seconds at the top instead")
+    try:
+        return check_override(key, value)
+    except ValueError as exc:
+        raise fail(where, str(exc)) from None
+
+
+def _configs(grid: object, random: object, fail: Any) -> dict[str, dict[str, Any]]:
+    points: list[dict[str, Any]] = [{}]
+    if grid is not None:
+        if not isinstance(grid, dict) or not grid:
+            raise fail("grid", "expected a mapping of TrainConfig fields to lists of values")
+        axes = []
+        for key, values in grid.items():
+            if not isinstance(values, list) or not values:
+                raise fail("grid", f"{key}: expected a list of values")
+            axes.append([(key, _setting(key, v, fail, "grid")) for v in values])
+        points = [dict(combo) for combo in itertools.product(*axes)]
+    draws: list[dict[str, Any]] = [{}]
+    if random is not None:
+        draws = _draws(random, fail)
+        overlap = set(draws[0]) & set(points[0])
+        if overlap:
+            raise fail("random.space", f"{sorted(overlap)[0]}: also in grid")
+    configs = [{**p, **d} for p in points for d in draws]
+    return {f"c{i:02d}": c for i, c in enumerate(configs)}
+
+
+def _draws(random: object, fail: Any) -> list[dict[str, Any]]:
+    from ray import tune
+
+    if not isinstance(random, dict) or not set(random) <= {"samples", "seed", "space"}:
+        raise fail("random", "expected a mapping of samples, seed and space")
+    samples, seed, space = random.get("samples"), random.get("seed", 0), random.get("space")
+    if type(samples) is not int or not 1 <= samples <= 1000:
+        raise fail("random.samples", f"expected a whole number from 1 to 1000, got {samples!r}")
+    if type(seed) is not int or seed < 0:
+        raise fail("random.seed", f"expected a whole number >= 0, got {seed!r}")
+    if not isinstance(space, dict) or not space:
+        raise fail("random.space", "expected a mapping of TrainConfig fields to distributions")
+    domains = {}
+    for key, dist in space.items():
+        where = f"random.space.{key}"
+        if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in SPACES:
+            raise fail(where, f"expected one of {', '.join(SPACES)}: [...]")
+        ((kind, args),) = dist.items()
+        domains[key] = _domain(tune, kind, args, lambda p, w=where: fail(w, p))
+        _setting(key, domains[key].sample(random_state=np.random.RandomState(0)), fail, where)
+    rng = np.random.RandomState(seed)  # Tune's domains sample from a NumPy RandomState
+    out = []
+    for _ in range(samples):
+        draw = {}
+        for key, dom in domains.items():
+            value = dom.sample(random_state=rng)
+            draw[key] = _setting(
+                key, value.item() if isinstance(value, np.generic) else value, fail, "random.space"
+            )
+        out.append(draw)
+    return out
+
+
+def _domain(tune: Any, kind: str, args: object, fail: Any) -> Any:
+    if kind == "choice":
+        if not isinstance(args, list) or not args:
+            raise fail("choice: expected a list of values")
+        return tune.choice(args)
+    if (
+        not isinstance(args, list)
+        or len(args) != 2
+        or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in args)
+        or not args[0] < args[1]
+    ):
+        raise fail(f"{kind}: expected [low, high] with low < high")
+    if kind == "randint":
+        if not all(type(a) is int for a in args):
+            raise fail("randint: expected whole numbers [low, high) ")
+        return tune.randint(args[0], args[1])
+    if kind == "loguniform" and args[0] <= 0:
+        raise fail("loguniform: expected low > 0")
+    return getattr(tune, kind)(float(args[0]), float(args[1]))
+
+
+def describe(spec: SweepSpec) -> str:
+    """One line: how many trials and what varies."""
+    return (
+        f"{len(spec.trials)} trials: {len(spec.products)} products × {len(spec.configs)} "
+        f"configurations × {len(spec.algos)} algorithms × {len(spec.seeds)} seeds"
+    )
+
+
+def product_texts(spec: SweepSpec) -> Mapping[str, str]:
+    return {name: yaml.safe_dump(p.to_dict(), sort_keys=False) for name, p in spec.products.items()}

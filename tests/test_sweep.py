@@ -1,0 +1,370 @@
+"""hrcd sweep on Ray Tune: the sweep file, and real Ray clusters started here (no mocks).
+
+The cluster tests share one two-node cluster on 127.0.0.1 (``ray start --head`` and a second
+``ray start --address``, each in its own session so the fixture can kill it), and run in one
+xdist group, in file order: the node-kill test comes last because it takes the worker node
+away.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hrcd.learn.sweep_spec import load_sweep
+from hrcd.runs.sweep import SweepError
+
+RAY = Path(sys.executable).parent / "ray"
+FAST_HEALTH = {  # a dead node is noticed in about 2 s, not 30
+    "RAY_health_check_initial_delay_ms": "0",
+    "RAY_health_check_period_ms": "500",
+    "RAY_health_check_timeout_ms": "500",
+    "RAY_health_check_failure_threshold": "3",
+}
+
+
+def _write(path: Path, data: object) -> Path:
+    path.write_text(yaml.safe_dump(data) if not isinstance(data, str) else data)
+    return path
+
+
+def _sweep(tmp_path: Path, paper_path: Path, **extra: object) -> Path:
+    data: dict[str, object] = {
+        "products": [str(paper_path)],
+        "algos": ["qmix"],
+        "seeds": 2,
+        "episodes": 64,
+        **extra,
+    }
+    return _write(tmp_path / "s.yaml", data)
+
+
+# ---------------------------------------------------------------------- the sweep file
+
+
+def test_a_sweep_file_expands_to_every_trial(tmp_path: Path, paper_path: Path) -> None:
+    spec = load_sweep(
+        _sweep(
+            tmp_path,
+            paper_path,
+            products=[
+                str(paper_path),
+                {"generate": {"tasks": [4, 5], "mode": "dag", "seeds": [1]}},
+            ],
+            algos=["qmix", "vdn"],
+            grid={"lr": [0.001, 0.002], "rnn": ["gru"]},
+            random={"samples": 3, "seed": 7, "space": {"td_lambda": {"uniform": [0.3, 0.9]}}},
+        )
+    )
+    assert list(spec.products) == ["ms372p5s_module", "gen4-dag-s1", "gen5-dag-s1"]
+    assert len(spec.configs) == 2 * 3  # grid points × random draws
+    assert len(spec.trials) == 3 * 6 * 2 * 2 and len({t.key for t in spec.trials}) == 72
+    assert all(0.3 <= c["td_lambda"] <= 0.9 and c["rnn"] == "gru" for c in spec.configs.values())
+    # the draws are the sweep file's: the same every time it is read, shared by all seeds
+    assert load_sweep(spec.path).configs == spec.configs
+    per_config = {t.config: t.settings for t in spec.trials}
+    assert all(t.settings == per_config[t.config] for t in spec.trials)
+    assert isinstance(spec.configs["c00"]["lr"], float)
+
+
+def test_the_shipped_sweep_files_read() -> None:
+    from conftest import EXAMPLES
+
+    files = sorted((EXAMPLES / "sweeps").glob("*.yaml"))
+    assert len(files) == 3
+    for f in files:
+        assert load_sweep(f).trials
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"products": []}, "products: expected a list"),
+        ({"products": ["nope.yaml"]}, "products[0]: "),
+        ({"algos": ["qmix", "ppo"]}, "algos: expected a list of distinct names"),
+        ({"seeds": 0}, "seeds: expected a count"),
+        ({"episodes": 1.5}, "episodes: expected a whole number"),
+        ({"grid": {"lr": "fast"}}, "grid: lr: expected a list"),
+        ({"grid": {"lr": ["fast"]}}, "grid: lr must be float"),
+        ({"grid": {"seed": [1, 2]}}, "set algos, seeds, episodes and seconds at the top"),
+        ({"grid": {"learning_rate": [1.0]}}, "'learning_rate' is not a TrainConfig field"),
+        ({"random": {"samples": 2, "space": {"lr": {"normal": [0, 1]}}}}, "random.space.lr"),
+        ({"random": {"samples": 2, "space": {"lr": {"loguniform": [0, 1]}}}}, "low > 0"),
+        ({"asha": {"grace_episodes": 10}}, "asha: searches hyperparameters"),
+        ({"cpus_per_trial": 0}, "cpus_per_trial"),
+        ({"colour": "red"}, "colour: unknown key"),
+    ],
+)
+def test_a_bad_sweep_file_is_one_line_naming_the_item(
+    tmp_path: Path, paper_path: Path, change: dict[str, object], needle: str
+) -> None:
+    path = _sweep(tmp_path, paper_path, **change)
+    with pytest.raises(SweepError) as err:
+        load_sweep(path)
+    assert str(err.value).startswith(f"{path}: ") and needle in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_hrcd_sweep_refuses_bad_input_with_exit_2_and_writes_nothing(tmp_path: Path) -> None:
+    bad = _write(tmp_path / "s.yaml", "products: [\n")
+    out = tmp_path / "out"
+    for args, needle in (
+        ([str(bad), "--out", str(out)], "not YAML"),
+        (["--resume", str(tmp_path / "none")], "no sweep to resume"),
+        ([], "give a sweep file, or --resume DIR"),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "hrcd", "sweep", *args], capture_output=True, text=True
+        )
+        assert r.returncode == 2 and needle in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------------- a real cluster
+
+
+@dataclass
+class Cluster:
+    address: str
+    head: subprocess.Popen[bytes]
+    worker: subprocess.Popen[bytes]
+    logs: Path
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start_node(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    """``ray start ... --block`` in a session of its own (the node's processes with it)."""
+    proc = subprocess.Popen(
+        [
+            str(RAY),
+            "start",
+            "--block",
+            "--node-ip-address=127.0.0.1",
+            "--disable-usage-stats",
+            *args,
+        ],
+        stdout=log.open("wb"),
+        stderr=subprocess.STDOUT,
+        env={**os.environ, **FAST_HEALTH},
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while b"Ray runtime started" not in log.read_bytes():
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.2)
+    return proc
+
+
+def _kill(proc: subprocess.Popen[bytes], sig: int = signal.SIGKILL) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    logs = tmp_path_factory.mktemp("ray-cluster")
+    port = _free_port()
+    head = _start_node(
+        [
+            "--head",
+            f"--port={port}",
+            f"--ray-client-server-port={_free_port()}",
+            "--num-cpus=1",
+            "--include-dashboard=false",
+        ],
+        logs / "head.log",
+    )
+    address = f"127.0.0.1:{port}"
+    worker = _start_node([f"--address={address}", "--num-cpus=1"], logs / "worker.log")
+    try:
+        yield Cluster(address, head, worker, logs)
+    finally:
+        _kill(worker)
+        _kill(head)
+
+
+def _hrcd_sweep(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "hrcd", "sweep", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "COLUMNS": "200"},
+    )
+
+
+def _finish(proc: subprocess.Popen[str], timeout: float = 300) -> tuple[str, str]:
+    out, err = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, err
+    return out, err
+
+
+def _outcomes(out: Path) -> dict[str, dict[str, object]]:
+    return dict(json.loads((out / "sweep.json").read_text())["trials"])
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as f:
+        return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in csv.DictReader(f)]
+
+
+def _wait(until: object, what: str, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not until():  # type: ignore[operator]
+        assert time.monotonic() < deadline, what
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray-cluster")
+def test_a_sweep_runs_on_both_nodes_and_gives_a_local_run_s_rows(
+    cluster: Cluster, tmp_path: Path, paper_path: Path
+) -> None:
+    import torch
+
+    from hrcd import load_product
+    from hrcd.learn.training import run_training
+    from hrcd.report.html import write_report
+
+    sweep = _sweep(tmp_path, paper_path, grid={"lr": [0.002, 0.001], "num_envs": [8]})
+    out = tmp_path / "out"
+    stdout, _ = _finish(_hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address))
+    outcomes = _outcomes(out)
+    assert len(outcomes) == 4 and {o["status"] for o in outcomes.values()} == {"finished"}
+    assert len({o["node_id"] for o in outcomes.values()}) == 2  # both nodes ran trials
+    assert stdout.count("| ms372p5s_module | c0") == 2 and "2/2" in stdout
+    assert "Best configuration" in (out / "table.md").read_text()
+    # same seed and settings: the very rows of a run trained here with one torch thread
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        run_training(
+            load_product(paper_path),
+            paper_path,
+            tmp_path / "local",
+            seed=1,
+            episodes=64,
+            lr=0.001,
+            num_envs=8,
+        )
+    finally:
+        torch.set_num_threads(threads)
+    ray_run = out / "runs" / "ms372p5s_module-c01-qmix-seed1"
+    assert _rows(ray_run / "metrics.csv") == _rows(tmp_path / "local" / "metrics.csv")
+    page = write_report(out).read_text()
+    assert "lr=0.001" in page and "Best configuration" in page
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray-cluster")
+def test_a_killed_driver_s_sweep_resumes_without_rerunning_finished_trials(
+    cluster: Cluster, tmp_path: Path, paper_path: Path
+) -> None:
+    sweep = _sweep(tmp_path, paper_path, seeds=4, episodes=256)
+    out = tmp_path / "out"
+    driver = _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address)
+    runs = out / "runs"
+    _wait(lambda: any((d / "result.json").exists() for d in runs.glob("*")), "a trial finishes")
+    driver.kill()  # SIGKILL: no cleanup of any kind
+    driver.communicate()
+    finished = {d.name for d in runs.glob("*") if (d / "result.json").exists()}
+    assert 1 <= len(finished) < 4
+    before = {
+        f: (f.stat().st_mtime_ns, f.read_bytes())
+        for d in finished
+        for f in (runs / d).iterdir()
+        if f.is_file()
+    }
+    stdout, _ = _finish(_hrcd_sweep("--resume", str(out), "--address", cluster.address))
+    after = {f: (f.stat().st_mtime_ns, f.read_bytes()) for f in before}
+    assert after == before  # the finished trials' run directories were not touched
+    outcomes = _outcomes(out)
+    assert len(outcomes) == 4 and {o["status"] for o in outcomes.values()} == {"finished"}
+    assert "| 4/4 |" in stdout
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray-cluster")
+def test_asha_stops_trials_early_and_the_table_says_so(
+    cluster: Cluster, tmp_path: Path, paper_path: Path
+) -> None:
+    grid = {"lr": [0.002, 1e-5, 1e-6]}
+    sweep = _sweep(tmp_path, paper_path, seeds=1, episodes=96, grid=grid)
+    sweep.write_text(sweep.read_text() + "asha: {grace_episodes: 16, reduction_factor: 2}\n")
+    out = tmp_path / "out"
+    stdout, _ = _finish(
+        _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address, "--jobs", "1")
+    )
+    outcomes = _outcomes(out)
+    assert len(outcomes) == 3 and {o["status"] for o in outcomes.values()} <= {
+        "finished",
+        "stopped",
+    }
+    for key, o in outcomes.items():
+        run = out / "runs" / key
+        last = int(_rows(run / "metrics.csv")[-1]["episode"])
+        # a stopped trial has no result and fewer episodes; a finished one has its result
+        assert (run / "result.json").exists() == (o["status"] == "finished"), key
+        if o["status"] == "stopped":
+            assert last < 96
+    stopped = sum(o["status"] == "stopped" for o in outcomes.values())
+    assert stdout.count("1 stopped early") == stopped  # one seed per configuration here
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray-cluster")
+def test_a_killed_worker_node_s_trials_are_retried_on_the_head(
+    cluster: Cluster, tmp_path: Path, paper_path: Path
+) -> None:
+    sweep = _sweep(tmp_path, paper_path, seeds=2, episodes=320)
+    out = tmp_path / "out"
+    driver = _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address)
+    runs = out / "runs"
+    _wait(lambda: len(list(runs.glob("*/metrics.csv"))) >= 2, "a trial on each node reports")
+    _kill(cluster.worker)
+    stdout, stderr = _finish(driver)
+    outcomes = _outcomes(out)
+    assert len(outcomes) == 2 and {o["status"] for o in outcomes.values()} == {"finished"}
+    assert len({o["node_id"] for o in outcomes.values()}) == 1  # all ended on the head
+    assert "retrying it" in stdout + stderr
+    assert "| 2/2 |" in stdout
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_sweep_s_trials(tmp_path: Path, paper_path: Path) -> None:
+    sweep = _sweep(tmp_path, paper_path, seeds=2, episodes=4000)
+    out = tmp_path / "out"
+    driver = _hrcd_sweep(str(sweep), "--out", str(out), "--jobs", "2")
+    metrics = out / "runs"
+    _wait(lambda: len(list(metrics.glob("*/metrics.csv"))) == 2, "both trials report")
+    driver.send_signal(signal.SIGTERM)
+    driver.communicate(timeout=60)
+    assert driver.returncode != 0
+    sizes = {f: f.stat().st_size for f in metrics.glob("*/metrics.csv")}
+    time.sleep(4)  # a trial still training would append a row every few tenths of a second
+    assert {f: f.stat().st_size for f in sizes} == sizes
