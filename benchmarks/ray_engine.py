@@ -1,15 +1,17 @@
-"""Ray against the process pool: the same comparison through both engines, side by side.
+"""Ray against the process pool: the same runs through each engine, side by side.
 
     python benchmarks/ray_engine.py [--seeds 10] [--episodes 400] [--repeats 1]
 
-The comparison is qmix and dqn × ``--seeds`` seeds on the paper module with a fixed episode
+The runs are qmix and dqn × ``--seeds`` seeds on the paper module with a fixed episode
 budget (``stop_after_optimal`` as configured: QMIX runs may stop early, the same way under
-both engines), run with ``hrcd compare --engine local`` and ``--engine ray`` as separate
-processes, alternately, each ``--repeats`` times. Printed: wall seconds of the whole command
-(median over repeats), the sum of the runs' own training seconds (from their result.json),
-and per engine the overhead per run = (wall × jobs − training) / runs, i.e. the CPU-seconds
-each run costs beyond its own training; and Ray's wall time as a ratio of the pool's. The
-metrics rows of every run are compared between the engines (all columns but wall time).
+every engine), run as separate processes, in turn, each ``--repeats`` times: ``hrcd compare
+--engine local`` (the process pool), ``hrcd compare --engine ray`` (Ray tasks) and
+``hrcd sweep`` of a sweep file with the same algorithms, seeds and budget (Ray Tune trials).
+Printed: wall seconds of the whole command (median over repeats), the sum of the runs' own
+training seconds (from their result.json), the overhead per run = (wall × jobs − training)
+/ runs, i.e. the CPU-seconds each run costs beyond its own training, and the wall time as a
+ratio of the pool's. The metrics rows of every run are compared between the engines (all
+columns but wall time).
 """
 
 from __future__ import annotations
@@ -38,6 +40,17 @@ def _compare(out: Path, engine: str, seeds: int, episodes: int, jobs: int) -> fl
     return time.perf_counter() - t0
 
 
+def _sweep(out: Path, seeds: int, episodes: int, jobs: int) -> float:
+    spec = out.parent / "sweep.yaml"
+    spec.write_text(
+        f"products: [{PAPER}]\nalgos: [qmix, dqn]\nseeds: {seeds}\nepisodes: {episodes}\n"
+    )
+    t0 = time.perf_counter()
+    cmd = [sys.executable, "-m", "hrcd", "sweep", str(spec), "--out", str(out), "--overwrite"]
+    subprocess.run([*cmd, "--jobs", str(jobs)], check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
 def _training_seconds(out: Path) -> float:
     return sum(
         float(json.loads(p.read_text())["wall_seconds"]) for p in out.glob("runs/*/result.json")
@@ -61,26 +74,34 @@ def main() -> None:
     args = ap.parse_args()
     jobs = os.cpu_count() or 1
     runs = 2 * args.seeds
-    wall: dict[str, list[float]] = {"local": [], "ray": []}
-    train: dict[str, list[float]] = {"local": [], "ray": []}
+    engines = ("local", "ray", "tune")
+    wall: dict[str, list[float]] = {e: [] for e in engines}
+    train: dict[str, list[float]] = {e: [] for e in engines}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeats):
-            for engine in ("local", "ray"):
+            for engine in engines:
                 out = Path(tmp) / engine
-                wall[engine].append(_compare(out, engine, args.seeds, args.episodes, jobs))
+                if engine == "tune":
+                    wall[engine].append(_sweep(out, args.seeds, args.episodes, jobs))
+                else:
+                    wall[engine].append(_compare(out, engine, args.seeds, args.episodes, jobs))
                 train[engine].append(_training_seconds(out))
-        same = _rows(Path(tmp) / "local") == _rows(Path(tmp) / "ray")
+        local = _rows(Path(tmp) / "local")
+        same = local == _rows(Path(tmp) / "ray")
+        # a sweep names its run directories PRODUCT-CONFIG-ALGO-seedS
+        swept = {k.split("-c00-")[1]: v for k, v in _rows(Path(tmp) / "tune").items()}
+        same_tune = local == swept
     print(
         f"{runs} runs (qmix, dqn × {args.seeds} seeds), {args.episodes} episodes each, "
         f"{jobs} at a time, {args.repeats} repeat(s); medians"
     )
-    print(f"{'engine':<8}{'wall s':>9}{'training s':>12}{'overhead s/run':>16}")
-    for engine in ("local", "ray"):
+    print(f"{'engine':<8}{'wall s':>9}{'training s':>12}{'overhead s/run':>16}{'vs local':>10}")
+    base = statistics.median(wall["local"])
+    for engine in engines:
         w, t = statistics.median(wall[engine]), statistics.median(train[engine])
-        print(f"{engine:<8}{w:>9.1f}{t:>12.1f}{(w * jobs - t) / runs:>16.2f}")
-    ratio = statistics.median(wall["ray"]) / statistics.median(wall["local"])
-    print(f"ray / local wall time: {ratio:.3f}")
-    print(f"same metrics rows under both engines: {'yes' if same else 'NO'}")
+        print(f"{engine:<8}{w:>9.1f}{t:>12.1f}{(w * jobs - t) / runs:>16.2f}{w / base:>10.3f}")
+    print(f"same metrics rows, local and ray: {'yes' if same else 'NO'}")
+    print(f"same metrics rows, local and tune: {'yes' if same_tune else 'NO'}")
 
 
 if __name__ == "__main__":
