@@ -225,6 +225,29 @@ def test_epsilon_anneals_linearly() -> None:
     assert tr.epsilon() == pytest.approx(0.05)
 
 
+def test_timeout_charge_stores_a_time_out_as_terminal_with_the_bound_as_its_cost() -> None:
+    import torch
+
+    from hrcd.learn.acting import collect
+
+    cfg = TrainConfig(episodes=8, num_envs=4)
+    tr = Trainer(SMALL, cfg, TrainSetup(10.0, 0.99, 3))  # 3 steps: every episode times out
+    got = {}
+    for charge in (False, True):
+        tr.vec.reset()
+        batch, _, lengths = collect(
+            tr.vec, tr.agent, 1.0, np.random.default_rng(0), True, torch.device("cpu"), 0.99, charge
+        )
+        got[charge] = batch
+        assert lengths.tolist() == [3, 3, 3, 3]
+    assert not got[False].terminated.any()
+    assert got[True].terminated[:, 2].all() and not got[True].terminated[:, :2].any()
+    assert torch.equal(got[False].reward, got[True].reward)  # γΦ(s_T) is in the reward either way
+    assert (got[True].reward.sum(dim=1) < 0).all()
+    with pytest.raises(ValueError, match="timeout_charge needs shaping"):
+        TrainConfig(timeout_charge=True, shaping=False)
+
+
 def test_converged_episode_means_stays_at_optimum() -> None:
     rows = [
         {"episode": e, "plan_objective": j}

@@ -258,6 +258,7 @@ def test_a_sweep_runs_on_both_nodes_and_gives_a_local_run_s_rows(
     assert len(outcomes) == 4 and {o["status"] for o in outcomes.values()} == {"finished"}
     assert len({o["node_id"] for o in outcomes.values()}) == 2  # both nodes ran trials
     assert stdout.count("| ms372p5s_module | c0") == 2 and "2/2" in stdout
+    assert stdout.count("-qmix-seed") == 4 and stdout.count(": finished, ") == 4  # a line each
     assert "Best configuration" in (out / "table.md").read_text()
     # same seed and settings: the very rows of a run trained here with one torch thread
     threads = torch.get_num_threads()

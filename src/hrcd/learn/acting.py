@@ -46,12 +46,17 @@ def collect(
     masked: bool,
     device: torch.device,
     shaping_gamma: float | None = None,
+    timeout_charge: bool = False,
 ) -> tuple[EpisodeBatch, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """One episode in each of the B envs; returns the batch, the returns and the lengths.
 
     With ``shaping_gamma`` the stored rewards are shaped with the env's potential Φ
     (Ng et al., 1999): r + γΦ(s') − Φ(s). It leaves the optimal policy unchanged and tells
     the agents at once that a task started is progress. The returns are the env's own.
+
+    With ``timeout_charge`` (and shaping) a time-out is stored as terminal: no bootstrap
+    from the cut-off state, whose shaped reward already carries γΦ(s_T), so the episode is
+    charged the admissible bound of what is left instead of a learned estimate of it.
     """
     B, T = vec.num_envs, vec.core.max_steps
     obs, state, avail = vec.reset()
@@ -74,7 +79,7 @@ def collect(
             actions = select_actions(q.view(B, 2, -1), avail, epsilon, rng, masked)
             out = vec.step(actions)
             A[t], R[t], filled[t] = actions, np.where(active, out.reward, 0.0), active
-            term[t] = out.terminated & active
+            term[t] = (out.terminated | (out.truncated & timeout_charge)) & active
             done = (out.terminated | out.truncated) & active
             phi_next = np.where(done, out.final_potential, out.potential)
             shaped = (

@@ -92,6 +92,11 @@ class TrainConfig:
     train_failures: bool = False
     """Train with the product's robot failures on. Off by default: plans are read off the
     deterministic env, and with failures on the same budget reached J* less often."""
+    timeout_charge: bool = False
+    """At a time-out, end the stored episode as terminal with the admissible bound of the
+    tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
+    learned value of the cut-off state. Off: the paper's setting (a time-out is not
+    terminal)."""
     episode_limit: int | None = None
     """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
     makespan + the grid's height + width)."""
@@ -113,6 +118,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         algorithm(self.algo)  # an unknown name fails here, with the choices
+        if self.timeout_charge and not self.shaping:
+            raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 
     @property
     def stops_early(self) -> bool:

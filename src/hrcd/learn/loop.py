@@ -186,6 +186,7 @@ class Trainer:
                     c.masked,
                     self.learner.device,
                     self.setup.gamma if c.shaping else None,
+                    c.timeout_charge,
                 )
                 self.buffer.add(batch)
                 self.episode += c.num_envs

@@ -206,20 +206,25 @@ def _name(trial: Any) -> str:
 
 
 class _Bars(Callback):
-    """Moves the driver's bar of a trial's product as trials end."""
+    """A line per trial that ends, and the bar of its product moved on."""
 
     def on_trial_complete(self, iteration: int, trials: Any, trial: Any, **info: Any) -> None:
-        self._advance(trial)
+        last = trial.last_result or {}
+        gap = last.get("gap")
+        how = "finished" if last.get("final") else "stopped early by ASHA"
+        plan = "no plan" if gap is None or gap >= NO_PLAN_GAP else f"final gap {float(gap):.2%}"
+        self._advance(trial, f"{_name(trial)}: {how}, {plan}")
 
     def on_trial_error(self, iteration: int, trials: Any, trial: Any, **info: Any) -> None:
-        self._advance(trial)
+        self._advance(trial, f"{_name(trial)}: failed")
 
     def on_trial_recover(self, iteration: int, trials: Any, trial: Any, **info: Any) -> None:
         if _display is not None:
             _display.note(f"{_name(trial)}: its worker failed; retrying it")
 
-    def _advance(self, trial: Any) -> None:
+    def _advance(self, trial: Any, line: str) -> None:
         if _display is not None:
+            _display.note(line)
             _display.update(str(trial.config["trial"]["product"]), advance=1)
 
 
