@@ -339,6 +339,25 @@ def test_asha_stops_trials_early_and_the_table_says_so(
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("ray-cluster")
+def test_a_trial_that_fails_every_attempt_is_listed_with_its_error(
+    cluster: Cluster, tmp_path: Path, paper_path: Path
+) -> None:
+    # no CUDA here: the second configuration's trial fails in its worker, every time
+    sweep = _sweep(tmp_path, paper_path, seeds=1, episodes=16, grid={"device": ["cpu", "cuda"]})
+    out = tmp_path / "out"
+    stdout, _ = _finish(_hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address))
+    outcomes = _outcomes(out)
+    ok, bad = outcomes["ms372p5s_module-c00-qmix-seed0"], outcomes["ms372p5s_module-c01-qmix-seed0"]
+    assert ok["status"] == "finished" and bad["status"] == "error"
+    assert "CUDA" in str(bad["error"]) and "\n" not in str(bad["error"])
+    assert "its worker failed; retrying it" in stdout  # FailureConfig: one retry, then listed
+    table = (out / "table.md").read_text()
+    assert "Failed trials:" in table and "ms372p5s_module-c01-qmix-seed0: " in table
+    assert "| c01 | device=cuda | 0/1, 1 failed |" in table
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray-cluster")
 def test_a_killed_worker_node_s_trials_are_retried_on_the_head(
     cluster: Cluster, tmp_path: Path, paper_path: Path
 ) -> None:
