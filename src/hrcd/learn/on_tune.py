@@ -38,12 +38,14 @@ from hrcd.runs.sweep import (
     SWEEP_FILE,
     SweepData,
     SweepError,
+    SweepTrial,
     read_sweep_dir,
     run_of,
     write_outcomes,
     write_sweep_tables,
     write_trials,
 )
+from hrcd.schedule import gap
 
 __all__ = ["run_sweep"]
 
@@ -108,9 +110,8 @@ def _prepare(spec: SweepSpec, sweep_file: Path, out: Path) -> None:
     write_trials(out, spec.trials, spec.configs, optima, budget)
 
 
-def _trial_config(out: Path, data: SweepData, key: str) -> dict[str, Any]:
+def _trial_config(out: Path, data: SweepData, t: SweepTrial) -> dict[str, Any]:
     """What a trial's worker needs, all in the config Tune stores (and restores)."""
-    t = next(t for t in data.trials if t.key == key)
     return {
         "key": t.key,
         "product_file": str(out / "products" / f"{t.product}.yaml"),
@@ -122,13 +123,14 @@ def _trial_config(out: Path, data: SweepData, key: str) -> dict[str, Any]:
         "settings": t.settings,
         "optimum": data.optima[t.product],
         "threads": int(data.budget["cpus_per_trial"]),
+        "product": t.product,
     }
 
 
 def _gap(objective: float | None, optimum: float) -> float:
     if objective is None or math.isnan(objective):
         return NO_PLAN_GAP
-    return (objective - optimum) / optimum
+    return min(gap(objective, optimum), NO_PLAN_GAP)
 
 
 def _trial(config: Mapping[str, Any]) -> None:
@@ -230,11 +232,7 @@ class _Bars(Callback):
 
 def _tuner(out: Path, data: SweepData, jobs: int | None) -> Any:
     budget = data.budget
-    trials = []
-    for t in data.trials:
-        cfg = _trial_config(out, data, t.key)
-        cfg["product"] = t.product
-        trials.append(cfg)
+    trials = [_trial_config(out, data, t) for t in data.trials]
     asha = budget.get("asha")
     scheduler = None
     if asha:

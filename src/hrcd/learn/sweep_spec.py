@@ -265,16 +265,14 @@ def _draws(random: object, fail: Any) -> list[dict[str, Any]]:
             raise fail(where, f"expected one of {', '.join(SPACES)}: [...]")
         ((kind, args),) = dist.items()
         domains[key] = _domain(tune, kind, args, lambda p, w=where: fail(w, p))
-        _setting(key, domains[key].sample(random_state=np.random.RandomState(0)), fail, where)
     rng = np.random.RandomState(seed)  # Tune's domains sample from a NumPy RandomState
     out = []
     for _ in range(samples):
         draw = {}
         for key, dom in domains.items():
             value = dom.sample(random_state=rng)
-            draw[key] = _setting(
-                key, value.item() if isinstance(value, np.generic) else value, fail, "random.space"
-            )
+            value = value.item() if isinstance(value, np.generic) else value
+            draw[key] = _setting(key, value, fail, f"random.space.{key}")
         out.append(draw)
     return out
 
