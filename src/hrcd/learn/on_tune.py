@@ -39,6 +39,7 @@ from hrcd.runs.sweep import (
     SweepData,
     SweepError,
     SweepTrial,
+    counted,
     read_sweep_dir,
     run_of,
     write_outcomes,
@@ -283,7 +284,7 @@ def _run(out: Path, address: str | None, jobs: int | None, console: Console | No
         console.print(
             f"{out}: {describe_data(data)}; "
             f"{int(ray.cluster_resources().get('CPU', 0))} CPUs on "
-            f"{_alive_nodes()} Ray nodes"
+            f"{counted(_alive_nodes(), 'Ray node')}"
         )
     try:
         with sigterm_stops(), ProgressDisplay(console, "trials") as bars:
@@ -331,7 +332,8 @@ def _alive_nodes() -> int:
 def describe_data(data: SweepData) -> str:
     products = len({t.product for t in data.trials})
     return (
-        f"{len(data.trials)} trials over {products} products and {len(data.configs)} configurations"
+        f"{counted(len(data.trials), 'trial')} over {counted(products, 'product')} and "
+        f"{counted(len(data.configs), 'configuration')}"
     )
 
 

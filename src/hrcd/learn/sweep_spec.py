@@ -24,7 +24,7 @@ from hrcd.algorithms import ALGOS
 from hrcd.generate import generate
 from hrcd.learn.config import check_override
 from hrcd.product import Product, ProductError, load_product
-from hrcd.runs.sweep import SweepError, SweepTrial, trial_key
+from hrcd.runs.sweep import SweepError, SweepTrial, counted, trial_key
 
 __all__ = ["SweepSpec", "load_sweep"]
 
@@ -300,9 +300,13 @@ def _domain(tune: Any, kind: str, args: object, fail: Any) -> Any:
 
 def describe(spec: SweepSpec) -> str:
     """One line: how many trials and what varies."""
-    return (
-        f"{len(spec.trials)} trials: {len(spec.products)} products × {len(spec.configs)} "
-        f"configurations × {len(spec.algos)} algorithms × {len(spec.seeds)} seeds"
+    return f"{counted(len(spec.trials), 'trial')}: " + " × ".join(
+        [
+            counted(len(spec.products), "product"),
+            counted(len(spec.configs), "configuration"),
+            counted(len(spec.algos), "algorithm"),
+            counted(len(spec.seeds), "seed"),
+        ]
     )
 
 

@@ -34,7 +34,13 @@ from hrcd.runs.simulation import (
     read_simulation,
     read_sweep,
 )
-from hrcd.runs.sweep import TRIALS_FILE, best_configurations, read_sweep_dir, sweep_cells
+from hrcd.runs.sweep import (
+    TRIALS_FILE,
+    best_configurations,
+    counted,
+    read_sweep_dir,
+    sweep_cells,
+)
 from hrcd.schedule import Plan, at_optimum, gap
 from hrcd.solver import solve
 from hrcd.version import __version__
@@ -291,14 +297,16 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
 def _sweep_report(directory: Path) -> tuple[str, str]:
     data = read_sweep_dir(directory)
     products = list(dict.fromkeys(t.product for t in data.trials))
-    title = f"Sweep — {len(data.trials)} trials over {len(products)} products"
+    title = f"Sweep — {counted(len(data.trials), 'trial')} over {counted(len(products), 'product')}"
     done = sum(1 for o in data.outcomes.values() if o.get("status") == "finished")
     body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd sweep {_esc(directory)} on Ray Tune: "
     b = data.budget
     per = f"{b.get('episodes') or 'the default'} episodes"
     if b.get("seconds") is not None:
         per += f" or {b['seconds']} s"
-    body += f"{len(data.configs)} configurations; {_esc(per)} and {b.get('cpus_per_trial')} "
+    body += (
+        f"{counted(len(data.configs), 'configuration')}; {_esc(per)} and {b.get('cpus_per_trial')} "
+    )
     body += f"CPU per trial{', ASHA' if b.get('asha') else ''}</p>"
     nodes = {o.get("node_id") for o in data.outcomes.values() if o.get("node_id")}
     cards = [

@@ -43,6 +43,7 @@ __all__ = [
     "SweepError",
     "SweepTrial",
     "best_configurations",
+    "counted",
     "markdown_sweep",
     "read_sweep_dir",
     "run_of",
@@ -61,6 +62,11 @@ OUTCOMES_FILE = "sweep.json"
 
 class SweepError(RunError):
     """A bad sweep file or a damaged sweep directory (one line, naming the file)."""
+
+
+def counted(n: int, word: str) -> str:
+    """``3 trials``, ``1 trial``."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def trial_key(product: str, config: str, algo: str, seed: int) -> str:
