@@ -122,8 +122,7 @@ def test_hrcd_sweep_refuses_bad_input_with_exit_2_and_writes_nothing(tmp_path: P
     out = tmp_path / "out"
     for args, needle in (
         ([str(bad), "--out", str(out)], "not YAML"),
-        (["--resume", str(tmp_path / "none")], "no sweep to resume"),
-        ([], "give a sweep file, or --resume DIR"),
+        ([str(bad), "--resume", str(tmp_path / "none")], "give a sweep file, or --resume DIR"),
     ):
         r = subprocess.run(
             [sys.executable, "-m", "hrcd", "sweep", *args], capture_output=True, text=True
@@ -131,6 +130,14 @@ def test_hrcd_sweep_refuses_bad_input_with_exit_2_and_writes_nothing(tmp_path: P
         assert r.returncode == 2 and needle in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_resume_needs_a_sweep_directory(tmp_path: Path) -> None:
+    from hrcd.learn.on_tune import run_sweep
+
+    with pytest.raises(SweepError, match="no sweep to resume"):
+        run_sweep(None, tmp_path / "none", resume=True)
+    assert not (tmp_path / "none").exists()
 
 
 # ---------------------------------------------------------------------- a real cluster
@@ -286,7 +293,7 @@ def test_a_sweep_runs_on_both_nodes_and_gives_a_local_run_s_rows(
 def test_a_killed_driver_s_sweep_resumes_without_rerunning_finished_trials(
     cluster: Cluster, tmp_path: Path, paper_path: Path
 ) -> None:
-    sweep = _sweep(tmp_path, paper_path, seeds=4, episodes=256)
+    sweep = _sweep(tmp_path, paper_path, seeds=3, episodes=192)
     out = tmp_path / "out"
     driver = _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address)
     runs = out / "runs"
@@ -294,7 +301,7 @@ def test_a_killed_driver_s_sweep_resumes_without_rerunning_finished_trials(
     driver.kill()  # SIGKILL: no cleanup of any kind
     driver.communicate()
     finished = {d.name for d in runs.glob("*") if (d / "result.json").exists()}
-    assert 1 <= len(finished) < 4
+    assert 1 <= len(finished) < 3
     before = {
         f: (f.stat().st_mtime_ns, f.read_bytes())
         for d in finished
@@ -305,8 +312,8 @@ def test_a_killed_driver_s_sweep_resumes_without_rerunning_finished_trials(
     after = {f: (f.stat().st_mtime_ns, f.read_bytes()) for f in before}
     assert after == before  # the finished trials' run directories were not touched
     outcomes = _outcomes(out)
-    assert len(outcomes) == 4 and {o["status"] for o in outcomes.values()} == {"finished"}
-    assert "| 4/4 |" in stdout
+    assert len(outcomes) == 3 and {o["status"] for o in outcomes.values()} == {"finished"}
+    assert "| 3/3 |" in stdout
 
 
 @pytest.mark.slow

@@ -68,12 +68,11 @@ def run_sweep(
 ) -> SweepData:
     """Run the sweep ``sweep_file`` into ``out``, or (``resume``) finish the one there."""
     out = out.resolve()
+    if resume and not (out / "trials.json").exists():  # before the lock makes the directory
+        raise SweepError(f"{out}: no sweep to resume (no trials.json)")
     here = RunDir(out)
     with here.lock():
-        if resume:
-            if not (out / "trials.json").exists():
-                raise SweepError(f"{out}: no sweep to resume (no trials.json)")
-        else:
+        if not resume:
             assert sweep_file is not None
             spec = load_sweep(sweep_file)
             if (out / "trials.json").exists() and not overwrite:
@@ -125,6 +124,7 @@ def _trial_config(out: Path, data: SweepData, t: SweepTrial) -> dict[str, Any]:
         "optimum": data.optima[t.product],
         "threads": int(data.budget["cpus_per_trial"]),
         "product": t.product,
+        "report_rows": bool(data.budget.get("asha")),
     }
 
 
@@ -167,7 +167,10 @@ def _trial(config: Mapping[str, Any]) -> None:
         return
 
     def on_row(row: Mapping[str, float]) -> None:
-        report(int(row["episode"]), row["plan_objective"], False)
+        # A function trainable's report waits for the driver to take it: only ASHA, which
+        # ranks trials as they go, is worth that pause at every evaluation.
+        if t.get("report_rows", True):
+            report(int(row["episode"]), row["plan_objective"], False)
 
     if run.checkpoint_path.exists():
         result = resume_training(run.path, on_row=on_row)
