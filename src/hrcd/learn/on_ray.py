@@ -13,12 +13,13 @@ running is cancelled before the call returns.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from hrcd.learn.parallel import sigterm_stops, threads_per_job
 
-__all__ = ["available", "run_on_ray"]
+__all__ = ["available", "ray_session", "run_on_ray"]
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -37,6 +38,29 @@ def _task(fn: Callable[[Any], Any], job: Any, threads: int) -> Any:
     return fn(job)
 
 
+@contextmanager
+def ray_session(address: str | None) -> Iterator[None]:
+    """Ray for one command: the cluster at ``address``, or without one a local Ray of our own
+    (``"local"``: even where ``ray start`` left one running on this machine), shut down
+    afterwards. A Ray already initialised in this process is used as it is and left up."""
+    import ray
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(
+            address=address or "local",
+            num_cpus=None if address else os.cpu_count(),
+            include_dashboard=False,
+            log_to_driver=False,
+            configure_logging=False,
+        )
+    try:
+        yield
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
 def run_on_ray(
     fn: Callable[[J], R],
     jobs: Sequence[J],
@@ -47,37 +71,26 @@ def run_on_ray(
 ) -> list[R]:
     import ray
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        ray.init(
-            # "local": a Ray of our own even where `ray start` left one running here
-            address=address or "local",
-            num_cpus=None if address else os.cpu_count(),
-            include_dashboard=False,
-            log_to_driver=False,
-            configure_logging=False,
-        )
-    n = max(1, min(n_jobs, len(jobs)))
-    threads = threads_per_job(n)
-    remote = ray.remote(num_cpus=1, max_retries=0)(_task)
-    results: dict[int, R] = {}
-    pending: dict[Any, int] = {}
-    todo = list(enumerate(jobs))
-    try:
-        with sigterm_stops():
-            while todo or pending:
-                while todo and len(pending) < n:
-                    i, job = todo.pop(0)
-                    pending[remote.remote(fn, job, threads)] = i
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-                for ref in ready:
-                    i = pending.pop(ref)
-                    results[i] = ray.get(ref)  # a task's exception surfaces here
-                    if on_done is not None:
-                        on_done(jobs[i], results[i])
-    finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        if started_here:
-            ray.shutdown()
+    with ray_session(address):
+        n = max(1, min(n_jobs, len(jobs)))
+        threads = threads_per_job(n)
+        remote = ray.remote(num_cpus=1, max_retries=0)(_task)
+        results: dict[int, R] = {}
+        pending: dict[Any, int] = {}
+        todo = list(enumerate(jobs))
+        try:
+            with sigterm_stops():
+                while todo or pending:
+                    while todo and len(pending) < n:
+                        i, job = todo.pop(0)
+                        pending[remote.remote(fn, job, threads)] = i
+                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                    for ref in ready:
+                        i = pending.pop(ref)
+                        results[i] = ray.get(ref)  # a task's exception surfaces here
+                        if on_done is not None:
+                            on_done(jobs[i], results[i])
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
     return [results[i] for i in range(len(jobs))]

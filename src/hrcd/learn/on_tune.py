@@ -30,6 +30,7 @@ from rich.console import Console
 
 from hrcd.files import write_atomic
 from hrcd.learn.config import TrainConfig
+from hrcd.learn.on_ray import ray_session
 from hrcd.learn.parallel import sigterm_stops
 from hrcd.learn.sweep_spec import SweepSpec, load_sweep, product_texts
 from hrcd.report.progress import ProgressDisplay
@@ -234,6 +235,10 @@ class _Bars(Callback):
             _display.update(str(trial.config["trial"]["product"]), advance=1)
 
 
+def _trainable(data: SweepData) -> Any:
+    return tune.with_resources(_trial, {"cpu": int(data.budget["cpus_per_trial"])})
+
+
 def _tuner(out: Path, data: SweepData, jobs: int | None) -> Any:
     budget = data.budget
     trials = [_trial_config(out, data, t) for t in data.trials]
@@ -249,7 +254,7 @@ def _tuner(out: Path, data: SweepData, jobs: int | None) -> Any:
             reduction_factor=int(asha["reduction_factor"]),
         )
     return tune.Tuner(
-        tune.with_resources(_trial, {"cpu": int(budget["cpus_per_trial"])}),
+        _trainable(data),
         param_space={"trial": tune.grid_search(trials)},
         tune_config=tune.TuneConfig(
             metric="gap" if asha else None,
@@ -274,43 +279,31 @@ def _run(out: Path, address: str | None, jobs: int | None, console: Console | No
     global _display
     data = read_sweep_dir(out)
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # Tune's own tables: ours are below
-    started_here = not ray.is_initialized()
-    if started_here:
-        ray.init(
-            address=address or "local",
-            num_cpus=None if address else os.cpu_count(),
-            include_dashboard=False,
-            log_to_driver=False,
-            configure_logging=False,
-        )
-    if console is not None:
-        console.print(
-            f"{out}: {describe_data(data)}; "
-            f"{int(ray.cluster_resources().get('CPU', 0))} CPUs on "
-            f"{counted(_alive_nodes(), 'Ray node')}"
-        )
-    try:
-        with sigterm_stops(), ProgressDisplay(console, "trials") as bars:
-            for product in dict.fromkeys(t.product for t in data.trials):
-                bars.add(product, sum(1 for t in data.trials if t.product == product))
-            _display = bars
-            experiment = out / "tune"
-            if tune.Tuner.can_restore(str(experiment)):
-                tuner = tune.Tuner.restore(
-                    str(experiment),
-                    trainable=tune.with_resources(
-                        _trial, {"cpu": int(data.budget["cpus_per_trial"])}
-                    ),
-                    resume_unfinished=True,
-                    restart_errored=True,
-                )
-            else:
-                tuner = _tuner(out, data, jobs)
-            results = tuner.fit()
-    finally:
-        _display = None
-        if started_here:
-            ray.shutdown()
+    with ray_session(address):
+        if console is not None:
+            console.print(
+                f"{out}: {describe_data(data)}; "
+                f"{int(ray.cluster_resources().get('CPU', 0))} CPUs on "
+                f"{counted(_alive_nodes(), 'Ray node')}"
+            )
+        try:
+            with sigterm_stops(), ProgressDisplay(console, "trials") as bars:
+                for product in dict.fromkeys(t.product for t in data.trials):
+                    bars.add(product, sum(1 for t in data.trials if t.product == product))
+                _display = bars
+                experiment = out / "tune"
+                if tune.Tuner.can_restore(str(experiment)):
+                    tuner = tune.Tuner.restore(
+                        str(experiment),
+                        trainable=_trainable(data),
+                        resume_unfinished=True,
+                        restart_errored=True,
+                    )
+                else:
+                    tuner = _tuner(out, data, jobs)
+                results = tuner.fit()
+        finally:
+            _display = None
     outcomes = {}
     for i in range(len(results)):
         r = results[i]

@@ -37,7 +37,9 @@ from hrcd.runs.simulation import (
 from hrcd.runs.sweep import (
     TRIALS_FILE,
     best_configurations,
+    best_line,
     counted,
+    failed_trials,
     read_sweep_dir,
     sweep_cells,
 )
@@ -320,14 +322,9 @@ def _sweep_report(directory: Path) -> tuple[str, str]:
     header, rows = sweep_cells(data)
     body += _table(header, rows)
     body += "<h3>Best configuration</h3><ul>"
-    for b in best_configurations(data.table):
-        reached = round(float(b["success_rate"]) * int(b["seeds"]))
-        final = float(b["final_gap_median"])
-        body += f"<li>{_esc(b['product'])}, {_esc(b['algo'])}: <b>{_esc(b['config'])}</b> "
-        body += f"({_esc(b['settings'])}): {reached}/{b['seeds']} seeds at J*, median final "
-        body += f"gap {'unfinished' if math.isinf(final) else f'{final:.2%}'}</li>"
+    body += "".join(f"<li>{_esc(best_line(b))}</li>" for b in best_configurations(data.table))
     body += "</ul>"
-    failed = [(k, o.get("error")) for k, o in data.outcomes.items() if o.get("status") == "error"]
+    failed = failed_trials(data)
     if failed:
         body += "<h3>Failed trials</h3>" + _table(["trial", "error"], failed)
     body += "<h2>Learning curves per product (median and IQR over seeds)</h2>"

@@ -43,7 +43,9 @@ __all__ = [
     "SweepError",
     "SweepTrial",
     "best_configurations",
+    "best_line",
     "counted",
+    "failed_trials",
     "markdown_sweep",
     "read_sweep_dir",
     "run_of",
@@ -260,6 +262,24 @@ def best_configurations(table: Sequence[Mapping[str, Any]]) -> list[dict[str, An
     return list(best.values())
 
 
+def best_line(b: Mapping[str, Any]) -> str:
+    """A best configuration (a row of :func:`best_configurations`) as one line of text."""
+    reached = round(float(b["success_rate"]) * int(b["seeds"]))
+    return (
+        f"{b['product']}, {b['algo']}: {b['config']} ({b['settings']}) — {reached}/"
+        f"{b['seeds']} seeds at J*, median final gap {_pct(float(b['final_gap_median']))}"
+    )
+
+
+def failed_trials(data: SweepData) -> list[tuple[str, str]]:
+    """(trial key, its error) of every trial that failed, by key."""
+    return [
+        (k, str(o.get("error")))
+        for k, o in sorted(data.outcomes.items())
+        if o.get("status") == "error"
+    ]
+
+
 def markdown_sweep(data: SweepData) -> str:
     """The sweep table (Table 7 columns per configuration) and the best configurations."""
     head = ["product", "config", "settings", "done", *TABLE7_HEADER]
@@ -267,15 +287,8 @@ def markdown_sweep(data: SweepData) -> str:
     for r in data.table:
         lines.append("| " + " | ".join(_cells(r)) + " |")
     lines += ["", "Best configuration per product and algorithm:", ""]
-    for b in best_configurations(data.table):
-        reached = round(float(b["success_rate"]) * int(b["seeds"]))
-        lines.append(
-            f"- {b['product']}, {b['algo']}: {b['config']} ({b['settings']}) — {reached}/"
-            f"{b['seeds']} seeds at J*, median final gap {_pct(float(b['final_gap_median']))}"
-        )
-    failed = [
-        (k, o.get("error")) for k, o in sorted(data.outcomes.items()) if o.get("status") == "error"
-    ]
+    lines += [f"- {best_line(b)}" for b in best_configurations(data.table)]
+    failed = failed_trials(data)
     if failed:
         lines += ["", "Failed trials:", ""]
         lines += [f"- {k}: {err}" for k, err in failed]
