@@ -84,7 +84,8 @@ def test_compiled_equals_numpy(product: Product) -> None:
     """The compiled kernels and the NumPy core, side by side over long random runs with
     failures on: identical obs, state, masks, rewards, dones and shaping potentials."""
     B, steps = 32, 400 if len(product.tasks) < 100 else 120
-    kw = {"seed": 7, "agent_id": True, "last_action": True, "lag_weight": 1.0, "max_steps": 80}
+    kw = {"seed": 7, "agent_id": True, "last_action": True, "max_steps": 80}
+    kw |= {"lag_weight": 1.0, "walk_weight": 0.5}
     ref = VecEnv(product, B, backend="numpy", **kw)  # type: ignore[arg-type]
     fast = VecEnv(product, B, backend="numba", **kw)  # type: ignore[arg-type]
     a, b = ref.reset(), fast.reset()
@@ -113,3 +114,20 @@ def test_compiled_sums_follow_numpys_order() -> None:
     for n in [*range(1, 301), 511, 1000, 4099]:
         x = rng.random(n) * 100
         assert pairwise(x, n) == x.reshape(1, -1).sum(axis=1)[0], n
+
+
+def test_walk_term_charges_each_task_not_started_half_the_grid() -> None:
+    """Φ's walk term: walk_weight × time_cost × (height + width) / 2 per pending or faulty
+    task, nothing for tasks in progress or done."""
+    product = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    vec = VecEnv(product, 4, seed=3, lag_weight=0.0, backend="numpy")
+    _, _, avail = vec.reset()
+    rng = np.random.default_rng(0)
+    core = vec.core
+    for _ in range(30):
+        avail = vec.step(np.argmax(rng.random(avail.shape) * avail, axis=-1)).avail
+        left = ((core.status == 0) | (core.status == 2)).sum(axis=1)
+        walk = product.time_cost * (core.layout.height + core.layout.width) / 2
+        diff = core.potential(0.0, 0.75) - core.potential(0.0, 0.0)
+        assert np.allclose(diff, -0.75 * walk * left)
+    assert left.min() < len(product.tasks)  # some tasks were started along the way

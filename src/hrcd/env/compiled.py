@@ -112,6 +112,7 @@ class Tables(NamedTuple):
     agent_id: bool
     last_action: bool
     dur_max: int
+    walk_steps: float
 
 
 def tables_of(core: Core) -> Tables:
@@ -160,6 +161,7 @@ def tables_of(core: Core) -> Tables:
         agent_id=bool(core.with_agent_id),
         last_action=bool(core.with_last_action),
         dur_max=int(core.dur.max()),
+        walk_steps=float(core.walk_steps),
     )
 
 
@@ -489,9 +491,9 @@ def _pairwise_sum(x: Any, n: int) -> float:
     return float(values[0])
 
 
-def _potential(S: Any, T: Any, envs: Any, lag_weight: float, out: Any) -> None:
-    """out (B,) at rows ``envs``: Core.potential(lag_weight) (−cost_to_go minus the lag
-    term)."""
+def _potential(S: Any, T: Any, envs: Any, lag_weight: float, walk_weight: float, out: Any) -> None:
+    """out (B,) at rows ``envs``: Core.potential(lag_weight, walk_weight) (−cost_to_go minus
+    the walk and lag terms, in that order, as the NumPy core subtracts them)."""
     off = T.off
     o_st, o_rem = off[F_STATUS], off[F_REMAINING]
     n = T.row_of.shape[0]
@@ -500,6 +502,7 @@ def _potential(S: Any, T: Any, envs: Any, lag_weight: float, out: Any) -> None:
     finish = np.empty(n, dtype=np.int64)
     for b in envs:
         frontier = T.height
+        not_started = 0
         for k in range(n):
             st = S[b, o_st + k]
             s = T.units[k]
@@ -511,6 +514,8 @@ def _potential(S: Any, T: Any, envs: Any, lag_weight: float, out: Any) -> None:
                 c = T.verify_cost[k] + T.cost[HUMAN, k] * rem / s
                 d = T.verify[k] + max(1, -(-rem * T.dur[HUMAN, k] // s))
             cost[k], left[k] = c, d
+            if st in (PENDING, FAULTY):
+                not_started += 1
             if st != DONE and T.row_of[k] < frontier:
                 frontier = T.row_of[k]
         for a in range(2):
@@ -526,6 +531,8 @@ def _potential(S: Any, T: Any, envs: Any, lag_weight: float, out: Any) -> None:
             finish[k] = start + left[k]
             longest = max(longest, finish[k])
         phi = -(_pairwise_sum(cost, n) + T.time_cost * longest)
+        if walk_weight:
+            phi -= walk_weight * T.time_cost * T.walk_steps * not_started
         if lag_weight:
             lag = 0
             for a in range(2):
@@ -539,6 +546,7 @@ def _fill(
     T: Any,
     envs: Any,
     lag_weight: float,
+    walk_weight: float,
     with_potential: bool,
     startable: Any,
     avail: Any,
@@ -553,7 +561,7 @@ def _fill(
     _observe(S, T, envs, startable, obs)
     _global_state(S, T, envs, state)
     if with_potential:
-        _potential(S, T, envs, lag_weight, potential)
+        _potential(S, T, envs, lag_weight, walk_weight, potential)
 
 
 _COMPILED: dict[str, Any] = {}
@@ -592,6 +600,7 @@ class Kernels:
         self,
         envs: IntArray,
         lag_weight: float | None,
+        walk_weight: float,
         startable: BoolArray,
         avail: BoolArray,
         obs: npt.NDArray[np.float32],
@@ -604,6 +613,7 @@ class Kernels:
             self.tables,
             envs,
             0.0 if lag_weight is None else lag_weight,
+            walk_weight,
             lag_weight is not None,
             startable,
             avail,

@@ -391,11 +391,24 @@ class Core:
             finish[:, k] = start + left[:, k]
         return np.asarray(cost.sum(axis=1) + self.product.time_cost * finish.max(axis=1))
 
-    def potential(self, lag_weight: float = 0.0) -> npt.NDArray[np.float64]:
+    @property
+    def walk_steps(self) -> float:
+        """The walk the ``walk_weight`` term charges per task: half the grid's height + width."""
+        return (self.layout.height + self.layout.width) / 2
+
+    def potential(
+        self, lag_weight: float = 0.0, walk_weight: float = 0.0
+    ) -> npt.NDArray[np.float64]:
         """(B,) a shaping potential: −cost_to_go, minus ``lag_weight`` × time_cost per row
         that each agent is behind the first unfinished layer (an agent left behind cannot
-        help). Any function of the state shapes rewards without changing optimal policies."""
+        help), minus ``walk_weight`` × time_cost × :attr:`walk_steps` per task not started
+        yet (pending or faulty: somebody still has to walk to it, which the admissible bound
+        leaves out). Any function of the state shapes rewards without changing optimal
+        policies."""
         phi = -self.cost_to_go()
+        if walk_weight:
+            left = ((self.status == PENDING) | (self.status == FAULTY)).sum(axis=1)
+            phi -= walk_weight * self.product.time_cost * self.walk_steps * left
         if lag_weight:
             unfinished = self.status != DONE
             frontier = np.where(unfinished, self.row_of, self.layout.height).min(axis=1)

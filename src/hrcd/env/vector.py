@@ -55,7 +55,8 @@ class VecStep:
     final_avail: BoolArray
     potential: npt.NDArray[np.float64]
     """(B,) :meth:`Core.potential` of the state ``obs`` belongs to, when the env was made
-    with ``lag_weight`` (for reward shaping); zeros otherwise."""
+    with ``lag_weight`` (for reward shaping; ``walk_weight`` adds its walk term); zeros
+    otherwise."""
     final_potential: npt.NDArray[np.float64]
 
 
@@ -74,9 +75,10 @@ class VecEnv:
         agent_id: bool = False,
         last_action: bool = False,
         lag_weight: float | None = None,
+        walk_weight: float = 0.0,
         backend: Backend = "auto",
     ) -> None:
-        self.lag_weight = lag_weight
+        self.lag_weight, self.walk_weight = lag_weight, walk_weight
         self.core = Core(
             product,
             num_envs,
@@ -102,7 +104,7 @@ class VecEnv:
         # only shaping needs it, and it loops over the tasks: keep it off the plain hot path
         if self.lag_weight is None:
             return np.zeros(self.num_envs)
-        return self.core.potential(self.lag_weight)
+        return self.core.potential(self.lag_weight, self.walk_weight)
 
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.core.reset(np.arange(self.num_envs), self.rngs)
@@ -177,7 +179,14 @@ class _CompiledSteps:
     def _fill(self, frame: _Frame, envs: npt.NDArray[np.int64]) -> None:
         f = frame
         self.kernels.fill(
-            envs, self.vec.lag_weight, f.startable, f.avail, f.obs, f.state, f.potential
+            envs,
+            self.vec.lag_weight,
+            self.vec.walk_weight,
+            f.startable,
+            f.avail,
+            f.obs,
+            f.state,
+            f.potential,
         )
 
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:

@@ -70,7 +70,11 @@ def collect(
     active = np.ones(B, dtype=bool)
     hidden: Hidden = agent.init_hidden(B * 2, device)
     OBS[0], S[0], M[0] = obs, state, avail
-    phi = vec.core.potential(vec.lag_weight or 0.0) if shaping_gamma is not None else 0.0
+    phi = (
+        vec.core.potential(vec.lag_weight or 0.0, vec.walk_weight)
+        if shaping_gamma is not None
+        else 0.0
+    )
     stored = np.zeros((T, B))
     lengths = np.full(B, T, dtype=np.int64)
     with torch.no_grad():

@@ -49,6 +49,11 @@ class TrainConfig:
     """Shape rewards with the potential Φ = −(admissible cost-to-go bound) (policy-invariant)."""
     shaping_lag: float = 1.0
     """Potential term per row an agent trails the first unfinished layer (× time_cost)."""
+    shaping_walk: float = 0.0
+    """Potential term per task not started yet, in walks of half the grid's height + width
+    (× time_cost): starting a task then pays at once for the walk the admissible bound
+    leaves out. With ``timeout_charge`` it makes a time-out cost that walk per task left,
+    so that stalling no longer beats finishing."""
     lr: float = 2e-3
     """Adam learning rate. Table 6: 0.0005, which stayed at worse plans here; 0.002 with
     ``updates_per_iteration`` = 8 reaches J* as reliably as 0.001 with twice the updates."""

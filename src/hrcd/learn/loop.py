@@ -133,6 +133,7 @@ class Trainer:
             agent_id=True,
             last_action=True,
             lag_weight=config.shaping_lag if config.shaping else None,
+            walk_weight=config.shaping_walk if config.shaping else 0.0,
             backend=config.env_backend,
         )
         capacity = min(config.buffer_size, config.episodes + config.num_envs)
