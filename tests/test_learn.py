@@ -461,3 +461,51 @@ def test_metrics_rows_as_before_the_architecture_pass(case: str, paper_path: Pat
     rows = [{k: v for k, v in m.items() if k != "wall_seconds"} for m in result.metrics]
     assert repr(rows) == repr(GOLDEN[case]["rows"])
     assert result.episode_cost == GOLDEN[case]["episode_cost"]
+
+
+def test_demonstrations_stay_pinned_in_the_replay_and_replay_the_walked_plan() -> None:
+    """demonstrations=3: the solver's plan walked through the env takes the first three
+    replay slots and keeps them while the ring turns over the rest many times; the stored
+    episode is the walk's actions, ends terminated at its last step, and its unshaped
+    cost is the walk's."""
+    product = load_product(Path(__file__).resolve().parents[1] / "examples/ms372p5s_module.yaml")
+    cfg = TrainConfig(episodes=96, num_envs=16, buffer_size=20, demonstrations=3, shaping=False)
+    setup, _ = solve_setup(product, cfg)
+    assert setup.demonstration  # solve_setup walked the optimal plan
+    tr = Trainer(product, cfg, setup)
+    tr.run()
+    buf = tr.buffer
+    assert buf.pinned == 3 and buf.size == 20
+    n = len(setup.demonstration)
+    want = torch.tensor(setup.demonstration)
+    for i in range(3):
+        assert int(buf.length[i]) == n
+        assert torch.equal(buf.actions[i, :n], want)
+        assert bool(buf.terminated[i, n - 1]) and not buf.terminated[i, : n - 1].any()
+    walked = float(-buf.reward[0, :n].sum())  # shaping off: the env's own rewards
+    assert walked == pytest.approx(155.2 + 2 * 5, abs=1e-3)  # J* + five steps of walking
+    assert not any(torch.equal(buf.actions[i, :n], want) for i in range(3, 20))
+    with pytest.raises(ValueError, match="fewer than buffer_size"):
+        TrainConfig(buffer_size=20, demonstrations=20)
+
+
+def test_pinned_slots_survive_the_ring() -> None:
+    buf = EpisodeBuffer(5, 3, 2, 1, 4)
+
+    def batch(value: int, k: int) -> EpisodeBatch:
+        return EpisodeBatch(
+            torch.zeros(k, 4, 2, 2),
+            torch.zeros(k, 4, 1),
+            torch.ones(k, 4, 2, 4, dtype=torch.bool),
+            torch.full((k, 3, 2), value),
+            torch.zeros(k, 3),
+            torch.zeros(k, 3, dtype=torch.bool),
+            torch.ones(k, 3, dtype=torch.bool),
+        )
+
+    buf.pin(batch(9, 2))
+    for v in range(7):
+        buf.add(batch(v, 1))
+    assert buf.actions[:, 0, 0].tolist() == [9, 9, 6, 4, 5]
+    with pytest.raises(ValueError, match="pin before adding"):
+        buf.pin(batch(9, 1))

@@ -3,6 +3,7 @@ vectorized env, and the greedy rollout a plan is read from."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,7 @@ def collect(
     device: torch.device,
     shaping_gamma: float | None = None,
     timeout_charge: bool = False,
+    scripted: Sequence[tuple[int, int]] = (),
 ) -> tuple[EpisodeBatch, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """One episode in each of the B envs; returns the batch, the returns and the lengths.
 
@@ -57,6 +59,9 @@ def collect(
     With ``timeout_charge`` (and shaping) a time-out is stored as terminal: no bootstrap
     from the cut-off state, whose shaped reward already carries γΦ(s_T), so the episode is
     charged the admissible bound of what is left instead of a learned estimate of it.
+
+    With ``scripted`` joint actions every env takes those (a demonstration) instead of the
+    agents' choice, for as many steps as there are.
     """
     B, T = vec.num_envs, vec.core.max_steps
     obs, state, avail = vec.reset()
@@ -81,6 +86,8 @@ def collect(
         for t in range(T):
             q, hidden = agent(torch.from_numpy(obs).to(device).view(B * 2, -1), hidden)
             actions = select_actions(q.view(B, 2, -1), avail, epsilon, rng, masked)
+            if t < len(scripted):
+                actions = np.tile(np.asarray(scripted[t], dtype=np.int64), (B, 1))
             out = vec.step(actions)
             A[t], R[t], filled[t] = actions, np.where(active, out.reward, 0.0), active
             term[t] = (out.terminated | (out.truncated & timeout_charge)) & active

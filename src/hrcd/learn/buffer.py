@@ -29,7 +29,8 @@ class EpisodeBatch(NamedTuple):
 
 
 class EpisodeBuffer:
-    """A ring buffer of ``capacity`` episodes of at most ``max_steps`` steps."""
+    """A ring buffer of ``capacity`` episodes of at most ``max_steps`` steps. Episodes
+    :meth:`pin`-ned take the first slots and stay; the ring turns over the rest."""
 
     def __init__(self, capacity: int, max_steps: int, n_obs: int, n_state: int, n_actions: int):
         c, t = capacity, max_steps
@@ -45,6 +46,14 @@ class EpisodeBuffer:
         self.length = torch.zeros(c, dtype=torch.long)
         self.size = 0
         self.next = 0
+        self.pinned = 0
+
+    def pin(self, batch: EpisodeBatch) -> None:
+        """Keep ``batch``'s episodes for good (before any :meth:`add`)."""
+        if self.size > self.pinned or self.pinned + batch.obs.shape[0] >= self.capacity:
+            raise ValueError("pin before adding, and leave room for the ring")
+        self.add(batch)
+        self.pinned = self.next
 
     def add(self, batch: EpisodeBatch) -> None:
         for i in range(batch.obs.shape[0]):
@@ -57,7 +66,7 @@ class EpisodeBuffer:
             self.terminated[j] = batch.terminated[i]
             self.filled[j] = batch.filled[i]
             self.length[j] = int(batch.filled[i].sum())
-            self.next = (j + 1) % self.capacity
+            self.next = j + 1 if j + 1 < self.capacity else self.pinned
             self.size = min(self.size + 1, self.capacity)
 
     def sample(self, n: int, rng: np.random.Generator) -> EpisodeBatch:

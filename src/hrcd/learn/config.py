@@ -6,12 +6,15 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from types import UnionType
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 from hrcd.algorithms import ALGOS, algorithm
+from hrcd.env.walk import walk_plan
 from hrcd.product import Product
+from hrcd.schedule import Plan
 
 __all__ = ["ALGOS", "TrainConfig", "TrainSetup", "check_override", "parse_overrides"]
 
@@ -97,6 +100,11 @@ class TrainConfig:
     train_failures: bool = False
     """Train with the product's robot failures on. Off by default: plans are read off the
     deterministic env, and with failures on the same budget reached J* less often."""
+    demonstrations: int = 0
+    """Copies of the solver's optimal plan, walked through the grid world
+    (``hrcd.env.walk``), kept in the replay for the whole run: learning from demonstrations,
+    not pure RL (0, the default: pure RL). Each update then samples them at about
+    demonstrations / buffer_size of its batch."""
     timeout_charge: bool = False
     """At a time-out, end the stored episode as terminal with the admissible bound of the
     tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
@@ -123,6 +131,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         algorithm(self.algo)  # an unknown name fails here, with the choices
+        if self.demonstrations >= self.buffer_size:
+            raise ValueError("demonstrations must be fewer than buffer_size")
         if self.timeout_charge and not self.shaping:
             raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 
@@ -158,23 +168,39 @@ class TrainSetup:
     """The discount actually used (``TrainConfig.gamma`` or the product-derived default)."""
     step_limit: int
     """Step limit of training episodes and greedy rollouts."""
+    demonstration: tuple[tuple[int, int], ...] = ()
+    """The joint actions of the solver's plan walked through the grid world, when the
+    config asks for demonstrations (empty otherwise)."""
 
     @classmethod
     def derive(
-        cls, product: Product, config: TrainConfig, optimum: float, makespan: int, grid: int
+        cls,
+        product: Product,
+        config: TrainConfig,
+        optimum: Plan,
+        grid: int,
     ) -> TrainSetup:
-        """The defaults of ``config`` made concrete for a product whose optimum has J
-        ``optimum`` and ``makespan``; ``grid`` is the grid's height + width (the walk)."""
+        """The defaults of ``config`` made concrete for a product whose optimal plan is
+        ``optimum``; ``grid`` is the grid's height + width (the walk)."""
+        makespan = optimum.makespan
         gamma = (
             config.gamma
             if config.gamma is not None
-            else max(0.99, 1.0 - product.time_cost / (2.0 * max(optimum, 1e-9)))
+            else max(0.99, 1.0 - product.time_cost / (2.0 * max(optimum.objective, 1e-9)))
         )
         limit = config.episode_limit or int(config.episode_limit_makespans * makespan + grid)
-        return cls(optimum, gamma, limit)
+        demo: tuple[tuple[int, int], ...] = ()
+        if config.demonstrations:
+            demo = walk_plan(product, optimum.task_orders(), max_steps=limit).actions
+        return cls(optimum.objective, gamma, limit, demo)
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainSetup:
+        demo = tuple((int(h), int(r)) for h, r in data.get("demonstration", ()))
+        return cls(data["optimum"], data["gamma"], data["step_limit"], demo)
 
 
 def describe_setup(config: TrainConfig, setup: TrainSetup, makespan: int, grid: int) -> str:

@@ -28,7 +28,7 @@ import torch
 from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
 from hrcd.learn.acting import GreedyRollout, collect, greedy_rollout
-from hrcd.learn.buffer import EpisodeBuffer
+from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig, TrainSetup
 from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.sinks import Sink
@@ -142,6 +142,8 @@ class Trainer:
         self.buffer = EpisodeBuffer(
             capacity, self.vec.core.max_steps, self.vec.obs_size, self.vec.state_size, 4
         )
+        if config.demonstrations:
+            self.buffer.pin(self._demonstration(config.demonstrations))
         self.episode = self.env_steps = self.last_target_update = 0
         self.wall = 0.0
         self.metrics: list[dict[str, float]] = []
@@ -149,6 +151,36 @@ class Trainer:
         # the best greedy plan evaluated so far, and its episode: a run can end on a worse
         # policy than one it had, and the plan is what the user came for
         self.best: tuple[int, Plan] | None = None
+
+    def _demonstration(self, copies: int) -> EpisodeBatch:
+        """The solver's plan walked through the env, stored as the trainer stores its own
+        episodes (same observations, shaping and termination), ``copies`` times."""
+        c, demo = self.cfg, self.setup.demonstration
+        if not demo:
+            raise ValueError("demonstrations asked for, but the setup carries none")
+        vec = VecEnv(
+            self.product,
+            1,
+            deterministic=True,
+            max_steps=self.setup.step_limit,
+            agent_id=True,
+            last_action=True,
+            lag_weight=c.shaping_lag if c.shaping else None,
+            walk_weight=c.shaping_walk if c.shaping else 0.0,
+            backend=c.env_backend,
+        )
+        batch, _, _ = collect(
+            vec,
+            self.agent,
+            0.0,
+            np.random.default_rng(0),  # not the run's generator: it is not drawn from
+            c.masked,
+            self.learner.device,
+            self.setup.gamma if c.shaping else None,
+            c.timeout_charge,
+            scripted=demo,
+        )
+        return EpisodeBatch(*(x.repeat_interleave(copies, dim=0) for x in batch))
 
     @property
     def agent(self) -> Agent:

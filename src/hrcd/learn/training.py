@@ -38,7 +38,7 @@ __all__ = [
 def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
     """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
     best = solve(product)
-    return TrainSetup.derive(product, config, best.objective, best.makespan, _grid(product)), best
+    return TrainSetup.derive(product, config, best, _grid(product)), best
 
 
 def _grid(product: Product) -> int:
@@ -190,7 +190,7 @@ def load_checkpoint(run: RunDir) -> dict[str, Any]:
 
 def _setup(state: Mapping[str, Any], product: Product, cfg: TrainConfig) -> TrainSetup:
     if "setup" in state:
-        return TrainSetup(**state["setup"])
+        return TrainSetup.from_dict(state["setup"])
     return solve_setup(product, cfg)[0]  # a checkpoint from before the setup was stored
 
 

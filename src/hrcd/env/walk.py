@@ -1,0 +1,150 @@
+"""A plan carried out in the grid world: the joint actions that walk each agent to its tasks.
+
+A plan says who does which task in which order, not how the agents move. :func:`walk_plan`
+turns the per-role task orders into moves in the deterministic env: at every step each free
+agent takes the first move of a shortest path to its next task (through floor, the waiting
+area and done blocks only, so it starts nothing on the way), enters the block once the task
+is available to it, and otherwise waits beside it. The trainer's demonstrations come from
+here (``TrainConfig.demonstrations``).
+
+The grid world has no move up: an agent cannot go back to a higher layer. A plan whose order
+sends an agent back up is first put in layer order for that agent (stable, so the plan's
+order within a layer stays); its J can then be higher than the plan's, which
+:attr:`Walk.plan` reports.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from hrcd.env.core import DONE, DOWN, HUMAN, LEFT, RIGHT, ROBOT, STAY, Core
+from hrcd.env.replay import plan_of
+from hrcd.product import Product, ProductError, Role
+from hrcd.schedule import Plan
+
+__all__ = ["Walk", "WalkError", "walk_plan"]
+
+BoolArray = npt.NDArray[np.bool_]
+_MOVES = ((DOWN, 1, 0), (LEFT, 0, -1), (RIGHT, 0, 1))
+
+
+class WalkError(ProductError):
+    """The plan's orders cannot be carried out in the grid world within the step limit."""
+
+
+@dataclass(frozen=True)
+class Walk:
+    actions: tuple[tuple[int, int], ...]
+    """The joint actions from the env's reset to the last task's end."""
+    cost: float
+    """−return of the episode: the plan's J plus the walking."""
+    plan: Plan
+    """The episode's task orders retimed (what a greedy rollout of these actions gives)."""
+
+
+def walk_plan(
+    product: Product, orders: Mapping[Role, Sequence[str]], max_steps: int | None = None
+) -> Walk:
+    """The joint actions that carry out ``orders`` (role → task ids in start order)."""
+    core = Core(product, 1, deterministic=True, max_steps=max_steps)
+    core.reset(np.array([0]), [np.random.default_rng(0)])
+    index = {t.id: k for k, t in enumerate(product.tasks)}
+    queues = []
+    roles: tuple[Role, Role] = ("human", "robot")
+    for role in roles:
+        ks = [index[t] for t in orders.get(role, ())]
+        queues.append(deque(sorted(ks, key=lambda k: int(core.row_of[k]))))
+    actions: list[tuple[int, int]] = []
+    cost = 0.0
+    while True:
+        ok = core.startable()
+        mask = core.avail_actions(ok)[0]
+        moves = [_own_move(core, a, queues[a], ok) for a in (HUMAN, ROBOT)]
+        if moves[HUMAN] is None and moves[ROBOT] is None:
+            # both free and walled off, each by the other's next block: the first that can
+            # take a block of the other's in its row does so
+            for a in (HUMAN, ROBOT):
+                moves[a] = _take_over(core, a, queues[1 - a], ok)
+                if moves[a] is not None:
+                    break
+        joint = [STAY if m is None or not mask[a, m] else m for a, m in enumerate(moves)]
+        out = core.step(np.array([joint], dtype=np.int64), ok)
+        actions.append((joint[0], joint[1]))
+        cost -= float(out.reward[0])
+        for q in queues:
+            for k in list(q):
+                if core.started_by[0, k] >= 0:
+                    q.remove(k)
+        if out.terminated[0]:
+            break
+        if out.truncated[0]:
+            left = [product.tasks[q[0]].id for q in queues if q]
+            raise WalkError(
+                f"{product.source}: the plan's orders do not finish in the grid world within "
+                f"{core.max_steps} steps (next tasks: {', '.join(left) or 'none'})"
+            )
+    plan = plan_of(core)
+    assert plan is not None  # the episode terminated: every task is done
+    return Walk(tuple(actions), cost, plan)
+
+
+def _own_move(core: Core, a: int, queue: deque[int], ok: BoolArray) -> int | None:
+    """The agent's move toward its next task (stay while busy or done); when pending blocks
+    bar the way to it, toward the first later one in its row that can be started now (going
+    down instead would leave the next one behind for good). None: free and walled off."""
+    if core.busy[0, a] or not queue:
+        return STAY
+    row = core.row[0, a]
+    for i, k in enumerate(queue):
+        if i and not (ok[0, a, k] and core.row_of[k] == row):
+            continue
+        move = _next_move(core, a, k, bool(ok[0, a, k]))
+        if move is not None:
+            return move
+    return None
+
+
+def _take_over(core: Core, a: int, theirs: deque[int], ok: BoolArray) -> int | None:
+    """A move onto a block of the other agent's queue in this agent's row, if there is one
+    it can start and reach."""
+    row = core.row[0, a]
+    for k in theirs:
+        if ok[0, a, k] and core.row_of[k] == row:
+            move = _next_move(core, a, k, True)
+            if move is not None:
+                return move
+    return None
+
+
+def _next_move(core: Core, agent: int, task: int, startable: bool) -> int | None:
+    """The first move of a shortest path from the agent to ``task``'s block (or, while the
+    task cannot be started yet, to a cell beside it: stay once there); None if there is no
+    such path (the block is above the agent or walled off by pending blocks)."""
+    lay = core.layout
+    goal = (int(core.row_of[task]), int(core.col_of[task]))
+    start = (int(core.row[0, agent]), int(core.col[0, agent]))
+
+    def passable(r: int, c: int) -> bool:
+        k = int(lay.cell_task[r, c])
+        return k < 0 or int(core.status[0, k]) == DONE
+
+    first: dict[tuple[int, int], int] = {start: STAY}
+    frontier = deque([start])
+    while frontier:
+        r, c = cell = frontier.popleft()
+        for move, dr, dc in _MOVES:
+            nxt = (r + dr, c + dc)
+            if not (0 <= nxt[0] <= goal[0] and 0 <= nxt[1] < lay.width) or nxt in first:
+                continue
+            step = move if cell == start else first[cell]
+            if nxt == goal:
+                return step if startable else first[cell]
+            if passable(*nxt):
+                first[nxt] = step
+                frontier.append(nxt)
+    return None

@@ -1,0 +1,61 @@
+"""The plan walker: the solver's plans carried out in the grid world."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hrcd import generate, load_product
+from hrcd.env.replay import replay
+from hrcd.env.walk import WalkError, walk_plan
+from hrcd.schedule import at_optimum
+from hrcd.solver import solve
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.mark.parametrize("name", ["ms372p5s_module.yaml", "pack_top_cover.yaml"])
+def test_the_shipped_examples_walk_to_their_optimum(name: str) -> None:
+    """The walked episode retimes to J* and its return is −(J* + the walking): replayed in
+    the env (an independent stepping of the same actions) it gives the same plan and cost."""
+    product = load_product(EXAMPLES / name)
+    best = solve(product)
+    walk = walk_plan(product, best.task_orders())
+    assert at_optimum(walk.plan.objective, best.objective)
+    again = replay(product, walk.actions)
+    assert again.plan is not None and again.plan.objective == walk.plan.objective
+    assert again.cost == pytest.approx(walk.cost)
+    assert walk.cost >= walk.plan.objective  # walking only adds
+
+
+def test_generated_products_walk_and_finish() -> None:
+    """Layered products walk at J*; DAG products finish, near J* (a block can bar the way
+    to the plan's next task, and the grid world has no move up)."""
+    gaps = []
+    for n, mode, seed in [
+        (8, "layered", 1),
+        (12, "layered", 2),
+        (20, "layered", 0),
+        (12, "dag", 1),
+        (20, "dag", 3),
+        (30, "dag", 3),
+    ]:
+        product = generate(n, mode=mode, seed=seed)  # type: ignore[arg-type]
+        best = solve(product)
+        walk = walk_plan(product, best.task_orders())
+        assert replay(product, walk.actions).plan is not None
+        g = (walk.plan.objective - best.objective) / best.objective
+        assert g >= -1e-9
+        if mode == "layered":
+            assert at_optimum(walk.plan.objective, best.objective)
+        gaps.append(g)
+    assert float(np.median(gaps)) < 0.01
+
+
+def test_a_walk_cut_by_the_step_limit_says_so() -> None:
+    product = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    best = solve(product)
+    with pytest.raises(WalkError, match="do not finish in the grid world within 10 steps"):
+        walk_plan(product, best.task_orders(), max_steps=10)
