@@ -1,13 +1,18 @@
-"""QMIX-HRC against product size: how close the learned plan gets, and whether it finishes.
+"""QMIX-HRC against product size: gap to J*, finished plans, time, and the solver's time.
 
-    python benchmarks/scale.py [--sizes 10,20,30,40] [--products 3] [--seeds 3]
-                               [--seconds 600] [--jobs 2]
+    python benchmarks/scale.py [--sizes 10,20,30,40] [--modes dag,layered] [--products 3]
+                               [--seeds 3] [--episodes 4000] [--seconds 600] [--jobs 2]
+                               [--set FIELD=VALUE ...] [--label TEXT]
 
-For each size and mode, ``--products`` generated products (seeds 0..) × ``--seeds``
-training seeds, each run with the default config and a wall budget of ``--seconds``. Per
-(size, mode): the solver's median time to J*, the share of runs whose final greedy rollout
-finished a plan, the median and worst gap of the best evaluated plan (NaN: none finished),
-and the median seconds to that best plan.
+Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
+with the default config plus ``--set`` overrides, ``--jobs`` at a time. Per size and mode it
+prints: the runs whose final greedy plan finished, the median and worst gap of the final
+plans (an unfinished plan counts as an infinite gap), the same for the best plan of any
+evaluation (``best_plan.json``), the runs at J*, the median seconds to the best plan (the
+evaluation where the best plan first appeared), and CP-SAT's median time to prove J*.
+
+``--set demonstrations=64`` measures learning from the solver's demonstrations, which is
+not pure RL: report such rows apart from the default's.
 """
 
 from __future__ import annotations
@@ -16,64 +21,95 @@ import argparse
 import math
 import statistics
 import time
-from typing import Any, Literal
+from typing import Any
 
-from hrcd import generate, solve
-from hrcd.learn import TrainResult, train
-from hrcd.learn.parallel import run_parallel, threads_per_job
+from hrcd import generate
+from hrcd.learn import train
+from hrcd.learn.config import parse_overrides
+from hrcd.learn.parallel import run_parallel
+from hrcd.schedule import at_optimum
+from hrcd.solver import solve
+
+Job = tuple[int, str, int, int, int, float, dict[str, Any]]
 
 
-def _one(job: tuple[int, str, int, int, float]) -> TrainResult:
-    n, mode, product_seed, seed, seconds = job
-    m: Literal["layered", "dag"] = "layered" if mode == "layered" else "dag"
-    return train(generate(n, m, product_seed), "qmix", seed=seed, seconds=seconds)
+def _one(job: Job) -> dict[str, Any]:
+    n, mode, pseed, seed, episodes, seconds, overrides = job
+    product = generate(n, mode, pseed)  # type: ignore[arg-type]
+    t0 = time.perf_counter()
+    solve(product)
+    solver_s = time.perf_counter() - t0
+    r = train(product, "qmix", seed=seed, episodes=episodes, seconds=seconds, **overrides)
+    best_s = math.inf
+    if r.best_episode is not None:
+        best_s = next(row["wall_seconds"] for row in r.metrics if row["episode"] >= r.best_episode)
+    return {
+        "tasks": n,
+        "mode": mode,
+        "gap": math.inf if r.gap is None else max(0.0, r.gap),
+        "best_gap": math.inf if r.best_gap is None else max(0.0, r.best_gap),
+        "at_optimum": r.plan is not None and at_optimum(r.plan.objective, r.optimum),
+        "best_seconds": best_s,
+        "solver_seconds": solver_s,
+    }
+
+
+def _pct(x: float) -> str:
+    return "—" if math.isinf(x) else f"{x:.2%}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", default="10,20,30,40")
+    ap.add_argument("--modes", default="dag,layered")
     ap.add_argument("--products", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--episodes", type=int, default=4000)
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
+    ap.add_argument("--label", default="", help="a name for the overrides in the table")
     args = ap.parse_args()
+    try:
+        overrides = parse_overrides(args.set)
+    except ValueError as exc:
+        raise SystemExit(f"--set {exc}") from None
+    sizes = [int(s) for s in args.sizes.split(",")]
+    modes = args.modes.split(",")
+    jobs: list[Job] = [
+        (n, mode, p, s, args.episodes, args.seconds, overrides)
+        for n in sizes
+        for mode in modes
+        for p in range(args.products)
+        for s in range(args.seeds)
+    ]
+    label = args.label or (" ".join(args.set) if args.set else "defaults (pure RL)")
     print(
-        f"QMIX-HRC, default config, {args.seconds:g} s per run, {args.jobs} at a time "
-        f"({threads_per_job(args.jobs)} torch threads each)"
+        f"qmix, {label}; {args.products} products × {args.seeds} seeds per size and mode; "
+        f"{args.episodes:,} episodes or {args.seconds:g} s per run, {args.jobs} at a time"
     )
+    t0 = time.perf_counter()
+    rows = run_parallel(_one, jobs, args.jobs)
     print(
-        f"{'tasks':>5} {'mode':>8} {'solve s':>8} {'runs':>5} {'finished':>9} "
-        f"{'median gap':>11} {'worst gap':>10} {'s to best':>10}"
+        f"{'tasks':>5} {'mode':<8} {'finished':>9} {'gap med':>8} {'worst':>8} "
+        f"{'best med':>9} {'worst':>8} {'at J*':>6} {'s to best':>10} {'CP-SAT s':>9}"
     )
-    for n in (int(x) for x in args.sizes.split(",")):
-        for mode in ("layered", "dag"):
-            solve_times = []
-            for ps in range(args.products):
-                t0 = time.perf_counter()
-                solve(generate(n, mode, ps), time_limit=60)
-                solve_times.append(time.perf_counter() - t0)
-            jobs = [
-                (n, mode, ps, seed, args.seconds)
-                for ps in range(args.products)
-                for seed in range(args.seeds)
-            ]
-            results = run_parallel(_one, jobs, args.jobs)
-            finished = sum(r.plan is not None for r in results)
-            gaps = [r.best_gap if r.best_gap is not None else math.nan for r in results]
-            known = [g for g in gaps if not math.isnan(g)]
-            secs: list[Any] = [
-                next(m["wall_seconds"] for m in r.metrics if m["episode"] == r.best_episode)
-                for r in results
-                if r.best_episode is not None
-            ]
+    for n in sizes:
+        for mode in modes:
+            rs = [r for r in rows if r["tasks"] == n and r["mode"] == mode]
+            done = sum(not math.isinf(r["gap"]) for r in rs)
+            gaps = [r["gap"] for r in rs]
+            best = [r["best_gap"] for r in rs]
+            secs = [r["best_seconds"] for r in rs if not math.isinf(r["best_seconds"])]
+            at = sum(r["at_optimum"] for r in rs)
+            to_best = f"{statistics.median(secs):.0f}" if secs else "—"
+            solver = statistics.median(r["solver_seconds"] for r in rs)
             print(
-                f"{n:>5} {mode:>8} {statistics.median(solve_times):>8.2f} {len(results):>5} "
-                f"{finished:>5}/{len(results):<3} "
-                f"{(statistics.median(known) if known else math.nan):>11.2%} "
-                f"{(max(known) if known else math.nan):>10.2%} "
-                f"{(statistics.median(secs) if secs else math.nan):>10.0f}",
-                flush=True,
+                f"{n:>5} {mode:<8} {f'{done}/{len(rs)}':>9} {_pct(statistics.median(gaps)):>8} "
+                f"{_pct(max(gaps)):>8} {_pct(statistics.median(best)):>9} {_pct(max(best)):>8} "
+                f"{f'{at}/{len(rs)}':>6} {to_best:>10} {solver:>9.2f}"
             )
+    print(f"wall {time.perf_counter() - t0:.0f} s")
 
 
 if __name__ == "__main__":

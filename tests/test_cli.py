@@ -98,6 +98,25 @@ def test_train_then_plan(tmp_path: Path, paper_path: Path) -> None:
     assert r.returncode == 2 and "--algo" in r.stderr
 
 
+def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line(
+    tmp_path: Path, paper_path: Path
+) -> None:
+    run = tmp_path / "run"
+    args = ("train", str(paper_path), "--episodes", "16", "--out", str(run))
+    r = hrcd(*args, "--set", "demonstrations=4")
+    assert r.returncode == 0, r.stderr
+    said = " ".join(r.stdout.split())
+    assert "learns from demonstrations, not pure RL: 4 copies of the solver's plan" in said
+    assert "(29 steps)" in said
+    assert json.loads((run / "config.json").read_text())["demonstrations"] == 4
+    bad = tmp_path / "bad"
+    r = hrcd(*args[:-1], str(bad), "--set", "demonstrations=4", "--set", "episode_limit=10")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "do not finish in the grid world within 10 steps" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert sorted(f.name for f in bad.iterdir()) == [".lock"]  # nothing else written
+
+
 def test_resume_after_sigkill(tmp_path: Path, paper_path: Path) -> None:
     """Kill training with SIGKILL after a checkpoint; resume; the CSV stays continuous."""
     import signal

@@ -230,6 +230,13 @@ def describe_setup(config: TrainConfig, setup: TrainSetup, makespan: int, grid: 
                 else ""
             )
         )
+        + (
+            f"; learns from demonstrations, not pure RL: {config.demonstrations} copies of "
+            f"the solver's plan walked through the grid world ({len(setup.demonstration)} "
+            "steps) stay in the replay"
+            if config.demonstrations
+            else ""
+        )
     )
 
 
