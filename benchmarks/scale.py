@@ -7,7 +7,7 @@
 Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
 with the default config plus ``--set`` overrides, ``--jobs`` at a time. Per size and mode it
 prints: the runs whose final greedy plan finished, the median and worst gap of the final
-plans (an unfinished plan counts as an infinite gap), the same for the best plan of any
+plans (an unfinished plan counts as an infinite gap, printed "none"), the same for the best plan of any
 evaluation (``best_plan.json``), the runs at J*, the median seconds to the best plan (the
 evaluation where the best plan first appeared), and CP-SAT's median time to prove J*.
 
@@ -44,6 +44,9 @@ def _one(job: Job) -> dict[str, Any]:
     if r.best_episode is not None:
         best_s = next(row["wall_seconds"] for row in r.metrics if row["episode"] >= r.best_episode)
     return {
+        "name": product.name,
+        "seed": seed,
+        "episodes": r.metrics[-1]["episode"] if r.metrics else 0,
         "tasks": n,
         "mode": mode,
         "gap": math.inf if r.gap is None else max(0.0, r.gap),
@@ -55,7 +58,7 @@ def _one(job: Job) -> dict[str, Any]:
 
 
 def _pct(x: float) -> str:
-    return "—" if math.isinf(x) else f"{x:.2%}"
+    return "none" if math.isinf(x) else f"{x:.2%}"
 
 
 def main() -> None:
@@ -90,6 +93,11 @@ def main() -> None:
     )
     t0 = time.perf_counter()
     rows = run_parallel(_one, jobs, args.jobs)
+    for r in rows:
+        print(
+            f"  {r['name']:<26} seed {r['seed']}: final {_pct(r['gap']):>7}, best "
+            f"{_pct(r['best_gap']):>7}, {int(r['episodes']):,} episodes"
+        )
     print(
         f"{'tasks':>5} {'mode':<8} {'finished':>9} {'gap med':>8} {'worst':>8} "
         f"{'best med':>9} {'worst':>8} {'at J*':>6} {'s to best':>10} {'CP-SAT s':>9}"
