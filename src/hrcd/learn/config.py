@@ -131,8 +131,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         algorithm(self.algo)  # an unknown name fails here, with the choices
-        if self.demonstrations >= self.buffer_size:
-            raise ValueError("demonstrations must be fewer than buffer_size")
+        if not 0 <= self.demonstrations < self.buffer_size:
+            raise ValueError("demonstrations must be at least 0 and fewer than buffer_size")
         if self.timeout_charge and not self.shaping:
             raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 
