@@ -7,10 +7,12 @@ area and done blocks only, so it starts nothing on the way), enters the block on
 is available to it, and otherwise waits beside it. The trainer's demonstrations come from
 here (``TrainConfig.demonstrations``).
 
-The grid world has no move up: an agent cannot go back to a higher layer. A plan whose order
-sends an agent back up is first put in layer order for that agent (stable, so the plan's
-order within a layer stays); its J can then be higher than the plan's, which
-:attr:`Walk.plan` reports.
+The grid world has no move up, and a block is entered, not passed. So each agent's tasks are
+first put in layer order (stable: the plan's order within a layer stays); when pending blocks
+bar the way to its next task, the agent starts a later task of its own in the same row, and
+when both agents are free and walled off by each other's blocks, one takes a block of the
+other's. The walked plan's J can then be above the plan's (:attr:`Walk.plan` reports it);
+when nothing helps, :class:`WalkError` says so.
 """
 
 from __future__ import annotations
