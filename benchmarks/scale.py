@@ -7,9 +7,10 @@
 Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
 with the default config plus ``--set`` overrides, ``--jobs`` at a time. Per size and mode it
 prints: the runs whose final greedy plan finished, the median and worst gap of the final
-plans (an unfinished plan counts as an infinite gap, printed "none"), the same for the best plan of any
-evaluation (``best_plan.json``), the runs at J*, the median seconds to the best plan (the
-evaluation where the best plan first appeared), and CP-SAT's median time to prove J*.
+plans (an unfinished plan counts as an infinite gap, printed "none"), the same for the best
+plan of any evaluation (``best_plan.json``), the runs at J*, the median seconds to the best
+plan (the evaluation where the best plan first appeared), and CP-SAT's median time to prove
+J*.
 
 ``--set demonstrations=64`` measures learning from the solver's demonstrations, which is
 not pure RL: report such rows apart from the default's.
