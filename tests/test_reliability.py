@@ -421,7 +421,9 @@ def test_stopping_compare_stops_every_process_it_started(
         _wait_for(workers_training, 120)
         assert seen, "compare started no worker processes"
         parent.send_signal(sig)
-        parent.wait(timeout=30)
+        # generous: on the shared 2-core CI machine the other test worker may hold both cores
+        # (one run of the whole suite saw SIGINT take over 30 s there; alone it takes a few)
+        parent.wait(timeout=90)
         _wait_for(lambda: not any(_alive(p) for p in seen), 30)
     finally:
         for p in seen | {parent.pid}:
