@@ -337,14 +337,25 @@ def test_train_over_an_existing_run_needs_resume_or_overwrite(
     assert json.loads((run / "result.json").read_text())["episodes"] == 16
 
 
-def _start(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "hrcd.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+def _default_sigint() -> None:
+    # A shell without job control starts background commands with SIGINT ignored, and a
+    # Python started that way keeps ignoring it: the suite run as `make test &` would then
+    # test nothing but that. The command under test gets the disposition a terminal gives.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _start(*args: str, log: Path) -> subprocess.Popen[str]:
+    """``hrcd ARGS`` in its own session, its output going to ``log`` (a pipe nobody reads
+    until the end would block it once full)."""
+    with log.open("w") as out:
+        return subprocess.Popen(
+            [sys.executable, "-m", "hrcd.cli", *args],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+            preexec_fn=_default_sigint,
+        )
 
 
 def _wait_for(predicate: Any, seconds: float = 60.0) -> None:
@@ -359,7 +370,7 @@ def _wait_for(predicate: Any, seconds: float = 60.0) -> None:
 @pytest.mark.slow
 def test_a_second_writer_fails_at_once_with_the_owners_pid(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    first = _start("train", str(PAPER), "--out", str(out), "--seconds", "60")
+    first = _start("train", str(PAPER), "--out", str(out), "--seconds", "60", log=tmp_path / "log")
     try:
         _wait_for(lambda: (out / ".lock").exists() and (out / ".lock").read_text().strip())
         second = subprocess.run(
@@ -408,8 +419,19 @@ def test_stopping_compare_stops_every_process_it_started(
     tmp_path: Path, sig: signal.Signals
 ) -> None:
     out = tmp_path / "cmp"
+    log = tmp_path / "compare.log"
     parent = _start(
-        "compare", str(PAPER), "--algos", "qmix", "--seeds", "2", "--jobs", "2", "--out", str(out)
+        "compare",
+        str(PAPER),
+        "--algos",
+        "qmix",
+        "--seeds",
+        "2",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        log=log,
     )
     seen: set[int] = set()
     try:
@@ -421,9 +443,11 @@ def test_stopping_compare_stops_every_process_it_started(
         _wait_for(workers_training, 120)
         assert seen, "compare started no worker processes"
         parent.send_signal(sig)
-        # generous: on the shared 2-core CI machine the other test worker may hold both cores
-        # (one run of the whole suite saw SIGINT take over 30 s there; alone it takes a few)
-        parent.wait(timeout=90)
+        try:
+            parent.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            tail = log.read_text()[-3000:]
+            raise AssertionError(f"compare still running; its output:\n{tail}") from None
         _wait_for(lambda: not any(_alive(p) for p in seen), 30)
     finally:
         for p in seen | {parent.pid}:
