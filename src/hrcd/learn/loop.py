@@ -124,17 +124,8 @@ class Trainer:
         # --- seeding: one labelled block; every source of randomness derives from the seed
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
-        self.vec = VecEnv(
-            product,
-            config.num_envs,
-            seed=config.seed * 1000,
-            deterministic=not config.train_failures,
-            max_steps=setup.step_limit,
-            agent_id=True,
-            last_action=True,
-            lag_weight=config.shaping_lag if config.shaping else None,
-            walk_weight=config.shaping_walk if config.shaping else 0.0,
-            backend=config.env_backend,
+        self.vec = self._env(
+            config.num_envs, seed=config.seed * 1000, deterministic=not config.train_failures
         )
         capacity = min(config.buffer_size, config.episodes + config.num_envs)
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
@@ -152,16 +143,14 @@ class Trainer:
         # policy than one it had, and the plan is what the user came for
         self.best: tuple[int, Plan] | None = None
 
-    def _demonstration(self, copies: int) -> EpisodeBatch:
-        """The solver's plan walked through the env, stored as the trainer stores its own
-        episodes (same observations, shaping and termination), ``copies`` times."""
-        c, demo = self.cfg, self.setup.demonstration
-        if not demo:
-            raise ValueError("demonstrations asked for, but the setup carries none")
-        vec = VecEnv(
+    def _env(self, num_envs: int, *, seed: int, deterministic: bool) -> VecEnv:
+        """The vectorized env as this run's config and setup make it."""
+        c = self.cfg
+        return VecEnv(
             self.product,
-            1,
-            deterministic=True,
+            num_envs,
+            seed=seed,
+            deterministic=deterministic,
             max_steps=self.setup.step_limit,
             agent_id=True,
             last_action=True,
@@ -169,8 +158,15 @@ class Trainer:
             walk_weight=c.shaping_walk if c.shaping else 0.0,
             backend=c.env_backend,
         )
+
+    def _demonstration(self, copies: int) -> EpisodeBatch:
+        """The solver's plan walked through the env, stored as the trainer stores its own
+        episodes (same observations, shaping and termination), ``copies`` times."""
+        c, demo = self.cfg, self.setup.demonstration
+        if not demo:
+            raise ValueError("demonstrations asked for, but the setup carries none")
         batch, _, _ = collect(
-            vec,
+            self._env(1, seed=0, deterministic=True),
             self.agent,
             0.0,
             np.random.default_rng(0),  # not the run's generator: it is not drawn from
