@@ -159,3 +159,11 @@ def test_large_layered_products_are_proven_optimal_by_levels() -> None:
         assert plan.optimal and plan.gap == 0.0
     with pytest.raises(Exception, match="only layered"):
         solve(generate(5, "dag", 0), method="levels")
+
+
+def test_the_solver_returns_the_same_optimal_plan_every_time() -> None:
+    """This product has several optimal plans; parallel workers racing each other returned
+    different ones from call to call, and a training run walks the plan it is given."""
+    product = generate(40, "dag", 3)
+    plans = [solve(product).task_orders() for _ in range(3)]
+    assert plans[0] == plans[1] == plans[2]

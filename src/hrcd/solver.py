@@ -60,6 +60,10 @@ def _cp_solver(time_limit: float | None, workers: int | None, seed: int) -> cp_m
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
     solver.parameters.random_seed = seed
+    # parallel workers racing to a solution pick among equally good plans by timing; a
+    # product has many, and the plan found is what a training run walks and takes its
+    # step limit from, so the workers take turns instead: the same plan every time
+    solver.parameters.interleave_search = True
     # CP-SAT's own Ctrl-C handler would replace Python's for the rest of the process, so
     # a later Ctrl-C kills hrcd outright (no cleanup of worker processes or files)
     solver.parameters.catch_sigint_signal = False
