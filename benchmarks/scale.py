@@ -1,11 +1,13 @@
 """QMIX-HRC against product size: gap to J*, finished plans, time, and the solver's time.
 
     python benchmarks/scale.py [--sizes 10,20,30,40] [--modes dag,layered] [--products 3]
-                               [--seeds 3] [--episodes 4000] [--seconds 600] [--jobs 2]
+                               [--seeds 3] [--episodes N] [--seconds 600] [--jobs 2]
                                [--set FIELD=VALUE ...] [--label TEXT]
 
 Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
-with the default config plus ``--set`` overrides, ``--jobs`` at a time. Per size and mode it
+with the default config plus ``--set`` overrides, ``--jobs`` at a time; without
+``--episodes`` each run has the default budget of its product's size (4,000 episodes per 10
+tasks). Per size and mode it
 prints: the runs whose final greedy plan finished, the median and worst gap of the final
 plans (an unfinished plan counts as an infinite gap, printed "none"), the same for the best
 plan of any evaluation (``best_plan.json``), the runs at J*, the median seconds to the best
@@ -31,7 +33,7 @@ from hrcd.learn.parallel import run_parallel
 from hrcd.schedule import at_optimum
 from hrcd.solver import solve
 
-Job = tuple[int, str, int, int, int, float, dict[str, Any]]
+Job = tuple[int, str, int, int, int | None, float, dict[str, Any]]
 
 
 def _one(job: Job) -> dict[str, Any]:
@@ -68,7 +70,7 @@ def main() -> None:
     ap.add_argument("--modes", default="dag,layered")
     ap.add_argument("--products", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--episodes", type=int, default=4000)
+    ap.add_argument("--episodes", type=int, default=None, help="default: by product size")
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
@@ -90,7 +92,8 @@ def main() -> None:
     label = args.label or (" ".join(args.set) if args.set else "defaults (pure RL)")
     print(
         f"qmix, {label}; {args.products} products × {args.seeds} seeds per size and mode; "
-        f"{args.episodes:,} episodes or {args.seconds:g} s per run, {args.jobs} at a time"
+        f"{'the default budget' if args.episodes is None else f'{args.episodes:,} episodes'} "
+        f"or {args.seconds:g} s per run, {args.jobs} at a time"
     )
     t0 = time.perf_counter()
     rows = run_parallel(_one, jobs, args.jobs)

@@ -225,6 +225,44 @@ def test_epsilon_anneals_linearly() -> None:
     assert tr.epsilon() == pytest.approx(0.05)
 
 
+def test_the_default_budget_grows_with_the_product_and_a_given_one_is_kept() -> None:
+    from hrcd.learn.config import describe_setup
+
+    paper = load_product(Path(__file__).parents[1] / "examples" / "ms372p5s_module.yaml")
+    large = generate(25, "dag", 3)
+    budgets = {}
+    for product in (SMALL, paper, large):
+        setup, plan = solve_setup(product, TrainConfig())
+        budgets[len(product.tasks)] = (
+            setup.episodes,
+            setup.epsilon_anneal_episodes,
+            setup.eval_interval,
+        )
+    # up to 10 tasks the paper module's budget; 25 tasks: 2.5 times it
+    assert budgets == {4: (4000, 2000, 16), 10: (4000, 2000, 16), 25: (10000, 5000, 40)}
+    line = describe_setup(TrainConfig(), setup, plan.makespan, 10, 25)
+    assert "budget 10,000 episodes (25 tasks: 2.5 × the budget of a 10-task product)" in line
+    assert "over 5,000 episodes; evaluated every 40 episodes" in line
+    given = TrainConfig(episodes=600, epsilon_anneal_episodes=300, eval_interval=8)
+    setup = solve_setup(large, given)[0]
+    assert (setup.episodes, setup.epsilon_anneal_episodes, setup.eval_interval) == (600, 300, 8)
+    assert "(25 tasks" not in describe_setup(given, setup, plan.makespan, 10, 25)
+    # a checkpoint from before the budget was in the setup: its config always gave one
+    old = {"optimum": 10.0, "gamma": 0.99, "step_limit": 30}
+    restored = TrainSetup.from_dict(old, given)
+    assert (restored.episodes, restored.epsilon_anneal_episodes, restored.eval_interval) == (
+        600,
+        300,
+        8,
+    )
+    with pytest.raises(KeyError, match="no episodes"):
+        TrainSetup.from_dict(old, TrainConfig())
+    # the trainer runs the setup's budget: 48 episodes, an evaluation every 16
+    cfg = TrainConfig(episodes=48, num_envs=8, eval_interval=16, stop_after_optimal=0)
+    result = Trainer(SMALL, cfg, solve_setup(SMALL, cfg)[0]).run()
+    assert [row["episode"] for row in result.metrics] == [16, 32, 48]
+
+
 def test_timeout_charge_stores_a_time_out_as_terminal_with_the_bound_as_its_cost() -> None:
     import torch
 
@@ -380,7 +418,7 @@ def test_resume_keeps_rows_written_before_a_column_was_added(tmp_path: Path) -> 
         w.writeheader()
         w.writerows(old)
     state = torch.load(run / "checkpoint.pt", weights_only=True)
-    state["config"]["episodes"] = 32  # a larger budget, so the resumed run trains on
+    state["setup"]["episodes"] = 32  # a larger budget, so the resumed run trains on
     torch.save(state, run / "checkpoint.pt")
     resume_training(run)
     rows = list(csv.DictReader((run / "metrics.csv").open()))

@@ -59,3 +59,22 @@ def test_a_walk_cut_by_the_step_limit_says_so() -> None:
     best = solve(product)
     with pytest.raises(WalkError, match="do not finish in the grid world within 10 steps"):
         walk_plan(product, best.task_orders(), max_steps=10)
+
+
+def test_a_default_step_limit_gives_way_to_a_longer_demonstration() -> None:
+    """Half a makespan plus the grid (24 steps on the paper module) is shorter than the
+    walk (29): with demonstrations the run's limit becomes the walk's length, so the
+    demonstration ends finished; a limit given as episode_limit stays and is refused."""
+    from hrcd.learn.config import TrainConfig, describe_setup
+    from hrcd.learn.training import solve_setup
+
+    product = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    short = {"episode_limit_makespans": 0.5}
+    plain, plan = solve_setup(product, TrainConfig(**short))
+    shown, _ = solve_setup(product, TrainConfig(demonstrations=4, **short))
+    assert len(shown.demonstration) > plain.step_limit
+    assert shown.step_limit == len(shown.demonstration)
+    line = describe_setup(TrainConfig(demonstrations=4, **short), shown, plan.makespan, 12, 10)
+    assert f"step limit {shown.step_limit}, the walked demonstration's length" in line
+    with pytest.raises(WalkError, match=f"within {plain.step_limit} steps"):
+        solve_setup(product, TrainConfig(demonstrations=4, episode_limit=plain.step_limit))

@@ -54,8 +54,8 @@ FailScale = Annotated[
     float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
 ]
 
-FAILURE_EPISODES, FAILURE_EPSILON_EPISODES = 8000, 4000
-"""``hrcd train --fail-scale``'s default budget and ε schedule."""
+FAILURE_BUDGET = 2
+"""``hrcd train --fail-scale`` trains this many times the default budget and ε schedule."""
 
 
 class UserError(Exception):
@@ -444,8 +444,8 @@ def train(
         float | None,
         typer.Option(
             "--fail-scale",
-            help="train with the robot's failures on, every fail_prob × K (default budget "
-            "8,000 episodes, ε over 4,000)",
+            help="train with the robot's failures on, every fail_prob × K (default: twice "
+            "the budget and ε schedule of a run without failures)",
         ),
     ] = None,
 ) -> None:
@@ -470,7 +470,7 @@ def train(
 
         if not torch.cuda.is_available():
             raise UserError("--device cuda: no CUDA device is available here")
-    from hrcd.learn.config import parse_overrides
+    from hrcd.learn.config import TrainConfig, parse_overrides, run_budget
 
     try:
         overrides = parse_overrides(settings or [])
@@ -483,8 +483,11 @@ def train(
         overrides["train_failures"] = True
         # measured on the paper module at K = 4 (docs/learning.md): twice the budget and
         # the exploration of a run without failures
-        overrides.setdefault("epsilon_anneal_episodes", FAILURE_EPSILON_EPISODES)
-        episodes = episodes or FAILURE_EPISODES
+        base = run_budget(TrainConfig(), len(p.tasks))
+        overrides.setdefault(
+            "epsilon_anneal_episodes", FAILURE_BUDGET * base["epsilon_anneal_episodes"]
+        )
+        episodes = episodes or FAILURE_BUDGET * base["episodes"]
         # the run keeps the product it was trained on: plan, report and simulate read it
         stored = f"# {product} with every fail_prob × {fmt_num(fail_scale)}\n" + yaml.safe_dump(
             p.to_dict(), sort_keys=False

@@ -19,7 +19,7 @@ from typing import Any
 from rich.console import Console
 
 from hrcd.algorithms import algorithm
-from hrcd.learn.config import TrainConfig
+from hrcd.learn.config import TrainConfig, run_budget
 from hrcd.learn.parallel import report_event, run_parallel, threads_per_job
 from hrcd.learn.training import resume_training, run_training
 from hrcd.product import Product, load_product
@@ -136,7 +136,7 @@ def _run_locked(
     address: str | None,
 ) -> Comparison:
     here = RunDir(out)
-    budget_episodes = episodes if episodes is not None else TrainConfig.episodes
+    budget_episodes = run_budget(TrainConfig(episodes=episodes), len(product.tasks))["episodes"]
     if overwrite:
         shutil.rmtree(out / "runs", ignore_errors=True)
         (out / "compare.json").unlink(missing_ok=True)
@@ -151,10 +151,11 @@ def _run_locked(
             rd = run_dir(out, algo, seed)
             if rd.has_run() and not overwrite:
                 cfg = rd.read_config()
-                if (cfg.get("episodes"), cfg.get("seconds")) != (budget_episodes, seconds):
+                if (cfg.get("episodes"), cfg.get("seconds")) != (episodes, seconds):
+                    given = cfg.get("episodes") or "the default"
                     raise RunError(
-                        f"{rd.path}: trained with another budget ({cfg.get('episodes')} "
-                        f"episodes, {cfg.get('seconds')} s); use --overwrite"
+                        f"{rd.path}: trained with another budget ({given} episodes, "
+                        f"{cfg.get('seconds')} s); use --overwrite"
                     )
                 if rd.result_path.exists():
                     kept[(algo, seed)] = rd.read_result()["plan_objective"]

@@ -16,9 +16,47 @@ from hrcd.env.walk import walk_plan
 from hrcd.product import Product
 from hrcd.schedule import Plan
 
-__all__ = ["ALGOS", "TrainConfig", "TrainSetup", "check_override", "parse_overrides"]
+__all__ = [
+    "ALGOS",
+    "EPISODES",
+    "REFERENCE_TASKS",
+    "TrainConfig",
+    "TrainSetup",
+    "budget_scale",
+    "check_override",
+    "parse_overrides",
+    "run_budget",
+]
 
 Algo = Literal["qmix", "vdn", "iql", "dqn"]
+
+REFERENCE_TASKS = 10
+"""The paper module's size. The episode budget, ε schedule and evaluation interval were set
+on it (Table 6 and docs/learning.md); for a larger product they grow with its task count."""
+EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
+"""Those three at the reference size."""
+DEMONSTRATION_REACH = 4
+"""A walked demonstration may take up to this many default step limits; the default limit
+then grows to the walk's length, so that the demonstration ends as a finished episode."""
+
+
+def budget_scale(tasks: int) -> float:
+    """How many reference-size products a product of ``tasks`` tasks counts for (at least
+    one: a smaller product keeps the paper module's budget and stops early once at J*)."""
+    return max(1.0, tasks / REFERENCE_TASKS)
+
+
+def run_budget(config: TrainConfig, tasks: int) -> dict[str, int]:
+    """The episode budget, ε schedule and evaluation interval of a run on a product of
+    ``tasks`` tasks: the config's where it gives them, else grown from the reference size."""
+    scale = budget_scale(tasks)
+    return {
+        "episodes": config.episodes or round(EPISODES * scale),
+        "epsilon_anneal_episodes": (
+            config.epsilon_anneal_episodes or round(EPSILON_ANNEAL_EPISODES * scale)
+        ),
+        "eval_interval": config.eval_interval or round(EVAL_INTERVAL * scale),
+    }
 
 
 @dataclass(frozen=True)
@@ -30,8 +68,10 @@ class TrainConfig:
     dqn (feed-forward independent agents, the paper's baseline)."""
     seed: int = 0
     """Seeds torch, the exploration generator and the environments."""
-    episodes: int = 4000
-    """Budget: training episodes at most."""
+    episodes: int | None = None
+    """Budget: training episodes at most. None: 4,000 per 10 tasks of the product (at least
+    4,000): the state space and the episodes grow with the tasks, and 4,000 is what the
+    paper module needs."""
     seconds: float | None = None
     """Budget: wall seconds at most (whichever budget ends first)."""
     rnn: Literal["lstm", "gru"] = "lstm"
@@ -84,15 +124,17 @@ class TrainConfig:
     """ε at the start of training."""
     epsilon_finish: float = 0.05
     """ε after annealing."""
-    epsilon_anneal_episodes: int = 2000
-    """Episodes over which ε falls linearly. Leaving a worse plan needs both agents to change
-    at one step; shorter schedules lock more seeds into such a plan."""
+    epsilon_anneal_episodes: int | None = None
+    """Episodes over which ε falls linearly. None: 2,000 per 10 tasks (at least 2,000), half
+    of the default budget. Leaving a worse plan needs both agents to change at one step;
+    shorter schedules lock more seeds into such a plan."""
     num_envs: int = 16
     """Episodes collected at once in the vectorized env per iteration."""
     updates_per_iteration: int = 8
     """Gradient updates per collected iteration (once the buffer holds a batch)."""
-    eval_interval: int = 16
-    """Episodes between greedy evaluations of the plan."""
+    eval_interval: int | None = None
+    """Episodes between greedy evaluations of the plan. None: 16 per 10 tasks (at least 16),
+    so that a default budget has some 250 evaluations at any size."""
     stop_after_optimal: int = 15
     """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never).
     Not with ``train_failures``: the greedy plan is evaluated without failures, and reaching
@@ -112,7 +154,8 @@ class TrainConfig:
     terminal)."""
     episode_limit: int | None = None
     """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
-    makespan + the grid's height + width)."""
+    makespan + the grid's height + width, or the walked demonstration's length where that is
+    longer)."""
     episode_limit_makespans: float = 2.5
     """The default step limit in optimal makespans, plus the walk across the grid: long
     enough to finish with walking, short enough not to spend updates on stalling."""
@@ -168,6 +211,12 @@ class TrainSetup:
     """The discount actually used (``TrainConfig.gamma`` or the product-derived default)."""
     step_limit: int
     """Step limit of training episodes and greedy rollouts."""
+    episodes: int = EPISODES
+    """The episode budget (``TrainConfig.episodes`` or the product-derived default)."""
+    epsilon_anneal_episodes: int = EPSILON_ANNEAL_EPISODES
+    """Episodes over which ε falls (the config's or the product-derived default)."""
+    eval_interval: int = EVAL_INTERVAL
+    """Episodes between greedy evaluations (the config's or the product-derived default)."""
     demonstration: tuple[tuple[int, int], ...] = ()
     """The joint actions of the solver's plan walked through the grid world, when the
     config asks for demonstrations (empty otherwise)."""
@@ -191,35 +240,67 @@ class TrainSetup:
         limit = config.episode_limit or int(config.episode_limit_makespans * makespan + grid)
         demo: tuple[tuple[int, int], ...] = ()
         if config.demonstrations:
-            demo = walk_plan(product, optimum.task_orders(), max_steps=limit).actions
-        return cls(optimum.objective, gamma, limit, demo)
+            # a default limit gives way to the walk (which may wait and detour), a given one not
+            reach = limit if config.episode_limit else DEMONSTRATION_REACH * limit
+            demo = walk_plan(product, optimum.task_orders(), max_steps=reach).actions
+            limit = max(limit, len(demo))
+        return cls(
+            optimum.objective,
+            gamma,
+            limit,
+            **run_budget(config, len(product.tasks)),
+            demonstration=demo,
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> TrainSetup:
+    def from_dict(cls, data: Mapping[str, Any], config: TrainConfig) -> TrainSetup:
+        """The setup a checkpoint stored; one written before the budget was part of the
+        setup takes it from its config, where it was then always given."""
         demo = tuple((int(h), int(r)) for h, r in data.get("demonstration", ()))
-        return cls(data["optimum"], data["gamma"], data["step_limit"], demo)
+        budget = {}
+        for key in ("episodes", "epsilon_anneal_episodes", "eval_interval"):
+            value = data.get(key, getattr(config, key))
+            if not isinstance(value, int):
+                raise KeyError(f"the checkpoint's setup has no {key}")
+            budget[key] = value
+        return cls(data["optimum"], data["gamma"], data["step_limit"], **budget, demonstration=demo)
 
 
-def describe_setup(config: TrainConfig, setup: TrainSetup, makespan: int, grid: int) -> str:
+def describe_setup(
+    config: TrainConfig, setup: TrainSetup, makespan: int, grid: int, tasks: int
+) -> str:
     """One line saying what a run will do and where each number came from."""
     if config.episode_limit:
         limit = f"step limit {setup.step_limit} (episode_limit)"
+    elif setup.step_limit > int(config.episode_limit_makespans * makespan + grid):
+        limit = f"step limit {setup.step_limit}, the walked demonstration's length"
     else:
         limit = (
             f"step limit {setup.step_limit} = {config.episode_limit_makespans:g} × the optimal "
             f"makespan {makespan} + the grid's {grid}"
         )
     gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
-    budget = f"{config.episodes:,} episodes" + (
-        f" or {config.seconds:g} s" if config.seconds is not None else ""
+    derived = [
+        key
+        for key in ("episodes", "epsilon_anneal_episodes", "eval_interval")
+        if getattr(config, key) is None
+    ]
+    why = ""
+    if derived and tasks > REFERENCE_TASKS:
+        why = f" ({tasks} tasks: {budget_scale(tasks):g} × the budget of a 10-task product)"
+    budget = (
+        f"{setup.episodes:,} episodes"
+        + (f" or {config.seconds:g} s" if config.seconds is not None else "")
+        + why
     )
     return (
         f"{config.algo}: J* = {setup.optimum:g}; {limit}; {gamma} {setup.gamma:.4g}; budget "
         f"{budget}; ε {config.epsilon_start:g} → {config.epsilon_finish:g} over "
-        f"{config.epsilon_anneal_episodes:,} episodes; "
+        f"{setup.epsilon_anneal_episodes:,} episodes; evaluated every {setup.eval_interval} "
+        "episodes; "
         + (
             f"stops after {config.stop_after_optimal} optimal evaluations in a row"
             if config.stops_early

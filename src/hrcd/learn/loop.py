@@ -127,7 +127,7 @@ class Trainer:
         self.vec = self._env(
             config.num_envs, seed=config.seed * 1000, deterministic=not config.train_failures
         )
-        capacity = min(config.buffer_size, config.episodes + config.num_envs)
+        capacity = min(config.buffer_size, setup.episodes + config.num_envs)
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
         self.learner = QLearner(config, self.vec.obs_size, self.vec.state_size, 4, setup.gamma)
         self.buffer = EpisodeBuffer(
@@ -188,7 +188,7 @@ class Trainer:
 
     def epsilon(self) -> float:
         c = self.cfg
-        frac = min(1.0, self.episode / max(1, c.epsilon_anneal_episodes))
+        frac = min(1.0, self.episode / max(1, self.setup.epsilon_anneal_episodes))
         return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
 
     def evaluate(self) -> GreedyRollout:
@@ -199,11 +199,12 @@ class Trainer:
         start = time.perf_counter() - self.wall
         returns: list[float] = []
         losses: list[float] = []
-        next_eval = self.episode + c.eval_interval
+        every = self.setup.eval_interval
+        next_eval = self.episode + every
         next_ckpt = self.episode + c.checkpoint_interval
         rollout: GreedyRollout | None = None
         try:
-            while self.episode < c.episodes:
+            while self.episode < self.setup.episodes:
                 if c.seconds is not None and time.perf_counter() - start >= c.seconds:
                     break
                 eps = self.epsilon()
@@ -230,7 +231,7 @@ class Trainer:
                     self.learner.update_targets()
                     self.last_target_update = self.episode
                 if self.episode >= next_eval:
-                    next_eval = (self.episode // c.eval_interval + 1) * c.eval_interval
+                    next_eval = (self.episode // every + 1) * every
                     self.wall = time.perf_counter() - start
                     rollout = self.evaluate()
                     self._keep_best(rollout.plan)

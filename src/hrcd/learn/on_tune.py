@@ -29,7 +29,7 @@ from ray.tune.schedulers import ASHAScheduler
 from rich.console import Console
 
 from hrcd.files import write_atomic
-from hrcd.learn.config import TrainConfig
+from hrcd.learn.config import EPISODES, TrainConfig, run_budget
 from hrcd.learn.on_ray import ray_session
 from hrcd.learn.parallel import sigterm_stops
 from hrcd.learn.sweep_spec import SweepSpec, load_sweep, product_texts
@@ -98,6 +98,11 @@ def _prepare(spec: SweepSpec, sweep_file: Path, out: Path) -> None:
     optima = {name: solve(p).objective for name, p in spec.products.items()}
     budget = {
         "episodes": spec.episodes,
+        # ASHA's horizon: the longest budget of any trial (the default grows with the product)
+        "max_episodes": max(
+            run_budget(TrainConfig(episodes=spec.episodes), len(p.tasks))["episodes"]
+            for p in spec.products.values()
+        ),
         "seconds": spec.seconds,
         "cpus_per_trial": spec.cpus_per_trial,
         "retries": spec.retries,
@@ -249,7 +254,7 @@ def _tuner(out: Path, data: SweepData, jobs: int | None) -> Any:
             time_attr="episode",
             # one past the budget: ASHA stops a trial at max_t, which would cut off the last
             # evaluation of a trial that ran its whole budget before it wrote its result
-            max_t=(budget["episodes"] or TrainConfig.episodes) + 1,
+            max_t=int(budget.get("max_episodes") or budget["episodes"] or EPISODES) + 1,
             grace_period=int(asha["grace_episodes"]),
             reduction_factor=int(asha["reduction_factor"]),
         )

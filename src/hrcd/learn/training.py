@@ -79,7 +79,9 @@ def run_training(
             )
         setup, optimum = solve_setup(product, cfg)
         if console is not None:
-            console.print(describe_setup(cfg, setup, optimum.makespan, _grid(product)))
+            console.print(
+                describe_setup(cfg, setup, optimum.makespan, _grid(product), len(product.tasks))
+            )
         # built before anything is written: a run refused here (memory) leaves no files
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
         run.clear_outputs()
@@ -130,7 +132,9 @@ def _train(
         sinks.append(TensorBoardSink(run.tensorboard_dir))
     if on_row is not None:
         sinks.append(CallbackSink(on_row))
-    sinks.append(ProgressSink(console, cfg.algo, cfg.episodes, trainer.episode, trainer.optimum))
+    sinks.append(
+        ProgressSink(console, cfg.algo, trainer.setup.episodes, trainer.episode, trainer.optimum)
+    )
     trainer.sinks = sinks
     result = trainer.run()
     if result.plan is not None:
@@ -190,7 +194,7 @@ def load_checkpoint(run: RunDir) -> dict[str, Any]:
 
 def _setup(state: Mapping[str, Any], product: Product, cfg: TrainConfig) -> TrainSetup:
     if "setup" in state:
-        return TrainSetup.from_dict(state["setup"])
+        return TrainSetup.from_dict(state["setup"], cfg)
     return solve_setup(product, cfg)[0]  # a checkpoint from before the setup was stored
 
 
