@@ -19,6 +19,7 @@ from hrcd.learn.learner import lambda_targets, td_loss, time_major, unroll
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.training import load_run, run_training, solve_setup
 from hrcd.runs import converged_episode
+from hrcd.schedule import at_optimum
 
 SMALL = generate(4, "layered", 2)
 
@@ -525,6 +526,47 @@ def test_demonstrations_stay_pinned_in_the_replay_and_replay_the_walked_plan() -
     assert not any(torch.equal(buf.actions[i, :n], want) for i in range(3, 20))
     with pytest.raises(ValueError, match="fewer than buffer_size"):
         TrainConfig(buffer_size=20, demonstrations=20)
+
+
+def test_the_margin_loss_makes_the_demonstrated_actions_greedy() -> None:
+    """The margin term equals a per-step loop over the Q-values (an independent sum), and
+    updates on the demonstration alone make the greedy rollout walk it: the learned plan
+    is the walked one (J* on the paper module)."""
+    from hrcd.learn.learner import td_loss, unroll
+
+    product = load_product(Path(__file__).resolve().parents[1] / "examples/ms372p5s_module.yaml")
+    cfg = TrainConfig(
+        demonstrations=4, demonstration_margin=2.0, buffer_size=20, num_envs=4, lr=0.01
+    )
+    setup, best = solve_setup(product, cfg)
+    tr = Trainer(product, cfg, setup)
+    batch, marked = tr.buffer.sample_marked(4, np.random.default_rng(0))
+    assert marked.all()
+    lr = tr.learner
+    args = (batch, lr.agent, lr.target_agent, lr.mixer, lr.target_mixer, 0.99, True, True, 0.5)
+    with torch.no_grad():
+        extra = td_loss(*args, demonstrated=marked, margin=2.0) - td_loss(*args)
+        q = unroll(lr.agent, time_major(batch.obs))
+    terms = []
+    for b in range(4):
+        for t in range(int(batch.filled[b].sum())):
+            for a in range(2):
+                taken = int(batch.actions[b, t, a])
+                scores = [
+                    float(q[b, t, a, u]) + (0.0 if u == taken else 2.0)
+                    for u in range(4)
+                    if batch.avail[b, t, a, u]
+                ]
+                terms.append(max(scores) - float(q[b, t, a, taken]))
+    assert float(extra) == pytest.approx(float(np.mean(terms)), rel=1e-4)
+    assert float(extra) > 0  # an untrained agent does not act as shown
+    for _ in range(100):  # at lr 0.01 the greedy rollout walks it after some 80
+        lr.update(batch, marked)
+    plan = tr.evaluate().plan
+    assert plan is not None and at_optimum(plan.objective, best.objective)
+    assert tr.evaluate().actions == setup.demonstration
+    with pytest.raises(ValueError, match="needs demonstrations"):
+        TrainConfig(demonstration_margin=1.0)
 
 
 def test_pinned_slots_survive_the_ring() -> None:

@@ -71,6 +71,10 @@ class EpisodeBuffer:
 
     def sample(self, n: int, rng: np.random.Generator) -> EpisodeBatch:
         """n distinct episodes, trimmed to the longest of them (PyMARL's max_t_filled)."""
+        return self.sample_marked(n, rng)[0]
+
+    def sample_marked(self, n: int, rng: np.random.Generator) -> tuple[EpisodeBatch, Tensor]:
+        """:meth:`sample`, and which of the n episodes are pinned ones, (n,) bool."""
         idx = torch.as_tensor(rng.choice(self.size, size=n, replace=False))
         t = int(self.length[idx].max())
         return EpisodeBatch(
@@ -81,7 +85,7 @@ class EpisodeBuffer:
             self.reward[idx, :t],
             self.terminated[idx, :t],
             self.filled[idx, :t],
-        )
+        ), idx < self.pinned
 
 
 def as_batch(

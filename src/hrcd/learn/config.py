@@ -147,6 +147,11 @@ class TrainConfig:
     (``hrcd.env.walk``), kept in the replay for the whole run: learning from demonstrations,
     not pure RL (0, the default: pure RL). Each update then samples them at about
     demonstrations / buffer_size of its batch."""
+    demonstration_margin: float = 0.0
+    """With ``demonstrations``: DQfD's large-margin loss on the demonstrated steps, so that
+    each agent's Q-value of the demonstrated action exceeds every other available one's by
+    this much (0, the default: TD learning only). Without it the demonstrations teach the
+    values of the actions they took and nothing of the others."""
     timeout_charge: bool = False
     """At a time-out, end the stored episode as terminal with the admissible bound of the
     tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
@@ -176,6 +181,8 @@ class TrainConfig:
         algorithm(self.algo)  # an unknown name fails here, with the choices
         if not 0 <= self.demonstrations < self.buffer_size:
             raise ValueError("demonstrations must be at least 0 and fewer than buffer_size")
+        if self.demonstration_margin < 0 or (self.demonstration_margin and not self.demonstrations):
+            raise ValueError("demonstration_margin must be at least 0, and needs demonstrations")
         if self.timeout_charge and not self.shaping:
             raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 
@@ -315,6 +322,11 @@ def describe_setup(
             f"; learns from demonstrations, not pure RL: {config.demonstrations} copies of "
             f"the solver's plan walked through the grid world ({len(setup.demonstration)} "
             "steps) stay in the replay"
+            + (
+                f", with DQfD's margin loss (margin {config.demonstration_margin:g})"
+                if config.demonstration_margin
+                else ""
+            )
             if config.demonstrations
             else ""
         )

@@ -114,12 +114,20 @@ def td_loss(
     masked: bool,
     lam: float = 0.0,
     hysteresis: float = 1.0,
+    demonstrated: Tensor | None = None,
+    margin: float = 0.0,
 ) -> Tensor:
     """The masked TD(λ) loss of one batch (see the module docstring).
 
     ``hysteresis`` < 1 weighs the squared error of estimates above their target by that
     factor (hysteretic Q-learning, Matignon et al., 2007): a partner's exploratory misstep
     lowers a good joint action's value less than a good outcome raises it.
+
+    ``margin`` > 0 adds, on the episodes ``demonstrated`` marks (B,) bool, DQfD's
+    large-margin loss (Hester et al., 2018) for each agent: max over available a of
+    [Q_i(a) + margin · (a ≠ a_E)] − Q_i(a_E), averaged over the demonstrated steps. TD
+    learning alone values only the actions a demonstration took; this makes them the
+    greedy ones, by the margin.
     """
     seqs = time_major(batch.obs)  # one copy for both networks
     q = unroll(agent, seqs)  # (B, T+1, 2, A)
@@ -137,13 +145,16 @@ def td_loss(
             target = q_next_target.gather(-1, best).squeeze(-1)
         else:
             target = q_next_target.masked_fill(~avail_next, -math.inf).max(-1).values
+    extra: Tensor | float = 0.0
+    if margin > 0 and demonstrated is not None and bool(demonstrated.any()):
+        extra = _margin_loss(q[demonstrated, :-1], batch, demonstrated, masked, margin)
     if mixer is not None and target_mixer is not None:
         q_taken = mixer(chosen, batch.state[:, :-1])  # (B, T)
         with torch.no_grad():
             next_tot = target_mixer(target, batch.state[:, 1:])
             y = lambda_targets(batch.reward, batch.terminated, batch.filled, next_tot, gamma, lam)
         td = (q_taken - y) * filled
-        loss: Tensor = (_hysteretic(td, hysteresis) * td**2).sum() / filled.sum()
+        loss: Tensor = (_hysteretic(td, hysteresis) * td**2).sum() / filled.sum() + extra
         return loss
     # independent learners: each agent regresses its own Q on the shared team reward
     with torch.no_grad():
@@ -157,7 +168,21 @@ def td_loss(
             dim=-1,
         )
     td = (chosen - y) * filled[..., None]
-    return (_hysteretic(td, hysteresis) * td**2).sum() / (2 * filled.sum())
+    return (_hysteretic(td, hysteresis) * td**2).sum() / (2 * filled.sum()) + extra
+
+
+def _margin_loss(
+    q: Tensor, batch: EpisodeBatch, demonstrated: Tensor, masked: bool, margin: float
+) -> Tensor:
+    """DQfD's large-margin loss of the demonstrated episodes' Q-values ``q`` (D, T, 2, A)."""
+    actions = batch.actions[demonstrated].unsqueeze(-1)  # (D, T, 2, 1)
+    filled = batch.filled[demonstrated].float()
+    bonus = torch.full_like(q, margin).scatter(-1, actions, 0.0)
+    scored = q + bonus
+    if masked:
+        scored = scored.masked_fill(~batch.avail[demonstrated, :-1], -math.inf)
+    gap = (scored.max(-1).values - q.gather(-1, actions).squeeze(-1)) * filled[..., None]
+    return gap.sum() / (2 * filled.sum())
 
 
 def _hysteretic(td: Tensor, weight: float) -> Tensor | float:
@@ -183,8 +208,9 @@ class QLearner:
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
         self.updates = 0
 
-    def update(self, batch: EpisodeBatch) -> float:
-        """One gradient step on ``batch``; returns the loss."""
+    def update(self, batch: EpisodeBatch, demonstrated: Tensor | None = None) -> float:
+        """One gradient step on ``batch`` (``demonstrated`` marks its demonstration
+        episodes, for the margin loss); returns the loss."""
         c = self.cfg
         loss = td_loss(
             batch.to(self.device),
@@ -197,6 +223,8 @@ class QLearner:
             c.masked,
             c.td_lambda,
             c.hysteresis,
+            None if demonstrated is None else demonstrated.to(self.device),
+            c.demonstration_margin,
         )
         self.optimizer.zero_grad()
         loss.backward()  # type: ignore[no-untyped-call]

@@ -224,7 +224,7 @@ class Trainer:
                 returns += rets.tolist()
                 if self.buffer.size >= c.batch_size:
                     losses += [
-                        self.learner.update(self.buffer.sample(c.batch_size, self.rng))
+                        self.learner.update(*self.buffer.sample_marked(c.batch_size, self.rng))
                         for _ in range(c.updates_per_iteration)
                     ]
                 if self.episode - self.last_target_update >= c.target_update_interval:
