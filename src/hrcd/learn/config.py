@@ -80,6 +80,10 @@ class TrainConfig:
     """Agent hidden size (Table 6: LSTM hidden dim 64)."""
     mixing_embed_dim: int = 32
     """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
+    mixer: Literal["hypernet", "attention"] = "hypernet"
+    """QMIX's mixer: ``hypernet`` (the paper's: hypernetworks of the flat global state) or
+    ``attention`` (the state as a set of task and agent entities, one self-attention layer;
+    no weight depends on the number of tasks). Ignored by vdn, iql and dqn."""
     hypernet_layers: int = 1
     """Hypernetwork depth, 1 or 2 (Table 6: 1)."""
     hypernet_embed: int = 64

@@ -26,7 +26,7 @@ from torch import Tensor, nn
 from hrcd.algorithms import algorithm
 from hrcd.learn.buffer import EpisodeBatch
 from hrcd.learn.config import TrainConfig
-from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
+from hrcd.learn.modules import AttentionMixer, MLPAgent, QMixer, RNNAgent, VDNMixer
 
 __all__ = [
     "Agent",
@@ -49,9 +49,17 @@ def build_agent(config: TrainConfig, n_obs: int, n_actions: int) -> Agent:
     return MLPAgent(n_obs, n_actions, config.hidden_dim)
 
 
-def build_mixer(config: TrainConfig, n_state: int) -> nn.Module | None:
-    """The mixer of ``config.algo``: QMixer, the VDN sum, or None (independent learners)."""
+def build_mixer(
+    config: TrainConfig, n_state: int, task_features: np.ndarray | None = None
+) -> nn.Module | None:
+    """The mixer of ``config.algo``: QMIX's (hypernetworks of the state, or attention over
+    its entities, which needs the product's ``task_features``), the VDN sum, or None
+    (independent learners)."""
     kind = algorithm(config.algo).mixer
+    if kind == "qmix" and config.mixer == "attention":
+        if task_features is None:
+            raise ValueError("the attention mixer needs the product's task features")
+        return AttentionMixer(2, torch.from_numpy(task_features), config.mixing_embed_dim)
     if kind == "qmix":
         return QMixer(
             2, n_state, config.mixing_embed_dim, config.hypernet_layers, config.hypernet_embed
@@ -193,12 +201,18 @@ class QLearner:
     """Online and target networks, the optimiser, and one gradient step on a batch."""
 
     def __init__(
-        self, config: TrainConfig, n_obs: int, n_state: int, n_actions: int, gamma: float
+        self,
+        config: TrainConfig,
+        n_obs: int,
+        n_state: int,
+        n_actions: int,
+        gamma: float,
+        task_features: np.ndarray | None = None,
     ) -> None:
         self.cfg, self.gamma = config, gamma
         self.device = torch.device(config.device)
         self.agent: Agent = build_agent(config, n_obs, n_actions).to(self.device)
-        mixer = build_mixer(config, n_state)
+        mixer = build_mixer(config, n_state, task_features)
         self.mixer = mixer.to(self.device) if mixer is not None else None
         self.target_agent = copy.deepcopy(self.agent)
         self.target_mixer = copy.deepcopy(self.mixer)

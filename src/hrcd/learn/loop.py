@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
 from hrcd.learn.acting import GreedyRollout, collect, greedy_rollout
@@ -129,7 +130,14 @@ class Trainer:
         )
         capacity = min(config.buffer_size, setup.episodes + config.num_envs)
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
-        self.learner = QLearner(config, self.vec.obs_size, self.vec.state_size, 4, setup.gamma)
+        self.learner = QLearner(
+            config,
+            self.vec.obs_size,
+            self.vec.state_size,
+            4,
+            setup.gamma,
+            task_features(product),
+        )
         self.buffer = EpisodeBuffer(
             capacity, self.vec.core.max_steps, self.vec.obs_size, self.vec.state_size, 4
         )

@@ -5,7 +5,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-__all__ = ["MLPAgent", "QMixer", "RNNAgent", "VDNMixer"]
+from hrcd.env.core import AGENT_STATE_FEATURES, ENV_STATE_FEATURES, TASK_STATES
+
+__all__ = ["AttentionMixer", "MLPAgent", "QMixer", "RNNAgent", "VDNMixer"]
 
 Hidden = tuple[Tensor, Tensor] | Tensor | None
 
@@ -107,6 +109,69 @@ class QMixer(nn.Module):
         hidden = nn.functional.elu((q * w1).sum(dim=1) + self.hyper_b1(s))
         wf = torch.abs(self.hyper_wf(s))
         y = (hidden * wf).sum(dim=-1) + self.v(s).squeeze(-1)
+        out: Tensor = y.view(*lead)
+        return out
+
+
+class AttentionMixer(nn.Module):
+    """A monotonic mixer for any number of tasks: the global state read as a set of entities.
+
+    Each task is an entity of its status in the state and its product-scaled features
+    (:func:`hrcd.env.features.task_features`); each agent one of its position and timer
+    with the layer and time. Every entity is embedded on its own; each agent attends over
+    the task embeddings (one dot-product attention, no positions: the tasks are a set), and
+    hypernetworks of what it found give its first-layer mixing weights; the mean task
+    embedding and the agents' give the bias, the final weights and V(s). ``abs`` on the
+    weights keeps ∂Q_tot/∂Q_a ≥ 0, as in QMIX. No weight depends on the number of tasks,
+    so a trained mixer takes another product's features (:meth:`set_tasks`).
+
+    Attention pooling rather than a full self-attention layer: the mixer runs on every
+    step of every sampled episode, and a transformer layer over all tokens made training
+    many times slower on CPU (docs/generalization.md).
+    """
+
+    tasks: Tensor
+    # the layout of Core.global_state: per task its status one-hot; per agent its row,
+    # column and timer; then the lowest unfinished layer and the time
+    STATUS, AGENT, ENV = len(TASK_STATES), AGENT_STATE_FEATURES, ENV_STATE_FEATURES
+
+    def __init__(self, n_agents: int, task_features: Tensor, embed: int) -> None:
+        super().__init__()
+        self.n_agents, self.embed = n_agents, embed
+        self.register_buffer("tasks", task_features.float(), persistent=False)
+        self.task_status = nn.Linear(self.STATUS, embed)
+        self.task_kind = nn.Linear(task_features.shape[1], embed, bias=False)
+        self.agent_in = nn.Linear(self.AGENT + self.ENV, embed)
+        self.agent_id = nn.Parameter(torch.zeros(n_agents, embed))
+        self.query = nn.Linear(embed, embed, bias=False)
+        self.w1 = nn.Linear(2 * embed, embed)
+        self.b1 = nn.Linear(2 * embed, embed)
+        self.wf = nn.Linear(2 * embed, embed)
+        self.v = nn.Sequential(nn.Linear(2 * embed, embed), nn.ReLU(), nn.Linear(embed, 1))
+
+    def set_tasks(self, task_features: Tensor) -> None:
+        """Mix for another product (its features, the same columns)."""
+        self.tasks = task_features.float().to(self.tasks.device)
+
+    def forward(self, qs: Tensor, states: Tensor) -> Tensor:
+        """qs (..., n_agents), states (..., state_dim) → Q_tot (...)."""
+        lead = qs.shape[:-1]
+        n, k = self.tasks.shape[0], self.n_agents
+        s = states.reshape(-1, states.shape[-1])
+        status = s[:, : self.STATUS * n].view(-1, n, self.STATUS)
+        # the features are the same at every step: embedded once, added to each status
+        tasks = torch.relu(self.task_status(status) + self.task_kind(self.tasks))  # (N, n, E)
+        rest = s[:, self.STATUS * n :]
+        per_agent = rest[:, : self.AGENT * k].view(-1, self.AGENT, k).transpose(1, 2)
+        env = rest[:, self.AGENT * k :].unsqueeze(1).expand(-1, k, -1)
+        agents = torch.relu(self.agent_in(torch.cat([per_agent, env], dim=-1)) + self.agent_id)
+        scores = (self.query(agents) @ tasks.transpose(1, 2)) / self.embed**0.5  # (N, k, n)
+        found = torch.softmax(scores, dim=-1) @ tasks  # (N, k, E)
+        w1 = torch.abs(self.w1(torch.cat([agents, found], dim=-1)))  # (N, k, embed)
+        pooled = torch.cat([tasks.mean(dim=1), agents.mean(dim=1)], dim=-1)
+        q = qs.reshape(-1, k, 1)
+        hidden = nn.functional.elu((q * w1).sum(dim=1) + self.b1(pooled))
+        y = (hidden * torch.abs(self.wf(pooled))).sum(dim=-1) + self.v(pooled).squeeze(-1)
         out: Tensor = y.view(*lead)
         return out
 
