@@ -1,8 +1,8 @@
 """QMIX-HRC against product size: gap to J*, finished plans, time, and the solver's time.
 
     python benchmarks/scale.py [--sizes 10,20,30,40] [--modes dag,layered] [--products 3]
-                               [--seeds 3] [--episodes N] [--seconds 600] [--jobs 2]
-                               [--set FIELD=VALUE ...] [--label TEXT]
+                               [--seeds 3] [--first-seed 0] [--episodes N] [--seconds 600]
+                               [--jobs 2] [--set FIELD=VALUE ...] [--label TEXT]
 
 Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
 with the default config plus ``--set`` overrides, ``--jobs`` at a time; without
@@ -70,6 +70,7 @@ def main() -> None:
     ap.add_argument("--modes", default="dag,layered")
     ap.add_argument("--products", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0, help="training seeds from this one")
     ap.add_argument("--episodes", type=int, default=None, help="default: by product size")
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--jobs", type=int, default=2)
@@ -87,7 +88,7 @@ def main() -> None:
         for n in sizes
         for mode in modes
         for p in range(args.products)
-        for s in range(args.seeds)
+        for s in range(args.first_seed, args.first_seed + args.seeds)
     ]
     label = args.label or (" ".join(args.set) if args.set else "defaults (pure RL)")
     print(
