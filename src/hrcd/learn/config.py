@@ -35,6 +35,8 @@ REFERENCE_TASKS = 10
 on it (Table 6 and docs/learning.md); for a larger product they grow with its task count."""
 EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 """Those three at the reference size."""
+BUDGET_FIELDS = ("episodes", "epsilon_anneal_episodes", "eval_interval")
+"""The TrainConfig fields that default to a product-derived value, and TrainSetup holds."""
 DEMONSTRATION_REACH = 4
 """A walked demonstration may take up to this many default step limits; the default limit
 then grows to the walk's length, so that the demonstration ends as a finished episode."""
@@ -82,8 +84,8 @@ class TrainConfig:
     """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
     mixer: Literal["hypernet", "attention"] = "hypernet"
     """QMIX's mixer: ``hypernet`` (the paper's: hypernetworks of the flat global state) or
-    ``attention`` (the state as a set of task and agent entities, one self-attention layer;
-    no weight depends on the number of tasks). Ignored by vdn, iql and dqn."""
+    ``attention`` (the state as a set of task and agent entities, each agent attending over
+    the tasks; no weight depends on the number of tasks). Ignored by vdn, iql and dqn."""
     hypernet_layers: int = 1
     """Hypernetwork depth, 1 or 2 (Table 6: 1)."""
     hypernet_embed: int = 64
@@ -272,7 +274,7 @@ class TrainSetup:
         setup takes it from its config, where it was then always given."""
         demo = tuple((int(h), int(r)) for h, r in data.get("demonstration", ()))
         budget = {}
-        for key in ("episodes", "epsilon_anneal_episodes", "eval_interval"):
+        for key in BUDGET_FIELDS:
             value = data.get(key, getattr(config, key))
             if not isinstance(value, int):
                 raise KeyError(f"the checkpoint's setup has no {key}")
@@ -294,13 +296,8 @@ def describe_setup(
             f"makespan {makespan} + the grid's {grid}"
         )
     gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
-    derived = [
-        key
-        for key in ("episodes", "epsilon_anneal_episodes", "eval_interval")
-        if getattr(config, key) is None
-    ]
     why = ""
-    if derived and tasks > REFERENCE_TASKS:
+    if any(getattr(config, key) is None for key in BUDGET_FIELDS) and tasks > REFERENCE_TASKS:
         why = f" ({tasks} tasks: {budget_scale(tasks):g} × the budget of a 10-task product)"
     budget = (
         f"{setup.episodes:,} episodes"
