@@ -507,15 +507,23 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
     ):
         options.add_argument(flag)
     browser = webdriver.Chrome(options=options, service=DriverService(driver_path))
-    seen: set[str] = set()  # the human's next task as the page showed it
+    # Every text the page gave the human's "next" line, recorded in the page itself: polling it
+    # from here races the page's redraw (the page can show a takeover and have it clicked
+    # between two polls).
+    record_next = """
+        const el = document.getElementById("human-next");
+        window.shownNext = [el.textContent];
+        new MutationObserver(() => window.shownNext.push(el.textContent))
+            .observe(el, {childList: true, characterData: true, subtree: true});
+    """
     try:
         browser.get(f"{station.url}/#token={station.token}")
+        browser.execute_script(record_next)
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
             state = station.state()
             if state["finished"]:
                 break
-            seen.add(browser.find_element(By.ID, "human-next").text)
             for button in ("human-done", "human-start"):
                 el = browser.find_element(By.ID, button)
                 try:
@@ -535,6 +543,7 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
         assert "finished" in browser.find_element(By.ID, "human-now").text
         shot = tmp_path / "page.png"
         assert browser.save_screenshot(str(shot))
+        seen = set(browser.execute_script("return window.shownNext"))
     finally:
         browser.quit()
         robot.wait(timeout=60)
