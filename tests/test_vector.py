@@ -9,6 +9,7 @@ import pytest
 
 from hrcd import generate, load_product
 from hrcd.env import VecEnv, make_env
+from hrcd.env.features import VIEW_FEATURES
 from hrcd.env.vector import Backend
 from hrcd.product import Product
 
@@ -131,3 +132,67 @@ def test_walk_term_charges_each_task_not_started_half_the_grid() -> None:
         diff = core.potential(0.0, 0.75) - core.potential(0.0, 0.0)
         assert np.allclose(diff, -0.75 * walk * left)
     assert left.min() < len(product.tasks)  # some tasks were started along the way
+
+
+@pytest.mark.parametrize(
+    "product", [CASES[0], COMPILED_CASES[7], COMPILED_CASES[8]], ids=lambda p: p.name
+)
+def test_compiled_equals_numpy_with_the_task_view(product: Product) -> None:
+    """The same with each viewed block's features in the observation."""
+    B, kw = 16, {"seed": 3, "agent_id": True, "last_action": True, "task_view": True}
+    ref = VecEnv(product, B, backend="numpy", max_steps=60, **kw)  # type: ignore[arg-type]
+    fast = VecEnv(product, B, backend="numba", max_steps=60, **kw)  # type: ignore[arg-type]
+    a, b = ref.reset(), fast.reset()
+    assert np.array_equal(a[0], b[0])
+    rng, avail = np.random.default_rng(2), a[2]
+    for _ in range(200):
+        actions = np.argmax(rng.random(avail.shape) * avail, axis=-1)
+        r, f = ref.step(actions), fast.step(actions)
+        assert np.array_equal(r.obs, f.obs) and np.array_equal(r.final_obs, f.final_obs)
+        avail = r.avail
+
+
+def test_the_task_view_shows_each_viewed_block_as_that_agent_sees_it() -> None:
+    """Checked cell by cell against the layout and the product's own numbers: the paper's
+    part of the observation is unchanged, and each block's features are its cost and
+    duration for this agent's role, then the other's, over the product's largest."""
+    product = CASES[1]
+    plain = VecEnv(product, 4, seed=5, agent_id=True, last_action=True, backend="numpy")
+    viewed = VecEnv(
+        product, 4, seed=5, agent_id=True, last_action=True, task_view=True, backend="numpy"
+    )
+    p_obs, _, avail = plain.reset()
+    v_obs = viewed.reset()[0]
+    rng = np.random.default_rng(0)
+    core, lay = viewed.core, viewed.core.layout
+    specs = [s for t in product.tasks for s in (t.human, t.robot) if s is not None]
+    top_cost, top_dur = max(s.cost for s in specs), max(s.duration for s in specs)
+    checked = 0
+    for _ in range(40):
+        assert np.array_equal(v_obs[..., : plain.obs_size], p_obs)
+        extra = v_obs[..., plain.obs_size :].reshape(4, 2, 9, len(VIEW_FEATURES))
+        for b in range(4):
+            for a, (mine, theirs) in enumerate((("human", "robot"), ("robot", "human"))):
+                r0, c0 = core.row[b, a], core.col[b, a]
+                for v, (dr, dc) in enumerate((i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)):
+                    r, c = r0 + dr, c0 + dc
+                    inside = 0 <= r < lay.height and 0 <= c < lay.width
+                    k = int(lay.cell_task[r, c]) if inside else -1
+                    if k < 0:
+                        assert not extra[b, a, v].any()
+                        continue
+                    t, checked = product.tasks[k], checked + 1
+                    me, other = t.spec(mine), t.spec(theirs)
+                    want = [
+                        me.cost / top_cost if me else 0.0,
+                        me.duration / top_dur if me else 0.0,
+                        other.cost / top_cost if other else 0.0,
+                        other.duration / top_dur if other else 0.0,
+                        float(me is not None),
+                        float(other is not None),
+                    ]
+                    assert extra[b, a, v, :6] == pytest.approx(want, abs=1e-6)
+        actions = np.argmax(rng.random(avail.shape) * avail, axis=-1)
+        p_out, v_out = plain.step(actions), viewed.step(actions)
+        p_obs, avail, v_obs = p_out.obs, p_out.avail, v_out.obs
+    assert checked > 0

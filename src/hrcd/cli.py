@@ -448,10 +448,41 @@ def train(
             "the budget and ε schedule of a run without failures)",
         ),
     ] = None,
+    products: Annotated[
+        str | None,
+        typer.Option(
+            "--products",
+            help="train one policy on many products: a directory of product files, or a "
+            "generator range such as tasks=9-12,modes=dag+layered,count=32 (see the README)",
+        ),
+    ] = None,
+    held_out: Annotated[
+        str | None,
+        typer.Option(
+            "--held-out",
+            help="with --products: the products it is evaluated on zero-shot (default: ten "
+            "of the pool's generator range that the pool does not hold)",
+        ),
+    ] = None,
+    init: Annotated[
+        Path | None,
+        typer.Option(
+            "--init",
+            help="start from this policy's weights (a run directory or a policy.pt; "
+            "'generalist' for the shipped one) instead of random ones",
+        ),
+    ] = None,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
     from hrcd.learn.training import resume_training, run_training
 
+    if products is not None:
+        if product is not None or resume is not None or init is not None:
+            raise UserError("--products trains on many products: give no PRODUCT, --resume, --init")
+        _train_many(products, held_out, algo, seed, out, episodes, seconds, settings, overwrite)
+        return
+    if held_out is not None:
+        raise UserError("--held-out goes with --products")
     if resume is not None:
         result = resume_training(resume, console=console)
         p = load_product(resume / "product.yaml")
@@ -510,6 +541,7 @@ def train(
         console=console,
         overwrite=overwrite,
         product_text=stored,
+        init=_policy_path(init) if init is not None else None,
         **overrides,
     )
     if result.plan is not None:
@@ -518,15 +550,92 @@ def train(
     console.print(f"run directory: {run_dir}  (hrcd report {run_dir} for the HTML page)")
 
 
+def _train_many(
+    products: str,
+    held_out: str | None,
+    algo: str,
+    seed: int,
+    out: Path | None,
+    episodes: int | None,
+    seconds: float | None,
+    settings: list[str] | None,
+    overwrite: bool,
+) -> None:
+    from hrcd.learn.config import parse_overrides
+    from hrcd.learn.general import train_generalist
+
+    try:
+        overrides = parse_overrides(settings or [])
+    except ValueError as exc:
+        raise UserError(f"--set {exc}") from None
+    if overrides.get("obs", "features") != "features":
+        raise UserError("--products: a policy for many products needs obs=features")
+    overrides |= {"algo": algo, "seed": seed, "seconds": seconds, "episodes": episodes}
+    run_dir = out or Path("runs") / f"generalist-{algo}-seed{seed}"
+    try:
+        trainer = train_generalist(
+            products, run_dir, held_out=held_out, console=console, overwrite=overwrite, **overrides
+        )
+    except ValueError as exc:
+        if isinstance(exc, (ProductError, RunError)):
+            raise
+        raise UserError(f"--products: {exc}") from None
+    last = trainer.rows[-1]
+    console.print(
+        f"{trainer.episode:,} episodes on {len(trainer.members)} products; zero-shot on "
+        f"{len(trainer.held_out)} held-out products: {int(last['finished'])} finish, median gap "
+        + _pct_or_none(last["median_gap"])
+    )
+    console.print(f"run directory: {run_dir}  (hrcd plan {run_dir} --product FILE plans a product)")
+
+
+def _pct_or_none(x: float) -> str:
+    return "none (half or more do not finish)" if math.isinf(x) else f"{x:.2%}"
+
+
+def _policy_path(name: Path) -> Path:
+    """A policy to start from: the shipped generalist, a run directory, or a policy.pt."""
+    from hrcd.learn.policy import POLICY_FILE, generalist_path
+
+    if str(name) == "generalist":
+        return generalist_path()
+    if name.is_dir() and (name / POLICY_FILE).is_file():
+        return name / POLICY_FILE
+    return name
+
+
 @app.command()
 def plan(
-    run_dir: Annotated[Path, typer.Argument(help="a directory written by hrcd train")],
+    run_dir: Annotated[
+        Path | None, typer.Argument(help="a directory written by hrcd train")
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
     best: Annotated[
         bool, typer.Option("--best", help="the best plan of any evaluation (best_plan.json)")
     ] = False,
+    product: Annotated[
+        Path | None,
+        typer.Option(
+            "--product",
+            help="plan this product instead of the run's own, without training "
+            "(a policy trained with --set obs=features)",
+        ),
+    ] = None,
+    generalist: Annotated[
+        bool,
+        typer.Option("--generalist", help="plan --product with the pretrained generalist"),
+    ] = False,
 ) -> None:
     """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON)."""
+    if generalist or (run_dir is not None and run_dir.suffix == ".pt"):
+        if product is None or best or (generalist and run_dir is not None):
+            raise UserError("a policy file plans a product: give --product FILE (and no RUN_DIR)")
+        _plan_with_policy(run_dir, product, json_out)
+        return
+    if run_dir is None:
+        raise UserError("give a RUN_DIR (or --generalist --product FILE)")
+    if best and product is not None:
+        raise UserError("--best is the run's own best plan; it cannot plan --product")
     if best:
         run = RunDir(run_dir)
         p = run.read_product()
@@ -535,7 +644,8 @@ def plan(
     else:
         from hrcd.learn.training import load_rollout
 
-        p, rollout, setup = load_rollout(run_dir)
+        other = load_product(product) if product is not None else None
+        p, rollout, setup = load_rollout(run_dir, other)
         learned, optimum = rollout.plan, setup.optimum
         if learned is None:
             why = stall_report(p, rollout.actions, setup.step_limit)
@@ -547,6 +657,22 @@ def plan(
         return
     print_plan(console, p, learned, title=f"Learned plan — {p.name}")
     console.print(_gap_line(learned, optimum))
+
+
+def _plan_with_policy(path: Path | None, product: Path, json_out: bool) -> None:
+    from hrcd.learn.policy import generalist_path, load_policy_file
+
+    p = load_product(product)
+    policy = load_policy_file(path or generalist_path())
+    setup, rollout = policy.plan(p)
+    if rollout.plan is None:
+        why = stall_report(p, rollout.actions, setup.step_limit)
+        raise UserError(f"{policy.source}: its greedy rollout on {product} does not finish: {why}")
+    if json_out:
+        typer.echo(json.dumps(rollout.plan.to_json(), indent=2))
+        return
+    print_plan(console, p, rollout.plan, title=f"Planned zero-shot — {p.name}")
+    console.print(_gap_line(rollout.plan, setup.optimum))
 
 
 @app.command()

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import (
+    ACTIONS,
     ACTIVE,
     AVAIL_ME,
     AVAIL_OTHER,
@@ -67,6 +68,7 @@ BoolArray = npt.NDArray[np.bool_]
 ) = range(len(FIELDS))
 assert [f.name for f in FIELDS][F_T] == "t" and [f.name for f in FIELDS][F_ROW] == "row"
 N_TASK_STATES = len(TASK_STATES)
+N_ACTIONS = len(ACTIONS)
 assert TASK_STATES == ("pending", "active_human", "active_robot", "faulty", "done")
 
 
@@ -111,6 +113,7 @@ class Tables(NamedTuple):
     obs_size: int
     agent_id: bool
     last_action: bool
+    view_table: npt.NDArray[np.float32]
     dur_max: int
     walk_steps: float
 
@@ -160,6 +163,7 @@ def tables_of(core: Core) -> Tables:
         obs_size=int(core.obs_size),
         agent_id=bool(core.with_agent_id),
         last_action=bool(core.with_last_action),
+        view_table=b(core.view_table, dtype=np.float32),
         dur_max=int(core.dur.max()),
         walk_steps=float(core.walk_steps),
     )
@@ -396,6 +400,13 @@ def _observe(S: Any, T: Any, envs: Any, startable: Any, out: Any) -> None:
                 at += 2
             if T.last_action:
                 out[b, a, at + S[b, off[F_LAST_ACTION] + a]] = 1.0
+                at += N_ACTIONS
+            F = T.view_table.shape[2]
+            for v in range(VIEW_CELLS):
+                k = T.pad_task[me + T.view_offsets[v]]
+                if k >= 0:
+                    for f in range(F):
+                        out[b, a, at + v * F + f] = T.view_table[a, k, f]
 
 
 def _global_state(S: Any, T: Any, envs: Any, out: Any) -> None:

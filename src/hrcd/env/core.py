@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from hrcd.env.features import view_features
 from hrcd.env.layout import Layout
 from hrcd.env.state import StateLayout
 from hrcd.product import Product
@@ -81,9 +82,11 @@ class Core:
         invalid_penalty: float = 1.0,
         agent_id: bool = False,
         last_action: bool = False,
+        task_view: bool = False,
     ) -> None:
         self.product = product
         self.with_agent_id, self.with_last_action = agent_id, last_action
+        self.with_task_view = task_view
         self.layout = lay = Layout.of(product)
         self.num_envs = B = num_envs
         self.n = n = len(product.tasks)
@@ -146,7 +149,16 @@ class Core:
         self.started_by, self.start_t = v["started_by"], v["start_t"]
         self.key_width = self.state_layout.key_width
 
-        self.obs_size = VIEW_CELLS * CELL_FEATURES + 1 + 2 * agent_id + len(ACTIONS) * last_action
+        # per task, what each agent sees of it besides its status (view_features); kept even
+        # without task_view, empty, so the compiled kernels take one type
+        self.view_table = view_features(product) if task_view else np.zeros((2, n, 0), np.float32)
+        self.obs_size = (
+            VIEW_CELLS * CELL_FEATURES
+            + 1
+            + 2 * agent_id
+            + len(ACTIONS) * last_action
+            + VIEW_CELLS * int(self.view_table.shape[2])
+        )
         # offsets of each agent's 9 viewed cells in a flat (B, 2, obs_size) buffer
         self._obs_base = (np.arange(B * 2) * self.obs_size)[:, None] + np.arange(
             VIEW_CELLS
@@ -455,6 +467,10 @@ class Core:
         if self.with_last_action:  # PyMARL's obs_last_action
             b2 = np.arange(B)[:, None]
             obs[b2, np.arange(2)[None, :], at + self.last_action] = 1.0
+            at += len(ACTIONS)
+        if self.with_task_view:  # each viewed block's features, zero off the blocks
+            seen = self.view_table[a, np.maximum(task, 0)] * (task >= 0)[..., None]
+            obs[..., at:] = seen.reshape(B, 2, -1)
         return obs
 
     def global_state(self) -> FloatArray:

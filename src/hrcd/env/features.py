@@ -10,7 +10,7 @@ import numpy.typing as npt
 
 from hrcd.product import Product
 
-__all__ = ["TASK_FEATURES", "task_features"]
+__all__ = ["TASK_FEATURES", "VIEW_FEATURES", "task_features", "view_features"]
 
 TASK_FEATURES = (
     "human_cost",
@@ -26,6 +26,23 @@ TASK_FEATURES = (
 """Columns of :func:`task_features`. A role that cannot do a task has cost and duration 0
 there (its ``*_can`` column says so); ``tail`` is the longest chain of work from the task
 to the end (its own and its successors' shorter durations) over the product's longest."""
+
+
+VIEW_FEATURES = (
+    "my_cost",
+    "my_duration",
+    "other_cost",
+    "other_duration",
+    "i_can",
+    "other_can",
+    "robot_fail_prob",
+    "screws",
+    "tail",
+    "step_cost",
+)
+"""Columns of :func:`view_features`: a task block as one agent sees it, its own role first.
+``step_cost`` is the product's cost of one step of makespan over its largest task cost (at
+most 1): what trading time for cost is worth, which the costs alone do not say."""
 
 
 def task_features(product: Product) -> npt.NDArray[np.float32]:
@@ -56,3 +73,26 @@ def task_features(product: Product) -> npt.NDArray[np.float32]:
         tail[k] = shortest[k] + max((tail[s] for s in successors[k]), default=0.0)
     out[:, 8] = tail / max(tail.max(), 1e-9)
     return out.astype(np.float32)
+
+
+def view_features(product: Product) -> npt.NDArray[np.float32]:
+    """(2, tasks, len(VIEW_FEATURES)): row 0 as the human sees each task, row 1 as the robot
+    does. The same scaling as :func:`task_features`; screws over the product's most."""
+    f = task_features(product)
+    col = {name: k for k, name in enumerate(TASK_FEATURES)}
+    top_screws = max(1, max(t.screws for t in product.tasks))
+    screws = np.array([t.screws / top_screws for t in product.tasks], dtype=np.float32)
+    out = np.zeros((2, len(product.tasks), len(VIEW_FEATURES)), dtype=np.float32)
+    for me, (mine, theirs) in enumerate((("human", "robot"), ("robot", "human"))):
+        out[me, :, 0] = f[:, col[f"{mine}_cost"]]
+        out[me, :, 1] = f[:, col[f"{mine}_duration"]]
+        out[me, :, 2] = f[:, col[f"{theirs}_cost"]]
+        out[me, :, 3] = f[:, col[f"{theirs}_duration"]]
+        out[me, :, 4] = f[:, col[f"{mine}_can"]]
+        out[me, :, 5] = f[:, col[f"{theirs}_can"]]
+    out[:, :, 6] = f[:, col["robot_fail_prob"]]
+    out[:, :, 7] = screws
+    out[:, :, 8] = f[:, col["tail"]]
+    top_cost = max(s.cost for t in product.tasks for s in (t.human, t.robot) if s is not None)
+    out[:, :, 9] = min(1.0, product.time_cost / max(top_cost, 1e-9))
+    return out

@@ -34,7 +34,11 @@ would then strand work, the human's move is settled first and the robot stays.
 middle), a one-hot of {outside, floor, waiting area, block pending, block available to me,
 block available to the other only, in progress, done, faulty} and a bit for the other agent
 being there; then the agent's own busy flag. Options as in PyMARL: ``agent_id`` appends a
-one-hot agent id, ``last_action`` the one-hot previous action.
+one-hot agent id, ``last_action`` the one-hot previous action. ``task_view`` (not in the
+paper) appends, for each of the 9 cells, the block's :data:`hrcd.env.features.VIEW_FEATURES`
+(its costs and durations for me and for the other role over the product's largest, who can do
+it, the robot's failure probability, screws, the work that must follow it; zeros off the
+blocks): what an agent needs to act on a product it was not trained on.
 
 **State.** Per task one-hot {pending, in progress by the human, in progress by the robot,
 faulty, done}; each agent's row, column and busy timer (normalised); the current layer (the
@@ -91,6 +95,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
         invalid_penalty: float = 1.0,
         agent_id: bool = False,
         last_action: bool = False,
+        task_view: bool = False,
         render_mode: str | None = None,
     ) -> None:
         self.product = product
@@ -102,6 +107,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
             invalid_penalty=invalid_penalty,
             agent_id=agent_id,
             last_action=last_action,
+            task_view=task_view,
         )
         self.possible_agents: list[str] = list(ROLES)
         self.agents: list[str] = []

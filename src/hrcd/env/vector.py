@@ -74,6 +74,7 @@ class VecEnv:
         invalid_penalty: float = 1.0,
         agent_id: bool = False,
         last_action: bool = False,
+        task_view: bool = False,
         lag_weight: float | None = None,
         walk_weight: float = 0.0,
         backend: Backend = "auto",
@@ -87,6 +88,7 @@ class VecEnv:
             invalid_penalty=invalid_penalty,
             agent_id=agent_id,
             last_action=last_action,
+            task_view=task_view,
         )
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]

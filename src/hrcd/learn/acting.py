@@ -129,6 +129,8 @@ def greedy_rollout(
     agent: Agent,
     device: torch.device,
     max_steps: int | None = None,
+    *,
+    task_view: bool = False,
 ) -> GreedyRollout:
     """Greedy rollout in the deterministic env, retimed without walking.
 
@@ -136,7 +138,13 @@ def greedy_rollout(
     The plan is ``None`` when the rollout does not finish within the step limit.
     """
     core = Core(
-        product, 1, deterministic=True, max_steps=max_steps, agent_id=True, last_action=True
+        product,
+        1,
+        deterministic=True,
+        max_steps=max_steps,
+        agent_id=True,
+        last_action=True,
+        task_view=task_view,
     )
     core.reset(np.array([0]), [np.random.default_rng(0)])
     hidden: Hidden = agent.init_hidden(2, device)

@@ -32,11 +32,22 @@ class EpisodeBuffer:
     """A ring buffer of ``capacity`` episodes of at most ``max_steps`` steps. Episodes
     :meth:`pin`-ned take the first slots and stay; the ring turns over the rest."""
 
-    def __init__(self, capacity: int, max_steps: int, n_obs: int, n_state: int, n_actions: int):
+    def __init__(
+        self,
+        capacity: int,
+        max_steps: int,
+        n_obs: int,
+        n_state: int,
+        n_actions: int,
+        *,
+        one_hot_obs: bool = True,
+    ):
         c, t = capacity, max_steps
         self.capacity, self.max_steps = c, t
-        # observations are one-hot: bytes keep 5000 episodes in a few hundred MB
-        self.obs = torch.zeros((c, t + 1, 2, n_obs), dtype=torch.uint8)
+        # the paper's observations are one-hot: bytes keep 5000 episodes in a few hundred MB;
+        # the blocks' features (obs="features") are fractions, kept exactly
+        obs_type = torch.uint8 if one_hot_obs else torch.float32
+        self.obs = torch.zeros((c, t + 1, 2, n_obs), dtype=obs_type)
         self.state = torch.zeros((c, t + 1, n_state), dtype=torch.float32)
         self.avail = torch.zeros((c, t + 1, 2, n_actions), dtype=torch.bool)
         self.actions = torch.zeros((c, t, 2), dtype=torch.long)
@@ -58,7 +69,7 @@ class EpisodeBuffer:
     def add(self, batch: EpisodeBatch) -> None:
         for i in range(batch.obs.shape[0]):
             j = self.next
-            self.obs[j] = batch.obs[i].to(torch.uint8)
+            self.obs[j] = batch.obs[i].to(self.obs.dtype)
             self.state[j] = batch.state[i]
             self.avail[j] = batch.avail[i]
             self.actions[j] = batch.actions[i]

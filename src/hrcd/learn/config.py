@@ -12,20 +12,26 @@ from types import UnionType
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 from hrcd.algorithms import ALGOS, algorithm
+from hrcd.env.layout import Layout
 from hrcd.env.walk import walk_plan
 from hrcd.product import Product
 from hrcd.schedule import Plan
+from hrcd.solver import solve
 
 __all__ = [
     "ALGOS",
+    "ARCHITECTURE",
     "EPISODES",
     "REFERENCE_TASKS",
     "TrainConfig",
     "TrainSetup",
     "budget_scale",
     "check_override",
+    "grid_walk",
+    "obs_options",
     "parse_overrides",
     "run_budget",
+    "solve_setup",
 ]
 
 Algo = Literal["qmix", "vdn", "iql", "dqn"]
@@ -37,6 +43,18 @@ EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 """Those three at the reference size."""
 BUDGET_FIELDS = ("episodes", "epsilon_anneal_episodes", "eval_interval")
 """The TrainConfig fields that default to a product-derived value, and TrainSetup holds."""
+ARCHITECTURE = (
+    "algo",
+    "rnn",
+    "hidden_dim",
+    "obs",
+    "mixer",
+    "mixing_embed_dim",
+    "hypernet_layers",
+    "hypernet_embed",
+)
+"""The TrainConfig fields that shape the networks: a run started from a policy's weights
+takes them from the policy."""
 DEMONSTRATION_REACH = 4
 """A walked demonstration may take up to this many default step limits; the default limit
 then grows to the walk's length, so that the demonstration ends as a finished episode."""
@@ -46,6 +64,12 @@ def budget_scale(tasks: int) -> float:
     """How many reference-size products a product of ``tasks`` tasks counts for (at least
     one: a smaller product keeps the paper module's budget and stops early once at J*)."""
     return max(1.0, tasks / REFERENCE_TASKS)
+
+
+def obs_options(config: TrainConfig) -> dict[str, bool]:
+    """The grid world's observation options for this config's agents (PyMARL's agent id and
+    last action, always; each viewed block's features with ``obs="features"``)."""
+    return {"agent_id": True, "last_action": True, "task_view": config.obs == "features"}
 
 
 def run_budget(config: TrainConfig, tasks: int) -> dict[str, int]:
@@ -82,6 +106,11 @@ class TrainConfig:
     """Agent hidden size (Table 6: LSTM hidden dim 64)."""
     mixing_embed_dim: int = 32
     """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
+    obs: Literal["paper", "features"] = "paper"
+    """What an agent sees: ``paper`` (the paper's 3×3 view of cell kinds) or ``features``
+    (besides that, each viewed block's costs, durations, roles, failure probability, screws
+    and following work, scaled within the product: an agent that can act on a product it was
+    not trained on)."""
     mixer: Literal["hypernet", "attention"] = "hypernet"
     """QMIX's mixer: ``hypernet`` (the paper's: hypernetworks of the flat global state) or
     ``attention`` (the state as a set of task and agent entities, each agent attending over
@@ -280,6 +309,18 @@ class TrainSetup:
                 raise KeyError(f"the checkpoint's setup has no {key}")
             budget[key] = value
         return cls(data["optimum"], data["gamma"], data["step_limit"], **budget, demonstration=demo)
+
+
+def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
+    """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
+    best = solve(product)
+    return TrainSetup.derive(product, config, best, grid_walk(product)), best
+
+
+def grid_walk(product: Product) -> int:
+    """The grid's height + width: the longest walk, which the step limit leaves room for."""
+    lay = Layout.of(product)
+    return lay.height + lay.width
 
 
 def describe_setup(

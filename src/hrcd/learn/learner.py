@@ -247,6 +247,14 @@ class QLearner:
         self.updates += 1
         return float(loss.item())
 
+    def start_from(self, agent: dict[str, Any], mixer: dict[str, Any]) -> None:
+        """Online and target networks from another run's weights (the optimiser afresh);
+        the mixer only where both have one (a policy file may carry none)."""
+        self.agent.load_state_dict(agent)
+        if self.mixer is not None and mixer:
+            self.mixer.load_state_dict(mixer)
+        self.update_targets()
+
     def update_targets(self) -> None:
         self.target_agent.load_state_dict(self.agent.state_dict())
         if self.mixer is not None and self.target_mixer is not None:

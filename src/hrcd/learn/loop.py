@@ -30,7 +30,7 @@ from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
 from hrcd.learn.acting import GreedyRollout, collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.config import TrainConfig, TrainSetup, obs_options
 from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.sinks import Sink
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
@@ -38,7 +38,7 @@ from hrcd.product import Product
 from hrcd.runs import converged_episode
 from hrcd.schedule import Plan, at_optimum, gap, plan_from_json
 
-__all__ = ["TrainResult", "Trainer"]
+__all__ = ["TrainResult", "Trainer", "demonstration_batch", "make_vec"]
 
 
 @dataclass
@@ -78,7 +78,8 @@ def memory_estimate(
     """Bytes a run allocates for its episodes: the replay buffer, one iteration's collection
     and a sampled batch (three copies: the batch, its float observations, the unroll)."""
     T = step_limit
-    per_step = 2 * obs_size + 4 * state_size + 8 + 24  # obs bytes, state, masks, the rest
+    obs_bytes = 1 if config.obs == "paper" else 4  # as EpisodeBuffer stores them
+    per_step = 2 * obs_bytes * obs_size + 4 * state_size + 8 + 24  # obs, state, masks, the rest
     replay = capacity * (T + 1) * per_step
     collect = config.num_envs * (T + 1) * (8 * obs_size + 4 * state_size + 48)
     batch = (
@@ -106,6 +107,56 @@ def check_memory(
             f"{format_bytes(limit)}: lower TrainConfig.buffer_size or episode_limit, or set "
             "HRCD_MEMORY_GIB"
         )
+
+
+def make_vec(
+    product: Product,
+    config: TrainConfig,
+    setup: TrainSetup,
+    num_envs: int,
+    seed: int,
+    deterministic: bool,
+) -> VecEnv:
+    """The vectorized env as a run's config and setup make it."""
+    c = config
+    return VecEnv(
+        product,
+        num_envs,
+        seed=seed,
+        deterministic=deterministic,
+        max_steps=setup.step_limit,
+        **obs_options(c),
+        lag_weight=c.shaping_lag if c.shaping else None,
+        walk_weight=c.shaping_walk if c.shaping else 0.0,
+        backend=c.env_backend,
+    )
+
+
+def demonstration_batch(
+    product: Product,
+    config: TrainConfig,
+    setup: TrainSetup,
+    agent: Agent,
+    device: torch.device,
+    copies: int,
+) -> EpisodeBatch:
+    """The solver's plan walked through the env, stored as a trainer stores its own
+    episodes (same observations, shaping and termination), ``copies`` times."""
+    c, demo = config, setup.demonstration
+    if not demo:
+        raise ValueError("demonstrations asked for, but the setup carries none")
+    batch, _, _ = collect(
+        make_vec(product, c, setup, 1, 0, True),
+        agent,
+        0.0,
+        np.random.default_rng(0),  # not the run's generator: it is not drawn from
+        c.masked,
+        device,
+        setup.gamma if c.shaping else None,
+        c.timeout_charge,
+        scripted=demo,
+    )
+    return EpisodeBatch(*(x.repeat_interleave(copies, dim=0) for x in batch))
 
 
 class Trainer:
@@ -139,7 +190,12 @@ class Trainer:
             task_features(product),
         )
         self.buffer = EpisodeBuffer(
-            capacity, self.vec.core.max_steps, self.vec.obs_size, self.vec.state_size, 4
+            capacity,
+            self.vec.core.max_steps,
+            self.vec.obs_size,
+            self.vec.state_size,
+            4,
+            one_hot_obs=config.obs == "paper",
         )
         if config.demonstrations:
             self.buffer.pin(self._demonstration(config.demonstrations))
@@ -152,39 +208,12 @@ class Trainer:
         self.best: tuple[int, Plan] | None = None
 
     def _env(self, num_envs: int, *, seed: int, deterministic: bool) -> VecEnv:
-        """The vectorized env as this run's config and setup make it."""
-        c = self.cfg
-        return VecEnv(
-            self.product,
-            num_envs,
-            seed=seed,
-            deterministic=deterministic,
-            max_steps=self.setup.step_limit,
-            agent_id=True,
-            last_action=True,
-            lag_weight=c.shaping_lag if c.shaping else None,
-            walk_weight=c.shaping_walk if c.shaping else 0.0,
-            backend=c.env_backend,
-        )
+        return make_vec(self.product, self.cfg, self.setup, num_envs, seed, deterministic)
 
     def _demonstration(self, copies: int) -> EpisodeBatch:
-        """The solver's plan walked through the env, stored as the trainer stores its own
-        episodes (same observations, shaping and termination), ``copies`` times."""
-        c, demo = self.cfg, self.setup.demonstration
-        if not demo:
-            raise ValueError("demonstrations asked for, but the setup carries none")
-        batch, _, _ = collect(
-            self._env(1, seed=0, deterministic=True),
-            self.agent,
-            0.0,
-            np.random.default_rng(0),  # not the run's generator: it is not drawn from
-            c.masked,
-            self.learner.device,
-            self.setup.gamma if c.shaping else None,
-            c.timeout_charge,
-            scripted=demo,
+        return demonstration_batch(
+            self.product, self.cfg, self.setup, self.agent, self.learner.device, copies
         )
-        return EpisodeBatch(*(x.repeat_interleave(copies, dim=0) for x in batch))
 
     @property
     def agent(self) -> Agent:
@@ -200,7 +229,13 @@ class Trainer:
         return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
 
     def evaluate(self) -> GreedyRollout:
-        return greedy_rollout(self.product, self.agent, self.learner.device, self.setup.step_limit)
+        return greedy_rollout(
+            self.product,
+            self.agent,
+            self.learner.device,
+            self.setup.step_limit,
+            task_view=self.cfg.obs == "features",
+        )
 
     def run(self) -> TrainResult:
         c = self.cfg

@@ -12,17 +12,24 @@ import torch
 from rich.console import Console
 
 from hrcd.env.core import Core
-from hrcd.env.layout import Layout
 from hrcd.learn.acting import GreedyRollout, greedy_rollout
-from hrcd.learn.config import TrainConfig, TrainSetup, describe_setup
+from hrcd.learn.config import (
+    ARCHITECTURE,
+    TrainConfig,
+    TrainSetup,
+    describe_setup,
+    grid_walk,
+    obs_options,
+    solve_setup,
+)
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import Trainer, TrainResult
+from hrcd.learn.policy import POLICY_FILE, Policy, is_generalist_run, load_policy_file
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.product import Product
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
 from hrcd.schedule import Plan
-from hrcd.solver import solve
 
 __all__ = [
     "load_checkpoint",
@@ -35,18 +42,6 @@ __all__ = [
 ]
 
 
-def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
-    """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
-    best = solve(product)
-    return TrainSetup.derive(product, config, best, _grid(product)), best
-
-
-def _grid(product: Product) -> int:
-    """The grid's height + width: the longest walk, which the step limit leaves room for."""
-    lay = Layout.of(product)
-    return lay.height + lay.width
-
-
 def run_training(
     product: Product,
     product_path: Path,
@@ -57,9 +52,14 @@ def run_training(
     on_row: Callable[[Mapping[str, float]], None] | None = None,
     overwrite: bool = False,
     product_text: str | None = None,
+    init: Path | None = None,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes.
+
+    With ``init`` (a policy file, :mod:`hrcd.learn.policy`) the networks start from its
+    weights, and the config from its architecture (observation, mixer, sizes) unless
+    ``overrides`` say otherwise: fine-tuning a generalist on one product.
 
     The run directory keeps a copy of ``product_path``, or ``product_text`` where the
     product trained on is not the file (failures scaled, for example).
@@ -67,7 +67,11 @@ def run_training(
     A directory that already holds a run is refused unless ``overwrite`` (continue one with
     :func:`resume_training`); one that another process is writing is refused in any case.
     """
-    cfg = replace(TrainConfig(), **overrides)
+    start = load_policy_file(init) if init is not None else None
+    base = TrainConfig()
+    if start is not None:
+        base = replace(base, **{k: getattr(start.config, k) for k in ARCHITECTURE})
+    cfg = replace(base, **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
     run = RunDir(run_dir)
@@ -80,10 +84,17 @@ def run_training(
         setup, optimum = solve_setup(product, cfg)
         if console is not None:
             console.print(
-                describe_setup(cfg, setup, optimum.makespan, _grid(product), len(product.tasks))
+                describe_setup(cfg, setup, optimum.makespan, grid_walk(product), len(product.tasks))
             )
         # built before anything is written: a run refused here (memory) leaves no files
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
+        if start is not None:
+            try:
+                trainer.learner.start_from(start.agent.state_dict(), start.mixer)
+            except (RuntimeError, KeyError) as exc:
+                raise RunError(f"{init}: its networks do not fit this run's ({exc})") from None
+            if console is not None:
+                console.print(f"starting from the weights of {init}")
         run.clear_outputs()
         run.checkpoint_path.unlink(missing_ok=True)
         run.write_product(product_path, product_text)
@@ -212,7 +223,7 @@ def load_policy(run_dir: Path) -> tuple[Product, TrainConfig, TrainSetup, Agent]
     state = load_checkpoint(run)
     product = run.read_product()
     cfg = _config(state, run)
-    obs_size = Core(product, 1, agent_id=True, last_action=True).obs_size
+    obs_size = Core(product, 1, **obs_options(cfg)).obs_size
     agent = build_agent(cfg, obs_size, 4)
     try:
         agent.load_state_dict(state["agent"])
@@ -234,10 +245,29 @@ def _mismatch(run: RunDir, exc: Exception) -> RunError:
     return RunError(f"{run.checkpoint_path}: does not fit {run.product_path} ({reason})")
 
 
-def load_rollout(run_dir: Path) -> tuple[Product, GreedyRollout, TrainSetup]:
-    """The product, the checkpoint's greedy rollout and the run's setup (J*, step limit)."""
-    product, _, setup, agent = load_policy(run_dir)
-    return product, greedy_rollout(product, agent, torch.device("cpu"), setup.step_limit), setup
+def load_rollout(
+    run_dir: Path, product: Product | None = None
+) -> tuple[Product, GreedyRollout, TrainSetup]:
+    """The product, the checkpoint's greedy rollout and the run's setup (J*, step limit).
+
+    With ``product``, the run's policy plans that product instead of its own, without
+    training (:class:`hrcd.learn.policy.Policy`). A generalist run (``hrcd train
+    --products``) has no product of its own and needs one.
+    """
+    run = RunDir(run_dir)
+    if is_generalist_run(run):
+        if product is None:
+            raise RunError(f"{run_dir}: a run on many products: give the one to plan (--product)")
+        setup, rollout = load_policy_file(run.path / POLICY_FILE).plan(product)
+        return product, rollout, setup
+    trained_on, cfg, setup, agent = load_policy(run_dir)
+    if product is not None:
+        setup, rollout = Policy(cfg, agent, {}, run.path).plan(product)
+        return product, rollout, setup
+    rollout = greedy_rollout(
+        trained_on, agent, torch.device("cpu"), setup.step_limit, task_view=cfg.obs == "features"
+    )
+    return trained_on, rollout, setup
 
 
 def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:

@@ -36,7 +36,8 @@ def policy_runners(
     run_dir: Path,
 ) -> tuple[Callable[[Model, npt.NDArray[np.int64]], Outcomes], ...]:
     """(grid world J, retimed J) runners of the run's greedy policy."""
-    product, _, _, agent = load_policy(run_dir)
+    product, cfg, _, agent = load_policy(run_dir)
+    task_view = cfg.obs == "features"
     # the two runners share one batch of episodes: the last (model, draws) and its result,
     # held (not keyed by id: a later array could reuse a freed one's address)
     last: list[tuple[Model, npt.NDArray[np.int64], tuple[Outcomes, Outcomes]]] = []
@@ -45,14 +46,14 @@ def policy_runners(
         if not last or last[0][0] is not model or last[0][1] is not draws:
             if [t.id for t in model.product.tasks] != [t.id for t in product.tasks]:
                 raise RunError(f"{run_dir}: trained on '{product.name}', not on this product")
-            last[:] = [(model, draws, _run(model, agent, draws))]
+            last[:] = [(model, draws, _run(model, agent, draws, task_view))]
         return last[0][2]
 
     return (lambda m, d: both(m, d)[0], lambda m, d: both(m, d)[1])
 
 
 def _run(
-    model: Model, agent: torch.nn.Module, draws: npt.NDArray[np.int64]
+    model: Model, agent: torch.nn.Module, draws: npt.NDArray[np.int64], task_view: bool
 ) -> tuple[Outcomes, Outcomes]:
     unique, inverse = np.unique(draws, axis=0, return_inverse=True)
     inv = inverse.reshape(-1)
@@ -63,7 +64,7 @@ def _run(
     retimed_span = np.zeros(len(unique), dtype=np.int64)
     for lo in range(0, len(unique), BATCH):
         rows = unique[lo : lo + BATCH]
-        j, steps, failures, orders = _grid_episodes(model, agent, rows)
+        j, steps, failures, orders = _grid_episodes(model, agent, rows, task_view)
         walk[lo : lo + len(rows)], span[lo : lo + len(rows)] = j, steps
         take[lo : lo + len(rows)] = failures
         for b, row in enumerate(rows):
@@ -76,7 +77,7 @@ def _run(
 
 
 def _grid_episodes(
-    model: Model, agent: torch.nn.Module, rows: npt.NDArray[np.int64]
+    model: Model, agent: torch.nn.Module, rows: npt.NDArray[np.int64], task_view: bool
 ) -> tuple[
     npt.NDArray[np.float64],
     npt.NDArray[np.int64],
@@ -84,7 +85,7 @@ def _grid_episodes(
     list[dict[Role, list[str]]],
 ]:
     B = len(rows)
-    core = Core(model.product, B, agent_id=True, last_action=True)
+    core = Core(model.product, B, agent_id=True, last_action=True, task_view=task_view)
     envs = np.arange(B)
     core.reset(envs, [np.random.default_rng(0)] * B)
     core.fail_at[:] = rows  # the common draws, not the env's own

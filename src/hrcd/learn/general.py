@@ -1,0 +1,398 @@
+"""One policy for many products (``hrcd train --products SPEC``): a generalist.
+
+The agents see each viewed block's features (``obs="features"``, scaled within its product)
+and QMIX mixes with the attention mixer, whose weights do not depend on the number of tasks,
+so one set of weights acts on any product. Training draws a product of the pool for every
+collection round (its ``num_envs`` parallel episodes), keeps each product's episodes in a
+replay of their own (a product's states have its own length) and takes each gradient step
+on a batch of one product, the mixer given that product's task features and γ. Rewards are
+divided by the product's J* (× 100), so that a product with large costs does not outweigh
+the others; a product's greedy policy is unchanged by that.
+
+Every ``eval_interval`` episodes the greedy policy plans a fixed held-out set of products it
+never trains on, zero-shot, and the row (finished plans, median and worst gap to J*) goes to
+``DIR/zero_shot.csv``. The policy at the end (not the best on the held-out set, which would
+make that set part of training) is written to ``DIR/policy.pt``
+(:mod:`hrcd.learn.policy`).
+
+A pool SPEC is a directory of product files, or a generator range written as comma-separated
+``key=value``: ``tasks`` (N or LO-HI), ``modes`` (``dag``, ``layered`` or ``dag+layered``),
+``fail`` (the robot's per-screw failure probability, P or LO-HI), ``count`` and ``seed``.
+Product k of a range is :func:`hrcd.generate` with a task count, mode and failure
+probability drawn from ``(seed, k)``, and generator seed 1,000,000 + 100,000 × seed + k (the
+held-out set 2,000,000 + …), so that neither meets the small seeds of the examples and
+benchmarks.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from rich.console import Console
+
+from hrcd import generate
+from hrcd.env.features import task_features
+from hrcd.files import write_atomic
+from hrcd.learn.acting import collect, greedy_rollout
+from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
+from hrcd.learn.config import TrainConfig, TrainSetup, solve_setup
+from hrcd.learn.learner import QLearner
+from hrcd.learn.loop import demonstration_batch, make_vec
+from hrcd.learn.modules import AttentionMixer
+from hrcd.learn.policy import POLICY_FILE, POOL_FILE, save_policy
+from hrcd.product import Product, ProductError, load_product
+from hrcd.runs import RunDir, RunError
+from hrcd.schedule import gap
+
+__all__ = [
+    "GENERALIST_EPISODES",
+    "ZERO_SHOT_FILE",
+    "GeneralistTrainer",
+    "PoolSpec",
+    "products_of",
+    "train_generalist",
+]
+
+GENERALIST_EPISODES = 20_000
+"""The default episode budget of a run on many products (5 × the paper module's)."""
+GENERALIST_EVAL_INTERVAL = 512
+HELD_OUT_COUNT = 10
+REWARD_SCALE = 100.0
+"""A product's rewards are × REWARD_SCALE / J*: its optimal episode returns about −100."""
+ZERO_SHOT_FILE = "zero_shot.csv"
+ZERO_SHOT = ("episode", "wall_seconds", "epsilon", "loss", "finished", "median_gap", "worst_gap")
+TRAIN_SEED_BASE, HELD_OUT_SEED_BASE, SEED_STRIDE = 1_000_000, 2_000_000, 100_000
+Mode = Literal["layered", "dag"]
+
+
+@dataclass(frozen=True)
+class PoolSpec:
+    """A generator range of products (see the module docstring)."""
+
+    tasks: tuple[int, int] = (9, 12)
+    modes: tuple[Mode, ...] = ("dag", "layered")
+    fail: tuple[float, float] = (0.0, 0.0)
+    count: int = 32
+    seed: int = 0
+
+    @classmethod
+    def parse(cls, text: str) -> PoolSpec:
+        """``tasks=9-12,modes=dag+layered,fail=0-0.2,count=32,seed=0`` (any subset)."""
+        spec = cls()
+        for item in filter(None, (s.strip() for s in text.split(","))):
+            key, eq, value = item.partition("=")
+            if not eq:
+                raise ValueError(f"'{item}': expected KEY=VALUE")
+            try:
+                spec = spec._with(key.strip(), value.strip())
+            except ValueError as exc:
+                raise ValueError(f"'{item}': {exc}") from None
+        return spec
+
+    def _with(self, key: str, value: str) -> PoolSpec:
+        if key == "tasks":
+            lo, hi = _span(value, int)
+            if not 2 <= lo <= hi <= 200:
+                raise ValueError("task counts from 2 to 200, low to high")
+            return replace(self, tasks=(lo, hi))
+        if key == "modes":
+            modes = tuple(value.split("+"))
+            if not modes or any(m not in ("dag", "layered") for m in modes):
+                raise ValueError("modes are dag, layered or dag+layered")
+            return replace(self, modes=modes)  # type: ignore[arg-type]
+        if key == "fail":
+            a, b = _span(value, float)
+            if not 0.0 <= a <= b < 1.0:
+                raise ValueError("failure probabilities in [0, 1), low to high")
+            return replace(self, fail=(a, b))
+        if key == "count":
+            if (n := int(value)) < 1:
+                raise ValueError("count must be positive")
+            return replace(self, count=n)
+        if key == "seed":
+            if (n := int(value)) < 0:
+                raise ValueError("seed must be >= 0")
+            return replace(self, seed=n)
+        raise ValueError(f"unknown key '{key}' (tasks, modes, fail, count, seed)")
+
+    def products(self, *, held_out: bool = False, count: int | None = None) -> list[Product]:
+        base = (HELD_OUT_SEED_BASE if held_out else TRAIN_SEED_BASE) + SEED_STRIDE * self.seed
+        out = []
+        for k in range(self.count if count is None else count):
+            rng = np.random.default_rng([self.seed, k, int(held_out)])
+            n = int(rng.integers(self.tasks[0], self.tasks[1] + 1))
+            fail = float(rng.uniform(*self.fail)) if self.fail[1] > 0 else 0.0
+            mode = self.modes[k % len(self.modes)]
+            out.append(generate(n, mode, base + k, fail_prob=round(fail, 3)))
+        return out
+
+
+def _span(value: str, kind: Callable[[str], Any]) -> tuple[Any, Any]:
+    lo, _, hi = value.partition("-")
+    return kind(lo), kind(hi or lo)
+
+
+def products_of(spec: str) -> tuple[list[Product], PoolSpec]:
+    """The products of a SPEC (a directory of product files or a generator range), and the
+    generator range its held-out set is drawn from."""
+    path = Path(spec)
+    if path.is_dir():
+        files = sorted(f for f in path.iterdir() if f.suffix in (".yaml", ".yml", ".json"))
+        if not files:
+            raise ProductError(f"{path}: no product files (*.yaml, *.yml, *.json) in it")
+        products = [load_product(f) for f in files]
+        sizes = [len(p.tasks) for p in products]
+        return products, PoolSpec(tasks=(max(2, min(sizes)), max(sizes)))
+    if "=" not in spec:
+        raise ProductError(
+            f"--products {spec}: not a directory of product files, nor a generator range "
+            "(KEY=VALUE,…: tasks, modes, fail, count, seed)"
+        )
+    try:
+        pool = PoolSpec.parse(spec)
+    except ValueError as exc:
+        raise ProductError(f"--products {spec}: {exc}") from None
+    return pool.products(), pool
+
+
+@dataclass
+class _Member:
+    """One product of the pool or the held-out set, with what training it needs."""
+
+    product: Product
+    setup: TrainSetup
+    features: torch.Tensor
+    buffer: EpisodeBuffer | None = None
+
+
+class GeneralistTrainer:
+    """The run loop on many products (see the module docstring)."""
+
+    def __init__(
+        self,
+        pool: list[Product],
+        held_out: list[Product],
+        config: TrainConfig,
+        *,
+        run_dir: Path | None = None,
+        console: Console | None = None,
+    ) -> None:
+        if config.obs != "features":
+            raise ValueError("a policy for many products needs obs=features")
+        if config.algo == "qmix" and config.mixer != "attention":
+            raise ValueError(
+                "the hypernetwork mixer reads one product's fixed-length state: "
+                "use mixer=attention (or algo vdn or iql)"
+            )
+        self.cfg, self.run_dir, self.console = config, run_dir, console
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.episodes = config.episodes or GENERALIST_EPISODES
+        self.anneal = config.epsilon_anneal_episodes or self.episodes // 2
+        self.eval_interval = config.eval_interval or GENERALIST_EVAL_INTERVAL
+        self.members = [self._member(p) for p in pool]
+        self.held_out = [self._member(p) for p in held_out]
+        self.vecs = [
+            make_vec(m.product, config, m.setup, config.num_envs, config.seed * 1000 + i, True)
+            for i, m in enumerate(self.members)
+        ]
+        first = self.vecs[0]
+        self.learner = QLearner(
+            config,
+            first.obs_size,
+            first.state_size,
+            4,
+            self.members[0].setup.gamma,
+            task_features(self.members[0].product),
+        )
+        # each product's own replay: pinned demonstrations, then at least two batches
+        capacity = max(2 * config.batch_size, config.buffer_size // len(pool))
+        for m, vec in zip(self.members, self.vecs, strict=True):
+            m.buffer = EpisodeBuffer(
+                capacity + config.demonstrations,
+                m.setup.step_limit,
+                vec.obs_size,
+                vec.state_size,
+                4,
+                one_hot_obs=False,
+            )
+            if config.demonstrations:
+                m.buffer.pin(self._scaled(m, self._demonstration(m)))
+        self.episode = 0
+        self.rows: list[dict[str, float]] = []
+
+    def _member(self, product: Product) -> _Member:
+        setup, _ = solve_setup(product, self.cfg)
+        return _Member(product, setup, torch.from_numpy(task_features(product)))
+
+    def _demonstration(self, m: _Member) -> EpisodeBatch:
+        return demonstration_batch(
+            m.product,
+            self.cfg,
+            m.setup,
+            self.learner.agent,
+            self.learner.device,
+            self.cfg.demonstrations,
+        )
+
+    @staticmethod
+    def _scaled(m: _Member, batch: EpisodeBatch) -> EpisodeBatch:
+        return batch._replace(reward=batch.reward * (REWARD_SCALE / max(m.setup.optimum, 1e-9)))
+
+    def epsilon(self) -> float:
+        c = self.cfg
+        frac = min(1.0, self.episode / max(1, self.anneal))
+        return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
+
+    def _update(self, m: _Member) -> float:
+        assert m.buffer is not None
+        learner = self.learner
+        learner.gamma = m.setup.gamma
+        for mixer in (learner.mixer, learner.target_mixer):
+            if isinstance(mixer, AttentionMixer):
+                mixer.set_tasks(m.features)
+        return learner.update(*m.buffer.sample_marked(self.cfg.batch_size, self.rng))
+
+    def evaluate(self) -> list[float]:
+        """The held-out set's gaps to J*, zero-shot (inf where the rollout does not finish)."""
+        gaps = []
+        for m in self.held_out:
+            r = greedy_rollout(
+                m.product,
+                self.learner.agent,
+                self.learner.device,
+                m.setup.step_limit,
+                task_view=True,
+            )
+            gaps.append(math.inf if r.plan is None else gap(r.plan.objective, m.setup.optimum))
+        return gaps
+
+    def run(self) -> list[dict[str, float]]:
+        c = self.cfg
+        start = time.perf_counter()
+        losses: list[float] = []
+        next_eval = self.eval_interval
+        last_target = 0
+        while self.episode < self.episodes:
+            if c.seconds is not None and time.perf_counter() - start >= c.seconds:
+                break
+            k = int(self.rng.integers(len(self.members)))
+            m, eps = self.members[k], self.epsilon()
+            batch, _, _ = collect(
+                self.vecs[k],
+                self.learner.agent,
+                eps,
+                self.rng,
+                c.masked,
+                self.learner.device,
+                m.setup.gamma if c.shaping else None,
+                c.timeout_charge,
+            )
+            assert m.buffer is not None
+            m.buffer.add(self._scaled(m, batch))
+            self.episode += c.num_envs
+            ready = [
+                x for x in self.members if x.buffer is not None and x.buffer.size >= c.batch_size
+            ]
+            for _ in range(c.updates_per_iteration if ready else 0):
+                losses.append(self._update(ready[int(self.rng.integers(len(ready)))]))
+            if self.episode - last_target >= c.target_update_interval:
+                self.learner.update_targets()
+                last_target = self.episode
+            if self.episode >= next_eval:
+                next_eval += self.eval_interval
+                self._evaluate_row(time.perf_counter() - start, eps, losses)
+                losses = []
+        if not self.rows or self.rows[-1]["episode"] != self.episode:
+            self._evaluate_row(time.perf_counter() - start, self.epsilon(), losses)
+        return self.rows
+
+    def _evaluate_row(self, wall: float, eps: float, losses: list[float]) -> None:
+        gaps = self.evaluate()
+        finished = [g for g in gaps if math.isfinite(g)]
+        row = {
+            "episode": self.episode,
+            "wall_seconds": round(wall, 3),
+            "epsilon": round(eps, 6),
+            "loss": float(np.mean(losses)) if losses else math.nan,
+            "finished": len(finished),
+            "median_gap": float(np.median(gaps)),
+            "worst_gap": max(finished) if finished else math.nan,
+        }
+        self.rows.append(row)
+        if self.run_dir is not None:
+            _append_row(self.run_dir / ZERO_SHOT_FILE, row)
+            save_policy(
+                self.run_dir / POLICY_FILE, self.cfg, self.learner.agent, self.learner.mixer
+            )
+        if self.console is not None:
+            self.console.print(
+                f"episode {self.episode:,}: zero-shot on {len(gaps)} held-out products, "
+                f"{len(finished)} finish, median gap {_pct(row['median_gap'])}, "
+                f"worst finished {_pct(row['worst_gap'])}  ({wall:.0f} s)"
+            )
+
+
+def _pct(x: float) -> str:
+    return "—" if math.isnan(x) else ("none" if math.isinf(x) else f"{x:.2%}")
+
+
+def _append_row(path: Path, row: dict[str, float]) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=ZERO_SHOT)
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def train_generalist(
+    spec: str,
+    run_dir: Path,
+    *,
+    held_out: str | None = None,
+    console: Console | None = None,
+    overwrite: bool = False,
+    **overrides: Any,
+) -> GeneralistTrainer:
+    """Train one policy on the products of ``spec`` into ``run_dir`` (see the module
+    docstring); ``held_out`` is a SPEC of its own, else ten products of the pool's generator
+    range that the pool does not hold."""
+    pool, gen = products_of(spec)
+    if held_out is not None:
+        tests, _ = products_of(held_out)
+    else:
+        tests = gen.products(held_out=True, count=HELD_OUT_COUNT)
+    overrides.setdefault("obs", "features")
+    overrides.setdefault("mixer", "attention")
+    config = TrainConfig.from_dict(overrides)
+    run = RunDir(run_dir)
+    if run.path.exists() and any(run.path.iterdir()) and not overwrite:
+        raise RunError(f"{run_dir}: not empty; give another --out, or --overwrite")
+    run.path.mkdir(parents=True, exist_ok=True)
+    (run.path / ZERO_SHOT_FILE).unlink(missing_ok=True)
+    write_atomic(
+        run.path / POOL_FILE,
+        json.dumps(
+            {
+                "spec": spec,
+                "held_out_spec": held_out,
+                "config": config.to_dict(),
+                "products": [p.name for p in pool],
+                "held_out": [p.name for p in tests],
+            },
+            indent=2,
+        ),
+    )
+    trainer = GeneralistTrainer(pool, tests, config, run_dir=run.path, console=console)
+    trainer.run()
+    return trainer

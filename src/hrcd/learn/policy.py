@@ -1,0 +1,127 @@
+"""A trained policy on its own: the agents' weights and the config that built them, in one
+small file that plans products it was not trained on.
+
+Only a policy that sees the blocks' features (``TrainConfig.obs = "features"``) can: the
+paper's observation says where a task is, not what it costs or takes, so its policy is
+bound to the product it was trained on. Planning a product solves it once (J* for the gap,
+and the step limit the run's config derives from the optimal makespan), then rolls the
+greedy policy out in the deterministic grid world.
+
+The file (``policy.pt``, read with ``torch.load(weights_only=True)``) holds
+``format = "hrcd-policy"``, ``version``, ``config`` (a TrainConfig as a dict), ``agent``
+(the shared agent network's weights) and ``mixer`` (the mixer's, for fine-tuning; empty
+where the algorithm has none).
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from hrcd.env.core import ACTIONS, Core
+from hrcd.files import atomic_path
+from hrcd.learn.acting import GreedyRollout, greedy_rollout
+from hrcd.learn.config import TrainConfig, TrainSetup, obs_options, solve_setup
+from hrcd.learn.learner import Agent, build_agent
+from hrcd.product import Product
+from hrcd.runs import RunDir, RunError
+
+__all__ = [
+    "POLICY_FILE",
+    "POOL_FILE",
+    "Policy",
+    "generalist_path",
+    "is_generalist_run",
+    "load_policy_file",
+    "obs_size",
+    "save_policy",
+]
+
+POLICY_FILE = "policy.pt"
+POOL_FILE = "products.json"
+"""What a run on many products (``hrcd train --products``) trained and evaluated on."""
+FORMAT, VERSION = "hrcd-policy", 1
+
+
+def obs_size(config: TrainConfig) -> int:
+    """The agents' input size, which depends on the observation options, not the product."""
+    from hrcd import generate
+
+    return Core(generate(1), 1, **obs_options(config)).obs_size
+
+
+@dataclass
+class Policy:
+    config: TrainConfig
+    agent: Agent
+    mixer: dict[str, torch.Tensor]
+    source: Path
+
+    def plan(self, product: Product) -> tuple[TrainSetup, GreedyRollout]:
+        """The greedy plan of ``product``, with no training: its setup (J*, step limit) and
+        the rollout (whose plan is None where the rollout does not finish)."""
+        if self.config.obs != "features":
+            raise RunError(
+                f"{self.source}: trained with the paper's observation (obs=paper), which shows "
+                "where each task is but not what it costs: it cannot plan another product; "
+                "train with --set obs=features"
+            )
+        setup, _ = solve_setup(product, self.config)
+        rollout = greedy_rollout(
+            product, self.agent, torch.device("cpu"), setup.step_limit, task_view=True
+        )
+        return setup, rollout
+
+
+def save_policy(
+    path: Path, config: TrainConfig, agent: Agent, mixer: torch.nn.Module | None
+) -> None:
+    """Write the weights-only policy file (atomically)."""
+    state = {
+        "format": FORMAT,
+        "version": VERSION,
+        "config": config.to_dict(),
+        "agent": agent.state_dict(),
+        "mixer": mixer.state_dict() if mixer is not None else {},
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load_policy_file(path: Path) -> Policy:
+    """The policy in ``path``; a damaged or foreign file is a RunError naming it."""
+    try:
+        state: Any = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise RunError(f"{path}: no such policy file") from None
+    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+        raise RunError(f"{path}: not a readable policy file ({exc})") from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise RunError(f"{path}: not an hrcd policy file (no format: {FORMAT})")
+    if state.get("version") != VERSION:
+        raise RunError(f"{path}: policy file version {state.get('version')}, expected {VERSION}")
+    try:
+        config = TrainConfig.from_dict(dict(state["config"]))
+        agent = build_agent(config, obs_size(config), len(ACTIONS))
+        agent.load_state_dict(state["agent"])
+        agent.eval()
+        mixer = dict(state["mixer"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise RunError(f"{path}: the policy file is damaged ({exc})") from None
+    return Policy(config, agent, mixer, path)
+
+
+def generalist_path() -> Path:
+    """The pretrained generalist shipped with the package."""
+    return Path(str(resources.files("hrcd.learn") / "data" / "generalist.pt"))
+
+
+def is_generalist_run(run: RunDir) -> bool:
+    """A run directory of ``hrcd train --products``: a pool of products, none its own."""
+    return (run.path / POOL_FILE).is_file() and not run.product_path.exists()

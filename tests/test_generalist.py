@@ -1,0 +1,270 @@
+"""Policies that see what the blocks cost (obs="features") and plan products they were not
+trained on."""
+
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from hrcd import generate
+from hrcd.env import VecEnv
+from hrcd.env.features import VIEW_FEATURES
+from hrcd.product import Product, parse_product
+
+
+def _scaled(product: Product, factor: float, *, time_too: bool) -> Product:
+    """The product with every cost (and, with ``time_too``, the cost of time) × factor."""
+    d: dict[str, Any] = copy.deepcopy(product.to_dict())
+    for t in d["tasks"]:
+        t["base_cost"] = round(t["base_cost"] * factor, 6)
+        for role in ("human", "robot"):
+            if t.get(role):
+                t[role]["cost"] = round(t[role]["cost"] * factor, 6)
+    if time_too:
+        d["time_cost"] *= factor
+    return parse_product(d)
+
+
+def _observations(product: Product, steps: int = 60) -> np.ndarray:
+    env = VecEnv(product, 4, seed=1, agent_id=True, last_action=True, task_view=True)
+    obs, _, avail = env.reset()
+    rng, seen = np.random.default_rng(0), [obs]
+    for _ in range(steps):
+        out = env.step(np.argmax(rng.random(avail.shape) * avail, axis=-1))
+        seen.append(out.obs)
+        avail = out.avail
+    return np.stack(seen)
+
+
+def test_the_features_are_free_of_the_products_scale() -> None:
+    """Costs and the cost of time ×3 leave every observation as it was (the features are
+    scaled within the product); costs ×3 alone change the step-cost column, and only it."""
+    product = generate(9, "dag", 4, fail_prob=0.2)
+    base = _observations(product)
+    assert np.array_equal(base, _observations(_scaled(product, 3.0, time_too=True)))
+    cheaper_time = _observations(_scaled(product, 3.0, time_too=False))
+    differ = np.flatnonzero((base != cheaper_time).any(axis=(0, 1, 2)))
+    paper_size = base.shape[-1] - 9 * len(VIEW_FEATURES)
+    step_cost = VIEW_FEATURES.index("step_cost")
+    assert differ.size and all(
+        i >= paper_size and (i - paper_size) % len(VIEW_FEATURES) == step_cost for i in differ
+    )
+
+
+def hrcd(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hrcd.cli", *args], capture_output=True, text=True, check=False
+    )
+
+
+@pytest.fixture(scope="module")
+def feature_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Product]:
+    """A short obs=features run on a 6-task product."""
+    from hrcd.learn.training import run_training
+
+    tmp = tmp_path_factory.mktemp("features")
+    product = generate(6, "dag", 2)
+    path = tmp / "p.yaml"
+    path.write_text(yaml.safe_dump(product.to_dict(), sort_keys=False))
+    kw: dict[str, Any] = {"obs": "features", "mixer": "attention", "num_envs": 8}
+    run_training(product, path, tmp / "run", episodes=48, batch_size=8, eval_interval=16, **kw)
+    return tmp / "run", product
+
+
+def test_the_replay_keeps_the_features_exactly(feature_run: tuple[Path, Product]) -> None:
+    """The paper's one-hot observations are stored as bytes; the features are fractions and
+    must come back from the replay as the agents saw them."""
+    from hrcd.learn import Trainer
+    from hrcd.learn.acting import collect
+    from hrcd.learn.config import TrainConfig, TrainSetup
+
+    state = torch.load(feature_run[0] / "checkpoint.pt", weights_only=True)
+    cfg = TrainConfig.from_dict(state["config"])
+    trainer = Trainer(feature_run[1], cfg, TrainSetup.from_dict(state["setup"], cfg))
+    batch, _, _ = collect(
+        trainer.vec, trainer.agent, 1.0, np.random.default_rng(0), True, torch.device("cpu")
+    )
+    assert ((batch.obs > 0) & (batch.obs < 1)).any()  # fractions are there to lose
+    trainer.buffer.add(batch)
+    n = batch.obs.shape[0]
+    assert torch.equal(trainer.buffer.obs[:n, : batch.obs.shape[1]], batch.obs)
+
+
+def test_plan_another_product(feature_run: tuple[Path, Product], tmp_path: Path) -> None:
+    """``hrcd plan RUN --product FILE`` plans from the file alone: the same product under
+    another name gives the run's own answer, word for word; a paper-observation run refuses
+    in one line, exit status 2."""
+    run, product = feature_run
+    own = hrcd("plan", str(run), "--json")
+    renamed = {**product.to_dict(), "name": "the same module, renamed"}
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump(renamed, sort_keys=False))
+    theirs = hrcd("plan", str(run), "--product", str(other), "--json")
+    assert own.returncode == theirs.returncode and own.returncode in (0, 2), own.stderr
+    if own.returncode == 0:
+        assert json.loads(own.stdout) == json.loads(theirs.stdout)
+    else:  # a 48-episode policy may stall: then it stalls in the same place
+        assert own.stderr.split(": ", 1)[1] == theirs.stderr.split(": ", 1)[1]
+    bigger = tmp_path / "bigger.yaml"
+    bigger.write_text(yaml.safe_dump(generate(14, "layered", 3).to_dict(), sort_keys=False))
+    r = hrcd("plan", str(run), "--product", str(bigger))
+    assert r.returncode in (0, 2) and "Traceback" not in r.stderr
+    if r.returncode == 0:
+        assert "J*" in r.stdout  # a plan of all 14 tasks and its gap
+    else:
+        assert "14 tasks" in r.stderr or "tasks are left" in r.stderr
+
+
+def test_a_paper_observation_run_refuses_another_product(tmp_path: Path) -> None:
+    from hrcd.learn.training import run_training
+
+    product = generate(5, "dag", 1)
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(product.to_dict(), sort_keys=False))
+    run_training(product, path, tmp_path / "run", episodes=16, num_envs=8, batch_size=8)
+    r = hrcd("plan", str(tmp_path / "run"), "--product", str(path))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "obs=features" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_pool_spec_is_read_and_drawn_reproducibly() -> None:
+    from hrcd.learn.general import PoolSpec
+
+    spec = PoolSpec.parse("tasks=7-9, modes=dag+layered, fail=0.1-0.2, count=6, seed=3")
+    assert spec == PoolSpec((7, 9), ("dag", "layered"), (0.1, 0.2), 6, 3)
+    pool, again = spec.products(), spec.products()
+    assert [p.to_dict() for p in pool] == [p.to_dict() for p in again]
+    assert all(7 <= len(p.tasks) <= 9 for p in pool)
+    assert {p.mode for p in pool} == {"dag", "layered"}
+    fails = {t.robot.fail_prob for p in pool for t in p.tasks if t.robot and t.robot.fail_prob}
+    assert fails and all(0.1 <= f <= 0.2 for f in fails)
+    held = spec.products(held_out=True)
+    assert not {p.name for p in held} & {p.name for p in pool}  # never trained on
+    # the small seeds of the examples and benchmarks are not in a pool
+    assert all(int(p.name.rsplit("seed", 1)[1]) >= 1_000_000 for p in pool + held)
+    for bad, why in [
+        ("tasks=9-7", "low to high"),
+        ("modes=tree", "modes are"),
+        ("count=0", "positive"),
+        ("size=9", "unknown key"),
+        ("tasks", "KEY=VALUE"),
+        ("fail=1.5", "[0, 1)"),
+    ]:
+        with pytest.raises(ValueError, match=re_escape(why)):
+            PoolSpec.parse(bad)
+
+
+def re_escape(text: str) -> str:
+    import re
+
+    return re.escape(text)
+
+
+@pytest.fixture(scope="module")
+def generalist_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``hrcd train --products`` on three 5–6-task products, briefly."""
+    out = tmp_path_factory.mktemp("generalist") / "run"
+    r = hrcd(*GENERALIST_ARGS, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "zero-shot on 4 held-out products" in r.stdout
+    return out
+
+
+GENERALIST_ARGS = (
+    "train",
+    "--products",
+    "tasks=5-6,count=3",
+    "--held-out",
+    "tasks=5-6,count=4,seed=1",
+    "--episodes",
+    "96",
+    "--seed",
+    "2",
+    *("--set", "eval_interval=48", "--set", "num_envs=8", "--set", "batch_size=8"),
+)
+
+
+def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None:
+    """The run writes its pool, a zero-shot row per evaluation and a policy file; the same
+    seed gives the same rows; the policy plans a product from a file (or says in one line
+    where its rollout stalls), and a product-less run asks for one."""
+    import csv
+
+    from hrcd.learn.policy import load_policy_file
+
+    pool = json.loads((generalist_run / "products.json").read_text())
+    assert len(pool["products"]) == 3 and len(pool["held_out"]) == 4
+    rows = list(csv.DictReader((generalist_run / "zero_shot.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [48, 96]
+    assert all(0 <= int(r["finished"]) <= 4 for r in rows)
+    policy = load_policy_file(generalist_run / "policy.pt")
+    assert policy.config.obs == "features" and policy.config.mixer == "attention"
+    assert (generalist_run / "policy.pt").stat().st_size < 1_000_000
+    again = tmp_path / "again"
+    assert hrcd(*GENERALIST_ARGS, "--out", str(again)).returncode == 0
+    rows2 = list(csv.DictReader((again / "zero_shot.csv").open()))
+    drop = ("wall_seconds",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in rows] == [
+        {k: v for k, v in r.items() if k not in drop} for r in rows2
+    ]
+    product = tmp_path / "new.yaml"
+    product.write_text(yaml.safe_dump(generate(7, "dag", 11).to_dict(), sort_keys=False))
+    for args in (
+        ("plan", str(generalist_run), "--product", str(product)),
+        ("plan", str(generalist_run / "policy.pt"), "--product", str(product), "--json"),
+    ):
+        r = hrcd(*args)
+        assert "Traceback" not in r.stderr
+        if r.returncode == 0:
+            assert "J*" in r.stdout or json.loads(r.stdout)["makespan"] > 0
+        else:
+            assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+            assert "does not finish" in r.stderr
+    r = hrcd("plan", str(generalist_run))
+    assert r.returncode == 2 and "give the one to plan (--product)" in r.stderr
+
+
+def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path) -> None:
+    """``--init RUN_DIR``: the new run's networks start as the policy's, and its config takes
+    the policy's architecture (here no gradient step is taken: 8 episodes, batch 16)."""
+    from hrcd.learn.policy import load_policy_file
+
+    product = tmp_path / "p.yaml"
+    product.write_text(yaml.safe_dump(generate(6, "layered", 5).to_dict(), sort_keys=False))
+    out = tmp_path / "tuned"
+    r = hrcd(
+        "train", str(product), "--init", str(generalist_run), "--episodes", "8",
+        "--set", "num_envs=8", "--set", "batch_size=16", "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "starting from the weights of" in r.stdout
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert state["config"]["obs"] == "features" and state["config"]["mixer"] == "attention"
+    policy = load_policy_file(generalist_run / "policy.pt")
+    for key, value in policy.agent.state_dict().items():
+        assert torch.equal(state["agent"][key], value), key
+    for key, value in policy.mixer.items():
+        assert torch.equal(state["mixer"][key], value), key
+    r = hrcd("train", str(product), "--init", str(tmp_path / "nothing.pt"), "--out", str(out))
+    assert r.returncode == 2 and "no such policy file" in r.stderr
+
+
+def test_damaged_policy_files_are_one_line_errors(tmp_path: Path) -> None:
+    product = tmp_path / "p.yaml"
+    product.write_text(yaml.safe_dump(generate(5, "dag", 1).to_dict(), sort_keys=False))
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a policy")
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    for path, why in ((junk, "not a readable policy file"), (foreign, "not an hrcd policy")):
+        r = hrcd("plan", str(path), "--product", str(product))
+        assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr
