@@ -139,8 +139,8 @@ def test_a_paper_observation_run_refuses_another_product(tmp_path: Path) -> None
 def test_a_pool_spec_is_read_and_drawn_reproducibly() -> None:
     from hrcd.learn.general import PoolSpec
 
-    spec = PoolSpec.parse("tasks=7-9, modes=dag+layered, fail=0.1-0.2, count=6, seed=3")
-    assert spec == PoolSpec((7, 9), ("dag", "layered"), (0.1, 0.2), 6, 3)
+    spec = PoolSpec.parse("tasks=7-9, modes=dag+layered, fail=0.1-0.2, count=6, new=0, seed=3")
+    assert spec == PoolSpec((7, 9), ("dag", "layered"), (0.1, 0.2), 6, 0, 3)
     pool, again = spec.products(), spec.products()
     assert [p.to_dict() for p in pool] == [p.to_dict() for p in again]
     assert all(7 <= len(p.tasks) <= 9 for p in pool)
@@ -155,6 +155,7 @@ def test_a_pool_spec_is_read_and_drawn_reproducibly() -> None:
         ("tasks=9-7", "low to high"),
         ("modes=tree", "modes are"),
         ("count=0", "positive"),
+        ("new=-1", "fixed pool"),
         ("size=9", "unknown key"),
         ("tasks", "KEY=VALUE"),
         ("fail=1.5", "[0, 1)"),
@@ -201,8 +202,15 @@ def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None
 
     from hrcd.learn.policy import load_policy_file
 
+    from hrcd.learn.general import PoolSpec
+
     pool = json.loads((generalist_run / "products.json").read_text())
-    assert len(pool["products"]) == 3 and len(pool["held_out"]) == 4
+    # three to start with, and at episode 64 the stream's next one (new=64 by default)
+    spec = PoolSpec.parse("tasks=5-6,count=3")
+    assert pool["products"] == [spec.product(k).name for k in range(4)]
+    assert pool["held_out"] == [
+        p.name for p in PoolSpec.parse("tasks=5-6,count=4,seed=1").products(held_out=True)
+    ]
     rows = list(csv.DictReader((generalist_run / "zero_shot.csv").open()))
     assert [int(r["episode"]) for r in rows] == [48, 96]
     assert all(0 <= int(r["finished"]) <= 4 for r in rows)

@@ -857,6 +857,7 @@ def demo(
             f"More: hrcd simulate {product} --help",
             highlight=False,
         )
+    _demo_generalist(p, plan)
     if not train_qmix:
         return
     from hrcd.learn.training import run_training
@@ -884,6 +885,23 @@ def demo(
     from hrcd.report.html import write_report
 
     console.print(f"report: {write_report(out)}")
+
+
+def _demo_generalist(p: Product, optimum: Plan) -> None:
+    """The shipped generalist planning the product zero-shot (it never trained on it)."""
+    from hrcd.learn.policy import generalist_path, load_policy_file
+
+    console.rule("[bold]The pretrained generalist, zero-shot (no training on this product)")
+    policy = load_policy_file(generalist_path())
+    _, rollout = policy.plan(p)
+    if rollout.plan is None:
+        console.print(
+            f"its greedy rollout does not finish {p.name} (J* = {fmt_num(optimum.objective)}): "
+            "the generalist does not plan every product yet (docs/generalization.md)"
+        )
+        return
+    print_plan(console, p, rollout.plan, title="Planned zero-shot by the generalist")
+    console.print(_gap_line(rollout.plan, optimum.objective))
 
 
 def _print_manual(p: Product, plans: list[tuple[str, Plan]]) -> None:

@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from hrcd.algorithms import ALGOS
-from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.config import ARCHITECTURE, TrainConfig, TrainSetup
 from hrcd.learn.loop import Trainer, TrainResult
+from hrcd.learn.policy import load_policy_file
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import solve_setup
 from hrcd.product import Product
@@ -35,11 +36,16 @@ def train(
     episodes: int | None = None,
     seconds: float | None = None,
     out: str | Path | None = None,
+    init: str | Path | None = None,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``algo`` on ``product``; ``out`` gets metrics.csv and the checkpoint as the run
-    goes (``hrcd train`` writes the whole run directory)."""
+    goes (``hrcd train`` writes the whole run directory). ``init`` (a policy file) gives the
+    starting weights and the architecture, as ``hrcd train --init``."""
     base = TrainConfig.from_dict({"algo": algo, "seed": seed, "seconds": seconds})
+    start = load_policy_file(Path(init)) if init is not None else None
+    if start is not None:
+        base = replace(base, **{k: getattr(start.config, k) for k in ARCHITECTURE})
     cfg = replace(base, **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
@@ -53,4 +59,7 @@ def train(
         if cfg.tensorboard:
             sinks.append(TensorBoardSink(run.tensorboard_dir))
         checkpoint = run.checkpoint_path
-    return Trainer(product, cfg, setup, sinks=sinks, checkpoint=checkpoint).run()
+    trainer = Trainer(product, cfg, setup, sinks=sinks, checkpoint=checkpoint)
+    if start is not None:
+        trainer.learner.start_from(start.agent.state_dict(), start.mixer)
+    return trainer.run()

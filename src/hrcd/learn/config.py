@@ -44,7 +44,6 @@ EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 BUDGET_FIELDS = ("episodes", "epsilon_anneal_episodes", "eval_interval")
 """The TrainConfig fields that default to a product-derived value, and TrainSetup holds."""
 ARCHITECTURE = (
-    "algo",
     "rnn",
     "hidden_dim",
     "obs",
@@ -54,7 +53,8 @@ ARCHITECTURE = (
     "hypernet_embed",
 )
 """The TrainConfig fields that shape the networks: a run started from a policy's weights
-takes them from the policy."""
+takes them from the policy (its algorithm is the caller's; a mismatch is refused when the
+weights are loaded)."""
 DEMONSTRATION_REACH = 4
 """A walked demonstration may take up to this many default step limits; the default limit
 then grows to the walk's length, so that the demonstration ends as a finished episode."""

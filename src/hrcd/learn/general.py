@@ -2,26 +2,32 @@
 
 The agents see each viewed block's features (``obs="features"``, scaled within its product)
 and QMIX mixes with the attention mixer, whose weights do not depend on the number of tasks,
-so one set of weights acts on any product. Training draws a product of the pool for every
-collection round (its ``num_envs`` parallel episodes), keeps each product's episodes in a
-replay of their own (a product's states have its own length) and takes each gradient step
-on a batch of one product, the mixer given that product's task features and γ. Rewards are
-divided by the product's J* (× 100), so that a product with large costs does not outweigh
-the others; a product's greedy policy is unchanged by that.
+so one set of weights acts on any product. Training holds a pool of products; each
+collection round (``num_envs`` parallel episodes) draws one of them. Each product keeps its
+episodes in a replay of its own (a product's states have its own length), and each gradient
+step takes a batch of one product, the mixer given that product's task features and γ.
+Rewards are divided by the product's J* (× 100), so that a product with large costs does
+not outweigh the others; a product's greedy policy is unchanged by that.
+
+A generated pool streams: every ``new`` episodes the oldest product leaves (with its
+episodes) and the generator's next one comes in, with two collection rounds of its own, so a
+run sees hundreds of products while holding ``count``. Measured (docs/generalization.md): a
+fixed pool of 32 is learned (every pool product planned within a few percent) but not
+generalized from.
 
 Every ``eval_interval`` episodes the greedy policy plans a fixed held-out set of products it
 never trains on, zero-shot, and the row (finished plans, median and worst gap to J*) goes to
 ``DIR/zero_shot.csv``. The policy at the end (not the best on the held-out set, which would
-make that set part of training) is written to ``DIR/policy.pt``
-(:mod:`hrcd.learn.policy`).
+make that set part of training) is written to ``DIR/policy.pt`` (:mod:`hrcd.learn.policy`).
 
-A pool SPEC is a directory of product files, or a generator range written as comma-separated
-``key=value``: ``tasks`` (N or LO-HI), ``modes`` (``dag``, ``layered`` or ``dag+layered``),
-``fail`` (the robot's per-screw failure probability, P or LO-HI), ``count`` and ``seed``.
-Product k of a range is :func:`hrcd.generate` with a task count, mode and failure
-probability drawn from ``(seed, k)``, and generator seed 1,000,000 + 100,000 × seed + k (the
-held-out set 2,000,000 + …), so that neither meets the small seeds of the examples and
-benchmarks.
+A pool SPEC is a directory of product files (a fixed pool), or a generator range written as
+comma-separated ``key=value``: ``tasks`` (N or LO-HI), ``modes`` (``dag``, ``layered`` or
+``dag+layered``), ``fail`` (the robot's per-screw failure probability, P or LO-HI),
+``count`` (products held at once), ``new`` (episodes between two new products; 0: a fixed
+pool) and ``seed``. Product k of a range is :func:`hrcd.generate` with a task count, mode and
+failure probability drawn from ``(seed, k)`` and generator seed 1,000,000 + 100,000 × seed +
+k (the held-out set's 2,000,000 + …), so that neither meets the small seeds of the examples
+and benchmarks.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from rich.console import Console
 
 from hrcd import generate
 from hrcd.env.features import task_features
+from hrcd.env.vector import VecEnv
 from hrcd.files import write_atomic
 from hrcd.learn.acting import collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
@@ -82,11 +89,12 @@ class PoolSpec:
     modes: tuple[Mode, ...] = ("dag", "layered")
     fail: tuple[float, float] = (0.0, 0.0)
     count: int = 32
+    new: int = 64
     seed: int = 0
 
     @classmethod
     def parse(cls, text: str) -> PoolSpec:
-        """``tasks=9-12,modes=dag+layered,fail=0-0.2,count=32,seed=0`` (any subset)."""
+        """``tasks=9-12,modes=dag+layered,fail=0-0.2,count=32,new=64,seed=0`` (any subset)."""
         spec = cls()
         for item in filter(None, (s.strip() for s in text.split(","))):
             key, eq, value = item.partition("=")
@@ -118,22 +126,28 @@ class PoolSpec:
             if (n := int(value)) < 1:
                 raise ValueError("count must be positive")
             return replace(self, count=n)
+        if key == "new":
+            if (n := int(value)) < 0:
+                raise ValueError("new must be >= 0 (0: a fixed pool)")
+            return replace(self, new=n)
         if key == "seed":
             if (n := int(value)) < 0:
                 raise ValueError("seed must be >= 0")
             return replace(self, seed=n)
-        raise ValueError(f"unknown key '{key}' (tasks, modes, fail, count, seed)")
+        raise ValueError(f"unknown key '{key}' (tasks, modes, fail, count, new, seed)")
 
     def products(self, *, held_out: bool = False, count: int | None = None) -> list[Product]:
+        """The first ``count`` (default: the pool's) products of the range."""
+        return [self.product(k, held_out=held_out) for k in range(count or self.count)]
+
+    def product(self, k: int, *, held_out: bool = False) -> Product:
+        """Product k of the range (of its held-out set with ``held_out``)."""
         base = (HELD_OUT_SEED_BASE if held_out else TRAIN_SEED_BASE) + SEED_STRIDE * self.seed
-        out = []
-        for k in range(self.count if count is None else count):
-            rng = np.random.default_rng([self.seed, k, int(held_out)])
-            n = int(rng.integers(self.tasks[0], self.tasks[1] + 1))
-            fail = float(rng.uniform(*self.fail)) if self.fail[1] > 0 else 0.0
-            mode = self.modes[k % len(self.modes)]
-            out.append(generate(n, mode, base + k, fail_prob=round(fail, 3)))
-        return out
+        rng = np.random.default_rng([self.seed, k, int(held_out)])
+        n = int(rng.integers(self.tasks[0], self.tasks[1] + 1))
+        fail = float(rng.uniform(*self.fail)) if self.fail[1] > 0 else 0.0
+        mode = self.modes[k % len(self.modes)]
+        return generate(n, mode, base + k, fail_prob=round(fail, 3))
 
 
 def _span(value: str, kind: Callable[[str], Any]) -> tuple[Any, Any]:
@@ -142,8 +156,9 @@ def _span(value: str, kind: Callable[[str], Any]) -> tuple[Any, Any]:
 
 
 def products_of(spec: str) -> tuple[list[Product], PoolSpec]:
-    """The products of a SPEC (a directory of product files or a generator range), and the
-    generator range its held-out set is drawn from."""
+    """The first pool of a SPEC (a directory of product files or a generator range), and
+    the generator range its later products and its held-out set are drawn from (a
+    directory's streams nothing: ``new`` = 0)."""
     path = Path(spec)
     if path.is_dir():
         files = sorted(f for f in path.iterdir() if f.suffix in (".yaml", ".yml", ".json"))
@@ -151,11 +166,11 @@ def products_of(spec: str) -> tuple[list[Product], PoolSpec]:
             raise ProductError(f"{path}: no product files (*.yaml, *.yml, *.json) in it")
         products = [load_product(f) for f in files]
         sizes = [len(p.tasks) for p in products]
-        return products, PoolSpec(tasks=(max(2, min(sizes)), max(sizes)))
+        return products, PoolSpec(tasks=(max(2, min(sizes)), max(sizes)), new=0)
     if "=" not in spec:
         raise ProductError(
             f"--products {spec}: not a directory of product files, nor a generator range "
-            "(KEY=VALUE,…: tasks, modes, fail, count, seed)"
+            "(KEY=VALUE,…: tasks, modes, fail, count, new, seed)"
         )
     try:
         pool = PoolSpec.parse(spec)
@@ -171,11 +186,13 @@ class _Member:
     product: Product
     setup: TrainSetup
     features: torch.Tensor
+    vec: VecEnv | None = None
     buffer: EpisodeBuffer | None = None
 
 
 class GeneralistTrainer:
-    """The run loop on many products (see the module docstring)."""
+    """The run loop on many products (see the module docstring). ``source`` gives product
+    k of the stream (k counting on from the first pool), every ``new_every`` episodes."""
 
     def __init__(
         self,
@@ -183,6 +200,8 @@ class GeneralistTrainer:
         held_out: list[Product],
         config: TrainConfig,
         *,
+        source: Callable[[int], Product] | None = None,
+        new_every: int = 0,
         run_dir: Path | None = None,
         console: Console | None = None,
     ) -> None:
@@ -194,45 +213,48 @@ class GeneralistTrainer:
                 "use mixer=attention (or algo vdn or iql)"
             )
         self.cfg, self.run_dir, self.console = config, run_dir, console
+        self.source, self.new_every = source, new_every if source is not None else 0
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.episodes = config.episodes or GENERALIST_EPISODES
         self.anneal = config.epsilon_anneal_episodes or self.episodes // 2
         self.eval_interval = config.eval_interval or GENERALIST_EVAL_INTERVAL
-        self.members = [self._member(p) for p in pool]
-        self.held_out = [self._member(p) for p in held_out]
-        self.vecs = [
-            make_vec(m.product, config, m.setup, config.num_envs, config.seed * 1000 + i, True)
-            for i, m in enumerate(self.members)
-        ]
-        first = self.vecs[0]
-        self.learner = QLearner(
-            config,
-            first.obs_size,
-            first.state_size,
-            4,
-            self.members[0].setup.gamma,
-            task_features(self.members[0].product),
-        )
         # each product's own replay: pinned demonstrations, then at least two batches
-        capacity = max(2 * config.batch_size, config.buffer_size // len(pool))
-        for m, vec in zip(self.members, self.vecs, strict=True):
-            m.buffer = EpisodeBuffer(
-                capacity + config.demonstrations,
-                m.setup.step_limit,
-                vec.obs_size,
-                vec.state_size,
-                4,
-                one_hot_obs=False,
-            )
-            if config.demonstrations:
-                m.buffer.pin(self._scaled(m, self._demonstration(m)))
+        self.capacity = max(2 * config.batch_size, config.buffer_size // len(pool))
+        self.held_out = [self._member(p) for p in held_out]
+        first = self._member(pool[0])
+        vec = make_vec(first.product, config, first.setup, 1, 0, True)
+        self.learner = QLearner(
+            config, vec.obs_size, vec.state_size, 4, first.setup.gamma, first.features.numpy()
+        )
+        self.drawn = 0  # products that entered the pool
+        self.names: list[str] = []
+        self.members = [self._enter(p) for p in pool]
         self.episode = 0
         self.rows: list[dict[str, float]] = []
 
     def _member(self, product: Product) -> _Member:
         setup, _ = solve_setup(product, self.cfg)
         return _Member(product, setup, torch.from_numpy(task_features(product)))
+
+    def _enter(self, product: Product) -> _Member:
+        """A product joins the pool: its env (seeded by its place in the stream), its replay
+        and, with demonstrations, its walked optimal plan pinned there."""
+        c, m = self.cfg, self._member(product)
+        m.vec = make_vec(product, c, m.setup, c.num_envs, c.seed * 1000 + self.drawn, True)
+        m.buffer = EpisodeBuffer(
+            self.capacity + c.demonstrations,
+            m.setup.step_limit,
+            m.vec.obs_size,
+            m.vec.state_size,
+            4,
+            one_hot_obs=False,
+        )
+        if c.demonstrations:
+            m.buffer.pin(self._scaled(m, self._demonstration(m)))
+        self.drawn += 1
+        self.names.append(product.name)
+        return m
 
     def _demonstration(self, m: _Member) -> EpisodeBatch:
         return demonstration_batch(
@@ -276,30 +298,47 @@ class GeneralistTrainer:
             gaps.append(math.inf if r.plan is None else gap(r.plan.objective, m.setup.optimum))
         return gaps
 
+    def _collect(self, m: _Member) -> float:
+        """One round of ``num_envs`` episodes on ``m``; returns ε."""
+        c, eps = self.cfg, self.epsilon()
+        assert m.vec is not None and m.buffer is not None
+        batch, _, _ = collect(
+            m.vec,
+            self.learner.agent,
+            eps,
+            self.rng,
+            c.masked,
+            self.learner.device,
+            m.setup.gamma if c.shaping else None,
+            c.timeout_charge,
+        )
+        m.buffer.add(self._scaled(m, batch))
+        self.episode += c.num_envs
+        return eps
+
+    def _renew(self) -> None:
+        """The oldest product leaves; the stream's next one comes in and is collected on
+        until it holds a batch."""
+        assert self.source is not None
+        i = self.drawn % len(self.members)
+        m = self.members[i] = self._enter(self.source(self.drawn))
+        assert m.buffer is not None
+        while m.buffer.size < self.cfg.batch_size:
+            self._collect(m)
+
     def run(self) -> list[dict[str, float]]:
         c = self.cfg
         start = time.perf_counter()
         losses: list[float] = []
-        next_eval = self.eval_interval
+        next_eval, next_new = self.eval_interval, self.new_every
         last_target = 0
         while self.episode < self.episodes:
             if c.seconds is not None and time.perf_counter() - start >= c.seconds:
                 break
-            k = int(self.rng.integers(len(self.members)))
-            m, eps = self.members[k], self.epsilon()
-            batch, _, _ = collect(
-                self.vecs[k],
-                self.learner.agent,
-                eps,
-                self.rng,
-                c.masked,
-                self.learner.device,
-                m.setup.gamma if c.shaping else None,
-                c.timeout_charge,
-            )
-            assert m.buffer is not None
-            m.buffer.add(self._scaled(m, batch))
-            self.episode += c.num_envs
+            if self.new_every and self.episode >= next_new:
+                next_new += self.new_every
+                self._renew()
+            eps = self._collect(self.members[int(self.rng.integers(len(self.members)))])
             ready = [
                 x for x in self.members if x.buffer is not None and x.buffer.size >= c.batch_size
             ]
@@ -368,10 +407,12 @@ def train_generalist(
     docstring); ``held_out`` is a SPEC of its own, else ten products of the pool's generator
     range that the pool does not hold."""
     pool, gen = products_of(spec)
-    if held_out is not None:
-        tests, _ = products_of(held_out)
-    else:
+    if held_out is None:
         tests = gen.products(held_out=True, count=HELD_OUT_COUNT)
+    elif Path(held_out).is_dir():
+        tests, _ = products_of(held_out)
+    else:  # a range's held-out seeds: never a pool's, whatever the two specs' seeds
+        tests = products_of(held_out)[1].products(held_out=True)
     overrides.setdefault("obs", "features")
     overrides.setdefault("mixer", "attention")
     config = TrainConfig.from_dict(overrides)
@@ -380,19 +421,27 @@ def train_generalist(
         raise RunError(f"{run_dir}: not empty; give another --out, or --overwrite")
     run.path.mkdir(parents=True, exist_ok=True)
     (run.path / ZERO_SHOT_FILE).unlink(missing_ok=True)
-    write_atomic(
-        run.path / POOL_FILE,
-        json.dumps(
-            {
-                "spec": spec,
-                "held_out_spec": held_out,
-                "config": config.to_dict(),
-                "products": [p.name for p in pool],
-                "held_out": [p.name for p in tests],
-            },
-            indent=2,
-        ),
+    trainer = GeneralistTrainer(
+        pool,
+        tests,
+        config,
+        source=gen.product if gen.new else None,
+        new_every=gen.new,
+        run_dir=run.path,
+        console=console,
     )
-    trainer = GeneralistTrainer(pool, tests, config, run_dir=run.path, console=console)
+
+    def pool_file() -> None:
+        info = {
+            "spec": spec,
+            "held_out_spec": held_out,
+            "config": config.to_dict(),
+            "products": trainer.names,
+            "held_out": [m.product.name for m in trainer.held_out],
+        }
+        write_atomic(run.path / POOL_FILE, json.dumps(info, indent=2))
+
+    pool_file()  # before training: the directory says what it is while the run goes
     trainer.run()
+    pool_file()  # every product the run drew
     return trainer
