@@ -46,6 +46,8 @@ def _row(policy: Policy, product: Product) -> tuple[float, float]:
 
 
 def _set(policy: Policy, name: str, products: list[Product]) -> None:
+    if not products:
+        return
     print(f"\n{name}")
     print(f"{'product':<34} {'tasks':>5} {'J*':>8} {'gap':>11}")
     gaps, start = [], time.perf_counter()

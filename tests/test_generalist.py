@@ -200,9 +200,8 @@ def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None
     where its rollout stalls), and a product-less run asks for one."""
     import csv
 
-    from hrcd.learn.policy import load_policy_file
-
     from hrcd.learn.general import PoolSpec
+    from hrcd.learn.policy import load_policy_file
 
     pool = json.loads((generalist_run / "products.json").read_text())
     # three to start with, and at episode 64 the stream's next one (new=64 by default)
@@ -276,3 +275,30 @@ def test_damaged_policy_files_are_one_line_errors(tmp_path: Path) -> None:
     for path, why in ((junk, "not a readable policy file"), (foreign, "not an hrcd policy")):
         r = hrcd("plan", str(path), "--product", str(product))
         assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_written_policy_is_a_moving_average_of_the_agent() -> None:
+    """With policy_average = d, each gradient step moves the policy's weights d of the way
+    to stay and 1 − d to the agent's new ones; without it the policy is the agent."""
+    from hrcd.learn.config import TrainConfig
+    from hrcd.learn.general import GeneralistTrainer
+
+    pool = [generate(5, "dag", 1), generate(6, "layered", 2)]
+    kw: dict[str, Any] = {"obs": "features", "mixer": "attention", "num_envs": 8}
+    cfg = TrainConfig(batch_size=8, policy_average=0.25, **kw)
+    trainer = GeneralistTrainer(pool, pool[:1], cfg)
+    assert trainer.policy is not trainer.learner.agent
+    m = trainer.members[1]
+    trainer._collect(m)
+    before = [p.detach().clone() for p in trainer.policy.parameters()]
+    trainer._update(m)
+    for avg, old, new in zip(
+        trainer.policy.parameters(), before, trainer.learner.agent.parameters(), strict=True
+    ):
+        assert torch.allclose(avg, 0.25 * old + 0.75 * new, atol=1e-6)
+    moved = zip(before, trainer.policy.parameters(), strict=True)
+    assert not all(torch.equal(a, b) for a, b in moved)
+    plain = GeneralistTrainer(pool, pool[:1], TrainConfig(batch_size=8, **kw))
+    assert plain.policy is plain.learner.agent
+    with pytest.raises(ValueError, match="policy_average"):
+        TrainConfig(policy_average=1.0)

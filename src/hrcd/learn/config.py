@@ -187,6 +187,12 @@ class TrainConfig:
     each agent's Q-value of the demonstrated action exceeds every other available one's by
     this much (0, the default: TD learning only). Without it the demonstrations teach the
     values of the actions they took and nothing of the others."""
+    policy_average: float = 0.0
+    """A run on many products (``hrcd train --products``): the policy it evaluates and
+    writes is an exponential moving average of the agent's weights, updated after every
+    gradient step with this decay (0, the default: the latest weights). Its greedy plans
+    swing less from one evaluation to the next (docs/generalization.md). Ignored by a
+    single-product run."""
     timeout_charge: bool = False
     """At a time-out, end the stored episode as terminal with the admissible bound of the
     tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
@@ -218,6 +224,8 @@ class TrainConfig:
             raise ValueError("demonstrations must be at least 0 and fewer than buffer_size")
         if self.demonstration_margin < 0 or (self.demonstration_margin and not self.demonstrations):
             raise ValueError("demonstration_margin must be at least 0, and needs demonstrations")
+        if not 0.0 <= self.policy_average < 1.0:
+            raise ValueError("policy_average must be in [0, 1)")
         if self.timeout_charge and not self.shaping:
             raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 

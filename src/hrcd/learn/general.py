@@ -32,6 +32,7 @@ and benchmarks.
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -227,6 +228,10 @@ class GeneralistTrainer:
         self.learner = QLearner(
             config, vec.obs_size, vec.state_size, 4, first.setup.gamma, first.features.numpy()
         )
+        # the policy evaluated and written: the latest agent, or a moving average of it
+        self.policy = (
+            copy.deepcopy(self.learner.agent) if config.policy_average else self.learner.agent
+        )
         self.drawn = 0  # products that entered the pool
         self.names: list[str] = []
         self.members = [self._enter(p) for p in pool]
@@ -282,7 +287,15 @@ class GeneralistTrainer:
         for mixer in (learner.mixer, learner.target_mixer):
             if isinstance(mixer, AttentionMixer):
                 mixer.set_tasks(m.features)
-        return learner.update(*m.buffer.sample_marked(self.cfg.batch_size, self.rng))
+        loss = learner.update(*m.buffer.sample_marked(self.cfg.batch_size, self.rng))
+        if self.policy is not learner.agent:
+            decay = self.cfg.policy_average
+            with torch.no_grad():
+                for avg, p in zip(
+                    self.policy.parameters(), learner.agent.parameters(), strict=True
+                ):
+                    avg.mul_(decay).add_(p, alpha=1.0 - decay)
+        return loss
 
     def evaluate(self) -> list[float]:
         """The held-out set's gaps to J*, zero-shot (inf where the rollout does not finish)."""
@@ -290,7 +303,7 @@ class GeneralistTrainer:
         for m in self.held_out:
             r = greedy_rollout(
                 m.product,
-                self.learner.agent,
+                self.policy,
                 self.learner.device,
                 m.setup.step_limit,
                 task_view=True,
@@ -370,9 +383,7 @@ class GeneralistTrainer:
         self.rows.append(row)
         if self.run_dir is not None:
             _append_row(self.run_dir / ZERO_SHOT_FILE, row)
-            save_policy(
-                self.run_dir / POLICY_FILE, self.cfg, self.learner.agent, self.learner.mixer
-            )
+            save_policy(self.run_dir / POLICY_FILE, self.cfg, self.policy, self.learner.mixer)
         if self.console is not None:
             self.console.print(
                 f"episode {self.episode:,}: zero-shot on {len(gaps)} held-out products, "
