@@ -80,6 +80,7 @@ def feature_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Product
     return tmp / "run", product
 
 
+@pytest.mark.xdist_group("feature-run")
 def test_the_replay_keeps_the_features_exactly(feature_run: tuple[Path, Product]) -> None:
     """The paper's one-hot observations are stored as bytes; the features are fractions and
     must come back from the replay as the agents saw them."""
@@ -99,6 +100,7 @@ def test_the_replay_keeps_the_features_exactly(feature_run: tuple[Path, Product]
     assert torch.equal(trainer.buffer.obs[:n, : batch.obs.shape[1]], batch.obs)
 
 
+@pytest.mark.xdist_group("feature-run")
 def test_plan_another_product(feature_run: tuple[Path, Product], tmp_path: Path) -> None:
     """``hrcd plan RUN --product FILE`` plans from the file alone: the same product under
     another name gives the run's own answer, word for word; a paper-observation run refuses
@@ -137,7 +139,7 @@ def test_a_paper_observation_run_refuses_another_product(tmp_path: Path) -> None
 
 
 def test_a_pool_spec_is_read_and_drawn_reproducibly() -> None:
-    from hrcd.learn.general import PoolSpec
+    from hrcd.learn.pool import PoolSpec
 
     spec = PoolSpec.parse("tasks=7-9, modes=dag+layered, fail=0.1-0.2, count=6, new=0, seed=3")
     assert spec == PoolSpec((7, 9), ("dag", "layered"), (0.1, 0.2), 6, 0, 3)
@@ -194,14 +196,15 @@ GENERALIST_ARGS = (
 )
 
 
+@pytest.mark.xdist_group("generalist-run")
 def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None:
     """The run writes its pool, a zero-shot row per evaluation and a policy file; the same
     seed gives the same rows; the policy plans a product from a file (or says in one line
     where its rollout stalls), and a product-less run asks for one."""
     import csv
 
-    from hrcd.learn.general import PoolSpec
     from hrcd.learn.policy import load_policy_file
+    from hrcd.learn.pool import PoolSpec
 
     pool = json.loads((generalist_run / "products.json").read_text())
     # three to start with, and at episode 64 the stream's next one (new=64 by default)
@@ -240,6 +243,7 @@ def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None
     assert r.returncode == 2 and "give the one to plan (--product)" in r.stderr
 
 
+@pytest.mark.xdist_group("generalist-run")
 def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path) -> None:
     """``--init RUN_DIR``: the new run's networks start as the policy's, and its config takes
     the policy's architecture (here no gradient step is taken: 8 episodes, batch 16)."""
@@ -302,3 +306,22 @@ def test_the_written_policy_is_a_moving_average_of_the_agent() -> None:
     assert plain.policy is plain.learner.agent
     with pytest.raises(ValueError, match="policy_average"):
         TrainConfig(policy_average=1.0)
+
+
+def test_a_pool_too_large_for_memory_is_refused_before_anything_is_written(
+    tmp_path: Path,
+) -> None:
+    import os
+
+    out = tmp_path / "run"
+    env = {**os.environ, "HRCD_MEMORY_GIB": "0.01"}
+    r = subprocess.run(
+        [sys.executable, "-m", "hrcd.cli", "train", "--products", "tasks=9-12,count=64"]
+        + ["--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    assert r.returncode == 2 and "a pool of 64 products would need about" in r.stderr
+    assert not any(f for f in out.iterdir() if f.name != ".lock")

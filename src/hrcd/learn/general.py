@@ -20,14 +20,7 @@ never trains on, zero-shot, and the row (finished plans, median and worst gap to
 ``DIR/zero_shot.csv``. The policy at the end (not the best on the held-out set, which would
 make that set part of training) is written to ``DIR/policy.pt`` (:mod:`hrcd.learn.policy`).
 
-A pool SPEC is a directory of product files (a fixed pool), or a generator range written as
-comma-separated ``key=value``: ``tasks`` (N or LO-HI), ``modes`` (``dag``, ``layered`` or
-``dag+layered``), ``fail`` (the robot's per-screw failure probability, P or LO-HI),
-``count`` (products held at once), ``new`` (episodes between two new products; 0: a fixed
-pool) and ``seed``. Product k of a range is :func:`hrcd.generate` with a task count, mode and
-failure probability drawn from ``(seed, k)`` and generator seed 1,000,000 + 100,000 × seed +
-k (the held-out set's 2,000,000 + …), so that neither meets the small seeds of the examples
-and benchmarks.
+The pools (a directory, or a generator range that streams) are :mod:`hrcd.learn.pool`'s.
 """
 
 from __future__ import annotations
@@ -38,146 +31,40 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 from rich.console import Console
 
-from hrcd import generate
+from hrcd.env.core import Core
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.files import write_atomic
 from hrcd.learn.acting import collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import TrainConfig, TrainSetup, solve_setup
+from hrcd.learn.config import TrainConfig, TrainSetup, obs_options, solve_setup
 from hrcd.learn.learner import QLearner
-from hrcd.learn.loop import demonstration_batch, make_vec
+from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.policy import POLICY_FILE, POOL_FILE, save_policy
-from hrcd.product import Product, ProductError, load_product
+from hrcd.learn.pool import held_out_products, products_of
+from hrcd.limits import TooLargeError, format_bytes, memory_limit
+from hrcd.product import Product
 from hrcd.runs import RunDir, RunError
 from hrcd.schedule import gap
 
-__all__ = [
-    "GENERALIST_EPISODES",
-    "ZERO_SHOT_FILE",
-    "GeneralistTrainer",
-    "PoolSpec",
-    "products_of",
-    "train_generalist",
-]
+__all__ = ["GENERALIST_EPISODES", "ZERO_SHOT_FILE", "GeneralistTrainer", "train_generalist"]
 
 GENERALIST_EPISODES = 20_000
 """The default episode budget of a run on many products (5 × the paper module's)."""
 GENERALIST_EVAL_INTERVAL = 512
-HELD_OUT_COUNT = 10
 REWARD_SCALE = 100.0
 """A product's rewards are × REWARD_SCALE / J*: its optimal episode returns about −100."""
 ZERO_SHOT_FILE = "zero_shot.csv"
 ZERO_SHOT = ("episode", "wall_seconds", "epsilon", "loss", "finished", "median_gap", "worst_gap")
-TRAIN_SEED_BASE, HELD_OUT_SEED_BASE, SEED_STRIDE = 1_000_000, 2_000_000, 100_000
-Mode = Literal["layered", "dag"]
-
-
-@dataclass(frozen=True)
-class PoolSpec:
-    """A generator range of products (see the module docstring)."""
-
-    tasks: tuple[int, int] = (9, 12)
-    modes: tuple[Mode, ...] = ("dag", "layered")
-    fail: tuple[float, float] = (0.0, 0.0)
-    count: int = 32
-    new: int = 64
-    seed: int = 0
-
-    @classmethod
-    def parse(cls, text: str) -> PoolSpec:
-        """``tasks=9-12,modes=dag+layered,fail=0-0.2,count=32,new=64,seed=0`` (any subset)."""
-        spec = cls()
-        for item in filter(None, (s.strip() for s in text.split(","))):
-            key, eq, value = item.partition("=")
-            if not eq:
-                raise ValueError(f"'{item}': expected KEY=VALUE")
-            try:
-                spec = spec._with(key.strip(), value.strip())
-            except ValueError as exc:
-                raise ValueError(f"'{item}': {exc}") from None
-        return spec
-
-    def _with(self, key: str, value: str) -> PoolSpec:
-        if key == "tasks":
-            lo, hi = _span(value, int)
-            if not 2 <= lo <= hi <= 200:
-                raise ValueError("task counts from 2 to 200, low to high")
-            return replace(self, tasks=(lo, hi))
-        if key == "modes":
-            modes = tuple(value.split("+"))
-            if not modes or any(m not in ("dag", "layered") for m in modes):
-                raise ValueError("modes are dag, layered or dag+layered")
-            return replace(self, modes=modes)  # type: ignore[arg-type]
-        if key == "fail":
-            a, b = _span(value, float)
-            if not 0.0 <= a <= b < 1.0:
-                raise ValueError("failure probabilities in [0, 1), low to high")
-            return replace(self, fail=(a, b))
-        if key == "count":
-            if (n := int(value)) < 1:
-                raise ValueError("count must be positive")
-            return replace(self, count=n)
-        if key == "new":
-            if (n := int(value)) < 0:
-                raise ValueError("new must be >= 0 (0: a fixed pool)")
-            return replace(self, new=n)
-        if key == "seed":
-            if (n := int(value)) < 0:
-                raise ValueError("seed must be >= 0")
-            return replace(self, seed=n)
-        raise ValueError(f"unknown key '{key}' (tasks, modes, fail, count, new, seed)")
-
-    def products(self, *, held_out: bool = False, count: int | None = None) -> list[Product]:
-        """The first ``count`` (default: the pool's) products of the range."""
-        return [self.product(k, held_out=held_out) for k in range(count or self.count)]
-
-    def product(self, k: int, *, held_out: bool = False) -> Product:
-        """Product k of the range (of its held-out set with ``held_out``)."""
-        base = (HELD_OUT_SEED_BASE if held_out else TRAIN_SEED_BASE) + SEED_STRIDE * self.seed
-        rng = np.random.default_rng([self.seed, k, int(held_out)])
-        n = int(rng.integers(self.tasks[0], self.tasks[1] + 1))
-        fail = float(rng.uniform(*self.fail)) if self.fail[1] > 0 else 0.0
-        mode = self.modes[k % len(self.modes)]
-        return generate(n, mode, base + k, fail_prob=round(fail, 3))
-
-
-def _span(value: str, kind: Callable[[str], Any]) -> tuple[Any, Any]:
-    lo, _, hi = value.partition("-")
-    return kind(lo), kind(hi or lo)
-
-
-def products_of(spec: str) -> tuple[list[Product], PoolSpec]:
-    """The first pool of a SPEC (a directory of product files or a generator range), and
-    the generator range its later products and its held-out set are drawn from (a
-    directory's streams nothing: ``new`` = 0)."""
-    path = Path(spec)
-    if path.is_dir():
-        files = sorted(f for f in path.iterdir() if f.suffix in (".yaml", ".yml", ".json"))
-        if not files:
-            raise ProductError(f"{path}: no product files (*.yaml, *.yml, *.json) in it")
-        products = [load_product(f) for f in files]
-        sizes = [len(p.tasks) for p in products]
-        return products, PoolSpec(tasks=(max(2, min(sizes)), max(sizes)), new=0)
-    if "=" not in spec:
-        raise ProductError(
-            f"--products {spec}: not a directory of product files, nor a generator range "
-            "(KEY=VALUE,…: tasks, modes, fail, count, new, seed)"
-        )
-    try:
-        pool = PoolSpec.parse(spec)
-    except ValueError as exc:
-        raise ProductError(f"--products {spec}: {exc}") from None
-    return pool.products(), pool
 
 
 @dataclass
@@ -223,7 +110,9 @@ class GeneralistTrainer:
         # each product's own replay: pinned demonstrations, then at least two batches
         self.capacity = max(2 * config.batch_size, config.buffer_size // len(pool))
         self.held_out = [self._member(p) for p in held_out]
-        first = self._member(pool[0])
+        solved = [self._member(p) for p in pool]
+        self._check_memory(solved)
+        first = solved[0]
         vec = make_vec(first.product, config, first.setup, 1, 0, True)
         self.learner = QLearner(
             config, vec.obs_size, vec.state_size, 4, first.setup.gamma, first.features.numpy()
@@ -234,7 +123,7 @@ class GeneralistTrainer:
         )
         self.drawn = 0  # products that entered the pool
         self.names: list[str] = []
-        self.members = [self._enter(p) for p in pool]
+        self.members = [self._enter(m) for m in solved]
         self.episode = 0
         self.rows: list[dict[str, float]] = []
 
@@ -242,10 +131,28 @@ class GeneralistTrainer:
         setup, _ = solve_setup(product, self.cfg)
         return _Member(product, setup, torch.from_numpy(task_features(product)))
 
-    def _enter(self, product: Product) -> _Member:
+    def _check_memory(self, pool: list[_Member]) -> None:
+        """Refuse a pool whose replays would not fit, before allocating them: ``count``
+        products as large as the largest of the first pool (streamed ones are drawn from the
+        same range)."""
+        c = self.cfg
+        core = Core(max(pool, key=lambda m: len(m.product.tasks)).product, 1, **obs_options(c))
+        limit = max(m.setup.step_limit for m in pool)
+        each = memory_estimate(
+            c, limit, self.capacity + c.demonstrations, core.obs_size, core.state_size
+        )
+        if len(pool) * each > memory_limit():
+            raise TooLargeError(
+                f"a pool of {len(pool)} products would need about "
+                f"{format_bytes(len(pool) * each)} for their episodes; the limit here is "
+                f"{format_bytes(memory_limit())}: a smaller count, buffer_size or "
+                "episode_limit, or set HRCD_MEMORY_GIB"
+            )
+
+    def _enter(self, m: _Member) -> _Member:
         """A product joins the pool: its env (seeded by its place in the stream), its replay
         and, with demonstrations, its walked optimal plan pinned there."""
-        c, m = self.cfg, self._member(product)
+        c, product = self.cfg, m.product
         m.vec = make_vec(product, c, m.setup, c.num_envs, c.seed * 1000 + self.drawn, True)
         m.buffer = EpisodeBuffer(
             self.capacity + c.demonstrations,
@@ -334,7 +241,7 @@ class GeneralistTrainer:
         until it holds a batch."""
         assert self.source is not None
         i = self.drawn % len(self.members)
-        m = self.members[i] = self._enter(self.source(self.drawn))
+        m = self.members[i] = self._enter(self._member(self.source(self.drawn)))
         assert m.buffer is not None
         while m.buffer.size < self.cfg.batch_size:
             self._collect(m)
@@ -415,44 +322,45 @@ def train_generalist(
     **overrides: Any,
 ) -> GeneralistTrainer:
     """Train one policy on the products of ``spec`` into ``run_dir`` (see the module
-    docstring); ``held_out`` is a SPEC of its own, else ten products of the pool's generator
-    range that the pool does not hold."""
+    docstring); ``held_out`` as :func:`hrcd.learn.pool.held_out_products` reads it.
+    ``run_dir`` gets ``products.json`` (what it trains and evaluates on), ``zero_shot.csv``
+    and ``policy.pt``."""
     pool, gen = products_of(spec)
-    if held_out is None:
-        tests = gen.products(held_out=True, count=HELD_OUT_COUNT)
-    elif Path(held_out).is_dir():
-        tests, _ = products_of(held_out)
-    else:  # a range's held-out seeds: never a pool's, whatever the two specs' seeds
-        tests = products_of(held_out)[1].products(held_out=True)
+    tests = held_out_products(held_out, gen)
     overrides.setdefault("obs", "features")
     overrides.setdefault("mixer", "attention")
     config = TrainConfig.from_dict(overrides)
     run = RunDir(run_dir)
-    if run.path.exists() and any(run.path.iterdir()) and not overwrite:
-        raise RunError(f"{run_dir}: not empty; give another --out, or --overwrite")
-    run.path.mkdir(parents=True, exist_ok=True)
-    (run.path / ZERO_SHOT_FILE).unlink(missing_ok=True)
-    trainer = GeneralistTrainer(
-        pool,
-        tests,
-        config,
-        source=gen.product if gen.new else None,
-        new_every=gen.new,
-        run_dir=run.path,
-        console=console,
-    )
+    with run.lock():
+        outputs = [run.path / f for f in (POOL_FILE, ZERO_SHOT_FILE, POLICY_FILE)]
+        if not overwrite and any(f.exists() for f in outputs):
+            raise RunError(f"{run_dir}: already holds a run on many products; --overwrite it")
+        if not overwrite and run.has_run():
+            raise RunError(f"{run_dir}: already holds a training run; --overwrite it")
+        # built before anything is written: a run refused here (memory) leaves no files
+        trainer = GeneralistTrainer(
+            pool,
+            tests,
+            config,
+            source=gen.product if gen.new else None,
+            new_every=gen.new,
+            run_dir=run.path,
+            console=console,
+        )
+        for f in outputs:
+            f.unlink(missing_ok=True)
 
-    def pool_file() -> None:
-        info = {
-            "spec": spec,
-            "held_out_spec": held_out,
-            "config": config.to_dict(),
-            "products": trainer.names,
-            "held_out": [m.product.name for m in trainer.held_out],
-        }
-        write_atomic(run.path / POOL_FILE, json.dumps(info, indent=2))
+        def pool_file() -> None:
+            info = {
+                "spec": spec,
+                "held_out_spec": held_out,
+                "config": config.to_dict(),
+                "products": trainer.names,
+                "held_out": [m.product.name for m in trainer.held_out],
+            }
+            write_atomic(run.path / POOL_FILE, json.dumps(info, indent=2))
 
-    pool_file()  # before training: the directory says what it is while the run goes
-    trainer.run()
-    pool_file()  # every product the run drew
+        pool_file()  # before training: the directory says what it is while the run goes
+        trainer.run()
+        pool_file()  # every product the run drew
     return trainer
