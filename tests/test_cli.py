@@ -59,6 +59,9 @@ def test_demo_runs_the_pipeline() -> None:
         "Exact optimum" in r.stdout and "manual only" in r.stdout and "Table 8 analogue" in r.stdout
     )
     assert "best episode return -159.2" in r.stdout
+    # the shipped generalist plans the paper module zero-shot, at J*
+    shown = r.stdout.split("The pretrained generalist", 1)[1]
+    assert "plan J = 155.2, J* = 155.2, gap 0.00%" in shown
 
 
 def test_bad_option_exits_2(paper_path: Path) -> None:

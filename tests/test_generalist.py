@@ -315,9 +315,9 @@ def test_a_pool_too_large_for_memory_is_refused_before_anything_is_written(
 
     out = tmp_path / "run"
     env = {**os.environ, "HRCD_MEMORY_GIB": "0.01"}
+    args = ["train", "--products", "tasks=9-12,count=64", "--out", str(out)]
     r = subprocess.run(
-        [sys.executable, "-m", "hrcd.cli", "train", "--products", "tasks=9-12,count=64"]
-        + ["--out", str(out)],
+        [sys.executable, "-m", "hrcd.cli", *args],
         capture_output=True,
         text=True,
         env=env,
@@ -325,3 +325,26 @@ def test_a_pool_too_large_for_memory_is_refused_before_anything_is_written(
     )
     assert r.returncode == 2 and "a pool of 64 products would need about" in r.stderr
     assert not any(f for f in out.iterdir() if f.name != ".lock")
+
+
+def test_the_shipped_generalist_plans_products_it_never_saw(tmp_path: Path) -> None:
+    """The packaged policy file loads, is small, and plans the paper module (which it never
+    trained on: its pools are generated) at J*, and a generated product to a feasible plan
+    of every task, from the command line."""
+    from hrcd.learn.policy import generalist_path, load_policy_file
+
+    path = generalist_path()
+    assert path.stat().st_size < 2_000_000
+    assert load_policy_file(path).config.obs == "features"
+    paper = Path(__file__).resolve().parents[1] / "examples" / "ms372p5s_module.yaml"
+    r = hrcd("plan", "--generalist", "--product", str(paper), "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["objective"] == 155.2
+    product = tmp_path / "g10.yaml"
+    product.write_text(yaml.safe_dump(generate(10, "dag", 7).to_dict(), sort_keys=False))
+    r = hrcd("plan", "--generalist", "--product", str(product), "--json")
+    assert r.returncode == 0, r.stderr
+    plan = json.loads(r.stdout)
+    assert sorted(e["task"] for e in plan["schedule"]) == sorted(
+        t.id for t in generate(10, "dag", 7).tasks
+    )

@@ -582,7 +582,8 @@ def _train_many(
         raise UserError(f"--products: {exc}") from None
     last = trainer.rows[-1]
     console.print(
-        f"{trainer.episode:,} episodes on {len(trainer.members)} products; zero-shot on "
+        f"{trainer.episode:,} episodes on {len(trainer.names)} products "
+        f"({len(trainer.members)} at a time); zero-shot on "
         f"{len(trainer.held_out)} held-out products: {int(last['finished'])} finish, median gap "
         + _pct_or_none(last["median_gap"])
     )

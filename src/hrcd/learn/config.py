@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from types import UnionType
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
@@ -30,6 +30,7 @@ __all__ = [
     "grid_walk",
     "obs_options",
     "parse_overrides",
+    "planning_config",
     "run_budget",
     "solve_setup",
 ]
@@ -323,6 +324,12 @@ def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan
     """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
     best = solve(product)
     return TrainSetup.derive(product, config, best, grid_walk(product)), best
+
+
+def planning_config(config: TrainConfig) -> TrainConfig:
+    """``config`` for planning a product with a trained policy: no demonstrations (nothing
+    is learned, and the walk they need can fail on a product training never met)."""
+    return replace(config, demonstrations=0, demonstration_margin=0.0)
 
 
 def grid_walk(product: Product) -> int:

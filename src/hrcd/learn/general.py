@@ -42,10 +42,17 @@ from rich.console import Console
 from hrcd.env.core import Core
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
+from hrcd.env.walk import WalkError
 from hrcd.files import write_atomic
 from hrcd.learn.acting import collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import TrainConfig, TrainSetup, obs_options, solve_setup
+from hrcd.learn.config import (
+    TrainConfig,
+    TrainSetup,
+    obs_options,
+    planning_config,
+    solve_setup,
+)
 from hrcd.learn.learner import QLearner
 from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate
 from hrcd.learn.modules import AttentionMixer
@@ -109,8 +116,9 @@ class GeneralistTrainer:
         self.eval_interval = config.eval_interval or GENERALIST_EVAL_INTERVAL
         # each product's own replay: pinned demonstrations, then at least two batches
         self.capacity = max(2 * config.batch_size, config.buffer_size // len(pool))
-        self.held_out = [self._member(p) for p in held_out]
-        solved = [self._member(p) for p in pool]
+        self.held_out = [self._member(p, demonstration=False) for p in held_out]
+        self.next_k, self.skipped = len(pool), 0  # the stream's next product; unwalkable ones
+        solved = [self._solved_or_next(p) for p in pool]
         self._check_memory(solved)
         first = solved[0]
         vec = make_vec(first.product, config, first.setup, 1, 0, True)
@@ -127,9 +135,25 @@ class GeneralistTrainer:
         self.episode = 0
         self.rows: list[dict[str, float]] = []
 
-    def _member(self, product: Product) -> _Member:
-        setup, _ = solve_setup(product, self.cfg)
+    def _member(self, product: Product, *, demonstration: bool = True) -> _Member:
+        """The product solved (J*, γ, step limit; and the walked demonstration when the
+        config asks for one and ``demonstration``: a held-out product needs none)."""
+        cfg = self.cfg if demonstration else planning_config(self.cfg)
+        setup, _ = solve_setup(product, cfg)
         return _Member(product, setup, torch.from_numpy(task_features(product)))
+
+    def _solved_or_next(self, product: Product) -> _Member:
+        """``product`` solved; where its optimal plan cannot be walked through the grid
+        world for a demonstration (the walker gives up on some DAG products), the stream's
+        next product instead (without a stream, the error names the product)."""
+        while True:
+            try:
+                return self._member(product)
+            except WalkError:
+                if self.source is None:
+                    raise
+                self.skipped += 1
+                product, self.next_k = self.source(self.next_k), self.next_k + 1
 
     def _check_memory(self, pool: list[_Member]) -> None:
         """Refuse a pool whose replays would not fit, before allocating them: ``count``
@@ -241,7 +265,8 @@ class GeneralistTrainer:
         until it holds a batch."""
         assert self.source is not None
         i = self.drawn % len(self.members)
-        m = self.members[i] = self._enter(self._member(self.source(self.drawn)))
+        product, self.next_k = self.source(self.next_k), self.next_k + 1
+        m = self.members[i] = self._enter(self._solved_or_next(product))
         assert m.buffer is not None
         while m.buffer.size < self.cfg.batch_size:
             self._collect(m)

@@ -27,7 +27,7 @@ import torch
 from hrcd.env.core import ACTIONS, Core
 from hrcd.files import atomic_path
 from hrcd.learn.acting import GreedyRollout, greedy_rollout
-from hrcd.learn.config import TrainConfig, TrainSetup, obs_options, solve_setup
+from hrcd.learn.config import TrainConfig, TrainSetup, obs_options, planning_config, solve_setup
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.product import Product
 from hrcd.runs import RunDir, RunError
@@ -72,7 +72,7 @@ class Policy:
                 "where each task is but not what it costs: it cannot plan another product; "
                 "train with --set obs=features"
             )
-        setup, _ = solve_setup(product, self.config)
+        setup, _ = solve_setup(product, planning_config(self.config))
         rollout = greedy_rollout(
             product, self.agent, torch.device("cpu"), setup.step_limit, task_view=True
         )
