@@ -348,3 +348,24 @@ def test_the_shipped_generalist_plans_products_it_never_saw(tmp_path: Path) -> N
     assert sorted(e["task"] for e in plan["schedule"]) == sorted(
         t.id for t in generate(10, "dag", 7).tasks
     )
+
+
+def test_a_directory_of_product_files_is_a_fixed_pool(tmp_path: Path) -> None:
+    """``--products DIR``: its files are the pool (no stream); an empty directory or a bad
+    file in it is one line, exit status 2."""
+    pool = tmp_path / "pool"
+    pool.mkdir()
+    r = hrcd("train", "--products", str(pool), "--out", str(tmp_path / "empty"))
+    assert r.returncode == 2 and "no product files" in r.stderr
+    for k, (n, mode) in enumerate([(5, "dag"), (6, "layered")]):
+        p = generate(n, mode, 40 + k)  # type: ignore[arg-type]
+        (pool / f"p{k}.yaml").write_text(yaml.safe_dump(p.to_dict(), sort_keys=False))
+    out = tmp_path / "run"
+    args = ("--episodes", "32", "--set", "num_envs=8", "--set", "batch_size=8")
+    r = hrcd("train", "--products", str(pool), *args, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    drawn = json.loads((out / "products.json").read_text())["products"]
+    assert drawn == ["generated-dag-5-seed40", "generated-layered-6-seed41"]
+    (pool / "bad.yaml").write_text("name: x\ntasks: []\n")
+    r = hrcd("train", "--products", str(pool), *args, "--out", str(tmp_path / "bad"))
+    assert r.returncode == 2 and "bad.yaml" in r.stderr and "Traceback" not in r.stderr
