@@ -179,6 +179,9 @@ def generalist_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     r = hrcd(*GENERALIST_ARGS, "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert "zero-shot on 4 held-out products" in r.stdout
+    said = " ".join(r.stdout.split())
+    assert "3 products at a time, a new one every 64 episodes" in said
+    assert "budget 96 episodes, ε 1 → 0.05 over 48" in said
     return out
 
 

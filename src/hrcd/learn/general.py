@@ -155,6 +155,26 @@ class GeneralistTrainer:
                 self.skipped += 1
                 product, self.next_k = self.source(self.next_k), self.next_k + 1
 
+    def describe(self) -> str:
+        """One line saying what the run will do."""
+        c, n = self.cfg, len(self.members)
+        pool = (
+            f"{n} products at a time, a new one every {self.new_every:,} episodes"
+            if self.new_every
+            else f"a fixed pool of {n} products"
+        )
+        demo = (
+            f"; learns from demonstrations ({c.demonstrations} of the solver's plan per "
+            "product), not pure RL"
+            if c.demonstrations
+            else ""
+        )
+        return (
+            f"{c.algo} on many products: {pool}; zero-shot on {len(self.held_out)} held-out "
+            f"products every {self.eval_interval:,} episodes; budget {self.episodes:,} "
+            f"episodes, ε {c.epsilon_start:g} → {c.epsilon_finish:g} over {self.anneal:,}{demo}"
+        )
+
     def _check_memory(self, pool: list[_Member]) -> None:
         """Refuse a pool whose replays would not fit, before allocating them: ``count``
         products as large as the largest of the first pool (streamed ones are drawn from the
@@ -374,6 +394,8 @@ def train_generalist(
         )
         for f in outputs:
             f.unlink(missing_ok=True)
+        if console is not None:
+            console.print(trainer.describe())
 
         def pool_file() -> None:
             info = {
