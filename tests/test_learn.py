@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+import golden
 from hrcd import generate, load_product
 from hrcd.learn import TrainConfig, Trainer, TrainSetup, train
 from hrcd.learn.acting import select_actions
@@ -473,33 +474,16 @@ def test_parse_overrides_reads_json_values_and_names_bad_fields() -> None:
         parse_overrides(["lr"])
 
 
-GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_metrics.json").read_text())
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["paper-qmix", "paper-dqn", "dag6-qmix-gru-failures"])
-def test_metrics_rows_as_before_the_architecture_pass(case: str, paper_path: Path) -> None:
-    """tests/data/golden_metrics.json was written by the trainer before it was split into
-    learner, loop and sinks: the same seed must still give the very same rows."""
-    p = (
-        load_product(paper_path)
-        if case.startswith("paper")
-        else generate(6, "dag", 3, fail_prob=0.2)
-    )
-    kw: dict[str, object] = {
-        "paper-qmix": {"episodes": 320},
-        "paper-dqn": {"episodes": 160},
-        "dag6-qmix-gru-failures": {"episodes": 160, "train_failures": True, "rnn": "gru"},
-    }[case]
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # the golden rows were written with one thread
-    try:
-        result = train(p, case.split("-")[1], seed=1, **kw)  # type: ignore[arg-type]
-    finally:
-        torch.set_num_threads(threads)
-    rows = [{k: v for k, v in m.items() if k != "wall_seconds"} for m in result.metrics]
-    assert repr(rows) == repr(GOLDEN[case]["rows"])
-    assert result.episode_cost == GOLDEN[case]["episode_cost"]
+@pytest.mark.parametrize("case", golden.CASES)
+def test_metrics_rows_as_before_the_architecture_pass(case: str) -> None:
+    """tests/data/golden_metrics.json holds the rows of the trainer before it was split into
+    learner, loop and sinks: the same seed must still give the very same rows (run in a
+    process whose arithmetic is the same on any x86-64 machine; tests/golden.py says why)."""
+    want = json.loads(golden.FILE.read_text())[case]
+    got = golden.golden_rows(case)
+    assert repr(got["rows"]) == repr(want["rows"])
+    assert got["episode_cost"] == want["episode_cost"]
 
 
 def test_demonstrations_stay_pinned_in_the_replay_and_replay_the_walked_plan() -> None:
@@ -589,3 +573,26 @@ def test_pinned_slots_survive_the_ring() -> None:
     assert buf.actions[:, 0, 0].tolist() == [9, 9, 6, 4, 5]
     with pytest.raises(ValueError, match="pin before adding"):
         buf.pin(batch(9, 1))
+
+
+def test_plan_samples_reads_the_best_of_several_rollouts() -> None:
+    """``plan_samples=N``: each evaluation keeps the best finished plan of the greedy rollout
+    and N − 1 sampled ones, so it is never worse than the greedy plan of the same weights;
+    1 (the default) is the greedy rollout itself; 0 is refused."""
+    from hrcd.learn.acting import greedy_rollout
+
+    product = generate(7, "dag", 4)
+    cfg = TrainConfig(episodes=64, num_envs=16, plan_samples=16, stop_after_optimal=0)
+    setup, _ = solve_setup(product, cfg)
+    trainer = Trainer(product, cfg, setup)
+    trainer.run()
+    greedy = greedy_rollout(product, trainer.agent, torch.device("cpu"), setup.step_limit)
+    best = trainer.evaluate()
+    assert best.plan is not None
+    if greedy.plan is not None:
+        assert best.plan.objective <= greedy.plan.objective
+    one = Trainer(product, replace(cfg, plan_samples=1), setup)
+    one.learner.start_from(trainer.agent.state_dict(), {})
+    assert one.evaluate() == greedy
+    with pytest.raises(ValueError, match="plan_samples"):
+        TrainConfig(plan_samples=0)
