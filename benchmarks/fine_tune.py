@@ -2,10 +2,13 @@
 
     python benchmarks/fine_tune.py [POLICY] [--product examples/ms372p5s_module.yaml]
                                    [--seeds 10] [--jobs 2] [--set FIELD=VALUE ...]
+                                   [--tune-set FIELD=VALUE ...]
 
 POLICY is a ``policy.pt`` or a run directory (default: the shipped generalist). Every seed
 trains twice with the same config: from random weights and from POLICY's (``--init``); both
-take POLICY's architecture (observation, mixer, sizes), so the start is the only difference.
+take POLICY's architecture (observation, mixer, sizes) and ``--set``, so the start is the
+only difference but for what ``hrcd train --init`` itself changes (ε starts lower) and
+``--tune-set``.
 Each run stops as the default run does (15 evaluations in a row at J*, or the budget).
 Prints per seed the first evaluation episode from which the greedy plan stays at J*
 (``converged``), the first at J* at all, and the wall seconds; then the medians and the
@@ -54,11 +57,15 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
+    ap.add_argument(
+        "--tune-set", action="append", default=[], help="FIELD=VALUE for the fine-tuned runs only"
+    )
     args = ap.parse_args()
     policy = args.policy or generalist_path()
     if policy.is_dir():
         policy = policy / POLICY_FILE
     overrides = parse_overrides(args.set)
+    tuning = {**overrides, **parse_overrides(args.tune_set)}
     from hrcd.learn.policy import load_policy_file
 
     arch = load_policy_file(policy).config
@@ -66,9 +73,10 @@ def main() -> None:
     jobs: list[tuple[str, str | None, int, dict[str, Any]]] = [
         (args.product, None, s, {**scratch, **overrides}) for s in range(args.seeds)
     ]
-    jobs += [(args.product, str(policy), s, overrides) for s in range(args.seeds)]
+    jobs += [(args.product, str(policy), s, tuning) for s in range(args.seeds)]
     rows = run_parallel(_one, jobs, args.jobs)
     print(f"{args.product}, policy {policy}, overrides {overrides or 'none'}")
+    print(f"fine-tuned runs' overrides: {tuning or 'none'}")
     print(f"{'start':<11} {'seed':>4} {'converged':>10} {'first J*':>9} {'seconds':>8}")
     for r in rows:
         conv = "—" if r["converged"] is None else str(r["converged"])

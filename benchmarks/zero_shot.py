@@ -1,11 +1,13 @@
 """A policy file planning products it never saw, against CP-SAT's J*, product by product.
 
     python benchmarks/zero_shot.py [POLICY] [--products 30] [--tasks 9-12] [--sizes 6,10,20,40]
-                                   [--per-size 3]
+                                   [--per-size 3] [--samples 64]
 
 POLICY is a ``policy.pt`` (``hrcd train --products`` writes one in its run directory) or a
 run directory; without it, the generalist shipped with hrcd. Three sets, every product
-planned zero-shot (no training) by the greedy policy in the deterministic grid world:
+planned zero-shot (no training) in the deterministic grid world twice, side by side: by the
+greedy rollout alone and by the best of ``--samples`` rollouts (the greedy one and the rest
+sampled near-greedily, as ``hrcd plan --product`` reads plans):
 
 - ``generated``: ``--products`` products ``hrcd.generate(n, mode, seed)`` with n spread over
   ``--tasks``, the modes alternating and the product seed = its index (the set of
@@ -15,9 +17,9 @@ planned zero-shot (no training) by the greedy policy in the deterministic grid w
 - ``sizes``: ``--per-size`` products of each size in ``--sizes`` (DAG and layered in turn,
   seeds 100 + k).
 
-Each row: J*, the plan's J (or "unfinished": the rollout hit its step limit) and the gap;
-each set ends with the finished share, the median gap (an unfinished plan counts as an
-infinite gap) and the worst finished gap, and the seconds per plan (solving J* included).
+Each row: J* and the two plans' gaps ("unfinished": no rollout reached the end within the
+step limit); each set ends with the finished share, the median gap (an unfinished plan
+counts as an infinite gap), the worst finished gap and the seconds per plan.
 """
 
 from __future__ import annotations
@@ -31,40 +33,53 @@ from pathlib import Path
 import torch
 
 from hrcd import generate, load_product
+from hrcd.cli import PLAN_SAMPLES
 from hrcd.learn.policy import POLICY_FILE, Policy, generalist_path, load_policy_file
 from hrcd.product import Product
-from hrcd.schedule import gap
+from hrcd.schedule import Plan, gap
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
-def _row(policy: Policy, product: Product) -> tuple[float, float]:
-    setup, rollout = policy.plan(product)
-    if rollout.plan is None:
-        return setup.optimum, math.inf
-    return setup.optimum, max(0.0, gap(rollout.plan.objective, setup.optimum))
+def _gap(plan: Plan | None, optimum: float) -> float:
+    return math.inf if plan is None else max(0.0, gap(plan.objective, optimum))
 
 
-def _set(policy: Policy, name: str, products: list[Product]) -> None:
-    if not products:
-        return
-    print(f"\n{name}")
-    print(f"{'product':<34} {'tasks':>5} {'J*':>8} {'gap':>11}")
-    gaps, start = [], time.perf_counter()
-    for p in products:
-        optimum, g = _row(policy, p)
-        gaps.append(g)
-        shown = "unfinished" if math.isinf(g) else f"{g:.2%}"
-        print(f"{p.name[:34]:<34} {len(p.tasks):>5} {optimum:>8.6g} {shown:>11}")
-    seconds = (time.perf_counter() - start) / len(products)
+def _summary(gaps: list[float]) -> str:
     finished = [g for g in gaps if math.isfinite(g)]
     median = statistics.median(gaps)
     worst = f"{max(finished):.2%}" if finished else "—"
-    print(
-        f"{name}: {len(finished)}/{len(gaps)} finished, median gap "
-        f"{'unfinished' if math.isinf(median) else f'{median:.2%}'}, worst finished {worst}, "
-        f"{seconds:.2f} s per plan"
-    )
+    shown = "unfinished" if math.isinf(median) else f"{median:.2%}"
+    return f"{len(finished)}/{len(gaps)} finished, median gap {shown}, worst finished {worst}"
+
+
+def _shown(g: float) -> str:
+    return "unfinished" if math.isinf(g) else f"{g:.2%}"
+
+
+def _set(policy: Policy, name: str, products: list[Product], samples: int) -> None:
+    if not products:
+        return
+    print(f"\n{name}")
+    best = f"best of {samples}"
+    print(f"{'product':<34} {'tasks':>5} {'J*':>8} {'greedy':>11} {best:>11}")
+    greedy, sampled, seconds = [], [], [0.0, 0.0]
+    for p in products:
+        start = time.perf_counter()
+        setup, one = policy.plan(p)
+        seconds[0] += time.perf_counter() - start
+        start = time.perf_counter()
+        _, many = policy.plan(p, samples, setup=setup)
+        seconds[1] += time.perf_counter() - start
+        greedy.append(_gap(one.plan, setup.optimum))
+        sampled.append(_gap(many.plan, setup.optimum))
+        print(
+            f"{p.name[:34]:<34} {len(p.tasks):>5} {setup.optimum:>8.6g} "
+            f"{_shown(greedy[-1]):>11} {_shown(sampled[-1]):>11}"
+        )
+    n = len(products)
+    print(f"{name}, greedy: {_summary(greedy)}, {seconds[0] / n:.2f} s per plan (J* included)")
+    print(f"{name}, {best}: {_summary(sampled)}, {seconds[1] / n:.2f} s per plan (J* known)")
 
 
 def main() -> None:
@@ -74,6 +89,7 @@ def main() -> None:
     ap.add_argument("--tasks", default="9-12")
     ap.add_argument("--sizes", default="6,10,20,40")
     ap.add_argument("--per-size", type=int, default=3)
+    ap.add_argument("--samples", type=int, default=PLAN_SAMPLES)
     args = ap.parse_args()
     torch.set_num_threads(1)
     path = args.policy or generalist_path()
@@ -88,14 +104,16 @@ def main() -> None:
         )
         for i in range(args.products)
     ]
-    _set(policy, f"generated ({args.products} products, {args.tasks} tasks)", generated)
-    _set(policy, "examples", [load_product(f) for f in sorted(EXAMPLES.glob("*.yaml"))])
+    name = f"generated ({args.products} products, {args.tasks} tasks)"
+    _set(policy, name, generated, args.samples)
+    examples = [load_product(f) for f in sorted(EXAMPLES.glob("*.yaml"))]
+    _set(policy, "examples", examples, args.samples)
     sized = [
         generate(n, ("dag", "layered")[k % 2], 100 + k)
         for n in (int(s) for s in args.sizes.split(","))
         for k in range(args.per_size)
     ]
-    _set(policy, "sizes", sized)
+    _set(policy, "sizes", sized, args.samples)
 
 
 if __name__ == "__main__":

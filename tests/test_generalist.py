@@ -103,14 +103,14 @@ def test_the_replay_keeps_the_features_exactly(feature_run: tuple[Path, Product]
 @pytest.mark.xdist_group("feature-run")
 def test_plan_another_product(feature_run: tuple[Path, Product], tmp_path: Path) -> None:
     """``hrcd plan RUN --product FILE`` plans from the file alone: the same product under
-    another name gives the run's own answer, word for word; a paper-observation run refuses
-    in one line, exit status 2."""
+    another name gives the run's own answer (from as many rollouts), word for word; a
+    larger product is a plan or one line, exit status 2."""
     run, product = feature_run
-    own = hrcd("plan", str(run), "--json")
+    own = hrcd("plan", str(run), "--json", "--samples", "8")
     renamed = {**product.to_dict(), "name": "the same module, renamed"}
     other = tmp_path / "other.yaml"
     other.write_text(yaml.safe_dump(renamed, sort_keys=False))
-    theirs = hrcd("plan", str(run), "--product", str(other), "--json")
+    theirs = hrcd("plan", str(run), "--product", str(other), "--json", "--samples", "8")
     assert own.returncode == theirs.returncode and own.returncode in (0, 2), own.stderr
     if own.returncode == 0:
         assert json.loads(own.stdout) == json.loads(theirs.stdout)
@@ -241,7 +241,7 @@ def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None
             assert "J*" in r.stdout or json.loads(r.stdout)["makespan"] > 0
         else:
             assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-            assert "does not finish" in r.stderr
+            assert "none of its 64 rollouts finishes" in r.stderr
     r = hrcd("plan", str(generalist_run))
     assert r.returncode == 2 and "give the one to plan (--product)" in r.stderr
 
@@ -249,7 +249,8 @@ def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None
 @pytest.mark.xdist_group("generalist-run")
 def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path) -> None:
     """``--init RUN_DIR``: the new run's networks start as the policy's, and its config takes
-    the policy's architecture (here no gradient step is taken: 8 episodes, batch 16)."""
+    the policy's architecture and a lower starting ε, which it says (here no gradient step
+    is taken: 8 episodes, batch 16)."""
     from hrcd.learn.policy import load_policy_file
 
     product = tmp_path / "p.yaml"
@@ -261,8 +262,10 @@ def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "starting from the weights of" in r.stdout
+    assert "ε 0.2 → 0.05" in " ".join(r.stdout.split())
     state = torch.load(out / "checkpoint.pt", weights_only=True)
     assert state["config"]["obs"] == "features" and state["config"]["mixer"] == "attention"
+    assert state["config"]["epsilon_start"] == 0.2
     policy = load_policy_file(generalist_run / "policy.pt")
     for key, value in policy.agent.state_dict().items():
         assert torch.equal(state["agent"][key], value), key
@@ -333,7 +336,7 @@ def test_a_pool_too_large_for_memory_is_refused_before_anything_is_written(
 def test_the_shipped_generalist_plans_products_it_never_saw(tmp_path: Path) -> None:
     """The packaged policy file loads, is small, and plans the paper module (which it never
     trained on: its pools are generated) at J*, and a generated product to a feasible plan
-    of every task, from the command line."""
+    of every task, from the command line; ``--samples 1`` is the greedy rollout alone."""
     from hrcd.learn.policy import generalist_path, load_policy_file
 
     path = generalist_path()
@@ -343,14 +346,17 @@ def test_the_shipped_generalist_plans_products_it_never_saw(tmp_path: Path) -> N
     r = hrcd("plan", "--generalist", "--product", str(paper), "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["objective"] == 155.2
-    product = tmp_path / "g10.yaml"
-    product.write_text(yaml.safe_dump(generate(10, "dag", 7).to_dict(), sort_keys=False))
+    # its greedy rollout stalls on this one; the default best of 64 rollouts plans it
+    stalled = generate(9, "layered", 2)
+    product = tmp_path / "g9.yaml"
+    product.write_text(yaml.safe_dump(stalled.to_dict(), sort_keys=False))
     r = hrcd("plan", "--generalist", "--product", str(product), "--json")
     assert r.returncode == 0, r.stderr
     plan = json.loads(r.stdout)
-    assert sorted(e["task"] for e in plan["schedule"]) == sorted(
-        t.id for t in generate(10, "dag", 7).tasks
-    )
+    assert sorted(e["task"] for e in plan["schedule"]) == sorted(t.id for t in stalled.tasks)
+    r = hrcd("plan", "--generalist", "--product", str(product), "--samples", "1")
+    assert r.returncode == 2 and "the greedy rollout does not finish" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
 
 
 def test_a_directory_of_product_files_is_a_fixed_pool(tmp_path: Path) -> None:
@@ -372,3 +378,37 @@ def test_a_directory_of_product_files_is_a_fixed_pool(tmp_path: Path) -> None:
     (pool / "bad.yaml").write_text("name: x\ntasks: []\n")
     r = hrcd("train", "--products", str(pool), *args, "--out", str(tmp_path / "bad"))
     assert r.returncode == 2 and "bad.yaml" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
+    """Reading a plan from the best of N rollouts: on products the shipped generalist
+    stalls on greedily, some sample finishes; the winner's actions, replayed in a fresh
+    env, give the same plan and cost; it is never worse than the greedy plan; the same seed
+    draws the same rollouts; and one sample is the greedy rollout itself."""
+    from hrcd.env.replay import replay
+    from hrcd.learn.acting import greedy_rollout
+    from hrcd.learn.policy import generalist_path, load_policy_file
+
+    policy = load_policy_file(generalist_path())
+    rescued = 0
+    for product in (generate(9, "layered", 2), generate(10, "dag", 5), generate(10, "dag", 7)):
+        setup, greedy = policy.plan(product)
+        _, best = policy.plan(product, 64, setup=setup)
+        assert best.plan is not None
+        rescued += greedy.plan is None
+        if greedy.plan is not None:
+            assert best.plan.objective <= greedy.plan.objective + 1e-9
+        again = replay(product, best.actions, max_steps=setup.step_limit)
+        assert again.plan == best.plan
+        assert again.cost == pytest.approx(best.cost)
+        assert (
+            policy.plan(product, 32, seed=3, setup=setup)[1]
+            == policy.plan(product, 32, seed=3, setup=setup)[1]
+        )
+        one = greedy_rollout(
+            product, policy.agent, torch.device("cpu"), setup.step_limit, task_view=True
+        )
+        assert one == greedy
+    assert rescued == 2  # the benchmark's products whose greedy rollouts stall
+    with pytest.raises(ValueError, match="samples"):
+        greedy_rollout(product, policy.agent, torch.device("cpu"), samples=0)

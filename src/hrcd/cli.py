@@ -605,6 +605,12 @@ def _policy_path(name: Path) -> Path:
     return name
 
 
+PLAN_SAMPLES = 64
+"""Rollouts ``hrcd plan --product`` reads a plan from: the greedy one and 63 sampled (a
+policy planning a product it never saw stalls or errs where it is nearly indifferent, and a
+near-greedy sample steps past that; docs/generalization.md)."""
+
+
 @app.command()
 def plan(
     run_dir: Annotated[
@@ -626,17 +632,28 @@ def plan(
         bool,
         typer.Option("--generalist", help="plan --product with the pretrained generalist"),
     ] = False,
+    samples: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help=f"read the plan from the best of N rollouts, the greedy one and N − 1 "
+            f"sampled near-greedily (default {PLAN_SAMPLES} with --product, else 1: the "
+            "greedy plan)",
+        ),
+    ] = None,
 ) -> None:
-    """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON)."""
+    """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON); with
+    --product, a product the policy never saw, planned without training."""
+    n = samples or (PLAN_SAMPLES if product is not None else 1)
     if generalist or (run_dir is not None and run_dir.suffix == ".pt"):
         if product is None or best or (generalist and run_dir is not None):
             raise UserError("a policy file plans a product: give --product FILE (and no RUN_DIR)")
-        _plan_with_policy(run_dir, product, json_out)
+        _plan_with_policy(run_dir, product, json_out, n)
         return
     if run_dir is None:
         raise UserError("give a RUN_DIR (or --generalist --product FILE)")
-    if best and product is not None:
-        raise UserError("--best is the run's own best plan; it cannot plan --product")
+    if best and (product is not None or samples is not None):
+        raise UserError("--best is the run's own best plan; it cannot plan --product or sample")
     if best:
         run = RunDir(run_dir)
         p = run.read_product()
@@ -646,11 +663,11 @@ def plan(
         from hrcd.learn.training import load_rollout
 
         other = load_product(product) if product is not None else None
-        p, rollout, setup = load_rollout(run_dir, other)
+        p, rollout, setup = load_rollout(run_dir, other, n)
         learned, optimum = rollout.plan, setup.optimum
         if learned is None:
             why = stall_report(p, rollout.actions, setup.step_limit)
-            raise UserError(f"{run_dir}: the greedy rollout does not finish; no plan yet: {why}")
+            raise UserError(f"{run_dir}: {_unfinished(n)}; no plan yet: {why}")
     if learned is None:
         raise UserError(f"{run_dir}: no evaluation's greedy rollout finished; no plan yet")
     if json_out:
@@ -660,15 +677,22 @@ def plan(
     console.print(_gap_line(learned, optimum))
 
 
-def _plan_with_policy(path: Path | None, product: Path, json_out: bool) -> None:
+def _unfinished(samples: int) -> str:
+    """What did not finish, for the one-line error (the stall shown is the greedy one's)."""
+    if samples == 1:
+        return "the greedy rollout does not finish"
+    return f"none of its {samples} rollouts finishes; the greedy one"
+
+
+def _plan_with_policy(path: Path | None, product: Path, json_out: bool, samples: int) -> None:
     from hrcd.learn.policy import generalist_path, load_policy_file
 
     p = load_product(product)
     policy = load_policy_file(path or generalist_path())
-    setup, rollout = policy.plan(p)
+    setup, rollout = policy.plan(p, samples)
     if rollout.plan is None:
         why = stall_report(p, rollout.actions, setup.step_limit)
-        raise UserError(f"{policy.source}: its greedy rollout on {product} does not finish: {why}")
+        raise UserError(f"{policy.source}: on {product} {_unfinished(samples)}: {why}")
     if json_out:
         typer.echo(json.dumps(rollout.plan.to_json(), indent=2))
         return
@@ -894,14 +918,16 @@ def _demo_generalist(p: Product, optimum: Plan) -> None:
 
     console.rule("[bold]The pretrained generalist, zero-shot (no training on this product)")
     policy = load_policy_file(generalist_path())
-    _, rollout = policy.plan(p)
+    _, rollout = policy.plan(p, PLAN_SAMPLES)
     if rollout.plan is None:
         console.print(
-            f"its greedy rollout does not finish {p.name} (J* = {fmt_num(optimum.objective)}): "
+            f"none of its {PLAN_SAMPLES} rollouts finishes {p.name} "
+            f"(J* = {fmt_num(optimum.objective)}): "
             "the generalist does not plan every product yet (docs/generalization.md)"
         )
         return
-    print_plan(console, p, rollout.plan, title="Planned zero-shot by the generalist")
+    title = f"Planned zero-shot by the generalist (best of {PLAN_SAMPLES} rollouts)"
+    print_plan(console, p, rollout.plan, title=title)
     console.print(_gap_line(rollout.plan, optimum.objective))
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from hrcd.algorithms import ALGOS
-from hrcd.learn.config import ARCHITECTURE, TrainConfig, TrainSetup
+from hrcd.learn.config import TrainConfig, TrainSetup
 from hrcd.learn.loop import Trainer, TrainResult
-from hrcd.learn.policy import load_policy_file
+from hrcd.learn.policy import fine_tune_config, load_policy_file
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import solve_setup
 from hrcd.product import Product
@@ -41,11 +41,11 @@ def train(
 ) -> TrainResult:
     """Train ``algo`` on ``product``; ``out`` gets metrics.csv and the checkpoint as the run
     goes (``hrcd train`` writes the whole run directory). ``init`` (a policy file) gives the
-    starting weights and the architecture, as ``hrcd train --init``."""
+    starting weights, the architecture and a lower starting ε, as ``hrcd train --init``."""
     base = TrainConfig.from_dict({"algo": algo, "seed": seed, "seconds": seconds})
     start = load_policy_file(Path(init)) if init is not None else None
     if start is not None:
-        base = replace(base, **{k: getattr(start.config, k) for k in ARCHITECTURE})
+        base = fine_tune_config(base, start)
     cfg = replace(base, **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)

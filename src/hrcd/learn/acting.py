@@ -11,7 +11,7 @@ import numpy.typing as npt
 import torch
 from torch import Tensor
 
-from hrcd.env.core import Core
+from hrcd.env.core import STAY, Core
 from hrcd.env.replay import plan_of
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
@@ -20,7 +20,19 @@ from hrcd.learn.modules import Hidden
 from hrcd.product import Product
 from hrcd.schedule import Plan
 
-__all__ = ["GreedyRollout", "collect", "greedy_rollout", "select_actions"]
+__all__ = [
+    "PLAN_TEMPERATURE",
+    "GreedyRollout",
+    "collect",
+    "greedy_rollout",
+    "select_actions",
+]
+
+PLAN_TEMPERATURE = 0.001
+"""The sampling temperature as a share of the product's J*: actions whose Q-values differ by
+0.1 % of J* are drawn in the ratio e : 1. Near-greedy on purpose: the samples follow the
+policy and deviate where it is nearly indifferent, which is where its greedy rollout stalls
+or errs (docs/generalization.md has the measurements)."""
 
 
 def select_actions(
@@ -131,36 +143,62 @@ def greedy_rollout(
     max_steps: int | None = None,
     *,
     task_view: bool = False,
+    samples: int = 1,
+    temperature: float = 1.0,
+    seed: int = 0,
 ) -> GreedyRollout:
     """Greedy rollout in the deterministic env, retimed without walking.
 
     Only available actions are taken (the env's executor never runs an unavailable one).
     The plan is ``None`` when the rollout does not finish within the step limit.
+
+    With ``samples`` > 1 the greedy rollout runs beside ``samples`` − 1 others that draw
+    each agent's action from softmax(Q / ``temperature``) over its available actions
+    (sampling decoding, as learned routing and scheduling policies are read: Kool, van Hoof
+    and Welling, ICLR 2019); the finished rollout with the least J wins, the greedy one on
+    ties, so sampling never returns a worse plan than greedy. ``seed`` fixes the draws.
     """
+    if samples < 1:
+        raise ValueError(f"samples must be at least 1, got {samples}")
+    if temperature <= 0:
+        raise ValueError(f"temperature must be positive, got {temperature}")
+    B = samples
     core = Core(
         product,
-        1,
+        B,
         deterministic=True,
         max_steps=max_steps,
         agent_id=True,
         last_action=True,
         task_view=task_view,
     )
-    core.reset(np.array([0]), [np.random.default_rng(0)])
-    hidden: Hidden = agent.init_hidden(2, device)
-    cost = 0.0
-    actions: list[tuple[int, int]] = []
+    rng = np.random.default_rng(seed)
+    core.reset(np.arange(B), [np.random.default_rng(0) for _ in range(B)])
+    hidden: Hidden = agent.init_hidden(2 * B, device)
+    cost = np.zeros(B)
+    actions: list[npt.NDArray[np.int64]] = []
+    active = np.ones(B, dtype=bool)
+    finished = np.zeros(B, dtype=bool)
+    lengths = np.zeros(B, dtype=np.int64)
     with torch.no_grad():
-        while True:
+        while active.any():
             ok = core.startable()
             avail = core.avail_actions(ok)
-            q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(2, -1), hidden)
-            qv = np.where(avail[0], q.cpu().numpy(), -np.inf)
-            joint = qv.argmax(axis=-1)
-            actions.append((int(joint[0]), int(joint[1])))
-            out = core.step(joint[None, :], ok, avail)
-            cost -= float(out.reward[0])
-            if out.terminated[0] or out.truncated[0]:
-                break
-    plan = plan_of(core) if out.terminated[0] else None
-    return GreedyRollout(plan, cost, tuple(actions))
+            q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(2 * B, -1), hidden)
+            qv = np.where(avail, q.view(B, 2, -1).cpu().numpy(), -np.inf)
+            # Gumbel-max: argmax of Q/τ plus Gumbel noise draws from softmax(Q/τ)
+            noisy = qv / temperature + rng.gumbel(size=qv.shape)
+            joint = np.where(np.arange(B)[:, None] == 0, qv.argmax(-1), noisy.argmax(-1))
+            joint = np.where(active[:, None], joint, STAY)
+            actions.append(joint)
+            out = core.step(joint, ok, avail)
+            cost -= np.where(active, out.reward, 0.0)
+            finished |= active & out.terminated
+            ended = active & (out.terminated | out.truncated)
+            lengths[ended] = len(actions)
+            active &= ~ended
+    plans = [plan_of(core, b) if finished[b] else None for b in range(B)]
+    done = [(p.objective, b) for b, p in enumerate(plans) if p is not None]
+    best = min(done)[1] if done else 0
+    taken = tuple((int(a[best, 0]), int(a[best, 1])) for a in actions[: lengths[best]])
+    return GreedyRollout(plans[best], float(cost[best]), taken)

@@ -171,6 +171,12 @@ class TrainConfig:
     eval_interval: int | None = None
     """Episodes between greedy evaluations of the plan. None: 16 per 10 tasks (at least 16),
     so that a default budget has some 250 evaluations at any size."""
+    plan_samples: int = 1
+    """Rollouts each evaluation reads the plan from: 1, the default and the paper's, is the
+    greedy rollout; N > 1 keeps the best of the greedy one and N − 1 sampled near-greedily
+    (``hrcd.learn.acting.greedy_rollout``), which finishes plans a greedy rollout stalls on.
+    A decoding choice, not training: it changes what is read off the policy, not the
+    policy, and the convergence figures then measure the sampled plan."""
     stop_after_optimal: int = 15
     """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never).
     Not with ``train_failures``: the greedy plan is evaluated without failures, and reaching
@@ -225,6 +231,8 @@ class TrainConfig:
             raise ValueError("demonstrations must be at least 0 and fewer than buffer_size")
         if self.demonstration_margin < 0 or (self.demonstration_margin and not self.demonstrations):
             raise ValueError("demonstration_margin must be at least 0, and needs demonstrations")
+        if self.plan_samples < 1:
+            raise ValueError("plan_samples must be at least 1")
         if not 0.0 <= self.policy_average < 1.0:
             raise ValueError("policy_average must be in [0, 1)")
         if self.timeout_charge and not self.shaping:

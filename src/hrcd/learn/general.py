@@ -56,7 +56,7 @@ from hrcd.learn.config import (
 from hrcd.learn.learner import QLearner
 from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate
 from hrcd.learn.modules import AttentionMixer
-from hrcd.learn.policy import POLICY_FILE, POOL_FILE, save_policy
+from hrcd.learn.policy import POLICY_FILE, POOL_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.pool import held_out_products, products_of
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
@@ -68,8 +68,6 @@ __all__ = ["GENERALIST_EPISODES", "ZERO_SHOT_FILE", "GeneralistTrainer", "train_
 GENERALIST_EPISODES = 20_000
 """The default episode budget of a run on many products (5 × the paper module's)."""
 GENERALIST_EVAL_INTERVAL = 512
-REWARD_SCALE = 100.0
-"""A product's rewards are × REWARD_SCALE / J*: its optimal episode returns about −100."""
 ZERO_SHOT_FILE = "zero_shot.csv"
 ZERO_SHOT = ("episode", "wall_seconds", "epsilon", "loss", "finished", "median_gap", "worst_gap")
 

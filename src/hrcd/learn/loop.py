@@ -28,7 +28,7 @@ import torch
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
-from hrcd.learn.acting import GreedyRollout, collect, greedy_rollout
+from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig, TrainSetup, obs_options
 from hrcd.learn.learner import Agent, QLearner
@@ -235,6 +235,8 @@ class Trainer:
             self.learner.device,
             self.setup.step_limit,
             task_view=self.cfg.obs == "features",
+            samples=self.cfg.plan_samples,
+            temperature=PLAN_TEMPERATURE * self.optimum,  # Q in the env's own reward units
         )
 
     def run(self) -> TrainResult:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import pickle
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -26,16 +26,26 @@ import torch
 
 from hrcd.env.core import ACTIONS, Core
 from hrcd.files import atomic_path
-from hrcd.learn.acting import GreedyRollout, greedy_rollout
-from hrcd.learn.config import TrainConfig, TrainSetup, obs_options, planning_config, solve_setup
+from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, greedy_rollout
+from hrcd.learn.config import (
+    ARCHITECTURE,
+    TrainConfig,
+    TrainSetup,
+    obs_options,
+    planning_config,
+    solve_setup,
+)
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.product import Product
 from hrcd.runs import RunDir, RunError
 
 __all__ = [
+    "FINE_TUNE_EPSILON",
     "POLICY_FILE",
     "POOL_FILE",
+    "REWARD_SCALE",
     "Policy",
+    "fine_tune_config",
     "generalist_path",
     "is_generalist_run",
     "load_policy_file",
@@ -47,6 +57,12 @@ POLICY_FILE = "policy.pt"
 POOL_FILE = "products.json"
 """What a run on many products (``hrcd train --products``) trained and evaluated on."""
 FORMAT, VERSION = "hrcd-policy", 1
+FINE_TUNE_EPSILON = 0.2
+"""ε at the start of a run that starts from a policy's weights (``--init``); measured on the
+paper module against 1 in docs/generalization.md."""
+REWARD_SCALE = 100.0
+"""A run on many products scales each one's rewards × REWARD_SCALE / J*: its optimal
+episode returns about −100 whatever the product's costs."""
 
 
 def obs_size(config: TrainConfig) -> int:
@@ -62,21 +78,55 @@ class Policy:
     agent: Agent
     mixer: dict[str, torch.Tensor]
     source: Path
+    reward_scale: float | None = REWARD_SCALE
+    """Its rewards were × reward_scale / J* in training (a run on many products, which every
+    policy file comes from); None: the env's own rewards (a run on one product)."""
 
-    def plan(self, product: Product) -> tuple[TrainSetup, GreedyRollout]:
-        """The greedy plan of ``product``, with no training: its setup (J*, step limit) and
-        the rollout (whose plan is None where the rollout does not finish)."""
-        if self.config.obs != "features":
-            raise RunError(
-                f"{self.source}: trained with the paper's observation (obs=paper), which shows "
-                "where each task is but not what it costs: it cannot plan another product; "
-                "train with --set obs=features"
-            )
-        setup, _ = solve_setup(product, planning_config(self.config))
+    def plan(
+        self,
+        product: Product,
+        samples: int = 1,
+        temperature: float = PLAN_TEMPERATURE,
+        seed: int = 0,
+        setup: TrainSetup | None = None,
+    ) -> tuple[TrainSetup, GreedyRollout]:
+        """The policy's plan of ``product``, with no training: its setup (J*, step limit) and
+        the rollout (whose plan is None where no rollout finishes).
+
+        With ``samples`` > 1, the best of the greedy rollout and ``samples`` − 1 sampled at
+        ``temperature`` (a share of J*, see :data:`~hrcd.learn.acting.PLAN_TEMPERATURE`).
+        ``setup`` is the product's known setup (a run's own product); without it the
+        product is solved, and it must be one this policy can see (``obs="features"``).
+        """
+        if setup is None:
+            if self.config.obs != "features":
+                raise RunError(
+                    f"{self.source}: trained with the paper's observation (obs=paper), which "
+                    "shows where each task is but not what it costs: it cannot plan another "
+                    "product; train with --set obs=features"
+                )
+            setup, _ = solve_setup(product, planning_config(self.config))
+        # Q-values are in reward units: J* of them for the env's own, reward_scale if scaled
+        units = setup.optimum if self.reward_scale is None else self.reward_scale
         rollout = greedy_rollout(
-            product, self.agent, torch.device("cpu"), setup.step_limit, task_view=True
+            product,
+            self.agent,
+            torch.device("cpu"),
+            setup.step_limit,
+            task_view=self.config.obs == "features",
+            samples=samples,
+            temperature=max(temperature * units, 1e-9),
+            seed=seed,
         )
         return setup, rollout
+
+
+def fine_tune_config(base: TrainConfig, policy: Policy) -> TrainConfig:
+    """``base`` set up to fine-tune ``policy``: its architecture (observation, mixer, sizes),
+    and exploration that starts at :data:`FINE_TUNE_EPSILON` instead of 1 (a policy that
+    already plans the product would be thrown away by a thousand random episodes)."""
+    arch = {k: getattr(policy.config, k) for k in ARCHITECTURE}
+    return replace(base, epsilon_start=FINE_TUNE_EPSILON, **arch)
 
 
 def save_policy(

@@ -12,9 +12,8 @@ import torch
 from rich.console import Console
 
 from hrcd.env.core import Core
-from hrcd.learn.acting import GreedyRollout, greedy_rollout
+from hrcd.learn.acting import GreedyRollout
 from hrcd.learn.config import (
-    ARCHITECTURE,
     TrainConfig,
     TrainSetup,
     describe_setup,
@@ -24,7 +23,13 @@ from hrcd.learn.config import (
 )
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import Trainer, TrainResult
-from hrcd.learn.policy import POLICY_FILE, Policy, is_generalist_run, load_policy_file
+from hrcd.learn.policy import (
+    POLICY_FILE,
+    Policy,
+    fine_tune_config,
+    is_generalist_run,
+    load_policy_file,
+)
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.product import Product
 from hrcd.report.plots import learning_curve
@@ -58,8 +63,9 @@ def run_training(
     """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes.
 
     With ``init`` (a policy file, :mod:`hrcd.learn.policy`) the networks start from its
-    weights, and the config from its architecture (observation, mixer, sizes) unless
-    ``overrides`` say otherwise: fine-tuning a generalist on one product.
+    weights, and the config from :func:`~hrcd.learn.policy.fine_tune_config` (its
+    architecture, ε from 0.2) unless ``overrides`` say otherwise: fine-tuning a generalist
+    on one product.
 
     The run directory keeps a copy of ``product_path``, or ``product_text`` where the
     product trained on is not the file (failures scaled, for example).
@@ -68,9 +74,7 @@ def run_training(
     :func:`resume_training`); one that another process is writing is refused in any case.
     """
     start = load_policy_file(init) if init is not None else None
-    base = TrainConfig()
-    if start is not None:
-        base = replace(base, **{k: getattr(start.config, k) for k in ARCHITECTURE})
+    base = TrainConfig() if start is None else fine_tune_config(TrainConfig(), start)
     cfg = replace(base, **overrides)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
@@ -246,27 +250,27 @@ def _mismatch(run: RunDir, exc: Exception) -> RunError:
 
 
 def load_rollout(
-    run_dir: Path, product: Product | None = None
+    run_dir: Path, product: Product | None = None, samples: int = 1
 ) -> tuple[Product, GreedyRollout, TrainSetup]:
-    """The product, the checkpoint's greedy rollout and the run's setup (J*, step limit).
+    """The product, the checkpoint's plan rollout and the run's setup (J*, step limit).
 
     With ``product``, the run's policy plans that product instead of its own, without
     training (:class:`hrcd.learn.policy.Policy`). A generalist run (``hrcd train
-    --products``) has no product of its own and needs one.
+    --products``) has no product of its own and needs one. ``samples`` > 1 reads the plan
+    from the best of that many rollouts (:func:`hrcd.learn.acting.greedy_rollout`).
     """
     run = RunDir(run_dir)
     if is_generalist_run(run):
         if product is None:
             raise RunError(f"{run_dir}: a run on many products: give the one to plan (--product)")
-        setup, rollout = load_policy_file(run.path / POLICY_FILE).plan(product)
+        setup, rollout = load_policy_file(run.path / POLICY_FILE).plan(product, samples)
         return product, rollout, setup
     trained_on, cfg, setup, agent = load_policy(run_dir)
+    policy = Policy(cfg, agent, {}, run.path, reward_scale=None)
     if product is not None:
-        setup, rollout = Policy(cfg, agent, {}, run.path).plan(product)
+        setup, rollout = policy.plan(product, samples)
         return product, rollout, setup
-    rollout = greedy_rollout(
-        trained_on, agent, torch.device("cpu"), setup.step_limit, task_view=cfg.obs == "features"
-    )
+    _, rollout = policy.plan(trained_on, samples, setup=setup)
     return trained_on, rollout, setup
 
 
