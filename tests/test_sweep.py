@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -195,24 +196,34 @@ def _kill(proc: subprocess.Popen[bytes], sig: int = signal.SIGKILL) -> None:
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
     logs = tmp_path_factory.mktemp("ray-cluster")
-    port = _free_port()
-    head = _start_node(
-        [
-            "--head",
-            f"--port={port}",
-            f"--ray-client-server-port={_free_port()}",
-            "--num-cpus=1",
-            "--include-dashboard=false",
-        ],
-        logs / "head.log",
-    )
-    address = f"127.0.0.1:{port}"
-    worker = _start_node([f"--address={address}", "--num-cpus=1"], logs / "worker.log")
-    try:
-        yield Cluster(address, head, worker, logs)
-    finally:
-        _kill(worker)
-        _kill(head)
+    # Ray ≥ 2.52 starts a node only with a token (its default is token authentication): the
+    # cluster's own, in a file every node and every driver started here reads
+    token = logs / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("RAY_AUTH_TOKEN_PATH", str(token))
+        port = _free_port()
+        head = _start_node(
+            [
+                "--head",
+                f"--port={port}",
+                f"--ray-client-server-port={_free_port()}",
+                "--num-cpus=1",
+                "--include-dashboard=false",
+            ],
+            logs / "head.log",
+        )
+        address = f"127.0.0.1:{port}"
+        try:
+            worker = _start_node([f"--address={address}", "--num-cpus=1"], logs / "worker.log")
+        except BaseException:
+            _kill(head)
+            raise
+        try:
+            yield Cluster(address, head, worker, logs)
+        finally:
+            _kill(worker)
+            _kill(head)
 
 
 def _hrcd_sweep(*args: str) -> subprocess.Popen[str]:

@@ -25,6 +25,7 @@ __all__ = [
     "GreedyRollout",
     "collect",
     "greedy_rollout",
+    "q_temperature",
     "select_actions",
 ]
 
@@ -134,6 +135,12 @@ class GreedyRollout:
     """−return of the episode: the plan's J plus what walking and waiting added."""
     actions: tuple[tuple[int, int], ...]
     """The joint actions it took (replayable with :func:`hrcd.env.replay.replay`)."""
+
+
+def q_temperature(share: float, optimum_in_q: float) -> float:
+    """A sampling temperature of ``share`` × J* in Q units, where J* amounts to
+    ``optimum_in_q`` of them (J* itself for the env's own rewards); never 0 (J* = 0)."""
+    return share * max(abs(optimum_in_q), 1e-6)
 
 
 def greedy_rollout(

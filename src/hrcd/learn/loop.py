@@ -28,7 +28,13 @@ import torch
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
-from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, collect, greedy_rollout
+from hrcd.learn.acting import (
+    PLAN_TEMPERATURE,
+    GreedyRollout,
+    collect,
+    greedy_rollout,
+    q_temperature,
+)
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig, TrainSetup, obs_options
 from hrcd.learn.learner import Agent, QLearner
@@ -236,7 +242,7 @@ class Trainer:
             self.setup.step_limit,
             task_view=self.cfg.obs == "features",
             samples=self.cfg.plan_samples,
-            temperature=PLAN_TEMPERATURE * self.optimum,  # Q in the env's own reward units
+            temperature=q_temperature(PLAN_TEMPERATURE, self.optimum),  # the env's own rewards
         )
 
     def run(self) -> TrainResult:

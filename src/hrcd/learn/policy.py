@@ -26,7 +26,7 @@ import torch
 
 from hrcd.env.core import ACTIONS, Core
 from hrcd.files import atomic_path
-from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, greedy_rollout
+from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, greedy_rollout, q_temperature
 from hrcd.learn.config import (
     ARCHITECTURE,
     TrainConfig,
@@ -115,7 +115,7 @@ class Policy:
             setup.step_limit,
             task_view=self.config.obs == "features",
             samples=samples,
-            temperature=max(temperature * units, 1e-9),
+            temperature=q_temperature(temperature, units),
             seed=seed,
         )
         return setup, rollout
