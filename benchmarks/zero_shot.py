@@ -1,7 +1,7 @@
 """A policy file planning products it never saw, against CP-SAT's J*, product by product.
 
     python benchmarks/zero_shot.py [POLICY] [--products 30] [--tasks 9-12] [--sizes 6,10,20,40]
-                                   [--per-size 3] [--samples 64]
+                                   [--per-size 3] [--samples 64] [--first-seed 0]
 
 POLICY is a ``policy.pt`` (``hrcd train --products`` writes one in its run directory) or a
 run directory; without it, the generalist shipped with hrcd. Three sets, every product
@@ -10,9 +10,9 @@ greedy rollout alone and by the best of ``--samples`` rollouts (the greedy one a
 sampled near-greedily, as ``hrcd plan --product`` reads plans):
 
 - ``generated``: ``--products`` products ``hrcd.generate(n, mode, seed)`` with n spread over
-  ``--tasks``, the modes alternating and the product seed = its index (the set of
-  ``benchmarks/generated.py``; a pool of ``hrcd train --products`` draws its seeds from
-  1,000,000 up, so none of these is in it);
+  ``--tasks``, the modes alternating and the product seed = ``--first-seed`` + its index
+  (from 0: the set of ``benchmarks/generated.py``; a pool of ``hrcd train --products``
+  draws its seeds from 1,000,000 up, so none of these is in it);
 - ``examples``: the two shipped product files;
 - ``sizes``: ``--per-size`` products of each size in ``--sizes`` (DAG and layered in turn,
   seeds 100 + k).
@@ -90,6 +90,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="6,10,20,40")
     ap.add_argument("--per-size", type=int, default=3)
     ap.add_argument("--samples", type=int, default=PLAN_SAMPLES)
+    ap.add_argument("--first-seed", type=int, default=0, help="the generated set's first seed")
     args = ap.parse_args()
     torch.set_num_threads(1)
     path = args.policy or generalist_path()
@@ -98,13 +99,16 @@ def main() -> None:
     policy = load_policy_file(path)
     print(f"policy: {path}")
     lo, hi = (int(x) for x in args.tasks.split("-"))
+    k0 = args.first_seed
     generated = [
         generate(
-            lo + round(i * (hi - lo) / max(1, args.products - 1)), ("layered", "dag")[i % 2], i
+            lo + round(i * (hi - lo) / max(1, args.products - 1)),
+            ("layered", "dag")[i % 2],
+            k0 + i,
         )
         for i in range(args.products)
     ]
-    name = f"generated ({args.products} products, {args.tasks} tasks)"
+    name = f"generated ({args.products} products, {args.tasks} tasks, seeds from {k0})"
     _set(policy, name, generated, args.samples)
     examples = [load_product(f) for f in sorted(EXAMPLES.glob("*.yaml"))]
     _set(policy, "examples", examples, args.samples)

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import copy
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +13,7 @@ import pytest
 import torch
 import yaml
 
+from command import hrcd
 from hrcd import generate
 from hrcd.env import VecEnv
 from hrcd.env.features import VIEW_FEATURES
@@ -57,12 +56,6 @@ def test_the_features_are_free_of_the_products_scale() -> None:
     step_cost = VIEW_FEATURES.index("step_cost")
     assert differ.size and all(
         i >= paper_size and (i - paper_size) % len(VIEW_FEATURES) == step_cost for i in differ
-    )
-
-
-def hrcd(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "hrcd.cli", *args], capture_output=True, text=True, check=False
     )
 
 
@@ -315,20 +308,11 @@ def test_the_written_policy_is_a_moving_average_of_the_agent() -> None:
 
 
 def test_a_pool_too_large_for_memory_is_refused_before_anything_is_written(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import os
-
     out = tmp_path / "run"
-    env = {**os.environ, "HRCD_MEMORY_GIB": "0.01"}
-    args = ["train", "--products", "tasks=9-12,count=64", "--out", str(out)]
-    r = subprocess.run(
-        [sys.executable, "-m", "hrcd.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=False,
-    )
+    monkeypatch.setenv("HRCD_MEMORY_GIB", "0.01")
+    r = hrcd("train", "--products", "tasks=9-12,count=64", "--out", str(out))
     assert r.returncode == 2 and "a pool of 64 products would need about" in r.stderr
     assert not any(f for f in out.iterdir() if f.name != ".lock")
 
