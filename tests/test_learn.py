@@ -577,13 +577,17 @@ def test_pinned_slots_survive_the_ring() -> None:
 
 def test_plan_samples_reads_the_best_of_several_rollouts() -> None:
     """``plan_samples=N``: each evaluation keeps the best finished plan of the greedy rollout
-    and N − 1 sampled ones, so it is never worse than the greedy plan of the same weights;
-    1 (the default) is the greedy rollout itself; 0 is refused."""
+    and N − 1 sampled ones (the run says so), so it is never worse than the greedy plan of
+    the same weights; 1 (the default) is the greedy rollout itself; 0 is refused."""
     from hrcd.learn.acting import greedy_rollout
+
+    from hrcd.learn.config import describe_setup
 
     product = generate(7, "dag", 4)
     cfg = TrainConfig(episodes=64, num_envs=16, plan_samples=16, stop_after_optimal=0)
-    setup, _ = solve_setup(product, cfg)
+    setup, optimum = solve_setup(product, cfg)
+    said = describe_setup(cfg, setup, optimum.makespan, 10, 7)
+    assert "(the best plan of 16 rollouts: the greedy one and 15 sampled)" in said
     trainer = Trainer(product, cfg, setup)
     trainer.run()
     greedy = greedy_rollout(product, trainer.agent, torch.device("cpu"), setup.step_limit)

@@ -587,6 +587,11 @@ def _train_many(
         f"{len(trainer.held_out)} held-out products: {int(last['finished'])} finish, median gap "
         + _pct_or_none(last["median_gap"])
     )
+    if trainer.skipped:
+        console.print(
+            f"{trainer.skipped} products of the stream were passed over: their optimal plan "
+            "does not walk through the grid world, so they have no demonstration"
+        )
     console.print(f"run directory: {run_dir}  (hrcd plan {run_dir} --product FILE plans a product)")
 
 

@@ -372,7 +372,14 @@ def describe_setup(
         f"{config.algo}: J* = {setup.optimum:g}; {limit}; {gamma} {setup.gamma:.4g}; budget "
         f"{budget}; ε {config.epsilon_start:g} → {config.epsilon_finish:g} over "
         f"{setup.epsilon_anneal_episodes:,} episodes; evaluated every {setup.eval_interval} "
-        "episodes; "
+        "episodes"
+        + (
+            f" (the best plan of {config.plan_samples} rollouts: the greedy one and "
+            f"{config.plan_samples - 1} sampled)"
+            if config.plan_samples > 1
+            else ""
+        )
+        + "; "
         + (
             f"stops after {config.stop_after_optimal} optimal evaluations in a row"
             if config.stops_early
