@@ -580,7 +580,6 @@ def test_plan_samples_reads_the_best_of_several_rollouts() -> None:
     and N − 1 sampled ones (the run says so), so it is never worse than the greedy plan of
     the same weights; 1 (the default) is the greedy rollout itself; 0 is refused."""
     from hrcd.learn.acting import greedy_rollout
-
     from hrcd.learn.config import describe_setup
 
     product = generate(7, "dag", 4)
