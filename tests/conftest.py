@@ -1,9 +1,17 @@
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import pytest
+
+# Two xdist workers on two cores: one thread each for torch (and MKL) here and in every
+# process a test starts. With more threads than cores, OpenMP's waiting threads spin
+# against the other worker's work: training tests ran 10–40× slower beside the Ray tests.
+# Set before any test module imports torch, which reads it once.
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
