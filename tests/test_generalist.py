@@ -371,8 +371,8 @@ def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
     draws the same rollouts; and one sample is the greedy rollout itself."""
     from hrcd.env.replay import replay
     from hrcd.learn.acting import greedy_rollout
-    from hrcd.schedule import check_schedule
     from hrcd.learn.policy import generalist_path, load_policy_file
+    from hrcd.schedule import check_schedule
 
     policy = load_policy_file(generalist_path())
     rescued = 0
