@@ -114,7 +114,7 @@ def main() -> None:
     _set(policy, "examples", examples, args.samples)
     sized = [
         generate(n, ("dag", "layered")[k % 2], 100 + k)
-        for n in (int(s) for s in args.sizes.split(","))
+        for n in (int(s) for s in args.sizes.split(",") if s.strip())
         for k in range(args.per_size)
     ]
     _set(policy, "sizes", sized, args.samples)
