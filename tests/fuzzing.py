@@ -213,29 +213,18 @@ def _alarm(signum: int, frame: Any) -> None:
 
 
 def run_cli(args: list[str], seconds: int = 60) -> tuple[int, str, str]:
-    """The command line in this process with captured output: (status, stdout, stderr)."""
-    import contextlib
-    import io
+    """The command line in this process with captured output (``command.hrcd``), given
+    ``seconds`` before it counts as hung: (status, stdout, stderr)."""
+    from command import hrcd
 
-    from hrcd.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    old_argv = sys.argv
-    sys.argv = ["hrcd", *args]
     previous = signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(seconds)
     try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                main()
-                code = 0
-            except SystemExit as exc:
-                code = exc.code if isinstance(exc.code, int) else 1
+        r = hrcd(*args)
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
-        sys.argv = old_argv
-    return code, out.getvalue(), err.getvalue()
+    return r.returncode, r.stdout, r.stderr
 
 
 def classify(args: list[str], solve_json: bool = False) -> str:
