@@ -66,3 +66,14 @@ def test_engine_and_address_are_checked(tmp_path: Path) -> None:
             timeout=120,
         )
         assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_the_local_ray_s_workers_are_not_niced() -> None:
+    # Ray's default (nice 15) starves the tasks beside any other busy process
+    code = (
+        "import os; from hrcd.learn.on_ray import run_on_ray; print(run_on_ray(os.nice, [0, 0], 2))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[0, 0]"

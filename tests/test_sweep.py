@@ -28,7 +28,11 @@ from hrcd.learn.sweep_spec import load_sweep
 from hrcd.runs.sweep import SweepError
 
 RAY = Path(sys.executable).parent / "ray"
-FAST_HEALTH = {  # a dead node is noticed in about 2 s, not 30
+NODE_ENV = {
+    # Ray starts workers at nice 15: beside the other xdist worker's training the trials
+    # would get almost no CPU (hrcd's own local Ray starts them at 0)
+    "RAY_worker_niceness": "0",
+    # a dead node is noticed in about 2 s, not 30
     "RAY_health_check_initial_delay_ms": "0",
     "RAY_health_check_period_ms": "500",
     "RAY_health_check_timeout_ms": "500",
@@ -171,7 +175,7 @@ def _start_node(args: list[str], log: Path) -> subprocess.Popen[bytes]:
         ],
         stdout=log.open("wb"),
         stderr=subprocess.STDOUT,
-        env={**os.environ, **FAST_HEALTH},
+        env={**os.environ, **NODE_ENV},
         start_new_session=True,
     )
     deadline = time.monotonic() + 60
@@ -399,9 +403,11 @@ def test_sigterm_stops_a_sweep_s_trials(tmp_path: Path, paper_path: Path) -> Non
     out = tmp_path / "out"
     driver = _hrcd_sweep(str(sweep), "--out", str(out), "--jobs", "2")
     metrics = out / "runs"
-    _wait(lambda: len(list(metrics.glob("*/metrics.csv"))) == 2, "both trials report")
-    driver.send_signal(signal.SIGTERM)
-    driver.communicate(timeout=60)
+    try:
+        _wait(lambda: len(list(metrics.glob("*/metrics.csv"))) == 2, "both trials report")
+    finally:  # also when the wait fails: no 4,000-episode trials left running
+        driver.send_signal(signal.SIGTERM)
+        driver.communicate(timeout=60)
     assert driver.returncode != 0
     sizes = {f: f.stat().st_size for f in metrics.glob("*/metrics.csv")}
     time.sleep(4)  # a trial still training would append a row every few tenths of a second
