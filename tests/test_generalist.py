@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -275,9 +276,16 @@ def test_damaged_policy_files_are_one_line_errors(tmp_path: Path) -> None:
     junk.write_bytes(b"not a policy")
     foreign = tmp_path / "foreign.pt"
     torch.save({"weights": torch.zeros(3)}, foreign)
-    for path, why in ((junk, "not a readable policy file"), (foreign, "not an hrcd policy")):
+    pickled = tmp_path / "pickled.pt"  # torch warns about the protocol before refusing it
+    pickled.write_bytes(pickle.dumps({"code": print}, protocol=4))
+    for path, why in (
+        (junk, "not a readable policy file"),
+        (foreign, "not an hrcd policy"),
+        (pickled, "objects other than tensors"),
+    ):
         r = hrcd("plan", str(path), "--product", str(product))
         assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr
+        assert r.stderr.count("\n") == 1, r.stderr
 
 
 def test_the_written_policy_is_a_moving_average_of_the_agent() -> None:

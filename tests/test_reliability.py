@@ -24,27 +24,18 @@ import pytest
 import torch
 import yaml
 
+from command import hrcd as run_hrcd
 from hrcd import generate, load_product
-from hrcd.cli import main
 from hrcd.product import MAX_DURATION, ProductError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
 
 
-def hrcd(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+def hrcd(*args: str) -> tuple[int, str, str]:
     """Run the command line in this process: (exit status, stdout, stderr)."""
-    old = sys.argv
-    sys.argv = ["hrcd", *args]
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    finally:
-        sys.argv = old
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    r = run_hrcd(*args)
+    return r.returncode, r.stdout, r.stderr
 
 
 def refused(result: tuple[int, str, str], *needles: str) -> None:
@@ -97,23 +88,21 @@ PAPER_TEXT = PAPER.read_text()
     ],
 )
 def test_out_of_range_and_loose_values_are_refused(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str, new: str, needle: str
+    tmp_path: Path, old: str, new: str, needle: str
 ) -> None:
     path = paper_with(tmp_path, PAPER_TEXT, old, new)
     for command in ("validate", "solve", "render"):
-        refused(hrcd(capsys, command, str(path)), str(path), needle)
+        refused(hrcd(command, str(path)), str(path), needle)
 
 
-def test_a_duplicated_key_is_refused_not_the_last_one_taken(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_a_duplicated_key_is_refused_not_the_last_one_taken(tmp_path: Path) -> None:
     text = PAPER_TEXT.replace(
         "human: {beta: 1, duration: 2}", "human: {beta: 1, duration: 2, beta: 5}", 1
     )
     assert text != PAPER_TEXT
     path = tmp_path / "dup.yaml"
     path.write_text(text)
-    refused(hrcd(capsys, "solve", str(path)), "duplicate key 'beta'", "line ")
+    refused(hrcd("solve", str(path)), "duplicate key 'beta'", "line ")
 
 
 def test_yaml_12_scalars(tmp_path: Path) -> None:
@@ -136,19 +125,17 @@ def test_yaml_12_scalars(tmp_path: Path) -> None:
     }
 
 
-def test_deep_nesting_huge_and_endless_files(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_deep_nesting_huge_and_endless_files(tmp_path: Path) -> None:
     deep = tmp_path / "deep.yaml"
     deep.write_text("name: x\ntasks: " + "[" * 500 + "]" * 500 + "\n")
-    refused(hrcd(capsys, "validate", str(deep)), "nested too deeply")
+    refused(hrcd("validate", str(deep)), "nested too deeply")
     big = tmp_path / "big.yaml"
     big.write_bytes(b"name: x\n" + b"#" * (9 * 2**20))
-    refused(hrcd(capsys, "validate", str(big)), "larger than 8 MiB")
-    refused(hrcd(capsys, "validate", "/dev/zero"), "/dev/zero", "larger than")
+    refused(hrcd("validate", str(big)), "larger than 8 MiB")
+    refused(hrcd("validate", "/dev/zero"), "/dev/zero", "larger than")
     binary = tmp_path / "bin.yaml"
     binary.write_bytes(b"\xff\xfe\x00name")
-    refused(hrcd(capsys, "validate", str(binary)), "not UTF-8")
+    refused(hrcd("validate", str(binary)), "not UTF-8")
 
 
 def test_a_yaml_error_without_a_position_reads_cleanly(tmp_path: Path) -> None:
@@ -159,18 +146,16 @@ def test_a_yaml_error_without_a_position_reads_cleanly(tmp_path: Path) -> None:
     assert f"{path}::" not in str(info.value) and "YAML syntax error" in str(info.value)
 
 
-def test_bad_option_values_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_option_values_are_one_line() -> None:
     for value in ("-1", "nan", "inf"):
-        refused(hrcd(capsys, "solve", str(PAPER), "--time-limit", value), "--time-limit")
-    refused(hrcd(capsys, "solve", str(PAPER), "--bogus"), "No such option")
-    refused(hrcd(capsys, "frobnicate"), "No such command")
+        refused(hrcd("solve", str(PAPER), "--time-limit", value), "--time-limit")
+    refused(hrcd("solve", str(PAPER), "--bogus"), "No such option")
+    refused(hrcd("frobnicate"), "No such command")
 
 
-def test_generated_files_have_ordinary_permissions(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_generated_files_have_ordinary_permissions(tmp_path: Path) -> None:
     out = tmp_path / "g.yaml"
-    assert hrcd(capsys, "generate", "5", "--out", str(out))[0] == 0
+    assert hrcd("generate", "5", "--out", str(out))[0] == 0
     assert out.stat().st_mode & 0o777 == 0o666 & ~_umask()
 
 
@@ -180,13 +165,11 @@ def _umask() -> int:
     return mask
 
 
-def test_large_grids_render_at_a_bounded_size(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_large_grids_render_at_a_bounded_size(tmp_path: Path) -> None:
     product = tmp_path / "g.yaml"
     product.write_text(yaml.safe_dump(generate(1000, "layered", 1).to_dict()))
     png = tmp_path / "g.png"
-    assert hrcd(capsys, "render", str(product), "--out", str(png))[0] == 0
+    assert hrcd("render", str(product), "--out", str(png))[0] == 0
     h, w = matplotlib.image.imread(png).shape[:2]
     assert max(h, w) <= 3000
 
@@ -211,12 +194,12 @@ def test_a_product_with_zero_optimum_trains(tmp_path: Path) -> None:
 
 
 def test_training_that_would_not_fit_in_memory_is_refused_before_allocating(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("HRCD_MEMORY_GIB", "0.01")
     out = tmp_path / "run"
     refused(
-        hrcd(capsys, "train", str(PAPER), "--episodes", "16", "--out", str(out)),
+        hrcd("train", str(PAPER), "--episodes", "16", "--out", str(out)),
         "training would need about",
         "HRCD_MEMORY_GIB",
     )
@@ -249,9 +232,7 @@ def _damage_checkpoint(run: Path, how: str) -> None:
 
 
 @pytest.mark.parametrize("how", ["truncated", "empty", "pickle", "other-product"])
-def test_damaged_or_mismatched_checkpoints(
-    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str
-) -> None:
+def test_damaged_or_mismatched_checkpoints(finished_run: Path, tmp_path: Path, how: str) -> None:
     run = _copy(finished_run, tmp_path)
     _damage_checkpoint(run, how)
     commands = [("plan", str(run)), ("train", "--resume", str(run))]
@@ -261,7 +242,7 @@ def test_damaged_or_mismatched_checkpoints(
         )
         commands.append(("report", str(run)))
     for args in commands:
-        code, _, err = hrcd(capsys, *args)
+        code, _, err = hrcd(*args)
         refused((code, "", err), "checkpoint.pt" if how != "other-product" else str(run))
         assert "weights_only=False" not in err
     assert not Path("pwned").exists() and not (run / "pwned").exists()
@@ -290,7 +271,6 @@ def test_damaged_or_mismatched_checkpoints(
 def test_damaged_run_files(
     finished_run: Path,
     tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
     name: str,
     content: str | bytes,
     needle: str,
@@ -304,35 +284,29 @@ def test_damaged_run_files(
         path.write_bytes(content)
     else:
         path.write_text(content)
-    refused(hrcd(capsys, "report", str(run)), needle)
+    refused(hrcd("report", str(run)), needle)
     assert not (run / "report.html").exists()
 
 
-def test_resume_into_an_unwritable_directory(
-    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_resume_into_an_unwritable_directory(finished_run: Path, tmp_path: Path) -> None:
     if os.geteuid() == 0:  # root writes anywhere: make the directory a read-only mount stand-in
         run = _copy(finished_run, tmp_path)
         (run / ".lock").mkdir()  # the lock cannot be created: the same error path
     else:
         run = _copy(finished_run, tmp_path)
         run.chmod(0o500)
-    refused(hrcd(capsys, "train", "--resume", str(run)))
+    refused(hrcd("train", "--resume", str(run)))
 
 
 def test_train_over_an_existing_run_needs_resume_or_overwrite(
-    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    finished_run: Path, tmp_path: Path
 ) -> None:
     run = _copy(finished_run, tmp_path)
     before = (run / "metrics.csv").read_text()
     product = run / "product.yaml"
-    refused(
-        hrcd(capsys, "train", str(product), "--out", str(run), "--episodes", "16"), "--overwrite"
-    )
+    refused(hrcd("train", str(product), "--out", str(run), "--episodes", "16"), "--overwrite")
     assert (run / "metrics.csv").read_text() == before and (run / "result.json").exists()
-    code, _, err = hrcd(
-        capsys, "train", str(product), "--out", str(run), "--episodes", "16", "--overwrite"
-    )
+    code, _, err = hrcd("train", str(product), "--out", str(run), "--episodes", "16", "--overwrite")
     assert code == 0, err
     assert json.loads((run / "result.json").read_text())["episodes"] == 16
 
@@ -457,9 +431,7 @@ def test_stopping_compare_stops_every_process_it_started(
 
 
 @pytest.mark.slow
-def test_compare_into_an_existing_directory_keeps_finished_runs(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_compare_into_an_existing_directory_keeps_finished_runs(tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     args = [
         "compare",
@@ -473,15 +445,15 @@ def test_compare_into_an_existing_directory_keeps_finished_runs(
         "--out",
         str(out),
     ]
-    assert hrcd(capsys, *args)[0] == 0
+    assert hrcd(*args)[0] == 0
     metrics = out / "runs" / "dqn-seed0" / "metrics.csv"
     stamp = metrics.stat().st_mtime_ns
-    code, out_text, _ = hrcd(capsys, *args[:4], "--seeds", "2", *args[6:])
+    code, out_text, _ = hrcd(*args[:4], "--seeds", "2", *args[6:])
     assert code == 0 and "keeping 1 finished runs, training 1" in " ".join(out_text.split())
     assert metrics.stat().st_mtime_ns == stamp  # not retrained
     assert (out / "runs" / "dqn-seed1" / "result.json").exists()
-    refused(hrcd(capsys, *args[:6], "--episodes", "48", "--out", str(out)), "another budget")
-    assert hrcd(capsys, *args, "--overwrite")[0] == 0
+    refused(hrcd(*args[:6], "--episodes", "48", "--out", str(out)), "another budget")
+    assert hrcd(*args, "--overwrite")[0] == 0
     assert not (out / "runs" / "dqn-seed1").exists()
 
 

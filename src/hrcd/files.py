@@ -8,14 +8,22 @@ a kill leaves the old file (or none) behind.
 
 from __future__ import annotations
 
+import csv
 import fcntl
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["LockedError", "atomic_path", "hold_lock", "read_bounded", "write_atomic"]
+__all__ = [
+    "LockedError",
+    "append_csv_row",
+    "atomic_path",
+    "hold_lock",
+    "read_bounded",
+    "write_atomic",
+]
 
 
 def _umask() -> int:
@@ -69,6 +77,17 @@ def write_atomic(path: Path, data: str | bytes) -> None:
             tmp.write_text(data, encoding="utf-8")
         else:
             tmp.write_bytes(data)
+
+
+def append_csv_row(path: Path, fields: Sequence[str], row: Mapping[str, object]) -> None:
+    """One row appended to a CSV file, the header first when the file is new: a run's
+    per-evaluation tables grow this way, so a run that is cut keeps every earlier row."""
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(fields))
+        if new:
+            w.writeheader()
+        w.writerow(row)
 
 
 class LockedError(RuntimeError):

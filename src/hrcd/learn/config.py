@@ -27,6 +27,7 @@ __all__ = [
     "TrainSetup",
     "budget_scale",
     "check_override",
+    "epsilon_at",
     "grid_walk",
     "obs_options",
     "parse_overrides",
@@ -65,6 +66,13 @@ def budget_scale(tasks: int) -> float:
     """How many reference-size products a product of ``tasks`` tasks counts for (at least
     one: a smaller product keeps the paper module's budget and stops early once at J*)."""
     return max(1.0, tasks / REFERENCE_TASKS)
+
+
+def epsilon_at(config: TrainConfig, episode: int, anneal_episodes: int) -> float:
+    """PyMARL's linear ε schedule: ``epsilon_start`` to ``epsilon_finish`` over the first
+    ``anneal_episodes`` episodes, then constant."""
+    frac = min(1.0, episode / max(1, anneal_episodes))
+    return config.epsilon_start + frac * (config.epsilon_finish - config.epsilon_start)
 
 
 def obs_options(config: TrainConfig) -> dict[str, bool]:

@@ -26,7 +26,6 @@ The pools (a directory, or a generator range that streams) are :mod:`hrcd.learn.
 from __future__ import annotations
 
 import copy
-import csv
 import json
 import math
 import time
@@ -43,12 +42,13 @@ from hrcd.env.core import Core
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.env.walk import WalkError
-from hrcd.files import write_atomic
+from hrcd.files import append_csv_row, write_atomic
 from hrcd.learn.acting import collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import (
     TrainConfig,
     TrainSetup,
+    epsilon_at,
     obs_options,
     planning_config,
     solve_setup,
@@ -225,9 +225,7 @@ class GeneralistTrainer:
         return batch._replace(reward=batch.reward * (REWARD_SCALE / max(m.setup.optimum, 1e-9)))
 
     def epsilon(self) -> float:
-        c = self.cfg
-        frac = min(1.0, self.episode / max(1, self.anneal))
-        return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
+        return epsilon_at(self.cfg, self.episode, self.anneal)
 
     def _update(self, m: _Member) -> float:
         assert m.buffer is not None
@@ -332,7 +330,7 @@ class GeneralistTrainer:
         }
         self.rows.append(row)
         if self.run_dir is not None:
-            _append_row(self.run_dir / ZERO_SHOT_FILE, row)
+            append_csv_row(self.run_dir / ZERO_SHOT_FILE, ZERO_SHOT, row)
             save_policy(self.run_dir / POLICY_FILE, self.cfg, self.policy, self.learner.mixer)
         if self.console is not None:
             self.console.print(
@@ -344,15 +342,6 @@ class GeneralistTrainer:
 
 def _pct(x: float) -> str:
     return "—" if math.isnan(x) else ("none" if math.isinf(x) else f"{x:.2%}")
-
-
-def _append_row(path: Path, row: dict[str, float]) -> None:
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=ZERO_SHOT)
-        if new:
-            w.writeheader()
-        w.writerow(row)
 
 
 def train_generalist(

@@ -36,7 +36,7 @@ from hrcd.learn.acting import (
     q_temperature,
 )
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import TrainConfig, TrainSetup, obs_options
+from hrcd.learn.config import TrainConfig, TrainSetup, epsilon_at, obs_options
 from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.sinks import Sink
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
@@ -230,9 +230,7 @@ class Trainer:
         return self.setup.optimum
 
     def epsilon(self) -> float:
-        c = self.cfg
-        frac = min(1.0, self.episode / max(1, self.setup.epsilon_anneal_episodes))
-        return c.epsilon_start + frac * (c.epsilon_finish - c.epsilon_start)
+        return epsilon_at(self.cfg, self.episode, self.setup.epsilon_anneal_episodes)
 
     def evaluate(self) -> GreedyRollout:
         return greedy_rollout(

@@ -15,8 +15,7 @@ where the algorithm has none).
 
 from __future__ import annotations
 
-import pickle
-import zipfile
+import warnings
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -49,6 +48,7 @@ __all__ = [
     "generalist_path",
     "is_generalist_run",
     "load_policy_file",
+    "load_weights",
     "obs_size",
     "save_policy",
 ]
@@ -144,14 +144,30 @@ def save_policy(
         torch.save(state, tmp)
 
 
+def load_weights(path: Path, what: str) -> Any:
+    """``torch.load`` with ``weights_only`` (a file never executes code), every way a file
+    can be damaged or foreign a one-line RunError naming it as ``what``."""
+    try:
+        with warnings.catch_warnings():
+            # torch warns on stderr about an unexpected pickle protocol before it refuses the
+            # file; the refusal below says what the user needs to know
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a damaged file: torch's unpickler raises all kinds
+        if isinstance(exc, FileNotFoundError):
+            raise RunError(f"{path}: no such {what}") from None
+        if isinstance(exc, OSError) and exc.errno is not None:
+            raise RunError(f"{path}: cannot read: {exc.strerror}") from None
+        # never pass on torch's advice to load with weights_only=False: that runs the file
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights_only" in reason or "Weights only" in reason:
+            reason = "it holds objects other than tensors and plain data"
+        raise RunError(f"{path}: not a readable {what} ({reason})") from None
+
+
 def load_policy_file(path: Path) -> Policy:
     """The policy in ``path``; a damaged or foreign file is a RunError naming it."""
-    try:
-        state: Any = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise RunError(f"{path}: no such policy file") from None
-    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
-        raise RunError(f"{path}: not a readable policy file ({exc})") from None
+    state = load_weights(path, "policy file")
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise RunError(f"{path}: not an hrcd policy file (no format: {FORMAT})")
     if state.get("version") != VERSION:

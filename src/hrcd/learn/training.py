@@ -8,7 +8,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import torch
 from rich.console import Console
 
 from hrcd.env.core import Core
@@ -29,6 +28,7 @@ from hrcd.learn.policy import (
     fine_tune_config,
     is_generalist_run,
     load_policy_file,
+    load_weights,
 )
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.product import Product
@@ -192,16 +192,7 @@ def load_checkpoint(run: RunDir) -> dict[str, Any]:
     path = run.checkpoint_path
     if not path.exists():
         raise RunError(f"{run.path}: no checkpoint.pt (not a training run directory)")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a damaged file: torch's unpickler raises all kinds
-        if isinstance(exc, OSError) and exc.errno is not None:
-            raise RunError(f"{path}: cannot read: {exc.strerror}") from None
-        # never pass on torch's advice to load with weights_only=False: that runs the file
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        if "weights_only" in reason or "Weights only" in reason:
-            reason = "it holds objects other than tensors and plain data"
-        raise RunError(f"{path}: not a readable hrcd checkpoint ({reason})") from None
+    state = load_weights(path, "hrcd checkpoint")
     if not isinstance(state, dict) or not {"config", "agent", "counters"} <= state.keys():
         raise RunError(f"{path}: not an hrcd checkpoint (no config, agent or counters)")
     return state

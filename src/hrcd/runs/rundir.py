@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hrcd.files import LockedError, hold_lock, write_atomic
+from hrcd.files import LockedError, append_csv_row, hold_lock, write_atomic
 from hrcd.product import Product, ProductError, load_product
 from hrcd.schedule import Plan, ScheduleError, plan_from_json
 
@@ -223,12 +223,7 @@ class RunDir:
 
     def append_metrics(self, row: Mapping[str, float]) -> None:
         """One evaluation row, appended (the file keeps every earlier row if this is cut)."""
-        new = not self.metrics_path.exists()
-        with self.metrics_path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=METRICS)
-            if new:
-                w.writeheader()
-            w.writerow(_csv_row(row))
+        append_csv_row(self.metrics_path, METRICS, _csv_row(row))
 
     def write_metrics(self, rows: Sequence[Mapping[str, float]]) -> None:
         """Replace metrics.csv with ``rows`` (resume keeps the rows up to its checkpoint)."""
