@@ -19,13 +19,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from hrcd.limits import usable_cores
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -72,7 +73,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args()
-    jobs = os.cpu_count() or 1
+    jobs = usable_cores()
     runs = 2 * args.seeds
     engines = ("local", "ray", "tune")
     wall: dict[str, list[float]] = {e: [] for e in engines}

@@ -2,14 +2,17 @@
 
     python benchmarks/train.py [--product examples/ms372p5s_module.yaml] [--seeds 10]
                                [--algos qmix,vdn,iql,dqn] [--seconds 120] [--jobs 1]
-                               [--set FIELD=VALUE ...]
+                               [--set FIELD=VALUE ...] [--init POLICY|generalist]
 
 ``--jobs 1`` (the default) runs the seeds one after another, each on every core (torch threads
 = cores): the time a user waits for ``hrcd train``. ``--jobs 2`` runs two at a time, the
 cores shared out between them (throughput, not latency).
 
 ``--set`` overrides a TrainConfig field for every run (e.g. ``--set episode_limit=50``), to
-measure a setting against the defaults with the same seeds.
+measure a setting against the defaults with the same seeds. ``--init`` starts every run from
+a policy's weights (``generalist``: the shipped one), as ``hrcd train --init`` does: its
+architecture and a lower starting ε come with it, so those runs are fine-tuning, not
+training from scratch; report them apart.
 
 For each algorithm and seed, a run with the default config and the given wall budget.
 "Reached" means the greedy plan hit J* and stayed there to the end of the run (the run stops
@@ -32,6 +35,7 @@ from hrcd import load_product
 from hrcd.learn import TrainResult, train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel, threads_per_job
+from hrcd.learn.policy import generalist_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,9 +47,9 @@ def iqr(xs: list[float]) -> str:
     return f"{med:,.0f} [{q1:,.0f}–{q3:,.0f}]"
 
 
-def _one(job: tuple[str, str, int, float, dict[str, Any]]) -> TrainResult:
-    path, algo, seed, seconds, overrides = job
-    return train(load_product(path), algo, seed=seed, seconds=seconds, **overrides)
+def _one(job: tuple[str, str, int, float, str | None, dict[str, Any]]) -> TrainResult:
+    path, algo, seed, seconds, init, overrides = job
+    return train(load_product(path), algo, seed=seed, seconds=seconds, init=init, **overrides)
 
 
 def main() -> None:
@@ -56,16 +60,19 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
+    ap.add_argument("--init", default=None, help="a policy.pt to fine-tune from, or generalist")
     args = ap.parse_args()
     try:
         overrides = parse_overrides(args.set)
     except ValueError as exc:
         raise SystemExit(f"--set {exc}") from None
     product = load_product(args.product)
+    init = str(generalist_path()) if args.init == "generalist" else args.init
     print(
         f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds; "
         f"{args.jobs} at a time, {threads_per_job(args.jobs)} torch threads each; "
-        f"overrides {overrides or 'none'}"
+        f"overrides {overrides or 'none'}; "
+        f"{'from ' + args.init if args.init else 'from random weights'}"
     )
     print(
         f"{'algo':<6} {'reached':>8} {'episodes':>20} {'env steps':>24} {'seconds':>16} "
@@ -73,7 +80,9 @@ def main() -> None:
     )
     for algo in args.algos.split(","):
         eps, steps, secs, gaps, rates, reached = [], [], [], [], [], 0
-        jobs = [(args.product, algo, seed, args.seconds, overrides) for seed in range(args.seeds)]
+        jobs = [
+            (args.product, algo, seed, args.seconds, init, overrides) for seed in range(args.seeds)
+        ]
         results = run_parallel(_one, jobs, args.jobs)
         for r in results:
             gaps.append(r.gap if r.gap is not None else float("inf"))

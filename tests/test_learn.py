@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,7 +19,9 @@ from hrcd.learn.acting import select_actions
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.learner import lambda_targets, td_loss, time_major, unroll
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
+from hrcd.learn.parallel import threads_per_job
 from hrcd.learn.training import load_run, run_training, solve_setup
+from hrcd.limits import usable_cores
 from hrcd.runs import converged_episode
 from hrcd.schedule import at_optimum
 
@@ -599,3 +602,15 @@ def test_plan_samples_reads_the_best_of_several_rollouts() -> None:
     assert one.evaluate() == greedy
     with pytest.raises(ValueError, match="plan_samples"):
         TrainConfig(plan_samples=0)
+
+
+def test_jobs_share_the_cores_this_process_may_run_on() -> None:
+    # os.cpu_count() counts the machine's cores, also under taskset or a container's cpuset,
+    # where two torch threads per job would then share one core
+    cores = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {min(cores)})
+        assert usable_cores() == 1 and threads_per_job(1) == 1
+    finally:
+        os.sched_setaffinity(0, cores)
+    assert usable_cores() == len(cores) and threads_per_job(1) == len(cores)

@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["TooLargeError", "format_bytes", "memory_limit"]
+__all__ = ["TooLargeError", "format_bytes", "memory_limit", "usable_cores"]
 
 
 class TooLargeError(ValueError):
     """A product or setting would need more memory than the limit (one line for the user)."""
+
+
+def usable_cores() -> int:
+    """The cores this process may run on: its CPU affinity (``taskset``, a container's
+    cpuset), which ``os.cpu_count`` ignores, where the platform tells it."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
 
 
 def memory_limit() -> int:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections.abc import Mapping
 from typing import Literal
@@ -30,6 +29,7 @@ from typing import Literal
 import numpy as np
 from ortools.sat.python import cp_model
 
+from hrcd.limits import usable_cores
 from hrcd.midstate import DisassemblyState, takeover
 from hrcd.product import Product, Role, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
@@ -58,7 +58,7 @@ def _greedy(product: Product) -> Plan:
 
 def _cp_solver(time_limit: float | None, workers: int | None, seed: int) -> cp_model.CpSolver:
     solver = cp_model.CpSolver()
-    solver.parameters.num_workers = workers or min(8, os.cpu_count() or 1)
+    solver.parameters.num_workers = workers or min(8, usable_cores())
     solver.parameters.random_seed = seed
     # parallel workers racing to a solution pick among equally good plans by timing; a
     # product has many, and the plan found is what a training run walks and takes its

@@ -10,7 +10,6 @@ same rows (only the wall seconds differ).
 from __future__ import annotations
 
 import math
-import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,6 +21,7 @@ from hrcd.algorithms import algorithm
 from hrcd.learn.config import TrainConfig, run_budget
 from hrcd.learn.parallel import report_event, run_parallel, threads_per_job
 from hrcd.learn.training import resume_training, run_training
+from hrcd.limits import usable_cores
 from hrcd.product import Product, load_product
 from hrcd.report.plots import comparison_curves
 from hrcd.report.progress import ProgressDisplay
@@ -171,7 +171,7 @@ def _run_locked(
                     "resume": rd.checkpoint_path.exists() and not overwrite,
                 }
             )
-    n_jobs = max(1, min(jobs or os.cpu_count() or 1, max(1, len(todo))))
+    n_jobs = max(1, min(jobs or usable_cores(), max(1, len(todo))))
     if kept and console is not None:
         console.print(f"{out}: keeping {len(kept)} finished runs, training {len(todo)}")
     latest: dict[tuple[str, int], tuple[int, float]] = {}

@@ -12,12 +12,12 @@ running is cancelled before the call returns.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from hrcd.learn.parallel import sigterm_stops, threads_per_job
+from hrcd.limits import usable_cores
 
 __all__ = ["available", "ray_session", "run_on_ray"]
 
@@ -49,7 +49,7 @@ def ray_session(address: str | None) -> Iterator[None]:
     if started_here:
         ray.init(
             address=address or "local",
-            num_cpus=None if address else os.cpu_count(),
+            num_cpus=None if address else usable_cores(),
             # Ray starts its workers at nice 15, so a local run's tasks get almost no CPU
             # beside any other busy process (a 35-s compare took 10 minutes beside one
             # training run); the local pool's processes run at 0, and so do these. A

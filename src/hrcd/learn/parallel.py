@@ -10,7 +10,6 @@ terminated before the call returns: nothing keeps running.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import queue
 import signal
 import threading
@@ -19,6 +18,8 @@ from contextlib import contextmanager
 from multiprocessing.pool import AsyncResult
 from types import FrameType
 from typing import Any, TypeVar
+
+from hrcd.limits import usable_cores
 
 __all__ = ["report_event", "run_parallel", "sigterm_stops", "threads_per_job"]
 
@@ -30,7 +31,7 @@ _events: Any = None  # the worker's end of the event queue (set by _init_worker)
 
 def threads_per_job(n_jobs: int) -> int:
     """Torch threads per job when ``n_jobs`` run at once on this machine's cores."""
-    return max(1, (os.cpu_count() or 1) // n_jobs)
+    return max(1, usable_cores() // n_jobs)
 
 
 def _init_worker(threads: int, events: Any) -> None:
