@@ -60,6 +60,14 @@ def _one(job: Job) -> dict[str, Any]:
     }
 
 
+def _print_run(r: dict[str, Any]) -> None:
+    print(
+        f"  {r['name']:<26} seed {r['seed']}: final {_pct(r['gap']):>7}, best "
+        f"{_pct(r['best_gap']):>7}, {int(r['episodes']):,} episodes",
+        flush=True,
+    )
+
+
 def _pct(x: float) -> str:
     return "none" if math.isinf(x) else f"{x:.2%}"
 
@@ -94,15 +102,12 @@ def main() -> None:
     print(
         f"qmix, {label}; {args.products} products × {args.seeds} seeds per size and mode; "
         f"{'the default budget' if args.episodes is None else f'{args.episodes:,} episodes'} "
-        f"or {args.seconds:g} s per run, {args.jobs} at a time"
+        f"or {args.seconds:g} s per run, {args.jobs} at a time",
+        flush=True,
     )
     t0 = time.perf_counter()
-    rows = run_parallel(_one, jobs, args.jobs)
-    for r in rows:
-        print(
-            f"  {r['name']:<26} seed {r['seed']}: final {_pct(r['gap']):>7}, best "
-            f"{_pct(r['best_gap']):>7}, {int(r['episodes']):,} episodes"
-        )
+    # each run's line as it finishes: a long sweep that is cut keeps what it measured
+    rows = run_parallel(_one, jobs, args.jobs, on_done=lambda _, r: _print_run(r))
     print(
         f"{'tasks':>5} {'mode':<8} {'finished':>9} {'gap med':>8} {'worst':>8} "
         f"{'best med':>9} {'worst':>8} {'at J*':>6} {'s to best':>10} {'CP-SAT s':>9}"
