@@ -51,9 +51,9 @@ def ray_session(address: str | None) -> Iterator[None]:
             address=address or "local",
             num_cpus=None if address else usable_cores(),
             # Ray starts its workers at nice 15, so a local run's tasks get almost no CPU
-            # beside any other busy process (a 35-s compare took 10 minutes beside one
-            # training run); the local pool's processes run at 0, and so do these. A
-            # cluster keeps the niceness its nodes were started with.
+            # beside any other busy process (docs/sweeps.md has the measurement); the local
+            # pool's processes run at 0, and so do these. A cluster keeps the niceness its
+            # nodes were started with.
             _system_config=None if address else {"worker_niceness": 0},
             include_dashboard=False,
             log_to_driver=False,
