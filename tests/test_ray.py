@@ -22,7 +22,8 @@ def _rows(path: Path) -> list[dict[str, str]]:
 def test_compare_on_ray_gives_the_pool_s_rows(tmp_path: Path) -> None:
     product = tmp_path / "p.yaml"
     product.write_text(yaml.safe_dump(generate(4, "layered", 2).to_dict()))
-    common = ["--algos", "qmix,dqn", "--seeds", "2", "--episodes", "48", "--jobs", "2"]
+    # one algorithm: what is proven is the engine, not the learner (each runs in both)
+    common = ["--algos", "qmix", "--seeds", "2", "--episodes", "48", "--jobs", "2"]
     for engine in ("local", "ray"):
         r = subprocess.run(
             [
@@ -42,12 +43,11 @@ def test_compare_on_ray_gives_the_pool_s_rows(tmp_path: Path) -> None:
             timeout=600,
         )
         assert r.returncode == 0, r.stderr
-        assert "| qmix |" in r.stdout and "| dqn |" in r.stdout
-    for algo in ("qmix", "dqn"):
-        for seed in (0, 1):
-            run = f"runs/{algo}-seed{seed}/metrics.csv"
-            local, ray = _rows(tmp_path / "local" / run), _rows(tmp_path / "ray" / run)
-            assert local and local == ray, (algo, seed)  # same seed, same rows (not wall time)
+        assert "| qmix |" in r.stdout
+    for seed in (0, 1):
+        run = f"runs/qmix-seed{seed}/metrics.csv"
+        local, ray = _rows(tmp_path / "local" / run), _rows(tmp_path / "ray" / run)
+        assert local and local == ray, seed  # same seed, same rows (not wall time)
     meta = (tmp_path / "ray" / "compare.json").read_text()
     assert '"engine": "ray"' in meta
 
@@ -66,14 +66,3 @@ def test_engine_and_address_are_checked(tmp_path: Path) -> None:
             timeout=120,
         )
         assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1
-
-
-@pytest.mark.slow
-def test_the_local_ray_s_workers_are_not_niced() -> None:
-    # Ray's default (nice 15) starves the tasks beside any other busy process
-    code = (
-        "import os; from hrcd.learn.on_ray import run_on_ray; print(run_on_ray(os.nice, [0, 0], 2))"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip().splitlines()[-1] == "[0, 0]"

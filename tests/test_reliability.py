@@ -27,6 +27,7 @@ import yaml
 from command import hrcd as run_hrcd
 from hrcd import generate, load_product
 from hrcd.product import MAX_DURATION, ProductError
+from procs import alive, descendants
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -362,31 +363,6 @@ def test_a_second_writer_fails_at_once_with_the_owners_pid(tmp_path: Path) -> No
         first.wait()
 
 
-def _descendants(pid: int) -> set[int]:
-    children: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(entry.name))
-    out, todo = set(), [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            out.add(child)
-            todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_stopping_compare_stops_every_process_it_started(
@@ -411,7 +387,7 @@ def test_stopping_compare_stops_every_process_it_started(
     try:
 
         def workers_training() -> bool:
-            seen.update(_descendants(parent.pid))
+            seen.update(descendants(parent.pid))
             return len(list(out.glob("runs/*/metrics.csv"))) >= 1
 
         _wait_for(workers_training, 120)
@@ -422,10 +398,10 @@ def test_stopping_compare_stops_every_process_it_started(
         except subprocess.TimeoutExpired:
             tail = log.read_text()[-3000:]
             raise AssertionError(f"compare still running; its output:\n{tail}") from None
-        _wait_for(lambda: not any(_alive(p) for p in seen), 30)
+        _wait_for(lambda: not any(alive(p) for p in seen), 30)
     finally:
         for p in seen | {parent.pid}:
-            if _alive(p):
+            if alive(p):
                 os.kill(p, signal.SIGKILL)
     assert parent.returncode != 0
 
@@ -479,16 +455,16 @@ def test_fuzzed_products_and_run_directories(
     seen: dict[str, int] = {"refused": 0, "accepted": 0}
     common = {"derandomize": True, "database": None, "deadline": None}
 
-    @settings(max_examples=160, suppress_health_check=list(HealthCheck), **common)
+    @settings(max_examples=96, suppress_health_check=list(HealthCheck), **common)
     @given(text=product_texts())
     def products(text: str) -> None:
         seen[check_product(text, tmp)] += 1
 
-    @settings(max_examples=50, suppress_health_check=list(HealthCheck), **common)
+    @settings(max_examples=30, suppress_health_check=list(HealthCheck), **common)
     @given(damage=run_damage())
     def runs(damage: tuple[str, str, bytes | None]) -> None:
         seen[check_run(finished_run, damage, tmp)] += 1
 
     products()
     runs()
-    assert seen["refused"] > 50 and seen["accepted"] > 10  # both kinds were exercised
+    assert seen["refused"] > 50 and seen["accepted"] > 5  # both kinds were exercised

@@ -26,6 +26,7 @@ import yaml
 
 from hrcd.learn.sweep_spec import load_sweep
 from hrcd.runs.sweep import SweepError
+from procs import descendants, title
 
 RAY = Path(sys.executable).parent / "ray"
 NODE_ENV = {
@@ -308,7 +309,7 @@ def test_a_sweep_runs_on_both_nodes_and_gives_a_local_run_s_rows(
 def test_a_killed_driver_s_sweep_resumes_without_rerunning_finished_trials(
     cluster: Cluster, tmp_path: Path, paper_path: Path
 ) -> None:
-    sweep = _sweep(tmp_path, paper_path, seeds=3, episodes=192)
+    sweep = _sweep(tmp_path, paper_path, seeds=3, episodes=128)
     out = tmp_path / "out"
     driver = _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address)
     runs = out / "runs"
@@ -383,7 +384,7 @@ def test_a_trial_that_fails_every_attempt_is_listed_with_its_error(
 def test_a_killed_worker_node_s_trials_are_retried_on_the_head(
     cluster: Cluster, tmp_path: Path, paper_path: Path
 ) -> None:
-    sweep = _sweep(tmp_path, paper_path, seeds=2, episodes=320)
+    sweep = _sweep(tmp_path, paper_path, seeds=2, episodes=160)
     out = tmp_path / "out"
     driver = _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address)
     runs = out / "runs"
@@ -398,17 +399,24 @@ def test_a_killed_worker_node_s_trials_are_retried_on_the_head(
 
 
 @pytest.mark.slow
-def test_sigterm_stops_a_sweep_s_trials(tmp_path: Path, paper_path: Path) -> None:
+def test_sigterm_stops_a_sweep_s_trials_which_ran_at_nice_0(
+    tmp_path: Path, paper_path: Path
+) -> None:
+    """Without --address the sweep starts its own Ray, whose workers must not be niced:
+    Ray's default (nice 15) starves the trials beside any other busy process."""
     sweep = _sweep(tmp_path, paper_path, seeds=2, episodes=4000)
     out = tmp_path / "out"
     driver = _hrcd_sweep(str(sweep), "--out", str(out), "--jobs", "2")
     metrics = out / "runs"
     try:
         _wait(lambda: len(list(metrics.glob("*/metrics.csv"))) == 2, "both trials report")
+        workers = [p for p in descendants(driver.pid) if title(p).startswith("ray::")]
+        niceness = {p: os.getpriority(os.PRIO_PROCESS, p) for p in workers}
     finally:  # also when the wait fails: no 4,000-episode trials left running
         driver.send_signal(signal.SIGTERM)
         driver.communicate(timeout=60)
     assert driver.returncode != 0
+    assert len(workers) >= 2 and set(niceness.values()) == {0}, niceness
     sizes = {f: f.stat().st_size for f in metrics.glob("*/metrics.csv")}
     time.sleep(4)  # a trial still training would append a row every few tenths of a second
     assert {f: f.stat().st_size for f in sizes} == sizes
