@@ -2,10 +2,13 @@
 
     python benchmarks/generated.py [--products 6] [--tasks 8-12] [--seconds 300] [--jobs 2]
                                    [--algo qmix] [--seed 0] [--set FIELD=VALUE ...]
+                                   [--init POLICY|generalist]
 
 Products are ``hrcd.generate(n, mode, seed)`` with n spread over the task range, the modes
 alternating (layered, dag) and the product seed = its index; every run uses the training
-seed ``--seed`` (0), the default config (plus ``--set`` overrides) and the wall budget.
+seed ``--seed`` (0), the default config (plus ``--set`` overrides) and the wall budget;
+``--init`` starts every run from a policy's weights (``generalist``: the shipped one), as
+``hrcd train --init`` does.
 Prints one row per product and the median gap, counting a plan that does not finish as an
 infinite gap:
 
@@ -29,14 +32,17 @@ from hrcd import env_optimum, generate
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
+from hrcd.learn.policy import generalist_path
 from hrcd.schedule import at_optimum
 from hrcd.schedule import gap as relative_gap
 
+Job = tuple[int, str, int, str, int, float, str | None, dict[str, Any]]
 
-def _one(job: tuple[int, str, int, str, int, float, dict[str, Any]]) -> dict[str, Any]:
-    n, mode, pseed, algo, seed, seconds, overrides = job
+
+def _one(job: Job) -> dict[str, Any]:
+    n, mode, pseed, algo, seed, seconds, init, overrides = job
     product = generate(n, mode, pseed)  # type: ignore[arg-type]
-    r = train(product, algo, seed=seed, seconds=seconds, **overrides)
+    r = train(product, algo, seed=seed, seconds=seconds, init=init, **overrides)
     best = env_optimum(product)
     return {
         "env_best": -best.best_return,
@@ -63,20 +69,22 @@ def main() -> None:
     ap.add_argument("--algo", default="qmix")
     ap.add_argument("--seed", type=int, default=0, help="training seed of every run")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
+    ap.add_argument("--init", default=None, help="a policy.pt to fine-tune from, or generalist")
     args = ap.parse_args()
     lo, hi = (int(x) for x in args.tasks.split("-"))
     try:
         overrides = parse_overrides(args.set)
     except ValueError as exc:
         raise SystemExit(f"--set {exc}") from None
-    jobs = []
+    init = str(generalist_path()) if args.init == "generalist" else args.init
+    jobs: list[Job] = []
     for i in range(args.products):
         n = lo + round(i * (hi - lo) / max(1, args.products - 1))
         mode = ("layered", "dag")[i % 2]
-        jobs.append((n, mode, i, args.algo, args.seed, args.seconds, overrides))
+        jobs.append((n, mode, i, args.algo, args.seed, args.seconds, init, overrides))
     print(
         f"{args.algo}, training seed {args.seed}, {args.seconds:g} s per product, overrides "
-        f"{overrides or 'none'}"
+        f"{overrides or 'none'}; {'from ' + args.init if args.init else 'from random weights'}"
     )
     print(
         f"{'product':<26} {'J*':>7} {'env best':>15} {'episode':>8} {'plan J':>8} {'gap':>10} "
