@@ -243,8 +243,8 @@ def test_training_on_many_products(generalist_run: Path, tmp_path: Path) -> None
 @pytest.mark.xdist_group("generalist-run")
 def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path) -> None:
     """``--init RUN_DIR``: the new run's networks start as the policy's, and its config takes
-    the policy's architecture and a lower starting ε, which it says (here no gradient step
-    is taken: 8 episodes, batch 16)."""
+    the policy's architecture, its reward scale and a lower starting ε, which it says (here
+    no gradient step is taken: 8 episodes, batch 16)."""
     from hrcd.learn.policy import load_policy_file
 
     product = tmp_path / "p.yaml"
@@ -256,10 +256,11 @@ def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "starting from the weights of" in r.stdout
-    assert "ε 0.2 → 0.05" in " ".join(r.stdout.split())
+    said = " ".join(r.stdout.split())
+    assert "ε 0.2 → 0.05" in said and "rewards × 100 / J* in the replay" in said
     state = torch.load(out / "checkpoint.pt", weights_only=True)
     assert state["config"]["obs"] == "features" and state["config"]["mixer"] == "attention"
-    assert state["config"]["epsilon_start"] == 0.2
+    assert state["config"]["epsilon_start"] == 0.2 and state["config"]["reward_scale"] == 100
     policy = load_policy_file(generalist_run / "policy.pt")
     for key, value in policy.agent.state_dict().items():
         assert torch.equal(state["agent"][key], value), key

@@ -614,3 +614,22 @@ def test_jobs_share_the_cores_this_process_may_run_on() -> None:
     finally:
         os.sched_setaffinity(0, cores)
     assert usable_cores() == len(cores) and threads_per_job(1) == len(cores)
+
+
+def test_a_reward_scale_stores_the_rewards_in_its_units() -> None:
+    """reward_scale=100: the replay holds each reward × 100 / J* (the demonstrations' too),
+    the episodes themselves unchanged."""
+    cfg = TrainConfig(episodes=16, num_envs=16, batch_size=32, demonstrations=2, seed=3)
+    setup, _ = solve_setup(SMALL, cfg)
+    plain = Trainer(SMALL, cfg, setup)
+    plain.run()
+    scaled = Trainer(SMALL, replace(cfg, reward_scale=100.0), setup)
+    scaled.run()
+    n = plain.buffer.size
+    assert n == scaled.buffer.size == 18 and plain.learner.updates == 0  # no step taken
+    ratio = 100.0 / setup.optimum
+    assert torch.allclose(scaled.buffer.reward[:n], plain.buffer.reward[:n] * ratio)
+    assert torch.equal(scaled.buffer.actions[:n], plain.buffer.actions[:n])
+    assert plain.buffer.reward[:n].abs().sum() > 0
+    with pytest.raises(ValueError, match="reward_scale"):
+        TrainConfig(reward_scale=0.0)

@@ -208,6 +208,12 @@ class TrainConfig:
     gradient step with this decay (0, the default: the latest weights). Its greedy plans
     swing less from one evaluation to the next (docs/generalization.md). Ignored by a
     single-product run."""
+    reward_scale: float | None = None
+    """The learner stores each reward × reward_scale / J*, so that the optimal episode
+    returns about −reward_scale whatever the product's costs (None, the default: the env's
+    own rewards). A run on many products always scales (``hrcd.learn.policy.REWARD_SCALE``);
+    a run that starts from such a policy's weights (``--init``) takes its scale, so that
+    the Q-values it starts from are in the units it learns in."""
     timeout_charge: bool = False
     """At a time-out, end the stored episode as terminal with the admissible bound of the
     tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
@@ -241,6 +247,8 @@ class TrainConfig:
             raise ValueError("demonstration_margin must be at least 0, and needs demonstrations")
         if self.plan_samples < 1:
             raise ValueError("plan_samples must be at least 1")
+        if self.reward_scale is not None and not self.reward_scale > 0:
+            raise ValueError("reward_scale must be positive (or null: the env's own rewards)")
         if not 0.0 <= self.policy_average < 1.0:
             raise ValueError("policy_average must be in [0, 1)")
         if self.timeout_charge and not self.shaping:
@@ -385,6 +393,11 @@ def describe_setup(
             f" (the best plan of {config.plan_samples} rollouts: the greedy one and "
             f"{config.plan_samples - 1} sampled)"
             if config.plan_samples > 1
+            else ""
+        )
+        + (
+            f"; rewards × {config.reward_scale:g} / J* in the replay"
+            if config.reward_scale is not None
             else ""
         )
         + "; "

@@ -54,7 +54,7 @@ from hrcd.learn.config import (
     solve_setup,
 )
 from hrcd.learn.learner import QLearner
-from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate
+from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate, scaled_rewards
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.policy import POLICY_FILE, POOL_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.pool import held_out_products, products_of
@@ -222,7 +222,7 @@ class GeneralistTrainer:
 
     @staticmethod
     def _scaled(m: _Member, batch: EpisodeBatch) -> EpisodeBatch:
-        return batch._replace(reward=batch.reward * (REWARD_SCALE / max(m.setup.optimum, 1e-9)))
+        return scaled_rewards(batch, REWARD_SCALE, m.setup.optimum)
 
     def epsilon(self) -> float:
         return epsilon_at(self.cfg, self.episode, self.anneal)

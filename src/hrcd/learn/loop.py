@@ -138,6 +138,13 @@ def make_vec(
     )
 
 
+def scaled_rewards(batch: EpisodeBatch, scale: float | None, optimum: float) -> EpisodeBatch:
+    """``batch`` with its rewards × ``scale`` / J* (``optimum``); unchanged for None."""
+    if scale is None:
+        return batch
+    return batch._replace(reward=batch.reward * (scale / max(optimum, 1e-9)))
+
+
 def demonstration_batch(
     product: Product,
     config: TrainConfig,
@@ -204,7 +211,8 @@ class Trainer:
             one_hot_obs=config.obs == "paper",
         )
         if config.demonstrations:
-            self.buffer.pin(self._demonstration(config.demonstrations))
+            demo = self._demonstration(config.demonstrations)
+            self.buffer.pin(scaled_rewards(demo, config.reward_scale, setup.optimum))
         self.episode = self.env_steps = self.last_target_update = 0
         self.wall = 0.0
         self.metrics: list[dict[str, float]] = []
@@ -240,7 +248,8 @@ class Trainer:
             self.setup.step_limit,
             task_view=self.cfg.obs == "features",
             samples=self.cfg.plan_samples,
-            temperature=q_temperature(PLAN_TEMPERATURE, self.optimum),  # the env's own rewards
+            # a share of J* in the units the Q-values are in
+            temperature=q_temperature(PLAN_TEMPERATURE, self.cfg.reward_scale or self.optimum),
         )
 
     def run(self) -> TrainResult:
@@ -267,7 +276,7 @@ class Trainer:
                     self.setup.gamma if c.shaping else None,
                     c.timeout_charge,
                 )
-                self.buffer.add(batch)
+                self.buffer.add(scaled_rewards(batch, c.reward_scale, self.optimum))
                 self.episode += c.num_envs
                 self.env_steps += int(lengths.sum())
                 returns += rets.tolist()

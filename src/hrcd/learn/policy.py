@@ -124,9 +124,10 @@ class Policy:
 def fine_tune_config(base: TrainConfig, policy: Policy) -> TrainConfig:
     """``base`` set up to fine-tune ``policy``: its architecture (observation, mixer, sizes),
     and exploration that starts at :data:`FINE_TUNE_EPSILON` instead of 1 (a policy that
-    already plans the product would be thrown away by a thousand random episodes)."""
+    already plans the product would be thrown away by a thousand random episodes), and the
+    policy's reward scale (its Q-values are in those units)."""
     arch = {k: getattr(policy.config, k) for k in ARCHITECTURE}
-    return replace(base, epsilon_start=FINE_TUNE_EPSILON, **arch)
+    return replace(base, epsilon_start=FINE_TUNE_EPSILON, reward_scale=policy.reward_scale, **arch)
 
 
 def save_policy(

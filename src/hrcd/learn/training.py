@@ -257,7 +257,7 @@ def load_rollout(
         setup, rollout = load_policy_file(run.path / POLICY_FILE).plan(product, samples)
         return product, rollout, setup
     trained_on, cfg, setup, agent = load_policy(run_dir)
-    policy = Policy(cfg, agent, {}, run.path, reward_scale=None)
+    policy = Policy(cfg, agent, {}, run.path, reward_scale=cfg.reward_scale)
     if product is not None:
         setup, rollout = policy.plan(product, samples)
         return product, rollout, setup
