@@ -270,6 +270,22 @@ def test_fine_tuning_starts_from_the_policy(generalist_run: Path, tmp_path: Path
     assert r.returncode == 2 and "no such policy file" in r.stderr
 
 
+def test_fine_tuning_keeps_the_return_the_policy_learned() -> None:
+    """The shipped generalist learned a return with the walk term, the time-out charge and
+    rewards scaled to its units; a fine-tuning run must estimate the same one (otherwise
+    its first updates pull every value towards another target), whatever the defaults."""
+    from hrcd.learn import TrainConfig
+    from hrcd.learn.config import RETURN_DEFINITION
+    from hrcd.learn.policy import REWARD_SCALE, fine_tune_config, generalist_path, load_policy_file
+
+    policy = load_policy_file(generalist_path())
+    assert policy.config.timeout_charge and policy.config.shaping_walk == 1.0  # not defaults
+    tuned = fine_tune_config(TrainConfig(), policy)
+    for key in RETURN_DEFINITION:
+        assert getattr(tuned, key) == getattr(policy.config, key), key
+    assert tuned.reward_scale == REWARD_SCALE and TrainConfig().reward_scale is None
+
+
 def test_damaged_policy_files_are_one_line_errors(tmp_path: Path) -> None:
     product = tmp_path / "p.yaml"
     product.write_text(yaml.safe_dump(generate(5, "dag", 1).to_dict(), sort_keys=False))

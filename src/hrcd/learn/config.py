@@ -23,6 +23,7 @@ __all__ = [
     "ARCHITECTURE",
     "EPISODES",
     "REFERENCE_TASKS",
+    "RETURN_DEFINITION",
     "TrainConfig",
     "TrainSetup",
     "budget_scale",
@@ -57,6 +58,10 @@ ARCHITECTURE = (
 """The TrainConfig fields that shape the networks: a run started from a policy's weights
 takes them from the policy (its algorithm is the caller's; a mismatch is refused when the
 weights are loaded)."""
+RETURN_DEFINITION = ("shaping", "shaping_lag", "shaping_walk", "timeout_charge")
+"""The TrainConfig fields that define the return the Q-values estimate (with the reward
+scale): a run started from a policy's weights takes them from the policy too, or its first
+updates would pull every value towards another target."""
 DEMONSTRATION_REACH = 4
 """A walked demonstration may take up to this many default step limits; the default limit
 then grows to the walk's length, so that the demonstration ends as a finished episode."""

@@ -28,6 +28,7 @@ from hrcd.files import atomic_path
 from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, greedy_rollout, q_temperature
 from hrcd.learn.config import (
     ARCHITECTURE,
+    RETURN_DEFINITION,
     TrainConfig,
     TrainSetup,
     obs_options,
@@ -123,11 +124,11 @@ class Policy:
 
 def fine_tune_config(base: TrainConfig, policy: Policy) -> TrainConfig:
     """``base`` set up to fine-tune ``policy``: its architecture (observation, mixer, sizes),
-    and exploration that starts at :data:`FINE_TUNE_EPSILON` instead of 1 (a policy that
-    already plans the product would be thrown away by a thousand random episodes), and the
-    policy's reward scale (its Q-values are in those units)."""
-    arch = {k: getattr(policy.config, k) for k in ARCHITECTURE}
-    return replace(base, epsilon_start=FINE_TUNE_EPSILON, reward_scale=policy.reward_scale, **arch)
+    the return its Q-values estimate (shaping, time-out charge, reward scale), and
+    exploration that starts at :data:`FINE_TUNE_EPSILON` instead of 1 (a policy that
+    already plans the product would be thrown away by a thousand random episodes)."""
+    taken = {k: getattr(policy.config, k) for k in ARCHITECTURE + RETURN_DEFINITION}
+    return replace(base, epsilon_start=FINE_TUNE_EPSILON, reward_scale=policy.reward_scale, **taken)
 
 
 def save_policy(
