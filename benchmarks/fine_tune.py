@@ -7,7 +7,8 @@
 POLICY is a ``policy.pt`` or a run directory (default: the shipped generalist). Every seed
 trains twice with the same config: from random weights and from POLICY's (``--init``); both
 take POLICY's architecture (observation, mixer, sizes) and ``--set``, so the start is the
-only difference but for what ``hrcd train --init`` itself changes (ε starts lower) and
+only difference but for what ``hrcd train --init`` itself changes (ε starts lower; the
+return learned is the policy's: its reward scale, shaping and time-out charge) and
 ``--tune-set``.
 Each run stops as the default run does (15 evaluations in a row at J*, or the budget).
 Prints per seed the first evaluation episode from which the greedy plan stays at J*
