@@ -41,7 +41,8 @@ ifeq ($(and $(BROWSER),$(DRIVER)),)
 endif
 
 test: lint browser
-	$(BIN)/python -m pytest -n 2 --dist loadgroup tests
+	# the slowest tests are listed in every run: the suite must stay under 10 minutes on 2 cores
+	$(BIN)/python -m pytest -n 2 --dist loadgroup --durations=25 tests
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/solver.py
