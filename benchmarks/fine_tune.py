@@ -27,7 +27,7 @@ from hrcd import load_product
 from hrcd.learn import train
 from hrcd.learn.config import ARCHITECTURE, parse_overrides
 from hrcd.learn.parallel import run_parallel
-from hrcd.learn.policy import POLICY_FILE, generalist_path
+from hrcd.learn.policy import policy_path
 from hrcd.schedule import at_optimum
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,9 +62,7 @@ def main() -> None:
         "--tune-set", action="append", default=[], help="FIELD=VALUE for the fine-tuned runs only"
     )
     args = ap.parse_args()
-    policy = args.policy or generalist_path()
-    if policy.is_dir():
-        policy = policy / POLICY_FILE
+    policy = policy_path(args.policy or "generalist")
     overrides = parse_overrides(args.set)
     tuning = {**overrides, **parse_overrides(args.tune_set)}
     from hrcd.learn.policy import load_policy_file

@@ -32,7 +32,7 @@ from hrcd import env_optimum, generate
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
-from hrcd.learn.policy import generalist_path
+from hrcd.learn.policy import policy_path
 from hrcd.schedule import at_optimum
 from hrcd.schedule import gap as relative_gap
 
@@ -76,7 +76,7 @@ def main() -> None:
         overrides = parse_overrides(args.set)
     except ValueError as exc:
         raise SystemExit(f"--set {exc}") from None
-    init = str(generalist_path()) if args.init == "generalist" else args.init
+    init = None if args.init is None else str(policy_path(args.init))
     jobs: list[Job] = []
     for i in range(args.products):
         n = lo + round(i * (hi - lo) / max(1, args.products - 1))

@@ -35,7 +35,7 @@ from hrcd import load_product
 from hrcd.learn import TrainResult, train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel, threads_per_job
-from hrcd.learn.policy import generalist_path
+from hrcd.learn.policy import policy_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -67,7 +67,7 @@ def main() -> None:
     except ValueError as exc:
         raise SystemExit(f"--set {exc}") from None
     product = load_product(args.product)
-    init = str(generalist_path()) if args.init == "generalist" else args.init
+    init = None if args.init is None else str(policy_path(args.init))
     print(
         f"product: {product.name}; budget {args.seconds:g} s per run; {args.seeds} seeds; "
         f"{args.jobs} at a time, {threads_per_job(args.jobs)} torch threads each; "

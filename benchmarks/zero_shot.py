@@ -34,7 +34,7 @@ import torch
 
 from hrcd import generate, load_product
 from hrcd.cli import PLAN_SAMPLES
-from hrcd.learn.policy import POLICY_FILE, Policy, generalist_path, load_policy_file
+from hrcd.learn.policy import Policy, load_policy_file, policy_path
 from hrcd.product import Product
 from hrcd.schedule import Plan, gap
 
@@ -93,9 +93,7 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0, help="the generated set's first seed")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    path = args.policy or generalist_path()
-    if path.is_dir():
-        path = path / POLICY_FILE
+    path = policy_path(args.policy or "generalist")
     policy = load_policy_file(path)
     print(f"policy: {path}")
     lo, hi = (int(x) for x in args.tasks.split("-"))

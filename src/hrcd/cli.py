@@ -502,6 +502,7 @@ def train(
         if not torch.cuda.is_available():
             raise UserError("--device cuda: no CUDA device is available here")
     from hrcd.learn.config import TrainConfig, parse_overrides, run_budget
+    from hrcd.learn.policy import policy_path
 
     try:
         overrides = parse_overrides(settings or [])
@@ -541,7 +542,7 @@ def train(
         console=console,
         overwrite=overwrite,
         product_text=stored,
-        init=_policy_path(init) if init is not None else None,
+        init=policy_path(init) if init is not None else None,
         **overrides,
     )
     if result.plan is not None:
@@ -597,17 +598,6 @@ def _train_many(
 
 def _pct_or_none(x: float) -> str:
     return "none (half or more do not finish)" if math.isinf(x) else f"{x:.2%}"
-
-
-def _policy_path(name: Path) -> Path:
-    """A policy to start from: the shipped generalist, a run directory, or a policy.pt."""
-    from hrcd.learn.policy import POLICY_FILE, generalist_path
-
-    if str(name) == "generalist":
-        return generalist_path()
-    if name.is_dir() and (name / POLICY_FILE).is_file():
-        return name / POLICY_FILE
-    return name
 
 
 PLAN_SAMPLES = 64

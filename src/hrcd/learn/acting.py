@@ -137,9 +137,10 @@ class GreedyRollout:
     """The joint actions it took (replayable with :func:`hrcd.env.replay.replay`)."""
 
 
-def q_temperature(share: float, optimum_in_q: float) -> float:
-    """A sampling temperature of ``share`` × J* in Q units, where J* amounts to
-    ``optimum_in_q`` of them (J* itself for the env's own rewards); never 0 (J* = 0)."""
+def q_temperature(share: float, optimum: float, reward_scale: float | None) -> float:
+    """A sampling temperature of ``share`` × J* in Q units: J* (``optimum``) itself for the
+    env's own rewards, ``reward_scale`` where they were scaled; never 0 (J* = 0)."""
+    optimum_in_q = optimum if reward_scale is None else reward_scale
     return share * max(abs(optimum_in_q), 1e-6)
 
 

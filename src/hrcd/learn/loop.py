@@ -248,8 +248,7 @@ class Trainer:
             self.setup.step_limit,
             task_view=self.cfg.obs == "features",
             samples=self.cfg.plan_samples,
-            # a share of J* in the units the Q-values are in
-            temperature=q_temperature(PLAN_TEMPERATURE, self.cfg.reward_scale or self.optimum),
+            temperature=q_temperature(PLAN_TEMPERATURE, self.optimum, self.cfg.reward_scale),
         )
 
     def run(self) -> TrainResult:

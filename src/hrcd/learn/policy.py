@@ -107,8 +107,6 @@ class Policy:
                     "product; train with --set obs=features"
                 )
             setup, _ = solve_setup(product, planning_config(self.config))
-        # Q-values are in reward units: J* of them for the env's own, reward_scale if scaled
-        units = setup.optimum if self.reward_scale is None else self.reward_scale
         rollout = greedy_rollout(
             product,
             self.agent,
@@ -116,7 +114,7 @@ class Policy:
             setup.step_limit,
             task_view=self.config.obs == "features",
             samples=samples,
-            temperature=q_temperature(temperature, units),
+            temperature=q_temperature(temperature, setup.optimum, self.reward_scale),
             seed=seed,
         )
         return setup, rollout
@@ -188,6 +186,17 @@ def load_policy_file(path: Path) -> Policy:
 def generalist_path() -> Path:
     """The pretrained generalist shipped with the package."""
     return Path(str(resources.files("hrcd.learn") / "data" / "generalist.pt"))
+
+
+def policy_path(name: Path | str) -> Path:
+    """A policy to start from or plan with, by the names ``--init`` takes: ``generalist``
+    (the shipped one), a run directory (its policy.pt), or a policy file."""
+    if str(name) == "generalist":
+        return generalist_path()
+    path = Path(name)
+    if path.is_dir() and (path / POLICY_FILE).is_file():
+        return path / POLICY_FILE
+    return path
 
 
 def is_generalist_run(run: RunDir) -> bool:
