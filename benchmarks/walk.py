@@ -2,21 +2,38 @@
 
     python benchmarks/walk.py [--sizes 8,12,20,30,40] [--products 5]
 
-For each size and mode, ``--products`` generated products (seeds 0..): CP-SAT's optimal
-plan, then ``hrcd.env.walk.walk_plan`` of its task orders. Prints how many walked to the
-end, the median and worst gap of the walked plan's J to J* (a block can bar the way to the
-plan's next task, and the grid world has no move up, so the walk may reorder or hand a task
-over). These walks are what ``TrainConfig.demonstrations`` puts in the replay.
+For each size and mode, ``--products`` generated products (seeds 0..), two walks side by
+side: ``hrcd.env.walk.walk_plan`` of CP-SAT's optimal plan's task orders, and
+``hrcd.env.walk.demonstration_walk`` (the better of that walk and the walk of the solver's
+best plan in level order), which is what ``TrainConfig.demonstrations`` puts in the replay.
+Prints, for each, how many walked to the end and the median and worst gap of the walked
+plan's J to J* (a block can bar the way to the plan's next task, and the grid world has no
+move up, so the walk may reorder or hand a task over).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+from collections.abc import Callable
 
 from hrcd import generate
-from hrcd.env.walk import WalkError, walk_plan
+from hrcd.env.walk import Walk, WalkError, demonstration_walk, walk_plan
+from hrcd.product import Product
+from hrcd.schedule import Plan
 from hrcd.solver import solve
+
+WALKS: dict[str, Callable[[Product, Plan], Walk]] = {
+    "optimal plan": lambda product, best: walk_plan(product, best.task_orders()),
+    "demonstration": demonstration_walk,
+}
+
+
+def _cells(gaps: list[float], products: int) -> str:
+    at = sum(g < 1e-9 for g in gaps)
+    med = f"{statistics.median(gaps):.2%}" if gaps else "—"
+    worst = f"{max(gaps):.2%}" if gaps else "—"
+    return f"{f'{len(gaps)}/{products}':>7} {f'{at}/{len(gaps)}':>6} {med:>8} {worst:>7}"
 
 
 def main() -> None:
@@ -24,26 +41,23 @@ def main() -> None:
     ap.add_argument("--sizes", default="8,12,20,30,40")
     ap.add_argument("--products", type=int, default=5)
     args = ap.parse_args()
-    print(f"{'tasks':>5} {'mode':<8} {'walked':>7} {'at J*':>6} {'gap med':>8} {'worst':>7}")
+    head = f"{'walked':>7} {'at J*':>6} {'gap med':>8} {'worst':>7}"
+    print(f"{'':14} {'the optimal plan walked':<31} | {'the demonstration'}")
+    print(f"{'tasks':>5} {'mode':<8} {head} | {head}")
     for n in (int(x) for x in args.sizes.split(",")):
         for mode in ("layered", "dag"):
-            gaps, walked = [], 0
+            gaps: dict[str, list[float]] = {name: [] for name in WALKS}
             for seed in range(args.products):
                 product = generate(n, mode, seed)
                 best = solve(product)
-                try:
-                    walk = walk_plan(product, best.task_orders())
-                except WalkError:
-                    continue
-                walked += 1
-                gaps.append(max(0.0, (walk.plan.objective - best.objective) / best.objective))
-            at = sum(g < 1e-9 for g in gaps)
-            med = f"{statistics.median(gaps):.2%}" if gaps else "—"
-            worst = f"{max(gaps):.2%}" if gaps else "—"
-            print(
-                f"{n:>5} {mode:<8} {f'{walked}/{args.products}':>7} "
-                f"{f'{at}/{walked}':>6} {med:>8} {worst:>7}"
-            )
+                for name, walk in WALKS.items():
+                    try:
+                        j = walk(product, best).plan.objective
+                    except WalkError:
+                        continue
+                    gaps[name].append(max(0.0, (j - best.objective) / best.objective))
+            cells = " | ".join(_cells(g, args.products) for g in gaps.values())
+            print(f"{n:>5} {mode:<8} {cells}")
 
 
 if __name__ == "__main__":

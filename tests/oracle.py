@@ -20,11 +20,14 @@ def optimum(
     product: Product,
     allocation: dict[str, Role] | None = None,
     state: DisassemblyState | None = None,
+    level_order: bool = False,
 ) -> float:
     """Minimal J over all schedules (with ``allocation`` fixed, if given), or over all rests
     of a disassembly from ``state``: done tasks need nothing more, active ones hold their
     role until time + left, a faulty one goes to the human at its remaining screws' share
-    of cost and duration, nothing starts before ``state.time``."""
+    of cost and duration, nothing starts before ``state.time``. With ``level_order``, over
+    the schedules in which each role starts its tasks in non-decreasing level only (a role's
+    tasks are placed in its start order, so the last level it placed is all it takes)."""
     st = state or DisassemblyState()
     tasks = product.tasks
     preds = [set(t.after) for t in tasks]
@@ -37,7 +40,9 @@ def optimum(
     faulty = {f.task: f.screws_left for f in st.faulty}
     n = len(tasks)
 
-    def dfs(placed: int, free: dict[Role, int], cost: float, makespan: int) -> None:
+    def dfs(
+        placed: int, free: dict[Role, int], cost: float, makespan: int, level: dict[Role, int]
+    ) -> None:
         if cost + w * makespan >= best[0] - 1e-9:
             return
         if placed == n:
@@ -52,6 +57,8 @@ def optimum(
                 spec = t.spec(role)
                 if spec is None or (t.id in faulty and role != "human"):
                     continue
+                if level_order and t.level < level[role]:
+                    continue
                 if t.id in faulty:  # written out here, not taken from hrcd.midstate
                     left, units = faulty[t.id], max(1, t.screws)
                     share_cost = spec.verify_cost + spec.cost * left / units
@@ -64,10 +71,11 @@ def optimum(
                     {**free, role: s + spec.duration},
                     cost + spec.cost,
                     max(makespan, s + spec.duration),
+                    {**level, role: t.level},
                 )
                 del end[t.id]
 
     started = len(end)
     span = max([st.time, *free.values()])
-    dfs(started, free, st.cost, span)
+    dfs(started, free, st.cost, span, dict.fromkeys(ROLES, 0))
     return best[0]

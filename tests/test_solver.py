@@ -167,3 +167,30 @@ def test_the_solver_returns_the_same_optimal_plan_every_time() -> None:
     product = generate(40, "dag", 3)
     plans = [solve(product).task_orders() for _ in range(3)]
     assert plans[0] == plans[1] == plans[2]
+
+
+def _in_level_order(p: Product, schedule: tuple[ScheduledTask, ...]) -> bool:
+    level = {t.id: t.level for t in p.tasks}
+    for role in ("human", "robot"):
+        mine = sorted((e for e in schedule if e.role == role), key=lambda e: e.start)
+        if any(level[a.task] > level[b.task] for a, b in itertools.pairwise(mine)):
+            return False
+    return True
+
+
+def test_level_ordered_plans_match_the_enumerator() -> None:
+    """``level_order``: the best plan in which each role starts its tasks in level order
+    (what the grid world's agents can carry out as it is), equal to the enumerator's over
+    the same plans; never below J*, and above it on some of these DAG products."""
+    dags = [p for p in PRODUCTS if p.mode == "dag"][::2]
+    above = 0
+    for p in dags:
+        plan = solve(p, level_order=True)
+        assert plan.optimal
+        assert _in_level_order(p, plan.schedule), p.name
+        assert plan.objective == pytest.approx(oracle.optimum(p, level_order=True), abs=1e-6)
+        best = solve(p).objective
+        assert plan.objective >= best - 1e-9
+        above += plan.objective > best + 1e-9
+        make_plan(p, plan.schedule)  # feasible from scratch
+    assert above > 0

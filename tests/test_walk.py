@@ -9,7 +9,7 @@ import pytest
 
 from hrcd import generate, load_product
 from hrcd.env.replay import replay
-from hrcd.env.walk import WalkError, walk_plan
+from hrcd.env.walk import WalkError, demonstration_walk, walk_plan
 from hrcd.schedule import at_optimum
 from hrcd.solver import solve
 
@@ -78,3 +78,21 @@ def test_a_default_step_limit_gives_way_to_a_longer_demonstration() -> None:
     assert f"step limit {shown.step_limit}, the walked demonstration's length" in line
     with pytest.raises(WalkError, match=f"within {plain.step_limit} steps"):
         solve_setup(product, TrainConfig(demonstrations=4, episode_limit=plain.step_limit))
+
+
+def test_the_demonstration_walks_the_better_of_two_optimal_plans() -> None:
+    """On this 24-task DAG product the optimal plan has an agent go back up a level: walked
+    in layer order its J is 3.7 % above J*. The solver's best plan in level order is also
+    optimal and walks at J*; the demonstration is that walk, and replays to it."""
+    product = generate(24, mode="dag", seed=0)
+    best = solve(product)
+    plain = walk_plan(product, best.task_orders())
+    shown = demonstration_walk(product, best)
+    assert plain.plan.objective > best.objective * 1.03
+    assert at_optimum(shown.plan.objective, best.objective)
+    again = replay(product, shown.actions)
+    assert again.plan is not None and again.plan.objective == shown.plan.objective
+    # a plan already in level order is walked as it is
+    paper = load_product(EXAMPLES / "ms372p5s_module.yaml")
+    optimum = solve(paper)
+    assert demonstration_walk(paper, optimum) == walk_plan(paper, optimum.task_orders())

@@ -88,6 +88,7 @@ def solve(
     seed: int = 0,
     method: Literal["auto", "joint", "levels"] = "auto",
     state: DisassemblyState | None = None,
+    level_order: bool = False,
 ) -> Plan:
     """Optimal plan of ``product``; with ``time_limit`` (seconds) the best found and its bound.
 
@@ -100,12 +101,19 @@ def solve(
     of a disassembly under way, assuming no further failures: its schedule holds the
     active tasks from ``state.time`` on and every task not yet done, and its J is that of
     the whole disassembly (:mod:`hrcd.midstate`).
+
+    With ``level_order`` each role also starts its tasks in level order (never a task of a
+    lower level after one of a higher level): the best plan among those, not J*. The grid
+    world's agents cannot walk back up a row, so only such plans can be carried out there
+    as they are (``hrcd.env.walk``). A layered product's plans are all in level order.
     """
     if state is not None:
+        if level_order:
+            raise ValueError("level_order is for a whole product, not a disassembly under way")
         return _solve_joint(product, time_limit, workers=workers, seed=seed, state=state)
     if method == "levels" or (method == "auto" and product.mode == "layered"):
         return solve_by_levels(product, time_limit, workers=workers, seed=seed)
-    return _solve_joint(product, time_limit, workers=workers, seed=seed)
+    return _solve_joint(product, time_limit, workers=workers, seed=seed, level_order=level_order)
 
 
 def solve_knowing_failures(
@@ -132,6 +140,7 @@ def _solve_joint(
     seed: int,
     state: DisassemblyState | None = None,
     failures: Mapping[str, int] | None = None,
+    level_order: bool = False,
 ) -> Plan:
     fresh = state is None and not failures
     st = state or DisassemblyState()
@@ -179,6 +188,7 @@ def _solve_joint(
     present: dict[tuple[int, Role], cp_model.IntVar] = {}
     follow: dict[int, tuple[cp_model.IntVar, cp_model.IntVar]] = {}
     robot_end: dict[tuple[int, Role], cp_model.IntVar] = {}
+    role_start: dict[tuple[int, Role], cp_model.IntVar] = {}
     intervals: dict[Role, list[cp_model.IntervalVar]] = {"human": [], "robot": []}
     for a in st.active:  # running tasks stay where they are
         intervals[a.role].append(m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}"))
@@ -193,6 +203,7 @@ def _solve_joint(
         )
         m.add(start[i] == s_r).only_enforce_if(x)
         present[i, role] = x
+        role_start[i, role] = s_r
         if role == "robot" and i in rests:  # the human completes it after the robot's release
             rest = rests[i]
             h_s = m.new_int_var(t0, horizon, f"rest_s_{tid}")
@@ -216,6 +227,11 @@ def _solve_joint(
                 m.add(start[i] >= t0 + active[tasks[p].id].left)
     for ivs in intervals.values():
         m.add_no_overlap(ivs)
+    if level_order:  # each role starts its tasks of a lower level before those of a higher one
+        for (i, role), s_i in role_start.items():
+            for (j, other), s_j in role_start.items():
+                if other == role and tasks[i].level < tasks[j].level:
+                    m.add(s_i <= s_j).only_enforce_if(present[i, role], present[j, role])
     # Redundant but tightening: each role's total work fits in the makespan. It lifts
     # CP-SAT's lower bound a lot on large products, where the gap is otherwise loose.
     for role in ("human", "robot"):

@@ -13,6 +13,12 @@ bar the way to its next task, the agent starts a later task of its own in the sa
 when both agents are free and walled off by each other's blocks, one takes a block of the
 other's. The walked plan's J can then be above the plan's (:attr:`Walk.plan` reports it);
 when nothing helps, :class:`WalkError` says so.
+
+A DAG product's optimal plan often has an agent go back up a level (a task of level 1
+after one of level 2 that does not need it); walked in layer order its timing breaks.
+:func:`demonstration_walk`, the walk the trainer's demonstrations use, also walks the
+solver's best plan in level order (``hrcd.solver.solve(level_order=True)``, most often at
+J* too) and keeps the better walk.
 """
 
 from __future__ import annotations
@@ -28,8 +34,9 @@ from hrcd.env.core import DONE, DOWN, HUMAN, LEFT, RIGHT, ROBOT, STAY, Core
 from hrcd.env.replay import plan_of
 from hrcd.product import Product, ProductError, Role
 from hrcd.schedule import Plan
+from hrcd.solver import solve
 
-__all__ = ["Walk", "WalkError", "walk_plan"]
+__all__ = ["Walk", "WalkError", "demonstration_walk", "walk_plan"]
 
 BoolArray = npt.NDArray[np.bool_]
 _MOVES = ((DOWN, 1, 0), (LEFT, 0, -1), (RIGHT, 0, 1))
@@ -93,6 +100,35 @@ def walk_plan(
     plan = plan_of(core)
     assert plan is not None  # the episode terminated: every task is done
     return Walk(tuple(actions), cost, plan)
+
+
+def demonstration_walk(product: Product, optimum: Plan, max_steps: int | None = None) -> Walk:
+    """The better walk of the optimal plan ``optimum`` and, when that plan has a role go
+    back up a level, of the solver's best plan in level order: the lower walked J, then
+    the lower episode cost. :class:`WalkError` only when neither walks."""
+    candidates = [optimum]
+    if not _in_level_order(product, optimum):
+        candidates.append(solve(product, level_order=True))
+    walks: list[Walk] = []
+    error: WalkError | None = None
+    for plan in candidates:
+        try:
+            walks.append(walk_plan(product, plan.task_orders(), max_steps))
+        except WalkError as e:
+            error = error or e
+    if not walks:
+        assert error is not None
+        raise error
+    return min(walks, key=lambda w: (w.plan.objective, w.cost))
+
+
+def _in_level_order(product: Product, plan: Plan) -> bool:
+    level = {t.id: t.level for t in product.tasks}
+    for tasks in plan.task_orders().values():
+        levels = [level[t] for t in tasks]
+        if levels != sorted(levels):
+            return False
+    return True
 
 
 def _own_move(core: Core, a: int, queue: deque[int], ok: BoolArray) -> int | None:

@@ -13,7 +13,7 @@ from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 from hrcd.algorithms import ALGOS, algorithm
 from hrcd.env.layout import Layout
-from hrcd.env.walk import walk_plan
+from hrcd.env.walk import demonstration_walk
 from hrcd.product import Product
 from hrcd.schedule import Plan
 from hrcd.solver import solve
@@ -198,10 +198,11 @@ class TrainConfig:
     """Train with the product's robot failures on. Off by default: plans are read off the
     deterministic env, and with failures on the same budget reached J* less often."""
     demonstrations: int = 0
-    """Copies of the solver's optimal plan, walked through the grid world
-    (``hrcd.env.walk``), kept in the replay for the whole run: learning from demonstrations,
-    not pure RL (0, the default: pure RL). Each update then samples them at about
-    demonstrations / buffer_size of its batch."""
+    """Copies of the solver's optimal plan, walked through the grid world (on a DAG
+    product, the better walk of it and of the best plan in level order:
+    ``hrcd.env.walk.demonstration_walk``), kept in the replay for the whole run: learning
+    from demonstrations, not pure RL (0, the default: pure RL). Each update then samples
+    them at about demonstrations / buffer_size of its batch."""
     demonstration_margin: float = 0.0
     """With ``demonstrations``: DQfD's large-margin loss on the demonstrated steps, so that
     each agent's Q-value of the demonstrated action exceeds every other available one's by
@@ -322,7 +323,7 @@ class TrainSetup:
         if config.demonstrations:
             # a default limit gives way to the walk (which may wait and detour), a given one not
             reach = limit if config.episode_limit else DEMONSTRATION_REACH * limit
-            demo = walk_plan(product, optimum.task_orders(), max_steps=reach).actions
+            demo = demonstration_walk(product, optimum, max_steps=reach).actions
             limit = max(limit, len(demo))
         return cls(
             optimum.objective,
