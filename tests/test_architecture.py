@@ -8,6 +8,7 @@ imports that a package's ``__init__`` or a third-party library makes on the way.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -81,9 +82,11 @@ def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.Monk
         )
 
 
-def _python(code: str) -> str:
+def _python(code: str, env: dict[str, str] | None = None) -> str:
     """What ``code`` prints in a fresh interpreter."""
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
     return r.stdout.strip()
 
 
@@ -103,3 +106,27 @@ def test_the_facade_loads_the_env_and_learner_on_first_use() -> None:
         "print(a, b, t, 'torch' in sys.modules)"
     )
     assert _python(code).split() == ["False", "True", "False", "True"]
+
+
+SPIN_PROBE = """
+import os, sys
+seen = []
+class Watch:  # notes the setting at the moment torch is first looked for
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" and not seen:
+            seen.append(os.environ.get("GOMP_SPINCOUNT"))
+sys.meta_path.insert(0, Watch())
+import hrcd.learn.modules
+print(seen[0], "torch" in sys.modules)
+"""
+
+
+def test_torch_s_threads_spin_briefly_unless_the_environment_says_otherwise() -> None:
+    """Importing any part of hrcd sets ``GOMP_SPINCOUNT`` before torch loads (libgomp
+    reads it once, then): a training run's idle threads then sleep soon instead of
+    spinning against another busy process. A value the user set is kept."""
+    from hrcd.limits import SPIN_COUNT
+
+    env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
+    assert _python(SPIN_PROBE, env=env).split() == [SPIN_COUNT, "True"]
+    assert _python(SPIN_PROBE, env={**env, "GOMP_SPINCOUNT": "77"}).split() == ["77", "True"]

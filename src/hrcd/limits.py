@@ -1,4 +1,4 @@
-"""How much memory one hrcd command may plan to use, and the error when it would need more.
+"""The machine's share an hrcd command takes: memory, cores, and how torch's threads wait.
 
 Training and rendering estimate what they will allocate from the product before they
 allocate it, and refuse with a :class:`TooLargeError` (one line: what it would need, the
@@ -10,7 +10,16 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["TooLargeError", "format_bytes", "memory_limit", "usable_cores"]
+__all__ = ["SPIN_COUNT", "TooLargeError", "format_bytes", "memory_limit", "usable_cores"]
+
+SPIN_COUNT = "1000"
+"""``GOMP_SPINCOUNT`` for torch's OpenMP threads unless the environment sets it: how long an
+idle thread spins before it sleeps. libgomp's own default (300,000) makes a training run
+with more threads than free cores crawl: beside a second run each took a seventh of its
+speed or less. Set here, the first hrcd module any import loads, because libgomp reads it
+once, when torch loads; measured in ``benchmarks/threads.py``."""
+
+os.environ.setdefault("GOMP_SPINCOUNT", SPIN_COUNT)
 
 
 class TooLargeError(ValueError):
