@@ -9,7 +9,7 @@ import pytest
 
 from hrcd import generate, load_product
 from hrcd.env.replay import replay
-from hrcd.env.walk import WalkError, demonstration_walk, walk_plan
+from hrcd.env.walk import WalkError, demonstration_walk, reorder_walk, walk_plan
 from hrcd.schedule import at_optimum
 from hrcd.solver import solve
 
@@ -96,3 +96,23 @@ def test_the_demonstration_walks_the_better_of_two_optimal_plans() -> None:
     paper = load_product(EXAMPLES / "ms372p5s_module.yaml")
     optimum = solve(paper)
     assert demonstration_walk(paper, optimum) == walk_plan(paper, optimum.task_orders())
+
+
+def test_reordering_a_role_s_tasks_brings_a_blocked_walk_to_j_star() -> None:
+    """One of the optimal level-ordered plans of this 24-task DAG product (CP-SAT with one
+    worker, so the same plan on any machine) walks 18 % above J*: blocks in a row bar the
+    agents' way. The search that reorders each role's tasks finds a walk at J*, with the
+    plan's allocation, and the same one every time."""
+    product = generate(24, mode="dag", seed=7)
+    best = solve(product)
+    plan = solve(product, level_order=True, workers=1)
+    assert at_optimum(plan.objective, best.objective)
+    start = walk_plan(product, plan.task_orders())
+    assert start.plan.objective > best.objective * 1.1
+    found = reorder_walk(product, plan.task_orders(), best.objective)
+    assert at_optimum(found.plan.objective, best.objective)
+    assert found.plan.allocation() == plan.allocation()
+    assert replay(product, found.actions).plan == found.plan
+    assert reorder_walk(product, plan.task_orders(), best.objective) == found
+    # with no walks to spare it is the plan's own walk
+    assert reorder_walk(product, plan.task_orders(), best.objective, budget=0) == start

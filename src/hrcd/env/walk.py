@@ -18,7 +18,12 @@ A DAG product's optimal plan often has an agent go back up a level (a task of le
 after one of level 2 that does not need it); walked in layer order its timing breaks.
 :func:`demonstration_walk`, the walk the trainer's demonstrations use, also walks the
 solver's best plan in level order (``hrcd.solver.solve(level_order=True)``, most often at
-J* too) and keeps the better walk.
+J* too) and keeps the better walk. Which of a product's many optimal plans the solver
+returns decides how often blocks in a row bar the way, so when the walk is still above J*
+a local search reorders each role's tasks (a task moved up to three places earlier in its
+role's order, each candidate walked, a better walk kept) until the walk is at J*, a pass
+finds nothing better, or :data:`SEARCH_WALKS` walks are spent. The allocation stays the
+plan's.
 """
 
 from __future__ import annotations
@@ -32,14 +37,18 @@ import numpy.typing as npt
 
 from hrcd.env.core import DONE, DOWN, HUMAN, LEFT, RIGHT, ROBOT, STAY, Core
 from hrcd.env.replay import plan_of
-from hrcd.product import Product, ProductError, Role
-from hrcd.schedule import Plan
+from hrcd.product import ROLES, Product, ProductError, Role
+from hrcd.schedule import Plan, at_optimum
 from hrcd.solver import solve
 
-__all__ = ["Walk", "WalkError", "demonstration_walk", "walk_plan"]
+__all__ = ["SEARCH_WALKS", "Walk", "WalkError", "demonstration_walk", "reorder_walk", "walk_plan"]
 
 BoolArray = npt.NDArray[np.bool_]
 _MOVES = ((DOWN, 1, 0), (LEFT, 0, -1), (RIGHT, 0, 1))
+SEARCH_WALKS = 400
+"""The most walks :func:`demonstration_walk`'s reordering search tries (about 0.1 s each on
+a 40-task product)."""
+_REACH = 3  # how many places earlier the search moves a task in its role's order
 
 
 class WalkError(ProductError):
@@ -102,24 +111,73 @@ def walk_plan(
     return Walk(tuple(actions), cost, plan)
 
 
-def demonstration_walk(product: Product, optimum: Plan, max_steps: int | None = None) -> Walk:
-    """The better walk of the optimal plan ``optimum`` and, when that plan has a role go
-    back up a level, of the solver's best plan in level order: the lower walked J, then
-    the lower episode cost. :class:`WalkError` only when neither walks."""
+def demonstration_walk(
+    product: Product,
+    optimum: Plan,
+    max_steps: int | None = None,
+    search_walks: int = SEARCH_WALKS,
+) -> Walk:
+    """The best walk found of the optimal plan ``optimum``: that plan walked, and, when it
+    has a role go back up a level, the solver's best plan in level order walked; the better
+    of the two (the lower walked J, then the lower episode cost), then reordered by the
+    search of the module docstring while above J*. :class:`WalkError` only when neither
+    plan walks."""
     candidates = [optimum]
     if not _in_level_order(product, optimum):
         candidates.append(solve(product, level_order=True))
-    walks: list[Walk] = []
+    tried: list[tuple[Walk, dict[Role, list[str]]]] = []
     error: WalkError | None = None
     for plan in candidates:
+        orders = plan.task_orders()
         try:
-            walks.append(walk_plan(product, plan.task_orders(), max_steps))
+            tried.append((walk_plan(product, orders, max_steps), orders))
         except WalkError as e:
             error = error or e
-    if not walks:
+    if not tried:
         assert error is not None
         raise error
-    return min(walks, key=lambda w: (w.plan.objective, w.cost))
+    best, orders = min(tried, key=lambda t: _key(t[0]))
+    return reorder_walk(product, orders, optimum.objective, max_steps, search_walks, best)
+
+
+def _key(walk: Walk) -> tuple[float, float]:
+    return (round(walk.plan.objective, 9), round(walk.cost, 9))
+
+
+def reorder_walk(
+    product: Product,
+    orders: Mapping[Role, Sequence[str]],
+    target: float,
+    max_steps: int | None = None,
+    budget: int = SEARCH_WALKS,
+    walked: Walk | None = None,
+) -> Walk:
+    """The walk of ``orders`` (``walked``, when the caller has it), improved by the local
+    search of the module docstring until its plan's J is at ``target``, a pass finds
+    nothing better, or ``budget`` walks are spent; deterministic."""
+    orders = {role: list(orders.get(role, ())) for role in ROLES}
+    best = walked if walked is not None else walk_plan(product, orders, max_steps)
+    improved = True
+    while improved and not at_optimum(best.plan.objective, target):
+        improved = False
+        for role in ROLES:
+            for i in range(len(orders[role])):
+                seq = orders[role]
+                for j in range(i + 1, min(len(seq), i + 1 + _REACH)):
+                    if budget == 0:
+                        return best
+                    budget -= 1
+                    moved = {**orders, role: [*seq[:i], seq[j], *seq[i:j], *seq[j + 1 :]]}
+                    try:
+                        walk = walk_plan(product, moved, max_steps)
+                    except WalkError:
+                        continue
+                    if _key(walk) < _key(best):
+                        best, orders, improved = walk, moved, True
+                        if at_optimum(best.plan.objective, target):
+                            return best
+                        break
+    return best
 
 
 def _in_level_order(product: Product, plan: Plan) -> bool:
