@@ -547,6 +547,23 @@ def test_the_margin_loss_makes_the_demonstrated_actions_greedy() -> None:
                 terms.append(max(scores) - float(q[b, t, a, taken]))
     assert float(extra) == pytest.approx(float(np.mean(terms)), rel=1e-4)
     assert float(extra) > 0  # an untrained agent does not act as shown
+    # beside longer episodes of its own the demonstration is padded: the term stays finite
+    # and the same (the loss metrics.csv reports was NaN in every such run)
+    tr.cfg = replace(cfg, episodes=8, epsilon_start=1.0)
+    tr.setup = replace(setup, episodes=8)
+    tr.run()
+    mixed, marks = tr.buffer.sample_marked(12, np.random.default_rng(1))
+    assert 0 < int(marks.sum()) < 12 and int(mixed.filled.sum(1).max()) > len(setup.demonstration)
+    margs = (mixed, *args[1:])
+    with torch.no_grad():
+        loss = td_loss(*margs, demonstrated=marks, margin=2.0)
+        assert torch.isfinite(loss)
+        shown = mixed._replace(**{f: getattr(mixed, f)[marks] for f in mixed._fields})
+        alone = (shown, *args[1:])
+        assert float(
+            td_loss(*alone, demonstrated=torch.ones(len(shown.obs), dtype=torch.bool), margin=2.0)
+            - td_loss(*alone)
+        ) == pytest.approx(float(extra), rel=1e-4)
     for _ in range(100):  # at lr 0.01 the greedy rollout walks it after some 80
         lr.update(batch, marked)
     plan = tr.evaluate().plan

@@ -184,11 +184,15 @@ def _margin_loss(
 ) -> Tensor:
     """DQfD's large-margin loss of the demonstrated episodes' Q-values ``q`` (D, T, 2, A)."""
     actions = batch.actions[demonstrated].unsqueeze(-1)  # (D, T, 2, 1)
-    filled = batch.filled[demonstrated].float()
+    valid = batch.filled[demonstrated]
+    filled = valid.float()
     bonus = torch.full_like(q, margin).scatter(-1, actions, 0.0)
     scored = q + bonus
     if masked:
-        scored = scored.masked_fill(~batch.avail[demonstrated, :-1], -math.inf)
+        # a demonstration shorter than the batch's longest episode is padded, and padded
+        # steps have no mask stored: all -inf there would make the zeroed term −inf · 0
+        avail = batch.avail[demonstrated, :-1] | ~valid[..., None, None]
+        scored = scored.masked_fill(~avail, -math.inf)
     gap = (scored.max(-1).values - q.gather(-1, actions).squeeze(-1)) * filled[..., None]
     return gap.sum() / (2 * filled.sum())
 
