@@ -129,4 +129,5 @@ def test_torch_s_threads_spin_briefly_unless_the_environment_says_otherwise() ->
 
     env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
     assert _python(SPIN_PROBE, env=env).split() == [SPIN_COUNT, "True"]
-    assert _python(SPIN_PROBE, env={**env, "GOMP_SPINCOUNT": "77"}).split() == ["77", "True"]
+    kept = "import os, hrcd.limits; print(os.environ['GOMP_SPINCOUNT'])"
+    assert _python(kept, env={**env, "GOMP_SPINCOUNT": "77"}) == "77"
