@@ -16,8 +16,9 @@ SPIN_COUNT = "1000"
 """``GOMP_SPINCOUNT`` for torch's OpenMP threads unless the environment sets it: how long an
 idle thread spins before it sleeps. libgomp's own default (300,000) makes a training run
 with more threads than free cores crawl: beside a second run each took a seventh of its
-speed or less. Set here, the first hrcd module any import loads, because libgomp reads it
-once, when torch loads; measured in ``benchmarks/threads.py``."""
+speed or less. Set here because every ``import hrcd...`` loads this module before any hrcd
+module imports torch, and libgomp reads it once, when torch loads; measured in
+``benchmarks/threads.py``."""
 
 os.environ.setdefault("GOMP_SPINCOUNT", SPIN_COUNT)
 
