@@ -489,6 +489,27 @@ def test_metrics_rows_as_before_the_architecture_pass(case: str) -> None:
     assert got["episode_cost"] == want["episode_cost"]
 
 
+def test_a_run_solves_for_the_same_plan_on_a_one_core_and_a_four_core_machine(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """dag-40-seed2 has several optimal plans, and the solver's default worker count (the
+    machine's cores) picks among them: a run's step limit and demonstration come from that
+    plan, so the run solves with a fixed count."""
+    import hrcd.solver
+
+    product = generate(40, "dag", 2)
+    cfg = TrainConfig()
+    plans, setups = [], []
+    for cores in (1, 4):
+        monkeypatch.setattr(hrcd.solver, "usable_cores", lambda n=cores: n)
+        plans.append(hrcd.solver.solve(product).schedule)
+        setups.append(solve_setup(product, cfg))
+    assert plans[0] != plans[1]  # what the default would do: another plan per machine
+    (one, one_plan), (four, four_plan) = setups
+    assert one_plan.schedule == four_plan.schedule
+    assert one.step_limit == four.step_limit
+
+
 def test_demonstrations_stay_pinned_in_the_replay_and_replay_the_walked_plan() -> None:
     """demonstrations=3: the solver's plan walked through the env takes the first three
     replay slots and keeps them while the ring turns over the rest many times; the stored

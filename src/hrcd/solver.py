@@ -34,11 +34,25 @@ from hrcd.midstate import DisassemblyState, takeover
 from hrcd.product import Product, Role, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
 
-__all__ = ["SolverError", "solve", "solve_by_levels", "solve_knowing_failures"]
+__all__ = [
+    "MACHINE_FREE_WORKERS",
+    "SolverError",
+    "solve",
+    "solve_by_levels",
+    "solve_knowing_failures",
+]
 
 ENUMERATE_UP_TO = 16
 """A level with at most this many tasks two roles can do is solved by enumerating its 2^m
 allocations; a larger one by a small CP-SAT model."""
+
+
+MACHINE_FREE_WORKERS = 2
+"""A worker count for callers that need the same plan on every machine. The workers take
+turns (``interleave_search``), so the plan depends on their number and not on timing; the
+default number follows the machine's cores, and among a product's several optimal plans a
+one-core machine then returns another than a two-core one. A training run takes its step
+limit (the plan's makespan) and its demonstration from the plan, so it solves with this."""
 
 
 class SolverError(RuntimeError):

@@ -39,7 +39,7 @@ from hrcd.env.core import DONE, DOWN, HUMAN, LEFT, RIGHT, ROBOT, STAY, Core
 from hrcd.env.replay import plan_of
 from hrcd.product import ROLES, Product, ProductError, Role
 from hrcd.schedule import Plan, at_optimum
-from hrcd.solver import solve
+from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = ["SEARCH_WALKS", "Walk", "WalkError", "demonstration_walk", "reorder_walk", "walk_plan"]
 
@@ -124,7 +124,7 @@ def demonstration_walk(
     plan walks."""
     candidates = [optimum]
     if not _in_level_order(product, optimum):
-        candidates.append(solve(product, level_order=True))
+        candidates.append(solve(product, level_order=True, workers=MACHINE_FREE_WORKERS))
     tried: list[tuple[Walk, dict[Role, list[str]]]] = []
     error: WalkError | None = None
     for plan in candidates:

@@ -35,7 +35,7 @@ from hrcd.runs import (
 )
 from hrcd.runs.convergence import write_table7
 from hrcd.schedule import Plan
-from hrcd.solver import solve
+from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = ["Comparison", "load_comparison", "run_comparison"]
 
@@ -143,7 +143,7 @@ def _run_locked(
     elif here.product_path.exists() and here.product_path.read_bytes() != product_path.read_bytes():
         raise RunError(f"{out}: holds a comparison of another product; use --overwrite")
     here.write_product(product_path)
-    optimum = solve(product)
+    optimum = solve(product, workers=MACHINE_FREE_WORKERS)  # the plan the runs solve for
     here.write_optimum(optimum)
     todo, kept = [], {}
     for algo in algos:

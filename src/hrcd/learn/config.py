@@ -16,7 +16,7 @@ from hrcd.env.layout import Layout
 from hrcd.env.walk import demonstration_walk
 from hrcd.product import Product
 from hrcd.schedule import Plan
-from hrcd.solver import solve
+from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = [
     "ALGOS",
@@ -351,8 +351,9 @@ class TrainSetup:
 
 
 def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
-    """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan."""
-    best = solve(product)
+    """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan (the same
+    plan on every machine, so that a seed fixes the run there too)."""
+    best = solve(product, workers=MACHINE_FREE_WORKERS)
     return TrainSetup.derive(product, config, best, grid_walk(product)), best
 
 
