@@ -120,6 +120,36 @@ def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line
     assert sorted(f.name for f in bad.iterdir()) == [".lock"]  # nothing else written
 
 
+def test_a_recipe_sets_its_fields_and_set_overrides_them(tmp_path: Path, paper_path: Path) -> None:
+    """``--recipe demonstrations`` is the recipe table's fields in the run's config, an
+    explicit ``--set`` wins over the recipe, and a name it does not know, a recipe for a
+    fine-tuning run and settings for a resumed run are one-line refusals."""
+    from hrcd.recipes import RECIPES
+
+    run = tmp_path / "run"
+    r = hrcd(
+        "train", str(paper_path), "--episodes", "16", "--out", str(run),
+        "--recipe", "demonstrations", "--set", "epsilon_start=0.2",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    said = " ".join(r.stdout.split())
+    assert "learns from demonstrations, not pure RL: 64 copies" in said
+    assert "rewards × 100 / J* in the replay" in said and "ε 0.2 → 0.05" in said
+    config = json.loads((run / "config.json").read_text())
+    wanted = dict(RECIPES["demonstrations"]) | {"epsilon_start": 0.2}
+    assert {key: config[key] for key in wanted} == wanted
+    assert wanted["demonstration_margin"] > 0 and wanted["reward_scale"] == 100.0
+    for args, says in (
+        (("--recipe", "fast"), "no recipe 'fast': expected one of pure-rl, demonstrations"),
+        (("--recipe", "demonstrations", "--init", "generalist"), "from random weights"),
+    ):
+        r = hrcd("train", str(paper_path), "--out", str(tmp_path / "refused"), *args)
+        assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "refused").exists()
+    r = hrcd("train", "--resume", str(run), "--set", "lr=0.01")
+    assert r.returncode == 2 and "give no --set or --recipe" in r.stderr
+
+
 def test_resume_after_sigkill(tmp_path: Path, paper_path: Path) -> None:
     """Kill training with SIGKILL after a checkpoint; resume; the CSV stays continuous."""
     import signal

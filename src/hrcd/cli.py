@@ -26,6 +26,7 @@ from hrcd.generate import generate as generate_product
 from hrcd.limits import TooLargeError
 from hrcd.midstate import StateError, load_state
 from hrcd.product import Product, ProductError, fmt_num, load_product, scale_failures
+from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.text import print_plan, product_table
@@ -440,6 +441,13 @@ def train(
         list[str] | None,
         typer.Option("--set", help="FIELD=VALUE of hrcd.learn.TrainConfig (repeatable)"),
     ] = None,
+    recipe: Annotated[
+        str,
+        typer.Option(
+            help="a named setting: pure-rl (the default) or demonstrations (learns from "
+            "the solver's optimal plan, not pure RL); --set overrides its fields",
+        ),
+    ] = "pure-rl",
     fail_scale: Annotated[
         float | None,
         typer.Option(
@@ -479,11 +487,15 @@ def train(
     if products is not None:
         if product is not None or resume is not None or init is not None:
             raise UserError("--products trains on many products: give no PRODUCT, --resume, --init")
+        if recipe != DEFAULT_RECIPE:
+            raise UserError("--recipe is for a run on one product (--products has its own)")
         _train_many(products, held_out, algo, seed, out, episodes, seconds, settings, overwrite)
         return
     if held_out is not None:
         raise UserError("--held-out goes with --products")
     if resume is not None:
+        if settings or recipe != DEFAULT_RECIPE:
+            raise UserError("--resume continues a run as it was set up: give no --set or --recipe")
         result = resume_training(resume, console=console)
         p = load_product(resume / "product.yaml")
         if result.plan is not None:
@@ -501,13 +513,17 @@ def train(
 
         if not torch.cuda.is_available():
             raise UserError("--device cuda: no CUDA device is available here")
-    from hrcd.learn.config import TrainConfig, parse_overrides, run_budget
+    from hrcd.learn.config import TrainConfig, parse_overrides, run_budget, with_recipe
     from hrcd.learn.policy import policy_path
 
     try:
         overrides = parse_overrides(settings or [])
     except ValueError as exc:
         raise UserError(f"--set {exc}") from None
+    try:
+        with_recipe(TrainConfig(), recipe, overrides, fine_tuning=init is not None)
+    except ValueError as exc:
+        raise UserError(f"--recipe: {exc}") from None
     p = load_product(product)
     stored = None
     if fail_scale is not None:
@@ -543,6 +559,7 @@ def train(
         overwrite=overwrite,
         product_text=stored,
         init=policy_path(init) if init is not None else None,
+        recipe=recipe,
         **overrides,
     )
     if result.plan is not None:

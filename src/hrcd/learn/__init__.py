@@ -18,15 +18,25 @@ from pathlib import Path
 from typing import Any
 
 from hrcd.algorithms import ALGOS
-from hrcd.learn.config import TrainConfig, TrainSetup
+from hrcd.learn.config import TrainConfig, TrainSetup, with_recipe
 from hrcd.learn.loop import Trainer, TrainResult
 from hrcd.learn.policy import fine_tune_config, load_policy_file
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import solve_setup
 from hrcd.product import Product
+from hrcd.recipes import DEFAULT_RECIPE, RECIPES
 from hrcd.runs import RunDir
 
-__all__ = ["ALGOS", "TrainConfig", "TrainResult", "TrainSetup", "Trainer", "train"]
+__all__ = [
+    "ALGOS",
+    "RECIPES",
+    "TrainConfig",
+    "TrainResult",
+    "TrainSetup",
+    "Trainer",
+    "train",
+    "with_recipe",
+]
 
 
 def train(
@@ -37,16 +47,18 @@ def train(
     seconds: float | None = None,
     out: str | Path | None = None,
     init: str | Path | None = None,
+    recipe: str = DEFAULT_RECIPE,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``algo`` on ``product``; ``out`` gets metrics.csv and the checkpoint as the run
     goes (``hrcd train`` writes the whole run directory). ``init`` (a policy file) gives the
-    starting weights, the architecture and a lower starting ε, as ``hrcd train --init``."""
+    starting weights, the architecture and a lower starting ε, as ``hrcd train --init``;
+    ``recipe`` names a setting of :data:`RECIPES`, which ``overrides`` override in turn."""
     base = TrainConfig.from_dict({"algo": algo, "seed": seed, "seconds": seconds})
     start = load_policy_file(Path(init)) if init is not None else None
     if start is not None:
         base = fine_tune_config(base, start)
-    cfg = replace(base, **overrides)
+    cfg = with_recipe(base, recipe, overrides, fine_tuning=start is not None)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
     setup, _ = solve_setup(product, cfg)

@@ -15,6 +15,7 @@ from hrcd.algorithms import ALGOS, algorithm
 from hrcd.env.layout import Layout
 from hrcd.env.walk import demonstration_walk
 from hrcd.product import Product
+from hrcd.recipes import recipe
 from hrcd.schedule import Plan
 from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
@@ -35,6 +36,7 @@ __all__ = [
     "planning_config",
     "run_budget",
     "solve_setup",
+    "with_recipe",
 ]
 
 Algo = Literal["qmix", "vdn", "iql", "dqn"]
@@ -431,6 +433,22 @@ def describe_setup(
             else ""
         )
     )
+
+
+def with_recipe(
+    base: TrainConfig, name: str, overrides: Mapping[str, Any], fine_tuning: bool = False
+) -> TrainConfig:
+    """``base`` with the recipe ``name``'s fields, then ``overrides``. A recipe other than
+    the default is refused (``ValueError``) for a run that starts from a policy's weights
+    (``fine_tuning``): such a run learns the return the policy learned, which the recipe's
+    fields would redefine."""
+    chosen = recipe(name)
+    if fine_tuning and chosen:
+        raise ValueError(
+            f"recipe '{name}' is for a run from random weights; a run from a policy's "
+            "weights learns as the policy did (give --set overrides instead)"
+        )
+    return replace(base, **(chosen | dict(overrides)))
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:

@@ -192,7 +192,8 @@ class Trainer:
         self.vec = self._env(
             config.num_envs, seed=config.seed * 1000, deterministic=not config.train_failures
         )
-        capacity = min(config.buffer_size, setup.episodes + config.num_envs)
+        # a short run needs no larger replay than its episodes, beside the pinned demonstrations
+        capacity = min(config.buffer_size, setup.episodes + config.num_envs + config.demonstrations)
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
         self.learner = QLearner(
             config,

@@ -19,6 +19,7 @@ from hrcd.learn.config import (
     grid_walk,
     obs_options,
     solve_setup,
+    with_recipe,
 )
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import Trainer, TrainResult
@@ -32,6 +33,7 @@ from hrcd.learn.policy import (
 )
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.product import Product
+from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
 from hrcd.schedule import Plan
@@ -58,9 +60,11 @@ def run_training(
     overwrite: bool = False,
     product_text: str | None = None,
     init: Path | None = None,
+    recipe: str = DEFAULT_RECIPE,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes.
+    The config is the recipe's (:mod:`hrcd.recipes`) with ``overrides``.
 
     With ``init`` (a policy file, :mod:`hrcd.learn.policy`) the networks start from its
     weights, and the config from :func:`~hrcd.learn.policy.fine_tune_config` (its
@@ -75,7 +79,7 @@ def run_training(
     """
     start = load_policy_file(init) if init is not None else None
     base = TrainConfig() if start is None else fine_tune_config(TrainConfig(), start)
-    cfg = replace(base, **overrides)
+    cfg = with_recipe(base, recipe, overrides, fine_tuning=start is not None)
     if episodes is not None:
         cfg = replace(cfg, episodes=episodes)
     run = RunDir(run_dir)

@@ -1,0 +1,48 @@
+"""Named settings of a training run, asked for by name (``hrcd train --recipe NAME``,
+``hrcd.learn.train(product, recipe=NAME)``) instead of a line of ``--set`` overrides. A
+recipe is a set of ``hrcd.learn.TrainConfig`` fields; ``--set`` still overrides any of them.
+Torch-free, like :mod:`hrcd.algorithms`: the command line checks a name without loading the
+learner."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+__all__ = ["DEFAULT_RECIPE", "RECIPES", "recipe"]
+
+DEFAULT_RECIPE = "pure-rl"
+
+RECIPES: Mapping[str, Mapping[str, Any]] = MappingProxyType(
+    {
+        # QMIX-HRC as the paper trains it, with hrcd's defaults: nothing but the env's rewards
+        DEFAULT_RECIPE: MappingProxyType({}),
+        # Learning from the solver's demonstrations (not pure RL; hrcd train says so). One
+        # setting measured from 8 to 40 tasks (docs/learning.md): the walked optimal plan
+        # kept in the replay with DQfD's margin, which only outweighs the TD errors of long
+        # episodes with rewards in units of J*; little exploration, since the margin shows
+        # the way; a walk term and a charged time-out, so that stalling cannot beat
+        # finishing; the plan read from 64 rollouts.
+        "demonstrations": MappingProxyType(
+            {
+                "demonstrations": 64,
+                "demonstration_margin": 2.0,
+                "reward_scale": 100.0,
+                "epsilon_start": 0.05,
+                "shaping_walk": 1.0,
+                "timeout_charge": True,
+                "plan_samples": 64,
+            }
+        ),
+    }
+)
+"""Each recipe's TrainConfig fields."""
+
+
+def recipe(name: str) -> dict[str, Any]:
+    """The TrainConfig fields of the recipe ``name``; a ``ValueError`` naming the choices
+    for an unknown one."""
+    if name not in RECIPES:
+        raise ValueError(f"no recipe '{name}': expected one of {', '.join(RECIPES)}")
+    return dict(RECIPES[name])
