@@ -1,12 +1,13 @@
 """QMIX-HRC on generated products: the gap of the learned plan to J*, product by product.
 
     python benchmarks/generated.py [--products 6] [--tasks 8-12] [--seconds 300] [--jobs 2]
-                                   [--algo qmix] [--seed 0] [--set FIELD=VALUE ...]
-                                   [--init POLICY|generalist]
+                                   [--algo qmix] [--seed 0] [--recipe NAME]
+                                   [--set FIELD=VALUE ...] [--init POLICY|generalist]
 
 Products are ``hrcd.generate(n, mode, seed)`` with n spread over the task range, the modes
 alternating (layered, dag) and the product seed = its index; every run uses the training
-seed ``--seed`` (0), the default config (plus ``--set`` overrides) and the wall budget;
+seed ``--seed`` (0), the default config (or ``--recipe``'s, plus ``--set`` overrides) and
+the wall budget;
 ``--init`` starts every run from a policy's weights (``generalist``: the shipped one), as
 ``hrcd train --init`` does.
 Prints one row per product and the median gap, counting a plan that does not finish as an
@@ -33,6 +34,7 @@ from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
 from hrcd.learn.policy import policy_path
+from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.schedule import at_optimum
 from hrcd.schedule import gap as relative_gap
 
@@ -68,14 +70,15 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--algo", default="qmix")
     ap.add_argument("--seed", type=int, default=0, help="training seed of every run")
+    ap.add_argument("--recipe", default=DEFAULT_RECIPE, help=f"one of {', '.join(RECIPES)}")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     ap.add_argument("--init", default=None, help="a policy.pt to fine-tune from, or generalist")
     args = ap.parse_args()
     lo, hi = (int(x) for x in args.tasks.split("-"))
     try:
-        overrides = parse_overrides(args.set)
+        overrides = recipe(args.recipe) | parse_overrides(args.set)
     except ValueError as exc:
-        raise SystemExit(f"--set {exc}") from None
+        raise SystemExit(f"--recipe/--set: {exc}") from None
     init = None if args.init is None else str(policy_path(args.init))
     jobs: list[Job] = []
     for i in range(args.products):

@@ -2,7 +2,8 @@
 
     python benchmarks/scale.py [--sizes 10,20,30,40] [--modes dag,layered] [--products 3]
                                [--seeds 3] [--first-seed 0] [--episodes N] [--seconds 600]
-                               [--jobs 2] [--set FIELD=VALUE ...] [--label TEXT]
+                               [--jobs 2] [--recipe NAME] [--set FIELD=VALUE ...]
+                               [--label TEXT]
 
 Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
 with the default config plus ``--set`` overrides, ``--jobs`` at a time; without
@@ -14,8 +15,8 @@ plan of any evaluation (``best_plan.json``), the runs at J*, the median seconds 
 plan (the evaluation where the best plan first appeared), and CP-SAT's median time to prove
 J*.
 
-``--set demonstrations=64`` measures learning from the solver's demonstrations, which is
-not pure RL: report such rows apart from the default's.
+``--recipe demonstrations`` (or ``--set demonstrations=64``) measures learning from the
+solver's demonstrations, which is not pure RL: report such rows apart from the default's.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from hrcd import generate
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
+from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.schedule import at_optimum
 from hrcd.solver import solve
 
@@ -82,13 +84,14 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=None, help="default: by product size")
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--recipe", default=DEFAULT_RECIPE, help=f"one of {', '.join(RECIPES)}")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     ap.add_argument("--label", default="", help="a name for the overrides in the table")
     args = ap.parse_args()
     try:
-        overrides = parse_overrides(args.set)
+        overrides = recipe(args.recipe) | parse_overrides(args.set)
     except ValueError as exc:
-        raise SystemExit(f"--set {exc}") from None
+        raise SystemExit(f"--recipe/--set: {exc}") from None
     sizes = [int(s) for s in args.sizes.split(",")]
     modes = args.modes.split(",")
     jobs: list[Job] = [
@@ -98,7 +101,8 @@ def main() -> None:
         for p in range(args.products)
         for s in range(args.first_seed, args.first_seed + args.seeds)
     ]
-    label = args.label or (" ".join(args.set) if args.set else "defaults (pure RL)")
+    named = [f"--recipe {args.recipe}"] if args.recipe != DEFAULT_RECIPE else []
+    label = args.label or " ".join(named + args.set) or "defaults (pure RL)"
     print(
         f"qmix, {label}; {args.products} products × {args.seeds} seeds per size and mode; "
         f"{'the default budget' if args.episodes is None else f'{args.episodes:,} episodes'} "

@@ -2,13 +2,15 @@
 
     python benchmarks/train.py [--product examples/ms372p5s_module.yaml] [--seeds 10]
                                [--algos qmix,vdn,iql,dqn] [--seconds 120] [--jobs 1]
-                               [--set FIELD=VALUE ...] [--init POLICY|generalist]
+                               [--recipe NAME] [--set FIELD=VALUE ...]
+                               [--init POLICY|generalist]
 
 ``--jobs 1`` (the default) runs the seeds one after another, each on every core (torch threads
 = cores): the time a user waits for ``hrcd train``. ``--jobs 2`` runs two at a time, the
 cores shared out between them (throughput, not latency).
 
-``--set`` overrides a TrainConfig field for every run (e.g. ``--set episode_limit=50``), to
+``--recipe`` names a setting (``hrcd train --recipe``; ``demonstrations`` is not pure RL),
+and ``--set`` overrides a TrainConfig field for every run (e.g. ``--set episode_limit=50``), to
 measure a setting against the defaults with the same seeds. ``--init`` starts every run from
 a policy's weights (``generalist``: the shipped one), as ``hrcd train --init`` does: its
 architecture and a lower starting ε come with it, so those runs are fine-tuning, not
@@ -36,6 +38,7 @@ from hrcd.learn import TrainResult, train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel, threads_per_job
 from hrcd.learn.policy import policy_path
+from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,13 +62,14 @@ def main() -> None:
     ap.add_argument("--algos", default="qmix,vdn,iql,dqn")
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes")
+    ap.add_argument("--recipe", default=DEFAULT_RECIPE, help=f"one of {', '.join(RECIPES)}")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE config override")
     ap.add_argument("--init", default=None, help="a policy.pt to fine-tune from, or generalist")
     args = ap.parse_args()
     try:
-        overrides = parse_overrides(args.set)
+        overrides = recipe(args.recipe) | parse_overrides(args.set)
     except ValueError as exc:
-        raise SystemExit(f"--set {exc}") from None
+        raise SystemExit(f"--recipe/--set: {exc}") from None
     product = load_product(args.product)
     init = None if args.init is None else str(policy_path(args.init))
     print(
