@@ -43,11 +43,11 @@ from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def iqr(xs: list[float]) -> str:
+def iqr(xs: list[float], digits: int = 0) -> str:
     if not xs:
         return "—"
     q1, med, q3 = np.percentile(xs, [25, 50, 75])
-    return f"{med:,.0f} [{q1:,.0f}–{q3:,.0f}]"
+    return f"{med:,.{digits}f} [{q1:,.{digits}f}–{q3:,.{digits}f}]"
 
 
 def _one(job: tuple[str, str, int, float, str | None, dict[str, Any]]) -> TrainResult:
@@ -102,7 +102,7 @@ def main() -> None:
         med_gap = statistics.median(gaps)
         print(
             f"{algo:<6} {reached:>5}/{args.seeds} {iqr(eps):>20} {iqr(steps):>24} "
-            f"{iqr(secs):>16} {med_gap:>10.2%} {statistics.median(rates or [0]):>10.1f}",
+            f"{iqr(secs, 1):>16} {med_gap:>10.2%} {statistics.median(rates or [0]):>10.1f}",
             flush=True,
         )
 
