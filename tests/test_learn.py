@@ -510,6 +510,25 @@ def test_a_run_solves_for_the_same_plan_on_a_one_core_and_a_four_core_machine(
     assert one.step_limit == four.step_limit
 
 
+def test_a_recipe_s_fields_give_way_to_overrides_and_not_to_a_policy_s_return() -> None:
+    """``train(recipe=...)`` and ``hrcd train --recipe`` build their config here: the
+    recipe's fields over the base, the caller's overrides over those; the default recipe
+    is the base itself; a fine-tuning run refuses any other."""
+    from hrcd.learn import RECIPES, with_recipe
+
+    base = TrainConfig(seed=3)
+    assert with_recipe(base, "pure-rl", {}) == base
+    assert with_recipe(base, "pure-rl", {}, fine_tuning=True) == base
+    cfg = with_recipe(base, "demonstrations", {"plan_samples": 8})
+    assert cfg.seed == 3 and cfg.plan_samples == 8
+    assert cfg.demonstrations == RECIPES["demonstrations"]["demonstrations"] > 0
+    assert cfg.reward_scale == 100.0 and cfg.timeout_charge and cfg.demonstration_margin > 0
+    with pytest.raises(ValueError, match="from random weights"):
+        with_recipe(base, "demonstrations", {}, fine_tuning=True)
+    with pytest.raises(ValueError, match="no recipe 'dqfd': expected one of pure-rl, demo"):
+        with_recipe(base, "dqfd", {})
+
+
 def test_demonstrations_stay_pinned_in_the_replay_and_replay_the_walked_plan() -> None:
     """demonstrations=3: the solver's plan walked through the env takes the first three
     replay slots and keeps them while the ring turns over the rest many times; the stored
