@@ -6,9 +6,9 @@
 
 POLICY is a ``policy.pt`` or a run directory (default: the shipped generalist). Every seed
 trains twice with the same config: from random weights and from POLICY's (``--init``); both
-take POLICY's architecture (observation, mixer, sizes) and ``--set``, so the start is the
-only difference but for what ``hrcd train --init`` itself changes (ε starts lower; the
-return learned is the policy's: its reward scale, shaping and time-out charge) and
+take POLICY's architecture (observation, mixer, sizes), the return it learned (its reward
+scale, shaping and time-out charge, which ``hrcd train --init`` takes) and ``--set``, so the
+start is the only difference but for the lower starting ε of a fine-tuning run and
 ``--tune-set``.
 Each run stops as the default run does (15 evaluations in a row at J*, or the budget).
 Prints per seed the first evaluation episode from which the greedy plan stays at J*
@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from hrcd import load_product
-from hrcd.learn import train
-from hrcd.learn.config import ARCHITECTURE, parse_overrides
+from hrcd.learn import TrainConfig, train
+from hrcd.learn.config import ARCHITECTURE, RETURN_DEFINITION, parse_overrides
 from hrcd.learn.parallel import run_parallel
 from hrcd.learn.policy import policy_path
 from hrcd.schedule import at_optimum
@@ -65,10 +65,12 @@ def main() -> None:
     policy = policy_path(args.policy or "generalist")
     overrides = parse_overrides(args.set)
     tuning = {**overrides, **parse_overrides(args.tune_set)}
-    from hrcd.learn.policy import load_policy_file
+    from hrcd.learn.policy import fine_tune_config, load_policy_file
 
-    arch = load_policy_file(policy).config
-    scratch: dict[str, Any] = {k: getattr(arch, k) for k in ARCHITECTURE}
+    # what a fine-tuning run takes from the policy but its weights and its lower ε
+    tuned = fine_tune_config(TrainConfig(), load_policy_file(policy))
+    taken = (*ARCHITECTURE, *RETURN_DEFINITION, "reward_scale")
+    scratch: dict[str, Any] = {k: getattr(tuned, k) for k in taken}
     jobs: list[tuple[str, str | None, int, dict[str, Any]]] = [
         (args.product, None, s, {**scratch, **overrides}) for s in range(args.seeds)
     ]
