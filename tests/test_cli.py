@@ -107,7 +107,8 @@ def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line
     """``--recipe demonstrations`` puts the recipe table's fields in the run's config, an
     explicit ``--set`` wins over the recipe, and the run says it learns from
     demonstrations. A plan it cannot walk, a recipe it does not know, a recipe for a
-    fine-tuning run and settings for a resumed run are one-line refusals."""
+    fine-tuning run, a setting out of range and settings for a resumed run are one-line
+    refusals."""
     from hrcd.recipes import RECIPES
 
     run = tmp_path / "run"
@@ -134,6 +135,7 @@ def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line
     for extra, says in (
         (("--recipe", "fast"), "no recipe 'fast': expected one of pure-rl, demonstrations"),
         (("--recipe", "demonstrations", "--init", "generalist"), "from random weights"),
+        (("--set", "plan_samples=0"), "--set: plan_samples must be at least 1"),
     ):
         r = hrcd("train", str(paper_path), "--out", str(tmp_path / "refused"), *extra)
         assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -447,7 +447,7 @@ def train(
             help="a named setting: pure-rl (the default) or demonstrations (learns from "
             "the solver's optimal plan, not pure RL); --set overrides its fields",
         ),
-    ] = "pure-rl",
+    ] = DEFAULT_RECIPE,
     fail_scale: Annotated[
         float | None,
         typer.Option(
@@ -521,9 +521,13 @@ def train(
     except ValueError as exc:
         raise UserError(f"--set {exc}") from None
     try:
-        with_recipe(TrainConfig(), recipe, overrides, fine_tuning=init is not None)
+        with_recipe(TrainConfig(), recipe, {}, fine_tuning=init is not None)
     except ValueError as exc:
         raise UserError(f"--recipe: {exc}") from None
+    try:  # values of the right type can still be out of range (plan_samples=0)
+        with_recipe(TrainConfig(), recipe, overrides)
+    except ValueError as exc:
+        raise UserError(f"--set: {exc}") from None
     p = load_product(product)
     stored = None
     if fail_scale is not None:
