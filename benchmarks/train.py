@@ -70,6 +70,9 @@ def main() -> None:
         overrides = recipe(args.recipe) | parse_overrides(args.set)
     except ValueError as exc:
         raise SystemExit(f"--recipe/--set: {exc}") from None
+    if args.init is not None and args.recipe != DEFAULT_RECIPE:
+        # as hrcd train: a fine-tuning run learns the policy's return, not the recipe's
+        raise SystemExit("--recipe is for runs from random weights; not with --init")
     product = load_product(args.product)
     init = None if args.init is None else str(policy_path(args.init))
     print(
