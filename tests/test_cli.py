@@ -135,7 +135,7 @@ def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line
     for extra, says in (
         (("--recipe", "fast"), "no recipe 'fast': expected one of pure-rl, demonstrations"),
         (("--recipe", "demonstrations", "--init", "generalist"), "from random weights"),
-        (("--set", "plan_samples=0"), "--set: plan_samples must be at least 1"),
+        (("--set", "plan_samples=0"), "plan_samples must be an integer from 1 to 4,096, got 0"),
     ):
         r = hrcd("train", str(paper_path), "--out", str(tmp_path / "refused"), *extra)
         assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -535,7 +535,9 @@ def test_demonstrations_stay_pinned_in_the_replay_and_replay_the_walked_plan() -
     episode is the walk's actions, ends terminated at its last step, and its unshaped
     cost is the walk's."""
     product = load_product(Path(__file__).resolve().parents[1] / "examples/ms372p5s_module.yaml")
-    cfg = TrainConfig(episodes=96, num_envs=16, buffer_size=20, demonstrations=3, shaping=False)
+    cfg = TrainConfig(
+        episodes=96, num_envs=16, buffer_size=20, batch_size=8, demonstrations=3, shaping=False
+    )
     setup, _ = solve_setup(product, cfg)
     assert setup.demonstration  # solve_setup walked the optimal plan
     tr = Trainer(product, cfg, setup)
@@ -563,7 +565,11 @@ def test_the_margin_loss_makes_the_demonstrated_actions_greedy() -> None:
 
     product = load_product(Path(__file__).resolve().parents[1] / "examples/ms372p5s_module.yaml")
     cfg = TrainConfig(
-        demonstrations=4, demonstration_margin=2.0, buffer_size=20, num_envs=4, lr=0.01
+        demonstrations=4,
+        demonstration_margin=2.0,
+        buffer_size=40,  # more than the short run below collects: no update there
+        num_envs=4,
+        lr=0.01,
     )
     setup, best = solve_setup(product, cfg)
     tr = Trainer(product, cfg, setup)

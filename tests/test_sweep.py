@@ -103,7 +103,7 @@ def test_the_shipped_sweep_files_read() -> None:
         ({"seeds": 0}, "seeds: expected a count"),
         ({"episodes": 1.5}, "episodes: expected a whole number"),
         ({"grid": {"lr": "fast"}}, "grid: lr: expected a list"),
-        ({"grid": {"lr": ["fast"]}}, "grid: lr must be float"),
+        ({"grid": {"lr": ["fast"]}}, "grid: lr must be a number in (0, 1], got 'fast'"),
         ({"grid": {"seed": [1, 2]}}, "set algos, seeds, episodes and seconds at the top"),
         ({"grid": {"learning_rate": [1.0]}}, "'learning_rate' is not a TrainConfig field"),
         ({"random": {"samples": 2, "space": {"lr": {"normal": [0, 1]}}}}, "random.space.lr"),

@@ -23,9 +23,24 @@ from hrcd.algorithms import ALGOS
 from hrcd.env.replay import stall_report
 from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import generate as generate_product
-from hrcd.limits import TooLargeError
+from hrcd.limits import (
+    MAX_EPISODES,
+    MAX_JOBS,
+    MAX_SAMPLES,
+    MAX_SECONDS,
+    MAX_SEED,
+    MAX_SEEDS,
+    TooLargeError,
+)
 from hrcd.midstate import StateError, load_state
-from hrcd.product import Product, ProductError, fmt_num, load_product, scale_failures
+from hrcd.product import (
+    MAX_TASKS,
+    Product,
+    ProductError,
+    fmt_num,
+    load_product,
+    scale_failures,
+)
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc
@@ -55,9 +70,6 @@ FailScale = Annotated[
     float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
 ]
 
-FAILURE_BUDGET = 2
-"""``hrcd train --fail-scale`` trains this many times the default budget and ε schedule."""
-
 
 class UserError(Exception):
     """A problem with what the user asked for; printed as one line, exit status 2."""
@@ -81,7 +93,8 @@ def solve(
     product: ProductArg,
     json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
     time_limit: Annotated[
-        float | None, typer.Option("--time-limit", min=0.0, help="seconds; then best found")
+        float | None,
+        typer.Option("--time-limit", min=0.0, max=MAX_SECONDS, help="seconds; then best found"),
     ] = None,
     from_state: Annotated[
         Path | None,
@@ -141,7 +154,7 @@ def simulate(
         typer.Option(help="comma-separated: static, replan, optimal, and trained run directories"),
     ] = "static,replan,optimal",
     episodes: Annotated[int, typer.Option(min=1, max=10_000_000, help="failure draws")] = 10_000,
-    seed: Annotated[int, typer.Option(help="seed of the draws")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="seed of the draws")] = 0,
     fail_scale: FailScale = 1.0,
     sweep: Annotated[
         str | None,
@@ -327,7 +340,9 @@ def robot_sim(
     seconds_per_step: Annotated[
         float, typer.Option(min=0.0, max=3600.0, help="real seconds per step (0: flat out)")
     ] = 0.0,
-    seed: Annotated[int, typer.Option(help="seed of the robot's failure draws")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, max=MAX_SEED, help="seed of the robot's failure draws")
+    ] = 0,
     human_sim: Annotated[
         bool, typer.Option("--human-sim", help="simulate the operator too")
     ] = False,
@@ -381,9 +396,9 @@ def _check_port(host: str, port: int) -> None:
 
 @app.command()
 def generate(
-    n_tasks: Annotated[int, typer.Argument(min=1, help="number of tasks")],
+    n_tasks: Annotated[int, typer.Argument(min=1, max=MAX_TASKS, help="number of tasks")],
     mode: Annotated[str, typer.Option(help="layered or dag")] = "layered",
-    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="random seed")] = 0,
     fail_prob: Annotated[float, typer.Option(min=0.0, max=0.99, help="robot per-screw")] = 0.0,
     out: Annotated[Path | None, typer.Option(help="write the YAML here")] = None,
 ) -> None:
@@ -426,12 +441,18 @@ def render(
 def train(
     product: Annotated[Path | None, typer.Argument(help="product file (YAML)")] = None,
     algo: Annotated[str, typer.Option(help="qmix, vdn, iql or dqn")] = "qmix",
-    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="random seed")] = 0,
     out: Annotated[Path | None, typer.Option(help="run directory")] = None,
-    episodes: Annotated[int | None, typer.Option(min=1, help="episode budget")] = None,
-    seconds: Annotated[float | None, typer.Option(min=0.0, help="wall-clock budget")] = None,
+    episodes: Annotated[
+        int | None, typer.Option(min=1, max=MAX_EPISODES, help="episode budget")
+    ] = None,
+    seconds: Annotated[
+        float | None, typer.Option(min=0.0, max=MAX_SECONDS, help="wall-clock budget")
+    ] = None,
     device: Annotated[str, typer.Option(help="cpu, or cuda when present")] = "cpu",
-    checkpoint_interval: Annotated[int, typer.Option(min=1, help="episodes")] = 200,
+    checkpoint_interval: Annotated[
+        int, typer.Option(min=1, max=MAX_EPISODES, help="episodes")
+    ] = 200,
     resume: Annotated[Path | None, typer.Option(help="continue the run in this dir")] = None,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="replace a run already in --out")
@@ -513,59 +534,46 @@ def train(
 
         if not torch.cuda.is_available():
             raise UserError("--device cuda: no CUDA device is available here")
-    from hrcd.learn.config import TrainConfig, parse_overrides, run_budget, with_recipe
-    from hrcd.learn.policy import policy_path
+    from hrcd.learn.config import parse_overrides
+    from hrcd.learn.policy import load_policy_file, policy_path
+    from hrcd.learn.training import failure_product, run_config
 
     try:
         overrides = parse_overrides(settings or [])
     except ValueError as exc:
         raise UserError(f"--set {exc}") from None
-    try:
-        with_recipe(TrainConfig(), recipe, {}, fine_tuning=init is not None)
-    except ValueError as exc:
-        raise UserError(f"--recipe: {exc}") from None
-    try:  # values of the right type can still be out of range (plan_samples=0)
-        with_recipe(TrainConfig(), recipe, overrides)
-    except ValueError as exc:
-        raise UserError(f"--set: {exc}") from None
-    p = load_product(product)
-    stored = None
-    if fail_scale is not None:
-        p = scale_failures(p, fail_scale)
-        overrides["train_failures"] = True
-        # measured on the paper module at K = 4 (docs/learning.md): twice the budget and
-        # the exploration of a run without failures
-        base = run_budget(TrainConfig(), len(p.tasks))
-        overrides.setdefault(
-            "epsilon_anneal_episodes", FAILURE_BUDGET * base["epsilon_anneal_episodes"]
-        )
-        episodes = episodes or FAILURE_BUDGET * base["episodes"]
-        # the run keeps the product it was trained on: plan, report and simulate read it
-        stored = f"# {product} with every fail_prob × {fmt_num(fail_scale)}\n" + yaml.safe_dump(
-            p.to_dict(), sort_keys=False
-        )
-    run_dir = out or Path("runs") / f"{product.stem}-{algo}-seed{seed}"
     for key, value in (
         ("algo", algo),
         ("seed", seed),
+        ("episodes", episodes),
         ("seconds", seconds),
         ("device", device),
         ("checkpoint_interval", checkpoint_interval),
         ("tensorboard", tensorboard),
     ):
         overrides.setdefault(key, value)
+    start = policy_path(init) if init is not None else None
+    policy = load_policy_file(start) if start is not None else None
+    # checked before the product is read or anything written
+    for flag, given in (("--recipe", {}), ("--set", overrides)):
+        try:
+            run_config(recipe, given, policy)
+        except ValueError as exc:
+            raise UserError(f"{flag}: {exc}") from None
+    p = load_product(product)
+    run_dir = out or Path("runs") / f"{product.stem}-{algo}-seed{seed}"
     result = run_training(
         p,
         product,
         run_dir,
-        episodes=episodes,
         console=console,
         overwrite=overwrite,
-        product_text=stored,
-        init=policy_path(init) if init is not None else None,
+        init=start,
         recipe=recipe,
+        fail_scale=fail_scale,
         **overrides,
     )
+    p = failure_product(p, fail_scale)[0]  # the product trained on
     if result.plan is not None:
         print_plan(console, p, result.plan, title=f"Learned plan ({result.config.algo})")
     _print_result(result, run_dir)
@@ -652,6 +660,7 @@ def plan(
         int | None,
         typer.Option(
             min=1,
+            max=MAX_SAMPLES,
             help=f"read the plan from the best of N rollouts, the greedy one and N − 1 "
             f"sampled near-greedily (default {PLAN_SAMPLES} with --product, else 1: the "
             "greedy plan)",
@@ -720,11 +729,19 @@ def _plan_with_policy(path: Path | None, product: Path, json_out: bool, samples:
 def compare(
     product: ProductArg,
     algos: Annotated[str, typer.Option(help="comma-separated: qmix, dqn, vdn, iql")] = "qmix,dqn",
-    seeds: Annotated[int, typer.Option(min=1, help="seeds 0..N-1 per algorithm")] = 10,
+    seeds: Annotated[
+        int, typer.Option(min=1, max=MAX_SEEDS, help="seeds 0..N-1 per algorithm")
+    ] = 10,
     out: Annotated[Path | None, typer.Option(help="comparison directory")] = None,
-    episodes: Annotated[int | None, typer.Option(min=1, help="episode budget per run")] = None,
-    seconds: Annotated[float | None, typer.Option(min=0.0, help="wall budget per run")] = None,
-    jobs: Annotated[int | None, typer.Option(min=1, help="parallel runs (default: cores)")] = None,
+    episodes: Annotated[
+        int | None, typer.Option(min=1, max=MAX_EPISODES, help="episode budget per run")
+    ] = None,
+    seconds: Annotated[
+        float | None, typer.Option(min=0.0, max=MAX_SECONDS, help="wall budget per run")
+    ] = None,
+    jobs: Annotated[
+        int | None, typer.Option(min=1, max=MAX_JOBS, help="parallel runs (default: cores)")
+    ] = None,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="start afresh in an existing --out")
     ] = False,
@@ -782,7 +799,9 @@ def sweep(
     address: Annotated[
         str | None, typer.Option(help="a running Ray cluster ('auto'); default a local Ray")
     ] = None,
-    jobs: Annotated[int | None, typer.Option(min=1, help="trials at once (default: CPUs)")] = None,
+    jobs: Annotated[
+        int | None, typer.Option(min=1, max=MAX_JOBS, help="trials at once (default: CPUs)")
+    ] = None,
     resume: Annotated[
         Path | None, typer.Option(help="finish the interrupted sweep in this directory")
     ] = None,
@@ -864,7 +883,9 @@ def demo(
     out: Annotated[Path, typer.Option(help="run directory of the QMIX training")] = Path(
         "hrcd-demo"
     ),
-    seconds: Annotated[float, typer.Option(min=0.0, help="training budget (wall seconds)")] = 180,
+    seconds: Annotated[
+        float, typer.Option(min=0.0, max=MAX_SECONDS, help="training budget (wall seconds)")
+    ] = 180,
     train_qmix: Annotated[bool, typer.Option("--train/--no-train", help="train QMIX-HRC")] = True,
 ) -> None:
     """The pipeline on the shipped paper module: validate, solve, search, train QMIX, plan."""

@@ -10,7 +10,35 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["SPIN_COUNT", "TooLargeError", "format_bytes", "memory_limit", "usable_cores"]
+__all__ = [
+    "MAX_EPISODES",
+    "MAX_JOBS",
+    "MAX_SAMPLES",
+    "MAX_SECONDS",
+    "MAX_SEED",
+    "MAX_SEEDS",
+    "SPIN_COUNT",
+    "TooLargeError",
+    "format_bytes",
+    "memory_limit",
+    "usable_cores",
+]
+
+# The ranges of settings and command-line options that are not product fields (those are in
+# hrcd.product): checked before anything is allocated or written.
+MAX_SEED = 2**32 - 1
+"""NumPy's and torch's seeds are 32-bit."""
+MAX_EPISODES = 10_000_000
+"""Budgets, intervals and schedules in episodes (the shipped generalist trained 80,000)."""
+MAX_SECONDS = 10_000_000.0
+"""Wall-clock budgets and time limits: about four months."""
+MAX_SAMPLES = 4096
+"""Rollouts a plan is read from at most (``plan_samples``, ``hrcd plan --samples``); the
+memory check bounds them further by the product."""
+MAX_SEEDS = 1000
+"""Seeds per algorithm of one comparison."""
+MAX_JOBS = 256
+"""Processes or trials at once."""
 
 SPIN_COUNT = "1000"
 """``GOMP_SPINCOUNT`` for torch's OpenMP threads unless the environment sets it: how long an

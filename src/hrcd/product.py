@@ -314,7 +314,9 @@ def scale_failures(product: Product, factor: float) -> Product:
     ``factor`` 0 gives the deterministic product, 1 the product as written.
     """
     if not (math.isfinite(factor) and factor >= 0):
-        raise ProductError(f"--fail-scale must be a finite number >= 0, not {factor}")
+        raise ProductError(
+            f"{product.source}: the failure scale must be a finite number >= 0, got {factor}"
+        )
     if factor == 1:
         return product
 

@@ -13,16 +13,15 @@ compare.py    ``hrcd compare``
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from hrcd.algorithms import ALGOS
 from hrcd.learn.config import TrainConfig, TrainSetup, with_recipe
 from hrcd.learn.loop import Trainer, TrainResult
-from hrcd.learn.policy import fine_tune_config, load_policy_file
+from hrcd.learn.policy import load_policy_file
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
-from hrcd.learn.training import solve_setup
+from hrcd.learn.training import failure_product, run_config, solve_setup
 from hrcd.product import Product
 from hrcd.recipes import DEFAULT_RECIPE, RECIPES
 from hrcd.runs import RunDir
@@ -48,19 +47,20 @@ def train(
     out: str | Path | None = None,
     init: str | Path | None = None,
     recipe: str = DEFAULT_RECIPE,
+    fail_scale: float | None = None,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``algo`` on ``product``; ``out`` gets metrics.csv and the checkpoint as the run
     goes (``hrcd train`` writes the whole run directory). ``init`` (a policy file) gives the
     starting weights, the architecture and a lower starting ε, as ``hrcd train --init``;
-    ``recipe`` names a setting of :data:`RECIPES`, which ``overrides`` override in turn."""
-    base = TrainConfig.from_dict({"algo": algo, "seed": seed, "seconds": seconds})
+    ``recipe`` names a setting of :data:`RECIPES`, which ``overrides`` (any TrainConfig
+    field) override in turn; ``fail_scale`` trains with the robot's failures on, every
+    fail_prob × the scale, as ``hrcd train --fail-scale``. The config is
+    :func:`hrcd.learn.training.run_config`'s, as for every run."""
     start = load_policy_file(Path(init)) if init is not None else None
-    if start is not None:
-        base = fine_tune_config(base, start)
-    cfg = with_recipe(base, recipe, overrides, fine_tuning=start is not None)
-    if episodes is not None:
-        cfg = replace(cfg, episodes=episodes)
+    given = {"algo": algo, "seed": seed, "seconds": seconds, "episodes": episodes}
+    cfg = run_config(recipe, given | overrides, start, fail_scale, len(product.tasks))
+    product, _ = failure_product(product, fail_scale)
     setup, _ = solve_setup(product, cfg)
     sinks: list[Sink] = []
     checkpoint = None

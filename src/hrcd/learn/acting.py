@@ -17,6 +17,7 @@ from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
 from hrcd.learn.learner import Agent
 from hrcd.learn.modules import Hidden
+from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
 from hrcd.schedule import Plan
 
@@ -26,6 +27,7 @@ __all__ = [
     "collect",
     "greedy_rollout",
     "q_temperature",
+    "rollout_memory",
     "select_actions",
 ]
 
@@ -144,6 +146,35 @@ def q_temperature(share: float, optimum: float, reward_scale: float | None) -> f
     return share * max(abs(optimum_in_q), 1e-6)
 
 
+ROLLOUT_OVERHEAD = 4096
+"""Bytes per rollout besides its arrays: its generator and the bookkeeping around it."""
+
+
+def rollout_memory(
+    samples: int, obs_size: int, state_size: int, hidden_dim: int, steps: int
+) -> int:
+    """Bytes ``samples`` plan rollouts allocate at once: each one's env row (about as many
+    integers as its state has floats), observations (NumPy and torch copies), Q-values and
+    the recurrent state of both agents (``hidden_dim``: the agent's widest layer), and the
+    joint action of each of up to ``steps`` steps."""
+    per = 12 * state_size + 24 * obs_size + 32 * hidden_dim + 16 * steps + ROLLOUT_OVERHEAD
+    return samples * per
+
+
+def check_rollout_memory(product: Product, probe: Core, samples: int, agent: Agent) -> None:
+    """Refuse ``samples`` plan rollouts that would not fit in memory (:class:`TooLargeError`
+    naming the setting that drives it)."""
+    hidden = max((p.shape[0] for p in agent.parameters() if p.dim() == 2), default=64)
+    need = rollout_memory(samples, probe.obs_size, probe.state_size, hidden, probe.max_steps)
+    limit = memory_limit()
+    if need > limit:
+        raise TooLargeError(
+            f"{product.source}: reading a plan from {samples:,} rollouts would need about "
+            f"{format_bytes(need)}; the limit here is {format_bytes(limit)}: lower the "
+            "rollouts (plan_samples, hrcd plan --samples) or set HRCD_MEMORY_GIB"
+        )
+
+
 def greedy_rollout(
     product: Product,
     agent: Agent,
@@ -171,15 +202,21 @@ def greedy_rollout(
     if temperature <= 0:
         raise ValueError(f"temperature must be positive, got {temperature}")
     B = samples
-    core = Core(
-        product,
-        B,
-        deterministic=True,
-        max_steps=max_steps,
-        agent_id=True,
-        last_action=True,
-        task_view=task_view,
-    )
+
+    def make(envs: int) -> Core:
+        return Core(
+            product,
+            envs,
+            deterministic=True,
+            max_steps=max_steps,
+            agent_id=True,
+            last_action=True,
+            task_view=task_view,
+        )
+
+    if B > 1:  # refused before the rollouts' arrays exist
+        check_rollout_memory(product, make(1), B, agent)
+    core = make(B)
     rng = np.random.default_rng(seed)
     core.reset(np.arange(B), [np.random.default_rng(0) for _ in range(B)])
     hidden: Hidden = agent.init_hidden(2 * B, device)

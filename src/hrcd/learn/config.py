@@ -5,15 +5,19 @@ are in docs/learning.md."""
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
+from functools import cache
 from types import UnionType
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Annotated, Any, Literal, Union, get_args, get_origin, get_type_hints
+
+import annotated_types as at
+from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 
 from hrcd.algorithms import ALGOS, algorithm
 from hrcd.env.layout import Layout
 from hrcd.env.walk import demonstration_walk
+from hrcd.limits import MAX_EPISODES, MAX_SAMPLES, MAX_SECONDS, MAX_SEED
 from hrcd.product import Product
 from hrcd.recipes import recipe
 from hrcd.schedule import Plan
@@ -35,17 +39,36 @@ __all__ = [
     "parse_overrides",
     "planning_config",
     "run_budget",
+    "setting_range",
     "solve_setup",
     "with_recipe",
 ]
 
-Algo = Literal["qmix", "vdn", "iql", "dqn"]
+MAX_STEPS = 1_000_000
+"""An episode's step limit."""
+MAX_BATCH = 4096
+"""Episodes of one update or one collection (``batch_size``, ``num_envs``)."""
+MAX_BUFFER = 1_000_000
+"""Episodes kept in replay (the memory check bounds it further by the product)."""
+MAX_UPDATES = 1000
+MAX_WEIGHT = 1e6
+"""Weights, scales and margins: larger ones overflow float32 Q-values and gradients."""
+Width = Annotated[int, Field(ge=1, le=1024)]
+"""A network's hidden size."""
+Fraction = Annotated[float, Field(ge=0, le=1)]
+_STRICT = ConfigDict(strict=True, allow_inf_nan=False)
+"""As product files: no bool for a number, no "1" for 1, finite floats."""
 
 REFERENCE_TASKS = 10
 """The paper module's size. The episode budget, ε schedule and evaluation interval were set
 on it (Table 6 and docs/learning.md); for a larger product they grow with its task count."""
 EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 """Those three at the reference size."""
+FAILURE_BUDGET = 2
+"""A run asked for with a failure scale (``hrcd train --fail-scale``, ``hrcd.learn.train(...,
+fail_scale=K)``) defaults to this many times the episodes and ε schedule of one without:
+what the paper module needed at K = 4 (docs/learning.md). Setting ``train_failures`` alone
+keeps the usual budget."""
 BUDGET_FIELDS = ("episodes", "epsilon_anneal_episodes", "eval_interval")
 """The TrainConfig fields that default to a product-derived value, and TrainSetup holds."""
 ARCHITECTURE = (
@@ -105,22 +128,22 @@ def run_budget(config: TrainConfig, tasks: int) -> dict[str, int]:
 class TrainConfig:
     """What one training run does. Defaults follow the paper's Table 6 where it has a value."""
 
-    algo: Algo = "qmix"
+    algo: str = "qmix"
     """qmix (recurrent agents + monotonic mixer), vdn (sum mixer), iql (recurrent, no mixer),
     dqn (feed-forward independent agents, the paper's baseline)."""
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, le=MAX_SEED)] = 0
     """Seeds torch, the exploration generator and the environments."""
-    episodes: int | None = None
+    episodes: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
     """Budget: training episodes at most. None: 4,000 per 10 tasks of the product (at least
     4,000): the state space and the episodes grow with the tasks, and 4,000 is what the
     paper module needs."""
-    seconds: float | None = None
+    seconds: Annotated[float, Field(ge=0, le=MAX_SECONDS)] | None = None
     """Budget: wall seconds at most (whichever budget ends first)."""
     rnn: Literal["lstm", "gru"] = "lstm"
     """Recurrent cell of the agents (Table 6: LSTM); ignored by dqn."""
-    hidden_dim: int = 64
+    hidden_dim: Width = 64
     """Agent hidden size (Table 6: LSTM hidden dim 64)."""
-    mixing_embed_dim: int = 32
+    mixing_embed_dim: Width = 32
     """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
     obs: Literal["paper", "features"] = "paper"
     """What an agent sees: ``paper`` (the paper's 3×3 view of cell kinds) or ``features``
@@ -131,92 +154,92 @@ class TrainConfig:
     """QMIX's mixer: ``hypernet`` (the paper's: hypernetworks of the flat global state) or
     ``attention`` (the state as a set of task and agent entities, each agent attending over
     the tasks; no weight depends on the number of tasks). Ignored by vdn, iql and dqn."""
-    hypernet_layers: int = 1
+    hypernet_layers: Annotated[int, Field(ge=1, le=2)] = 1
     """Hypernetwork depth, 1 or 2 (Table 6: 1)."""
-    hypernet_embed: int = 64
+    hypernet_embed: Width = 64
     """Hidden size of 2-layer hypernetworks."""
-    gamma: float | None = None
+    gamma: Annotated[float, Field(gt=0, le=1)] | None = None
     """Discount. None: Table 6's 0.99, raised where the product needs it so that finishing
     beats stalling: max(0.99, 1 − time_cost / (2·J*)). (Stalling forever costs
     time_cost / (1 − γ); with 0.99 that is 200 × time_cost, less than J* of many products.)"""
     shaping: bool = True
     """Shape rewards with the potential Φ = −(admissible cost-to-go bound) (policy-invariant)."""
-    shaping_lag: float = 1.0
+    shaping_lag: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 1.0
     """Potential term per row an agent trails the first unfinished layer (× time_cost)."""
-    shaping_walk: float = 0.0
+    shaping_walk: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 0.0
     """Potential term per task not started yet, in walks of half the grid's height + width
     (× time_cost): starting a task then pays at once for the walk the admissible bound
     leaves out. With ``timeout_charge`` it makes a time-out cost that walk per task left,
     so that stalling no longer beats finishing."""
-    lr: float = 2e-3
+    lr: Annotated[float, Field(gt=0, le=1)] = 2e-3
     """Adam learning rate. Table 6: 0.0005, which stayed at worse plans here; 0.002 with
     ``updates_per_iteration`` = 8 reaches J* as reliably as 0.001 with twice the updates."""
-    batch_size: int = 32
+    batch_size: Annotated[int, Field(ge=1, le=MAX_BATCH)] = 32
     """Episodes per update (Table 6)."""
-    buffer_size: int = 500
+    buffer_size: Annotated[int, Field(ge=1, le=MAX_BUFFER)] = 500
     """Episodes kept in replay. Table 6: 5000, which keeps the first random episodes to the
     end of a run; the latest ~30 iterations learn faster, and their shorter episodes make
     updates cheaper."""
-    target_update_interval: int = 8
+    target_update_interval: Annotated[int, Field(ge=1, le=MAX_EPISODES)] = 8
     """Episodes between hard target-network copies, checked after each collected iteration
     (so any value up to ``num_envs`` copies once per iteration). Table 6 says 200 (episodes,
     as in PyMARL), with which the paper module never left the manual-only plan."""
-    grad_clip: float = 10.0
+    grad_clip: Annotated[float, Field(gt=0, le=MAX_WEIGHT)] = 10.0
     """Gradient norm clip."""
-    td_lambda: float = 0.5
+    td_lambda: Fraction = 0.5
     """TD(λ) targets over the stored episodes (0: one-step targets as in the original QMIX).
     Ours: λ-returns carry a task's cost back through the episode in one update."""
-    hysteresis: float = 1.0
+    hysteresis: Fraction = 1.0
     """Weight of the squared TD error where the estimate is above its target (1: plain
     Q-learning; < 1: hysteretic, optimistic about the partner's exploration)."""
     double_q: bool = True
     """Double-Q targets: argmax from the online net, value from the target net."""
-    epsilon_start: float = 1.0
+    epsilon_start: Fraction = 1.0
     """ε at the start of training."""
-    epsilon_finish: float = 0.05
+    epsilon_finish: Fraction = 0.05
     """ε after annealing."""
-    epsilon_anneal_episodes: int | None = None
+    epsilon_anneal_episodes: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
     """Episodes over which ε falls linearly. None: 2,000 per 10 tasks (at least 2,000), half
     of the default budget. Leaving a worse plan needs both agents to change at one step;
     shorter schedules lock more seeds into such a plan."""
-    num_envs: int = 16
+    num_envs: Annotated[int, Field(ge=1, le=MAX_BATCH)] = 16
     """Episodes collected at once in the vectorized env per iteration."""
-    updates_per_iteration: int = 8
+    updates_per_iteration: Annotated[int, Field(ge=1, le=MAX_UPDATES)] = 8
     """Gradient updates per collected iteration (once the buffer holds a batch)."""
-    eval_interval: int | None = None
+    eval_interval: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
     """Episodes between greedy evaluations of the plan. None: 16 per 10 tasks (at least 16),
     so that a default budget has some 250 evaluations at any size."""
-    plan_samples: int = 1
+    plan_samples: Annotated[int, Field(ge=1, le=MAX_SAMPLES)] = 1
     """Rollouts each evaluation reads the plan from: 1, the default and the paper's, is the
     greedy rollout; N > 1 keeps the best of the greedy one and N − 1 sampled near-greedily
     (``hrcd.learn.acting.greedy_rollout``), which finishes plans a greedy rollout stalls on.
     A decoding choice, not training: it changes what is read off the policy, not the
     policy, and the convergence figures then measure the sampled plan."""
-    stop_after_optimal: int = 15
+    stop_after_optimal: Annotated[int, Field(ge=0, le=MAX_EPISODES)] = 15
     """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never).
     Not with ``train_failures``: the greedy plan is evaluated without failures, and reaching
     J* there says nothing of how the agents handle a takeover."""
     train_failures: bool = False
     """Train with the product's robot failures on. Off by default: plans are read off the
     deterministic env, and with failures on the same budget reached J* less often."""
-    demonstrations: int = 0
+    demonstrations: Annotated[int, Field(ge=0, le=MAX_BUFFER)] = 0
     """Copies of the solver's optimal plan, walked through the grid world (on a DAG
     product, the better walk of it and of the best plan in level order:
     ``hrcd.env.walk.demonstration_walk``), kept in the replay for the whole run: learning
     from demonstrations, not pure RL (0, the default: pure RL). Each update then samples
     them at about demonstrations / buffer_size of its batch."""
-    demonstration_margin: float = 0.0
+    demonstration_margin: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 0.0
     """With ``demonstrations``: DQfD's large-margin loss on the demonstrated steps, so that
     each agent's Q-value of the demonstrated action exceeds every other available one's by
     this much (0, the default: TD learning only). Without it the demonstrations teach the
     values of the actions they took and nothing of the others."""
-    policy_average: float = 0.0
+    policy_average: Annotated[float, Field(ge=0, lt=1)] = 0.0
     """A run on many products (``hrcd train --products``): the policy it evaluates and
     writes is an exponential moving average of the agent's weights, updated after every
     gradient step with this decay (0, the default: the latest weights). Its greedy plans
     swing less from one evaluation to the next (docs/generalization.md). Ignored by a
     single-product run."""
-    reward_scale: float | None = None
+    reward_scale: Annotated[float, Field(gt=0, le=MAX_WEIGHT)] | None = None
     """The learner stores each reward × reward_scale / J*, so that the optimal episode
     returns about −reward_scale whatever the product's costs (None, the default: the env's
     own rewards). A run on many products always scales (``hrcd.learn.policy.REWARD_SCALE``);
@@ -227,11 +250,11 @@ class TrainConfig:
     tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
     learned value of the cut-off state. Off: the paper's setting (a time-out is not
     terminal)."""
-    episode_limit: int | None = None
+    episode_limit: Annotated[int, Field(ge=1, le=MAX_STEPS)] | None = None
     """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
     makespan + the grid's height + width, or the walked demonstration's length where that is
     longer)."""
-    episode_limit_makespans: float = 2.5
+    episode_limit_makespans: Annotated[float, Field(gt=0, le=MAX_WEIGHT)] = 2.5
     """The default step limit in optimal makespans, plus the walk across the grid: long
     enough to finish with walking, short enough not to spend updates on stalling."""
     use_masks: bool | None = None
@@ -240,25 +263,30 @@ class TrainConfig:
     env_backend: Literal["auto", "numpy", "numba"] = "auto"
     """The vectorized env's implementation: the compiled kernels (numba, the ``fast`` extra)
     or the NumPy core; ``auto`` takes numba where installed. Both give identical episodes."""
-    device: str = "cpu"
+    device: Annotated[str, Field(pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")] = "cpu"
     """Torch device: cpu, or cuda when asked and present."""
     tensorboard: bool = False
     """Also log every evaluation row as TensorBoard scalars in DIR/tb (the `tensorboard` extra)."""
-    checkpoint_interval: int = 200
+    checkpoint_interval: Annotated[int, Field(ge=1, le=MAX_EPISODES)] = 200
     """Episodes between checkpoints (and always at the end)."""
 
     def __post_init__(self) -> None:
+        # every field against its annotation's type and range, before anything is built
+        for f in fields(self):
+            object.__setattr__(self, f.name, check_override(f.name, getattr(self, f.name)))
         algorithm(self.algo)  # an unknown name fails here, with the choices
-        if not 0 <= self.demonstrations < self.buffer_size:
-            raise ValueError("demonstrations must be at least 0 and fewer than buffer_size")
-        if self.demonstration_margin < 0 or (self.demonstration_margin and not self.demonstrations):
-            raise ValueError("demonstration_margin must be at least 0, and needs demonstrations")
-        if self.plan_samples < 1:
-            raise ValueError("plan_samples must be at least 1")
-        if self.reward_scale is not None and not self.reward_scale > 0:
-            raise ValueError("reward_scale must be positive (or null: the env's own rewards)")
-        if not 0.0 <= self.policy_average < 1.0:
-            raise ValueError("policy_average must be in [0, 1)")
+        if self.demonstrations >= self.buffer_size:
+            raise ValueError(
+                f"demonstrations must be fewer than buffer_size ({self.buffer_size}), "
+                f"got {self.demonstrations}"
+            )
+        if self.batch_size > self.buffer_size:
+            raise ValueError(
+                f"batch_size must be at most buffer_size ({self.buffer_size}): a batch is "
+                f"sampled from the replay; got {self.batch_size}"
+            )
+        if self.demonstration_margin and not self.demonstrations:
+            raise ValueError("demonstration_margin needs demonstrations")
         if self.timeout_charge and not self.shaping:
             raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 
@@ -278,9 +306,13 @@ class TrainConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """The config of a stored run or policy; an unknown key is a ``ValueError``."""
         known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in known})
+        unknown = sorted(str(k) for k in data if k not in known)
+        if unknown:
+            raise ValueError(f"'{unknown[0]}' is not a TrainConfig field")
+        return cls(**data)
 
 
 @dataclass(frozen=True)
@@ -443,6 +475,8 @@ def with_recipe(
     (``fine_tuning``): such a run learns the return the policy learned, which the recipe's
     fields would redefine."""
     chosen = recipe(name)
+    for key, value in overrides.items():
+        check_override(key, value)  # an unknown field is named, not a TypeError
     if fine_tuning and chosen:
         raise ValueError(
             f"recipe '{name}' is for a run from random weights; a run from a policy's "
@@ -473,50 +507,68 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 def check_override(key: str, value: object) -> Any:
     """``value`` as the TrainConfig field ``key`` takes it (an int where a float is asked
-    becomes a float), or a ``ValueError`` naming the field and the type it wants. The one
-    check behind ``hrcd train --set`` and the settings of a sweep file."""
-    hints = get_type_hints(TrainConfig)
+    becomes a float), or a ``ValueError`` of one line naming the field, its range and the
+    value. The one check behind ``TrainConfig`` itself, ``hrcd train --set`` and the
+    settings of a sweep file."""
+    if key == "algo" and isinstance(value, str):
+        algorithm(value)  # an unknown name, with the choices
+    try:
+        return _adapter(key).validate_python(value)
+    except ValidationError:
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+        raise ValueError(f"{key} must be {setting_range(key)}, got {shown}") from None
+
+
+def setting_range(key: str) -> str:
+    """The type and range of the TrainConfig field ``key`` in words ("an integer from 1
+    to 4096, or null"), as errors and docs/learning.md's table of settings give them."""
+    if key in _WORDS:
+        return _WORDS[key]
+    return " or ".join(_describe(option) for option in _options(_hints()[key]))
+
+
+_WORDS = {"algo": "one of " + ", ".join(ALGOS), "device": "cpu, cuda or cuda:N"}
+
+
+@cache
+def _hints() -> dict[str, Any]:
+    return get_type_hints(TrainConfig, include_extras=True)
+
+
+@cache
+def _adapter(key: str) -> TypeAdapter[Any]:
+    hints = _hints()
     if key not in hints:
         raise ValueError(f"'{key}' is not a TrainConfig field")
-    hint = hints[key]
-    if (
-        isinstance(value, int)
-        and not isinstance(value, bool)
-        and not _accepts(hint, 1)
-        and _accepts(hint, 1.0)
-    ):
-        value = float(value)
-    if not _accepts(hint, value):
-        raise ValueError(f"{key} must be {_describe(hint)}")
-    return value
+    return TypeAdapter(hints[key], config=_STRICT)
 
 
 def _options(hint: Any) -> tuple[Any, ...]:
     return get_args(hint) if get_origin(hint) in (Union, UnionType) else (hint,)
 
 
-def _accepts(hint: Any, value: object) -> bool:
-    for option in _options(hint):
-        if option is type(None) and value is None:
-            return True
-        if get_origin(option) is Literal and value in get_args(option):
-            return True
-        if option is bool and isinstance(value, bool):
-            return True
-        if option is int and isinstance(value, int) and not isinstance(value, bool):
-            return True
-        if option is float and isinstance(value, float) and math.isfinite(value):
-            return True
-        if option is str and isinstance(value, str):
-            return True
-    return False
-
-
 def _describe(hint: Any) -> str:
-    names = []
-    for option in _options(hint):
-        if get_origin(option) is Literal:
-            names.append(" or ".join(repr(a) for a in get_args(option)))
-        else:
-            names.append("null" if option is type(None) else option.__name__)
-    return " or ".join(names)
+    if hint is type(None):
+        return "null"
+    bounds: list[Any] = []
+    if get_origin(hint) is Annotated:  # Annotated[T, Field(ge=..., le=...)]
+        hint, *extras = get_args(hint)
+        for extra in extras:
+            bounds += getattr(extra, "metadata", [extra])
+    if get_origin(hint) is Literal:
+        return " or ".join(repr(a) for a in get_args(hint))
+    kind = {bool: "true or false", int: "an integer", float: "a number", str: "text"}[hint]
+    low = next((b for b in bounds if isinstance(b, (at.Ge, at.Gt))), None)
+    high = next((b for b in bounds if isinstance(b, (at.Le, at.Lt))), None)
+    if low is None or high is None:
+        return kind
+    if hint is int and isinstance(low, at.Ge) and isinstance(high, at.Le):
+        return f"{kind} from {low.ge:,} to {high.le:,}"
+    lo = ("[" if isinstance(low, at.Ge) else "(") + _num(low)
+    hi = _num(high) + ("]" if isinstance(high, at.Le) else ")")
+    return f"{kind} in {lo}, {hi}"
+
+
+def _num(bound: Any) -> str:
+    value = next(getattr(bound, k) for k in ("ge", "gt", "le", "lt") if hasattr(bound, k))
+    return f"{value:g}"

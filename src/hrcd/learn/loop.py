@@ -34,6 +34,7 @@ from hrcd.learn.acting import (
     collect,
     greedy_rollout,
     q_temperature,
+    rollout_memory,
 )
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig, TrainSetup, epsilon_at, obs_options
@@ -81,8 +82,9 @@ class TrainResult:
 def memory_estimate(
     config: TrainConfig, step_limit: int, capacity: int, obs_size: int, state_size: int
 ) -> int:
-    """Bytes a run allocates for its episodes: the replay buffer, one iteration's collection
-    and a sampled batch (three copies: the batch, its float observations, the unroll)."""
+    """Bytes a run allocates for its episodes: the replay buffer, one iteration's collection,
+    a sampled batch (three copies: the batch, its float observations, the unroll) and the
+    rollouts each evaluation reads its plan from (``plan_samples``)."""
     T = step_limit
     obs_bytes = 1 if config.obs == "paper" else 4  # as EpisodeBuffer stores them
     per_step = 2 * obs_bytes * obs_size + 4 * state_size + 8 + 24  # obs, state, masks, the rest
@@ -91,7 +93,9 @@ def memory_estimate(
     batch = (
         3 * config.batch_size * (T + 1) * (8 * obs_size + 4 * state_size + 8 * config.hidden_dim)
     )
-    return replay + collect + batch
+    hidden = 4 * config.hidden_dim  # an LSTM's gates
+    plans = rollout_memory(config.plan_samples, obs_size, state_size, hidden, step_limit)
+    return replay + collect + batch + plans
 
 
 def check_memory(
@@ -110,8 +114,8 @@ def check_memory(
             f"{product.source}: training would need about {format_bytes(need)} for its "
             f"episodes (up to {setup.step_limit:,} steps each, a replay of {capacity} "
             f"episodes, {len(product.tasks)} tasks in the state); the limit here is "
-            f"{format_bytes(limit)}: lower TrainConfig.buffer_size or episode_limit, or set "
-            "HRCD_MEMORY_GIB"
+            f"{format_bytes(limit)}: lower TrainConfig.buffer_size, episode_limit or "
+            "plan_samples, or set HRCD_MEMORY_GIB"
         )
 
 

@@ -8,16 +8,20 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import yaml
 from rich.console import Console
 
 from hrcd.env.core import Core
 from hrcd.learn.acting import GreedyRollout
 from hrcd.learn.config import (
+    FAILURE_BUDGET,
+    REFERENCE_TASKS,
     TrainConfig,
     TrainSetup,
     describe_setup,
     grid_walk,
     obs_options,
+    run_budget,
     solve_setup,
     with_recipe,
 )
@@ -32,21 +36,67 @@ from hrcd.learn.policy import (
     load_weights,
 )
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
-from hrcd.product import Product
+from hrcd.product import Product, fmt_num, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
 from hrcd.schedule import Plan
 
 __all__ = [
+    "failure_product",
     "load_checkpoint",
     "load_policy",
     "load_rollout",
     "load_run",
     "resume_training",
+    "run_config",
     "run_training",
     "solve_setup",
 ]
+
+
+def run_config(
+    recipe: str = DEFAULT_RECIPE,
+    overrides: Mapping[str, Any] | None = None,
+    start: Policy | None = None,
+    fail_scale: float | None = None,
+    tasks: int = REFERENCE_TASKS,
+) -> TrainConfig:
+    """The config of a run on a product of ``tasks`` tasks: the recipe's fields
+    (:mod:`hrcd.recipes`), then ``overrides``.
+
+    Starting from a policy's weights (``start``), the base is
+    :func:`~hrcd.learn.policy.fine_tune_config` (its architecture and return, ε from 0.2).
+    With ``fail_scale`` the run trains with failures on, and its budget and ε schedule
+    default to :data:`~hrcd.learn.config.FAILURE_BUDGET` times the usual (a given
+    ``episodes`` or ``epsilon_anneal_episodes`` stays as given). ``hrcd train``,
+    :func:`hrcd.learn.train`, ``hrcd compare`` and sweeps decide their config here."""
+    base = TrainConfig() if start is None else fine_tune_config(TrainConfig(), start)
+    chosen = dict(overrides or {})
+    cfg = with_recipe(base, recipe, chosen, fine_tuning=start is not None)
+    if fail_scale is None:
+        return cfg
+    usual = run_budget(cfg, tasks)
+    return replace(
+        cfg,
+        train_failures=True,
+        episodes=cfg.episodes or FAILURE_BUDGET * usual["episodes"],
+        epsilon_anneal_episodes=(
+            cfg.epsilon_anneal_episodes or FAILURE_BUDGET * usual["epsilon_anneal_episodes"]
+        ),
+    )
+
+
+def failure_product(product: Product, fail_scale: float | None) -> tuple[Product, str | None]:
+    """The product a run with ``fail_scale`` trains on (every fail_prob × the scale) and the
+    text its run directory keeps of it (None: the file as given)."""
+    if fail_scale is None:
+        return product, None
+    scaled = scale_failures(product, fail_scale)
+    text = f"# {product.source} with every fail_prob × {fmt_num(fail_scale)}\n" + yaml.safe_dump(
+        scaled.to_dict(), sort_keys=False
+    )
+    return scaled, text
 
 
 def run_training(
@@ -55,33 +105,32 @@ def run_training(
     run_dir: Path,
     *,
     console: Console | None = None,
-    episodes: int | None = None,
     on_row: Callable[[Mapping[str, float]], None] | None = None,
     overwrite: bool = False,
     product_text: str | None = None,
     init: Path | None = None,
     recipe: str = DEFAULT_RECIPE,
+    fail_scale: float | None = None,
     **overrides: Any,
 ) -> TrainResult:
     """Train ``product`` into ``run_dir``; ``on_row`` sees every evaluation row as it comes.
-    The config is the recipe's (:mod:`hrcd.recipes`) with ``overrides``.
+    The config is :func:`run_config`'s for ``recipe``, ``overrides`` (any TrainConfig
+    field), ``init`` and ``fail_scale``.
 
     With ``init`` (a policy file, :mod:`hrcd.learn.policy`) the networks start from its
-    weights, and the config from :func:`~hrcd.learn.policy.fine_tune_config` (its
-    architecture, ε from 0.2) unless ``overrides`` say otherwise: fine-tuning a generalist
-    on one product.
+    weights: fine-tuning a generalist on one product. With ``fail_scale`` the run trains on
+    the product with every fail_prob × the scale, failures on.
 
     The run directory keeps a copy of ``product_path``, or ``product_text`` where the
-    product trained on is not the file (failures scaled, for example).
+    product trained on is not the file (failures scaled: then it is written here).
 
     A directory that already holds a run is refused unless ``overwrite`` (continue one with
     :func:`resume_training`); one that another process is writing is refused in any case.
     """
     start = load_policy_file(init) if init is not None else None
-    base = TrainConfig() if start is None else fine_tune_config(TrainConfig(), start)
-    cfg = with_recipe(base, recipe, overrides, fine_tuning=start is not None)
-    if episodes is not None:
-        cfg = replace(cfg, episodes=episodes)
+    cfg = run_config(recipe, overrides, start, fail_scale, len(product.tasks))
+    product, scaled_text = failure_product(product, fail_scale)
+    product_text = scaled_text or product_text
     run = RunDir(run_dir)
     with run.lock():
         if run.has_run() and not overwrite:
