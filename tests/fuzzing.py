@@ -1,17 +1,25 @@
-"""A mutation fuzzer for hrcd's inputs: product files and run directories.
+"""A mutation fuzzer over every way into hrcd: product files, mid-disassembly state files,
+sweep files, ``--set`` settings, command-line options, run directories and the station's
+HTTP API.
 
-Product cases start from the shipped examples or a generated product and apply one to four
-mutations: a value replaced (by huge, tiny, non-finite, negative, textual, boolean, nested
-or missing values), a key deleted or added, a task duplicated, or the YAML text itself cut
-or spliced. Run-directory cases damage one file of a finished run (cut short, bytes
-flipped, emptied, or replaced by JSON of the wrong shape).
+Product, state and sweep cases start from a valid document (the shipped examples, a
+generated product, states of the paper module, the shipped sweep files) and apply one to
+four mutations: a value replaced (by huge, tiny, non-finite, negative, textual, boolean,
+nested or missing values), a key deleted or added, an item duplicated, or the text itself
+cut or spliced. Settings cases give ``hrcd train`` one or two ``--set FIELD=VALUE`` (a
+field's edges, the wrong type, an unknown field); option cases give one option of a
+command an edge or a wrong value. Run-directory cases damage one file of a finished run
+(cut short, bytes flipped, emptied, or replaced by JSON of the wrong shape). HTTP cases are
+requests to a real station (``hrcd station`` on 127.0.0.1): events, valid and not, the
+next-job and state routes with good and bad parameters, bodies that are not JSON.
 
-Each case runs the commands a user would (``validate``, ``solve --time-limit``, ``render``;
-``report`` and ``plan`` for run directories) and is *accepted* (exit 0, a finite objective
-for solve), *refused* (exit 2, exactly one line on stderr) or *crashed* (anything else: a
-traceback, a second line, another status). A case that runs past its alarm is *hung*.
+Each case runs what a user would and is *accepted* (exit 0, a finite objective for solve;
+HTTP 2xx), *refused* (exit 2, exactly one line on stderr; HTTP 4xx with a one-line body) or
+*crashed* (anything else: a traceback, a second line, another status, HTTP 5xx). A case
+that runs past its alarm is *hung*. A refused case must leave everything as it was (no
+file written or changed, the station's state the same): checked, not assumed.
 
-    python tests/fuzzing.py --cases 1000      # prints the counts (the closing-note figures)
+    python tests/fuzzing.py --cases 1000      # prints the table (docs/reliability.md)
 
 ``tests/test_reliability.py`` runs the same cases under hypothesis with a fixed seed.
 """
@@ -20,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import hashlib
 import json
 import math
 import shutil
@@ -27,6 +36,7 @@ import signal
 import sys
 import tempfile
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +46,8 @@ from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = [ROOT / "examples" / "ms372p5s_module.yaml", ROOT / "examples" / "pack_top_cover.yaml"]
+PAPER = EXAMPLES[0]
+SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml"))
 
 VALUES = st.one_of(
     st.sampled_from(
@@ -98,6 +110,12 @@ def product_texts(draw: st.DrawFn) -> str:
     else:
         n = draw(st.integers(1, 12))
         doc = generate(n, source, draw(st.integers(0, 99)), fail_prob=0.2).to_dict()  # type: ignore[arg-type]
+    return mutated_text(draw, doc)
+
+
+def mutated_text(draw: st.DrawFn, doc: Any, as_json: bool = False) -> str:
+    """``doc`` with one to four mutations, as YAML (or JSON) text, the text itself damaged
+    one time in four."""
     for _ in range(draw(st.integers(1, 4))):
         paths = _paths(doc)[1:]
         if not paths:
@@ -117,8 +135,8 @@ def product_texts(draw: st.DrawFn) -> str:
         elif action == "duplicate" and isinstance(parent, list):
             parent.append(copy.deepcopy(parent[key]))
     try:
-        text = yaml.safe_dump(doc, allow_unicode=True)
-    except (yaml.YAMLError, ValueError, OverflowError):
+        text = json.dumps(doc) if as_json else yaml.safe_dump(doc, allow_unicode=True)
+    except (yaml.YAMLError, ValueError, OverflowError, TypeError):
         text = json.dumps(doc, default=str)
     if draw(st.integers(0, 3)) == 0:  # damage the text itself
         cut = draw(st.integers(0, len(text)))
@@ -245,13 +263,31 @@ def classify(args: list[str], solve_json: bool = False) -> str:
     return "accepted"
 
 
+def snapshot(root: Path, skip: tuple[str, ...] = (".lock",)) -> dict[str, str]:
+    """Every file under ``root`` with a digest of its bytes: what a refusal must not change."""
+    return {
+        str(f.relative_to(root)): hashlib.sha256(f.read_bytes()).hexdigest()
+        for f in sorted(root.rglob("*"))
+        if f.is_file() and f.name not in skip
+    }
+
+
+def unchanged(args: list[str], root: Path, solve_json: bool = False) -> str:
+    """``classify(args)``, and a refusal leaves every file under ``root`` as it was."""
+    before = snapshot(root)
+    outcome = classify(args, solve_json)
+    if outcome == "refused":
+        assert snapshot(root) == before, (args, "a refused input changed files")
+    return outcome
+
+
 def check_product(text: str, tmp: Path) -> str:
     path = tmp / "fuzz.yaml"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")
     outcomes = {
-        classify(["validate", str(path)]),
-        classify(["solve", str(path), "--time-limit", "5", "--json"], solve_json=True),
-        classify(["render", str(path)]),
+        unchanged(["validate", str(path)], tmp),
+        unchanged(["solve", str(path), "--time-limit", "5", "--json"], tmp, solve_json=True),
+        unchanged(["render", str(path)], tmp),
     }
     assert len(outcomes) == 1, (text[:500], outcomes)  # the file is good or bad for all
     return outcomes.pop()
@@ -262,8 +298,265 @@ def check_run(source: Path, damage: tuple[str, str, bytes | None], tmp: Path) ->
     shutil.rmtree(run, ignore_errors=True)
     shutil.copytree(source, run, ignore=shutil.ignore_patterns(".lock", "report.html"))
     apply_damage(run, damage)
-    classify(["plan", str(run), "--json"])  # never a crash (refused when no plan finishes)
-    return classify(["report", str(run)])
+    unchanged(["plan", str(run), "--json"], run)  # never a crash (refused: no plan finishes)
+    return unchanged(["report", str(run)], run)
+
+
+# ------------------------------------------------------------ mid-disassembly states
+STATES: list[dict[str, Any]] = [
+    {"time": 0, "cost": 0.0, "done": [], "active": [], "faulty": []},
+    {
+        "time": 3,
+        "cost": 14.0,
+        "done": ["remove_upper_cover"],
+        "active": [{"task": "loosen_m6_screws", "role": "robot", "left": 1}],
+        "faulty": [],
+    },
+    {
+        "time": 9,
+        "cost": 40.0,
+        "done": ["remove_upper_cover", "loosen_m6_screws"],
+        "active": [{"task": "remove_m6_screws", "role": "human", "left": 1}],
+        "faulty": [{"task": "loosen_m4_screws", "screws_left": 2}],
+    },
+]
+
+
+@st.composite
+def state_texts(draw: st.DrawFn) -> str:
+    """The text of a mutated state file of the paper module (JSON, as hrcd writes them)."""
+    return mutated_text(draw, copy.deepcopy(draw(st.sampled_from(STATES))), as_json=True)
+
+
+def check_state(text: str, tmp: Path) -> str:
+    path = tmp / "state.json"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    args = ["solve", str(PAPER), "--from", str(path), "--time-limit", "5", "--json"]
+    return unchanged(args, tmp, solve_json=True)
+
+
+# ------------------------------------------------------------------------ sweep files
+@st.composite
+def sweep_texts(draw: st.DrawFn) -> str:
+    """The text of a mutated sweep file (the shipped ones, their products made absolute)."""
+    doc = yaml.safe_load(draw(st.sampled_from(SWEEPS)).read_text())
+    doc["products"] = [
+        str((SWEEPS[0].parent / p).resolve()) if isinstance(p, str) else p
+        for p in doc.get("products", [])
+    ]
+    return mutated_text(draw, doc)
+
+
+def check_sweep(text: str, tmp: Path) -> str:
+    path = tmp / "sweep.yaml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    return unchanged(["sweep", str(path), "--check"], tmp)  # checks, starts nothing
+
+
+# ------------------------------------------------------------------ --set settings
+def _edges() -> dict[str, list[Any]]:
+    """Each TrainConfig field's values at and beyond the ends of its range."""
+    from hrcd.learn.config import TrainConfig
+
+    out: dict[str, list[Any]] = {}
+    for name, value in TrainConfig().to_dict().items():
+        if isinstance(value, bool) or value is None:
+            out[name] = [True, False, None, 0, "yes"]
+        elif isinstance(value, (int, float)):
+            out[name] = [0, 1, 2, -1, 0.5, 1.0, 1e-9, 4096, 4097, 10**7, 10**7 + 1, 1e308]
+        else:
+            out[name] = ["gru", "paper", "features", "attention", "numpy", "cuda", "", "x"]
+    return out
+
+
+@st.composite
+def setting_args(draw: st.DrawFn) -> list[str]:
+    """One or two ``--set FIELD=VALUE`` (mostly real fields at their edges)."""
+    edges = _edges()
+    # a short run either way: a setting that would lengthen it is drawn as another field
+    free = sorted(set(edges) - {"episodes", "seconds", "stop_after_optimal", "device"})
+    args: list[str] = []
+    for _ in range(draw(st.integers(1, 2))):
+        key = draw(st.one_of(st.sampled_from(free), st.sampled_from(["epsilon", "", "lr "])))
+        value = draw(st.one_of(st.sampled_from(edges.get(key, [1])), VALUES))
+        text = value if isinstance(value, str) else json.dumps(value)
+        args += ["--set", f"{key}={text}"]
+    return args
+
+
+def small_product(tmp: Path) -> Path:
+    from hrcd import generate
+
+    path = tmp / "small.yaml"
+    if not path.exists():
+        path.write_text(yaml.safe_dump(generate(4, "layered", 2).to_dict()))
+    return path
+
+
+def check_setting(args: list[str], tmp: Path) -> str:
+    out = tmp / "set-run"
+    shutil.rmtree(out, ignore_errors=True)
+    train = ["train", str(small_product(tmp)), "--episodes", "16", "--seconds", "2"]
+    outcome = unchanged([*train, "--out", str(out), *args], tmp)
+    if outcome == "refused":
+        assert not out.exists(), (args, "a refused run left its directory")
+    return outcome
+
+
+# ------------------------------------------------------------- command-line options
+OPTION_VALUES = [
+    "-1",
+    "0",
+    "1",
+    "2",
+    "0.5",
+    "1e3",
+    "4097",
+    "10000001",
+    "4294967296",
+    "1e400",
+    "inf",
+    "-inf",
+    "nan",
+    "",
+    "x",
+    "0x10",
+    "--help",
+]
+"""What a hostile user types for a number."""
+OPTIONS: list[tuple[str, ...]] = [
+    ("solve", "{paper}", "--json", "--time-limit", "{}"),
+    ("solve", "{paper}", "--json", "--fail-scale", "{}", "--time-limit", "5"),
+    ("simulate", "{paper}", "--episodes", "{}", "--strategies", "static", "--json"),
+    ("simulate", "{paper}", "--episodes", "50", "--seed", "{}", "--json"),
+    ("simulate", "{paper}", "--episodes", "50", "--fail-scale", "{}", "--json"),
+    ("simulate", "{paper}", "--episodes", "50", "--sweep", "{}", "--json"),
+    ("plan", "--generalist", "--product", "{paper}", "--samples", "{}"),
+    ("generate", "{}", "--out", "{tmp}/generated.yaml"),
+    ("generate", "5", "--seed", "{}", "--out", "{tmp}/generated.yaml"),
+    ("generate", "5", "--fail-prob", "{}", "--out", "{tmp}/generated.yaml"),
+    ("train", "{small}", "--seed", "{}", "--episodes", "16", "--seconds", "2", "--out", "{run}"),
+    ("train", "{small}", "--episodes", "{}", "--seconds", "2", "--out", "{run}"),
+    ("train", "{small}", "--seconds", "{}", "--episodes", "16", "--out", "{run}"),
+    (
+        "train",
+        "{small}",
+        "--fail-scale",
+        "{}",
+        "--episodes",
+        "16",
+        "--seconds",
+        "2",
+        "--out",
+        "{run}",
+    ),
+    ("train", "{small}", "--checkpoint-interval", "{}", "--episodes", "16", "--out", "{run}"),
+    ("compare", "{small}", "--algos", "qmix", "--seeds", "{}", "--jobs", "0", "--out", "{run}"),
+    (
+        "compare",
+        "{small}",
+        "--algos",
+        "qmix",
+        "--seeds",
+        "1",
+        "--jobs",
+        "{}",
+        "--episodes",
+        "16",
+        "--seconds",
+        "2",
+        "--out",
+        "{run}",
+    ),
+]
+"""Commands with one option left open: each value of OPTION_VALUES goes there."""
+
+
+@st.composite
+def option_args(draw: st.DrawFn) -> tuple[tuple[str, ...], str]:
+    return draw(st.sampled_from(OPTIONS)), draw(
+        st.one_of(st.sampled_from(OPTION_VALUES), st.text(max_size=6))
+    )
+
+
+def check_option(case: tuple[tuple[str, ...], str], tmp: Path) -> str:
+    template, value = case
+    run = tmp / "option-run"
+    shutil.rmtree(run, ignore_errors=True)
+    (tmp / "generated.yaml").unlink(missing_ok=True)
+    fill = {"{paper}": str(PAPER), "{small}": str(small_product(tmp)), "{run}": str(run)}
+    args = [
+        value if part == "{}" else fill.get(part, part.replace("{tmp}", str(tmp)))
+        for part in template
+    ]
+    outcome = unchanged(args, tmp, solve_json=args[0] == "solve")
+    if outcome == "refused":
+        assert not run.exists(), (args, "a refused command left its directory")
+    return outcome
+
+
+# ------------------------------------------------------------------ the station's HTTP API
+TASKS = [
+    "remove_upper_cover",
+    "loosen_m6_screws",
+    "remove_m6_screws",
+    "loosen_m4_screws",
+    "remove_pcb",
+    "",
+    "x" * 300,
+    "../../etc",
+    "🔧",
+]
+HTTP_VALUES: list[Any] = [None, True, -1, 0, 1, 3, 10**12, 1.5, "1", [], {}, "start", "robot"]
+
+
+@st.composite
+def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
+    """(method, path with query, JSON body or raw bytes): mostly events of every shape."""
+    kind = draw(st.integers(0, 9))
+    if kind == 0:
+        query = draw(st.sampled_from(["role=human", "role=robot", "role=cat", "", "role=", "x=1"]))
+        return "GET", f"/api/next?{query}", None
+    if kind == 1:
+        return (
+            "GET",
+            draw(st.sampled_from(["/api/state", "/api/product", "/api/plan", "/api/nope"])),
+            None,
+        )
+    if kind == 2:
+        raw = draw(st.sampled_from([b"{", b"[]", b"null", b"\xff\xfe", b'{"role": "human"', b"42"]))
+        return "POST", "/api/events", raw
+    body: dict[str, Any] = {
+        "role": draw(st.sampled_from(["human", "robot", "cat", None])),
+        "task": draw(st.sampled_from(TASKS)),
+        "event": draw(st.sampled_from(["start", "done", "fail", "blocked", "explode"])),
+    }
+    for key in ("screw", "time", "extra"):
+        if draw(st.booleans()):
+            body[key] = draw(st.one_of(st.sampled_from(HTTP_VALUES), VALUES))
+    if draw(st.integers(0, 3)) == 0:
+        del body[draw(st.sampled_from(["role", "task", "event"]))]
+    return "POST", "/api/events", body
+
+
+def check_http(station: Any, request: tuple[str, str, Any]) -> str:
+    """Accepted (2xx) or refused (4xx, one line, the state unchanged); a 5xx, a dropped
+    connection or a state that no longer reads is a crash."""
+    method, path, body = request
+    before = station.state()
+    # as a client would send them: Python's JSON writes NaN and Infinity, which JSON has not
+    content = body if isinstance(body, bytes) else json.dumps(body).encode()
+    r = station.http.request(
+        method, path, content=content, headers={"Content-Type": "application/json"}
+    )
+    assert r.status_code < 500, (request, r.status_code, r.text[:300])
+    after = station.state()  # it still answers
+    if r.status_code >= 400:
+        assert "\n" not in r.text, (request, r.text[:300])
+        assert after == before, (request, "a refused request changed the state")
+        return "refused"
+    assert 200 <= r.status_code < 300, (request, r.status_code)
+    return "accepted"
 
 
 def finished_run(tmp: Path) -> Path:
@@ -277,59 +570,106 @@ def finished_run(tmp: Path) -> Path:
     return run
 
 
+SURFACES: list[tuple[str, Any, float]] = [
+    ("product files", product_texts, 1.0),
+    ("state files", state_texts, 0.5),
+    ("sweep files", sweep_texts, 0.5),
+    ("--set settings", setting_args, 0.1),
+    ("options", option_args, 0.2),
+    ("run directories", run_damage, 1 / 3),
+    ("station HTTP", http_requests, 1.0),
+]
+"""Each surface's case strategy and its share of ``--cases``."""
+
+
+def checker(surface: str, tmp: Path, run: Path, station: Any) -> Callable[[Any], str]:
+    """The check of one case of ``surface``."""
+    return {
+        "product files": lambda case: check_product(case, tmp),
+        "state files": lambda case: check_state(case, tmp),
+        "sweep files": lambda case: check_sweep(case, tmp),
+        "--set settings": lambda case: check_setting(case, tmp),
+        "options": lambda case: check_option(case, tmp),
+        "run directories": lambda case: check_run(run, case, tmp),
+        "station HTTP": lambda case: check_http(station, case),
+    }[surface]
+
+
+def fuzz(
+    surface: str, strategy: Any, cases: int, check: Callable[[Any], str]
+) -> tuple[Counter[str], list[str]]:
+    """``cases`` cases of one surface under hypothesis (fixed seed): the outcome counts and
+    the first crashes."""
+    counts: Counter[str] = Counter()
+    crashes: list[str] = []
+
+    @settings(
+        max_examples=cases,
+        derandomize=True,
+        database=None,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(case=strategy())
+    def one(case: Any) -> None:
+        try:
+            counts[check(case)] += 1
+        except HungError:
+            counts["hung"] += 1
+        except AssertionError as exc:
+            counts["crashed"] += 1
+            crashes.append(f"{surface}: {str(exc)[:300]}")
+
+    one()
+    return counts, crashes
+
+
 def main() -> None:
+    from stations import Station
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument(
-        "--cases", type=int, default=1000, help="product cases (and a third as many run cases)"
+        "--cases", type=int, default=1000, help="product cases; the other surfaces in proportion"
     )
+    ap.add_argument("--only", help="one surface, by its name in the table")
     args = ap.parse_args()
-    counts: Counter[tuple[str, str]] = Counter()
-    crashes: list[str] = []
+    rows, crashes = [], []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        source = finished_run(tmp)
-
-        def record(kind: str, fn: Any) -> None:
-            try:
-                counts[kind, fn()] += 1
-            except HungError:
-                counts[kind, "hung"] += 1
-            except AssertionError as exc:
-                counts[kind, "crashed"] += 1
-                crashes.append(f"{kind}: {str(exc)[:300]}")
-
-        @settings(
-            max_examples=args.cases,
-            derandomize=True,
-            database=None,
-            deadline=None,
-            suppress_health_check=list(HealthCheck),
+        run = finished_run(tmp)
+        station = Station(tmp / "station-dir")
+        station.tmp.mkdir()
+        station.start()
+        try:
+            for name, strategy, share in SURFACES:
+                if args.only and name != args.only:
+                    continue
+                work = tmp / "work"
+                work.mkdir(exist_ok=True)
+                n = max(1, round(args.cases * share))
+                counts, found = fuzz(name, strategy, n, checker(name, work, run, station))
+                rows.append((name, counts))
+                crashes += found
+        finally:
+            station.kill(signal.SIGTERM)
+    print(f"| {'surface':<16} | cases | refused | accepted | crashed | hung |")
+    print(f"|{'-' * 18}|------:|--------:|---------:|--------:|-----:|")
+    total: Counter[str] = Counter()
+    for name, c in rows:
+        total.update(c)
+        print(
+            f"| {name:<16} | {sum(c.values()):>5} | {c['refused']:>7} | {c['accepted']:>8} "
+            f"| {c['crashed']:>7} | {c['hung']:>4} |"
         )
-        @given(text=product_texts())
-        def products(text: str) -> None:
-            record("product", lambda: check_product(text, tmp))
-
-        @settings(
-            max_examples=max(1, args.cases // 3),
-            derandomize=True,
-            database=None,
-            deadline=None,
-            suppress_health_check=list(HealthCheck),
-        )
-        @given(damage=run_damage())
-        def runs(damage: tuple[str, str, bytes | None]) -> None:
-            record("run directory", lambda: check_run(source, damage, tmp))
-
-        products()
-        runs()
-    print(f"{'inputs':<15} {'cases':>6} {'refused':>8} {'accepted':>9} {'crashed':>8} {'hung':>5}")
-    for kind in ("product", "run directory"):
-        row = [counts[kind, o] for o in ("refused", "accepted", "crashed", "hung")]
-        print(f"{kind:<15} {sum(row):>6} {row[0]:>8} {row[1]:>9} {row[2]:>8} {row[3]:>5}")
-    for c in crashes[:10]:
+    print(
+        f"| {'all':<16} | {sum(total.values()):>5} | {total['refused']:>7} | "
+        f"{total['accepted']:>8} | {total['crashed']:>7} | {total['hung']:>4} |"
+    )
+    for c in crashes[:20]:
         print("CRASH", c)
 
 
 if __name__ == "__main__":
     sys.path.insert(0, str(ROOT / "src"))
+    sys.path.insert(0, str(Path(__file__).parent))
     main()

@@ -438,33 +438,107 @@ def test_the_checkpoint_loader_is_weights_only(finished_run: Path) -> None:
     assert {"config", "agent", "counters", "setup"} <= state.keys()
 
 
+# ------------------------------------------------------------------- settings and options
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (
+            ("plan", "--generalist", "--product", str(PAPER), "--samples", "100000000"),
+            "'--samples'",
+        ),
+        (("train", str(PAPER), "--set", "plan_samples=100000000"), "plan_samples must be"),
+        (("train", str(PAPER), "--set", "batch_size=0"), "batch_size must be an integer from 1"),
+        (("train", str(PAPER), "--set", "lr=1e308"), "lr must be a number in (0, 1], got 1e+308"),
+        (("train", str(PAPER), "--set", "batch_size=600"), "at most buffer_size (500)"),
+        (("train", str(PAPER), "--set", "seed=-1"), "seed must be an integer from 0"),
+        (("train", str(PAPER), "--episodes", "10000001"), "'--episodes'"),
+        (("compare", str(PAPER), "--seeds", "1001"), "'--seeds'"),
+        (("generate", "1001"), "'n_tasks'"),
+        (("solve", str(PAPER), "--time-limit", "nan"), "'--time-limit'"),
+        (("solve", str(PAPER), "--expected", "--fail-scale", "inf"), "'--fail-scale'"),
+    ],
+)
+def test_settings_and_options_out_of_range_are_one_line_and_write_nothing(
+    args: tuple[str, ...], needle: str, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    extra = ("--out", str(out)) if args[0] in ("train", "compare") else ()
+    refused(hrcd(*args, *extra), needle)
+    assert not out.exists()
+
+
+def test_a_failure_scale_with_an_episode_budget_trains_that_budget(tmp_path: Path) -> None:
+    """``--fail-scale`` doubles the default budget and ε schedule; a budget given with
+    ``--set episodes=N`` stays N."""
+    product = tmp_path / "p.yaml"
+    product.write_text(yaml.safe_dump(generate(4, "layered", 2, fail_prob=0.2).to_dict()))
+    run = tmp_path / "run"
+    code, _, err = hrcd(
+        "train", str(product), "--fail-scale", "4", "--set", "episodes=32", "--out", str(run)
+    )
+    assert code == 0, err
+    config = json.loads((run / "config.json").read_text())
+    config = config.get("config", config)
+    assert config["episodes"] == 32 and config["train_failures"] is True
+    assert config["epsilon_anneal_episodes"] == 2 * 2000  # the doubled default schedule
+    assert json.loads((run / "result.json").read_text())["episodes"] == 32  # 2 × 16 envs
+    assert "every fail_prob × 4" in (run / "product.yaml").read_text()
+
+
+def test_the_rollouts_of_a_sampled_plan_are_in_the_memory_check(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """4,096 rollouts of the paper module need some 70 MiB: under a 10 MiB limit the plan
+    is refused before they are allocated, naming the setting; 64 fit."""
+    monkeypatch.setenv("HRCD_MEMORY_GIB", "0.01")
+    args = ("plan", "--generalist", "--product", str(PAPER), "--samples")
+    refused(hrcd(*args, "4096"), "4,096 rollouts", "plan_samples, hrcd plan --samples")
+    assert hrcd(*args, "64")[0] == 0
+    refused(
+        hrcd("train", str(PAPER), "--set", "plan_samples=4096", "--out", str(tmp_path / "r")),
+        "lower TrainConfig.buffer_size, episode_limit or plan_samples",
+    )
+    assert not (tmp_path / "r").exists() or sorted(p.name for p in (tmp_path / "r").iterdir()) == [
+        ".lock"
+    ]
+
+
 # --------------------------------------------------------------------- the fuzz test
+FUZZ_CASES = {
+    "product files": 96,
+    "state files": 40,
+    "sweep files": 40,
+    "--set settings": 8,
+    "options": 16,
+    "run directories": 30,
+    "station HTTP": 120,
+}
+"""Cases per surface in the suite (``python tests/fuzzing.py --cases 1500`` is the long run)."""
+
+
 @pytest.mark.slow
-def test_fuzzed_products_and_run_directories(
+def test_every_input_surface_fuzzed(
     finished_run: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
-    """Mutated examples and generated products through validate, solve and render, and
-    damaged run directories through report and plan: accepted or refused in one line,
-    never a crash (fixed seed: tests/fuzzing.py; ``python tests/fuzzing.py --cases 1000``
-    is the long run)."""
-    from hypothesis import HealthCheck, given, settings
+    """Every way into hrcd (tests/fuzzing.py): each case accepted, or refused in one line
+    leaving files and the station's state as they were; never a crash or a hang (fixed
+    seed)."""
+    from fuzzing import SURFACES, checker, fuzz
+    from stations import Station
 
-    from fuzzing import check_product, check_run, product_texts, run_damage
-
+    assert set(FUZZ_CASES) == {name for name, _, _ in SURFACES}  # no surface left out
     tmp = tmp_path_factory.mktemp("fuzz")
-    seen: dict[str, int] = {"refused": 0, "accepted": 0}
-    common = {"derandomize": True, "database": None, "deadline": None}
-
-    @settings(max_examples=96, suppress_health_check=list(HealthCheck), **common)
-    @given(text=product_texts())
-    def products(text: str) -> None:
-        seen[check_product(text, tmp)] += 1
-
-    @settings(max_examples=30, suppress_health_check=list(HealthCheck), **common)
-    @given(damage=run_damage())
-    def runs(damage: tuple[str, str, bytes | None]) -> None:
-        seen[check_run(finished_run, damage, tmp)] += 1
-
-    products()
-    runs()
-    assert seen["refused"] > 50 and seen["accepted"] > 5  # both kinds were exercised
+    station = Station(tmp_path_factory.mktemp("station"))
+    station.start()
+    try:
+        for name, strategy, _ in SURFACES:
+            work = tmp / name.strip("-").replace(" ", "-")
+            work.mkdir()
+            counts, crashes = fuzz(
+                name, strategy, FUZZ_CASES[name], checker(name, work, finished_run, station)
+            )
+            assert not crashes, crashes[:3]
+            assert counts["hung"] == 0, name
+            assert counts["refused"] > 0, (name, counts)  # the surface was exercised
+    finally:
+        station.kill(signal.SIGTERM)

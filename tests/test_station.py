@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,78 +18,16 @@ import pytest
 
 from hrcd import load_product
 from hrcd.product import Product
+from stations import Station, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _hrcd(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "hrcd", *args], capture_output=True, text=True, timeout=timeout
     )
-
-
-class Station:
-    def __init__(self, tmp: Path, product: Path = PAPER) -> None:
-        self.tmp, self.product = tmp, product
-        self.db, self.token_file = tmp / "s.db", tmp / "token"
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.proc: subprocess.Popen[str] | None = None
-
-    def start(self) -> None:
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "hrcd",
-                "station",
-                str(self.product),
-                "--db",
-                str(self.db),
-                "--port",
-                str(self.port),
-                "--token-file",
-                str(self.token_file),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(self.url + "/docs", timeout=1).status_code == 200:
-                    self.token = self.token_file.read_text().strip()
-                    self.http = httpx.Client(
-                        base_url=self.url, headers={"Authorization": f"Bearer {self.token}"}
-                    )
-                    return
-            except httpx.HTTPError:
-                pass
-            assert self.proc.poll() is None, self.proc.communicate()
-            time.sleep(0.2)
-        raise AssertionError("the station did not come up")
-
-    def kill(self, sig: int = signal.SIGKILL) -> None:
-        assert self.proc is not None
-        self.http.close()
-        os.kill(self.proc.pid, sig)
-        self.proc.wait(timeout=30)
-
-    def post(self, **body: Any) -> httpx.Response:
-        return self.http.post("/api/events", json=body)
-
-    def state(self) -> dict[str, Any]:
-        r = self.http.get("/api/state")
-        assert r.status_code == 200, r.text
-        return dict(r.json())
 
 
 def _cover_removed(st: Station) -> None:
@@ -321,24 +257,24 @@ def test_simulated_robot_and_operator_finish_the_plan(station: Station) -> None:
 def test_station_errors_are_one_line(tmp_path: Path, station: Station) -> None:
     busy = _hrcd("station", str(PAPER), "--db", str(tmp_path / "b.db"), "--port", str(station.port))
     assert busy.returncode == 2 and "cannot listen" in busy.stderr and busy.stderr.count("\n") == 1
-    twice = _hrcd("station", str(PAPER), "--db", str(station.db), "--port", str(_free_port()))
+    twice = _hrcd("station", str(PAPER), "--db", str(station.db), "--port", str(free_port()))
     assert twice.returncode == 2 and "served by another station" in twice.stderr, twice.stderr
     other = tmp_path / "other.yaml"
     other.write_text((ROOT / "examples" / "pack_top_cover.yaml").read_text())
     station.kill(signal.SIGTERM)  # the lock goes with the process
-    wrong = _hrcd("station", str(other), "--db", str(station.db), "--port", str(_free_port()))
+    wrong = _hrcd("station", str(other), "--db", str(station.db), "--port", str(free_port()))
     assert wrong.returncode == 2 and "for 'Samsung" in wrong.stderr, wrong.stderr
     station.start()
     junk = tmp_path / "junk.db"
     junk.write_text("not sqlite at all " * 100)
-    bad = _hrcd("station", str(PAPER), "--db", str(junk), "--port", str(_free_port()))
+    bad = _hrcd("station", str(PAPER), "--db", str(junk), "--port", str(free_port()))
     assert (
         bad.returncode == 2 and "not a station file" in bad.stderr and "Traceback" not in bad.stderr
     )
     missing = _hrcd("station", "--replay", str(tmp_path / "none.db"))
     assert missing.returncode == 2 and "no such station file" in missing.stderr
     unreachable = _hrcd(
-        "robot-sim", f"http://127.0.0.1:{_free_port()}", "--token-file", str(station.token_file)
+        "robot-sim", f"http://127.0.0.1:{free_port()}", "--token-file", str(station.token_file)
     )
     assert unreachable.returncode == 2 and unreachable.stderr.count("\n") == 1
     assert json.loads(station.http.get("/api/product").text)["name"].startswith("Samsung")

@@ -288,7 +288,7 @@ def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
             assert a.robot is not None
             assert a.robot.fail_prob == pytest.approx(min(0.99, 2 * b.robot.fail_prob))
     bad = _hrcd("train", str(product), "--set", "lr=fast", "--out", str(tmp_path / "x"))
-    assert bad.returncode == 2 and "lr must be float" in bad.stderr
+    assert bad.returncode == 2 and "lr must be a number in (0, 1]" in bad.stderr
     assert not (tmp_path / "x").exists()
     sim = _hrcd(
         "simulate",

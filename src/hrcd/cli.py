@@ -66,8 +66,18 @@ err_console = Console(stderr=True)
 PAPER_MODULE = Path(__file__).resolve().parents[2] / "examples" / "ms372p5s_module.yaml"
 
 ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
+
+
+def _scale(value: float | None) -> float | None:
+    """A failure scale as typed: finite and at least 0 (click's ranges let nan through)."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise typer.BadParameter(f"expected a finite number >= 0, got {value}")
+    return value
+
+
 FailScale = Annotated[
-    float, typer.Option("--fail-scale", help="multiply every fail_prob (capped at 0.99)")
+    float,
+    typer.Option("--fail-scale", callback=_scale, help="multiply every fail_prob (capped at 0.99)"),
 ]
 
 
@@ -473,6 +483,7 @@ def train(
         float | None,
         typer.Option(
             "--fail-scale",
+            callback=_scale,
             help="train with the robot's failures on, every fail_prob × K (default: twice "
             "the budget and ε schedule of a run without failures)",
         ),
@@ -808,6 +819,10 @@ def sweep(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="start afresh in an existing --out")
     ] = False,
+    check: Annotated[
+        bool,
+        typer.Option("--check", help="check the sweep file, say what it would run, start nothing"),
+    ] = False,
 ) -> None:
     """Products × settings × algorithms × seeds on Ray Tune: a table per configuration.
 
@@ -817,14 +832,16 @@ def sweep(
         raise UserError("hrcd sweep needs the extra: pip install -e '.[ray]'")
     if (sweep_file is None) == (resume is None):
         raise UserError("give a sweep file, or --resume DIR (not both)")
-    if resume is not None and (out is not None or overwrite):
-        raise UserError("--resume DIR: the sweep's own directory; no --out or --overwrite")
+    if resume is not None and (out is not None or overwrite or check):
+        raise UserError("--resume DIR: the sweep's own directory; no --out, --overwrite or --check")
     from hrcd.learn.on_tune import run_sweep
     from hrcd.learn.sweep_spec import describe, load_sweep
 
     if sweep_file is not None:
         spec = load_sweep(sweep_file)  # a bad file fails here, before Ray starts
         console.print(f"{sweep_file}: {describe(spec)}")
+        if check:
+            return
         out_dir = out or Path("runs") / f"{sweep_file.stem}-sweep"
     else:
         assert resume is not None

@@ -334,25 +334,32 @@ def load_product(path: str | Path) -> Product:
     """Read and validate a product file; raise :class:`ProductError` with a one-line message."""
     p = Path(path)
     try:
-        raw = read_bounded(p, MAX_FILE_BYTES, "a product file")
+        data = read_yaml(p, MAX_FILE_BYTES, "a product file")
     except ValueError as exc:
         raise ProductError(str(exc)) from None
+    return parse_product(data, source=str(p))
+
+
+def read_yaml(path: Path, limit: int, what: str) -> object:
+    """A YAML 1.2 file of at most ``limit`` bytes as plain data (duplicate keys refused);
+    a ``ValueError`` of one line naming the file otherwise. ``what`` says what the file
+    should have been ("a product file"). Product and sweep files are read with it."""
+    raw = read_bounded(path, limit, what)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ProductError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+        raise ValueError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     try:
-        data = yaml.load(text, Loader=_Yaml12Loader)  # a SafeLoader: builds plain data only
+        return yaml.load(text, Loader=_Yaml12Loader)  # a SafeLoader: builds plain data only
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}:" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ProductError(f"{p}:{where} YAML syntax error: {_printable(problem)}") from None
+        raise ValueError(f"{path}:{where} YAML syntax error: {_printable(problem)}") from None
     except RecursionError:
-        raise ProductError(f"{p}: nested too deeply (not a product file)") from None
+        raise ValueError(f"{path}: nested too deeply (not {what})") from None
     except ValueError as exc:  # a scalar YAML accepts but Python cannot hold
-        raise ProductError(f"{p}: unreadable value ({_printable(str(exc))})") from None
-    return parse_product(data, source=str(p))
+        raise ValueError(f"{path}: unreadable value ({_printable(str(exc))})") from None
 
 
 def parse_product(data: object, source: str = "<memory>") -> Product:

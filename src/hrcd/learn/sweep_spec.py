@@ -11,6 +11,7 @@ a :class:`~hrcd.runs.sweep.SweepError` naming the file and the item.
 from __future__ import annotations
 
 import itertools
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -23,7 +24,8 @@ import yaml
 from hrcd.algorithms import ALGOS
 from hrcd.generate import generate
 from hrcd.learn.config import check_override
-from hrcd.product import Product, ProductError, load_product
+from hrcd.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
+from hrcd.product import Product, ProductError, load_product, read_yaml
 from hrcd.runs.sweep import SweepError, SweepTrial, counted, trial_key
 
 __all__ = ["SweepSpec", "load_sweep"]
@@ -68,15 +70,18 @@ class SweepSpec:
     trials: list[SweepTrial] = field(default_factory=list)
 
 
+MAX_SWEEP_BYTES = 1024 * 1024
+MAX_TRIALS = 10_000
+"""Trials (and configurations) of one sweep."""
+
+
 def load_sweep(path: Path) -> SweepSpec:
+    """Read and check a sweep file (YAML 1.2, at most 1 MiB, as product files are read); a
+    :class:`SweepError` of one line naming the file and the item otherwise."""
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
+        data = read_yaml(path, MAX_SWEEP_BYTES, "a sweep file")
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
     return _parse(path, data)
 
 
@@ -99,15 +104,14 @@ def _parse(path: Path, data: object) -> SweepSpec:
     ):
         raise fail("algos", f"expected a list of distinct names from {', '.join(ALGOS)}")
     seeds = _seeds(data.get("seeds", 1), fail)
-    episodes = data.get("episodes")
-    if episodes is not None and (type(episodes) is not int or episodes < 1):
-        raise fail("episodes", f"expected a whole number >= 1, got {episodes!r}")
-    seconds = data.get("seconds")
-    if seconds is not None and (
-        not isinstance(seconds, int | float) or isinstance(seconds, bool) or not seconds > 0
-    ):
-        raise fail("seconds", f"expected seconds > 0, got {seconds!r}")
+    episodes = _budget("episodes", data.get("episodes"), fail)
+    seconds = _budget("seconds", data.get("seconds"), fail)
+    if seconds == 0:
+        raise fail("seconds", "expected seconds > 0, got 0")
     configs = _configs(data.get("grid"), data.get("random"), fail)
+    count = len(products) * len(configs) * len(algos) * len(seeds)
+    if count > MAX_TRIALS:
+        raise fail("the sweep", f"{count:,} trials; at most {MAX_TRIALS:,} in one sweep")
     asha = _asha(data.get("asha"), len(configs), fail)
     cpus = data.get("cpus_per_trial", 1)
     if type(cpus) is not int or not 1 <= cpus <= 256:
@@ -194,25 +198,40 @@ def _asha(value: object, n_configs: int, fail: Any) -> Asha | None:
             "asha", "searches hyperparameters: give grid or random more than one configuration"
         )
     grace, factor = value.get("grace_episodes", 200), value.get("reduction_factor", 3)
-    if type(grace) is not int or grace < 1:
-        raise fail("asha.grace_episodes", f"expected a whole number >= 1, got {grace!r}")
-    if type(factor) is not int or factor < 2:
-        raise fail("asha.reduction_factor", f"expected a whole number >= 2, got {factor!r}")
+    if type(grace) is not int or not 1 <= grace <= MAX_EPISODES:
+        raise fail(
+            "asha.grace_episodes",
+            f"expected a whole number from 1 to {MAX_EPISODES:,}, got {grace!r}",
+        )
+    if type(factor) is not int or not 2 <= factor <= 100:
+        raise fail(
+            "asha.reduction_factor", f"expected a whole number from 2 to 100, got {factor!r}"
+        )
     return Asha(grace, factor)
 
 
+def _budget(key: str, value: object, fail: Any) -> Any:
+    try:
+        return check_override(key, value)
+    except ValueError as exc:
+        raise fail(key, str(exc)) from None
+
+
 def _seeds(value: object, fail: Any) -> list[int]:
-    if type(value) is int and 1 <= value <= 1000:
+    if type(value) is int and 1 <= value <= MAX_SEEDS:
         return list(range(value))
     if (
         isinstance(value, list)
-        and value
-        and all(type(s) is int and s >= 0 for s in value)
+        and 0 < len(value) <= MAX_SEEDS
+        and all(type(s) is int and 0 <= s <= MAX_SEED for s in value)
         and len(set(value)) == len(value)
     ):
         return list(value)
+    shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
     raise fail(
-        "seeds", f"expected a count from 1 to 1000 or a list of distinct seeds, got {value!r}"
+        "seeds",
+        f"expected a count from 1 to {MAX_SEEDS} or a list of at most {MAX_SEEDS} distinct "
+        f"seeds from 0 to {MAX_SEED:,}, got {shown}",
     )
 
 
@@ -235,6 +254,9 @@ def _configs(grid: object, random: object, fail: Any) -> dict[str, dict[str, Any
             if not isinstance(values, list) or not values:
                 raise fail("grid", f"{key}: expected a list of values")
             axes.append([(key, _setting(key, v, fail, "grid")) for v in values])
+        count = math.prod(len(axis) for axis in axes)
+        if count > MAX_TRIALS:  # before the combinations are made
+            raise fail("grid", f"{count:,} combinations; at most {MAX_TRIALS:,}")
         points = [dict(combo) for combo in itertools.product(*axes)]
     draws: list[dict[str, Any]] = [{}]
     if random is not None:
@@ -242,6 +264,8 @@ def _configs(grid: object, random: object, fail: Any) -> dict[str, dict[str, Any
         overlap = set(draws[0]) & set(points[0])
         if overlap:
             raise fail("random.space", f"{sorted(overlap)[0]}: also in grid")
+    if len(points) * len(draws) > MAX_TRIALS:
+        raise fail("random", f"{len(points) * len(draws):,} configurations; at most {MAX_TRIALS:,}")
     configs = [{**p, **d} for p in points for d in draws]
     return {f"c{i:02d}": c for i, c in enumerate(configs)}
 
@@ -254,8 +278,8 @@ def _draws(random: object, fail: Any) -> list[dict[str, Any]]:
     samples, seed, space = random.get("samples"), random.get("seed", 0), random.get("space")
     if type(samples) is not int or not 1 <= samples <= 1000:
         raise fail("random.samples", f"expected a whole number from 1 to 1000, got {samples!r}")
-    if type(seed) is not int or seed < 0:
-        raise fail("random.seed", f"expected a whole number >= 0, got {seed!r}")
+    if type(seed) is not int or not 0 <= seed <= MAX_SEED:
+        raise fail("random.seed", f"expected a whole number from 0 to {MAX_SEED:,}, got {seed!r}")
     if not isinstance(space, dict) or not space:
         raise fail("random.space", "expected a mapping of TrainConfig fields to distributions")
     domains = {}

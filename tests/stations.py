@@ -1,0 +1,81 @@
+"""A station for tests and the fuzz harness: ``hrcd station`` started for real on
+127.0.0.1 in its own process, with an httpx client that holds its token."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Station:
+    def __init__(self, tmp: Path, product: Path = PAPER) -> None:
+        self.tmp, self.product = tmp, product
+        self.db, self.token_file = tmp / "s.db", tmp / "token"
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc: subprocess.Popen[str] | None = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hrcd",
+                "station",
+                str(self.product),
+                "--db",
+                str(self.db),
+                "--port",
+                str(self.port),
+                "--token-file",
+                str(self.token_file),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.url + "/docs", timeout=1).status_code == 200:
+                    self.token = self.token_file.read_text().strip()
+                    self.http = httpx.Client(
+                        base_url=self.url, headers={"Authorization": f"Bearer {self.token}"}
+                    )
+                    return
+            except httpx.HTTPError:
+                pass
+            assert self.proc.poll() is None, self.proc.communicate()
+            time.sleep(0.2)
+        raise AssertionError("the station did not come up")
+
+    def kill(self, sig: int = signal.SIGKILL) -> None:
+        assert self.proc is not None
+        self.http.close()
+        os.kill(self.proc.pid, sig)
+        self.proc.wait(timeout=30)
+
+    def post(self, **body: Any) -> httpx.Response:
+        return self.http.post("/api/events", json=body)
+
+    def state(self) -> dict[str, Any]:
+        r = self.http.get("/api/state")
+        assert r.status_code == 200, r.text
+        return dict(r.json())
