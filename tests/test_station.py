@@ -497,3 +497,82 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
 
     pixels = matplotlib.image.imread(shot)
     assert pixels.shape[0] >= 600 and pixels.std() > 0.05  # not a blank page
+
+
+def test_every_api_route_has_a_response_schema_and_the_bearer_scheme(station: Station) -> None:
+    spec = httpx.get(station.url + "/openapi.json").json()
+    assert spec["components"]["securitySchemes"]["HTTPBearer"]["scheme"] == "bearer"
+    routes = {
+        (path, method): op for path, ops in spec["paths"].items() for method, op in ops.items()
+    }
+    api = {key: op for key, op in routes.items() if key[0].startswith("/api/")}
+    assert {k[0] for k in api} == {
+        "/api/state",
+        "/api/next",
+        "/api/product",
+        "/api/events",
+        "/api/packs",
+    }
+    for (path, method), op in api.items():
+        schema = op["responses"]["200"]["content"]["application/json"]["schema"]
+        assert "$ref" in schema, (path, method, schema)  # a named model, not a bare object
+        assert op["security"] == [{"HTTPBearer": []}], (path, method)
+
+
+def test_readers_are_answered_at_once_while_a_replan_runs(tmp_path: Path) -> None:
+    """A real uvicorn serving a station whose planner takes 1.5 s per event: /api/state
+    and /api/next answer with the last committed state within 50 ms while the event's
+    replan runs, and the event's answer then has the new state."""
+    import threading
+
+    import uvicorn
+
+    from hrcd.station.app import create_app
+    from hrcd.station.planner import Planner
+    from hrcd.station.service import Service
+
+    service = Service(load_product(PAPER), tmp_path / "s.db")
+    plan = Planner.plan
+
+    def slow(self: Planner, machine: Any) -> Any:
+        time.sleep(1.5)
+        return plan(self, machine)
+
+    service.planner.plan = slow.__get__(service.planner)  # type: ignore[method-assign]
+    port = free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(service, "t0k"), host="127.0.0.1", port=port, log_level="error")
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    try:
+        url = f"http://127.0.0.1:{port}"
+        http = httpx.Client(base_url=url, headers={"Authorization": "Bearer t0k"}, timeout=30)
+        deadline = time.monotonic() + 30
+        while not server.started and time.monotonic() < deadline:
+            time.sleep(0.05)
+        before = http.get("/api/state").json()
+        answer: dict[str, Any] = {}
+        event = {"role": "human", "task": "remove_upper_cover", "event": "start", "time": 0}
+        writer = threading.Thread(
+            target=lambda: answer.update(http.post("/api/events", json=event).json())
+        )
+        writer.start()
+        time.sleep(0.3)  # the event is in its replan now
+        waits = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            got = http.get("/api/state")
+            nxt = http.get("/api/next", params={"role": "robot"})
+            waits.append(time.perf_counter() - t0)
+            assert got.status_code == 200 and got.json() == before  # the last committed one
+            assert nxt.status_code == 200
+        writer.join(timeout=30)
+        assert sorted(waits)[len(waits) // 2] < 0.05 * 2, waits  # two requests in each
+        assert max(waits) < 0.5, waits
+        assert answer["version"] == before["version"] + 1
+        assert http.get("/api/state").json() == answer
+    finally:
+        server.should_exit = True
+        thread.join(timeout=30)
+        service.close()

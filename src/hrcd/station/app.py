@@ -10,8 +10,10 @@
 | ``POST /api/packs`` | start the next pack once this one is finished (409 before) |
 | ``POST /api/events`` | one event; 200 and the new state, or 409 and why (state unchanged) |
 
-Every ``/api`` request carries ``Authorization: Bearer TOKEN`` (401 otherwise). A body that
-is not an event (a missing field, a wrong type) is 422 with one line naming the field.
+Every ``/api`` request carries ``Authorization: Bearer TOKEN`` (401 otherwise; the OpenAPI
+description declares it as a bearer security scheme). A body that is not an event (a
+missing field, a wrong type) is 422 with one line naming the field. Every route's answer
+has its schema in ``/openapi.json`` (the models below).
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ import json
 import secrets
 from typing import Annotated, Any, Literal
 
-from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -42,6 +45,79 @@ class EventBody(BaseModel):
     event: Literal["start", "done", "fail", "blocked"]
     screw: int | None = Field(None, ge=0, le=1000)
     time: int | None = Field(None, ge=0, le=10**7)
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ScheduledOut(_Out):
+    task: str
+    role: Literal["human", "robot"]
+    start: int
+    end: int
+
+
+class PlanOut(_Out):
+    """A plan as the plan JSON holds it: J, its parts and the schedule."""
+
+    product: str
+    objective: float
+    total_cost: float
+    makespan: int
+    optimal: bool
+    bound: float | None = None
+    schedule: list[ScheduledOut]
+
+
+class ActiveOut(_Out):
+    task: str
+    role: Literal["human", "robot"]
+    left: int = Field(description="steps left of the running task")
+
+
+class FaultyOut(_Out):
+    task: str
+    screws_left: int
+
+
+class StateOut(_Out):
+    """The mid-disassembly state, the plan of the rest and what the last event changed."""
+
+    time: int = Field(description="steps since the start of the pack")
+    cost: float = Field(description="cost charged so far")
+    done: list[str]
+    active: list[ActiveOut]
+    faulty: list[FaultyOut] = Field(description="tasks the robot failed on, for the human")
+    plan: PlanOut | None = Field(description="the whole pack's plan from now (None: finished)")
+    finished: bool
+    planner: Literal["policy", "cp-sat", "done"]
+    expected_objective: float | None = Field(
+        description="E[J] under the exact expected-cost policy (None: planned by CP-SAT)"
+    )
+    blocked: list[str] = Field(description="tasks the robot cannot do on this pack")
+    objective_so_far: float
+    first_plan_objective: float = Field(description="J of the pack's first plan")
+    changes: list[str] = Field(description="what the last replan changed, in words")
+    version: int = Field(description="events accepted on this pack")
+    pack: int
+
+
+class NextOut(_Out):
+    action: Literal["start", "wait", "finished"]
+    task: str | None = Field(description="the task to start, or the one waited for")
+    doing: str | None = Field(None, description="the task the agent is still doing")
+
+
+class ProductOut(BaseModel):
+    """The product as a product file holds it (README, "Product files")."""
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str
+    time_cost: float
+    step_seconds: float
+    tasks: list[dict[str, Any]]
 
 
 MAX_BODY_BYTES = 64 * 1024
@@ -95,6 +171,10 @@ async def _too_large(send: Send) -> None:
     await send({"type": "http.response.body", "body": body})
 
 
+BEARER = HTTPBearer(auto_error=False, description="the station's token (its token file)")
+"""At module level: FastAPI reads the routes' annotations in the module's namespace."""
+
+
 def create_app(service: Service, token: str) -> FastAPI:
     app = FastAPI(
         title="hrcd station",
@@ -102,9 +182,11 @@ def create_app(service: Service, token: str) -> FastAPI:
         description="Live plan of a human-robot disassembly: state, next task, events.",
     )
 
-    def authorized(authorization: Annotated[str | None, Header()] = None) -> None:
-        scheme, _, given = (authorization or "").partition(" ")
-        if scheme.lower() != "bearer" or not secrets.compare_digest(given.strip(), token):
+    def authorized(
+        credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
+    ) -> None:
+        given = credentials.credentials if credentials is not None else ""
+        if not secrets.compare_digest(given.strip().encode(), token.encode()):
             raise HTTPException(
                 401,
                 "missing or wrong token (Authorization: Bearer TOKEN)",
@@ -121,32 +203,43 @@ def create_app(service: Service, token: str) -> FastAPI:
     def page() -> str:
         return operator_page(service.product.name)
 
-    @app.get("/api/state", dependencies=[Depends(authorized)])
+    api = APIRouter(prefix="/api", dependencies=[Depends(authorized)])
+    conflict: dict[int | str, dict[str, Any]] = {
+        409: {"description": "the event or request does not fit the state"}
+    }
+    # unset fields stay out of the answers (a plan without a bound, a wait without "doing")
+    shape: dict[str, Any] = {"response_model_exclude_unset": True}
+
+    @api.get("/state", response_model=StateOut, **shape)
     def state() -> dict[str, Any]:
+        """The last committed state: it answers at once, also while a replan runs."""
         return service.state()
 
-    @app.get("/api/product", dependencies=[Depends(authorized)])
+    @api.get("/product", response_model=ProductOut, **shape)
     def product() -> dict[str, Any]:
         return service.product.to_dict()
 
-    @app.get("/api/next", dependencies=[Depends(authorized)])
+    @api.get("/next", response_model=NextOut, **shape)
     def next_task(role: Annotated[Literal["human", "robot"], Query()]) -> dict[str, Any]:
+        """What the role should do now: start a task, wait, or nothing (finished)."""
         return service.next(role)
 
-    @app.post("/api/events", dependencies=[Depends(authorized)])
+    @api.post("/events", response_model=StateOut, responses=conflict, **shape)
     def events(body: EventBody) -> dict[str, Any]:
+        """One event; the new state once it is re-planned and committed."""
         try:
             return service.post(body.model_dump())
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
 
-    app.add_middleware(_BodyLimit)
-
-    @app.post("/api/packs", dependencies=[Depends(authorized)])
+    @api.post("/packs", response_model=StateOut, responses=conflict, **shape)
     def next_pack() -> dict[str, Any]:
+        """Start the next pack of the same product (409 before this one is finished)."""
         try:
             return service.next_pack()
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
 
+    app.include_router(api)
+    app.add_middleware(_BodyLimit)
     return app

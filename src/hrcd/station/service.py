@@ -6,6 +6,10 @@ next pack of the same product (a fresh disassembly, numbered; the file keeps the
 Every request that changes something goes through :meth:`Service.post`: the event is
 checked, applied, re-planned and committed to the file before the answer; a conflict
 changes nothing. ``changes`` says, for the operator page, what the last replan changed.
+
+Writers take turns (one lock); readers take no lock: they see the last committed state, a
+snapshot replaced whole after each commit, so ``/api/state`` and ``/api/next`` answer at
+once while an event's replan (up to CP-SAT's time limit) runs.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,11 +25,21 @@ from hrcd.product import Product
 from hrcd.schedule import Plan
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
-from hrcd.station.planner import Planner
+from hrcd.station.planner import Planned, Planner
 
 __all__ = ["EventIn", "Service"]
 
 EventIn = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class _Committed:
+    """What readers see: a machine and its plan as committed, and the state JSON of both
+    (neither is changed after it is made: a write builds new ones)."""
+
+    machine: Machine
+    planned: Planned
+    state: dict[str, Any]
 
 
 class Service:
@@ -54,7 +69,8 @@ class Service:
         self.product = self.machine.product
         self.changes: list[str] = _changes(previous, self.planned.plan)
         self.version = self.ledger.count(self.pack)
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # writers, one at a time
+        self._commit()
 
     def close(self) -> None:
         self.ledger.close()
@@ -65,9 +81,12 @@ class Service:
         return max(self.machine.time, math.floor(elapsed))
 
     # ------------------------------------------------------------------------ reading
+    def _commit(self) -> None:
+        """Publish the written state to readers (one reference, replaced whole)."""
+        self._view = _Committed(self.machine, self.planned, self._state())
+
     def state(self) -> dict[str, Any]:
-        with self._lock:
-            return self._state()
+        return self._view.state
 
     def _state(self) -> dict[str, Any]:
         m = self.machine
@@ -88,8 +107,8 @@ class Service:
     def next(self, role: str) -> dict[str, Any]:
         if role not in ("human", "robot"):
             raise Conflict(f"role must be 'human' or 'robot', not '{role}'")
-        with self._lock:
-            return self.planner.next_for(self.machine, role, self.planned)  # type: ignore[arg-type]
+        view = self._view
+        return self.planner.next_for(view.machine, role, view.planned)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------------ writing
     def post(self, body: EventIn) -> dict[str, Any]:
@@ -112,7 +131,8 @@ class Service:
             self.machine, self.planned = trial, planned
             self.version += 1
             self.changes = _changes(before, planned.plan)
-            return self._state()
+            self._commit()
+            return self._view.state
 
     def next_pack(self) -> dict[str, Any]:
         """Start the next pack of the same product (once this one is finished)."""
@@ -126,7 +146,8 @@ class Service:
             self.pack, self.started = self.ledger.new_pack(planned.plan)
             self.machine, self.planned, self.first = machine, planned, planned.plan
             self.changes, self.version = [], 0
-            return self._state()
+            self._commit()
+            return self._view.state
 
 
 def _changes(before: Plan | None, after: Plan | None) -> list[str]:
