@@ -183,3 +183,14 @@ def test_resume_after_sigkill(tmp_path: Path, paper_path: Path) -> None:
     assert episodes == list(range(step, episodes[-1] + 1, step))  # continuous: no gaps, repeats
     assert episodes[-1] == 64 or (run / "plan.json").exists()
     assert saved >= 16
+
+
+def test_every_command_has_a_one_line_summary() -> None:
+    """``hrcd --help`` lists each command by its docstring's first paragraph: one line."""
+    from hrcd.cli import app
+
+    for command in app.registered_commands:
+        doc = command.callback.__doc__ if command.callback is not None else None
+        assert doc, command.name
+        summary = doc.strip().split("\n\n")[0]
+        assert "\n" not in summary and len(summary) <= 88, (command.callback, summary)

@@ -173,9 +173,11 @@ def simulate(
     out: Annotated[Path | None, typer.Option(help="write simulation.json and figures here")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="print the simulation JSON")] = False,
 ) -> None:
-    """Run strategies on the same robot-failure draws: E[J] with its 95 % CI, p50/p95,
-    makespan, the share of episodes with a takeover; clairvoyant (each draw solved knowing
-    its failures) is always added as the lower bound."""
+    """Compare strategies on the same robot-failure draws (E[J] and its spread).
+
+    Each strategy's E[J] with its 95 % CI, p50/p95, makespan and the share of episodes with
+    a takeover; clairvoyant (each draw solved knowing its failures) is always added as the
+    lower bound."""
     from hrcd.uncertain.simulate import BUILT_IN
     from hrcd.uncertain.simulate import simulate as run_simulation
 
@@ -301,8 +303,10 @@ def station(
         Path | None, typer.Option(help="print a station file's event log and its J, and stop")
     ] = None,
 ) -> None:
-    """Serve a live disassembly: an operator page at /, a JSON API for the robot or PLC
-    (OpenAPI at /docs), a replan after every event, every event kept in SQLite."""
+    """Serve a live disassembly: operator page, robot/PLC API, replanning, SQLite ledger.
+
+    The operator page is at /, the JSON API for the robot or PLC under /api (OpenAPI at
+    /docs); the rest is re-planned after every event, and every event is kept in SQLite."""
     _needs_station_extra()
     from hrcd.station.ledger import Ledger
 
@@ -361,8 +365,10 @@ def robot_sim(
         int, typer.Option(min=1, max=100_000, help="packs to work, one after another")
     ] = 1,
 ) -> None:
-    """Work a station's plan as the robot (and the operator with --human-sim) through its
-    API, with the product's durations and failure model."""
+    """Work a station's plan as the simulated robot (and operator) through its API.
+
+    The robot (and the operator with --human-sim) follow /api/next with the product's
+    durations and failure model."""
     _needs_station_extra()
     from hrcd.station.sim import SimError, run_sim
     from hrcd.station.token import read_token
@@ -678,7 +684,9 @@ def plan(
         ),
     ] = None,
 ) -> None:
-    """The greedy plan of a trained checkpoint (Fig. 10-style table, or JSON); with
+    """The plan a trained policy gives: its run's product, or another (--product).
+
+    The greedy plan of a trained checkpoint as a Fig. 10-style table, or JSON; with
     --product, a product the policy never saw, planned without training."""
     n = samples or (PLAN_SAMPLES if product is not None else 1)
     if generalist or (run_dir is not None and run_dir.suffix == ".pt"):
