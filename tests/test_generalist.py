@@ -84,9 +84,14 @@ def test_the_replay_keeps_the_features_exactly(feature_run: tuple[Path, Product]
 
     state = torch.load(feature_run[0] / "checkpoint.pt", weights_only=True)
     cfg = TrainConfig.from_dict(state["config"])
-    trainer = Trainer(feature_run[1], cfg, TrainSetup.from_dict(state["setup"], cfg))
+    trainer = Trainer(feature_run[1], cfg, TrainSetup.from_dict(state["setup"]))
     batch, _, _ = collect(
-        trainer.vec, trainer.agent, 1.0, np.random.default_rng(0), True, torch.device("cpu")
+        trainer.vec,
+        trainer.agent,
+        1.0,
+        np.random.default_rng(0),
+        masked=True,
+        device=torch.device("cpu"),
     )
     assert ((batch.obs > 0) & (batch.obs < 1)).any()  # fractions are there to lose
     trainer.buffer.add(batch)

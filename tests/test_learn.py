@@ -121,7 +121,9 @@ def test_padding_does_not_reach_the_loss(algo: str) -> None:
     b = _batch()
     agent = MLPAgent(5, 4, 16) if algo == "dqn" else RNNAgent(5, 4, 16)
     mixer = {"qmix": QMixer(2, 4, 8), "vdn": VDNMixer()}.get(algo)
-    base = td_loss(b, agent, agent, mixer, mixer, 0.9, True, algo != "dqn", 0.5)
+    base = td_loss(
+        b, agent, agent, mixer, mixer, gamma=0.9, double_q=True, masked=algo != "dqn", lam=0.5
+    )
     pad = ~b.filled
     noisy = b._replace(
         reward=torch.where(pad, torch.full_like(b.reward, 1e6), b.reward),
@@ -130,7 +132,9 @@ def test_padding_does_not_reach_the_loss(algo: str) -> None:
     obs = b.obs.clone()
     obs[2, 3:] = 1.0  # after episode 2 ended (step 1 is the final obs, index 1)
     noisy = noisy._replace(obs=obs)
-    again = td_loss(noisy, agent, agent, mixer, mixer, 0.9, True, algo != "dqn", 0.5)
+    again = td_loss(
+        noisy, agent, agent, mixer, mixer, gamma=0.9, double_q=True, masked=algo != "dqn", lam=0.5
+    )
     assert again.item() == pytest.approx(base.item(), rel=1e-6)
 
 
@@ -145,8 +149,8 @@ def test_unavailable_actions_never_enter_masked_targets() -> None:
     avail[..., 3] = False
     avail[..., 0] = True
     b = b._replace(avail=avail, actions=torch.zeros_like(b.actions))  # chosen Q stays small
-    masked = td_loss(b, agent, agent, None, None, 0.9, True, True)
-    unmasked = td_loss(b, agent, agent, None, None, 0.9, True, False)
+    masked = td_loss(b, agent, agent, None, None, gamma=0.9, double_q=True, masked=True)
+    unmasked = td_loss(b, agent, agent, None, None, gamma=0.9, double_q=True, masked=False)
     assert masked.item() < unmasked.item() / 100
 
 
@@ -158,7 +162,18 @@ def test_hysteresis_scales_only_the_errors_of_estimates_above_target(algo: str) 
     mixer = VDNMixer() if algo == "vdn" else None
 
     def loss(h: float) -> float:
-        return td_loss(b, agent, agent, mixer, mixer, 0.9, True, True, 0.5, h).item()
+        return td_loss(
+            b,
+            agent,
+            agent,
+            mixer,
+            mixer,
+            gamma=0.9,
+            double_q=True,
+            masked=True,
+            lam=0.5,
+            hysteresis=h,
+        ).item()
 
     mixed = loss(1.0), loss(0.0), loss(0.25)
     assert mixed[1] < mixed[0]  # some estimates are above their targets and count less
@@ -252,16 +267,7 @@ def test_the_default_budget_grows_with_the_product_and_a_given_one_is_kept() -> 
     setup = solve_setup(large, given)[0]
     assert (setup.episodes, setup.epsilon_anneal_episodes, setup.eval_interval) == (600, 300, 8)
     assert "(25 tasks" not in describe_setup(given, setup, plan.makespan, 10, 25)
-    # a checkpoint from before the budget was in the setup: its config always gave one
-    old = {"optimum": 10.0, "gamma": 0.99, "step_limit": 30}
-    restored = TrainSetup.from_dict(old, given)
-    assert (restored.episodes, restored.epsilon_anneal_episodes, restored.eval_interval) == (
-        600,
-        300,
-        8,
-    )
-    with pytest.raises(KeyError, match="no episodes"):
-        TrainSetup.from_dict(old, TrainConfig())
+    assert TrainSetup.from_dict(setup.to_dict()) == setup  # as a checkpoint stores it
     # the trainer runs the setup's budget: 48 episodes, an evaluation every 16
     cfg = TrainConfig(episodes=48, num_envs=8, eval_interval=16, stop_after_optimal=0)
     result = Trainer(SMALL, cfg, solve_setup(SMALL, cfg)[0]).run()
@@ -279,7 +285,14 @@ def test_timeout_charge_stores_a_time_out_as_terminal_with_the_bound_as_its_cost
     for charge in (False, True):
         tr.vec.reset()
         batch, _, lengths = collect(
-            tr.vec, tr.agent, 1.0, np.random.default_rng(0), True, torch.device("cpu"), 0.99, charge
+            tr.vec,
+            tr.agent,
+            1.0,
+            np.random.default_rng(0),
+            masked=True,
+            device=torch.device("cpu"),
+            shaping_gamma=0.99,
+            timeout_charge=charge,
         )
         got[charge] = batch
         assert lengths.tolist() == [3, 3, 3, 3]
@@ -576,9 +589,10 @@ def test_the_margin_loss_makes_the_demonstrated_actions_greedy() -> None:
     batch, marked = tr.buffer.sample_marked(4, np.random.default_rng(0))
     assert marked.all()
     lr = tr.learner
-    args = (batch, lr.agent, lr.target_agent, lr.mixer, lr.target_mixer, 0.99, True, True, 0.5)
+    args = (batch, lr.agent, lr.target_agent, lr.mixer, lr.target_mixer)
+    kw = {"gamma": 0.99, "double_q": True, "masked": True, "lam": 0.5}
     with torch.no_grad():
-        extra = td_loss(*args, demonstrated=marked, margin=2.0) - td_loss(*args)
+        extra = td_loss(*args, **kw, demonstrated=marked, margin=2.0) - td_loss(*args, **kw)
         q = unroll(lr.agent, time_major(batch.obs))
     terms = []
     for b in range(4):
@@ -602,13 +616,15 @@ def test_the_margin_loss_makes_the_demonstrated_actions_greedy() -> None:
     assert 0 < int(marks.sum()) < 12 and int(mixed.filled.sum(1).max()) > len(setup.demonstration)
     margs = (mixed, *args[1:])
     with torch.no_grad():
-        loss = td_loss(*margs, demonstrated=marks, margin=2.0)
+        loss = td_loss(*margs, **kw, demonstrated=marks, margin=2.0)
         assert torch.isfinite(loss)
         shown = mixed._replace(**{f: getattr(mixed, f)[marks] for f in mixed._fields})
         alone = (shown, *args[1:])
         assert float(
-            td_loss(*alone, demonstrated=torch.ones(len(shown.obs), dtype=torch.bool), margin=2.0)
-            - td_loss(*alone)
+            td_loss(
+                *alone, **kw, demonstrated=torch.ones(len(shown.obs), dtype=torch.bool), margin=2.0
+            )
+            - td_loss(*alone, **kw)
         ) == pytest.approx(float(extra), rel=1e-4)
     for _ in range(100):  # at lr 0.01 the greedy rollout walks it after some 80
         lr.update(batch, marked)

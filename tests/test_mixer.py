@@ -92,7 +92,7 @@ def test_qmix_trains_and_resumes_with_the_attention_mixer(tmp_path: Path) -> Non
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert not any(k.startswith("tasks") for k in state["mixer"])
     cfg = TrainConfig.from_dict(state["config"])
-    again = Trainer(product, cfg, TrainSetup.from_dict(state["setup"], cfg))
+    again = Trainer(product, cfg, TrainSetup.from_dict(state["setup"]))
     again.load_state_dict(state)
     assert again.learner.mixer is not None
     for key, value in again.learner.mixer.state_dict().items():

@@ -227,12 +227,20 @@ def _damage_checkpoint(run: Path, how: str) -> None:
                 return (os.system, ("touch pwned",))
 
         ckpt.write_bytes(pickle.dumps(Evil()))
+    elif how in ("another-version", "no-format"):
+        state = torch.load(ckpt, weights_only=True)
+        if how == "no-format":
+            del state["format"]
+        state["version"] = 99
+        torch.save(state, ckpt)
     elif how == "other-product":
         other = run / "product.yaml"
         other.write_text(yaml.safe_dump(generate(7, "dag", 9).to_dict()))
 
 
-@pytest.mark.parametrize("how", ["truncated", "empty", "pickle", "other-product"])
+@pytest.mark.parametrize(
+    "how", ["truncated", "empty", "pickle", "another-version", "no-format", "other-product"]
+)
 def test_damaged_or_mismatched_checkpoints(finished_run: Path, tmp_path: Path, how: str) -> None:
     run = _copy(finished_run, tmp_path)
     _damage_checkpoint(run, how)
@@ -245,6 +253,8 @@ def test_damaged_or_mismatched_checkpoints(finished_run: Path, tmp_path: Path, h
     for args in commands:
         code, _, err = hrcd(*args)
         refused((code, "", err), "checkpoint.pt" if how != "other-product" else str(run))
+        if how == "another-version":
+            assert "checkpoint version 99, expected 1" in err
         assert "weights_only=False" not in err
     assert not Path("pwned").exists() and not (run / "pwned").exists()
 

@@ -20,7 +20,6 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import (
-    ACTIONS,
     ACTIVE,
     AVAIL_ME,
     AVAIL_OTHER,
@@ -34,6 +33,7 @@ from hrcd.env.core import (
     HUMAN,
     IN_PROGRESS,
     LEFT,
+    N_ACTIONS,
     N_CELL,
     PENDING,
     RIGHT,
@@ -68,7 +68,7 @@ BoolArray = npt.NDArray[np.bool_]
 ) = range(len(FIELDS))
 assert [f.name for f in FIELDS][F_T] == "t" and [f.name for f in FIELDS][F_ROW] == "row"
 N_TASK_STATES = len(TASK_STATES)
-N_ACTIONS = len(ACTIONS)
+
 assert TASK_STATES == ("pending", "active_human", "active_robot", "faulty", "done")
 
 

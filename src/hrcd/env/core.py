@@ -27,6 +27,7 @@ from hrcd.product import Product
 __all__ = ["ACTIONS", "Core", "StepOut"]
 
 ACTIONS = ("down", "left", "right", "stay")
+N_ACTIONS = len(ACTIONS)
 DOWN, LEFT, RIGHT, STAY = range(4)
 HUMAN, ROBOT = 0, 1
 

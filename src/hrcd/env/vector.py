@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.compiled import available
-from hrcd.env.core import Core
+from hrcd.env.core import N_ACTIONS, Core
 from hrcd.product import Product
 
 __all__ = ["Backend", "VecEnv", "VecStep", "resolve_backend"]
@@ -149,7 +149,7 @@ class _Frame:
 
     def __init__(self, B: int, n: int, obs_size: int, state_size: int) -> None:
         self.startable = np.zeros((B, 2, n), dtype=bool)
-        self.avail = np.zeros((B, 2, 4), dtype=bool)
+        self.avail = np.zeros((B, 2, N_ACTIONS), dtype=bool)
         self.obs = np.zeros((B, 2, obs_size), dtype=np.float32)
         self.state = np.zeros((B, state_size), dtype=np.float32)
         self.potential = np.zeros(B)

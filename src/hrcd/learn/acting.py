@@ -11,7 +11,7 @@ import numpy.typing as npt
 import torch
 from torch import Tensor
 
-from hrcd.env.core import STAY, Core
+from hrcd.env.core import N_ACTIONS, STAY, Core
 from hrcd.env.replay import plan_of
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
@@ -59,6 +59,7 @@ def collect(
     agent: Agent,
     epsilon: float,
     rng: np.random.Generator,
+    *,
     masked: bool,
     device: torch.device,
     shaping_gamma: float | None = None,
@@ -82,7 +83,7 @@ def collect(
     obs, state, avail = vec.reset()
     OBS = np.zeros((T + 1, B, 2, vec.obs_size), dtype=np.float32)
     S = np.zeros((T + 1, B, vec.state_size), dtype=np.float32)
-    M = np.zeros((T + 1, B, 2, 4), dtype=bool)
+    M = np.zeros((T + 1, B, 2, N_ACTIONS), dtype=bool)
     A = np.zeros((T, B, 2), dtype=np.int64)
     R = np.zeros((T, B))
     term = np.zeros((T, B), dtype=bool)

@@ -371,16 +371,10 @@ class TrainSetup:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], config: TrainConfig) -> TrainSetup:
-        """The setup a checkpoint stored; one written before the budget was part of the
-        setup takes it from its config, where it was then always given."""
-        demo = tuple((int(h), int(r)) for h, r in data.get("demonstration", ()))
-        budget = {}
-        for key in BUDGET_FIELDS:
-            value = data.get(key, getattr(config, key))
-            if not isinstance(value, int):
-                raise KeyError(f"the checkpoint's setup has no {key}")
-            budget[key] = value
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainSetup:
+        """The setup a checkpoint stored."""
+        demo = tuple((int(h), int(r)) for h, r in data["demonstration"])
+        budget = {key: int(data[key]) for key in BUDGET_FIELDS}
         return cls(data["optimum"], data["gamma"], data["step_limit"], **budget, demonstration=demo)
 
 

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from rich.console import Console
 
-from hrcd.env.core import Core
+from hrcd.env.core import N_ACTIONS, Core
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.env.walk import WalkError
@@ -121,7 +121,12 @@ class GeneralistTrainer:
         first = solved[0]
         vec = make_vec(first.product, config, first.setup, 1, 0, True)
         self.learner = QLearner(
-            config, vec.obs_size, vec.state_size, 4, first.setup.gamma, first.features.numpy()
+            config,
+            vec.obs_size,
+            vec.state_size,
+            N_ACTIONS,
+            first.setup.gamma,
+            first.features.numpy(),
         )
         # the policy evaluated and written: the latest agent, or a moving average of it
         self.policy = (
@@ -201,7 +206,7 @@ class GeneralistTrainer:
             m.setup.step_limit,
             m.vec.obs_size,
             m.vec.state_size,
-            4,
+            N_ACTIONS,
             one_hot_obs=False,
         )
         if c.demonstrations:
@@ -267,10 +272,10 @@ class GeneralistTrainer:
             self.learner.agent,
             eps,
             self.rng,
-            c.masked,
-            self.learner.device,
-            m.setup.gamma if c.shaping else None,
-            c.timeout_charge,
+            masked=c.masked,
+            device=self.learner.device,
+            shaping_gamma=m.setup.gamma if c.shaping else None,
+            timeout_charge=c.timeout_charge,
         )
         m.buffer.add(self._scaled(m, batch))
         self.episode += c.num_envs

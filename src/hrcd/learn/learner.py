@@ -117,6 +117,7 @@ def td_loss(
     target_agent: Agent,
     mixer: nn.Module | None,
     target_mixer: nn.Module | None,
+    *,
     gamma: float,
     double_q: bool,
     masked: bool,
@@ -236,13 +237,13 @@ class QLearner:
             self.target_agent,
             self.mixer,
             self.target_mixer,
-            self.gamma,
-            c.double_q,
-            c.masked,
-            c.td_lambda,
-            c.hysteresis,
-            None if demonstrated is None else demonstrated.to(self.device),
-            c.demonstration_margin,
+            gamma=self.gamma,
+            double_q=c.double_q,
+            masked=c.masked,
+            lam=c.td_lambda,
+            hysteresis=c.hysteresis,
+            demonstrated=None if demonstrated is None else demonstrated.to(self.device),
+            margin=c.demonstration_margin,
         )
         self.optimizer.zero_grad()
         loss.backward()  # type: ignore[no-untyped-call]

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from hrcd.env.core import N_ACTIONS
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
@@ -45,7 +46,18 @@ from hrcd.product import Product
 from hrcd.runs import converged_episode
 from hrcd.schedule import Plan, at_optimum, gap, plan_from_json
 
-__all__ = ["TrainResult", "Trainer", "demonstration_batch", "make_vec"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "TrainResult",
+    "Trainer",
+    "demonstration_batch",
+    "make_vec",
+]
+
+CHECKPOINT_FORMAT, CHECKPOINT_VERSION = "hrcd-checkpoint", 1
+"""What ``checkpoint.pt`` says it is: a loader refuses another format or version in one
+line rather than misread it."""
 
 
 @dataclass
@@ -167,10 +179,10 @@ def demonstration_batch(
         agent,
         0.0,
         np.random.default_rng(0),  # not the run's generator: it is not drawn from
-        c.masked,
-        device,
-        setup.gamma if c.shaping else None,
-        c.timeout_charge,
+        masked=c.masked,
+        device=device,
+        shaping_gamma=setup.gamma if c.shaping else None,
+        timeout_charge=c.timeout_charge,
         scripted=demo,
     )
     return EpisodeBatch(*(x.repeat_interleave(copies, dim=0) for x in batch))
@@ -203,7 +215,7 @@ class Trainer:
             config,
             self.vec.obs_size,
             self.vec.state_size,
-            4,
+            N_ACTIONS,
             setup.gamma,
             task_features(product),
         )
@@ -212,7 +224,7 @@ class Trainer:
             self.vec.core.max_steps,
             self.vec.obs_size,
             self.vec.state_size,
-            4,
+            N_ACTIONS,
             one_hot_obs=config.obs == "paper",
         )
         if config.demonstrations:
@@ -275,10 +287,10 @@ class Trainer:
                     self.agent,
                     eps,
                     self.rng,
-                    c.masked,
-                    self.learner.device,
-                    self.setup.gamma if c.shaping else None,
-                    c.timeout_charge,
+                    masked=c.masked,
+                    device=self.learner.device,
+                    shaping_gamma=self.setup.gamma if c.shaping else None,
+                    timeout_charge=c.timeout_charge,
                 )
                 self.buffer.add(scaled_rewards(batch, c.reward_scale, self.optimum))
                 self.episode += c.num_envs
@@ -362,6 +374,8 @@ class Trainer:
     # -------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
             "config": self.cfg.to_dict(),
             "setup": self.setup.to_dict(),
             **self.learner.state_dict(),
@@ -399,6 +413,6 @@ class Trainer:
         self.rng.bit_generator.state = json.loads(state["rng"])
         for r, s in zip(self.vec.rngs, json.loads(state["env_rngs"]), strict=True):
             r.bit_generator.state = s
-        if state.get("best"):  # checkpoints from before the best plan was kept have none
+        if state["best"]:  # empty before any evaluation finished a plan
             best = json.loads(state["best"])
             self.best = (int(best["episode"]), plan_from_json(self.product, best["plan"]))

@@ -11,7 +11,7 @@ from typing import Any
 import yaml
 from rich.console import Console
 
-from hrcd.env.core import Core
+from hrcd.env.core import N_ACTIONS, Core
 from hrcd.learn.acting import GreedyRollout
 from hrcd.learn.config import (
     FAILURE_BUDGET,
@@ -26,7 +26,7 @@ from hrcd.learn.config import (
     with_recipe,
 )
 from hrcd.learn.learner import Agent, build_agent
-from hrcd.learn.loop import Trainer, TrainResult
+from hrcd.learn.loop import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Trainer, TrainResult
 from hrcd.learn.policy import (
     POLICY_FILE,
     Policy,
@@ -178,7 +178,7 @@ def resume_training(
     cfg = _config(state, run)
     with run.lock():
         try:
-            setup = _setup(state, product, cfg)
+            setup = _setup(state)
         except (TypeError, ValueError, KeyError) as exc:
             raise _mismatch(run, exc) from None
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)
@@ -246,15 +246,19 @@ def load_checkpoint(run: RunDir) -> dict[str, Any]:
     if not path.exists():
         raise RunError(f"{run.path}: no checkpoint.pt (not a training run directory)")
     state = load_weights(path, "hrcd checkpoint")
-    if not isinstance(state, dict) or not {"config", "agent", "counters"} <= state.keys():
-        raise RunError(f"{path}: not an hrcd checkpoint (no config, agent or counters)")
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{path}: not an hrcd checkpoint (no format: {CHECKPOINT_FORMAT})")
+    if state.get("version") != CHECKPOINT_VERSION:
+        raise RunError(
+            f"{path}: checkpoint version {state.get('version')}, expected {CHECKPOINT_VERSION}"
+        )
+    if not {"config", "setup", "agent", "counters"} <= state.keys():
+        raise RunError(f"{path}: not an hrcd checkpoint (no config, setup, agent or counters)")
     return state
 
 
-def _setup(state: Mapping[str, Any], product: Product, cfg: TrainConfig) -> TrainSetup:
-    if "setup" in state:
-        return TrainSetup.from_dict(state["setup"], cfg)
-    return solve_setup(product, cfg)[0]  # a checkpoint from before the setup was stored
+def _setup(state: Mapping[str, Any]) -> TrainSetup:
+    return TrainSetup.from_dict(state["setup"])
 
 
 def _load(trainer: Trainer, state: dict[str, Any], run: RunDir) -> None:
@@ -272,10 +276,10 @@ def load_policy(run_dir: Path) -> tuple[Product, TrainConfig, TrainSetup, Agent]
     product = run.read_product()
     cfg = _config(state, run)
     obs_size = Core(product, 1, **obs_options(cfg)).obs_size
-    agent = build_agent(cfg, obs_size, 4)
+    agent = build_agent(cfg, obs_size, N_ACTIONS)
     try:
         agent.load_state_dict(state["agent"])
-        setup = _setup(state, product, cfg)
+        setup = _setup(state)
     except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise _mismatch(run, exc) from None
     return product, cfg, setup, agent
