@@ -329,5 +329,5 @@ def test_fail_scale_multiplies_and_caps() -> None:
         if t.robot is not None:
             assert t.robot.fail_prob == pytest.approx(min(0.99, 4 * probs[t.id]))
     for bad in (-1.0, float("nan"), float("inf")):
-        with pytest.raises(ProductError, match="--fail-scale"):
+        with pytest.raises(ProductError, match="failure scale must be a finite number"):
             scale_failures(p, bad)

@@ -108,7 +108,7 @@ def test_a_duplicated_key_is_refused_not_the_last_one_taken(tmp_path: Path) -> N
 
 def test_yaml_12_scalars(tmp_path: Path) -> None:
     """yes/on stay text, 012 is twelve, 0x1f and 0o17 are numbers, .inf is a float."""
-    from hrcd.product import _Yaml12Loader
+    from hrcd.product.yaml12 import _Yaml12Loader
 
     doc = "a: yes\nb: on\nc: 012\nd: 0x1f\ne: 0o17\nf: .inf\ng: true\nh: 1:30\ni: -3\nj: 2.5e1"
     data = yaml.load(doc, Loader=_Yaml12Loader)

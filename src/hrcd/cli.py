@@ -33,14 +33,8 @@ from hrcd.limits import (
     TooLargeError,
 )
 from hrcd.midstate import StateError, load_state
-from hrcd.product import (
-    MAX_TASKS,
-    Product,
-    ProductError,
-    fmt_num,
-    load_product,
-    scale_failures,
-)
+from hrcd.numbers import fmt_num
+from hrcd.product import MAX_TASKS, Product, ProductError, load_product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.html import ReportError
 from hrcd.report.manual import manual_vs_hrc

@@ -10,7 +10,7 @@ from typing import Any, Protocol
 
 from rich.console import Console
 
-from hrcd.product import fmt_num
+from hrcd.numbers import fmt_num
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import METRICS, RunDir
 

@@ -36,7 +36,8 @@ from hrcd.learn.policy import (
     load_weights,
 )
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
-from hrcd.product import Product, fmt_num, scale_failures
+from hrcd.numbers import fmt_num
+from hrcd.product import Product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError

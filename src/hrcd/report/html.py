@@ -21,7 +21,8 @@ import numpy as np
 
 from hrcd.env.replay import replay, stall_report
 from hrcd.files import write_atomic
-from hrcd.product import Product, fmt_num
+from hrcd.numbers import fmt_num
+from hrcd.product import Product
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
 from hrcd.report.text import plan_summary, product_rows, product_title, step_rows

@@ -16,7 +16,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from hrcd.product import Product, fmt_num
+from hrcd.numbers import fmt_num
+from hrcd.product import Product
 from hrcd.schedule import Plan, ScheduleError, manual_plan
 
 __all__ = ["PlanFigures", "manual_vs_hrc", "plan_figures"]

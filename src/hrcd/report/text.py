@@ -5,7 +5,8 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
-from hrcd.product import ROLES, Product, fmt_num
+from hrcd.numbers import fmt_num
+from hrcd.product import ROLES, Product
 from hrcd.schedule import Plan
 
 __all__ = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
-from hrcd.product import fmt_num
+from hrcd.numbers import fmt_num
 from hrcd.uncertain.expected import ExpectedResult
 from hrcd.uncertain.simulate import Simulation
 

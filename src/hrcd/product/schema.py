@@ -1,4 +1,5 @@
-"""Product files: the YAML schema (README, "Product files"), its validation, and the resolved model.
+"""Product files: the YAML schema (README, "Product files") and its validation into the
+resolved model (:mod:`hrcd.product.model`).
 
 A product file describes the disassembly tasks of one battery product, their precedence
 (layered ``level``, DAG ``after`` or the paper's priority matrix ``M_p``) and what each task
@@ -13,40 +14,16 @@ Costs follow the paper's Table 5: ``cost = multiplier * base_cost`` where the mu
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hrcd.files import read_bounded
+from hrcd.product.model import ROBOT_CANNOT, Product, ProductError, Role, RoleSpec, Task
+from hrcd.product.yaml12 import printable, read_yaml
 
-__all__ = [
-    "ROLES",
-    "Product",
-    "ProductError",
-    "Role",
-    "RoleSpec",
-    "Task",
-    "load_product",
-    "parse_product",
-    "scale_failures",
-]
-
-Role = Literal["human", "robot"]
-ROLES: tuple[Role, Role] = ("human", "robot")
-ROBOT_CANNOT = 99.0
-"""α = 99 marks a task the robot cannot complete on its own (paper, section 4.3)."""
-
-
-class ProductError(ValueError):
-    """A product file is unreadable or invalid; the message is one line for the user."""
-
+__all__ = ["MAX_DURATION", "MAX_FILE_BYTES", "MAX_TASKS", "load_product", "parse_product"]
 
 # ----------------------------------------------------------------------------- limits
 # Every number is finite and bounded so that each later stage stays bounded too: CP-SAT
@@ -114,222 +91,6 @@ class _ProductIn(_Strict):
     )
 
 
-# ------------------------------------------------------------------------- YAML loader
-class _Yaml12Loader(yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2's core schema for scalars, and strict mappings.
-
-    YAML 1.1 (PyYAML's default) reads ``1:30`` as 90, ``012`` as 10 and ``yes``/``on`` as
-    true; 1.2 reads them as text, and only ``true``/``false`` are booleans. A key given twice
-    is an error, not the last value silently winning.
-    """
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        self.flatten_mapping(node)
-        seen: set[Any] = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            try:
-                duplicate = key in seen
-            except TypeError:
-                continue  # an unhashable key: the base class reports it
-            if duplicate:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key '{key}'", key_node.start_mark
-                )
-            seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
-def _yaml12_int(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> int:
-    text = str(loader.construct_scalar(node))
-    digits = text.lstrip("+-")
-    if len(digits) > 40:
-        raise yaml.constructor.ConstructorError(
-            None, None, f"a number with {len(digits)} digits", node.start_mark
-        )
-    sign = -1 if text.startswith("-") else 1
-    if digits.startswith("0o"):
-        return sign * int(digits[2:], 8)
-    if digits.startswith("0x"):
-        return sign * int(digits[2:], 16)
-    return sign * int(digits, 10)
-
-
-def _yaml12_float(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> float:
-    text = str(loader.construct_scalar(node)).lower()
-    if text.lstrip("+-") == ".inf":
-        return -math.inf if text.startswith("-") else math.inf
-    if text == ".nan":
-        return math.nan
-    return float(text)
-
-
-_BOOL, _INT, _FLOAT = "tag:yaml.org,2002:bool", "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
-_Yaml12Loader.yaml_implicit_resolvers = {
-    first: [(tag, rx) for tag, rx in resolvers if tag not in (_BOOL, _INT, _FLOAT)]
-    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
-}
-_Yaml12Loader.add_implicit_resolver(
-    _BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
-)
-_Yaml12Loader.add_implicit_resolver(
-    _INT, re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$"), list("-+0123456789")
-)
-_Yaml12Loader.add_implicit_resolver(
-    _FLOAT,
-    re.compile(
-        r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
-        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
-    ),
-    list("-+.0123456789"),
-)
-_Yaml12Loader.add_constructor(_INT, _yaml12_int)
-_Yaml12Loader.add_constructor(_FLOAT, _yaml12_float)
-
-
-# ------------------------------------------------------------------------ resolved model
-@dataclass(frozen=True)
-class RoleSpec:
-    """What one task costs and takes when one role does it."""
-
-    cost: float
-    duration: int
-    multiplier: float
-    fail_prob: float = 0.0
-    """Robot only: the chance that one unit of the task fails (a screw; the whole attempt
-    of a task without screws)."""
-    verify: int = 0
-    """Human only: extra steps to verify a task the robot failed on before completing it."""
-    verify_cost: float = 0.0
-    """Human only: the extra cost of that verification."""
-
-
-@dataclass(frozen=True)
-class Task:
-    """A disassembly task with its per-role specs (``None``: that role cannot do it)."""
-
-    id: str
-    name: str
-    base_cost: float
-    screws: int
-    level: int
-    """0-based execution layer: the ranked ``level`` (layered) or longest-path layer (DAG)."""
-    after: tuple[str, ...]
-    """Direct predecessors (layered mode: every task of the previous layer)."""
-    human: RoleSpec | None
-    robot: RoleSpec | None
-
-    def spec(self, role: Role) -> RoleSpec | None:
-        return self.human if role == "human" else self.robot
-
-    @property
-    def roles(self) -> tuple[Role, ...]:
-        return tuple(r for r in ROLES if self.spec(r) is not None)
-
-    @property
-    def units(self) -> int:
-        """The pieces a robot attempt can fail on: its screws, or the task as one unit."""
-        return max(1, self.screws)
-
-    @property
-    def may_fail(self) -> bool:
-        return self.robot is not None and self.robot.fail_prob > 0
-
-
-@dataclass(frozen=True)
-class Product:
-    """A validated product: tasks in file order, precedence resolved to direct predecessors."""
-
-    name: str
-    tasks: tuple[Task, ...]
-    mode: Literal["layered", "dag"]
-    time_cost: float = 1.0
-    step_seconds: float = 1.0
-    description: str = ""
-    source: str = field(default="<memory>", compare=False)
-
-    @cached_property
-    def index(self) -> dict[str, int]:
-        return {t.id: i for i, t in enumerate(self.tasks)}
-
-    def task(self, task_id: str) -> Task:
-        return self.tasks[self.index[task_id]]
-
-    @property
-    def n_levels(self) -> int:
-        return 1 + max(t.level for t in self.tasks)
-
-    @cached_property
-    def predecessors(self) -> tuple[tuple[int, ...], ...]:
-        """Direct predecessors of each task, as task indices."""
-        return tuple(tuple(self.index[p] for p in t.after) for t in self.tasks)
-
-    @cached_property
-    def levels(self) -> tuple[tuple[int, ...], ...]:
-        """Task indices of each layer, top to bottom."""
-        return tuple(
-            tuple(i for i, t in enumerate(self.tasks) if t.level == k) for k in range(self.n_levels)
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """The product as a file would write it (explicit costs and durations)."""
-        tasks: list[dict[str, Any]] = []
-        for t in self.tasks:
-            d: dict[str, Any] = {"id": t.id, "name": t.name}
-            if self.mode == "layered":
-                d["level"] = t.level + 1
-            else:
-                d["after"] = list(t.after)
-            d["base_cost"] = t.base_cost
-            d["screws"] = t.screws
-            for role in ROLES:
-                s = t.spec(role)
-                if s is None:
-                    d[role] = None
-                    continue
-                key = "beta" if role == "human" else "alpha"
-                rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
-                if role == "robot":
-                    rd["fail_prob"] = s.fail_prob
-                elif s.verify or s.verify_cost:
-                    rd["verify"], rd["verify_cost"] = s.verify, s.verify_cost
-                d[role] = rd
-            tasks.append(d)
-        out: dict[str, Any] = {"name": self.name}
-        if self.description:
-            out["description"] = self.description
-        out["time_cost"] = self.time_cost
-        out["step_seconds"] = self.step_seconds
-        out["tasks"] = tasks
-        return out
-
-
-MAX_FAIL_PROB = 0.99
-"""A scaled failure probability is capped here: the robot always has a chance to succeed."""
-
-
-def scale_failures(product: Product, factor: float) -> Product:
-    """``product`` with every robot ``fail_prob`` multiplied by ``factor`` (capped at 0.99).
-
-    ``factor`` 0 gives the deterministic product, 1 the product as written.
-    """
-    if not (math.isfinite(factor) and factor >= 0):
-        raise ProductError(
-            f"{product.source}: the failure scale must be a finite number >= 0, got {factor}"
-        )
-    if factor == 1:
-        return product
-
-    def scaled(t: Task) -> Task:
-        if t.robot is None or t.robot.fail_prob == 0:
-            return t
-        p = min(MAX_FAIL_PROB, t.robot.fail_prob * factor)
-        return replace(t, robot=replace(t.robot, fail_prob=p))
-
-    return replace(product, tasks=tuple(scaled(t) for t in product.tasks))
-
-
-# ----------------------------------------------------------------------------- loading
 def load_product(path: str | Path) -> Product:
     """Read and validate a product file; raise :class:`ProductError` with a one-line message."""
     p = Path(path)
@@ -338,28 +99,6 @@ def load_product(path: str | Path) -> Product:
     except ValueError as exc:
         raise ProductError(str(exc)) from None
     return parse_product(data, source=str(p))
-
-
-def read_yaml(path: Path, limit: int, what: str) -> object:
-    """A YAML 1.2 file of at most ``limit`` bytes as plain data (duplicate keys refused);
-    a ``ValueError`` of one line naming the file otherwise. ``what`` says what the file
-    should have been ("a product file"). Product and sweep files are read with it."""
-    raw = read_bounded(path, limit, what)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    try:
-        return yaml.load(text, Loader=_Yaml12Loader)  # a SafeLoader: builds plain data only
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}, column {mark.column + 1}:" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ValueError(f"{path}:{where} YAML syntax error: {_printable(problem)}") from None
-    except RecursionError:
-        raise ValueError(f"{path}: nested too deeply (not {what})") from None
-    except ValueError as exc:  # a scalar YAML accepts but Python cannot hold
-        raise ValueError(f"{path}: unreadable value ({_printable(str(exc))})") from None
 
 
 def parse_product(data: object, source: str = "<memory>") -> Product:
@@ -386,7 +125,7 @@ def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> str
         tid: object = None
         if isinstance(tasks, list) and loc[1] < len(tasks) and isinstance(tasks[loc[1]], Mapping):
             tid = tasks[loc[1]].get("id")
-        where = f" task '{_printable(tid)}'" if isinstance(tid, str) else f" task #{loc[1] + 1}"
+        where = f" task '{printable(tid)}'" if isinstance(tid, str) else f" task #{loc[1] + 1}"
         loc = loc[2:]
     fld = ".".join(str(x) for x in loc)
     msg = str(err["msg"])
@@ -399,13 +138,8 @@ def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> str
             f"must be 1 to {MAX_ID_LENGTH} letters, digits, '_', '.', '-', not starting "
             "with '.' or '-'"
         )
-    field_part = f" field '{_printable(fld)}'" if fld else ""
-    return f"{source}:{where}{field_part}: {_printable(msg)}"
-
-
-def _printable(s: str) -> str:
-    """Escape control characters so a message stays on one line."""
-    return s.encode("unicode_escape").decode("ascii") if not s.isprintable() else s
+    field_part = f" field '{printable(fld)}'" if fld else ""
+    return f"{source}:{where}{field_part}: {printable(msg)}"
 
 
 def _fail(source: str, task: str | None, fld: str | None, msg: str) -> ProductError:
@@ -575,10 +309,3 @@ def _longest_path_layers(
             state[node] = 2
             layer[node] = 1 + max((layer[p] for p in preds[node]), default=-1)
     return layer
-
-
-def fmt_num(x: float) -> str:
-    """A cost or objective as a short number (integers without '.0')."""
-    if math.isfinite(x) and abs(x - round(x)) < 1e-9:
-        return str(round(x))
-    return f"{x:.6g}"

@@ -1,0 +1,34 @@
+"""Products: the model (:mod:`~hrcd.product.model`), the product file's schema and its
+validation (:mod:`~hrcd.product.schema`), and the YAML 1.2 reader
+(:mod:`~hrcd.product.yaml12`). The names most code needs are here."""
+
+from hrcd.product.model import (
+    MAX_FAIL_PROB,
+    ROBOT_CANNOT,
+    ROLES,
+    Product,
+    ProductError,
+    Role,
+    RoleSpec,
+    Task,
+    scale_failures,
+)
+from hrcd.product.schema import MAX_DURATION, MAX_TASKS, load_product, parse_product
+from hrcd.product.yaml12 import read_yaml
+
+__all__ = [
+    "MAX_DURATION",
+    "MAX_FAIL_PROB",
+    "MAX_TASKS",
+    "ROBOT_CANNOT",
+    "ROLES",
+    "Product",
+    "ProductError",
+    "Role",
+    "RoleSpec",
+    "Task",
+    "load_product",
+    "parse_product",
+    "read_yaml",
+    "scale_failures",
+]
