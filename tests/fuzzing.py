@@ -361,11 +361,12 @@ def _edges() -> dict[str, list[Any]]:
     out: dict[str, list[Any]] = {}
     for name, value in TrainConfig().to_dict().items():
         if isinstance(value, bool) or value is None:
-            out[name] = [True, False, None, 0, "yes"]
+            out[name] = [True, False, None, 0, "yes", value]
         elif isinstance(value, (int, float)):
             out[name] = [0, 1, 2, -1, 0.5, 1.0, 1e-9, 4096, 4097, 10**7, 10**7 + 1, 1e308]
+            out[name] += [value] * 4  # the default: most cases of two settings then run
         else:
-            out[name] = ["gru", "paper", "features", "attention", "numpy", "cuda", "", "x"]
+            out[name] = ["gru", "paper", "features", "attention", "numpy", "cuda", "", "x", value]
     return out
 
 
@@ -377,8 +378,11 @@ def setting_args(draw: st.DrawFn) -> list[str]:
     free = sorted(set(edges) - {"episodes", "seconds", "stop_after_optimal", "device"})
     args: list[str] = []
     for _ in range(draw(st.integers(1, 2))):
-        key = draw(st.one_of(st.sampled_from(free), st.sampled_from(["epsilon", "", "lr "])))
-        value = draw(st.one_of(st.sampled_from(edges.get(key, [1])), VALUES))
+        keys = [*free, "epsilon", "", "lr "]
+        key = keys[draw(st.integers(0, 2**32)) % len(keys)]  # small draws are likelier
+        near = edges.get(key, [1])
+        edge = near[draw(st.integers(0, 2**32)) % len(near)]
+        value = draw(st.one_of(st.just(edge), st.just(edge), VALUES))
         text = value if isinstance(value, str) else json.dumps(value)
         args += ["--set", f"{key}={text}"]
     return args
@@ -474,9 +478,9 @@ OPTIONS: list[tuple[str, ...]] = [
 
 @st.composite
 def option_args(draw: st.DrawFn) -> tuple[tuple[str, ...], str]:
-    return draw(st.sampled_from(OPTIONS)), draw(
-        st.one_of(st.sampled_from(OPTION_VALUES), st.text(max_size=6))
-    )
+    pick = draw(st.integers(0, 2**32))  # small draws are likelier: spread them
+    value = draw(st.one_of(st.just(OPTION_VALUES[pick % len(OPTION_VALUES)]), st.text(max_size=6)))
+    return OPTIONS[(pick // len(OPTION_VALUES)) % len(OPTIONS)], value
 
 
 def check_option(case: tuple[tuple[str, ...], str], tmp: Path) -> str:
@@ -512,9 +516,16 @@ HTTP_VALUES: list[Any] = [None, True, -1, 0, 1, 3, 10**12, 1.5, "1", [], {}, "st
 
 @st.composite
 def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
-    """(method, path with query, JSON body or raw bytes): mostly events of every shape."""
-    kind = draw(st.integers(0, 9))
-    if kind == 0:
+    """(method, path with query, JSON body or raw bytes): mostly events of every shape;
+    ("FOLLOW", role, event) works the plan as a robot or operator would (:func:`check_http`
+    turns it into the event that fits the state), so that the station goes through whole
+    packs."""
+    kinds = ["next", "read", "raw"] + ["event"] * 7 + ["follow"] * 6
+    kind = kinds[draw(st.integers(0, 2**32)) % len(kinds)]  # small draws are likelier
+    if kind == "follow":
+        role = draw(st.sampled_from(["human", "robot"]))
+        return "FOLLOW", role, draw(st.sampled_from(["done", "done", "fail", "blocked"]))
+    if kind == "next":
         query = draw(st.sampled_from(["role=human", "role=robot", "role=cat", "", "role=", "x=1"]))
         return "GET", f"/api/next?{query}", None
     if kind == 1:
@@ -523,7 +534,7 @@ def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
             draw(st.sampled_from(["/api/state", "/api/product", "/api/plan", "/api/nope"])),
             None,
         )
-    if kind == 2:
+    if kind == "raw":
         raw = draw(st.sampled_from([b"{", b"[]", b"null", b"\xff\xfe", b'{"role": "human"', b"42"]))
         return "POST", "/api/events", raw
     body: dict[str, Any] = {
@@ -539,11 +550,32 @@ def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
     return "POST", "/api/events", body
 
 
+def _follow(station: Any, state: dict[str, Any], role: str, event: str) -> tuple[str, str, Any]:
+    """The request a worker following the plan sends now: start its next task, or end
+    (done; for the robot maybe fail or blocked) the one it is doing; a finished pack is
+    followed by the next pack."""
+    if state["finished"]:
+        return "POST", "/api/packs", {}
+    nxt = station.http.get("/api/next", params={"role": role}).json()
+    doing = next((a for a in state["active"] if a["role"] == role), None)
+    if doing is not None:
+        ending = event if role == "robot" else "done"
+        at = state["time"] + doing["left"]
+        body = {"role": role, "task": doing["task"], "event": ending, "time": at}
+        return "POST", "/api/events", body
+    if nxt.get("action") == "start":
+        body = {"role": role, "task": nxt["task"], "event": "start", "time": state["time"]}
+        return "POST", "/api/events", body
+    return "GET", "/api/state", None
+
+
 def check_http(station: Any, request: tuple[str, str, Any]) -> str:
     """Accepted (2xx) or refused (4xx, one line, the state unchanged); a 5xx, a dropped
     connection or a state that no longer reads is a crash."""
     method, path, body = request
     before = station.state()
+    if method == "FOLLOW":
+        method, path, body = _follow(station, before, path, body)
     # as a client would send them: Python's JSON writes NaN and Infinity, which JSON has not
     content = body if isinstance(body, bytes) else json.dumps(body).encode()
     r = station.http.request(
