@@ -552,3 +552,14 @@ def test_every_input_surface_fuzzed(
             assert counts["refused"] > 0, (name, counts)  # the surface was exercised
     finally:
         station.kill(signal.SIGTERM)
+
+
+def test_the_documented_setting_ranges_are_the_enforced_ones() -> None:
+    from dataclasses import fields
+
+    from hrcd.learn.config import TrainConfig, setting_range
+
+    doc = (ROOT / "docs" / "reliability.md").read_text()
+    for f in fields(TrainConfig):
+        words = setting_range(f.name).replace("'", "`")  # the doc quotes as Markdown does
+        assert f"| `{f.name}` | {words} |" in doc, f.name
