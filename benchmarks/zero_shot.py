@@ -33,7 +33,7 @@ from pathlib import Path
 import torch
 
 from hrcd import generate, load_product
-from hrcd.cli import PLAN_SAMPLES
+from hrcd.cli.app import PLAN_SAMPLES
 from hrcd.learn.policy import Policy, load_policy_file, policy_path
 from hrcd.product import Product
 from hrcd.schedule import Plan, gap

@@ -1,0 +1,5 @@
+"""``python -m hrcd.cli``."""
+
+from hrcd.cli import main
+
+main()

@@ -1,0 +1,102 @@
+"""The command line's application object and what its commands share: the consoles, the
+argument types, the one-line error, and the printing of plans and results."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, NoReturn
+
+import typer
+from rich.console import Console
+
+from hrcd.env.replay import stall_report
+from hrcd.numbers import fmt_num
+from hrcd.product import Product, load_product
+from hrcd.report.manual import manual_vs_hrc
+from hrcd.schedule import Plan, at_optimum, gap
+
+if TYPE_CHECKING:  # the learner imports torch: only the commands that train load it
+    from hrcd.learn.loop import TrainResult
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Plan human-robot collaborative disassembly of EV batteries.",
+)
+
+console = Console()
+
+err_console = Console(stderr=True)
+
+PAPER_MODULE = Path(__file__).resolve().parents[3] / "examples" / "ms372p5s_module.yaml"
+
+ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
+
+
+def finite_scale(value: float | None) -> float | None:
+    """A failure scale as typed: finite and at least 0 (click's ranges let nan through)."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise typer.BadParameter(f"expected a finite number >= 0, got {value}")
+    return value
+
+
+FailScale = Annotated[
+    float,
+    typer.Option(
+        "--fail-scale", callback=finite_scale, help="multiply every fail_prob (capped at 0.99)"
+    ),
+]
+
+
+class UserError(Exception):
+    """A problem with what the user asked for; printed as one line, exit status 2."""
+
+
+PLAN_SAMPLES = 64
+"""Rollouts ``hrcd plan --product`` reads a plan from: the greedy one and 63 sampled (a
+policy planning a product it never saw stalls or errs where it is nearly indifferent, and a
+near-greedy sample steps past that; docs/generalization.md)."""
+
+
+def print_result(result: TrainResult, run_dir: Path) -> None:
+    """The final plan's gap, and the best evaluated plan where it beats the final one."""
+    console.print(gap_line(result.plan, result.optimum))
+    if result.plan is None and result.rollout is not None and result.setup is not None:
+        product = load_product(run_dir / "product.yaml")
+        why = stall_report(product, result.rollout.actions, result.setup.step_limit)
+        console.print(f"why: {why}", highlight=False)
+    best, final = result.best_plan, result.plan
+    if best is not None and (final is None or not at_optimum(final.objective, best.objective)):
+        console.print(
+            f"a better plan was evaluated at episode {result.best_episode}: "
+            f"{gap_line(best, result.optimum)} (hrcd plan {run_dir} --best)"
+        )
+
+
+def gap_line(learned: Plan | None, optimum: float) -> str:
+    if learned is None:
+        return f"no finished greedy plan; J* = {fmt_num(optimum)}"
+    g = gap(learned.objective, optimum)
+    return f"plan J = {fmt_num(learned.objective)}, J* = {fmt_num(optimum)}, gap {g:.2%}"
+
+
+def print_manual(p: Product, plans: list[tuple[str, Plan]]) -> None:
+    """The Table 8 analogue in the terminal: manual-only vs the given plans."""
+    from rich.table import Table
+
+    header, rows = manual_vs_hrc(p, plans)
+    table = Table(title="Manual-only vs human-robot collaboration (Table 8 analogue)")
+    for col in header:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
+
+
+def fail(message: str) -> NoReturn:
+    """One line on stderr and exit status 2: how every bad input ends."""
+    err_console.print(f"hrcd: error: {message}", highlight=False, soft_wrap=True)
+    sys.exit(2)

@@ -1,0 +1,235 @@
+"""The commands on a product file: ``validate``, ``solve`` (exact, from a state, under
+failures) and ``simulate``."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from hrcd.cli.app import (
+    FailScale,
+    ProductArg,
+    UserError,
+    app,
+    console,
+    err_console,
+)
+from hrcd.limits import (
+    MAX_SECONDS,
+    MAX_SEED,
+)
+from hrcd.midstate import load_state
+from hrcd.numbers import fmt_num
+from hrcd.product import Product, load_product, scale_failures
+from hrcd.report.text import print_plan, product_table
+from hrcd.runs import RunDir
+from hrcd.solver import solve as solve_product
+
+
+@app.command()
+def validate(product: ProductArg) -> None:
+    """Check a product file and print a summary table."""
+    p = load_product(product)
+    console.print(product_table(p))
+    who = {r: sum(1 for t in p.tasks if r in t.roles) for r in ("human", "robot")}
+    console.print(
+        f"{product}: valid ({p.mode} mode, {len(p.tasks)} tasks; the human can do {who['human']}, "
+        f"the robot {who['robot']}; time_cost {fmt_num(p.time_cost)} per step of "
+        f"{fmt_num(p.step_seconds)} s)"
+    )
+
+
+@app.command()
+def solve(
+    product: ProductArg,
+    json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
+    time_limit: Annotated[
+        float | None,
+        typer.Option("--time-limit", min=0.0, max=MAX_SECONDS, help="seconds; then best found"),
+    ] = None,
+    from_state: Annotated[
+        Path | None,
+        typer.Option("--from", help="a mid-disassembly state (JSON): plan the rest from it"),
+    ] = None,
+    expected: Annotated[
+        bool, typer.Option("--expected", help="minimise E[J] under the robot's failures")
+    ] = False,
+    fail_scale: FailScale = 1.0,
+) -> None:
+    """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
+
+    With --from STATE.json: the optimal rest of a disassembly under way (no further
+    failures assumed), J counted for the whole disassembly. With --expected: the minimum
+    of the expected J over the robot's failures (exact dynamic programme up to about 12
+    tasks, a failure-aware plan with a simulated E[J] above)."""
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit <= 1e6):
+        raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
+    written = load_product(product)
+    p = scale_failures(written, fail_scale)  # also checks the value
+    if expected:
+        if from_state is not None:
+            raise UserError("--expected plans from the start; --from is not supported with it")
+        from hrcd.report.uncertain import print_expected
+        from hrcd.uncertain.expected import expected_optimum
+
+        result = expected_optimum(written, fail_scale, time_limit=time_limit)
+        if json_out:
+            typer.echo(json.dumps(result.to_json(), indent=2))
+        else:
+            print_expected(console, result)
+        return
+    state = load_state(p, from_state) if from_state is not None else None
+    plan = solve_product(p, time_limit=time_limit, state=state)
+    if json_out:
+        typer.echo(json.dumps(plan.to_json(), indent=2))
+        return
+    title = f"Optimal plan — {p.name}" if plan.optimal else p.name
+    if state is not None:
+        title = f"Rest of the plan from the state at step {state.time} — {p.name}"
+    print_plan(console, p, plan, title=title)
+    failing = [t.id for t in p.tasks if t.may_fail]
+    if failing:
+        console.print(
+            f"note: the robot may fail on {len(failing)} task(s) ({', '.join(failing[:4])}"
+            f"{', ...' if len(failing) > 4 else ''}); this plan assumes nothing fails. "
+            f"The expected J under failures: hrcd solve {product} --expected",
+            highlight=False,
+        )
+
+
+@app.command()
+def simulate(
+    product: ProductArg,
+    strategies: Annotated[
+        str,
+        typer.Option(help="comma-separated: static, replan, optimal, and trained run directories"),
+    ] = "static,replan,optimal",
+    episodes: Annotated[int, typer.Option(min=1, max=10_000_000, help="failure draws")] = 10_000,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="seed of the draws")] = 0,
+    fail_scale: FailScale = 1.0,
+    sweep: Annotated[
+        str | None,
+        typer.Option("--sweep-fail-scale", help="e.g. 0,1,2,4,6: E[J] against the scale"),
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="write simulation.json and figures here")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="print the simulation JSON")] = False,
+) -> None:
+    """Compare strategies on the same robot-failure draws (E[J] and its spread).
+
+    Each strategy's E[J] with its 95 % CI, p50/p95, makespan and the share of episodes with
+    a takeover; clairvoyant (each draw solved knowing its failures) is always added as the
+    lower bound."""
+    from hrcd.uncertain.simulate import BUILT_IN
+    from hrcd.uncertain.simulate import simulate as run_simulation
+
+    p = load_product(product)
+    scales = _scales(sweep) if sweep is not None else [fail_scale]
+    for k in scales:
+        scale_failures(p, k)  # checks the value
+    names = [x.strip() for x in strategies.split(",") if x.strip()]
+    built = [x for x in names if x in BUILT_IN]
+    runners = {}
+    for x in names:
+        if x in BUILT_IN:
+            continue
+        run = Path(x)
+        if not RunDir(run).has_run():
+            raise UserError(
+                f"--strategies: '{x}' is neither {', '.join(BUILT_IN)} nor a run directory"
+            )
+        from hrcd.learn.uncertain import policy_runners
+
+        walk, retimed = policy_runners(run)
+        name = run.name if run.name not in runners and run.name not in BUILT_IN else str(run)
+        runners[name] = walk
+        runners[f"{name} (retimed)"] = retimed
+    plan = solve_product(p)
+    results = []
+    with _simulation_progress() as progress:
+        for k in scales:
+            results.append(
+                run_simulation(
+                    p,
+                    built,
+                    episodes=episodes,
+                    seed=seed,
+                    fail_scale=k,
+                    runners=runners,
+                    plan=plan,
+                    progress=progress,
+                )
+            )
+    if out is not None:
+        _write_simulation(p, results, scales if sweep is not None else None, out)
+    if json_out:
+        docs = [r.to_json() for r in results]
+        typer.echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2))
+        return
+    from hrcd.report.uncertain import print_simulation
+
+    for r in results:
+        print_simulation(console, r)
+    if out is not None:
+        console.print(f"wrote {out}/simulation.json and its figures; hrcd report {out}")
+
+
+def _scales(text: str) -> list[float]:
+    try:
+        scales = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(
+            f"--sweep-fail-scale: expected numbers such as 0,1,2,4, got '{text}'"
+        ) from None
+    if not scales:
+        raise UserError("--sweep-fail-scale: no scale given")
+    return scales
+
+
+@contextmanager
+def _simulation_progress() -> Iterator[Callable[[str, int, int], None] | None]:
+    """A progress bar per strategy on a terminal; nothing otherwise."""
+    if not err_console.is_terminal:
+        yield None
+        return
+    from rich.progress import Progress, TaskID
+
+    with Progress(console=err_console, transient=True) as prog:
+        tasks: dict[str, TaskID] = {}
+
+        def update(name: str, done: int, total: int) -> None:
+            if name not in tasks:
+                tasks[name] = prog.add_task(name, total=total)
+            prog.update(tasks[name], completed=done, total=total)
+
+        yield update
+
+
+def _write_simulation(
+    p: Product, results: list[Any], scales: list[float] | None, out: Path
+) -> None:
+    from hrcd.report.plots import fail_sweep, objective_histogram
+    from hrcd.runs.rundir import write_json
+    from hrcd.runs.simulation import SIMULATION_FIGURE, SIMULATION_FILE, SWEEP_FIGURE, SWEEP_FILE
+    from hrcd.schedule import manual_plan
+
+    out.mkdir(parents=True, exist_ok=True)
+    main = results[-1] if scales is None else max(results, key=lambda r: r.fail_scale)
+    write_json(out / SIMULATION_FILE, main.to_json())
+    objective_histogram(
+        {k: v.objectives for k, v in main.strategies.items()},
+        out / SIMULATION_FIGURE,
+        title=f"{p.name}: J of {main.episodes:,} episodes, failures ×{fmt_num(main.fail_scale)}",
+    )
+    if scales is not None:
+        means = {name: [r.strategies[name].mean for r in results] for name in main.strategies}
+        manual = manual_plan(p).objective
+        write_json(out / SWEEP_FILE, {"fail_scales": scales, "means": means, "manual": manual})
+        fail_sweep(
+            scales, means, manual, out / SWEEP_FIGURE, title=f"{p.name}: E[J] against failures"
+        )
