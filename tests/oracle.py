@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 from hrcd.midstate import DisassemblyState
-from hrcd.product import ROLES, Product, Role
+from hrcd.product import ROLES, Agent, Product, Role, RoleSpec, Task
 
 
 def optimum(
@@ -78,4 +78,69 @@ def optimum(
     started = len(end)
     span = max([st.time, *free.values()])
     dfs(started, free, st.cost, span, dict.fromkeys(ROLES, 0))
+    return best[0]
+
+
+def team_optimum(product: Product) -> float:
+    """Minimal J of a team product: the same depth-first search, with an agent (not a role)
+    chosen for each task as it is placed. Written out here from the product file's rules,
+    not taken from hrcd: an agent can do a task if its ``by`` entry allows it, else if its
+    kind's spec does, and a robot only if it has the task's tool; a robot whose mounted tool
+    is not the task's changes first (``tool_change`` steps after its previous task, ``tool_change_cost``
+    more), a task without a tool leaves the tool mounted; tasks of one zone never overlap.
+    For a fixed order and allocation the earliest-start schedule is again the best one
+    (sorting an optimal schedule by start time gives the order whose greedy schedule is no
+    later anywhere), so the minimum over the tree is the optimum."""
+    tasks = product.tasks
+    w = product.time_cost
+    best = [float("inf")]
+    end: dict[str, int] = {}
+    n = len(tasks)
+
+    def can(t: Task, agent: Agent) -> RoleSpec | None:
+        if agent.kind == "robot" and t.tool is not None and t.tool not in agent.tools:
+            return None
+        for who, spec in t.by:
+            if who == agent.id:
+                return spec
+        return t.human if agent.kind == "human" else t.robot
+
+    def dfs(
+        placed: int,
+        free: tuple[int, ...],
+        tools: tuple[str | None, ...],
+        zone_free: dict[str, int],
+        cost: float,
+        makespan: int,
+    ) -> None:
+        if cost + w * makespan >= best[0] - 1e-9:
+            return
+        if placed == n:
+            best[0] = cost + w * makespan
+            return
+        for t in tasks:
+            if t.id in end or any(p not in end for p in t.after):
+                continue
+            ready = max([0, *(end[p] for p in t.after)])
+            if t.zone is not None:
+                ready = max(ready, zone_free.get(t.zone, 0))
+            for k, agent in enumerate(product.team):
+                spec = can(t, agent)
+                if spec is None:
+                    continue
+                change = agent.kind == "robot" and t.tool is not None and t.tool != tools[k]
+                s = max(ready, free[k] + (agent.tool_change if change else 0))
+                e = s + spec.duration
+                end[t.id] = e
+                dfs(
+                    placed + 1,
+                    (*free[:k], e, *free[k + 1 :]),
+                    (*tools[:k], t.tool if change else tools[k], *tools[k + 1 :]),
+                    {**zone_free, t.zone: e} if t.zone is not None else zone_free,
+                    cost + spec.cost + (agent.tool_change_cost if change else 0.0),
+                    max(makespan, e),
+                )
+                del end[t.id]
+
+    dfs(0, (0,) * len(product.team), tuple(a.start_tool for a in product.team), {}, 0.0, 0)
     return best[0]

@@ -2,7 +2,9 @@
 
     J = sum over tasks of cost(task, role) + time_cost * makespan
 
-Every part of hrcd (solver, environment, learned plans) reports and is compared on J.
+Every part of hrcd (solver, environment, learned plans) reports and is compared on J. A
+team product's plan (:func:`make_team_plan`) says which agent does each task and lists the
+robots' tool changes; its J adds their costs.
 """
 
 from __future__ import annotations
@@ -20,12 +22,15 @@ __all__ = [
     "Plan",
     "ScheduleError",
     "ScheduledTask",
+    "ToolChange",
     "at_optimum",
     "check_schedule",
     "gap",
     "make_plan",
+    "make_team_plan",
     "manual_plan",
     "plan_from_json",
+    "required_changes",
     "retime",
 ]
 
@@ -60,6 +65,23 @@ class ScheduledTask:
     role: Role
     start: int
     end: int
+    agent: str = ""
+    """The agent of a team product's plan (empty in a plan of the human-robot pair, whose
+    agents are its roles)."""
+
+    @property
+    def who(self) -> str:
+        return self.agent or self.role
+
+
+@dataclass(frozen=True)
+class ToolChange:
+    """A robot changing its end-effector to ``tool`` in the steps ``start``..``end``."""
+
+    agent: str
+    tool: str
+    start: int
+    end: int
 
 
 @dataclass(frozen=True)
@@ -74,6 +96,8 @@ class Plan:
     optimal: bool
     bound: float | None = None
     """Best lower bound on J known when the plan was made (solver only)."""
+    tool_changes: tuple[ToolChange, ...] | None = None
+    """A team product's tool changes (None in a plan of the human-robot pair)."""
 
     @property
     def gap(self) -> float | None:
@@ -104,9 +128,15 @@ class Plan:
         if self.bound is not None:
             out["bound"] = self.bound
         out["schedule"] = [
-            {"task": e.task, "role": e.role, "start": e.start, "end": e.end}
-            for e in sorted(self.schedule, key=lambda e: (e.start, e.role, e.task))
+            {"task": e.task, "role": e.role, **({"agent": e.agent} if e.agent else {})}
+            | {"start": e.start, "end": e.end}
+            for e in sorted(self.schedule, key=lambda e: (e.start, e.role, e.who, e.task))
         ]
+        if self.tool_changes is not None:
+            out["tool_changes"] = [
+                {"agent": c.agent, "tool": c.tool, "start": c.start, "end": c.end}
+                for c in sorted(self.tool_changes, key=lambda c: (c.start, c.agent))
+            ]
         return out
 
 
@@ -172,6 +202,108 @@ def make_plan(
     )
 
 
+def required_changes(
+    product: Product, schedule: Iterable[ScheduledTask]
+) -> list[tuple[ScheduledTask, str, int]]:
+    """The tool changes a team schedule needs, from each robot's tasks in start order:
+    (the task, the tool mounted for it, the end of the robot's previous task or 0)."""
+    out = []
+    for agent in product.team:
+        mounted, free = agent.start_tool, 0
+        for e in sorted((e for e in schedule if e.agent == agent.id), key=lambda e: e.start):
+            tool = product.task(e.task).tool
+            if agent.kind == "robot" and tool is not None and tool != mounted:
+                out.append((e, tool, free))
+                mounted = tool
+            free = e.end
+    return out
+
+
+def make_team_plan(
+    product: Product,
+    schedule: Iterable[ScheduledTask],
+    changes: Iterable[ToolChange] | None = None,
+    *,
+    optimal: bool = False,
+    bound: float | None = None,
+) -> Plan:
+    """Check a team product's schedule and tool changes (None: each change placed right
+    before its task) and compute the plan's total cost, makespan and J: task costs plus
+    tool-change costs plus time_cost × makespan. Every rule is checked here, independently
+    of the solver: who can do what, durations, precedence, one task at a time per agent and
+    per zone, and exactly the tool changes the robots' sequences need, each in its gap."""
+    entries = tuple(schedule)
+    team = {a.id: a for a in product.team}
+    by_task: dict[str, ScheduledTask] = {}
+    total = 0.0
+    for e in entries:
+        if e.task not in product.index:
+            raise ScheduleError(f"unknown task '{e.task}'")
+        if e.task in by_task:
+            raise ScheduleError(f"task '{e.task}' is scheduled twice")
+        by_task[e.task] = e
+        agent = team.get(e.agent)
+        if agent is None or agent.kind != e.role:
+            raise ScheduleError(f"task '{e.task}': '{e.agent}' is no {e.role} of the team")
+        spec = product.spec_of(product.task(e.task), agent)
+        if spec is None:
+            raise ScheduleError(f"task '{e.task}': {e.agent} cannot do it")
+        if e.start < 0 or e.end - e.start != spec.duration:
+            raise ScheduleError(
+                f"task '{e.task}': runs {e.start}..{e.end}, {e.agent} needs {spec.duration} steps"
+            )
+        total += spec.cost
+    missing = [t.id for t in product.tasks if t.id not in by_task]
+    if missing:
+        raise ScheduleError(f"task '{missing[0]}' is not scheduled")
+    for t in product.tasks:
+        for p in t.after:
+            if by_task[p].end > by_task[t.id].start:
+                raise ScheduleError(f"task '{t.id}' starts before its predecessor '{p}' ends")
+    groups: dict[str, list[ScheduledTask]] = {}
+    for e in entries:
+        groups.setdefault(f"{e.agent}", []).append(e)
+        zone = product.task(e.task).zone
+        if zone is not None:
+            groups.setdefault(f"zone '{zone}'", []).append(e)
+    for who, mine in groups.items():
+        mine.sort(key=lambda e: e.start)
+        for a, b in itertools.pairwise(mine):
+            if b.start < a.end:
+                raise ScheduleError(f"{who} has '{a.task}' and '{b.task}' at once")
+    needed = required_changes(product, entries)
+    if changes is None:
+        changes = [
+            ToolChange(e.agent, tool, e.start - team[e.agent].tool_change, e.start)
+            for e, tool, _ in needed
+        ]
+    given = sorted(changes, key=lambda c: (c.agent, c.start))
+    want = sorted(needed, key=lambda n: (n[0].agent, n[0].start))
+    if len(given) != len(want):
+        raise ScheduleError(f"{len(given)} tool changes given, the sequences need {len(want)}")
+    for c, (e, tool, free) in zip(given, want, strict=True):
+        agent = team[e.agent]
+        if (c.agent, c.tool) != (e.agent, tool):
+            raise ScheduleError(f"{e.agent} needs the {tool} for '{e.task}': no such change")
+        if c.end - c.start != agent.tool_change or c.start < free or c.end > e.start:
+            raise ScheduleError(
+                f"{e.agent}'s change to the {tool} at {c.start}..{c.end} does not fit "
+                f"between {free} and '{e.task}' at {e.start} ({agent.tool_change} steps)"
+            )
+        total += agent.tool_change_cost
+    makespan = max((e.end for e in entries), default=0)
+    return Plan(
+        product=product.name,
+        schedule=entries,
+        objective=total + product.time_cost * makespan,
+        total_cost=total,
+        makespan=makespan,
+        optimal=optimal,
+        bound=bound,
+        tool_changes=tuple(given),
+    )
+
+
 def retime(product: Product, orders: Mapping[Role, Sequence[str]]) -> Plan:
     """The earliest-start schedule of given per-role task orders.
 
@@ -222,15 +354,32 @@ def plan_from_json(product: Product, data: Mapping[str, Any]) -> Plan:
     """A plan read back from its JSON (:meth:`Plan.to_json`), checked again against the product."""
     try:
         entries = [
-            ScheduledTask(str(e["task"]), e["role"], int(e["start"]), int(e["end"]))
+            ScheduledTask(
+                str(e["task"]), e["role"], int(e["start"]), int(e["end"]), str(e.get("agent", ""))
+            )
             for e in data["schedule"]
         ]
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ScheduleError(f"not a plan JSON ({exc!r} in 'schedule')") from None
     bad = next((e.role for e in entries if e.role not in ROLES), None)
     if bad is not None:
         raise ScheduleError(f"unknown role '{bad}' in 'schedule'")
     bound = data.get("bound")
+    if not product.is_pair:
+        try:
+            changes = [
+                ToolChange(str(c["agent"]), str(c["tool"]), int(c["start"]), int(c["end"]))
+                for c in data.get("tool_changes", [])
+            ]
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ScheduleError(f"not a plan JSON ({exc!r} in 'tool_changes')") from None
+        return make_team_plan(
+            product,
+            entries,
+            changes,
+            optimal=bool(data.get("optimal", False)),
+            bound=None if bound is None else float(bound),
+        )
     return make_plan(
         product,
         entries,

@@ -33,6 +33,7 @@ from hrcd.limits import usable_cores
 from hrcd.midstate import DisassemblyState, takeover
 from hrcd.product import Product, Role, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
+from hrcd.teamsolver import TeamSolverError, solve_team
 
 __all__ = [
     "MACHINE_FREE_WORKERS",
@@ -109,7 +110,9 @@ def solve(
     ``Plan.optimal`` says whether optimality is proven; ``Plan.bound`` is a lower bound on J
     (equal to J when optimal). ``method``: ``joint`` is the CP-SAT model above, ``levels``
     the exact decomposition of a layered product (:func:`solve_by_levels`); ``auto`` takes
-    the decomposition for layered products and the joint model otherwise.
+    the decomposition for layered products and the joint model otherwise. A team product
+    (:attr:`~hrcd.product.Product.is_pair` false) is solved by :mod:`hrcd.teamsolver`,
+    whose decomposition is exact only without tool changes (``auto`` knows when).
 
     With ``state`` (:class:`~hrcd.midstate.DisassemblyState`) the plan is the optimal rest
     of a disassembly under way, assuming no further failures: its schedule holds the
@@ -121,6 +124,21 @@ def solve(
     world's agents cannot walk back up a row, so only such plans can be carried out there
     as they are (``hrcd.env.walk``). A layered product's plans are all in level order.
     """
+    if not product.is_pair:
+        if state is not None or level_order:
+            what = "a plan from a mid-disassembly state" if state is not None else "level_order"
+            product.require_pair(what)
+        team_method = "auto" if method == "auto" else method
+        try:
+            return solve_team(
+                product,
+                time_limit,
+                workers=workers or min(8, usable_cores()),
+                seed=seed,
+                method=team_method,
+            )
+        except TeamSolverError as exc:
+            raise SolverError(str(exc)) from None
     if state is not None:
         if level_order:
             raise ValueError("level_order is for a whole product, not a disassembly under way")
@@ -143,6 +161,7 @@ def solve_knowing_failures(
     task not listed, or ``fail_at[t] >= units``, succeeds), is charged its share and is
     followed by the human's takeover (:func:`hrcd.midstate.takeover`). In the schedule a
     failed task appears twice: the robot's attempt, then the human's rest."""
+    product.require_pair("planning with known failures")
     return _solve_joint(product, time_limit, workers=workers, seed=seed, failures=fail_at)
 
 

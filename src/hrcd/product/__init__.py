@@ -3,9 +3,11 @@ validation (:mod:`~hrcd.product.schema`), and the YAML 1.2 reader
 (:mod:`~hrcd.product.yaml12`). The names most code needs are here."""
 
 from hrcd.product.model import (
+    DEFAULT_TEAM,
     MAX_FAIL_PROB,
     ROBOT_CANNOT,
     ROLES,
+    Agent,
     Product,
     ProductError,
     Role,
@@ -17,11 +19,13 @@ from hrcd.product.schema import MAX_DURATION, MAX_TASKS, load_product, parse_pro
 from hrcd.product.yaml12 import read_yaml
 
 __all__ = [
+    "DEFAULT_TEAM",
     "MAX_DURATION",
     "MAX_FAIL_PROB",
     "MAX_TASKS",
     "ROBOT_CANNOT",
     "ROLES",
+    "Agent",
     "Product",
     "ProductError",
     "Role",

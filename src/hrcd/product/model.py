@@ -10,9 +10,11 @@ from functools import cached_property
 from typing import Any, Literal
 
 __all__ = [
+    "DEFAULT_TEAM",
     "MAX_FAIL_PROB",
     "ROBOT_CANNOT",
     "ROLES",
+    "Agent",
     "Product",
     "ProductError",
     "Role",
@@ -48,6 +50,32 @@ class RoleSpec:
 
 
 @dataclass(frozen=True)
+class Agent:
+    """One member of the team that takes a product apart: an operator or a robot with the
+    end-effectors it can mount."""
+
+    id: str
+    kind: Role
+    tools: tuple[str, ...] = ()
+    """End-effectors a robot can mount (none: it does only tasks that need no tool)."""
+    start_tool: str | None = None
+    """The end-effector mounted at time 0 (the first of ``tools`` unless given)."""
+    tool_change: int = 0
+    """Steps one change of end-effector takes."""
+    tool_change_cost: float = 0.0
+    """The cost of one change (charged also when ``tool_change`` is 0)."""
+
+    @property
+    def changes_tools(self) -> bool:
+        """Whether this agent's schedule can hold a tool change that costs time or money."""
+        return len(self.tools) > 1 and (self.tool_change > 0 or self.tool_change_cost > 0)
+
+
+DEFAULT_TEAM: tuple[Agent, Agent] = (Agent("human", "human"), Agent("robot", "robot"))
+"""The paper's pair: a product file without ``team`` means this one."""
+
+
+@dataclass(frozen=True)
 class Task:
     """A disassembly task with its per-role specs (``None``: that role cannot do it)."""
 
@@ -61,6 +89,12 @@ class Task:
     """Direct predecessors (layered mode: every task of the previous layer)."""
     human: RoleSpec | None
     robot: RoleSpec | None
+    tool: str | None = None
+    """The end-effector a robot needs for it (humans need none)."""
+    zone: str | None = None
+    """Tasks of one zone never run at the same time, whoever does them."""
+    by: tuple[tuple[str, RoleSpec | None], ...] = ()
+    """Per-agent specs that differ from the kind's: (agent id, spec; None: cannot)."""
 
     def spec(self, role: Role) -> RoleSpec | None:
         return self.human if role == "human" else self.robot
@@ -90,10 +124,45 @@ class Product:
     step_seconds: float = 1.0
     description: str = ""
     source: str = field(default="<memory>", compare=False)
+    team: tuple[Agent, ...] = DEFAULT_TEAM
 
     @cached_property
     def index(self) -> dict[str, int]:
         return {t.id: i for i, t in enumerate(self.tasks)}
+
+    @cached_property
+    def is_pair(self) -> bool:
+        """The paper's problem: the default pair, no tools, zones or per-agent specs. Every
+        part of hrcd plans it; a team product is planned by the solver alone so far."""
+        return self.team == DEFAULT_TEAM and not any(t.tool or t.zone or t.by for t in self.tasks)
+
+    def agent(self, agent_id: str) -> Agent:
+        return next(a for a in self.team if a.id == agent_id)
+
+    def spec_of(self, task: Task, agent: Agent) -> RoleSpec | None:
+        """What ``task`` costs and takes when ``agent`` does it (None: it cannot): a robot
+        needs the task's tool among its own; then its per-agent spec where the file gives
+        one, else its kind's."""
+        if agent.kind == "robot" and task.tool is not None and task.tool not in agent.tools:
+            return None
+        for who, spec in task.by:
+            if who == agent.id:
+                return spec
+        return task.spec(agent.kind)
+
+    def require_pair(self, what: str) -> None:
+        """Refuse a team product in a part of hrcd that plans the pair only (one line)."""
+        if not self.is_pair:
+            raise ProductError(
+                f"{self.source}: {what} plans the human-robot pair only; this product has "
+                f"{self.team_words()} (hrcd validate and hrcd solve plan it)"
+            )
+
+    def team_words(self) -> str:
+        if self.team == DEFAULT_TEAM:
+            return "tools, zones or per-agent specs"
+        humans = sum(a.kind == "human" for a in self.team)
+        return f"a team of {humans} human(s) and {len(self.team) - humans} robot(s)"
 
     def task(self, task_id: str) -> Task:
         return self.tasks[self.index[task_id]]
@@ -126,25 +195,45 @@ class Product:
             d["base_cost"] = t.base_cost
             d["screws"] = t.screws
             for role in ROLES:
-                s = t.spec(role)
-                if s is None:
-                    d[role] = None
-                    continue
-                key = "beta" if role == "human" else "alpha"
-                rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
-                if role == "robot":
-                    rd["fail_prob"] = s.fail_prob
-                elif s.verify or s.verify_cost:
-                    rd["verify"], rd["verify_cost"] = s.verify, s.verify_cost
-                d[role] = rd
+                d[role] = _spec_dict(t.spec(role), role)
+            if t.tool is not None:
+                d["tool"] = t.tool
+            if t.zone is not None:
+                d["zone"] = t.zone
+            if t.by:
+                kinds = {a.id: a.kind for a in self.team}
+                d["by"] = {who: _spec_dict(spec, kinds[who]) for who, spec in t.by}
             tasks.append(d)
         out: dict[str, Any] = {"name": self.name}
         if self.description:
             out["description"] = self.description
         out["time_cost"] = self.time_cost
         out["step_seconds"] = self.step_seconds
+        if self.team != DEFAULT_TEAM:
+            out["team"] = [_agent_dict(a) for a in self.team]
         out["tasks"] = tasks
         return out
+
+
+def _spec_dict(s: RoleSpec | None, role: Role) -> dict[str, Any] | None:
+    if s is None:
+        return None
+    key = "beta" if role == "human" else "alpha"
+    rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
+    if role == "robot":
+        rd["fail_prob"] = s.fail_prob
+    elif s.verify or s.verify_cost:
+        rd["verify"], rd["verify_cost"] = s.verify, s.verify_cost
+    return rd
+
+
+def _agent_dict(a: Agent) -> dict[str, Any]:
+    d: dict[str, Any] = {"id": a.id, "kind": a.kind}
+    if a.kind == "robot" and a.tools:
+        d |= {"tools": list(a.tools), "start_tool": a.start_tool}
+    if a.tool_change or a.tool_change_cost:
+        d |= {"tool_change": a.tool_change, "tool_change_cost": a.tool_change_cost}
+    return d
 
 
 MAX_FAIL_PROB = 0.99
@@ -163,10 +252,13 @@ def scale_failures(product: Product, factor: float) -> Product:
     if factor == 1:
         return product
 
+    def spec(s: RoleSpec | None) -> RoleSpec | None:
+        if s is None or s.fail_prob == 0:
+            return s
+        return replace(s, fail_prob=min(MAX_FAIL_PROB, s.fail_prob * factor))
+
     def scaled(t: Task) -> Task:
-        if t.robot is None or t.robot.fail_prob == 0:
-            return t
-        p = min(MAX_FAIL_PROB, t.robot.fail_prob * factor)
-        return replace(t, robot=replace(t.robot, fail_prob=p))
+        by = tuple((who, spec(s)) for who, s in t.by)
+        return replace(t, robot=spec(t.robot), by=by)
 
     return replace(product, tasks=tuple(scaled(t) for t in product.tasks))

@@ -14,16 +14,33 @@ Costs follow the paper's Table 5: ``cost = multiplier * base_cost`` where the mu
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hrcd.product.model import ROBOT_CANNOT, Product, ProductError, Role, RoleSpec, Task
+from hrcd.product.model import (
+    DEFAULT_TEAM,
+    ROBOT_CANNOT,
+    Agent,
+    Product,
+    ProductError,
+    Role,
+    RoleSpec,
+    Task,
+)
 from hrcd.product.yaml12 import printable, read_yaml
 
-__all__ = ["MAX_DURATION", "MAX_FILE_BYTES", "MAX_TASKS", "load_product", "parse_product"]
+__all__ = [
+    "MAX_DURATION",
+    "MAX_FILE_BYTES",
+    "MAX_TASKS",
+    "MAX_TEAM",
+    "load_product",
+    "parse_product",
+]
 
 # ----------------------------------------------------------------------------- limits
 # Every number is finite and bounded so that each later stage stays bounded too: CP-SAT
@@ -41,9 +58,14 @@ MAX_SCREWS = 100
 MAX_TIME_COST = 1e5
 MIN_STEP_SECONDS, MAX_STEP_SECONDS = 1e-3, 1e5
 MAX_ID_LENGTH, MAX_NAME_LENGTH = 64, 200
+MAX_TEAM = 16
+"""Agents in one team: the solver's model has one optional interval per (task, agent)."""
+MAX_TOOLS = 16
+"""End-effectors of one robot."""
 ID_PATTERN = rf"^[A-Za-z0-9_][A-Za-z0-9_.-]{{0,{MAX_ID_LENGTH - 1}}}$"
 """Letters, digits, '_', '.', '-', not starting with '.' or '-' (so never an option or a path
-like '..')."""
+like '..'): task, agent, tool and zone ids."""
+_ID = re.compile(ID_PATTERN)
 
 
 # --------------------------------------------------------------------------- raw schema
@@ -76,6 +98,19 @@ class _TaskIn(_Strict):
     screws: int = Field(0, ge=0, le=MAX_SCREWS)
     human: _HumanIn | None = Field(default_factory=_HumanIn)
     robot: _RobotIn | None = Field(default_factory=_RobotIn)
+    tool: str | None = Field(None, pattern=ID_PATTERN)
+    zone: str | None = Field(None, pattern=ID_PATTERN)
+    by: dict[str, dict[str, Any] | None] = Field(default_factory=dict, max_length=MAX_TEAM)
+    """Checked against the team once it is known: each value as the agent's kind's spec."""
+
+
+class _AgentIn(_Strict):
+    id: str = Field(pattern=ID_PATTERN)
+    kind: Literal["human", "robot"]
+    tools: list[str] | None = Field(None, max_length=MAX_TOOLS)
+    start_tool: str | None = Field(None, pattern=ID_PATTERN)
+    tool_change: int | None = Field(None, ge=0, le=MAX_DURATION)
+    tool_change_cost: float | None = Field(None, ge=0.0, le=MAX_COST)
 
 
 class _ProductIn(_Strict):
@@ -85,6 +120,7 @@ class _ProductIn(_Strict):
     step_seconds: float = Field(1.0, ge=MIN_STEP_SECONDS, le=MAX_STEP_SECONDS)
     tasks: list[_TaskIn] = Field(min_length=1, max_length=MAX_TASKS)
     priority_matrix: list[list[int]] | None = Field(None, alias="M_p")
+    team: list[_AgentIn] | None = Field(None, min_length=1, max_length=MAX_TEAM)
 
     model_config = ConfigDict(
         extra="forbid", populate_by_name=True, strict=True, allow_inf_nan=False
@@ -149,27 +185,31 @@ def _fail(source: str, task: str | None, fld: str | None, msg: str) -> ProductEr
 
 
 def _role_spec(t: _TaskIn, role: Role, src: str) -> RoleSpec | None:
+    return _spec(t, role, t.human if role == "human" else t.robot, src, role)
+
+
+def _spec(
+    t: _TaskIn, role: Role, given: _HumanIn | _RobotIn | None, src: str, where: str
+) -> RoleSpec | None:
+    """A task's spec for one kind (``where`` names the field: ``robot``, ``by.arm_b``)."""
     default_duration = max(1, t.screws)
-    if role == "human":
-        h = t.human
-        if h is None:
-            return None
-        cost = h.cost if h.cost is not None else h.beta * t.base_cost
+    if isinstance(given, _HumanIn):
+        cost = given.cost if given.cost is not None else given.beta * t.base_cost
         return RoleSpec(
             cost=cost,
-            duration=h.duration or default_duration,
-            multiplier=h.beta,
-            verify=h.verify,
-            verify_cost=h.verify_cost,
+            duration=given.duration or default_duration,
+            multiplier=given.beta,
+            verify=given.verify,
+            verify_cost=given.verify_cost,
         )
-    r = t.robot
+    r = given
     if r is None or r.alpha >= ROBOT_CANNOT:
         if r is not None and r.fail_prob > 0:
-            raise _fail(src, t.id, "robot.fail_prob", "set for a task the robot cannot do")
+            raise _fail(src, t.id, f"{where}.fail_prob", "set for a task the robot cannot do")
         return None
     if r.fail_prob > 0 and t.human is None:
         raise _fail(
-            src, t.id, "robot.fail_prob", "robot failures are referred to the human, who is null"
+            src, t.id, f"{where}.fail_prob", "robot failures are referred to the human, who is null"
         )
     cost = r.cost if r.cost is not None else r.alpha * t.base_cost
     return RoleSpec(
@@ -178,6 +218,89 @@ def _role_spec(t: _TaskIn, role: Role, src: str) -> RoleSpec | None:
         multiplier=r.alpha,
         fail_prob=r.fail_prob,
     )
+
+
+def _team(raw: _ProductIn, src: str) -> tuple[Agent, ...]:
+    if raw.team is None:
+        return DEFAULT_TEAM
+    out: list[Agent] = []
+    for a in raw.team:
+        where = f"team '{a.id}'"
+        if any(b.id == a.id for b in out):
+            raise ProductError(f"{src}: {where}: duplicate agent id")
+        robot_only: dict[str, object] = {"tools": a.tools, "start_tool": a.start_tool}
+        robot_only |= {"tool_change": a.tool_change, "tool_change_cost": a.tool_change_cost}
+        if a.kind == "human":
+            given = next((k for k, v in robot_only.items() if v is not None), None)
+            if given is not None:
+                raise ProductError(f"{src}: {where} field '{given}': only robots have tools")
+            out.append(Agent(a.id, "human"))
+            continue
+        tools = tuple(a.tools or ())
+        bad = next((x for x in tools if not _ID.match(x)), None)
+        if bad is not None:
+            raise ProductError(f"{src}: {where} field 'tools': '{printable(bad)}' is not an id")
+        if len(set(tools)) != len(tools):
+            raise ProductError(f"{src}: {where} field 'tools': lists a tool twice")
+        start = a.start_tool if a.start_tool is not None else (tools[0] if tools else None)
+        if start is not None and start not in tools:
+            raise ProductError(
+                f"{src}: {where} field 'start_tool': '{start}' is not one of its tools"
+            )
+        out.append(
+            Agent(a.id, "robot", tools, start, a.tool_change or 0, a.tool_change_cost or 0.0)
+        )
+    return tuple(out)
+
+
+def _per_agent(
+    t: _TaskIn, team: tuple[Agent, ...], src: str
+) -> tuple[tuple[str, RoleSpec | None], ...]:
+    """A task's ``by``: each agent's spec, the kind's merged key by key with the override."""
+    out: list[tuple[str, RoleSpec | None]] = []
+    kinds = {a.id: a for a in team}
+    for who, override in t.by.items():
+        where = f"by.{printable(who)}"
+        agent = kinds.get(who)
+        if agent is None:
+            raise _fail(src, t.id, where, "not an agent of the team")
+        base = t.human if agent.kind == "human" else t.robot
+        if base is None:
+            raise _fail(src, t.id, where, f"the {agent.kind} spec is null: by cannot enable it")
+        if override is None:
+            out.append((who, None))
+            continue
+        model = _HumanIn if agent.kind == "human" else _RobotIn
+        merged = base.model_dump(exclude_unset=True) | override
+        try:
+            given = model.model_validate(merged)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            fld = ".".join(str(x) for x in err["loc"])
+            msg = "unknown key" if err["type"] == "extra_forbidden" else str(err["msg"])
+            raise _fail(src, t.id, f"{where}.{fld}" if fld else where, printable(msg)) from None
+        out.append((who, _spec(t, agent.kind, given, src, where)))
+    return tuple(out)
+
+
+def _check_team(product: Product, src: str) -> None:
+    """What only the whole team can say: a tool some robot has, someone for every task, a
+    human for every task a robot may fail on."""
+    all_tools = {x for a in product.team for x in a.tools}
+    for t in product.tasks:
+        if t.tool is not None and t.tool not in all_tools:
+            raise _fail(src, t.id, "tool", f"'{t.tool}' is the tool of no robot of the team")
+        able = [a for a in product.team if product.spec_of(t, a) is not None]
+        if not able:
+            raise _fail(src, t.id, "human", "nobody of the team can do this task")
+        fails = any(
+            a.kind == "robot" and (spec := product.spec_of(t, a)) is not None and spec.fail_prob > 0
+            for a in able
+        )
+        if fails and not any(a.kind == "human" for a in able):
+            raise _fail(
+                src, t.id, "robot.fail_prob", "robot failures go to a human; no human can do it"
+            )
 
 
 def _resolve(raw: _ProductIn, src: str) -> Product:
@@ -221,9 +344,14 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
             preds[t.id] = after
 
     specs = {t.id: (_role_spec(t, "human", src), _role_spec(t, "robot", src)) for t in raw.tasks}
-    for tid, (h, r) in specs.items():
-        if h is None and r is None:
-            raise _fail(src, tid, "human", "nobody can do this task (human null, robot null/α=99)")
+    team = _team(raw, src)
+    if team == DEFAULT_TEAM:
+        for tid, (h, r) in specs.items():
+            if h is None and r is None:
+                raise _fail(
+                    src, tid, "human", "nobody can do this task (human null, robot null/α=99)"
+                )
+    per_agent = {t.id: _per_agent(t, team, src) for t in raw.tasks}
 
     if mode == "layered":
         ranks = sorted({t.level for t in raw.tasks if t.level is not None})
@@ -246,10 +374,13 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
             after=tuple(preds[t.id]),
             human=specs[t.id][0],
             robot=specs[t.id][1],
+            tool=t.tool,
+            zone=t.zone,
+            by=per_agent[t.id],
         )
         for t in raw.tasks
     )
-    return Product(
+    product = Product(
         name=raw.name,
         description=raw.description,
         time_cost=raw.time_cost,
@@ -257,7 +388,10 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
         tasks=tasks,
         mode=mode,
         source=src,
+        team=team,
     )
+    _check_team(product, src)
+    return product
 
 
 def _matrix_preds(m: Sequence[Sequence[int]], ids: list[str], src: str) -> dict[str, list[str]]:

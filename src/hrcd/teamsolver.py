@@ -1,0 +1,282 @@
+"""The exact optimum of a team product: several humans and robots, end-effectors and tool
+changes, zones (README, "Teams").
+
+The model extends the pair's flexible-job-shop model (:mod:`hrcd.solver`): one optional
+interval per (task, agent that can do it), each with its own start and end tied to the
+task's when present; NoOverlap per agent and per zone.
+
+Tool changes are sequence-dependent setups, so each robot that can change tools carries a
+circuit over its candidate tasks (OR-Tools' ``AddCircuit``, node 0 the robot's start): an
+arc i → j says j is the robot's next task after i, a self-loop that the robot does not do
+the task. The mounted tool travels along the circuit as an integer per node: a task with a
+tool mounts it, a task without one leaves the tool as it found it (which is why a plain
+transition-time matrix between tasks would not be exact: the change before a task depends
+on the last task *with* a tool, not on the last task). A task needs a change exactly when
+the tool that reaches it differs from its own; on its incoming arc it then starts no
+earlier than ``tool_change`` steps after the previous task's end (time 0 for the first),
+and the change's cost enters J. This is exact for every sequence and needs no big-M over
+all pairs, only the circuit's arcs.
+
+    minimise   sum cost[i, a] x[i, a] + sum change_cost[a] c[i, a] + w * makespan
+
+Identical agents (the same kind, tools and change times, and no task naming either in its
+``by``) are interchangeable: of two such agents the first does the task of least index
+among those the two do, so that a solution and its relabelling are not both searched.
+
+A layered product whose robots change no tools at a cost splits into one team problem per
+level, as the pair's does (levels are separated in time and nothing carries across a
+boundary); with tool changes the mounted tools carry from one level into the next, and the
+joint model plans it. Plans are checked by :func:`hrcd.schedule.make_team_plan`, which
+knows nothing of this model.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+from ortools.sat.python import cp_model
+
+from hrcd.product import Agent, Product, RoleSpec
+from hrcd.schedule import Plan, ScheduledTask, make_team_plan
+
+__all__ = ["TeamSolverError", "solve_team"]
+
+
+class TeamSolverError(RuntimeError):
+    """CP-SAT found no schedule within its time limit."""
+
+
+def _scale(values: list[float]) -> int:
+    for k in range(7):
+        f = 10**k
+        if all(abs(v * f - round(v * f)) < 1e-6 for v in values):
+            return int(f)
+    return 1_000_000
+
+
+def solve_team(
+    product: Product,
+    time_limit: float | None = None,
+    *,
+    workers: int = 8,
+    seed: int = 0,
+    method: str = "auto",
+) -> Plan:
+    """The optimal plan of a team product (or, with ``time_limit``, the best found and its
+    bound). ``method``: ``joint`` the model above, ``levels`` the decomposition of a layered
+    product without costly tool changes, ``auto`` the decomposition where it is exact."""
+    splits = product.mode == "layered" and not any(a.changes_tools for a in product.team)
+    if method == "levels" and not splits:
+        raise ValueError("the levels decomposition needs a layered product without tool changes")
+    if method == "levels" or (method == "auto" and splits and product.n_levels > 1):
+        return _by_levels(product, time_limit, workers, seed)
+    return _joint(product, time_limit, workers, seed)
+
+
+def _by_levels(product: Product, time_limit: float | None, workers: int, seed: int) -> Plan:
+    schedule: list[ScheduledTask] = []
+    offset, optimal, bound = 0, True, 0.0
+    share = None if time_limit is None else time_limit / product.n_levels
+    for level in product.levels:
+        tasks = tuple(replace(product.tasks[i], after=(), level=0) for i in level)
+        part = _joint(replace(product, tasks=tasks), share, workers, seed)
+        schedule += [replace(e, start=e.start + offset, end=e.end + offset) for e in part.schedule]
+        offset += part.makespan
+        optimal = optimal and part.optimal
+        bound += part.bound if part.bound is not None else part.objective
+    plan = make_team_plan(product, schedule, optimal=optimal)
+    return replace(plan, bound=plan.objective if optimal else min(bound, plan.objective))
+
+
+def _identical(product: Product, a: Agent, b: Agent) -> bool:
+    named = {who for t in product.tasks for who, _ in t.by}
+    return a.id not in named and b.id not in named and replace(a, id="") == replace(b, id="")
+
+
+def _joint(product: Product, time_limit: float | None, workers: int, seed: int) -> Plan:
+    tasks, team = product.tasks, product.team
+    n = len(tasks)
+    options: dict[tuple[int, int], RoleSpec] = {}
+    for i, t in enumerate(tasks):
+        for k, agent in enumerate(team):
+            spec = product.spec_of(t, agent)
+            if spec is not None:
+                options[i, k] = spec
+    scale = _scale(
+        [s.cost for s in options.values()]
+        + [a.tool_change_cost for a in team]
+        + [product.time_cost]
+    )
+    changing = [k for k, a in enumerate(team) if a.changes_tools]
+    horizon = sum(max(s.duration for (j, _), s in options.items() if j == i) for i in range(n))
+    horizon += sum(team[k].tool_change * n for k in changing)
+
+    m = cp_model.CpModel()
+    start = [m.new_int_var(0, horizon, f"s_{t.id}") for t in tasks]
+    end = [m.new_int_var(0, horizon, f"e_{t.id}") for t in tasks]
+    makespan = m.new_int_var(0, horizon, "makespan")
+    x: dict[tuple[int, int], cp_model.IntVar] = {}
+    s_of: dict[tuple[int, int], cp_model.IntVar] = {}
+    e_of: dict[tuple[int, int], cp_model.IntVar] = {}
+    intervals: dict[tuple[int, int], cp_model.IntervalVar] = {}
+    for (i, k), spec in options.items():
+        name = f"{tasks[i].id}_{team[k].id}"
+        x[i, k] = m.new_bool_var(f"x_{name}")
+        s_of[i, k] = m.new_int_var(0, horizon, f"s_{name}")
+        e_of[i, k] = m.new_int_var(0, horizon, f"e_{name}")
+        intervals[i, k] = m.new_optional_interval_var(
+            s_of[i, k], spec.duration, e_of[i, k], x[i, k], f"iv_{name}"
+        )
+        m.add(start[i] == s_of[i, k]).only_enforce_if(x[i, k])
+        m.add(end[i] == e_of[i, k]).only_enforce_if(x[i, k])
+    for i in range(n):
+        m.add_exactly_one(x[i, k] for k in range(len(team)) if (i, k) in x)
+        m.add(end[i] <= makespan)
+        for p in product.predecessors[i]:
+            m.add(end[p] <= start[i])
+    for k in range(len(team)):
+        m.add_no_overlap(iv for (i, kk), iv in intervals.items() if kk == k)
+        # redundant, for the bound: an agent's work fits in the makespan
+        m.add(sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k) <= makespan)
+    zones: dict[str, list[int]] = {}
+    for i, t in enumerate(tasks):
+        if t.zone is not None:
+            zones.setdefault(t.zone, []).append(i)
+    for members in zones.values():
+        m.add_no_overlap(iv for (i, _), iv in intervals.items() if i in members)
+    changes: dict[tuple[int, int], cp_model.IntVar] = {}
+    ancestors = _ancestors(product)
+    for k in changing:
+        changes |= _tool_circuit(m, product, k, x, s_of, e_of, ancestors)
+    for a, b in itertools.pairwise(range(len(team))):
+        if _identical(product, team[a], team[b]):
+            _first_task_order(m, n, a, b, x)
+
+    terms = [round(s.cost * scale) * x[key] for key, s in options.items()]
+    terms += [round(team[k].tool_change_cost * scale) * c for (_, k), c in changes.items()]
+    m.minimize(sum(terms) + round(product.time_cost * scale) * makespan)
+
+    solver = cp_model.CpSolver()
+    solver.parameters.num_workers = workers
+    solver.parameters.random_seed = seed
+    solver.parameters.interleave_search = True  # the same plan on every call
+    solver.parameters.catch_sigint_signal = False
+    if time_limit is not None:
+        solver.parameters.max_time_in_seconds = float(time_limit)
+    status = solver.solve(m)
+    if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        raise TeamSolverError(
+            f"{product.source}: CP-SAT found no team schedule in {time_limit} s "
+            f"({solver.status_name(status)})"
+        )
+    schedule = [
+        ScheduledTask(
+            tasks[i].id,
+            team[k].kind,
+            solver.value(s_of[i, k]),
+            solver.value(e_of[i, k]),
+            team[k].id,
+        )
+        for (i, k) in options
+        if solver.boolean_value(x[i, k])
+    ]
+    # the changes follow from each robot's sequence: the checker finds them again, and its J
+    # is the model's only if the model charged exactly those
+    plan = make_team_plan(product, schedule, optimal=status == cp_model.OPTIMAL)
+    bound = solver.best_objective_bound / scale
+    expected = solver.objective_value / scale
+    assert math.isclose(plan.objective, expected, rel_tol=1e-6, abs_tol=1e-6), (
+        plan.objective,
+        expected,
+    )
+    return replace(plan, bound=min(bound, plan.objective))
+
+
+def _ancestors(product: Product) -> list[set[int]]:
+    out: list[set[int]] = []
+    for i in range(len(product.tasks)):
+        found: set[int] = set()
+        todo = list(product.predecessors[i])
+        while todo:
+            p = todo.pop()
+            if p not in found:
+                found.add(p)
+                todo.extend(product.predecessors[p])
+        out.append(found)
+    return out
+
+
+def _tool_circuit(
+    m: cp_model.CpModel,
+    product: Product,
+    k: int,
+    x: dict[tuple[int, int], cp_model.IntVar],
+    s_of: dict[tuple[int, int], cp_model.IntVar],
+    e_of: dict[tuple[int, int], cp_model.IntVar],
+    ancestors: list[set[int]],
+) -> dict[tuple[int, int], cp_model.IntVar]:
+    """Robot ``k``'s sequence as a circuit carrying its mounted tool; returns the literal of
+    each of its candidate tasks that says "a change of tool comes right before it"."""
+    agent = product.team[k]
+    tools = {tool: j for j, tool in enumerate(agent.tools)}
+    assert agent.start_tool is not None
+    mine = [i for (i, kk) in x if kk == k]
+    node = {i: j + 1 for j, i in enumerate(mine)}
+    last = len(tools) - 1
+    tool_in = {i: m.new_int_var(0, last, f"in_{i}_{agent.id}") for i in mine}
+    tool_out = {i: m.new_int_var(0, last, f"out_{i}_{agent.id}") for i in mine}
+    change: dict[tuple[int, int], cp_model.IntVar] = {}
+    for i in mine:
+        need = product.tasks[i].tool
+        c = m.new_bool_var(f"chg_{i}_{agent.id}")
+        change[i, k] = c
+        if need is None:
+            m.add(tool_out[i] == tool_in[i])
+            m.add(c == 0)
+            continue
+        m.add(tool_out[i] == tools[need])
+        same = m.new_bool_var(f"same_{i}_{agent.id}")
+        m.add(tool_in[i] == tools[need]).only_enforce_if(same)
+        m.add(tool_in[i] != tools[need]).only_enforce_if(~same)
+        # a change exactly when the task is done here and the tool reaching it differs
+        m.add_bool_and([x[i, k], ~same]).only_enforce_if(c)
+        m.add_bool_or([~x[i, k], same, c])
+    arcs: list[tuple[int, int, cp_model.LiteralT]] = []
+    idle = m.new_bool_var(f"idle_{agent.id}")
+    arcs.append((0, 0, idle))
+    for i in mine:
+        # the robot's start (node 0) is on the circuit whenever it does a task: a circuit
+        # that skipped it would leave the first task's tool unconstrained
+        m.add_implication(idle, ~x[i, k])
+        arcs.append((node[i], node[i], ~x[i, k]))
+        first = m.new_bool_var(f"first_{i}_{agent.id}")
+        arcs.append((0, node[i], first))
+        m.add(tool_in[i] == tools[agent.start_tool]).only_enforce_if(first)
+        m.add(s_of[i, k] >= agent.tool_change * change[i, k]).only_enforce_if(first)
+        arcs.append((node[i], 0, m.new_bool_var(f"last_{i}_{agent.id}")))
+        for j in mine:
+            if j == i or j in ancestors[i]:  # j cannot follow a task it precedes
+                continue
+            after = m.new_bool_var(f"arc_{i}_{j}_{agent.id}")
+            arcs.append((node[i], node[j], after))
+            m.add(tool_in[j] == tool_out[i]).only_enforce_if(after)
+            m.add(s_of[j, k] >= e_of[i, k] + agent.tool_change * change[j, k]).only_enforce_if(
+                after
+            )
+    m.add_circuit(arcs)
+    return change
+
+
+def _first_task_order(
+    m: cp_model.CpModel, n: int, a: int, b: int, x: dict[tuple[int, int], cp_model.IntVar]
+) -> None:
+    """Of two interchangeable agents ``a`` < ``b``, ``a`` does the task of least index that
+    either does (both doing none is allowed)."""
+    first = {}
+    for k in (a, b):
+        first[k] = m.new_int_var(0, n, f"first_task_{k}")
+        mine = [n + (i - n) * x[i, kk] for (i, kk) in x if kk == k]
+        m.add_min_equality(first[k], mine or [cp_model.LinearExpr.constant(n)])
+    m.add(first[a] <= first[b])
