@@ -86,8 +86,9 @@ def team_optimum(product: Product) -> float:
     chosen for each task as it is placed. Written out here from the product file's rules,
     not taken from hrcd: an agent can do a task if its ``by`` entry allows it, else if its
     kind's spec does, and a robot only if it has the task's tool; a robot whose mounted tool
-    is not the task's changes first (``tool_change`` steps after its previous task, ``tool_change_cost``
-    more), a task without a tool leaves the tool mounted; tasks of one zone never overlap.
+    is not the task's changes first (``tool_change`` steps after its previous task,
+    ``tool_change_cost`` more), a task without a tool leaves the tool mounted; tasks of one
+    zone never overlap.
     For a fixed order and allocation the earliest-start schedule is again the best one
     (sorting an optimal schedule by start time gives the order whose greedy schedule is no
     later anywhere), so the minimum over the tree is the optimum."""
