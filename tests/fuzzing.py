@@ -434,7 +434,7 @@ OPTIONS: list[tuple[str, ...]] = [
     ("simulate", "{paper}", "--episodes", "{}", "--strategies", "static", "--json"),
     ("simulate", "{paper}", "--episodes", "50", "--seed", "{}", "--json"),
     ("simulate", "{paper}", "--episodes", "50", "--fail-scale", "{}", "--json"),
-    ("simulate", "{paper}", "--episodes", "50", "--sweep", "{}", "--json"),
+    ("simulate", "{paper}", "--episodes", "50", "--sweep-fail-scale", "{}", "--json"),
     ("plan", "--generalist", "--product", "{paper}", "--samples", "{}"),
     ("generate", "{}", "--out", "{tmp}/generated.yaml"),
     ("generate", "5", "--seed", "{}", "--out", "{tmp}/generated.yaml"),

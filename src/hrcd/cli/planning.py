@@ -27,7 +27,7 @@ from hrcd.limits import (
 from hrcd.midstate import load_state
 from hrcd.numbers import fmt_num
 from hrcd.product import Product, load_product, scale_failures
-from hrcd.report.text import print_plan, product_table
+from hrcd.report.text import print_plan, product_table, team_table
 from hrcd.runs import RunDir
 from hrcd.solver import solve as solve_product
 
@@ -37,11 +37,18 @@ def validate(product: ProductArg) -> None:
     """Check a product file and print a summary table."""
     p = load_product(product)
     console.print(product_table(p))
-    who = {r: sum(1 for t in p.tasks if r in t.roles) for r in ("human", "robot")}
+    if p.is_pair:
+        who = {r: sum(1 for t in p.tasks if r in t.roles) for r in ("human", "robot")}
+        able = f"the human can do {who['human']}, the robot {who['robot']}"
+    else:
+        console.print(team_table(p))
+        counts = [sum(p.spec_of(t, a) is not None for t in p.tasks) for a in p.team]
+        able = f"a team of {len(p.team)}: " + ", ".join(
+            f"{a.id} can do {c}" for a, c in zip(p.team, counts, strict=True)
+        )
     console.print(
-        f"{product}: valid ({p.mode} mode, {len(p.tasks)} tasks; the human can do {who['human']}, "
-        f"the robot {who['robot']}; time_cost {fmt_num(p.time_cost)} per step of "
-        f"{fmt_num(p.step_seconds)} s)"
+        f"{product}: valid ({p.mode} mode, {len(p.tasks)} tasks; {able}; time_cost "
+        f"{fmt_num(p.time_cost)} per step of {fmt_num(p.step_seconds)} s)"
     )
 
 
@@ -61,6 +68,14 @@ def solve(
         bool, typer.Option("--expected", help="minimise E[J] under the robot's failures")
     ] = False,
     fail_scale: FailScale = 1.0,
+    compare_teams: Annotated[
+        bool,
+        typer.Option(
+            "--compare-teams",
+            help="the optimum with 1, 2 ... humans and robots of the product's team (J, "
+            "makespan, what each agent does)",
+        ),
+    ] = False,
 ) -> None:
     """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
 
@@ -72,6 +87,11 @@ def solve(
         raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
     written = load_product(product)
     p = scale_failures(written, fail_scale)  # also checks the value
+    if compare_teams:
+        if expected or from_state is not None:
+            raise UserError("--compare-teams plans whole products: no --expected or --from")
+        _compare_teams(p, time_limit, json_out)
+        return
     if expected:
         if from_state is not None:
             raise UserError("--expected plans from the start; --from is not supported with it")
@@ -94,7 +114,13 @@ def solve(
         title = f"Rest of the plan from the state at step {state.time} — {p.name}"
     print_plan(console, p, plan, title=title)
     failing = [t.id for t in p.tasks if t.may_fail]
-    if failing:
+    if failing and not p.is_pair:
+        console.print(
+            f"note: the robots may fail on {len(failing)} task(s); this plan assumes nothing "
+            "fails (planning under failures is built for the human-robot pair only so far)",
+            highlight=False,
+        )
+    elif failing:
         console.print(
             f"note: the robot may fail on {len(failing)} task(s) ({', '.join(failing[:4])}"
             f"{', ...' if len(failing) > 4 else ''}); this plan assumes nothing fails. "
@@ -233,3 +259,40 @@ def _write_simulation(
         fail_sweep(
             scales, means, manual, out / SWEEP_FIGURE, title=f"{p.name}: E[J] against failures"
         )
+
+
+def _compare_teams(p: Product, time_limit: float | None, json_out: bool) -> None:
+    from rich.table import Table
+
+    from hrcd.teamsizes import compare_teams
+
+    rows = compare_teams(p, time_limit)
+    if json_out:
+        out = [
+            {
+                "team": r.label,
+                "agents": list(r.agents),
+                "plan": None if r.plan is None else r.plan.to_json(),
+                **({"why": r.why} if r.why else {}),
+            }
+            for r in rows
+        ]
+        typer.echo(json.dumps(out, indent=2))
+        return
+    table = Table(title=f"Team sizes — {p.name}")
+    for col in ("team", "agents", "J", "makespan (s)", "tasks each", "proven"):
+        table.add_column(col)
+    for r in rows:
+        if r.plan is None:
+            table.add_row(r.label, ", ".join(r.agents), "—", "—", r.why, "")
+            continue
+        each = ", ".join(f"{a}: {sum(e.who == a for e in r.plan.schedule)}" for a in r.agents)
+        table.add_row(
+            r.label,
+            ", ".join(r.agents),
+            fmt_num(r.plan.objective),
+            fmt_num(r.plan.makespan * p.step_seconds),
+            each,
+            "yes" if r.plan.optimal else f"gap {r.plan.gap or 0:.1%}",
+        )
+    console.print(table)

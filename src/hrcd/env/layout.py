@@ -36,6 +36,7 @@ class Layout:
 
     @classmethod
     def of(cls, product: Product) -> Layout:
+        product.require_pair("the grid world")
         n_slots = max(len(level) for level in product.levels)
         height, width = product.n_levels + 1, n_slots + 1
         n = len(product.tasks)

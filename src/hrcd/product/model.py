@@ -154,8 +154,8 @@ class Product:
         """Refuse a team product in a part of hrcd that plans the pair only (one line)."""
         if not self.is_pair:
             raise ProductError(
-                f"{self.source}: {what} plans the human-robot pair only; this product has "
-                f"{self.team_words()} (hrcd validate and hrcd solve plan it)"
+                f"{self.source}: {what} is built for the human-robot pair only so far; this "
+                f"product has {self.team_words()} (hrcd validate and hrcd solve plan it)"
             )
 
     def team_words(self) -> str:

@@ -44,6 +44,7 @@ class _Committed:
 
 class Service:
     def __init__(self, product: Product, db: Path) -> None:
+        product.require_pair("the station")
         self.ledger = Ledger(db)
         stored = self.ledger.product()
         previous: Plan | None = None

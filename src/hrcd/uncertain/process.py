@@ -49,6 +49,7 @@ class Model:
     """A product's tables for the process: costs, durations, attempt outcomes, precedence."""
 
     def __init__(self, product: Product, fail_scale: float = 1.0) -> None:
+        product.require_pair("planning under failures")
         self.product = p = scale_failures(product, fail_scale)
         self.fail_scale = fail_scale
         self.n = n = len(p.tasks)
