@@ -247,3 +247,16 @@ def test_a_team_product_round_trips_through_its_file_form() -> None:
     for p in [load_product(TEAM), *_team_products(20, 6)]:
         again = parse_product(yaml.safe_load(yaml.safe_dump(p.to_dict())), "again")
         assert again == p
+
+
+@pytest.mark.slow
+def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
+    """validate's and solve's output, the plan JSON and the file form of the examples and
+    three generated products, byte for byte as the code before teams gave them."""
+    import pair_golden
+
+    want = json.loads(pair_golden.FILE.read_text())
+    got = pair_golden.outputs()
+    assert got.keys() == want.keys()
+    for name in want:
+        assert got[name] == want[name], name
