@@ -13,7 +13,7 @@ import numpy as np
 
 from hrcd.product import Product, parse_product
 
-__all__ = ["generate"]
+__all__ = ["TOOLS", "generate", "with_team"]
 
 
 def generate(
@@ -81,3 +81,46 @@ def generate(
         "tasks": tasks,
     }
     return parse_product(data, source=name)
+
+
+TOOLS = ("nutrunner", "gripper", "vacuum")
+"""The end-effectors of generated teams: a nutrunner for screw tasks, a gripper or a vacuum
+cup for handling tasks."""
+
+
+def with_team(
+    product: Product,
+    humans: int = 1,
+    robots: int = 2,
+    *,
+    seed: int = 0,
+    tool_change: int = 2,
+    tool_change_cost: float = 1.0,
+    zones: int = 2,
+) -> Product:
+    """``product`` in a cell of ``humans`` operators and ``robots`` robots (ids ``op1``...,
+    ``arm1``...). Screw tasks need the nutrunner, the others the gripper or the vacuum cup;
+    the first robot carries every tool (and changes tools in ``tool_change`` steps at
+    ``tool_change_cost``; 0 and 0: changes cost nothing), each other robot one tool at a
+    time, cycling through them, and does its own tool's tasks 20 % faster (rounded up) at
+    the robot's cost. About a third of the tasks share one of ``zones`` zones. Seeded."""
+    rng = np.random.default_rng(seed)
+    doc = product.to_dict()
+    team: list[dict[str, Any]] = [{"id": f"op{k + 1}", "kind": "human"} for k in range(humans)]
+    for k in range(robots):
+        tools = list(TOOLS) if k == 0 else [TOOLS[k % len(TOOLS)]]
+        arm: dict[str, Any] = {"id": f"arm{k + 1}", "kind": "robot", "tools": tools}
+        if k == 0:
+            arm |= {"tool_change": tool_change, "tool_change_cost": tool_change_cost}
+        team.append(arm)
+    doc["team"] = team
+    for t in doc["tasks"]:
+        t["tool"] = "nutrunner" if t["screws"] else str(rng.choice(TOOLS[1:]))
+        if zones and rng.random() < 1 / 3:
+            t["zone"] = f"zone{int(rng.integers(zones)) + 1}"
+        r = t["robot"]
+        specialists = [a["id"] for a in team[humans + 1 :] if t["tool"] in a["tools"]]
+        if r is not None and specialists:
+            faster = {"duration": max(1, -(-r["duration"] * 4 // 5))}
+            t["by"] = dict.fromkeys(specialists, faster)
+    return parse_product(doc, f"{product.source} with a team of {humans}+{robots}")

@@ -150,6 +150,9 @@ def _joint(product: Product, time_limit: float | None, workers: int, seed: int) 
     ancestors = _ancestors(product)
     for k in changing:
         changes |= _tool_circuit(m, product, k, x, s_of, e_of, ancestors)
+        work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
+        turns = sum(team[k].tool_change * c for (_, kk), c in changes.items() if kk == k)
+        m.add(work + turns <= makespan)
     for a, b in itertools.pairwise(range(len(team))):
         if _identical(product, team[a], team[b]):
             _first_task_order(m, n, a, b, x)
@@ -266,6 +269,15 @@ def _tool_circuit(
                 after
             )
     m.add_circuit(arcs)
+    # redundant, for the bound: the robot's work and changes fit in the makespan's horizon
+    # (enforced through its last task's end), and every tool other than the mounted one
+    # that it uses is changed to at least once
+    for tool in tools:
+        if tool == agent.start_tool:
+            continue
+        using = [i for i in mine if product.tasks[i].tool == tool]
+        for i in using:
+            m.add(sum(change[j, k] for j in using) >= x[i, k])
     return change
 
 
