@@ -2,8 +2,9 @@
 sweep files, ``--set`` settings, command-line options, run directories and the station's
 HTTP API.
 
-Product, state and sweep cases start from a valid document (the shipped examples, a
-generated product, states of the paper module, the shipped sweep files) and apply one to
+Product, state and sweep cases start from a valid document (the shipped examples, with
+and without a team, a generated product, one in a generated cell, states of the paper
+module, the shipped sweep files) and apply one to
 four mutations: a value replaced (by huge, tiny, non-finite, negative, textual, boolean,
 nested or missing values), a key deleted or added, an item duplicated, or the text itself
 cut or spliced. Settings cases give ``hrcd train`` one or two ``--set FIELD=VALUE`` (a
@@ -45,7 +46,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = [ROOT / "examples" / "ms372p5s_module.yaml", ROOT / "examples" / "pack_top_cover.yaml"]
+EXAMPLES = [
+    ROOT / "examples" / "ms372p5s_module.yaml",
+    ROOT / "examples" / "pack_top_cover.yaml",
+    ROOT / "examples" / "ms372p5s_team.yaml",
+]
 PAPER = EXAMPLES[0]
 SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml"))
 
@@ -104,9 +109,16 @@ def product_texts(draw: st.DrawFn) -> str:
     """The text of a mutated product file."""
     from hrcd import generate
 
-    source = draw(st.sampled_from(["paper", "cover", "layered", "dag"]))
-    if source in ("paper", "cover"):
-        doc = yaml.safe_load(EXAMPLES[source == "cover"].read_text())
+    source = draw(st.sampled_from(["paper", "cover", "layered", "dag", "team", "generated team"]))
+    if source in ("paper", "cover", "team"):
+        doc = yaml.safe_load(EXAMPLES[("paper", "cover", "team").index(source)].read_text())
+    elif source == "generated team":
+        from hrcd.generate import with_team
+
+        n, seed = draw(st.integers(1, 10)), draw(st.integers(0, 99))
+        mode = draw(st.sampled_from(["layered", "dag"]))
+        team = with_team(generate(n, mode, seed, fail_prob=0.2), 1 + seed % 2, 1 + seed % 3)
+        doc = team.to_dict()
     else:
         n = draw(st.integers(1, 12))
         doc = generate(n, source, draw(st.integers(0, 99)), fail_prob=0.2).to_dict()  # type: ignore[arg-type]
@@ -287,10 +299,15 @@ def check_product(text: str, tmp: Path) -> str:
     outcomes = {
         unchanged(["validate", str(path)], tmp),
         unchanged(["solve", str(path), "--time-limit", "5", "--json"], tmp, solve_json=True),
-        unchanged(["render", str(path)], tmp),
     }
-    assert len(outcomes) == 1, (text[:500], outcomes)  # the file is good or bad for all
-    return outcomes.pop()
+    assert len(outcomes) == 1, (text[:500], outcomes)  # the file is good or bad for both
+    outcome = outcomes.pop()
+    rendered = unchanged(["render", str(path)], tmp)
+    if rendered != outcome:  # the grid world takes the pair only: a good team file is refused
+        from hrcd import load_product
+
+        assert outcome == "accepted" and not load_product(path).is_pair, (text[:500], rendered)
+    return outcome
 
 
 def check_run(source: Path, damage: tuple[str, str, bytes | None], tmp: Path) -> str:
