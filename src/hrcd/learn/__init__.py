@@ -1,14 +1,22 @@
 """Learning: QMIX-HRC and its baselines (VDN, IQL, DQN) in one trainer.
 
-modules.py    agent networks and mixers
-buffer.py     episode replay
-learner.py    the networks of one algorithm, targets, optimiser, TD(λ) loss
-acting.py     ε-greedy collection in the vectorized env, the greedy rollout
-loop.py       the run loop: collect, update, evaluate, stop
-sinks.py      where evaluation rows go: metrics.csv, TensorBoard, progress, callbacks
-training.py   training into a run directory, resuming, loading a policy back
-parallel.py   independent runs in parallel processes
-compare.py    ``hrcd compare``
+config.py      the training settings (TrainConfig, checked), the setup a run derives
+modules.py     agent networks and mixers
+buffer.py      episode replay
+learner.py     the networks of one algorithm, targets, optimiser, TD(λ) loss
+acting.py      ε-greedy collection in the vectorized env, the greedy rollout
+loop.py        the run loop: collect, update, evaluate, stop, checkpoint
+sinks.py       where evaluation rows go: metrics.csv, TensorBoard, progress, callbacks
+training.py    a run's config, training into a run directory, resuming, loading back
+policy.py      policy files: saving, loading, planning a product with one
+general.py     one policy for many products (``hrcd train --products``)
+pool.py        the product pools such a run trains on
+parallel.py    independent runs in parallel processes
+on_ray.py      the same runs as Ray tasks
+compare.py     ``hrcd compare``
+sweep_spec.py  sweep files and their trials
+on_tune.py     ``hrcd sweep`` on Ray Tune
+uncertain.py   a trained policy as a strategy under failures
 """
 
 from __future__ import annotations
