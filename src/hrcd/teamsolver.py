@@ -72,7 +72,25 @@ def solve_team(
         raise ValueError("the levels decomposition needs a layered product without tool changes")
     if method == "levels" or (method == "auto" and splits and product.n_levels > 1):
         return _by_levels(product, time_limit, workers, seed)
+    if method == "auto" and product.mode == "layered" and product.n_levels > 1:
+        return _joint_with_relaxation(product, time_limit, workers, seed)
     return _joint(product, time_limit, workers, seed)
+
+
+def _joint_with_relaxation(
+    product: Product, time_limit: float | None, workers: int, seed: int
+) -> Plan:
+    """A layered product with costly tool changes: the same product with free changes
+    splits by levels and solves in moments, and its J* is a lower bound (free changes only
+    remove constraints and costs); its plan is the joint model's first hint. The plan is
+    proven optimal once the joint model's J meets either bound."""
+    free = tuple(replace(a, tool_change=0, tool_change_cost=0.0) for a in product.team)
+    relaxed = _by_levels(replace(product, team=free), None, workers, seed)
+    plan = _joint(product, time_limit, workers, seed, hint=relaxed)
+    floor = relaxed.objective if relaxed.optimal else (relaxed.bound or 0.0)
+    bound = max(plan.bound or 0.0, floor)
+    proven = plan.optimal or math.isclose(plan.objective, bound, rel_tol=1e-9, abs_tol=1e-9)
+    return replace(plan, bound=min(bound, plan.objective), optimal=proven)
 
 
 def _by_levels(product: Product, time_limit: float | None, workers: int, seed: int) -> Plan:
@@ -95,7 +113,13 @@ def _identical(product: Product, a: Agent, b: Agent) -> bool:
     return a.id not in named and b.id not in named and replace(a, id="") == replace(b, id="")
 
 
-def _joint(product: Product, time_limit: float | None, workers: int, seed: int) -> Plan:
+def _joint(
+    product: Product,
+    time_limit: float | None,
+    workers: int,
+    seed: int,
+    hint: Plan | None = None,
+) -> Plan:
     tasks, team = product.tasks, product.team
     n = len(tasks)
     options: dict[tuple[int, int], RoleSpec] = {}
@@ -168,6 +192,13 @@ def _joint(product: Product, time_limit: float | None, workers: int, seed: int) 
     solver.parameters.catch_sigint_signal = False
     if time_limit is not None:
         solver.parameters.max_time_in_seconds = float(time_limit)
+    if hint is not None:  # where each task went and when, in a plan of a relaxed product
+        chosen = {(e.task, e.who): e.start for e in hint.schedule}
+        for (i, k), var in x.items():
+            start_at = chosen.get((tasks[i].id, team[k].id))
+            m.add_hint(var, start_at is not None)
+            if start_at is not None:
+                m.add_hint(s_of[i, k], start_at)
     status = solver.solve(m)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         raise TeamSolverError(
