@@ -314,7 +314,7 @@ def test_the_written_policy_is_a_moving_average_of_the_agent() -> None:
     """With policy_average = d, each gradient step moves the policy's weights d of the way
     to stay and 1 − d to the agent's new ones; without it the policy is the agent."""
     from hrcd.learn.config import TrainConfig
-    from hrcd.learn.general import GeneralistTrainer
+    from hrcd.learn.generalist import GeneralistTrainer
 
     pool = [generate(5, "dag", 1), generate(6, "layered", 2)]
     kw: dict[str, Any] = {"obs": "features", "mixer": "attention", "num_envs": 8}

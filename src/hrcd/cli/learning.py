@@ -189,7 +189,7 @@ def _train_many(
     overwrite: bool,
 ) -> None:
     from hrcd.learn.config import parse_overrides
-    from hrcd.learn.general import train_generalist
+    from hrcd.learn.generalist import train_generalist
 
     try:
         overrides = parse_overrides(settings or [])

@@ -9,7 +9,7 @@ loop.py        the run loop: collect, update, evaluate, stop, checkpoint
 sinks.py       where evaluation rows go: metrics.csv, TensorBoard, progress, callbacks
 training.py    a run's config, training into a run directory, resuming, loading back
 policy.py      policy files: saving, loading, planning a product with one
-general.py     one policy for many products (``hrcd train --products``)
+generalist.py  one policy for many products (``hrcd train --products``)
 pool.py        the product pools such a run trains on
 parallel.py    independent runs in parallel processes
 on_ray.py      the same runs as Ray tasks
