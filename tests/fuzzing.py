@@ -284,12 +284,16 @@ def snapshot(root: Path, skip: tuple[str, ...] = (".lock",)) -> dict[str, str]:
     }
 
 
-def unchanged(args: list[str], root: Path, solve_json: bool = False) -> str:
-    """``classify(args)``, and a refusal leaves every file under ``root`` as it was."""
+def unchanged(
+    args: list[str], root: Path, solve_json: bool = False, made: Path | None = None
+) -> str:
+    """``classify(args)``, and a refusal leaves every file under ``root`` as it was and
+    makes no directory ``made`` (the run or comparison the command would have written)."""
     before = snapshot(root)
     outcome = classify(args, solve_json)
     if outcome == "refused":
         assert snapshot(root) == before, (args, "a refused input changed files")
+        assert made is None or not made.exists(), (args, "a refused command left its directory")
     return outcome
 
 
@@ -418,10 +422,7 @@ def check_setting(args: list[str], tmp: Path) -> str:
     out = tmp / "set-run"
     shutil.rmtree(out, ignore_errors=True)
     train = ["train", str(small_product(tmp)), "--episodes", "16", "--seconds", "2"]
-    outcome = unchanged([*train, "--out", str(out), *args], tmp)
-    if outcome == "refused":
-        assert not out.exists(), (args, "a refused run left its directory")
-    return outcome
+    return unchanged([*train, "--out", str(out), *args], tmp, made=out)
 
 
 # ------------------------------------------------------------- command-line options
@@ -510,10 +511,7 @@ def check_option(case: tuple[tuple[str, ...], str], tmp: Path) -> str:
         value if part == "{}" else fill.get(part, part.replace("{tmp}", str(tmp)))
         for part in template
     ]
-    outcome = unchanged(args, tmp, solve_json=args[0] == "solve")
-    if outcome == "refused":
-        assert not run.exists(), (args, "a refused command left its directory")
-    return outcome
+    return unchanged(args, tmp, solve_json=args[0] == "solve", made=run)
 
 
 # ------------------------------------------------------------------ the station's HTTP API

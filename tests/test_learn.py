@@ -508,13 +508,14 @@ def test_a_run_solves_for_the_same_plan_on_a_one_core_and_a_four_core_machine(
     """dag-40-seed2 has several optimal plans, and the solver's default worker count (the
     machine's cores) picks among them: a run's step limit and demonstration come from that
     plan, so the run solves with a fixed count."""
+    import hrcd.cpsat
     import hrcd.solver
 
     product = generate(40, "dag", 2)
     cfg = TrainConfig()
     plans, setups = [], []
     for cores in (1, 4):
-        monkeypatch.setattr(hrcd.solver, "usable_cores", lambda n=cores: n)
+        monkeypatch.setattr(hrcd.cpsat, "usable_cores", lambda n=cores: n)
         plans.append(hrcd.solver.solve(product).schedule)
         setups.append(solve_setup(product, cfg))
     assert plans[0] != plans[1]  # what the default would do: another plan per machine

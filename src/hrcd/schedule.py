@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from hrcd.product import ROLES, Product, Role
+from hrcd.product import ROLES, Product, Role, RoleSpec
 
 __all__ = [
     "OPTIMUM_TOLERANCE",
@@ -147,9 +147,12 @@ def task_cost(product: Product, task_id: str, role: Role) -> float:
     return spec.cost
 
 
-def check_schedule(product: Product, schedule: Iterable[ScheduledTask]) -> None:
-    """Raise :class:`ScheduleError` unless the schedule is feasible for the product."""
-    entries = list(schedule)
+def _by_task(
+    product: Product, entries: Sequence[ScheduledTask], duration: Callable[[ScheduledTask], int]
+) -> dict[str, ScheduledTask]:
+    """Each task's entry, checking what every plan must: known tasks, each once, each for
+    its ``duration`` (which raises where the entry's worker cannot do the task), and
+    precedence."""
     by_task: dict[str, ScheduledTask] = {}
     for e in entries:
         if e.task not in product.index:
@@ -157,13 +160,10 @@ def check_schedule(product: Product, schedule: Iterable[ScheduledTask]) -> None:
         if e.task in by_task:
             raise ScheduleError(f"task '{e.task}' is scheduled twice")
         by_task[e.task] = e
-        spec = product.task(e.task).spec(e.role)
-        if spec is None:
-            raise ScheduleError(f"task '{e.task}': the {e.role} cannot do it")
-        if e.start < 0 or e.end - e.start != spec.duration:
+        steps = duration(e)
+        if e.start < 0 or e.end - e.start != steps:
             raise ScheduleError(
-                f"task '{e.task}': runs {e.start}..{e.end}, "
-                f"the {e.role} needs {spec.duration} steps"
+                f"task '{e.task}': runs {e.start}..{e.end}, the {e.who} needs {steps} steps"
             )
     missing = [t.id for t in product.tasks if t.id not in by_task]
     if missing:
@@ -172,11 +172,31 @@ def check_schedule(product: Product, schedule: Iterable[ScheduledTask]) -> None:
         for p in t.after:
             if by_task[p].end > by_task[t.id].start:
                 raise ScheduleError(f"task '{t.id}' starts before its predecessor '{p}' ends")
-    for role in ROLES:
-        mine = sorted((e for e in entries if e.role == role), key=lambda e: e.start)
+    return by_task
+
+
+def _one_at_a_time(groups: Mapping[str, Iterable[ScheduledTask]]) -> None:
+    """No two entries of one group overlap; a group is named by how its error starts
+    ("the human does", "zone 'top' has")."""
+    for said, group in groups.items():
+        mine = sorted(group, key=lambda e: e.start)
         for a, b in itertools.pairwise(mine):
             if b.start < a.end:
-                raise ScheduleError(f"the {role} does '{a.task}' and '{b.task}' at once")
+                raise ScheduleError(f"{said} '{a.task}' and '{b.task}' at once")
+
+
+def check_schedule(product: Product, schedule: Iterable[ScheduledTask]) -> None:
+    """Raise :class:`ScheduleError` unless the schedule is feasible for the product."""
+    entries = list(schedule)
+
+    def duration(e: ScheduledTask) -> int:
+        spec = product.task(e.task).spec(e.role)
+        if spec is None:
+            raise ScheduleError(f"task '{e.task}': the {e.role} cannot do it")
+        return spec.duration
+
+    _by_task(product, entries, duration)
+    _one_at_a_time({f"the {r} does": [e for e in entries if e.role == r] for r in ROLES})
 
 
 def make_plan(
@@ -234,43 +254,25 @@ def make_team_plan(
     per zone, and exactly the tool changes the robots' sequences need, each in its gap."""
     entries = tuple(schedule)
     team = {a.id: a for a in product.team}
-    by_task: dict[str, ScheduledTask] = {}
-    total = 0.0
-    for e in entries:
-        if e.task not in product.index:
-            raise ScheduleError(f"unknown task '{e.task}'")
-        if e.task in by_task:
-            raise ScheduleError(f"task '{e.task}' is scheduled twice")
-        by_task[e.task] = e
+
+    def spec(e: ScheduledTask) -> RoleSpec:
         agent = team.get(e.agent)
         if agent is None or agent.kind != e.role:
             raise ScheduleError(f"task '{e.task}': '{e.agent}' is no {e.role} of the team")
-        spec = product.spec_of(product.task(e.task), agent)
-        if spec is None:
+        found = product.spec_of(product.task(e.task), agent)
+        if found is None:
             raise ScheduleError(f"task '{e.task}': {e.agent} cannot do it")
-        if e.start < 0 or e.end - e.start != spec.duration:
-            raise ScheduleError(
-                f"task '{e.task}': runs {e.start}..{e.end}, {e.agent} needs {spec.duration} steps"
-            )
-        total += spec.cost
-    missing = [t.id for t in product.tasks if t.id not in by_task]
-    if missing:
-        raise ScheduleError(f"task '{missing[0]}' is not scheduled")
-    for t in product.tasks:
-        for p in t.after:
-            if by_task[p].end > by_task[t.id].start:
-                raise ScheduleError(f"task '{t.id}' starts before its predecessor '{p}' ends")
+        return found
+
+    _by_task(product, entries, lambda e: spec(e).duration)
+    total = sum(spec(e).cost for e in entries)
     groups: dict[str, list[ScheduledTask]] = {}
     for e in entries:
-        groups.setdefault(f"{e.agent}", []).append(e)
+        groups.setdefault(f"{e.agent} does", []).append(e)
         zone = product.task(e.task).zone
         if zone is not None:
-            groups.setdefault(f"zone '{zone}'", []).append(e)
-    for who, mine in groups.items():
-        mine.sort(key=lambda e: e.start)
-        for a, b in itertools.pairwise(mine):
-            if b.start < a.end:
-                raise ScheduleError(f"{who} has '{a.task}' and '{b.task}' at once")
+            groups.setdefault(f"zone '{zone}' has", []).append(e)
+    _one_at_a_time(groups)
     needed = required_changes(product, entries)
     if changes is None:
         changes = [

@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 from ortools.sat.python import cp_model
 
+from hrcd.cpsat import cp_solver, integer_scale
 from hrcd.limits import usable_cores
 from hrcd.midstate import DisassemblyState, takeover
 from hrcd.product import Product, Role, RoleSpec
@@ -69,30 +70,6 @@ def _greedy(product: Product) -> Plan:
         role = min(t.roles, key=lambda r: spec.cost if (spec := t.spec(r)) else math.inf)
         seqs[role].append(t.id)
     return retime(product, seqs)
-
-
-def _cp_solver(time_limit: float | None, workers: int | None, seed: int) -> cp_model.CpSolver:
-    solver = cp_model.CpSolver()
-    solver.parameters.num_workers = workers or min(8, usable_cores())
-    solver.parameters.random_seed = seed
-    # parallel workers racing to a solution pick among equally good plans by timing; a
-    # product has many, and the plan found is what a training run walks and takes its
-    # step limit from, so the workers take turns instead: the same plan every time
-    solver.parameters.interleave_search = True
-    # CP-SAT's own Ctrl-C handler would replace Python's for the rest of the process, so
-    # a later Ctrl-C kills hrcd outright (no cleanup of worker processes or files)
-    solver.parameters.catch_sigint_signal = False
-    if time_limit is not None:
-        solver.parameters.max_time_in_seconds = float(time_limit)
-    return solver
-
-
-def _scale(values: list[float]) -> int:
-    for k in range(7):
-        f = 10**k
-        if all(abs(v * f - round(v * f)) < 1e-6 for v in values):
-            return int(f)
-    return 1_000_000
 
 
 def solve(
@@ -199,7 +176,7 @@ def _solve_joint(
                 )
                 rests[i] = takeover(product, t.id, u - f)
             options.append((i, role, spec))
-    scale = _scale(
+    scale = integer_scale(
         [spec.cost for _, _, spec in options]
         + [r.cost for r in rests.values()]
         + [product.time_cost]
@@ -290,7 +267,7 @@ def _solve_joint(
                 m.add_hint(present[i, role], role == e.role)
         m.add_hint(makespan, greedy.makespan)
 
-    solver = _cp_solver(time_limit, workers, seed)
+    solver = cp_solver(time_limit, workers, seed)
     status = solver.solve(m)
     if status == cp_model.UNKNOWN and greedy is not None:  # time ran out before CP-SAT had one
         bound = max(0.0, min(greedy.objective, solver.best_objective_bound / scale))
@@ -429,7 +406,7 @@ def _solve_level(
         best = int(np.argmin(value))
         robot = forced_robot | {free[k] for k in range(m) if bits[best, k]}
         return robot, float(value[best]), True
-    scale = _scale([*ch.tolist(), *cr.tolist(), w])
+    scale = integer_scale([*ch.tolist(), *cr.tolist(), w])
     model = cp_model.CpModel()
     x = [model.new_bool_var(f"robot_{product.tasks[i].id}") for i in free]
     horizon = int(fixed_h + fixed_r + dh.sum() + dr.sum())
@@ -441,7 +418,7 @@ def _solve_level(
         + sum(round(c * scale) * xi for c, xi in zip(cr, x, strict=True))
         + round(w * scale) * span
     )
-    solver = _cp_solver(time_limit, workers, seed)
+    solver = cp_solver(time_limit, workers, seed)
     status = solver.solve(model)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         # no allocation found in time: every free task to its cheaper role (always feasible)

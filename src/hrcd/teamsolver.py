@@ -38,6 +38,7 @@ from dataclasses import replace
 
 from ortools.sat.python import cp_model
 
+from hrcd.cpsat import cp_solver, integer_scale
 from hrcd.product import Agent, Product, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, make_team_plan
 
@@ -46,14 +47,6 @@ __all__ = ["TeamSolverError", "solve_team"]
 
 class TeamSolverError(RuntimeError):
     """CP-SAT found no schedule within its time limit."""
-
-
-def _scale(values: list[float]) -> int:
-    for k in range(7):
-        f = 10**k
-        if all(abs(v * f - round(v * f)) < 1e-6 for v in values):
-            return int(f)
-    return 1_000_000
 
 
 def solve_team(
@@ -128,7 +121,7 @@ def _joint(
             spec = product.spec_of(t, agent)
             if spec is not None:
                 options[i, k] = spec
-    scale = _scale(
+    scale = integer_scale(
         [s.cost for s in options.values()]
         + [a.tool_change_cost for a in team]
         + [product.time_cost]
@@ -185,13 +178,7 @@ def _joint(
     terms += [round(team[k].tool_change_cost * scale) * c for (_, k), c in changes.items()]
     m.minimize(sum(terms) + round(product.time_cost * scale) * makespan)
 
-    solver = cp_model.CpSolver()
-    solver.parameters.num_workers = workers
-    solver.parameters.random_seed = seed
-    solver.parameters.interleave_search = True  # the same plan on every call
-    solver.parameters.catch_sigint_signal = False
-    if time_limit is not None:
-        solver.parameters.max_time_in_seconds = float(time_limit)
+    solver = cp_solver(time_limit, workers, seed)
     if hint is not None:  # where each task went and when, in a plan of a relaxed product
         chosen = {(e.task, e.who): e.start for e in hint.schedule}
         for (i, k), var in x.items():
