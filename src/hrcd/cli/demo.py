@@ -70,6 +70,7 @@ def demo(
             highlight=False,
         )
     _demo_generalist(p, plan)
+    _demo_team(product.parent / "ms372p5s_team.yaml", plan)
     if not train_qmix:
         return
     from hrcd.learn.training import run_training
@@ -116,3 +117,18 @@ def _demo_generalist(p: Product, optimum: Plan) -> None:
     title = f"Planned zero-shot by the generalist (best of {PLAN_SAMPLES} rollouts)"
     print_plan(console, p, rollout.plan, title=title)
     console.print(gap_line(rollout.plan, optimum.objective))
+
+
+def _demo_team(path: Path, pair: Plan) -> None:
+    """The same module in a cell of an operator and two robots, planned exactly."""
+    if not path.exists():
+        return
+    team = load_product(path)
+    console.rule("[bold]A cell of three: an operator, a nutrunner arm, a gripper arm")
+    plan = solve_product(team)
+    print_plan(console, team, plan, title=f"Exact optimum with the team — {path.name}")
+    console.print(
+        f"J* with the team {fmt_num(plan.objective)} against the pair's "
+        f"{fmt_num(pair.objective)}; J for every team size: hrcd solve {path} --compare-teams",
+        highlight=False,
+    )
