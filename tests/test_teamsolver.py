@@ -260,3 +260,25 @@ def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
     assert got.keys() == want.keys()
     for name in want:
         assert got[name] == want[name], name
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("station", str(TEAM), "--db", "{tmp}/s.db"),
+        ("train", str(TEAM), "--out", "{tmp}/run"),
+        ("simulate", str(TEAM), "--out", "{tmp}/sim"),
+        ("solve", str(TEAM), "--expected"),
+        ("render", str(TEAM), "--out", "{tmp}/grid.png"),
+    ],
+)
+def test_the_parts_built_for_the_pair_refuse_a_team_in_one_line_and_write_nothing(
+    args: tuple[str, ...], tmp_path: Path
+) -> None:
+    from command import hrcd
+
+    r = hrcd(*(a.replace("{tmp}", str(tmp_path)) for a in args))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "built for the human-robot pair only so far" in r.stderr
+    assert "a team of 1 human(s) and 2 robot(s)" in r.stderr
+    assert list(tmp_path.iterdir()) == []

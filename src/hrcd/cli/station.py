@@ -58,6 +58,7 @@ def station(
     from hrcd.station.token import load_or_create_token
 
     p = load_product(product)
+    p.require_pair("the station")  # before any file is made
     db_path = db or product.with_suffix(".station.db")
     token_path = token_file or db_path.with_name(db_path.name + ".token")
     token = load_or_create_token(token_path)

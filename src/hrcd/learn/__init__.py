@@ -65,6 +65,7 @@ def train(
     field) override in turn; ``fail_scale`` trains with the robot's failures on, every
     fail_prob × the scale, as ``hrcd train --fail-scale``. The config is
     :func:`hrcd.learn.training.run_config`'s, as for every run."""
+    product.require_pair("training")
     start = load_policy_file(Path(init)) if init is not None else None
     given = {"algo": algo, "seed": seed, "seconds": seconds, "episodes": episodes}
     cfg = run_config(recipe, given | overrides, start, fail_scale, len(product.tasks))

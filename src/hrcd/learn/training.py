@@ -128,6 +128,7 @@ def run_training(
     A directory that already holds a run is refused unless ``overwrite`` (continue one with
     :func:`resume_training`); one that another process is writing is refused in any case.
     """
+    product.require_pair("training")  # before the run directory is made
     start = load_policy_file(init) if init is not None else None
     cfg = run_config(recipe, overrides, start, fail_scale, len(product.tasks))
     product, scaled_text = failure_product(product, fail_scale)
