@@ -101,7 +101,18 @@ def test_the_shipped_sweep_files_read() -> None:
         ({"products": ["nope.yaml"]}, "products[0]: "),
         ({"algos": ["qmix", "ppo"]}, "algos: expected a list of distinct names"),
         ({"seeds": 0}, "seeds: expected a count"),
-        ({"episodes": 1.5}, "episodes: expected a whole number"),
+        ({"episodes": 1.5}, "episodes: must be an integer from 1 to 10,000,000 or null, got 1.5"),
+        ({"seconds": 0}, "seconds: expected seconds > 0, got 0"),
+        ({"seeds": [2**40]}, "seeds: expected a count from 1 to 1000 or a list"),
+        (
+            {
+                "grid": {
+                    k: [0.1 * i for i in range(1, 11)]
+                    for k in ("lr", "td_lambda", "epsilon_finish", "hysteresis", "gamma")
+                }
+            },
+            "grid: 100,000 combinations; at most 10,000",
+        ),
         ({"grid": {"lr": "fast"}}, "grid: lr: expected a list"),
         ({"grid": {"lr": ["fast"]}}, "grid: lr must be a number in (0, 1], got 'fast'"),
         ({"grid": {"seed": [1, 2]}}, "set algos, seeds, episodes and seconds at the top"),
@@ -127,7 +138,7 @@ def test_hrcd_sweep_refuses_bad_input_with_exit_2_and_writes_nothing(tmp_path: P
     bad = _write(tmp_path / "s.yaml", "products: [\n")
     out = tmp_path / "out"
     for args, needle in (
-        ([str(bad), "--out", str(out)], "not YAML"),
+        ([str(bad), "--out", str(out)], "YAML syntax error"),
         ([str(bad), "--resume", str(tmp_path / "none")], "give a sweep file, or --resume DIR"),
     ):
         r = subprocess.run(

@@ -213,8 +213,8 @@ def _asha(value: object, n_configs: int, fail: Any) -> Asha | None:
 def _budget(key: str, value: object, fail: Any) -> Any:
     try:
         return check_override(key, value)
-    except ValueError as exc:
-        raise fail(key, str(exc)) from None
+    except ValueError as exc:  # "episodes must be ...": the item is named once
+        raise fail(key, str(exc).removeprefix(f"{key} ")) from None
 
 
 def _seeds(value: object, fail: Any) -> list[int]:
