@@ -210,6 +210,18 @@ def make_plan(
     entries = tuple(schedule)
     check_schedule(product, entries)
     total = sum(task_cost(product, e.task, e.role) for e in entries)
+    return _plan(product, entries, total, optimal, bound)
+
+
+def _plan(
+    product: Product,
+    entries: tuple[ScheduledTask, ...],
+    total: float,
+    optimal: bool,
+    bound: float | None,
+    tool_changes: tuple[ToolChange, ...] | None = None,
+) -> Plan:
+    """A checked schedule with its total cost as a plan: makespan and J."""
     makespan = max((e.end for e in entries), default=0)
     return Plan(
         product=product.name,
@@ -219,6 +231,7 @@ def make_plan(
         makespan=makespan,
         optimal=optimal,
         bound=bound,
+        tool_changes=tool_changes,
     )
 
 
@@ -293,17 +306,7 @@ def make_team_plan(
                 f"between {free} and '{e.task}' at {e.start} ({agent.tool_change} steps)"
             )
         total += agent.tool_change_cost
-    makespan = max((e.end for e in entries), default=0)
-    return Plan(
-        product=product.name,
-        schedule=entries,
-        objective=total + product.time_cost * makespan,
-        total_cost=total,
-        makespan=makespan,
-        optimal=optimal,
-        bound=bound,
-        tool_changes=tuple(given),
-    )
+    return _plan(product, entries, total, optimal, bound, tuple(given))
 
 
 def retime(product: Product, orders: Mapping[Role, Sequence[str]]) -> Plan:
