@@ -282,3 +282,25 @@ def test_the_parts_built_for_the_pair_refuse_a_team_in_one_line_and_write_nothin
     assert "built for the human-robot pair only so far" in r.stderr
     assert "a team of 1 human(s) and 2 robot(s)" in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_compare_teams_lists_every_size_and_more_agents_never_cost_more() -> None:
+    """--compare-teams on the paper module (copies of its pair) and on the team example (its
+    own agents): every composition, 1H+1R at the pair's J*, and J never rises when a team
+    gains an agent (the larger team can leave it idle)."""
+    from command import hrcd
+
+    for path, labels in (
+        (ROOT / "examples" / "ms372p5s_module.yaml", ["1H+1R", "1H+2R", "2H+1R", "2H+2R"]),
+        (TEAM, ["1H+1R", "1H+2R"]),
+    ):
+        r = hrcd("solve", str(path), "--compare-teams", "--json")
+        assert r.returncode == 0, r.stderr
+        rows = {row["team"]: row for row in json.loads(r.stdout)}
+        assert list(rows) == labels
+        j = {k: row["plan"]["objective"] for k, row in rows.items()}
+        assert j["1H+1R"] == pytest.approx(155.2)
+        for small, large in (("1H+1R", "1H+2R"), ("1H+1R", "2H+1R"), ("2H+1R", "2H+2R")):
+            if large in j:
+                assert j[large] <= j[small] + 1e-9, (path.name, small, large)
+    assert j["1H+2R"] == pytest.approx(153.2)  # the team example: its second robot pays
