@@ -105,14 +105,13 @@ def solve(
         if state is not None or level_order:
             what = "a plan from a mid-disassembly state" if state is not None else "level_order"
             product.require_pair(what)
-        team_method = "auto" if method == "auto" else method
         try:
             return solve_team(
                 product,
                 time_limit,
                 workers=workers or min(8, usable_cores()),
                 seed=seed,
-                method=team_method,
+                method=method,
             )
         except TeamSolverError as exc:
             raise SolverError(str(exc)) from None
