@@ -1,18 +1,20 @@
 """A mutation fuzzer over every way into hrcd: product files, mid-disassembly state files,
-sweep files, ``--set`` settings, command-line options, run directories and the station's
-HTTP API.
+sweep files, spreadsheets (``hrcd import``), ``--set`` settings, command-line options, run
+directories and the station's HTTP API.
 
 Product, state and sweep cases start from a valid document (the shipped examples, with
 and without a team, a generated product, one in a generated cell, states of the paper
-module, the shipped sweep files) and apply one to
-four mutations: a value replaced (by huge, tiny, non-finite, negative, textual, boolean,
-nested or missing values), a key deleted or added, an item duplicated, or the text itself
-cut or spliced. Settings cases give ``hrcd train`` one or two ``--set FIELD=VALUE`` (a
-field's edges, the wrong type, an unknown field); option cases give one option of a
-command an edge or a wrong value. Run-directory cases damage one file of a finished run
-(cut short, bytes flipped, emptied, or replaced by JSON of the wrong shape). HTTP cases are
-requests to a real station (``hrcd station`` on 127.0.0.1): events, valid and not, the
-next-job and state routes with good and bad parameters, bodies that are not JSON.
+module, the shipped sweep files) and apply one to four mutations: a value replaced (by
+huge, tiny, non-finite, negative, textual, boolean, nested or missing values), a key
+deleted or added, an item duplicated, or the text itself cut or spliced. Spreadsheet cases
+export a product's tables, change cells, columns, rows or headers and write them as CSV or
+a workbook, sometimes cut short. Settings cases give ``hrcd train`` one or two ``--set
+FIELD=VALUE`` (a field's edges, the wrong type, an unknown field); option cases give one
+option of a command an edge or a wrong value. Run-directory cases damage one file of a
+finished run (cut short, bytes flipped, emptied, or replaced by JSON of the wrong shape).
+HTTP cases are requests to a real station (``hrcd station`` on 127.0.0.1): events, valid
+and not, the next-job and state routes with good and bad parameters, bodies that are not
+JSON.
 
 Each case runs what a user would and is *accepted* (exit 0, a finite objective for solve;
 HTTP 2xx), *refused* (exit 2, exactly one line on stderr; HTTP 4xx with a one-line body) or
@@ -356,6 +358,92 @@ def check_state(text: str, tmp: Path) -> str:
     return unchanged(args, tmp, solve_json=True)
 
 
+# ------------------------------------------------------------------------ spreadsheets
+@st.composite
+def sheet_cases(draw: st.DrawFn) -> tuple[str, list[list[Any]], list[list[Any]] | None, int]:
+    """(format, task rows, team rows, cut): an exported product's tables with one to four
+    cells, columns or rows changed, as CSV or a workbook (cut: bytes of it kept, 0 all)."""
+    from hrcd import generate, load_product
+    from hrcd.generate import with_team
+    from hrcd.sheets import _sheets
+
+    source = draw(st.sampled_from(["paper", "cover", "team", "generated", "generated team"]))
+    if source in ("paper", "cover", "team"):
+        product = load_product(EXAMPLES[("paper", "cover", "team").index(source)])
+    else:
+        n, seed = draw(st.integers(1, 10)), draw(st.integers(0, 99))
+        product = generate(n, draw(st.sampled_from(["layered", "dag"])), seed, fail_prob=0.2)
+        if source == "generated team":
+            product = with_team(product, 1 + seed % 2, 1 + seed % 3, seed=seed)
+    sheets = _sheets(product)
+    tasks, team = sheets["tasks"], sheets.get("team")
+    for _ in range(draw(st.integers(1, 4))):
+        table = team if team is not None and draw(st.integers(0, 3)) == 0 else tasks
+        action = draw(st.sampled_from(["cell", "cell", "cell", "column", "row", "header"]))
+        r = draw(st.integers(0, len(table) - 1))
+        c = draw(st.integers(0, len(table[0]) - 1))
+        if action == "cell":
+            value = draw(VALUES)
+            table[r][c] = value if isinstance(value, (str, int, float)) else str(value)
+        elif action == "column":
+            for row in table:
+                del row[c]
+        elif action == "row":
+            table.append(list(table[r]))
+        else:
+            table[0][c] = draw(st.sampled_from(["", "id", "by.x", "by.x.alpha", "colour", "#"]))
+    fmt = draw(st.sampled_from(["csv", "xlsx"]))
+    cut = draw(st.sampled_from([0, 0, 0, 1, 100, 2000]))
+    return fmt, tasks, team, cut
+
+
+def _write_sheet(
+    fmt: str, tasks: list[list[Any]], team: list[list[Any]] | None, path: Path
+) -> None:
+    import csv
+
+    if fmt == "csv":
+        for rows, target in ((tasks, path), (team, path.with_name("fuzz.team.csv"))):
+            if rows is None:
+                target.unlink(missing_ok=True)
+                continue
+            with target.open("w", newline="", encoding="utf-8", errors="surrogatepass") as f:
+                csv.writer(f).writerows(rows)
+        return
+    import openpyxl
+    from openpyxl.utils.exceptions import IllegalCharacterError
+
+    book = openpyxl.Workbook()
+    book.remove(book.active)
+    for name, rows in (("tasks", tasks), ("team", team)):
+        if rows is None:
+            continue
+        ws = book.create_sheet(name)
+        for row in rows:
+            try:
+                ws.append(row)
+            except (IllegalCharacterError, ValueError):  # a workbook cannot hold that cell
+                ws.append([str(v).encode("unicode_escape").decode() for v in row])
+    book.save(path)
+
+
+def check_sheet(case: tuple[str, list[list[Any]], list[list[Any]] | None, int], tmp: Path) -> str:
+    from hrcd import load_product
+    from hrcd.sheets import read_table
+
+    fmt, tasks, team, cut = case
+    path = tmp / f"fuzz.{fmt}"
+    _write_sheet(fmt, tasks, team, path)
+    if cut:
+        path.write_bytes(path.read_bytes()[:cut])
+    out = tmp / "imported.yaml"
+    out.unlink(missing_ok=True)
+    outcome = unchanged(["import", str(path), "--out", str(out)], tmp, made=out)
+    if outcome == "accepted":  # what it wrote is the product it read
+        assert load_product(out) == read_table(path)[0], (fmt, tasks[:3])
+    return outcome
+
+
 # ------------------------------------------------------------------------ sweep files
 @st.composite
 def sweep_texts(draw: st.DrawFn) -> str:
@@ -621,6 +709,7 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("product files", product_texts, 1.0),
     ("state files", state_texts, 0.5),
     ("sweep files", sweep_texts, 0.5),
+    ("spreadsheets", sheet_cases, 0.5),
     ("--set settings", setting_args, 0.1),
     ("options", option_args, 0.2),
     ("run directories", run_damage, 1 / 3),
@@ -635,6 +724,7 @@ def checker(surface: str, tmp: Path, run: Path, station: Any) -> Callable[[Any],
         "product files": lambda case: check_product(case, tmp),
         "state files": lambda case: check_state(case, tmp),
         "sweep files": lambda case: check_sweep(case, tmp),
+        "spreadsheets": lambda case: check_sheet(case, tmp),
         "--set settings": lambda case: check_setting(case, tmp),
         "options": lambda case: check_option(case, tmp),
         "run directories": lambda case: check_run(run, case, tmp),

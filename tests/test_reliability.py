@@ -518,6 +518,7 @@ FUZZ_CASES = {
     "product files": 96,
     "state files": 40,
     "sweep files": 40,
+    "spreadsheets": 40,
     "--set settings": 8,
     "options": 16,
     "run directories": 30,

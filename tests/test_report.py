@@ -243,7 +243,8 @@ def test_compare_then_report(tmp_path: Path) -> None:
     text = page.read_text()
     for heading in ("Exact optimum", "Table 7 analogue", "Fig. 9 analogue", "Table 8 analogue"):
         assert heading in text
-    check_in_browser(page, tmp_path, n_images=2)  # optimum Gantt, curves (no finished plans)
+    # the precedence graph, optimum Gantt, curves (no finished plans)
+    check_in_browser(page, tmp_path, n_images=3)
 
 
 def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:
@@ -261,8 +262,10 @@ def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:
     assert f"gap to J* {result.gap:.2%}" in text and "Learned plan (qmix, seed 0)" in text
     assert "manual only" in text and "Training configuration" in text
     assert "The learned policy in the grid world" in text  # the frame strip of the rollout
-    # two Gantt charts (optimum, learned), the rollout's frames, the learning curve
-    check_in_browser(tmp_path / "run.html", tmp_path, n_images=4)
+    # the precedence graph, two Gantt charts (optimum, learned), the rollout's frames, the
+    # learning curve
+    assert "Precedence graph" in text
+    check_in_browser(tmp_path / "run.html", tmp_path, n_images=5)
 
 
 def test_compare_and_report_reject_bad_input(tmp_path: Path, paper_path: Path) -> None:

@@ -200,9 +200,9 @@ def test_zones_keep_their_tasks_apart() -> None:
     [
         (
             {"team": [{"id": "x", "kind": "human"}, {"id": "x", "kind": "robot"}]},
-            "team 'x': duplicate agent id",
+            "team 'x' field 'id': duplicate agent id",
         ),
-        ({"team": [{"id": "x", "kind": "cyborg"}]}, "field 'team.0.kind'"),
+        ({"team": [{"id": "x", "kind": "cyborg"}]}, "team 'x' field 'kind'"),
         (
             {"team": [{"id": "x", "kind": "robot", "tools": ["a"], "start_tool": "b"}]},
             "field 'start_tool': 'b' is not one of its tools",

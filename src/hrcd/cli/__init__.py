@@ -11,7 +11,7 @@ import sys
 
 import typer
 
-from hrcd.cli import demo, evidence, learning, planning, station, world
+from hrcd.cli import authoring, demo, evidence, learning, planning, station, world
 from hrcd.cli.app import UserError, app, fail
 from hrcd.limits import TooLargeError
 from hrcd.midstate import StateError
@@ -25,7 +25,7 @@ from hrcd.station.errors import StationError
 __all__ = ["app", "main"]
 
 # the command modules register themselves on import; this keeps them imported (and ordered)
-COMMAND_GROUPS = (planning, station, world, learning, evidence, demo)
+COMMAND_GROUPS = (planning, authoring, station, world, learning, evidence, demo)
 
 
 def main() -> None:

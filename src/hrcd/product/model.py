@@ -30,7 +30,24 @@ ROBOT_CANNOT = 99.0
 
 
 class ProductError(ValueError):
-    """A product file is unreadable or invalid; the message is one line for the user."""
+    """A product file is unreadable or invalid; the message is one line for the user.
+
+    ``task`` (or ``agent``), ``field`` and ``problem`` say the same in parts where the
+    problem is one task's or one team member's, so that a reader of another format (a
+    spreadsheet) can point at its own row and column instead.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        task: str | None = None,
+        agent: str | None = None,
+        field: str | None = None,
+        problem: str | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.task, self.agent, self.field, self.problem = task, agent, field, problem
 
 
 @dataclass(frozen=True)

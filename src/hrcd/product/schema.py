@@ -14,12 +14,12 @@ Costs follow the paper's Table 5: ``cost = multiplier * base_cost`` where the mu
 
 from __future__ import annotations
 
-import re
+import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from hrcd.product.model import (
     DEFAULT_TEAM,
@@ -38,6 +38,7 @@ __all__ = [
     "MAX_FILE_BYTES",
     "MAX_TASKS",
     "MAX_TEAM",
+    "json_schema",
     "load_product",
     "parse_product",
 ]
@@ -65,66 +66,161 @@ MAX_TOOLS = 16
 ID_PATTERN = rf"^[A-Za-z0-9_][A-Za-z0-9_.-]{{0,{MAX_ID_LENGTH - 1}}}$"
 """Letters, digits, '_', '.', '-', not starting with '.' or '-' (so never an option or a path
 like '..'): task, agent, tool and zone ids."""
-_ID = re.compile(ID_PATTERN)
 
 
 # --------------------------------------------------------------------------- raw schema
+def _whole(value: object) -> object:
+    # JSON Schema's "integer" (and so an editor checking a file against the schema) counts
+    # 2.0 as an integer; so does hrcd. True, "2" and 2.5 stay refused.
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+WHOLE = BeforeValidator(_whole)
+
+
 class _Strict(BaseModel):
-    # strict: no bool for a number, no "1" for 1; floats must be finite
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    # strict: no bool for a number, no "1" for 1; floats must be finite. The docstrings under
+    # the fields are the descriptions of the JSON Schema (hrcd schema).
+    model_config = ConfigDict(
+        extra="forbid", strict=True, allow_inf_nan=False, use_attribute_docstrings=True
+    )
 
 
 class _HumanIn(_Strict):
+    """What the task costs and takes when a human operator does it (null: no human can)."""
+
+    model_config = ConfigDict(title="Human")
     beta: float = Field(1.0, ge=1.0, le=5.0)
+    """β: the human's cost is β × base_cost (paper's Table 5: 1 easy .. 5 hard)."""
     cost: float | None = Field(None, ge=0.0, le=MAX_COST)
-    duration: int | None = Field(None, ge=1, le=MAX_DURATION)
-    verify: int = Field(0, ge=0, le=MAX_DURATION)
+    """An explicit cost instead of β × base_cost."""
+    duration: Annotated[int, Field(ge=1, le=MAX_DURATION), WHOLE] | None = None
+    """Time steps; default: the task's screws (at least 1)."""
+    verify: Annotated[int, Field(ge=0, le=MAX_DURATION), WHOLE] = 0
+    """Extra steps to verify a task the robot failed on before the human completes it."""
     verify_cost: float = Field(0.0, ge=0.0, le=MAX_COST)
+    """The extra cost of that verification."""
 
 
 class _RobotIn(_Strict):
+    """What the task costs and takes when a robot does it (null: no robot can)."""
+
+    model_config = ConfigDict(title="Robot")
     alpha: float = Field(1.0, ge=1.0, le=ROBOT_CANNOT)
+    """α: the robot's cost is α × base_cost; 99 means the robot cannot do the task."""
     cost: float | None = Field(None, ge=0.0, le=MAX_COST)
-    duration: int | None = Field(None, ge=1, le=MAX_DURATION)
+    """An explicit cost instead of α × base_cost."""
+    duration: Annotated[int, Field(ge=1, le=MAX_DURATION), WHOLE] | None = None
+    """Time steps; default: the task's screws (at least 1)."""
     fail_prob: float = Field(0.0, ge=0.0, lt=1.0)
+    """The chance that one screw (or the whole attempt of a task without screws) fails; a
+    failed task goes to a human."""
 
 
 class _TaskIn(_Strict):
+    """One disassembly task."""
+
+    model_config = ConfigDict(title="Task")
     id: str = Field(pattern=ID_PATTERN)
+    """Unique id: letters, digits, '_', '.', '-'."""
     name: str | None = Field(None, max_length=MAX_NAME_LENGTH)
-    level: int | None = Field(None, ge=-(10**9), le=10**9)
+    """What the operator reads; default: the id."""
+    level: Annotated[int, Field(ge=-(10**9), le=10**9), WHOLE] | None = None
+    """Layered mode: every task of a level comes after every task of the level below it."""
     after: list[str] | None = None
+    """DAG mode: the ids of the tasks that must be finished first."""
     base_cost: float = Field(ge=0.0, le=MAX_BASE_COST)
-    screws: int = Field(0, ge=0, le=MAX_SCREWS)
+    """The cost the multipliers β and α scale."""
+    screws: Annotated[int, Field(ge=0, le=MAX_SCREWS), WHOLE] = 0
+    """Screws to remove; the default duration for both roles."""
     human: _HumanIn | None = Field(default_factory=_HumanIn)
     robot: _RobotIn | None = Field(default_factory=_RobotIn)
     tool: str | None = Field(None, pattern=ID_PATTERN)
+    """The end-effector a robot must have mounted to do this task (a team's robots)."""
     zone: str | None = Field(None, pattern=ID_PATTERN)
+    """Tasks of one zone never run at the same time, whoever does them."""
     by: dict[str, dict[str, Any] | None] = Field(default_factory=dict, max_length=MAX_TEAM)
-    """Checked against the team once it is known: each value as the agent's kind's spec."""
+    """Per team member: the fields of its kind's spec (human or robot) that differ for this
+    agent, or null where this agent cannot do the task."""
 
 
 class _AgentIn(_Strict):
+    """One member of the team."""
+
+    model_config = ConfigDict(title="Agent")
     id: str = Field(pattern=ID_PATTERN)
+    """Unique id of the agent, used by the tasks' 'by'."""
     kind: Literal["human", "robot"]
-    tools: list[str] | None = Field(None, max_length=MAX_TOOLS)
+    """A human takes a task's 'human' spec, a robot its 'robot' spec."""
+    tools: list[Annotated[str, Field(pattern=ID_PATTERN)]] | None = Field(
+        None, max_length=MAX_TOOLS
+    )
+    """Robots: the end-effectors it can mount."""
     start_tool: str | None = Field(None, pattern=ID_PATTERN)
-    tool_change: int | None = Field(None, ge=0, le=MAX_DURATION)
+    """Robots: the end-effector mounted at the start; default: the first of 'tools'."""
+    tool_change: Annotated[int, Field(ge=0, le=MAX_DURATION), WHOLE] | None = None
+    """Robots: time steps one change of end-effector takes."""
     tool_change_cost: float | None = Field(None, ge=0.0, le=MAX_COST)
+    """Robots: the cost of one change of end-effector."""
 
 
 class _ProductIn(_Strict):
+    """An hrcd product file: one battery product's disassembly tasks, their precedence and
+    what each costs and takes for each member of the team."""
+
+    model_config = ConfigDict(title="hrcd product file", populate_by_name=True)
     name: str = Field(min_length=1, max_length=MAX_NAME_LENGTH)
+    """The product's name."""
     description: str = Field("", max_length=20_000)
     time_cost: float = Field(1.0, ge=0.0, le=MAX_TIME_COST)
+    """The cost of one time step of makespan in J = costs + time_cost × makespan."""
     step_seconds: float = Field(1.0, ge=MIN_STEP_SECONDS, le=MAX_STEP_SECONDS)
+    """Seconds of one time step (for display and the station)."""
     tasks: list[_TaskIn] = Field(min_length=1, max_length=MAX_TASKS)
-    priority_matrix: list[list[int]] | None = Field(None, alias="M_p")
+    priority_matrix: list[list[Annotated[int, WHOLE]]] | None = Field(None, alias="M_p")
+    """The paper's priority matrix: row i, column j is 1 where task i comes before task j
+    (instead of 'level' or 'after')."""
     team: list[_AgentIn] | None = Field(None, min_length=1, max_length=MAX_TEAM)
+    """The cell's humans and robots; default: one human and one robot (the paper's pair)."""
 
-    model_config = ConfigDict(
-        extra="forbid", populate_by_name=True, strict=True, allow_inf_nan=False
-    )
+
+SCHEMA_ID = "https://hrcd.invalid/product.schema.json"
+"""The schema's ``$id``: a name, not an address (the schema ships in the package)."""
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a product file, from the models that check it.
+
+    It says what the models say field by field; what only the whole file can say (ids
+    unique, predecessors known, no cycle, someone for every task) and "finite" (JSON Schema
+    has no word for NaN) stay with ``hrcd validate``.
+    """
+    schema = _ProductIn.model_json_schema(by_alias=True, mode="validation")
+    # Python's re (jsonschema) lets '$' match before a final newline; a lookahead for the end
+    # means the end in Python, ECMAScript (editors) and the Rust engine pydantic checks with.
+    exact = ID_PATTERN.removesuffix("$") + r"(?![\s\S])"
+
+    def visit(node: object) -> None:
+        if isinstance(node, dict):
+            if node.get("pattern") == ID_PATTERN:
+                node["pattern"] = exact
+            for value in node.values():
+                visit(value)
+        elif isinstance(node, list):
+            for value in node:
+                visit(value)
+
+    visit(schema)
+    # the models' class names are private; the definitions go by their titles
+    names = {key: d["title"] for key, d in schema["$defs"].items()}
+    schema["$defs"] = {names[key]: d for key, d in schema["$defs"].items()}
+    text = json.dumps(schema)
+    for key, title in names.items():
+        text = text.replace(f'"#/$defs/{key}"', f'"#/$defs/{title}"')
+    schema = dict(json.loads(text))
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID} | schema
 
 
 def load_product(path: str | Path) -> Product:
@@ -145,23 +241,26 @@ def parse_product(data: object, source: str = "<memory>") -> Product:
     try:
         raw = _ProductIn.model_validate(data)
     except ValidationError as exc:
-        raise ProductError(_describe(source, data, exc)) from None
+        raise _describe(source, data, exc) from None
     except RecursionError:
         raise ProductError(f"{source}: nested too deeply (not a product file)") from None
     return _resolve(raw, source)
 
 
-def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> str:
+def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> ProductError:
     """One line for the first pydantic error: file, task id, field, problem."""
     err = exc.errors()[0]
     loc = list(err["loc"])
     where = ""
+    tid: object = None
+    aid: object = None
     if len(loc) >= 2 and loc[0] == "tasks" and isinstance(loc[1], int):
-        tasks = data.get("tasks")
-        tid: object = None
-        if isinstance(tasks, list) and loc[1] < len(tasks) and isinstance(tasks[loc[1]], Mapping):
-            tid = tasks[loc[1]].get("id")
+        tid = _item_id(data, "tasks", loc[1])
         where = f" task '{printable(tid)}'" if isinstance(tid, str) else f" task #{loc[1] + 1}"
+        loc = loc[2:]
+    elif len(loc) >= 2 and loc[0] == "team" and isinstance(loc[1], int):
+        aid = _item_id(data, "team", loc[1])
+        where = f" team '{printable(aid)}'" if isinstance(aid, str) else f" team #{loc[1] + 1}"
         loc = loc[2:]
     fld = ".".join(str(x) for x in loc)
     msg = str(err["msg"])
@@ -175,13 +274,26 @@ def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> str
             "with '.' or '-'"
         )
     field_part = f" field '{printable(fld)}'" if fld else ""
-    return f"{source}:{where}{field_part}: {printable(msg)}"
+    return ProductError(
+        f"{source}:{where}{field_part}: {printable(msg)}",
+        task=tid if isinstance(tid, str) else None,
+        agent=aid if isinstance(aid, str) else None,
+        field=fld or None,
+        problem=printable(msg),
+    )
+
+
+def _item_id(data: Mapping[Any, Any], key: str, k: int) -> object:
+    items = data.get(key)
+    if isinstance(items, list) and k < len(items) and isinstance(items[k], Mapping):
+        return items[k].get("id")
+    return None
 
 
 def _fail(source: str, task: str | None, fld: str | None, msg: str) -> ProductError:
     where = f" task '{task}'" if task else ""
     field_part = f" field '{fld}'" if fld else ""
-    return ProductError(f"{source}:{where}{field_part}: {msg}")
+    return ProductError(f"{source}:{where}{field_part}: {msg}", task=task, field=fld, problem=msg)
 
 
 def _role_spec(t: _TaskIn, role: Role, src: str) -> RoleSpec | None:
@@ -225,32 +337,36 @@ def _team(raw: _ProductIn, src: str) -> tuple[Agent, ...]:
         return DEFAULT_TEAM
     out: list[Agent] = []
     for a in raw.team:
-        where = f"team '{a.id}'"
+
+        def bad(fld: str, msg: str, aid: str = a.id) -> ProductError:
+            return _agent_fail(src, aid, fld, msg)
+
         if any(b.id == a.id for b in out):
-            raise ProductError(f"{src}: {where}: duplicate agent id")
+            raise bad("id", "duplicate agent id")
         robot_only: dict[str, object] = {"tools": a.tools, "start_tool": a.start_tool}
         robot_only |= {"tool_change": a.tool_change, "tool_change_cost": a.tool_change_cost}
         if a.kind == "human":
             given = next((k for k, v in robot_only.items() if v is not None), None)
             if given is not None:
-                raise ProductError(f"{src}: {where} field '{given}': only robots have tools")
+                raise bad(given, "only robots have tools")
             out.append(Agent(a.id, "human"))
             continue
         tools = tuple(a.tools or ())
-        bad = next((x for x in tools if not _ID.match(x)), None)
-        if bad is not None:
-            raise ProductError(f"{src}: {where} field 'tools': '{printable(bad)}' is not an id")
         if len(set(tools)) != len(tools):
-            raise ProductError(f"{src}: {where} field 'tools': lists a tool twice")
+            raise bad("tools", "lists a tool twice")
         start = a.start_tool if a.start_tool is not None else (tools[0] if tools else None)
         if start is not None and start not in tools:
-            raise ProductError(
-                f"{src}: {where} field 'start_tool': '{start}' is not one of its tools"
-            )
+            raise bad("start_tool", f"'{start}' is not one of its tools")
         out.append(
             Agent(a.id, "robot", tools, start, a.tool_change or 0, a.tool_change_cost or 0.0)
         )
     return tuple(out)
+
+
+def _agent_fail(src: str, agent: str, fld: str, msg: str) -> ProductError:
+    return ProductError(
+        f"{src}: team '{agent}' field '{fld}': {msg}", agent=agent, field=fld, problem=msg
+    )
 
 
 def _per_agent(

@@ -13,7 +13,7 @@ import yaml
 
 from hrcd.files import read_bounded
 
-__all__ = ["printable", "read_yaml"]
+__all__ = ["dump_yaml", "printable", "read_yaml"]
 
 
 class _Yaml12Loader(yaml.SafeLoader):
@@ -86,6 +86,24 @@ _Yaml12Loader.add_implicit_resolver(
 )
 _Yaml12Loader.add_constructor(_INT, _yaml12_int)
 _Yaml12Loader.add_constructor(_FLOAT, _yaml12_float)
+
+
+class _QuotingDumper(yaml.SafeDumper):
+    """PyYAML's safe dumper, quoting every string that YAML 1.1 *or* 1.2 would read as
+    something else ('0o7', '1e3', 'yes'), so a file it writes reads back the same in both."""
+
+
+for _tag, _rx in (
+    (tag, rx)
+    for resolvers in _Yaml12Loader.yaml_implicit_resolvers.values()
+    for tag, rx in resolvers
+):
+    _QuotingDumper.add_implicit_resolver(_tag, _rx, None)
+
+
+def dump_yaml(data: object) -> str:
+    """``data`` as YAML text, keys in the given order, readable by :func:`read_yaml`."""
+    return yaml.dump(data, Dumper=_QuotingDumper, sort_keys=False, allow_unicode=True)
 
 
 def read_yaml(path: Path, limit: int, what: str) -> object:

@@ -2,9 +2,9 @@
 
 Everything is inside the file: figures are PNGs embedded as ``data:`` URIs, the style sheet
 is inline, there is no script and no external link, so the page opens offline, can be
-mailed, and renders the same anywhere. Sections: the product, the exact optimum (CP-SAT),
-the learned plan(s) with their gap, the learning curves, the Table 7 analogue (comparisons),
-and the Table 8 analogue (manual-only vs HRC).
+mailed, and renders the same anywhere. Sections: the product and its precedence graph, the
+exact optimum (CP-SAT), the learned plan(s) with their gap, the learning curves, the Table 7
+analogue (comparisons), and the Table 8 analogue (manual-only vs HRC).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from hrcd.env.replay import replay, stall_report
 from hrcd.files import write_atomic
 from hrcd.numbers import fmt_num
 from hrcd.product import Product
+from hrcd.report.graph import precedence_graph
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
 from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
@@ -139,7 +140,10 @@ def _product_section(product: Product, optimum: Plan) -> str:
         f"<h2>Product</h2><p>{_esc(product_title(product))}; {product.mode} precedence; "
         f"time_cost {fmt_num(product.time_cost)} per step of {fmt_num(product.step_seconds)} s."
         f"</p>{_table(header, rows)}"
-        "<h2>Exact optimum (OR-Tools CP-SAT)</h2>"
+        "<h3>Precedence graph</h3><p>Tasks by precedence level, each coloured by who does "
+        "it in the exact optimum, with its time steps (hrcd graph draws the same).</p>"
+        + _figure(lambda p: precedence_graph(product, p, optimum), "precedence graph")
+        + "<h2>Exact optimum (OR-Tools CP-SAT)</h2>"
         + _plan_section(product, optimum, "Optimal plan" if optimum.optimal else "Best plan", None)
     )
 
