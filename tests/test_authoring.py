@@ -425,3 +425,11 @@ def test_graph_refuses_bad_input(tmp_path: Path) -> None:
         r = hrcd(*args)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
     assert not (tmp_path / "g.svg").exists()
+
+
+def test_the_documented_columns_are_the_read_ones() -> None:
+    from hrcd.sheets import PRODUCT_KEYS, TASK_COLUMNS, TEAM_COLUMNS
+
+    doc = (ROOT / "docs" / "authoring.md").read_text()
+    for c in (*TASK_COLUMNS, *TEAM_COLUMNS, *PRODUCT_KEYS):
+        assert f"| `{c.name}` | {c.kind} | {c.meaning} |" in doc, c.name

@@ -52,9 +52,15 @@ def test_render(tmp_path: Path, paper_path: Path) -> None:
     assert "[ 9" in hrcd("render", str(paper_path)).stdout
 
 
-def test_demo_runs_the_pipeline() -> None:
-    r = hrcd("demo", "--no-train")
+def test_demo_runs_the_pipeline(tmp_path: Path, paper_path: Path) -> None:
+    from hrcd import load_product
+    from hrcd.sheets import read_table
+
+    r = hrcd("demo", "--no-train", "--out", str(tmp_path / "demo"))
     assert r.returncode == 0, r.stderr
+    # the engineer's desk: the module as a workbook that imports back, its graph
+    assert read_table(tmp_path / "demo" / "tasks.xlsx")[0] == load_product(paper_path)
+    assert ">remove_pcb<" in (tmp_path / "demo" / "graph.svg").read_text()
     assert (
         "Exact optimum" in r.stdout and "manual only" in r.stdout and "Table 8 analogue" in r.stdout
     )

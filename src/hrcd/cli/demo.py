@@ -72,6 +72,7 @@ def demo(
     _demo_generalist(p, plan)
     _demo_team(product.parent / "ms372p5s_team.yaml", plan)
     if not train_qmix:
+        _demo_desk(p, plan, out)
         return
     from hrcd.learn.training import run_training
 
@@ -98,6 +99,24 @@ def demo(
     from hrcd.report.html import write_report
 
     console.print(f"report: {write_report(out)}")
+    _demo_desk(p, plan, out)
+
+
+def _demo_desk(p: Product, optimum: Plan, out: Path) -> None:
+    """The product as the engineer's spreadsheet, and its precedence graph with the plan."""
+    from hrcd.report.graph import precedence_graph
+    from hrcd.sheets import write_table
+
+    console.rule("[bold]For the engineer's desk")
+    out.mkdir(parents=True, exist_ok=True)
+    sheet, picture = out / "tasks.xlsx", out / "graph.svg"
+    write_table(p, sheet)
+    precedence_graph(p, picture, optimum)
+    console.print(
+        f"{sheet}: the product as a workbook (hrcd import {sheet} --out PRODUCT.yaml reads "
+        f"it back); {picture}: the precedence graph coloured by the optimum (hrcd graph)",
+        highlight=False,
+    )
 
 
 def _demo_generalist(p: Product, optimum: Plan) -> None:
