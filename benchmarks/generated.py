@@ -16,10 +16,10 @@ infinite gap:
 - ``J*``: CP-SAT's optimum; ``env best``: the cost of the grid world's best episode (exact
   search, walking included) and, after the slash, the J of that episode's retimed plan;
 - ``episode``: the cost of the learned policy's greedy episode, ``plan J`` its retimed plan;
-- ``gap``: plan J against J*; ``best``: the gap of the best plan of any evaluation (what
-  ``best_plan.json`` holds); ``vs env``: the episode cost against the env's best, which is
-  what the agents optimise (the env's best plan can itself be above J*: the episode with the
-  least walking need not carry the best schedule).
+- ``gap``: the run's plan (the best evaluated policy's) against J*; ``last``: the gap of
+  the last policy's plan (what ``last_plan.json`` holds); ``vs env``: the episode cost
+  against the env's best, which is what the agents optimise (the env's best plan can itself
+  be above J*: the episode with the least walking need not carry the best schedule).
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def _one(job: Job) -> dict[str, Any]:
         "optimum": r.optimum,
         "plan": None if r.plan is None else r.plan.objective,
         "gap": math.inf if r.gap is None else r.gap,
-        "best_gap": math.inf if r.best_gap is None else r.best_gap,
+        "last_gap": math.inf if r.last_gap is None else r.last_gap,
         "converged": r.converged_episode,
         "episodes": r.metrics[-1]["episode"] if r.metrics else 0,
     }
@@ -94,28 +94,28 @@ def main() -> None:
     )
     print(
         f"{'product':<26} {'J*':>7} {'env best':>15} {'episode':>8} {'plan J':>8} {'gap':>10} "
-        f"{'best':>7} {'vs env':>7} {'converged':>10} {'episodes':>9}"
+        f"{'last':>7} {'vs env':>7} {'converged':>10} {'episodes':>9}"
     )
     rows = run_parallel(_one, jobs, args.jobs)
     for r in rows:
         plan = "—" if r["plan"] is None else f"{r['plan']:.6g}"
         # (J − J*) can come out as −1e-15 at J*: print that as 0
         gap = "unfinished" if math.isinf(r["gap"]) else f"{max(0.0, r['gap']):.2%}"
-        best = "—" if math.isinf(r["best_gap"]) else f"{max(0.0, r['best_gap']):.2%}"
+        last = "—" if math.isinf(r["last_gap"]) else f"{max(0.0, r['last_gap']):.2%}"
         conv = "—" if r["converged"] is None else str(r["converged"])
         env = f"{r['env_best']:.6g} / {r['env_plan']:.6g}"
         vs_env = relative_gap(r["episode_cost"], r["env_best"])
         print(
             f"{r['name']:<26} {r['optimum']:>7.6g} {env:>15} {r['episode_cost']:>8.6g} {plan:>8} "
-            f"{gap:>10} {best:>7} {max(0.0, vs_env):>7.2%} {conv:>10} {int(r['episodes']):>9}"
+            f"{gap:>10} {last:>7} {max(0.0, vs_env):>7.2%} {conv:>10} {int(r['episodes']):>9}"
         )
     med = statistics.median(r["gap"] for r in rows)
-    med_best = statistics.median(r["best_gap"] for r in rows)
+    med_last = statistics.median(r["last_gap"] for r in rows)
     reached = sum(r["plan"] is not None and at_optimum(r["plan"], r["optimum"]) for r in rows)
     env_gap = statistics.median(max(0.0, relative_gap(r["env_plan"], r["optimum"])) for r in rows)
     at_env = sum(at_optimum(r["episode_cost"], r["env_best"]) for r in rows)
     print(
-        f"median gap {med:.2%} (best plans: {max(0.0, med_best):.2%}); "
+        f"median gap {med:.2%} (last policies' plans: {max(0.0, med_last):.2%}); "
         f"at J*: {reached}/{len(rows)}; the env's best episodes' plans: "
         f"median gap {env_gap:.2%}; the learned episode at the env's best: {at_env}/{len(rows)}"
     )

@@ -8,12 +8,11 @@
 Every (size, mode, product seed 0..P-1, training seed 0..S-1) is one run of ``hrcd.train``
 with the default config plus ``--set`` overrides, ``--jobs`` at a time; without
 ``--episodes`` each run has the default budget of its product's size (4,000 episodes per 10
-tasks). Per size and mode it
-prints: the runs whose final greedy plan finished, the median and worst gap of the final
-plans (an unfinished plan counts as an infinite gap, printed "none"), the same for the best
-plan of any evaluation (``best_plan.json``), the runs at J*, the median seconds to the best
-plan (the evaluation where the best plan first appeared), and CP-SAT's median time to prove
-J*.
+tasks). Per size and mode it prints: the runs that end with a plan (a run's plan is its
+best evaluated policy's), the median and worst gap of those plans (a run without one counts
+as an infinite gap, printed "none"), the same for the last policy's plans
+(``last_plan.json``), the runs at J*, the median seconds to the run's plan (the evaluation
+where it first appeared), and CP-SAT's median time to prove J*.
 
 ``--recipe demonstrations`` (or ``--set demonstrations=64``) measures learning from the
 solver's demonstrations, which is not pure RL: report such rows apart from the default's.
@@ -55,7 +54,7 @@ def _one(job: Job) -> dict[str, Any]:
         "tasks": n,
         "mode": mode,
         "gap": math.inf if r.gap is None else max(0.0, r.gap),
-        "best_gap": math.inf if r.best_gap is None else max(0.0, r.best_gap),
+        "last_gap": math.inf if r.last_gap is None else max(0.0, r.last_gap),
         "at_optimum": r.plan is not None and at_optimum(r.plan.objective, r.optimum),
         "best_seconds": best_s,
         "solver_seconds": solver_s,
@@ -64,8 +63,8 @@ def _one(job: Job) -> dict[str, Any]:
 
 def _print_run(r: dict[str, Any]) -> None:
     print(
-        f"  {r['name']:<26} seed {r['seed']}: final {_pct(r['gap']):>7}, best "
-        f"{_pct(r['best_gap']):>7}, {int(r['episodes']):,} episodes",
+        f"  {r['name']:<26} seed {r['seed']}: result {_pct(r['gap']):>7}, last "
+        f"{_pct(r['last_gap']):>7}, {int(r['episodes']):,} episodes",
         flush=True,
     )
 
@@ -114,21 +113,21 @@ def main() -> None:
     rows = run_parallel(_one, jobs, args.jobs, on_done=lambda _, r: _print_run(r))
     print(
         f"{'tasks':>5} {'mode':<8} {'finished':>9} {'gap med':>8} {'worst':>8} "
-        f"{'best med':>9} {'worst':>8} {'at J*':>6} {'s to best':>10} {'CP-SAT s':>9}"
+        f"{'last med':>9} {'worst':>8} {'at J*':>6} {'s to best':>10} {'CP-SAT s':>9}"
     )
     for n in sizes:
         for mode in modes:
             rs = [r for r in rows if r["tasks"] == n and r["mode"] == mode]
             done = sum(not math.isinf(r["gap"]) for r in rs)
             gaps = [r["gap"] for r in rs]
-            best = [r["best_gap"] for r in rs]
+            last = [r["last_gap"] for r in rs]
             secs = [r["best_seconds"] for r in rs if not math.isinf(r["best_seconds"])]
             at = sum(r["at_optimum"] for r in rs)
             to_best = f"{statistics.median(secs):.0f}" if secs else "—"
             solver = statistics.median(r["solver_seconds"] for r in rs)
             print(
                 f"{n:>5} {mode:<8} {f'{done}/{len(rs)}':>9} {_pct(statistics.median(gaps)):>8} "
-                f"{_pct(max(gaps)):>8} {_pct(statistics.median(best)):>9} {_pct(max(best)):>8} "
+                f"{_pct(max(gaps)):>8} {_pct(statistics.median(last)):>9} {_pct(max(last)):>8} "
                 f"{f'{at}/{len(rs)}':>6} {to_best:>10} {solver:>9.2f}"
             )
     print(f"wall {time.perf_counter() - t0:.0f} s")

@@ -54,7 +54,10 @@ def _run(case: str) -> dict[str, Any]:
     }[case]
     result = train(product, case.split("-")[1], seed=1, **kw)
     rows = [{k: v for k, v in m.items() if k != "wall_seconds"} for m in result.metrics]
-    return {"rows": rows, "episode_cost": result.episode_cost}
+    # the last policy's greedy episode: what the file has held since it was first written
+    # (a run's result is now its best evaluated policy, which can be an earlier one)
+    last = result.last_rollout
+    return {"rows": rows, "episode_cost": None if last is None else last.cost}
 
 
 def golden_rows(case: str) -> dict[str, Any]:

@@ -360,15 +360,18 @@ def test_run_directory(tmp_path: Path, algo: str, paper_path: Path) -> None:
         assert json.loads((run / "plan.json").read_text())["objective"] == result.plan.objective
 
 
-def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
+def test_the_result_is_the_best_evaluated_policy_kept_saved_and_resumed(
     tmp_path: Path,
     paper_path: Path,
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """A run that ends on a worse policy still hands over the best plan it evaluated."""
+    """A run that ends on a worse policy hands over the best policy it evaluated: its plan
+    in plan.json and result.json, its weights in the checkpoint for hrcd plan; the last
+    policy's plan beside it (--last)."""
     from hrcd.cli import main
     from hrcd.learn.acting import GreedyRollout
+    from hrcd.learn.training import load_policy
     from hrcd.schedule import manual_plan
     from hrcd.solver import solve
 
@@ -376,39 +379,50 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
     best, worse = solve(p), manual_plan(p)
     # evaluations at episodes 8, 16, ...: unfinished, manual only, the optimum, worse again
     script = iter([None, worse, best, worse] + [None] * 10)
-    monkeypatch.setattr(Trainer, "evaluate", lambda self: GreedyRollout(next(script), 0.0, ()))
+    weights: list[dict[str, torch.Tensor]] = []
+
+    def evaluate(self: Trainer) -> GreedyRollout:
+        weights.append({k: v.clone() for k, v in self.agent.state_dict().items()})
+        return GreedyRollout(next(script), float(len(weights)), ((len(weights) % 4, 0),))
+
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
     run = tmp_path / "run"
     result = run_training(
         p, paper_path, run, seed=0, episodes=40, eval_interval=8, num_envs=8, buffer_size=64
     )
-    assert result.plan is None  # the last evaluation did not finish
-    assert result.best_plan is not None and result.best_episode == 24
-    assert result.best_plan.objective == pytest.approx(best.objective)
+    assert result.plan is not None and result.best_episode == 24
+    assert result.plan.objective == pytest.approx(best.objective)
+    assert result.last_plan is None  # the last evaluation did not finish
+    assert result.rollout is not None and result.rollout.actions == ((3, 0),)  # the 3rd's
     saved = json.loads((run / "result.json").read_text())
-    assert saved["best_episode"] == 24 and saved["best_gap"] == pytest.approx(0.0, abs=1e-9)
-    assert json.loads((run / "best_plan.json").read_text())["objective"] == best.objective
-    assert not (run / "plan.json").exists()
+    assert saved["best_episode"] == 24 and saved["gap"] == pytest.approx(0.0, abs=1e-9)
+    assert saved["last_plan_objective"] is None and saved["last_gap"] is None
+    assert json.loads((run / "plan.json").read_text())["objective"] == best.objective
+    assert not (run / "last_plan.json").exists()
+    assert json.loads((run / "rollout.json").read_text())["actions"] == [[3, 0]]
+    # the best policy's weights (those evaluated at episode 24) against the last ones
+    at_best, at_end = weights[2], weights[-1]
+    assert any(not torch.equal(at_best[k], at_end[k]) for k in at_best)  # it trained on
+    _, _, _, agent = load_policy(run)
+    assert all(torch.equal(v, at_best[k]) for k, v in agent.state_dict().items())
+    _, _, _, agent = load_policy(run, last=True)
+    assert all(torch.equal(v, at_end[k]) for k, v in agent.state_dict().items())
     from hrcd.report.html import write_report
 
-    assert "Best plan of any evaluation (episode 24)" in write_report(run).read_text()
-    # the checkpoint carries it: a trainer restored from it knows the best plan
+    page = write_report(run).read_text()
+    assert "the best evaluated policy, episode 24" in page
+    assert "The last policy's greedy rollout did not finish" in page
+    # the checkpoint carries it: a trainer restored from it knows the best policy
     cfg = TrainConfig(num_envs=8, buffer_size=64)
     restored = Trainer(p, cfg, TrainSetup(best.objective, 0.99, 60))
     restored.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True))
     assert restored.best is not None and restored.best[0] == 24
-    assert restored.best[1].objective == pytest.approx(best.objective)
-    # hrcd plan --best reads it; a damaged file is a one-line error, exit 2
-    monkeypatch.setattr("sys.argv", ["hrcd", "plan", str(run), "--best", "--json"])
-    with pytest.raises(SystemExit) as done:
-        main()
-    assert done.value.code == 0
-    assert json.loads(capsys.readouterr().out)["objective"] == pytest.approx(best.objective)
-    (run / "best_plan.json").write_text("{not json")
-    with pytest.raises(SystemExit) as done:
-        main()
-    assert done.value.code == 2
-    assert "best_plan.json: not readable JSON" in capsys.readouterr().err
-    # hrcd train says where the better plan is when the run ends on a worse one
+    assert restored.best[1].plan is not None
+    assert restored.best[1].plan.objective == pytest.approx(best.objective)
+    assert restored.best[1].actions == ((3, 0),)
+    assert restored.best_agent is not None
+    assert all(torch.equal(v, at_best[k]) for k, v in restored.best_agent.items())
+    # hrcd train heads with the result and says where the last policy's plan is
     script = iter([worse, best] + [None] * 10)
     monkeypatch.setattr(
         "sys.argv",
@@ -416,9 +430,10 @@ def test_the_best_evaluated_plan_is_kept_saved_and_resumed(
     )
     with pytest.raises(SystemExit) as done:
         main()
-    out = capsys.readouterr().out
-    assert done.value.code == 0 and "no finished greedy plan" in out
-    assert "a better plan was evaluated at episode 32" in " ".join(out.split())
+    out = " ".join(capsys.readouterr().out.split())
+    assert done.value.code == 0 and "gap 0.00% (the policy of episode 32)" in out
+    assert "the last policy is worse: its rollout does not finish" in out
+    assert f"hrcd plan {tmp_path / 'cli'} --last" in out
 
 
 def test_resume_keeps_rows_written_before_a_column_was_added(tmp_path: Path) -> None:

@@ -26,6 +26,7 @@ import yaml
 
 from command import hrcd as run_hrcd
 from hrcd import generate, load_product
+from hrcd.learn.loop import CHECKPOINT_VERSION
 from hrcd.product import MAX_DURATION, ProductError
 from procs import alive, descendants
 
@@ -254,7 +255,7 @@ def test_damaged_or_mismatched_checkpoints(finished_run: Path, tmp_path: Path, h
         code, _, err = hrcd(*args)
         refused((code, "", err), "checkpoint.pt" if how != "other-product" else str(run))
         if how == "another-version":
-            assert "checkpoint version 99, expected 1" in err
+            assert f"checkpoint version 99, expected {CHECKPOINT_VERSION}" in err
         assert "weights_only=False" not in err
     assert not Path("pwned").exists() and not (run / "pwned").exists()
 

@@ -243,8 +243,13 @@ def test_compare_then_report(tmp_path: Path) -> None:
     text = page.read_text()
     for heading in ("Exact optimum", "Table 7 analogue", "Fig. 9 analogue", "Table 8 analogue"):
         assert heading in text
-    # the precedence graph, optimum Gantt, curves (no finished plans)
-    check_in_browser(page, tmp_path, n_images=3)
+    # the precedence graph, optimum Gantt, curves, and for each algorithm whose runs have a
+    # plan (a run's best evaluated policy's) its Gantt chart and its rollout's frames
+    planned = sum(
+        any((out / "runs" / f"{algo}-seed{seed}" / "plan.json").exists() for seed in (0, 1))
+        for algo in ("qmix", "dqn")
+    )
+    check_in_browser(page, tmp_path, n_images=3 + 2 * planned)
 
 
 def test_run_report_shows_the_learned_plan(tmp_path: Path) -> None:

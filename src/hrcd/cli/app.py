@@ -62,17 +62,21 @@ near-greedy sample steps past that; docs/generalization.md)."""
 
 
 def print_result(result: TrainResult, run_dir: Path) -> None:
-    """The final plan's gap, and the best evaluated plan where it beats the final one."""
-    console.print(gap_line(result.plan, result.optimum))
+    """The result's gap (the best evaluated policy's plan), and the last policy's where it
+    is worse; why a rollout stalls where none finished."""
+    line = gap_line(result.plan, result.optimum)
+    if result.plan is not None:
+        line += f" (the policy of episode {result.best_episode})"
+    console.print(line)
     if result.plan is None and result.rollout is not None and result.setup is not None:
         product = load_product(run_dir / "product.yaml")
         why = stall_report(product, result.rollout.actions, result.setup.step_limit)
         console.print(f"why: {why}", highlight=False)
-    best, final = result.best_plan, result.plan
-    if best is not None and (final is None or not at_optimum(final.objective, best.objective)):
+    best, last = result.plan, result.last_plan
+    if best is not None and (last is None or not at_optimum(last.objective, best.objective)):
+        words = "its rollout does not finish" if last is None else gap_line(last, result.optimum)
         console.print(
-            f"a better plan was evaluated at episode {result.best_episode}: "
-            f"{gap_line(best, result.optimum)} (hrcd plan {run_dir} --best)"
+            f"the last policy is worse: {words} (hrcd plan {run_dir} --last)", highlight=False
         )
 
 

@@ -30,7 +30,7 @@ from hrcd.limits import (
 from hrcd.product import ProductError, load_product
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.text import print_plan
-from hrcd.runs import RunDir, RunError
+from hrcd.runs import RunError
 
 
 @app.command()
@@ -232,8 +232,11 @@ def plan(
         Path | None, typer.Argument(help="a directory written by hrcd train")
     ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="print the plan JSON")] = False,
-    best: Annotated[
-        bool, typer.Option("--best", help="the best plan of any evaluation (best_plan.json)")
+    last: Annotated[
+        bool,
+        typer.Option(
+            "--last", help="the last policy's plan (default: the best evaluated policy's)"
+        ),
     ] = False,
     product: Annotated[
         Path | None,
@@ -260,34 +263,25 @@ def plan(
 ) -> None:
     """The plan a trained policy gives: its run's product, or another (--product).
 
-    The greedy plan of a trained checkpoint as a Fig. 10-style table, or JSON; with
-    --product, a product the policy never saw, planned without training."""
+    The greedy plan of a run's best evaluated policy (--last: its last one) as a Fig.
+    10-style table, or JSON; with --product, a product the policy never saw, planned
+    without training."""
     n = samples or (PLAN_SAMPLES if product is not None else 1)
     if generalist or (run_dir is not None and run_dir.suffix == ".pt"):
-        if product is None or best or (generalist and run_dir is not None):
+        if product is None or last or (generalist and run_dir is not None):
             raise UserError("a policy file plans a product: give --product FILE (and no RUN_DIR)")
         _plan_with_policy(run_dir, product, json_out, n)
         return
     if run_dir is None:
         raise UserError("give a RUN_DIR (or --generalist --product FILE)")
-    if best and (product is not None or samples is not None):
-        raise UserError("--best is the run's own best plan; it cannot plan --product or sample")
-    if best:
-        run = RunDir(run_dir)
-        p = run.read_product()
-        optimum = float(run.read_result()["optimum"])
-        learned = run.read_plan(p, best=True)
-    else:
-        from hrcd.learn.training import load_rollout
+    from hrcd.learn.training import load_rollout
 
-        other = load_product(product) if product is not None else None
-        p, rollout, setup = load_rollout(run_dir, other, n)
-        learned, optimum = rollout.plan, setup.optimum
-        if learned is None:
-            why = stall_report(p, rollout.actions, setup.step_limit)
-            raise UserError(f"{run_dir}: {_unfinished(n)}; no plan yet: {why}")
+    other = load_product(product) if product is not None else None
+    p, rollout, setup = load_rollout(run_dir, other, n, last=last)
+    learned, optimum = rollout.plan, setup.optimum
     if learned is None:
-        raise UserError(f"{run_dir}: no evaluation's greedy rollout finished; no plan yet")
+        why = stall_report(p, rollout.actions, setup.step_limit)
+        raise UserError(f"{run_dir}: {_unfinished(n)}; no plan yet: {why}")
     if json_out:
         typer.echo(json.dumps(learned.to_json(), indent=2))
         return

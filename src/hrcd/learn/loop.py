@@ -55,16 +55,21 @@ __all__ = [
     "make_vec",
 ]
 
-CHECKPOINT_FORMAT, CHECKPOINT_VERSION = "hrcd-checkpoint", 1
+CHECKPOINT_FORMAT, CHECKPOINT_VERSION = "hrcd-checkpoint", 2
 """What ``checkpoint.pt`` says it is: a loader refuses another format or version in one
 line rather than misread it."""
 
 
 @dataclass
 class TrainResult:
+    """What a run hands over. Its result is the best policy it evaluated (the least J of any
+    evaluation's plan, the earliest on ties), as stable-baselines' ``EvalCallback`` keeps
+    ``best_model``: a run can end on a worse policy than one it had, and the plan is what
+    the user came for. The last policy's plan is kept beside it."""
+
     config: TrainConfig
     plan: Plan | None
-    """The greedy plan at the end of training (None if the greedy rollout did not finish)."""
+    """The best evaluated policy's plan (None if no evaluation's rollout finished)."""
     optimum: float
     """J* of the product (CP-SAT)."""
     metrics: list[dict[str, float]]
@@ -73,22 +78,23 @@ class TrainResult:
     run_dir: Path | None = None
     updates: int = 0
     episode_cost: float | None = None
-    """−return of the final greedy episode in the grid world (J plus walking and waiting)."""
-    best_plan: Plan | None = None
-    """The best greedy plan of any evaluation (the final one, or one seen before it)."""
+    """−return of the result's greedy episode in the grid world (J plus walking, waiting)."""
     best_episode: int | None = None
-    """The training episode of the evaluation that gave ``best_plan``."""
+    """The training episode of the evaluation that gave ``plan``."""
     rollout: GreedyRollout | None = None
-    """The final greedy rollout, its joint actions included."""
+    """The result's rollout, its joint actions included (the last one where none finished)."""
     setup: TrainSetup | None = None
+    last_plan: Plan | None = None
+    """The plan of the policy at the end of training (None: its rollout did not finish)."""
+    last_rollout: GreedyRollout | None = None
 
     @property
     def gap(self) -> float | None:
         return None if self.plan is None else gap(self.plan.objective, self.optimum)
 
     @property
-    def best_gap(self) -> float | None:
-        return None if self.best_plan is None else gap(self.best_plan.objective, self.optimum)
+    def last_gap(self) -> float | None:
+        return None if self.last_plan is None else gap(self.last_plan.objective, self.optimum)
 
 
 def memory_estimate(
@@ -234,9 +240,10 @@ class Trainer:
         self.wall = 0.0
         self.metrics: list[dict[str, float]] = []
         self.optimal_streak = 0
-        # the best greedy plan evaluated so far, and its episode: a run can end on a worse
-        # policy than one it had, and the plan is what the user came for
-        self.best: tuple[int, Plan] | None = None
+        # the best policy evaluated so far: its episode, its rollout and its agent's weights
+        # (TrainResult says why)
+        self.best: tuple[int, GreedyRollout] | None = None
+        self.best_agent: dict[str, torch.Tensor] | None = None
 
     def _env(self, num_envs: int, *, seed: int, deterministic: bool) -> VecEnv:
         return make_vec(self.product, self.cfg, self.setup, num_envs, seed, deterministic)
@@ -308,7 +315,7 @@ class Trainer:
                     next_eval = (self.episode // every + 1) * every
                     self.wall = time.perf_counter() - start
                     rollout = self.evaluate()
-                    self._keep_best(rollout.plan)
+                    self._keep_best(rollout)
                     row = self._row(rollout.plan, returns, losses, eps)
                     returns, losses = [], []
                     self.metrics.append(row)
@@ -327,30 +334,38 @@ class Trainer:
             self.wall = time.perf_counter() - start
             if rollout is None or not self.metrics or self.metrics[-1]["episode"] != self.episode:
                 rollout = self.evaluate()
-                self._keep_best(rollout.plan)
+                self._keep_best(rollout)
             if self.checkpoint is not None:
                 self.save_checkpoint()
         finally:
             for sink in self.sinks:
                 sink.close()
+        result = self.best[1] if self.best is not None else rollout
         return TrainResult(
             c,
-            rollout.plan,
+            result.plan,
             self.optimum,
             self.metrics,
             converged_episode(self.metrics, self.optimum),
             self.checkpoint.parent if self.checkpoint is not None else None,
             self.learner.updates,
-            rollout.cost,
-            best_plan=self.best[1] if self.best else None,
+            result.cost,
             best_episode=self.best[0] if self.best else None,
-            rollout=rollout,
+            rollout=result,
             setup=self.setup,
+            last_plan=rollout.plan,
+            last_rollout=rollout,
         )
 
-    def _keep_best(self, plan: Plan | None) -> None:
-        if plan is not None and (self.best is None or plan.objective < self.best[1].objective):
-            self.best = (self.episode, plan)
+    def _keep_best(self, rollout: GreedyRollout) -> None:
+        plan = rollout.plan
+        if plan is None:
+            return
+        held = self.best[1].plan if self.best is not None else None
+        if held is None or plan.objective < held.objective:
+            self.best = (self.episode, rollout)
+            weights = self.agent.state_dict()
+            self.best_agent = {k: v.detach().cpu().clone() for k, v in weights.items()}
 
     def _row(
         self, plan: Plan | None, returns: list[float], losses: list[float], eps: float
@@ -390,11 +405,8 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "rng": json.dumps(self.rng.bit_generator.state),
             "env_rngs": json.dumps([r.bit_generator.state for r in self.vec.rngs]),
-            "best": (
-                ""
-                if self.best is None
-                else json.dumps({"episode": self.best[0], "plan": self.best[1].to_json()})
-            ),
+            "best": "" if self.best is None else json.dumps(_best_json(*self.best)),
+            "best_agent": self.best_agent or {},
         }
 
     def save_checkpoint(self) -> None:
@@ -415,4 +427,17 @@ class Trainer:
             r.bit_generator.state = s
         if state["best"]:  # empty before any evaluation finished a plan
             best = json.loads(state["best"])
-            self.best = (int(best["episode"]), plan_from_json(self.product, best["plan"]))
+            plan = plan_from_json(self.product, best["plan"])
+            actions = tuple((int(h), int(r)) for h, r in best["actions"])
+            self.best = (int(best["episode"]), GreedyRollout(plan, float(best["cost"]), actions))
+            self.best_agent = dict(state["best_agent"])
+
+
+def _best_json(episode: int, rollout: GreedyRollout) -> dict[str, Any]:
+    assert rollout.plan is not None
+    return {
+        "episode": episode,
+        "plan": rollout.plan.to_json(),
+        "cost": rollout.cost,
+        "actions": [list(a) for a in rollout.actions],
+    }

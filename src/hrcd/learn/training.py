@@ -209,8 +209,8 @@ def _train(
     result = trainer.run()
     if result.plan is not None:
         run.write_plan(result.plan)
-    if result.best_plan is not None:
-        run.write_plan(result.best_plan, best=True)
+    if result.last_plan is not None:
+        run.write_plan(result.last_plan, last=True)
     if result.rollout is not None:
         r = result.rollout
         run.write_rollout(Rollout(r.actions, r.cost, trainer.setup.step_limit))
@@ -222,9 +222,9 @@ def _train(
             "converged_episode": result.converged_episode,
             "plan_objective": None if result.plan is None else result.plan.objective,
             "gap": result.gap,
-            "best_plan_objective": None if result.best_plan is None else result.best_plan.objective,
-            "best_gap": result.best_gap,
             "best_episode": result.best_episode,
+            "last_plan_objective": None if result.last_plan is None else result.last_plan.objective,
+            "last_gap": result.last_gap,
             "episodes": trainer.episode,
             "env_steps": trainer.env_steps,
             "updates": result.updates,
@@ -270,17 +270,22 @@ def _load(trainer: Trainer, state: dict[str, Any], run: RunDir) -> None:
         raise _mismatch(run, exc) from None
 
 
-def load_policy(run_dir: Path) -> tuple[Product, TrainConfig, TrainSetup, Agent]:
-    """The product, config, setup and trained agent network of a run: only the weights, no
-    optimiser, replay buffer or vectorized env."""
+def load_policy(
+    run_dir: Path, last: bool = False
+) -> tuple[Product, TrainConfig, TrainSetup, Agent]:
+    """The product, config, setup and trained agent network of a run: the best evaluated
+    policy's weights (the run's result), or with ``last`` the last policy's; no optimiser,
+    replay buffer or vectorized env. A run whose evaluations never finished a plan has no
+    best policy: its last one is used."""
     run = RunDir(run_dir)
     state = load_checkpoint(run)
     product = run.read_product()
     cfg = _config(state, run)
     obs_size = Core(product, 1, **obs_options(cfg)).obs_size
     agent = build_agent(cfg, obs_size, N_ACTIONS)
+    weights = state["agent"] if last or not state.get("best_agent") else state["best_agent"]
     try:
-        agent.load_state_dict(state["agent"])
+        agent.load_state_dict(weights)
         setup = _setup(state)
     except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise _mismatch(run, exc) from None
@@ -300,9 +305,10 @@ def _mismatch(run: RunDir, exc: Exception) -> RunError:
 
 
 def load_rollout(
-    run_dir: Path, product: Product | None = None, samples: int = 1
+    run_dir: Path, product: Product | None = None, samples: int = 1, last: bool = False
 ) -> tuple[Product, GreedyRollout, TrainSetup]:
-    """The product, the checkpoint's plan rollout and the run's setup (J*, step limit).
+    """The product, the run's policy's plan rollout and the run's setup (J*, step limit):
+    the best evaluated policy's (``last``: the last policy's; see :func:`load_policy`).
 
     With ``product``, the run's policy plans that product instead of its own, without
     training (:class:`hrcd.learn.policy.Policy`). A generalist run (``hrcd train
@@ -315,7 +321,7 @@ def load_rollout(
             raise RunError(f"{run_dir}: a run on many products: give the one to plan (--product)")
         setup, rollout = load_policy_file(run.path / POLICY_FILE).plan(product, samples)
         return product, rollout, setup
-    trained_on, cfg, setup, agent = load_policy(run_dir)
+    trained_on, cfg, setup, agent = load_policy(run_dir, last)
     policy = Policy(cfg, agent, {}, run.path, reward_scale=cfg.reward_scale)
     if product is not None:
         setup, rollout = policy.plan(product, samples)
@@ -324,7 +330,8 @@ def load_rollout(
     return trained_on, rollout, setup
 
 
-def load_run(run_dir: Path) -> tuple[Product, Plan | None, float]:
-    """The product, the checkpoint's greedy plan and J* of a run directory."""
-    product, rollout, setup = load_rollout(run_dir)
+def load_run(run_dir: Path, last: bool = False) -> tuple[Product, Plan | None, float]:
+    """The product, the greedy plan of the run's best (or ``last``) policy and J* of a run
+    directory."""
+    product, rollout, setup = load_rollout(run_dir, last=last)
     return product, rollout.plan, setup.optimum

@@ -118,7 +118,7 @@ def _plan_section(product: Product, plan: Plan, title: str, optimum: float | Non
 
 
 def _rollout_section(run: RunDir, product: Product, title: str) -> str:
-    """Frames of the final greedy rollout in the grid world (walking included), replayed
+    """Frames of the run's greedy rollout (its result's) in the grid world (walking included), replayed
     from the joint actions the run stored (runs from before they were stored: none)."""
     rollout = run.read_rollout()
     if rollout is None:
@@ -196,7 +196,9 @@ def _run_report(directory: Path) -> tuple[str, str]:
     body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd training run {_esc(directory)}</p>"
     body += '<div class="cards">' + "".join(cards) + "</div>"
     body += _product_section(product, optimum)
-    body += "<h2>Learned plan (greedy rollout, retimed, walking removed)</h2>"
+    when = result.get("best_episode")
+    policy = "" if when is None else f"the best evaluated policy, episode {when:,}; "
+    body += f"<h2>Learned plan ({policy}greedy rollout, retimed, walking removed)</h2>"
     if learned is not None:
         label = f"Learned plan ({algo}, seed {seed})"
         body += _plan_section(product, learned, label, optimum.objective)
@@ -207,12 +209,18 @@ def _run_report(directory: Path) -> tuple[str, str]:
             why = stall_report(product, rollout.actions, rollout.max_steps)
             body += f": {_esc(why)}"
         body += ".</p>"
-    best = run.read_plan(product, best=True)
-    # the run ended on a worse policy than one it had: show that plan too
-    if best is not None and (learned is None or not at_optimum(learned.objective, best.objective)):
-        label = f"Best plan of any evaluation (episode {result.get('best_episode')})"
-        body += f"<h2>{_esc(label)}</h2>"
-        body += _plan_section(product, best, label, optimum.objective)
+    last = run.read_plan(product, last=True)
+    # the run ended on a worse policy than its best: show the last one's plan too
+    worse = last is None or (
+        learned is not None and not at_optimum(last.objective, learned.objective)
+    )
+    if "last_gap" in result and learned is not None and worse:
+        body += "<h2>The last policy's plan</h2>"
+        if last is None:
+            body += "<p class='bad'>The last policy's greedy rollout did not finish.</p>"
+        else:
+            label = "The last policy's plan (hrcd plan --last)"
+            body += _plan_section(product, last, label, optimum.objective)
     if metrics:
         body += "<h2>Learning curve</h2>" + _figure(
             lambda p: learning_curve(metrics, optimum.objective, p, title=title), "learning curve"
@@ -292,7 +300,7 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
             body += f"<p class='bad'>{_esc(algo)}: no seed's greedy rollout finished.</p>"
             continue
         seed, learned = best
-        label = f"{algo}, seed {seed} (best final plan)"
+        label = f"{algo}, seed {seed} (the best of its seeds' plans)"
         body += _plan_section(product, learned, label, optimum.objective)
         caption = f"{algo}, seed {seed} in the grid world"
         body += _rollout_section(comp.run_dir(algo, seed), product, caption)
@@ -361,7 +369,7 @@ def _budget(budget: dict[str, object]) -> str:
 def _best_final_plan(
     run_dir: Callable[[str, int], RunDir], product: Product, seeds: Sequence[int], algo: str
 ) -> tuple[int, Plan] | None:
-    """The seed whose final greedy plan is best, and that plan."""
+    """The seed whose plan (its run's best evaluated policy's) is best, and that plan."""
     best: tuple[int, Plan] | None = None
     for seed in seeds:
         plan = run_dir(algo, seed).read_plan(product)

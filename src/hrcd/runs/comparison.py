@@ -4,7 +4,7 @@
     DIR/optimum.json       its exact optimum (plan JSON)
     DIR/runs/ALGO-seedS/   one run directory per (algorithm, seed), as ``hrcd train`` writes it
     DIR/compare.json       what was run (product, algorithms, seeds, budget), J* and every
-                           run's final greedy plan J
+                           run's plan J (its best evaluated policy's)
     DIR/table7.csv         the Table 7 analogue: median and IQR over seeds per algorithm
     DIR/table7.md          the same as a markdown table
     DIR/curves.png         the Fig. 9 analogue: median line and IQR band per algorithm

@@ -61,7 +61,7 @@ class RunSummary:
     late_deviation: float
     """Mean |J_episode − J*| over the last quarter of the run's episodes, converged or not."""
     final_objective: float
-    """J of the final greedy plan (inf if its rollout did not finish)."""
+    """J of the run's plan, its best evaluated policy's (inf if no rollout finished)."""
     final_gap: float
     episodes_run: int
     seconds_run: float

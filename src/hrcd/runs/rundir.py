@@ -4,14 +4,15 @@
     DIR/product.yaml      a copy of that product (so the directory stands alone)
     DIR/optimum.json      the exact optimum (CP-SAT) as plan JSON: J* of every gap
     DIR/metrics.csv       one row per evaluation (columns: METRICS)
-    DIR/checkpoint.pt     weights, optimiser, counters, RNG states (loads with weights_only)
-    DIR/plan.json         the final greedy plan, when its rollout finishes
-    DIR/best_plan.json    the best greedy plan of any evaluation (its episode is in
-                          result.json): a run can end on a worse policy than one it had
-    DIR/rollout.json      the final greedy rollout's joint actions in the grid world, so the
+    DIR/checkpoint.pt     weights (the last policy's and the best evaluated one's),
+                          optimiser, counters, RNG states (loads with weights_only)
+    DIR/plan.json         the run's result: the plan of the best policy any evaluation saw
+                          (its episode is in result.json; a run can end on a worse policy)
+    DIR/last_plan.json    the last policy's plan, when its rollout finishes
+    DIR/rollout.json      the result's rollout: its joint actions in the grid world, so the
                           report can replay it without the policy
-    DIR/result.json       J*, where the greedy plan converged, the final plan's J and gap,
-                          counters
+    DIR/result.json       J*, where the greedy plan converged, the result's J and gap and
+                          its episode, the last plan's J and gap, counters
     DIR/curve.png         the Fig. 9-style learning curve
     DIR/tb/               TensorBoard events (with ``--tensorboard``)
     DIR/.lock             held by the process writing the run (its pid inside)
@@ -62,15 +63,21 @@ RESULT_KEYS: dict[str, tuple[type, ...]] = {
     "converged_episode": (int, type(None)),
     "plan_objective": (int, float, type(None)),
     "gap": (int, float, type(None)),
-    "best_plan_objective": (int, float, type(None)),
-    "best_gap": (int, float, type(None)),
     "best_episode": (int, type(None)),
     "episodes": (int,),
     "env_steps": (int,),
     "updates": (int,),
     "wall_seconds": (int, float),
 }
-"""result.json: each key and the JSON types its value may have."""
+"""result.json: each key and the JSON types its value may have. ``plan_objective`` and
+``gap`` are the run's result, the best evaluated policy's plan (from ``best_episode``)."""
+
+LAST_RESULT_KEYS: dict[str, tuple[type, ...]] = {
+    "last_plan_objective": (int, float, type(None)),
+    "last_gap": (int, float, type(None)),
+}
+"""result.json: the last policy's plan, where the run wrote it (older run directories,
+whose result was the last policy's, have none)."""
 
 
 class RunError(ValueError):
@@ -149,13 +156,15 @@ class RunDir:
     def tensorboard_dir(self) -> Path:
         return self.path / "tb"
 
-    def plan_path(self, best: bool = False) -> Path:
-        return self.path / ("best_plan.json" if best else "plan.json")
+    def plan_path(self, last: bool = False) -> Path:
+        """The run's result (the best evaluated policy's plan), or the last policy's."""
+        return self.path / ("last_plan.json" if last else "plan.json")
 
     OUTPUTS = (
         "metrics.csv",
         "plan.json",
-        "best_plan.json",
+        "last_plan.json",
+        "best_plan.json",  # written by earlier versions: cleared with the rest
         "rollout.json",
         "result.json",
         "curve.png",
@@ -234,12 +243,12 @@ class RunDir:
         write_atomic(self.metrics_path, "\n".join(lines) + "\n")
 
     # --------------------------------------------------------------------------- plans
-    def read_plan(self, product: Product, best: bool = False) -> Plan | None:
-        path = self.plan_path(best)
+    def read_plan(self, product: Product, last: bool = False) -> Plan | None:
+        path = self.plan_path(last)
         return _plan(path, product) if path.exists() else None
 
-    def write_plan(self, plan: Plan, best: bool = False) -> None:
-        write_json(self.plan_path(best), plan.to_json())
+    def write_plan(self, plan: Plan, last: bool = False) -> None:
+        write_json(self.plan_path(last), plan.to_json())
 
     # ------------------------------------------------------------------------- rollout
     def read_rollout(self) -> Rollout | None:
@@ -271,8 +280,10 @@ class RunDir:
         if not self.result_path.exists():
             raise RunError(f"{self.path}: no result.json (not a finished training run)")
         data = read_json(self.result_path)
-        for key, types in RESULT_KEYS.items():
+        for key, types in (RESULT_KEYS | LAST_RESULT_KEYS).items():
             if key not in data:
+                if key in LAST_RESULT_KEYS:
+                    continue
                 raise RunError(f"{self.result_path}: no '{key}'")
             value = data[key]
             if isinstance(value, bool) or not isinstance(value, types):

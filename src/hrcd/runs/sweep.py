@@ -198,12 +198,13 @@ def read_sweep_dir(out: Path) -> SweepData:
 
 
 def _final_objective(run: RunDir, rows: Sequence[Mapping[str, float]]) -> float | None:
-    """The final greedy plan's J: from result.json, or (a trial stopped early) the last row."""
+    """The run's plan J: from result.json (its best evaluated policy's), or (a trial stopped
+    early) the best row so far."""
     if run.result_path.exists():
         value = run.read_result()["plan_objective"]
         return None if value is None else float(value)
-    last = rows[-1]["plan_objective"] if rows else math.nan
-    return None if math.isnan(last) else float(last)
+    finished = [r["plan_objective"] for r in rows if not math.isnan(r["plan_objective"])]
+    return min(finished) if finished else None
 
 
 def _table(
