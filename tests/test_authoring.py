@@ -433,3 +433,13 @@ def test_the_documented_columns_are_the_read_ones() -> None:
     doc = (ROOT / "docs" / "authoring.md").read_text()
     for c in (*TASK_COLUMNS, *TEAM_COLUMNS, *PRODUCT_KEYS):
         assert f"| `{c.name}` | {c.kind} | {c.meaning} |" in doc, c.name
+
+
+def test_both_documents_of_a_product_parse_back_to_it() -> None:
+    """``to_dict()`` (every field explicit, as run directories keep a product) and
+    ``to_dict(minimal=True)`` (what export writes) are the same product."""
+    for product in products():
+        assert parse_product(product.to_dict()) == product, product.name
+        minimal = product.to_dict(minimal=True)
+        assert parse_product(minimal) == product, product.name
+        assert len(json.dumps(minimal)) <= len(json.dumps(product.to_dict()))

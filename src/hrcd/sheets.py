@@ -26,14 +26,10 @@ from typing import Any, Literal
 
 from hrcd.files import atomic_path, read_bounded
 from hrcd.product import (
-    DEFAULT_TEAM,
     MAX_TASKS,
-    Agent,
     Product,
     ProductError,
     Role,
-    RoleSpec,
-    Task,
     parse_product,
 )
 from hrcd.product.schema import MAX_FILE_BYTES, MAX_TEAM
@@ -44,7 +40,6 @@ __all__ = [
     "TASK_COLUMNS",
     "TEAM_COLUMNS",
     "Column",
-    "document_of",
     "read_table",
     "write_table",
     "write_template",
@@ -493,87 +488,6 @@ def _read_workbook(path: Path, sheet: str | None) -> tuple[_Table, _Table | None
 
 
 # ------------------------------------------------------------------------------ writing
-def document_of(product: Product) -> dict[str, Any]:
-    """The product as its table rows would give it: only what differs from the defaults.
-    ``parse_product(document_of(p)) == p`` (the round-trip test)."""
-    doc: dict[str, Any] = {"name": product.name}
-    if product.description:
-        doc["description"] = product.description
-    if product.time_cost != 1.0:
-        doc["time_cost"] = product.time_cost
-    if product.step_seconds != 1.0:
-        doc["step_seconds"] = product.step_seconds
-    if product.team != DEFAULT_TEAM:
-        doc["team"] = [_agent_doc(a) for a in product.team]
-    doc["tasks"] = [_task_doc(product, t) for t in product.tasks]
-    return doc
-
-
-def _agent_doc(a: Agent) -> dict[str, Any]:
-    d: dict[str, Any] = {"id": a.id, "kind": a.kind}
-    if a.tools:
-        d["tools"] = list(a.tools)
-        if a.start_tool != a.tools[0]:
-            d["start_tool"] = a.start_tool
-    if a.tool_change:
-        d["tool_change"] = a.tool_change
-    if a.tool_change_cost:
-        d["tool_change_cost"] = a.tool_change_cost
-    return d
-
-
-def _task_doc(product: Product, t: Task) -> dict[str, Any]:
-    d: dict[str, Any] = {"id": t.id}
-    if t.name != t.id:
-        d["name"] = t.name
-    if product.mode == "layered":
-        d["level"] = t.level + 1
-    elif t.after:
-        d["after"] = list(t.after)
-    d["base_cost"] = t.base_cost
-    if t.screws:
-        d["screws"] = t.screws
-    for role in ("human", "robot"):
-        spec = t.spec(role)
-        d[role] = None if spec is None else _spec_doc(t, role, spec, {})
-    if t.tool is not None:
-        d["tool"] = t.tool
-    if t.zone is not None:
-        d["zone"] = t.zone
-    if t.by:
-        kinds = {a.id: a.kind for a in product.team}
-        by: dict[str, Any] = {}
-        for who, spec in t.by:
-            kind = kinds[who]
-            base = d[kind]
-            by[who] = None if spec is None else _spec_doc(t, kind, spec, base)
-        d["by"] = by
-    return d
-
-
-def _spec_doc(t: Task, role: Role, spec: RoleSpec, base: Mapping[str, Any]) -> dict[str, Any]:
-    """The fields of ``spec`` that the file must give, over ``base`` (the kind's given fields,
-    which a ``by`` entry inherits)."""
-    key = "beta" if role == "human" else "alpha"
-    out: dict[str, Any] = {}
-    multiplier = base.get(key, 1.0)
-    if spec.multiplier != multiplier:
-        out[key] = multiplier = spec.multiplier
-    if spec.cost != base.get("cost", multiplier * t.base_cost):
-        out["cost"] = spec.cost
-    if spec.duration != base.get("duration", max(1, t.screws)):
-        out["duration"] = spec.duration
-    extra = (
-        {"fail_prob": spec.fail_prob}
-        if role == "robot"
-        else {"verify": spec.verify, "verify_cost": spec.verify_cost}
-    )
-    for name, value in extra.items():
-        if value != base.get(name, 0):
-            out[name] = value
-    return out
-
-
 def _flat(doc: Mapping[str, Any], prefix: str = "") -> dict[str, object]:
     """A task's nested mapping as dotted columns: ``None`` is 'no', a list ids by spaces."""
     out: dict[str, object] = {}
@@ -597,7 +511,7 @@ def _flat(doc: Mapping[str, Any], prefix: str = "") -> dict[str, object]:
 
 def _sheets(product: Product) -> dict[str, list[list[object]]]:
     """The product's three tables, each a header and rows (cells: str, int, float, None)."""
-    doc = document_of(product)
+    doc = product.to_dict(minimal=True)
     flats = [_flat(task) for task in doc["tasks"]]
     order = [c.name for c in TASK_COLUMNS]
     level_or_after = "level" if product.mode == "layered" else "after"

@@ -200,55 +200,93 @@ class Product:
             tuple(i for i, t in enumerate(self.tasks) if t.level == k) for k in range(self.n_levels)
         )
 
-    def to_dict(self) -> dict[str, Any]:
-        """The product as a file would write it (explicit costs and durations)."""
-        tasks: list[dict[str, Any]] = []
-        for t in self.tasks:
-            d: dict[str, Any] = {"id": t.id, "name": t.name}
-            if self.mode == "layered":
-                d["level"] = t.level + 1
-            else:
-                d["after"] = list(t.after)
-            d["base_cost"] = t.base_cost
-            d["screws"] = t.screws
-            for role in ROLES:
-                d[role] = _spec_dict(t.spec(role), role)
-            if t.tool is not None:
-                d["tool"] = t.tool
-            if t.zone is not None:
-                d["zone"] = t.zone
-            if t.by:
-                kinds = {a.id: a.kind for a in self.team}
-                d["by"] = {who: _spec_dict(spec, kinds[who]) for who, spec in t.by}
-            tasks.append(d)
+    def to_dict(self, minimal: bool = False) -> dict[str, Any]:
+        """The product as a file would write it: every cost and duration explicit, or with
+        ``minimal`` only what differs from the defaults (a cost that is β × base_cost is
+        left to the formula; what ``hrcd export`` writes). Both parse back to this product."""
         out: dict[str, Any] = {"name": self.name}
         if self.description:
             out["description"] = self.description
-        out["time_cost"] = self.time_cost
-        out["step_seconds"] = self.step_seconds
+        if not minimal or self.time_cost != 1.0:
+            out["time_cost"] = self.time_cost
+        if not minimal or self.step_seconds != 1.0:
+            out["step_seconds"] = self.step_seconds
         if self.team != DEFAULT_TEAM:
-            out["team"] = [_agent_dict(a) for a in self.team]
-        out["tasks"] = tasks
+            out["team"] = [_agent_dict(a, minimal) for a in self.team]
+        out["tasks"] = [self._task_dict(t, minimal) for t in self.tasks]
         return out
 
+    def _task_dict(self, t: Task, minimal: bool) -> dict[str, Any]:
+        d: dict[str, Any] = {"id": t.id}
+        if not minimal or t.name != t.id:
+            d["name"] = t.name
+        if self.mode == "layered":
+            d["level"] = t.level + 1
+        elif not minimal or t.after:
+            d["after"] = list(t.after)
+        d["base_cost"] = t.base_cost
+        if not minimal or t.screws:
+            d["screws"] = t.screws
+        for role in ROLES:
+            d[role] = _spec_dict(t, t.spec(role), role, None if not minimal else {})
+        if t.tool is not None:
+            d["tool"] = t.tool
+        if t.zone is not None:
+            d["zone"] = t.zone
+        if t.by:
+            kinds = {a.id: a.kind for a in self.team}
+            d["by"] = {
+                who: _spec_dict(t, spec, kinds[who], None if not minimal else d[kinds[who]])
+                for who, spec in t.by
+            }
+        return d
 
-def _spec_dict(s: RoleSpec | None, role: Role) -> dict[str, Any] | None:
+
+def _spec_dict(
+    t: Task, s: RoleSpec | None, role: Role, base: dict[str, Any] | None
+) -> dict[str, Any] | None:
+    """A role's spec as a file gives it: every field (``base`` None), or the fields that
+    differ from what a file with ``base`` given would resolve to (a ``by`` entry inherits
+    its kind's given fields; a kind's own spec has ``base`` {})."""
     if s is None:
         return None
     key = "beta" if role == "human" else "alpha"
-    rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
-    if role == "robot":
-        rd["fail_prob"] = s.fail_prob
-    elif s.verify or s.verify_cost:
-        rd["verify"], rd["verify_cost"] = s.verify, s.verify_cost
-    return rd
+    if base is None:
+        rd: dict[str, Any] = {key: s.multiplier, "cost": s.cost, "duration": s.duration}
+        if role == "robot":
+            rd["fail_prob"] = s.fail_prob
+        elif s.verify or s.verify_cost:
+            rd["verify"], rd["verify_cost"] = s.verify, s.verify_cost
+        return rd
+    out: dict[str, Any] = {}
+    multiplier = base.get(key, 1.0)
+    if s.multiplier != multiplier:
+        out[key] = multiplier = s.multiplier
+    if s.cost != base.get("cost", multiplier * t.base_cost):
+        out["cost"] = s.cost
+    if s.duration != base.get("duration", max(1, t.screws)):
+        out["duration"] = s.duration
+    extra = (
+        {"fail_prob": s.fail_prob}
+        if role == "robot"
+        else {"verify": s.verify, "verify_cost": s.verify_cost}
+    )
+    for name, value in extra.items():
+        if value != base.get(name, 0):
+            out[name] = value
+    return out
 
 
-def _agent_dict(a: Agent) -> dict[str, Any]:
+def _agent_dict(a: Agent, minimal: bool) -> dict[str, Any]:
     d: dict[str, Any] = {"id": a.id, "kind": a.kind}
     if a.kind == "robot" and a.tools:
-        d |= {"tools": list(a.tools), "start_tool": a.start_tool}
-    if a.tool_change or a.tool_change_cost:
+        d["tools"] = list(a.tools)
+        if not minimal or a.start_tool != a.tools[0]:
+            d["start_tool"] = a.start_tool
+    if minimal:
+        d |= {"tool_change": a.tool_change} if a.tool_change else {}
+        d |= {"tool_change_cost": a.tool_change_cost} if a.tool_change_cost else {}
+    elif a.tool_change or a.tool_change_cost:
         d |= {"tool_change": a.tool_change, "tool_change_cost": a.tool_change_cost}
     return d
 

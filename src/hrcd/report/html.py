@@ -118,8 +118,8 @@ def _plan_section(product: Product, plan: Plan, title: str, optimum: float | Non
 
 
 def _rollout_section(run: RunDir, product: Product, title: str) -> str:
-    """Frames of the run's greedy rollout (its result's) in the grid world (walking included), replayed
-    from the joint actions the run stored (runs from before they were stored: none)."""
+    """Frames of the run's greedy rollout (its result's) in the grid world, walking included,
+    replayed from the joint actions the run stored (runs from before they were: none)."""
     rollout = run.read_rollout()
     if rollout is None:
         return ""
