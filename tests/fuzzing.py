@@ -1,10 +1,11 @@
 """A mutation fuzzer over every way into hrcd: product files, mid-disassembly state files,
-sweep files, spreadsheets (``hrcd import``), ``--set`` settings, command-line options, run
-directories and the station's HTTP API.
+sweep files, spreadsheets (``hrcd import``), plan files (``hrcd graph --plan``), ``--set``
+settings, command-line options, run directories and the station's HTTP API.
 
-Product, state and sweep cases start from a valid document (the shipped examples, with
-and without a team, a generated product, one in a generated cell, states of the paper
-module, the shipped sweep files) and apply one to four mutations: a value replaced (by
+Product, state, plan and sweep cases start from a valid document (the shipped examples,
+with and without a team, a generated product, one in a generated cell, states of the paper
+module, the optima of the paper module and the team example, the shipped sweep files) and
+apply one to four mutations: a value replaced (by
 huge, tiny, non-finite, negative, textual, boolean, nested or missing values), a key
 deleted or added, an item duplicated, or the text itself cut or spliced. Spreadsheet cases
 export a product's tables, change cells, columns, rows or headers and write them as CSV or
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import hashlib
 import json
 import math
@@ -444,6 +446,34 @@ def check_sheet(case: tuple[str, list[list[Any]], list[list[Any]] | None, int], 
     return outcome
 
 
+# ------------------------------------------------------------------------ plan files
+TEAM_EXAMPLE = EXAMPLES[2]
+
+
+@functools.cache
+def _plans() -> list[tuple[Path, dict[str, Any]]]:
+    from hrcd import load_product, solve
+
+    return [(path, solve(load_product(path)).to_json()) for path in (PAPER, TEAM_EXAMPLE)]
+
+
+@st.composite
+def plan_texts(draw: st.DrawFn) -> tuple[str, str]:
+    """(product file, text): a mutated plan JSON of the paper module's or the team
+    example's optimum, as ``hrcd graph --plan`` reads it."""
+    path, plan = draw(st.sampled_from(_plans()))
+    return str(path), mutated_text(draw, copy.deepcopy(plan), as_json=True)
+
+
+def check_plan(case: tuple[str, str], tmp: Path) -> str:
+    product, text = case
+    path = tmp / "plan.json"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    out = tmp / "graph.svg"
+    out.unlink(missing_ok=True)
+    return unchanged(["graph", product, "--plan", str(path), "--out", str(out)], tmp, made=out)
+
+
 # ------------------------------------------------------------------------ sweep files
 @st.composite
 def sweep_texts(draw: st.DrawFn) -> str:
@@ -710,6 +740,7 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("state files", state_texts, 0.5),
     ("sweep files", sweep_texts, 0.5),
     ("spreadsheets", sheet_cases, 0.5),
+    ("plan files", plan_texts, 0.2),
     ("--set settings", setting_args, 0.1),
     ("options", option_args, 0.2),
     ("run directories", run_damage, 1 / 3),
@@ -725,6 +756,7 @@ def checker(surface: str, tmp: Path, run: Path, station: Any) -> Callable[[Any],
         "state files": lambda case: check_state(case, tmp),
         "sweep files": lambda case: check_sweep(case, tmp),
         "spreadsheets": lambda case: check_sheet(case, tmp),
+        "plan files": lambda case: check_plan(case, tmp),
         "--set settings": lambda case: check_setting(case, tmp),
         "options": lambda case: check_option(case, tmp),
         "run directories": lambda case: check_run(run, case, tmp),

@@ -520,6 +520,7 @@ FUZZ_CASES = {
     "state files": 40,
     "sweep files": 40,
     "spreadsheets": 40,
+    "plan files": 24,
     "--set settings": 8,
     "options": 16,
     "run directories": 30,
