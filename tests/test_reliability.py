@@ -566,3 +566,21 @@ def test_the_documented_setting_ranges_are_the_enforced_ones() -> None:
     for f in fields(TrainConfig):
         words = setting_range(f.name).replace("'", "`")  # the doc quotes as Markdown does
         assert f"| `{f.name}` | {words} |" in doc, f.name
+
+
+def test_names_with_brackets_and_control_characters_print_as_they_are(tmp_path: Path) -> None:
+    """rich's markup never reads a user's path or name: '[/x]' is not a closing tag."""
+    for name in ("x[/y].yaml", "x[bold]y.yaml"):
+        code, _, err = hrcd("validate", str(tmp_path / name))
+        assert code == 2 and err.count("\n") == 1 and name in err, err
+    product = tmp_path / "p[bold]q.yaml"
+    product.write_text(yaml.safe_dump(generate(3, "layered", 0).to_dict()))
+    out = tmp_path / "[red]o.xlsx"
+    code, _, err = hrcd("export", str(product), "--out", str(out))
+    assert code == 0 and f"wrote {out}" in err
+    state = tmp_path / "state.json"
+    state.write_text(
+        json.dumps({"time": 0, "cost": 0, "done": [], "active": [], "faulty": [], "\n": 1})
+    )
+    code, _, err = hrcd("solve", str(PAPER), "--from", str(state))
+    assert code == 2 and err.count("\n") == 1 and "field '\\n'" in err, err

@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hrcd.files import read_bounded
 from hrcd.product import MAX_DURATION, Product, Role, RoleSpec
+from hrcd.product.yaml12 import printable
 
 __all__ = [
     "ActiveTask",
@@ -137,13 +138,13 @@ def parse_state(product: Product, data: object, source: str = "<state>") -> Disa
         raw = _StateIn.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
-        where = ".".join(str(x) for x in err["loc"])
-        raise StateError(f"{source}: field '{where}': {err['msg']}") from None
+        where = printable(".".join(str(x) for x in err["loc"]))
+        raise StateError(f"{source}: field '{where}': {printable(str(err['msg']))}") from None
     except RecursionError:
         raise StateError(f"{source}: nested too deeply") from None
 
     def fail(task: str, msg: str) -> StateError:
-        return StateError(f"{source}: task '{task}': {msg}")
+        return StateError(f"{source}: task '{printable(task)}': {printable(msg)}")
 
     seen: dict[str, str] = {}
     for kind, ids in (

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hrcd.product import ROLES, Product, Role, RoleSpec
+from hrcd.product.yaml12 import printable
 
 __all__ = [
     "OPTIMUM_TOLERANCE",
@@ -364,20 +365,25 @@ def plan_from_json(product: Product, data: Mapping[str, Any]) -> Plan:
             )
             for e in data["schedule"]
         ]
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ScheduleError(f"not a plan JSON ({exc!r} in 'schedule')") from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        raise ScheduleError(f"not a plan JSON ({printable(repr(exc))} in 'schedule')") from None
     bad = next((e.role for e in entries if e.role not in ROLES), None)
     if bad is not None:
-        raise ScheduleError(f"unknown role '{bad}' in 'schedule'")
+        raise ScheduleError(f"unknown role '{printable(str(bad))}' in 'schedule'")
     bound = data.get("bound")
+    if bound is not None and (
+        isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound)
+    ):
+        raise ScheduleError(f"not a plan JSON ('bound' is {printable(repr(bound))[:40]})")
     if not product.is_pair:
         try:
             changes = [
                 ToolChange(str(c["agent"]), str(c["tool"]), int(c["start"]), int(c["end"]))
                 for c in data.get("tool_changes", [])
             ]
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise ScheduleError(f"not a plan JSON ({exc!r} in 'tool_changes')") from None
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            what = printable(repr(exc))
+            raise ScheduleError(f"not a plan JSON ({what} in 'tool_changes')") from None
         return make_team_plan(
             product,
             entries,

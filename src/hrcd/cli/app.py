@@ -14,6 +14,7 @@ from rich.console import Console
 from hrcd.env.replay import stall_report
 from hrcd.numbers import fmt_num
 from hrcd.product import Product, load_product
+from hrcd.product.yaml12 import printable
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.schedule import Plan, at_optimum, gap
 
@@ -27,9 +28,10 @@ app = typer.Typer(
     help="Plan human-robot collaborative disassembly of EV batteries.",
 )
 
-console = Console()
+# no markup: names, ids and paths from the user print as they are ('[/x]' would not parse)
+console = Console(markup=False)
 
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, markup=False)
 
 PAPER_MODULE = Path(__file__).resolve().parents[3] / "examples" / "ms372p5s_module.yaml"
 
@@ -102,5 +104,6 @@ def print_manual(p: Product, plans: list[tuple[str, Plan]]) -> None:
 
 def fail(message: str) -> NoReturn:
     """One line on stderr and exit status 2: how every bad input ends."""
-    err_console.print(f"hrcd: error: {message}", highlight=False, soft_wrap=True)
+    # a control character from the input (a name with a newline) must not break the one line
+    err_console.print(f"hrcd: error: {printable(message)}", highlight=False, soft_wrap=True)
     sys.exit(2)

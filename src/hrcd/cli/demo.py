@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.text import Text
 
 from hrcd.cli.app import (
     PAPER_MODULE,
@@ -42,7 +43,7 @@ def demo(
     if not product.exists():
         raise UserError(f"{product}: not found (the demo runs from a checkout of hrcd)")
     p = load_product(product)
-    console.rule(f"[bold]hrcd demo — {p.name}")
+    console.rule(Text(f"hrcd demo — {p.name}", style="bold"))
     console.print(product_table(p))
     plan = solve_product(p)
     print_plan(console, p, plan, title="Exact optimum (CP-SAT)")
@@ -59,7 +60,7 @@ def demo(
         from hrcd.report.uncertain import print_simulation
         from hrcd.uncertain.simulate import simulate as run_simulation
 
-        console.rule("[bold]Under robot failures (every fail_prob × 4)")
+        console.rule(Text("Under robot failures (every fail_prob × 4)", style="bold"))
         sim = run_simulation(p, episodes=20_000, fail_scale=4.0, plan=plan)
         print_simulation(console, sim)
         console.print(
@@ -76,7 +77,7 @@ def demo(
         return
     from hrcd.learn.training import run_training
 
-    console.rule("[bold]QMIX-HRC training")
+    console.rule(Text("QMIX-HRC training", style="bold"))
     result = run_training(
         p, product, out, algo="qmix", seed=0, seconds=seconds, console=console, overwrite=True
     )
@@ -107,7 +108,7 @@ def _demo_desk(p: Product, optimum: Plan, out: Path) -> None:
     from hrcd.report.graph import precedence_graph
     from hrcd.sheets import write_table
 
-    console.rule("[bold]For the engineer's desk")
+    console.rule(Text("For the engineer's desk", style="bold"))
     out.mkdir(parents=True, exist_ok=True)
     sheet, picture = out / "tasks.xlsx", out / "graph.svg"
     write_table(p, sheet)
@@ -123,7 +124,9 @@ def _demo_generalist(p: Product, optimum: Plan) -> None:
     """The shipped generalist planning the product zero-shot (it never trained on it)."""
     from hrcd.learn.policy import generalist_path, load_policy_file
 
-    console.rule("[bold]The pretrained generalist, zero-shot (no training on this product)")
+    console.rule(
+        Text("The pretrained generalist, zero-shot (no training on this product)", style="bold")
+    )
     policy = load_policy_file(generalist_path())
     _, rollout = policy.plan(p, PLAN_SAMPLES)
     if rollout.plan is None:
@@ -143,7 +146,7 @@ def _demo_team(path: Path, pair: Plan) -> None:
     if not path.exists():
         return
     team = load_product(path)
-    console.rule("[bold]A cell of three: an operator, a nutrunner arm, a gripper arm")
+    console.rule(Text("A cell of three: an operator, a nutrunner arm, a gripper arm", style="bold"))
     plan = solve_product(team)
     print_plan(console, team, plan, title=f"Exact optimum with the team — {path.name}")
     console.print(

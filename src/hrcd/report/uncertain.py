@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from hrcd.numbers import fmt_num
 from hrcd.uncertain.expected import ExpectedResult
@@ -18,7 +19,9 @@ def print_expected(console: Console, r: ExpectedResult) -> None:
         if r.method == "dp"
         else f"a-priori plan, simulated: ± {fmt_num(round(r.ci95 or 0, 2))} (95 % CI)"
     )
-    console.print(f"[bold]{r.product}[/bold] — robot failures × {fmt_num(r.fail_scale)}")
+    console.print(
+        Text.assemble((r.product, "bold"), f" — robot failures × {fmt_num(r.fail_scale)}")
+    )
     label = "E[J]*" if r.method == "dp" else "E[J] of the failure-aware plan"
     console.print(f"{label} = {r.expected_objective:.2f}  ({how})", highlight=False)
     saves = r.static_expected - r.expected_objective
