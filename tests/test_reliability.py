@@ -577,7 +577,8 @@ def test_names_with_brackets_and_control_characters_print_as_they_are(tmp_path: 
     product.write_text(yaml.safe_dump(generate(3, "layered", 0).to_dict()))
     out = tmp_path / "[red]o.xlsx"
     code, _, err = hrcd("export", str(product), "--out", str(out))
-    assert code == 0 and f"wrote {out}" in err
+    # the line may wrap at the terminal's width; the brackets are printed, not read as markup
+    assert code == 0 and out.exists() and str(out) in "".join(err.split())
     state = tmp_path / "state.json"
     state.write_text(
         json.dumps({"time": 0, "cost": 0, "done": [], "active": [], "faulty": [], "\n": 1})
