@@ -445,11 +445,11 @@ def _read_workbook(path: Path, sheet: str | None) -> tuple[_Table, _Table | None
     import openpyxl
 
     try:
-        read_bounded(path, MAX_FILE_BYTES, "a workbook")
-        with zipfile.ZipFile(path) as z:
+        data = read_bounded(path, MAX_FILE_BYTES, "a workbook")  # read once, bounded
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
             if sum(i.file_size for i in z.infolist()) > MAX_UNPACKED:
                 raise ProductError(f"{path}: unpacks to more than {MAX_UNPACKED >> 20} MiB")
-        book = openpyxl.load_workbook(path, read_only=True, data_only=True)
+        book = openpyxl.load_workbook(io.BytesIO(data), read_only=True, data_only=True)
     except ProductError:
         raise
     except ValueError as exc:

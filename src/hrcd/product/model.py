@@ -228,7 +228,7 @@ class Product:
         if not minimal or t.screws:
             d["screws"] = t.screws
         for role in ROLES:
-            d[role] = _spec_dict(t, t.spec(role), role, None if not minimal else {})
+            d[role] = _spec_dict(t, t.spec(role), role, {} if minimal else None)
         if t.tool is not None:
             d["tool"] = t.tool
         if t.zone is not None:
@@ -236,7 +236,7 @@ class Product:
         if t.by:
             kinds = {a.id: a.kind for a in self.team}
             d["by"] = {
-                who: _spec_dict(t, spec, kinds[who], None if not minimal else d[kinds[who]])
+                who: _spec_dict(t, spec, kinds[who], d[kinds[who]] if minimal else None)
                 for who, spec in t.by
             }
         return d

@@ -14,7 +14,6 @@ Costs follow the paper's Table 5: ``cost = multiplier * base_cost`` where the mu
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -199,13 +198,19 @@ def json_schema() -> dict[str, Any]:
     """
     schema = _ProductIn.model_json_schema(by_alias=True, mode="validation")
     # Python's re (jsonschema) lets '$' match before a final newline; a lookahead for the end
-    # means the end in Python, ECMAScript (editors) and the Rust engine pydantic checks with.
+    # means the end in Python and in ECMAScript (editors). pydantic checks the plain pattern
+    # with its Rust engine, whose '$' is the end.
     exact = ID_PATTERN.removesuffix("$") + r"(?![\s\S])"
+    # the models' class names are private; the definitions go by their titles
+    titles = {key: d["title"] for key, d in schema["$defs"].items()}
+    schema["$defs"] = {titles[key]: d for key, d in schema["$defs"].items()}
 
     def visit(node: object) -> None:
         if isinstance(node, dict):
             if node.get("pattern") == ID_PATTERN:
                 node["pattern"] = exact
+            if "$ref" in node:
+                node["$ref"] = "#/$defs/" + titles[node["$ref"].removeprefix("#/$defs/")]
             for value in node.values():
                 visit(value)
         elif isinstance(node, list):
@@ -213,13 +218,6 @@ def json_schema() -> dict[str, Any]:
                 visit(value)
 
     visit(schema)
-    # the models' class names are private; the definitions go by their titles
-    names = {key: d["title"] for key, d in schema["$defs"].items()}
-    schema["$defs"] = {names[key]: d for key, d in schema["$defs"].items()}
-    text = json.dumps(schema)
-    for key, title in names.items():
-        text = text.replace(f'"#/$defs/{key}"', f'"#/$defs/{title}"')
-    schema = dict(json.loads(text))
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID} | schema
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 from hrcd.files import atomic_path
 from hrcd.numbers import fmt_num
@@ -138,13 +137,10 @@ def precedence_graph(product: Product, path: Path, plan: Plan | None = None) -> 
     pos = {str(n): (float(p[0]) / unit * _COL, float(p[1]) / unit * 0.9) for n, p in raw.items()}
     left = min(x for x, _ in pos.values())
     pos = {n: (x - left, y) for n, (x, y) in pos.items()}
-    span_x = len(columns) - 1
 
-    done: dict[str, Any] = {}
     colors = agent_colors(product)
-    if plan is not None:
-        done = {e.task: e for e in plan.schedule}
-    fig_w = max(6.0, 2.4 * (span_x + 1) + 0.6)
+    done = {} if plan is None else {e.task: e for e in plan.schedule}
+    fig_w = max(6.0, 2.4 * len(columns) + 0.6)
     fig_h = max(3.0, 0.42 * tall + 1.4)
     fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
     try:
@@ -164,9 +160,8 @@ def precedence_graph(product: Product, path: Path, plan: Plan | None = None) -> 
                 )
         for a, b in edges:
             (x0, y0), (x1, y1) = pos[a], pos[b]
-            rad = (
-                0.0 if x1 - x0 < _COL + 0.1 else 0.15
-            )  # a long arrow bends past the columns between
+            # an arrow over more than one column bends past the boxes between
+            rad = 0.0 if x1 - x0 < _COL + 0.1 else 0.15
             ax.add_patch(
                 FancyArrowPatch(
                     (x0 + box_w / 2, y0),
