@@ -81,21 +81,35 @@ def optimum(
     return best[0]
 
 
-def team_optimum(product: Product) -> float:
-    """Minimal J of a team product: the same depth-first search, with an agent (not a role)
-    chosen for each task as it is placed. Written out here from the product file's rules,
-    not taken from hrcd: an agent can do a task if its ``by`` entry allows it, else if its
+def team_optimum(product: Product, state: DisassemblyState | None = None) -> float:
+    """Minimal J of a team product (or of the rest of one from ``state``): the same
+    depth-first search, with an agent (not a role) chosen for each task as it is placed.
+    Written out here from the product file's rules, not taken from hrcd: an agent can do a task if its ``by`` entry allows it, else if its
     kind's spec does, and a robot only if it has the task's tool; a robot whose mounted tool
     is not the task's changes first (``tool_change`` steps after its previous task,
     ``tool_change_cost`` more), a task without a tool leaves the tool mounted; tasks of one
-    zone never overlap.
+    zone never overlap. From a state: done tasks need nothing, active ones hold their agent
+    (and zone) until time + left, a faulty one goes to a human at its remaining screws'
+    share, each robot starts from the tool the state names, nothing starts before the
+    state's time.
     For a fixed order and allocation the earliest-start schedule is again the best one
     (sorting an optimal schedule by start time gives the order whose greedy schedule is no
     later anywhere), so the minimum over the tree is the optimum."""
+    st = state or DisassemblyState()
     tasks = product.tasks
     w = product.time_cost
     best = [float("inf")]
-    end: dict[str, int] = {}
+    end: dict[str, int] = dict.fromkeys(st.done, st.time)
+    ids = [a.id for a in product.team]
+    free0 = [st.time] * len(ids)
+    zone0: dict[str, int] = {}
+    for a in st.active:
+        end[a.task] = free0[ids.index(a.agent or a.role)] = st.time + a.left
+        zone = product.task(a.task).zone
+        if zone is not None:
+            zone0[zone] = st.time + a.left
+    faulty = {f.task: f.screws_left for f in st.faulty}
+    mounted = dict(st.tools)
     n = len(tasks)
 
     def can(t: Task, agent: Agent) -> RoleSpec | None:
@@ -103,8 +117,15 @@ def team_optimum(product: Product) -> float:
             return None
         for who, spec in t.by:
             if who == agent.id:
-                return spec
-        return t.human if agent.kind == "human" else t.robot
+                return _rest(t, spec) if spec and t.id in faulty else spec
+        spec = t.human if agent.kind == "human" else t.robot
+        return _rest(t, spec) if spec and t.id in faulty else spec
+
+    def _rest(t: Task, spec: RoleSpec) -> RoleSpec:
+        left, units = faulty[t.id], max(1, t.screws)
+        share_cost = spec.verify_cost + spec.cost * left / units
+        steps = spec.verify + max(1, math.ceil(left * spec.duration / units))
+        return RoleSpec(share_cost, steps, 1)
 
     def dfs(
         placed: int,
@@ -125,9 +146,10 @@ def team_optimum(product: Product) -> float:
             ready = max([0, *(end[p] for p in t.after)])
             if t.zone is not None:
                 ready = max(ready, zone_free.get(t.zone, 0))
+            ready = max(ready, st.time)
             for k, agent in enumerate(product.team):
                 spec = can(t, agent)
-                if spec is None:
+                if spec is None or (t.id in faulty and agent.kind != "human"):
                     continue
                 change = agent.kind == "robot" and t.tool is not None and t.tool != tools[k]
                 s = max(ready, free[k] + (agent.tool_change if change else 0))
@@ -143,5 +165,6 @@ def team_optimum(product: Product) -> float:
                 )
                 del end[t.id]
 
-    dfs(0, (0,) * len(product.team), tuple(a.start_tool for a in product.team), {}, 0.0, 0)
+    tools = tuple(mounted.get(a.id, a.start_tool) for a in product.team)
+    dfs(len(end), tuple(free0), tools, zone0, st.cost, max([st.time, *free0]))
     return best[0]

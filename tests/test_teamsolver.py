@@ -267,8 +267,6 @@ def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
     [
         ("station", str(TEAM), "--db", "{tmp}/s.db"),
         ("train", str(TEAM), "--out", "{tmp}/run"),
-        ("simulate", str(TEAM), "--out", "{tmp}/sim"),
-        ("solve", str(TEAM), "--expected"),
         ("render", str(TEAM), "--out", "{tmp}/grid.png"),
     ],
 )

@@ -50,10 +50,13 @@ def _small(seed: int, n: int | None = None) -> Product:
 
 
 def _every_draw(model: Model) -> list[tuple[float, np.ndarray]]:
-    """Every failure draw with its probability (the product of each task's outcome)."""
+    """Every failure draw with its probability (the product of each task's outcome). Every
+    robot that can do a task fails on it alike (no per-robot ``fail_prob``): with several
+    robots a draw is the same column for each."""
     per_task = []
-    for k in range(model.n):
-        u, q = model.units[k], model.fail_prob[k]
+    robots = len(model.robots)
+    for k, task in enumerate(model.product.tasks):
+        u, q = model.units[k], task.robot.fail_prob if task.robot else 0.0
         if q == 0:
             per_task.append([(1.0, u)])
         else:
@@ -61,7 +64,8 @@ def _every_draw(model: Model) -> list[tuple[float, np.ndarray]]:
     out = []
     for combo in itertools.product(*per_task):
         prob = math.prod(p for p, _ in combo)
-        out.append((prob, np.array([f for _, f in combo], dtype=np.int64)))
+        row = np.array([f for _, f in combo], dtype=np.int64)
+        out.append((prob, row if robots == 1 else np.repeat(row[:, None], robots, axis=1)))
     return out
 
 

@@ -114,6 +114,14 @@ class Plan:
             out[e.role].append(e.task)
         return out
 
+    def agent_orders(self) -> dict[str, list[str]]:
+        """Each agent's tasks in start order, by agent id (the pair's: ``human``,
+        ``robot``)."""
+        out: dict[str, list[str]] = {}
+        for e in sorted(self.schedule, key=lambda e: (e.start, e.task)):
+            out.setdefault(e.who, []).append(e.task)
+        return out
+
     def allocation(self) -> dict[str, Role]:
         return {e.task: e.role for e in self.schedule}
 

@@ -102,9 +102,8 @@ def solve(
     as they are (``hrcd.env.walk``). A layered product's plans are all in level order.
     """
     if not product.is_pair:
-        if state is not None or level_order:
-            what = "a plan from a mid-disassembly state" if state is not None else "level_order"
-            product.require_pair(what)
+        if level_order:
+            product.require_pair("level_order")
         try:
             return solve_team(
                 product,
@@ -112,6 +111,7 @@ def solve(
                 workers=workers or min(8, usable_cores()),
                 seed=seed,
                 method=method,
+                state=state,
             )
         except TeamSolverError as exc:
             raise SolverError(str(exc)) from None

@@ -39,8 +39,9 @@ from dataclasses import replace
 from ortools.sat.python import cp_model
 
 from hrcd.cpsat import cp_solver, integer_scale
-from hrcd.product import Agent, Product, RoleSpec
-from hrcd.schedule import Plan, ScheduledTask, make_team_plan
+from hrcd.midstate import ActiveTask, DisassemblyState, takeover
+from hrcd.product import Product, RoleSpec
+from hrcd.schedule import Plan, ScheduledTask, ToolChange, make_team_plan
 
 __all__ = ["TeamSolverError", "solve_team"]
 
@@ -56,10 +57,21 @@ def solve_team(
     workers: int = 8,
     seed: int = 0,
     method: str = "auto",
+    state: DisassemblyState | None = None,
 ) -> Plan:
     """The optimal plan of a team product (or, with ``time_limit``, the best found and its
     bound). ``method``: ``joint`` the model above, ``levels`` the decomposition of a layered
-    product without costly tool changes, ``auto`` the decomposition where it is exact."""
+    product without costly tool changes, ``auto`` the decomposition where it is exact.
+
+    With ``state`` the plan is the optimal rest of a disassembly under way (no further
+    failures): the active tasks stay on their agents from ``state.time`` on, a faulty task
+    goes to one of the humans by the takeover rule with that human's spec, each robot
+    starts from the tool the state says is mounted, and J is that of the whole disassembly
+    (:mod:`hrcd.midstate`). The joint model plans it."""
+    if state is not None:
+        if method == "levels":
+            raise ValueError("the levels decomposition plans a whole product, not its rest")
+        return _joint(product, time_limit, workers, seed, state=state)
     splits = product.mode == "layered" and not any(a.changes_tools for a in product.team)
     if method == "levels" and not splits:
         raise ValueError("the levels decomposition needs a layered product without tool changes")
@@ -101,39 +113,52 @@ def _by_levels(product: Product, time_limit: float | None, workers: int, seed: i
     return replace(plan, bound=plan.objective if optimal else min(bound, plan.objective))
 
 
-def _identical(product: Product, a: Agent, b: Agent) -> bool:
-    named = {who for t in product.tasks for who, _ in t.by}
-    return a.id not in named and b.id not in named and replace(a, id="") == replace(b, id="")
-
-
 def _joint(
     product: Product,
     time_limit: float | None,
     workers: int,
     seed: int,
     hint: Plan | None = None,
+    state: DisassemblyState | None = None,
 ) -> Plan:
     tasks, team = product.tasks, product.team
-    n = len(tasks)
+    st = state or DisassemblyState()
+    t0 = st.time
+    active = {a.task: a for a in st.active}
+    faulty = {f.task: f.screws_left for f in st.faulty}
+    planned = [i for i, t in enumerate(tasks) if t.id not in active and t.id not in st.done]
     options: dict[tuple[int, int], RoleSpec] = {}
-    for i, t in enumerate(tasks):
+    for i in planned:
+        t = tasks[i]
         for k, agent in enumerate(team):
             spec = product.spec_of(t, agent)
-            if spec is not None:
-                options[i, k] = spec
+            if spec is None:
+                continue
+            if t.id in faulty:  # only a human completes a task a robot failed on
+                if agent.kind == "human":
+                    options[i, k] = takeover(product, t.id, faulty[t.id], spec)
+                continue
+            options[i, k] = spec
     scale = integer_scale(
         [s.cost for s in options.values()]
         + [a.tool_change_cost for a in team]
         + [product.time_cost]
     )
     changing = [k for k, a in enumerate(team) if a.changes_tools]
-    horizon = sum(max(s.duration for (j, _), s in options.items() if j == i) for i in range(n))
-    horizon += sum(team[k].tool_change * n for k in changing)
+    # when each agent is free, and what each robot has mounted then
+    ready = [t0] * len(team)
+    for a in st.active:
+        ready[_agent_index(product, a)] = t0 + a.left
+    mounted = dict(st.tools)
+    horizon = max(ready) + sum(
+        max(s.duration for (j, _), s in options.items() if j == i) for i in planned
+    )
+    horizon += sum(team[k].tool_change * len(planned) for k in changing)
 
     m = cp_model.CpModel()
-    start = [m.new_int_var(0, horizon, f"s_{t.id}") for t in tasks]
-    end = [m.new_int_var(0, horizon, f"e_{t.id}") for t in tasks]
-    makespan = m.new_int_var(0, horizon, "makespan")
+    start = {i: m.new_int_var(t0, horizon, f"s_{tasks[i].id}") for i in planned}
+    end = {i: m.new_int_var(t0, horizon, f"e_{tasks[i].id}") for i in planned}
+    makespan = m.new_int_var(max(ready), horizon, "makespan")
     x: dict[tuple[int, int], cp_model.IntVar] = {}
     s_of: dict[tuple[int, int], cp_model.IntVar] = {}
     e_of: dict[tuple[int, int], cp_model.IntVar] = {}
@@ -141,38 +166,52 @@ def _joint(
     for (i, k), spec in options.items():
         name = f"{tasks[i].id}_{team[k].id}"
         x[i, k] = m.new_bool_var(f"x_{name}")
-        s_of[i, k] = m.new_int_var(0, horizon, f"s_{name}")
-        e_of[i, k] = m.new_int_var(0, horizon, f"e_{name}")
+        s_of[i, k] = m.new_int_var(ready[k], horizon, f"s_{name}")
+        e_of[i, k] = m.new_int_var(ready[k], horizon, f"e_{name}")
         intervals[i, k] = m.new_optional_interval_var(
             s_of[i, k], spec.duration, e_of[i, k], x[i, k], f"iv_{name}"
         )
         m.add(start[i] == s_of[i, k]).only_enforce_if(x[i, k])
         m.add(end[i] == e_of[i, k]).only_enforce_if(x[i, k])
-    for i in range(n):
+    running: dict[int, cp_model.IntervalVar] = {}  # the active tasks, where they are
+    for a in st.active:
+        running[product.index[a.task]] = m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}")
+    for i in planned:
         m.add_exactly_one(x[i, k] for k in range(len(team)) if (i, k) in x)
         m.add(end[i] <= makespan)
         for p in product.predecessors[i]:
-            m.add(end[p] <= start[i])
+            if p in end:
+                m.add(end[p] <= start[i])
+            elif tasks[p].id in active:
+                m.add(start[i] >= t0 + active[tasks[p].id].left)
     for k in range(len(team)):
-        m.add_no_overlap(iv for (i, kk), iv in intervals.items() if kk == k)
+        mine = [iv for (i, kk), iv in intervals.items() if kk == k]
+        mine += [running[product.index[a.task]] for a in st.active if _agent_index(product, a) == k]
+        m.add_no_overlap(mine)
         # redundant, for the bound: an agent's work fits in the makespan
-        m.add(sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k) <= makespan)
+        work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
+        m.add(ready[k] + work <= makespan)
     zones: dict[str, list[int]] = {}
     for i, t in enumerate(tasks):
         if t.zone is not None:
             zones.setdefault(t.zone, []).append(i)
     for members in zones.values():
-        m.add_no_overlap(iv for (i, _), iv in intervals.items() if i in members)
+        ivs = [iv for (i, _), iv in intervals.items() if i in members]
+        ivs += [iv for i, iv in running.items() if i in members]
+        m.add_no_overlap(ivs)
     changes: dict[tuple[int, int], cp_model.IntVar] = {}
     ancestors = _ancestors(product)
     for k in changing:
-        changes |= _tool_circuit(m, product, k, x, s_of, e_of, ancestors)
+        tool = mounted.get(team[k].id, team[k].start_tool)
+        assert tool is not None
+        changes |= _tool_circuit(m, product, k, x, s_of, e_of, ancestors, tool, ready[k])
         work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
         turns = sum(team[k].tool_change * c for (_, kk), c in changes.items() if kk == k)
-        m.add(work + turns <= makespan)
-    for a, b in itertools.pairwise(range(len(team))):
-        if _identical(product, team[a], team[b]):
-            _first_task_order(m, n, a, b, x)
+        m.add(ready[k] + work + turns <= makespan)
+    if state is None:  # agents of a state under way differ by what they are doing
+        for one, other in itertools.pairwise(range(len(team))):
+            if product.interchangeable(team[one], team[other]):
+                _first_task_order(m, len(tasks), one, other, x)
 
     terms = [round(s.cost * scale) * x[key] for key, s in options.items()]
     terms += [round(team[k].tool_change_cost * scale) * c for (_, k), c in changes.items()]
@@ -203,16 +242,62 @@ def _joint(
         for (i, k) in options
         if solver.boolean_value(x[i, k])
     ]
-    # the changes follow from each robot's sequence: the checker finds them again, and its J
-    # is the model's only if the model charged exactly those
-    plan = make_team_plan(product, schedule, optimal=status == cp_model.OPTIMAL)
-    bound = solver.best_objective_bound / scale
+    optimal = status == cp_model.OPTIMAL
     expected = solver.objective_value / scale
+    if state is None:
+        # the changes follow from each robot's sequence: the checker finds them again, and
+        # its J is the model's only if the model charged exactly those
+        plan = make_team_plan(product, schedule, optimal=optimal)
+    else:
+        plan = _rest_plan(product, st, schedule, options, x, changes, solver, optimal)
+        expected += st.cost
     assert math.isclose(plan.objective, expected, rel_tol=1e-6, abs_tol=1e-6), (
         plan.objective,
         expected,
     )
-    return replace(plan, bound=min(bound, plan.objective))
+    bound = st.cost + solver.best_objective_bound / scale
+    return replace(plan, bound=plan.objective if optimal else min(bound, plan.objective))
+
+
+def _agent_index(product: Product, a: ActiveTask) -> int:
+    return next(k for k, agent in enumerate(product.team) if agent.id == a.who)
+
+
+def _rest_plan(
+    product: Product,
+    st: DisassemblyState,
+    schedule: list[ScheduledTask],
+    options: dict[tuple[int, int], RoleSpec],
+    x: dict[tuple[int, int], cp_model.IntVar],
+    changes: dict[tuple[int, int], cp_model.IntVar],
+    solver: cp_model.CpSolver,
+    optimal: bool,
+) -> Plan:
+    """The plan of the rest of a disassembly: the active tasks from now on, then what the
+    model chose, with J of the whole disassembly."""
+    team, tasks = product.team, product.tasks
+    schedule = schedule + [
+        ScheduledTask(a.task, a.role, st.time, st.time + a.left, a.who) for a in st.active
+    ]
+    total = st.cost + sum(s.cost for key, s in options.items() if solver.boolean_value(x[key]))
+    made = []
+    for (i, k), c in changes.items():
+        if solver.boolean_value(c):
+            at = next(e.start for e in schedule if e.task == tasks[i].id)
+            tool = tasks[i].tool
+            assert tool is not None
+            made.append(ToolChange(team[k].id, tool, at - team[k].tool_change, at))
+            total += team[k].tool_change_cost
+    span = max([st.time, *(e.end for e in schedule)])
+    return Plan(
+        product.name,
+        tuple(schedule),
+        total + product.time_cost * span,
+        total,
+        span,
+        optimal,
+        tool_changes=tuple(made),
+    )
 
 
 def _ancestors(product: Product) -> list[set[int]]:
@@ -237,12 +322,14 @@ def _tool_circuit(
     s_of: dict[tuple[int, int], cp_model.IntVar],
     e_of: dict[tuple[int, int], cp_model.IntVar],
     ancestors: list[set[int]],
+    mounted: str,
+    ready: int,
 ) -> dict[tuple[int, int], cp_model.IntVar]:
-    """Robot ``k``'s sequence as a circuit carrying its mounted tool; returns the literal of
-    each of its candidate tasks that says "a change of tool comes right before it"."""
+    """Robot ``k``'s sequence as a circuit carrying its mounted tool (``mounted`` when it
+    is free, at ``ready``); returns the literal of each of its candidate tasks that says "a
+    change of tool comes right before it"."""
     agent = product.team[k]
     tools = {tool: j for j, tool in enumerate(agent.tools)}
-    assert agent.start_tool is not None
     mine = [i for (i, kk) in x if kk == k]
     node = {i: j + 1 for j, i in enumerate(mine)}
     last = len(tools) - 1
@@ -274,8 +361,8 @@ def _tool_circuit(
         arcs.append((node[i], node[i], ~x[i, k]))
         first = m.new_bool_var(f"first_{i}_{agent.id}")
         arcs.append((0, node[i], first))
-        m.add(tool_in[i] == tools[agent.start_tool]).only_enforce_if(first)
-        m.add(s_of[i, k] >= agent.tool_change * change[i, k]).only_enforce_if(first)
+        m.add(tool_in[i] == tools[mounted]).only_enforce_if(first)
+        m.add(s_of[i, k] >= ready + agent.tool_change * change[i, k]).only_enforce_if(first)
         arcs.append((node[i], 0, m.new_bool_var(f"last_{i}_{agent.id}")))
         for j in mine:
             if j == i or j in ancestors[i]:  # j cannot follow a task it precedes
@@ -291,7 +378,7 @@ def _tool_circuit(
     # (enforced through its last task's end), and every tool other than the mounted one
     # that it uses is changed to at least once
     for tool in tools:
-        if tool == agent.start_tool:
+        if tool == mounted:
             continue
         using = [i for i in mine if product.tasks[i].tool == tool]
         for i in using:

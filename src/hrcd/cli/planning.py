@@ -81,7 +81,7 @@ def solve(
 
     With --from STATE.json: the optimal rest of a disassembly under way (no further
     failures assumed), J counted for the whole disassembly. With --expected: the minimum
-    of the expected J over the robot's failures (exact dynamic programme up to about 12
+    of the expected J over the robots' failures (exact dynamic programme up to about 12
     tasks, a failure-aware plan with a simulated E[J] above)."""
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit <= 1e6):
         raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
@@ -114,15 +114,10 @@ def solve(
         title = f"Rest of the plan from the state at step {state.time} — {p.name}"
     print_plan(console, p, plan, title=title)
     failing = [t.id for t in p.tasks if t.may_fail]
-    if failing and not p.is_pair:
+    if failing:
+        who = "robot" if p.is_pair else "robots"
         console.print(
-            f"note: the robots may fail on {len(failing)} task(s); this plan assumes nothing "
-            "fails (planning under failures is built for the human-robot pair only so far)",
-            highlight=False,
-        )
-    elif failing:
-        console.print(
-            f"note: the robot may fail on {len(failing)} task(s) ({', '.join(failing[:4])}"
+            f"note: the {who} may fail on {len(failing)} task(s) ({', '.join(failing[:4])}"
             f"{', ...' if len(failing) > 4 else ''}); this plan assumes nothing fails. "
             f"The expected J under failures: hrcd solve {product} --expected",
             highlight=False,

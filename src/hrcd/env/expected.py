@@ -75,7 +75,7 @@ class _Graph:
     def __init__(self, product: Product, fail_scale: float, max_states: int, batch: int) -> None:
         self.model = Model(product, fail_scale)
         p = self.model.product
-        failing = any(q > 0 for q in self.model.fail_prob)
+        failing = self.model.may_fail
         # failures on, so the env's rules for tasks that may fail hold; outcomes canonical
         root = Core(p, 1, deterministic=not failing)
         root.reset(np.array([0]), [np.random.default_rng(0)])
@@ -146,7 +146,7 @@ class _Graph:
                 cost = float(-out.reward[slot])
                 rest = 1.0
                 if k >= 0:
-                    for rel in self.model.releases[k].get(e, ()):
+                    for rel in self.model.releases[ROBOT][k].get(e, ()):
                         if rel.units_left:
                             rest -= rel.prob
                             failed = self._failed(nxt, k, rel.units_left)

@@ -82,7 +82,7 @@ def _grid_episodes(
     npt.NDArray[np.float64],
     npt.NDArray[np.int64],
     npt.NDArray[np.int64],
-    list[dict[Role, list[str]]],
+    list[dict[str, list[str]]],
 ]:
     B = len(rows)
     core = Core(model.product, B, agent_id=True, last_action=True, task_view=task_view)
@@ -92,7 +92,7 @@ def _grid_episodes(
     cost = np.zeros(B)
     steps = np.full(B, core.max_steps, dtype=np.int64)
     finished = np.zeros(B, dtype=bool)
-    orders: list[dict[Role, list[str]]] = [{"human": [], "robot": []} for _ in range(B)]
+    orders: list[dict[str, list[str]]] = [{"human": [], "robot": []} for _ in range(B)]
     takeovers = np.zeros(B, dtype=np.int64)
     ids = model.ids
     hidden: Hidden = agent.init_hidden(B * 2, torch.device("cpu"))  # type: ignore[operator]

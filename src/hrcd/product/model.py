@@ -127,7 +127,9 @@ class Task:
 
     @property
     def may_fail(self) -> bool:
-        return self.robot is not None and self.robot.fail_prob > 0
+        """Whether some robot's attempt on it can fail."""
+        specs = [self.robot, *(s for _, s in self.by)]
+        return any(s is not None and s.fail_prob > 0 for s in specs)
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,12 @@ class Product:
             if who == agent.id:
                 return spec
         return task.spec(agent.kind)
+
+    def interchangeable(self, a: Agent, b: Agent) -> bool:
+        """Whether two agents can swap every task: the same kind, tools and changes, and
+        no task naming either in its ``by``."""
+        named = {who for t in self.tasks for who, _ in t.by}
+        return a.id not in named and b.id not in named and replace(a, id="") == replace(b, id="")
 
     def require_pair(self, what: str) -> None:
         """Refuse a team product in a part of hrcd that plans the pair only (one line)."""

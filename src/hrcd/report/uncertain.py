@@ -24,11 +24,12 @@ def print_expected(console: Console, r: ExpectedResult) -> None:
     )
     label = "E[J]*" if r.method == "dp" else "E[J] of the failure-aware plan"
     console.print(f"{label} = {r.expected_objective:.2f}  ({how})", highlight=False)
+    rests = "the human" if list(r.first_decisions) == ["human", "robot"] else "a free human"
     saves = r.static_expected - r.expected_objective
     share = saves / r.static_expected if r.static_expected else 0.0
     console.print(
         f"J* = {fmt_num(r.deterministic_objective)} if nothing fails; the deterministic plan "
-        f"run as planned (faulty rests to the human first): E[J] = {r.static_expected:.2f}; "
+        f"run as planned (faulty rests to {rests} first): E[J] = {r.static_expected:.2f}; "
         f"adapting saves {saves:.2f} ({100 * share:.2f} %)",
         highlight=False,
     )
@@ -49,8 +50,8 @@ def print_expected(console: Console, r: ExpectedResult) -> None:
         for d in r.departures:
             table.add_row(
                 d.task,
-                f"{d.plan.role} at {d.plan.start}",
-                f"{d.policy.role} at {d.policy.start}",
+                f"{d.plan.who} at {d.plan.start}",
+                f"{d.policy.who} at {d.policy.start}",
             )
         console.print(table)
     if r.note:

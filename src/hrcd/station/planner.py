@@ -13,8 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from hrcd.limits import TooLargeError
 from hrcd.product import Role
 from hrcd.schedule import Plan, ScheduledTask
@@ -24,6 +22,9 @@ from hrcd.uncertain.process import IDLE, Model, State
 from hrcd.uncertain.strategies import OptimalPolicy, run_episode
 
 __all__ = ["POLICY_MAX_STATES", "Planned", "Planner"]
+
+ROBOT = 1
+"""The robot's place in the pair's team (the station plans the pair)."""
 
 POLICY_MAX_STATES = 500_000
 """A product whose policy needs more states than this is planned by CP-SAT (the policy is
@@ -64,10 +65,9 @@ class Planner:
         model, dp = policy
         s = process_state(model, machine)
         trace: list[ScheduledTask] = []
-        never = np.array(model.units)
+        never = model.never_fails()
         ep = run_episode(model, OptimalPolicy(dp), never, trace, start=s, time=machine.time)
-        running = machine.active.get("robot")
-        already = model.robot_cost[model.product.index[running.task]] if running else 0.0
+        already = _running_robot_cost(model, machine)
         rest = ep.objective - model.time_cost * ep.makespan - already
         span = max(ep.makespan, machine.time)
         plan = Plan(
@@ -96,8 +96,7 @@ class Planner:
 
     def _expected(self, machine: Machine, model: Model, dp: ExpectedDP) -> float:
         """E[J] of the whole disassembly from the machine's state under the policy."""
-        running = machine.active.get("robot")
-        already = model.robot_cost[model.product.index[running.task]] if running else 0.0
+        already = _running_robot_cost(model, machine)
         return machine.cost - already + dp.value(process_state(model, machine))
 
     def next_for(self, machine: Machine, role: Role, planned: Planned) -> dict[str, Any]:
@@ -118,6 +117,15 @@ class Planner:
         return {"action": "wait", "task": waiting.get("task")}
 
 
+def _running_robot_cost(model: Model, machine: Machine) -> float:
+    """The cost of the robot's running attempt: the station charged it at its start, the
+    process charges it at its end."""
+    running = machine.active.get("robot")
+    if running is None:
+        return 0.0
+    return model.cost[ROBOT][model.product.index[running.task]]
+
+
 def process_state(model: Model, machine: Machine) -> State:
     """The station's state as a state of the schedule-level process (an overdue job is
     counted as ending at the next step)."""
@@ -131,5 +139,5 @@ def process_state(model: Model, machine: Machine) -> State:
     robot = machine.active.get("robot")
     if robot is not None:
         rj = index[robot.task]
-        re = min(machine.time - robot.start, model.robot_dur[rj] - 1)
+        re = min(machine.time - robot.start, model.dur[ROBOT][rj] - 1)
     return (done, faulty, hj, hl, rj, re)

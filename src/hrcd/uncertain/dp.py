@@ -1,9 +1,10 @@
 """The exact expected-cost optimum of the schedule-level process, by dynamic programming.
 
 Every state of :mod:`hrcd.uncertain.process` is met at most once on any run (something
-starts, works or is released at every step; both agents waiting with nothing running is
-never allowed, it changes nothing), so the states form an acyclic graph and E[J] is a
-memoised recursion over it:
+starts, works or is released at every step, a tool change being work too; every agent
+waiting with nothing running is never allowed, it changes nothing; and a robot's changes
+cannot go round in a circle, the process's rule for a fresh robot), so the states form an
+acyclic graph and E[J] is a memoised recursion over it:
 
     V(s)  = min over the joint decisions a of  cost(s, a) + W(s after a)      (V = 0 when done)
     W(s') = time_cost + sum over the step's branches of  P · (cost + V(next))
@@ -19,12 +20,12 @@ import sys
 from collections.abc import Callable
 
 from hrcd.limits import TooLargeError
-from hrcd.uncertain.process import IDLE, START, Model, State
+from hrcd.uncertain.process import IDLE, Model, State
 
 __all__ = ["DEFAULT_MAX_STATES", "ExpectedDP", "Policy"]
 
-Policy = Callable[[State], tuple[int, int]]
-"""A decision rule: the state → (the human's task or IDLE, the robot's task or IDLE)."""
+Policy = Callable[[State], tuple[int, ...]]
+"""A decision rule: the state → each agent's task, change or IDLE, in team order."""
 
 DEFAULT_MAX_STATES = 3_000_000
 """States (before and after decisions) the recursion may hold: about 1 GB."""
@@ -41,12 +42,16 @@ class ExpectedDP:
         self.max_states = max_states
         self._v: dict[State, float] = {}
         self._w: dict[State, float] = {}
+        # the optimum does not care which of two interchangeable agents does what; a given
+        # decision rule may
+        self._key: Callable[[State], State] = model.canonical if policy is None else (lambda s: s)
 
     @property
     def states(self) -> int:
         return len(self._v) + len(self._w)
 
-    def value(self, s: State = START) -> float:
+    def value(self, s: State | None = None) -> float:
+        s = self.model.initial if s is None else s
         limit = sys.getrecursionlimit()
         # two frames per time step; Python-to-Python calls do not grow the C stack
         sys.setrecursionlimit(max(limit, 200_000))
@@ -55,61 +60,52 @@ class ExpectedDP:
         finally:
             sys.setrecursionlimit(limit)
 
-    def decide(self, s: State) -> tuple[int, int]:
+    def decide(self, s: State) -> tuple[int, ...]:
         """The decision at ``s`` (the minimising one; the first of equals in task order)."""
         if self.policy is not None:
             return self.policy(s)
         self.value(s)
-        best, best_val = (IDLE, IDLE), math.inf
-        for h, r in self._joint(s):
-            c, post = self.model.start(s, h, r)
-            val = c + self._w[post]
+        best: tuple[int, ...] | None = None
+        best_val = math.inf
+        for d in self.model.joint(s):
+            c, post = self.model.start(s, d)
+            val = c + self._w.get(self._key(post), math.inf)
             if val < best_val - 1e-9:
-                best, best_val = (h, r), val
+                best, best_val = d, val
+        if best is None:
+            raise RuntimeError(f"no decision at {s} leads to the end")
         return best
 
     # -------------------------------------------------------------------- recursion
-    def _joint(self, s: State) -> list[tuple[int, int]]:
-        human, robot = self.model.options(s)
-        hs = human or [IDLE]
-        rs = robot or [IDLE]
-        nothing_runs = s[2] == IDLE and s[4] == IDLE
-        out = []
-        for h in hs:
-            for r in rs:
-                if h == r and h != IDLE:
-                    continue
-                if nothing_runs and h == IDLE and r == IDLE:
-                    continue
-                out.append((h, r))
-        return out
 
     def _value(self, s: State) -> float:
-        v = self._v.get(s)
+        key = self._key(s)
+        v = self._v.get(key)
         if v is not None:
             return v
         if s[0] == self.model.all_done:
-            self._v[s] = 0.0
+            self._v[key] = 0.0
             return 0.0
         m = self.model
         if self.policy is not None:
-            h, r = self.policy(s)
-            if h == IDLE and r == IDLE and s[2] == IDLE and s[4] == IDLE:
+            d = self.policy(s)
+            if m.nothing_runs(s) and all(o == IDLE for o in d):
                 raise RuntimeError(f"the policy waits with nothing running in state {s}")
-            c, post = m.start(s, h, r)
+            c, post = m.start(s, d)
             best = c + self._after(post)
         else:
             best = math.inf
-            for h, r in self._joint(s):
-                c, post = m.start(s, h, r)
+            for d in m.joint(s):
+                c, post = m.start(s, d)
                 val = c + self._after(post)
                 if val < best:
                     best = val
-        self._v[s] = best
+        self._v[key] = best
         return best
 
     def _after(self, post: State) -> float:
-        w = self._w.get(post)
+        key = self._key(post)
+        w = self._w.get(key)
         if w is not None:
             return w
         if len(self._v) + len(self._w) >= self.max_states:
@@ -119,5 +115,5 @@ class ExpectedDP:
         total = self.model.time_cost
         for prob, cost, nxt in self.model.advance(post):
             total += prob * (cost + self._value(nxt))
-        self._w[post] = total
+        self._w[key] = total
         return total

@@ -22,7 +22,7 @@ from hrcd.product import Product, RoleSpec, Task
 from hrcd.schedule import Plan, ScheduledTask
 from hrcd.solver import solve
 from hrcd.uncertain.dp import DEFAULT_MAX_STATES, ExpectedDP
-from hrcd.uncertain.process import IDLE, START, Model
+from hrcd.uncertain.process import Model
 from hrcd.uncertain.simulate import run_strategy
 from hrcd.uncertain.strategies import OptimalPolicy, QueuePolicy, run_episode
 
@@ -48,6 +48,7 @@ class ExpectedResult:
     """``dp`` (exact) or ``a-priori`` (a plan run as static, E[J] simulated)."""
     states: int | None
     first_decisions: dict[str, str | None]
+    """What each agent (by id; the pair's: human, robot) starts at step 0 (None: waits)."""
     static_expected: float
     """E[J] of the deterministic optimum run as static (exact with ``dp``)."""
     ci95: float | None
@@ -72,8 +73,8 @@ class ExpectedResult:
             "departures": [
                 {
                     "task": d.task,
-                    "plan": {"role": d.plan.role, "start": d.plan.start},
-                    "policy": {"role": d.policy.role, "start": d.policy.start},
+                    "plan": _entry(d.plan),
+                    "policy": _entry(d.policy),
                 }
                 for d in self.departures
             ],
@@ -83,6 +84,10 @@ class ExpectedResult:
         if self.note:
             out["note"] = self.note
         return out
+
+
+def _entry(e: ScheduledTask) -> dict[str, Any]:
+    return {"role": e.role} | ({"agent": e.agent} if e.agent else {}) | {"start": e.start}
 
 
 def expected_optimum(
@@ -102,9 +107,9 @@ def expected_optimum(
     except TooLargeError:
         return _a_priori(model, plan, fail_scale, max_states, time_limit, seed)
     static_value = ExpectedDP(model, policy=static).value()
-    h, r = dp.decide(START)
+    first = dp.decide(model.initial)
     trace: list[ScheduledTask] = []
-    run_episode(model, OptimalPolicy(dp), np.array(model.units), trace)
+    run_episode(model, OptimalPolicy(dp), model.never_fails(), trace)
     return ExpectedResult(
         product=product.name,
         fail_scale=fail_scale,
@@ -112,7 +117,7 @@ def expected_optimum(
         deterministic_objective=plan.objective,
         method="dp",
         states=dp.states,
-        first_decisions={"human": _id(model, h), "robot": _id(model, r)},
+        first_decisions={aid: _id(model, k) for aid, k in zip(model.agent_ids, first, strict=True)},
         static_expected=static_value,
         ci95=None,
         nominal=tuple(trace),
@@ -122,7 +127,8 @@ def expected_optimum(
 
 
 def _id(model: Model, k: int) -> str | None:
-    return None if k == IDLE else model.ids[k]
+    """A decision's task (a tool change is the first step of the robot's next task)."""
+    return model.ids[k] if k >= 0 else None
 
 
 def _departures(plan: Plan, trace: list[ScheduledTask]) -> tuple[Departure, ...]:
@@ -130,26 +136,39 @@ def _departures(plan: Plan, trace: list[ScheduledTask]) -> tuple[Departure, ...]
     return tuple(
         Departure(e.task, at[e.task], e)
         for e in sorted(trace, key=lambda e: (e.start, e.task))
-        if (e.role, e.start) != (at[e.task].role, at[e.task].start)
+        if (e.who, e.start) != (at[e.task].who, at[e.task].start)
     )
 
 
 def expected_value_product(model: Model) -> Product:
-    """The product in which each robot task that can fail costs and takes its expected
-    attempt plus the human's expected takeover (no failures left)."""
+    """The product in which each robot's attempt on a task that can fail costs and takes
+    its expected attempt plus the expected takeover (by the team's cheapest human for that
+    rest): no failures left."""
+    p = model.product
     tasks: list[Task] = []
-    for k, t in enumerate(model.product.tasks):
-        if t.robot is None or t.robot.fail_prob == 0:
+    for k, t in enumerate(p.tasks):
+        robots = [a for a in model.robots if (s := model.specs[a][k]) and s.fail_prob > 0]
+        if not robots:
             tasks.append(t)
             continue
-        cost = dur = 0.0
-        for prob, d, left, c in model.attempts[k]:
-            tc, td = model.takeover[k][left]
-            cost += prob * (c + tc)
-            dur += prob * (d + td)
-        robot = RoleSpec(cost, max(1, round(dur)), t.robot.multiplier)
-        tasks.append(dataclasses.replace(t, robot=robot))
-    return dataclasses.replace(model.product, tasks=tuple(tasks))
+        by = dict(t.by)
+        for a in robots:
+            cost = dur = 0.0
+            for prob, d, left, c in model.attempts[a][k]:
+                tc, td = min(
+                    (model.takeover[h][k][left] for h in model.humans if model.can[h][k]),
+                    default=(0.0, 0),
+                )
+                cost += prob * (c + tc)
+                dur += prob * (d + td)
+            spec = model.specs[a][k]
+            assert spec is not None
+            by[model.agent_ids[a]] = RoleSpec(cost, max(1, round(dur)), spec.multiplier)
+        if p.is_pair:
+            tasks.append(dataclasses.replace(t, robot=by["robot"]))
+        else:
+            tasks.append(dataclasses.replace(t, by=tuple(by.items())))
+    return dataclasses.replace(p, tasks=tuple(tasks))
 
 
 def _a_priori(
@@ -164,15 +183,15 @@ def _a_priori(
     draws = model.draw(APRIORI_EPISODES, seed)
     results = []
     for candidate in (plan, aware):
-        j, _, _ = run_strategy(model, QueuePolicy(model, candidate.task_orders()), draws)
+        j, _, _ = run_strategy(model, QueuePolicy.of_plan(model, candidate), draws)
         results.append((float(j.mean()), 1.96 * float(j.std(ddof=1)) / np.sqrt(len(j)), candidate))
     static_mean = results[0][0]
     mean, ci, best = min(results, key=lambda x: x[0])
     trace: list[ScheduledTask] = []
-    run_episode(model, QueuePolicy(model, best.task_orders()), np.array(model.units), trace)
+    run_episode(model, QueuePolicy.of_plan(model, best), model.never_fails(), trace)
     first = {
-        role: next((e.task for e in trace if e.role == role and e.start == 0), None)
-        for role in ("human", "robot")
+        aid: next((e.task for e in trace if e.who == aid and e.start == 0), None)
+        for aid in model.agent_ids
     }
     return ExpectedResult(
         product=model.product.name,

@@ -1,6 +1,6 @@
-"""The schedule-level decision process of a disassembly with robot failures.
+"""The schedule-level decision process of a disassembly with robot failures, for any team.
 
-No grid and no walking: at every time step each free agent either starts a task it may
+No grid and no walking: at every time step each free agent either starts something it may
 start or waits; a task's cost is paid when it is settled and every step costs ``time_cost``
 until the last task is done, so a run's total is its J.
 
@@ -8,14 +8,27 @@ A robot attempt on a task of ``u`` units (its screws, or the task as one unit) f
 unit ``f`` (0-based) with probability ``p (1 - p)^f`` and succeeds with ``(1 - p)^u``. On a
 failure the robot is released after ``max(1, ceil((f + 1) d / u))`` steps, is charged
 ``(f + 1) / u`` of its cost, and the task becomes *faulty* with ``u - f`` units left; only
-the human completes it, at ``verify_cost + share × cost`` in ``verify + max(1, ceil(share ×
-duration))`` steps (:func:`hrcd.midstate.takeover`). The policy sees the state below and
-learns an attempt's outcome when the robot is released (still being busy after a step at
-which a failure would have released it is seen too: it is part of the state).
+a human completes it, by the takeover rule with that human's spec
+(:func:`hrcd.midstate.takeover`). The policy sees the state below and learns an attempt's
+outcome when the robot is released (still being busy after a step at which a failure would
+have released it is seen too: it is part of the state).
 
-A state is ``(done, faulty, human_task, human_left, robot_task, robot_elapsed)``: ``done``
-a bit mask, ``faulty`` the units left of each faulty task packed in one integer (mixed
-radix), a job ``-1`` when that agent is free.
+A robot that changes end-effectors at a cost in time or money carries its mounted tool in
+the state. With ``tool_change`` steps > 0 a change is a job of its own (the robot decides
+to change to a tool, is busy for those steps and pays ``tool_change_cost``); the robot is
+then *fresh*: its next task must be one that needs the new tool, so that a change always
+comes right before a task that needs it (between the robot's previous task and that one),
+as in the exact optimum's rules. A fresh robot may change again only when no task needing
+its tool is left to it, which keeps every run free of cycles. A change takes up no zone.
+With ``tool_change`` 0 the change is part of starting the task.
+
+A state is ``(done, faulty, job_0, count_0, ..., job_N-1, count_N-1, mount...)`` with the
+agents in team order: ``done`` a bit mask, ``faulty`` the units left of each faulty task
+packed in one integer (mixed radix), ``job`` a task index, ``IDLE`` or a tool change
+(``change_job``), ``count`` a human's steps left, a robot's elapsed steps of an attempt, or
+a change's steps left; then, for each robot that changes tools at a cost, its mounted tool
+× 2 + fresh. The human-robot pair's state is ``(done, faulty, human_task, human_left,
+robot_task, robot_elapsed)``.
 """
 
 from __future__ import annotations
@@ -26,13 +39,18 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
-from hrcd.product import Product, scale_failures
+from hrcd.product import Product, RoleSpec, scale_failures
 
-__all__ = ["IDLE", "Model", "Release", "State"]
+__all__ = ["IDLE", "Model", "Release", "State", "change_job"]
 
 IDLE = -1
-State = tuple[int, int, int, int, int, int]
-"""(done, faulty, human_task, human_left, robot_task, robot_elapsed)."""
+State = tuple[int, ...]
+"""(done, faulty, job and count per agent, mounted tool per tool-changing robot)."""
+
+
+def change_job(tool: int) -> int:
+    """The job (and decision) code of a change to the robot's tool number ``tool``."""
+    return -2 - tool
 
 
 @dataclass(frozen=True)
@@ -45,11 +63,15 @@ class Release:
     cost: float
 
 
+Attempt = list[tuple[float, int, int, float]]
+"""Every outcome of a robot attempt: (probability, duration, units left, cost)."""
+
+
 class Model:
-    """A product's tables for the process: costs, durations, attempt outcomes, precedence."""
+    """A product's tables for the process: per (agent, task) costs, durations and attempt
+    outcomes, precedence, zones and tools."""
 
     def __init__(self, product: Product, fail_scale: float = 1.0) -> None:
-        product.require_pair("planning under failures")
         self.product = p = scale_failures(product, fail_scale)
         self.fail_scale = fail_scale
         self.n = n = len(p.tasks)
@@ -58,37 +80,74 @@ class Model:
         self.time_cost = p.time_cost
         self.pred_mask = [sum(1 << j for j in ps) for ps in p.predecessors]
         self.units = [t.units for t in p.tasks]
-        self.human_cost = [t.human.cost if t.human else 0.0 for t in p.tasks]
-        self.human_dur = [t.human.duration if t.human else 0 for t in p.tasks]
-        self.robot_cost = [t.robot.cost if t.robot else 0.0 for t in p.tasks]
-        self.robot_dur = [t.robot.duration if t.robot else 0 for t in p.tasks]
-        self.human_can = [t.human is not None for t in p.tasks]
-        self.robot_can = [t.robot is not None for t in p.tasks]
-        self.fail_prob = [t.robot.fail_prob if t.robot else 0.0 for t in p.tasks]
+        self.team = p.team
+        self.agent_ids = [a.id for a in p.team]
+        self.kinds = [a.kind for a in p.team]
+        self.robots = [a for a, kind in enumerate(self.kinds) if kind == "robot"]
+        self.humans = [a for a, kind in enumerate(self.kinds) if kind == "human"]
+        self.specs: list[list[RoleSpec | None]] = [
+            [p.spec_of(t, agent) for t in p.tasks] for agent in p.team
+        ]
+        self.can = [[s is not None for s in row] for row in self.specs]
+        self.cost = [[s.cost if s else 0.0 for s in row] for row in self.specs]
+        self.dur = [[s.duration if s else 0 for s in row] for row in self.specs]
+        zones = sorted({t.zone for t in p.tasks if t.zone is not None})
+        self.zone = [zones.index(t.zone) if t.zone is not None else -1 for t in p.tasks]
+        # the mounted tool is state only where a change costs time or money
+        self.mount_at: list[int | None] = [None] * len(p.team)
+        self.need: list[list[int]] = []
+        self.initial_mount: list[int] = []
+        width = 2 + 2 * len(p.team)
+        for a, agent in enumerate(p.team):
+            tools = {tool: j for j, tool in enumerate(agent.tools)}
+            self.need.append([tools.get(t.tool, -1) if t.tool else -1 for t in p.tasks])
+            if agent.changes_tools:
+                assert agent.start_tool is not None
+                self.mount_at[a] = width + len(self.initial_mount)
+                self.initial_mount.append(2 * tools[agent.start_tool])
+        self.initial: State = (0, 0, *([IDLE, 0] * len(p.team)), *self.initial_mount)
         # faulty units left, packed: left_k * radix[k], radix the product of (u_j + 1), j < k
         self.radix = [1] * n
         for k in range(1, n):
             self.radix[k] = self.radix[k - 1] * (self.units[k - 1] + 1)
         self.takeover = [
-            [(0.0, 0)] + [self._takeover(k, left) for left in range(1, self.units[k] + 1)]
-            for k in range(n)
+            [
+                [(0.0, 0)] + [self._takeover(a, k, left) for left in range(1, self.units[k] + 1)]
+                for k in range(n)
+            ]
+            for a in range(len(p.team))
         ]
-        self.attempts = [self._attempt(k) for k in range(n)]
-        self.releases = [self._releases(k) for k in range(n)]
+        self.attempts = [[self._attempt(a, k) for k in range(n)] for a in range(len(p.team))]
+        self.releases = [[_releases(at) for at in row] for row in self.attempts]
+        # interchangeable agents: states that differ only by which of them does what have
+        # one value, so the programme keeps one of them (:meth:`canonical`)
+        groups: list[list[int]] = []
+        for a, agent in enumerate(p.team):
+            group = next((g for g in groups if p.interchangeable(p.team[g[0]], agent)), None)
+            if group is None:
+                groups.append([a])
+            else:
+                group.append(a)
+        self.twins = [g for g in groups if len(g) > 1]
+        self.may_fail = any(
+            s is not None and s.fail_prob > 0 for a in self.robots for s in self.specs[a]
+        )
 
     # ------------------------------------------------------------------ robot attempts
-    def _takeover(self, k: int, left: int) -> tuple[float, int]:
-        if not self.human_can[k]:
+    def _takeover(self, a: int, k: int, left: int) -> tuple[float, int]:
+        spec = self.specs[a][k]
+        if self.kinds[a] != "human" or spec is None:
             return (0.0, 0)
-        spec = takeover(self.product, self.product.tasks[k].id, left)
-        return spec.cost, spec.duration
+        done = takeover(self.product, self.ids[k], left, spec)
+        return done.cost, done.duration
 
-    def _attempt(self, k: int) -> list[tuple[float, int, int, float]]:
-        """Every outcome of a robot attempt on ``k``: (probability, duration, units left,
-        cost), failures first (by unit), then success."""
-        if not self.robot_can[k]:
+    def _attempt(self, a: int, k: int) -> Attempt:
+        """Every outcome of robot ``a``'s attempt on ``k``: failures first (by unit), then
+        success."""
+        spec = self.specs[a][k]
+        if self.kinds[a] != "robot" or spec is None:
             return []
-        u, d, c, q = self.units[k], self.robot_dur[k], self.robot_cost[k], self.fail_prob[k]
+        u, d, c, q = self.units[k], spec.duration, spec.cost, spec.fail_prob
         out = []
         if q > 0:
             for f in range(u):
@@ -97,128 +156,259 @@ class Model:
         out.append(((1 - q) ** u if q > 0 else 1.0, d, 0, c))
         return out
 
-    def _releases(self, k: int) -> dict[int, list[Release]]:
-        """For each elapsed step at which an attempt on ``k`` may end: the outcomes, with
-        their probabilities given that the robot was still busy before that step."""
-        by_step: dict[int, list[tuple[float, int, float]]] = {}
-        for prob, dur, left, cost in self.attempts[k]:
-            if prob > 0:
-                by_step.setdefault(dur, []).append((prob, left, cost))
-        out: dict[int, list[Release]] = {}
-        alive = 1.0
-        for step in sorted(by_step):
-            here = by_step[step]
-            out[step] = [Release(prob / alive, left, cost) for prob, left, cost in here]
-            alive -= sum(prob for prob, _, _ in here)
-            alive = max(alive, 0.0)
-        return out
-
     # -------------------------------------------------------------------------- state
+    def job(self, s: State, a: int) -> int:
+        return s[2 + 2 * a]
+
+    def count(self, s: State, a: int) -> int:
+        return s[3 + 2 * a]
+
+    def nothing_runs(self, s: State) -> bool:
+        return all(j == IDLE for j in s[2 : 2 + 2 * len(self.team) : 2])
+
+    def mounted(self, s: State, a: int) -> tuple[int, bool]:
+        """Robot ``a``'s mounted tool number and whether it is fresh (-1: not tracked)."""
+        at = self.mount_at[a]
+        if at is None:
+            return -1, False
+        return s[at] >> 1, bool(s[at] & 1)
+
+    def canonical(self, s: State) -> State:
+        """``s`` with the jobs (and mounted tools) of interchangeable agents in sorted order:
+        the same state up to naming them."""
+        if not self.twins:
+            return s
+        st = list(s)
+        for group in self.twins:
+            slots = sorted(
+                (s[2 + 2 * a], s[3 + 2 * a], -1 if (at := self.mount_at[a]) is None else s[at])
+                for a in group
+            )
+            for a, (job, count, mount) in zip(group, slots, strict=True):
+                st[2 + 2 * a], st[3 + 2 * a] = job, count
+                at = self.mount_at[a]
+                if at is not None:
+                    st[at] = mount
+        return tuple(st)
+
     def faulty_left(self, faulty: int, k: int) -> int:
         return (faulty // self.radix[k]) % (self.units[k] + 1)
 
     def faulty_tasks(self, faulty: int) -> list[int]:
         return [k for k in range(self.n) if faulty and self.faulty_left(faulty, k)]
 
-    def options(self, s: State) -> tuple[list[int], list[int]]:
-        """What each agent may do now: ``[IDLE, tasks...]``, or ``[]`` while it works."""
-        done, faulty, hj, _, rj, _ = s
-        human: list[int] = []
-        robot: list[int] = []
-        if hj == IDLE:
-            human.append(IDLE)
-        if rj == IDLE:
-            robot.append(IDLE)
-        for k in range(self.n):
-            bit = 1 << k
-            if done & bit or k in (hj, rj):
+    def options(self, s: State) -> list[list[int]]:
+        """What each agent may do now: ``[IDLE, tasks and changes...]``, or ``[]`` while it
+        works. Two agents' options may exclude each other (one task, one zone):
+        :meth:`joint` keeps the combinations that fit together."""
+        done, faulty = s[0], s[1]
+        jobs = s[2 : 2 + 2 * len(self.team) : 2]
+        running = {j for j in jobs if j >= 0}
+        zones = {self.zone[j] for j in running} - {-1}
+        free = [
+            k
+            for k in range(self.n)
+            if not done >> k & 1
+            and k not in running
+            and self.zone[k] not in zones
+            and not (faulty and self.faulty_left(faulty, k))
+            and self.pred_mask[k] & done == self.pred_mask[k]
+        ]
+        waiting = self.faulty_tasks(faulty)
+        out: list[list[int]] = []
+        for a, job in enumerate(jobs):
+            if job != IDLE:
+                out.append([])
                 continue
-            if faulty and self.faulty_left(faulty, k):
-                if hj == IDLE:
-                    human.append(k)
+            mine = [IDLE]
+            if self.kinds[a] == "human":
+                mine += [k for k in waiting if self.can[a][k] and self.zone[k] not in zones]
+                mine += [k for k in free if self.can[a][k]]
+                out.append(sorted(mine))
                 continue
-            if self.pred_mask[k] & done != self.pred_mask[k]:
-                continue
-            if hj == IDLE and self.human_can[k]:
-                human.append(k)
-            if rj == IDLE and self.robot_can[k]:
-                robot.append(k)
-        return human, robot
+            tool, fresh = self.mounted(s, a)
+            agent = self.team[a]
+            need = self.need[a]
+            for k in free:
+                if not self.can[a][k]:
+                    continue
+                if tool >= 0 and (
+                    (fresh and need[k] != tool)
+                    or (need[k] >= 0 and need[k] != tool and agent.tool_change > 0)
+                ):
+                    continue
+                mine.append(k)
+            if tool >= 0 and agent.tool_change > 0:
+                left = [
+                    k
+                    for k in range(self.n)
+                    if self.can[a][k]
+                    and not done >> k & 1
+                    and k not in running
+                    and not (faulty and self.faulty_left(faulty, k))
+                ]
+                wanted = {need[k] for k in left} - {-1}
+                if not (fresh and tool in wanted):
+                    mine += [change_job(x) for x in sorted(wanted - {tool})]
+            out.append(mine)
+        return out
 
-    def start(self, s: State, h: int, r: int) -> tuple[float, State]:
-        """Start ``h`` (human) and ``r`` (robot) (``IDLE``: wait; ignored for a busy agent):
-        the human's cost now and the state after the decision. The robot's cost is paid
-        when its outcome is known (:meth:`advance`)."""
-        done, faulty, hj, hl, rj, re = s
+    def joint(self, s: State) -> list[tuple[int, ...]]:
+        """Every joint decision at ``s``: one option per agent (IDLE for a busy one), no task
+        twice, no two new tasks of one zone, and not all waiting with nothing running."""
+        per = [o or [IDLE] for o in self.options(s)]
+        idle_all = self.nothing_runs(s)
+        out: list[tuple[int, ...]] = [()]
+        for opts in per:
+            grown = []
+            for partial in out:
+                for o in opts:
+                    if o >= 0 and (
+                        o in partial
+                        or (
+                            self.zone[o] >= 0
+                            and any(j >= 0 and self.zone[j] == self.zone[o] for j in partial)
+                        )
+                    ):
+                        continue
+                    grown.append((*partial, o))
+            out = grown
+        if idle_all:
+            out = [d for d in out if any(o != IDLE for o in d)]
+        return out
+
+    def start(self, s: State, decision: tuple[int, ...]) -> tuple[float, State]:
+        """Start each free agent's decided task or change (``IDLE``: wait; ignored for a
+        busy agent): the cost paid now and the state after the decision. A robot attempt's
+        cost is paid when its outcome is known (:meth:`advance`)."""
+        st = list(s)
         cost = 0.0
-        if hj == IDLE and h != IDLE:
-            left = self.faulty_left(faulty, h) if faulty else 0
-            if left:
-                cost, hl = self.takeover[h][left]
-                faulty -= left * self.radix[h]
+        for a, d in enumerate(decision):
+            if d == IDLE or st[2 + 2 * a] != IDLE:
+                continue
+            at = self.mount_at[a]
+            if self.kinds[a] == "human":
+                left = self.faulty_left(st[1], d) if st[1] else 0
+                if left:
+                    c, dur = self.takeover[a][d][left]
+                    st[1] -= left * self.radix[d]
+                else:
+                    c, dur = self.cost[a][d], self.dur[a][d]
+                cost += c
+                st[2 + 2 * a], st[3 + 2 * a] = d, dur
+            elif d < IDLE:  # a tool change of its own
+                assert at is not None
+                cost += self.team[a].tool_change_cost
+                st[2 + 2 * a], st[3 + 2 * a] = d, self.team[a].tool_change
+                st[at] = 2 * (-2 - d) + 1
             else:
-                cost, hl = self.human_cost[h], self.human_dur[h]
-            hj = h
-        if rj == IDLE and r != IDLE:
-            rj, re = r, 0
-        return cost, (done, faulty, hj, hl, rj, re)
+                if at is not None:
+                    need = self.need[a][d]
+                    if need >= 0 and need != st[at] >> 1:  # a change taking no time
+                        cost += self.team[a].tool_change_cost
+                    st[at] = 2 * need if need >= 0 else st[at] & ~1
+                st[2 + 2 * a], st[3 + 2 * a] = d, 0
+        return cost, tuple(st)
 
     def advance(self, s: State) -> list[tuple[float, float, State]]:
         """One time step after a decision: (probability, cost, next state) of each branch.
         The step's ``time_cost`` is not included."""
-        done, faulty, hj, hl, rj, re = s
-        if hj != IDLE:
-            hl -= 1
-            if hl == 0:
-                done |= 1 << hj
-                hj = IDLE
-        if rj == IDLE:
-            return [(1.0, 0.0, (done, faulty, hj, hl, IDLE, 0))]
-        re += 1
-        out: list[tuple[float, float, State]] = []
-        rest = 1.0
-        for rel in self.releases[rj].get(re, ()):
-            rest -= rel.prob
-            if rel.units_left:
-                nxt = (done, faulty + rel.units_left * self.radix[rj], hj, hl, IDLE, 0)
+        base = list(s)
+        robots: list[tuple[int, int, int]] = []  # (agent, task, elapsed) of running attempts
+        for a in range(len(self.team)):
+            j = base[2 + 2 * a]
+            if j == IDLE:
+                continue
+            if self.kinds[a] == "human" or j < IDLE:
+                base[3 + 2 * a] -= 1
+                if base[3 + 2 * a] == 0:
+                    if j >= 0:
+                        base[0] |= 1 << j
+                    base[2 + 2 * a] = IDLE
             else:
-                nxt = (done | 1 << rj, faulty, hj, hl, IDLE, 0)
-            out.append((rel.prob, rel.cost, nxt))
-        if rest > 1e-12:
-            out.append((rest, 0.0, (done, faulty, hj, hl, rj, re)))
-        return out
+                base[3 + 2 * a] += 1
+                robots.append((a, j, base[3 + 2 * a]))
+        out: list[tuple[float, float, list[int]]] = [(1.0, 0.0, base)]
+        for a, k, elapsed in robots:
+            here = self.releases[a][k].get(elapsed, ())
+            if not here:
+                continue
+            grown = []
+            for prob, cost, st in out:
+                for rel in here:
+                    nxt = list(st)
+                    if rel.units_left:
+                        nxt[1] += rel.units_left * self.radix[k]
+                    else:
+                        nxt[0] |= 1 << k
+                    nxt[2 + 2 * a], nxt[3 + 2 * a] = IDLE, 0
+                    grown.append((prob * rel.prob, cost + rel.cost, nxt))
+            rest = 1.0 - sum(rel.prob for rel in here)
+            if rest > 1e-12:
+                grown += [(prob * rest, cost, st) for prob, cost, st in out]
+            out = grown
+        return [(prob, cost, tuple(st)) for prob, cost, st in out]
 
-    def outcome(self, k: int, fail_at: int) -> tuple[int, int, float]:
-        """A robot attempt on ``k`` that fails on unit ``fail_at`` (``units``: never):
+    def outcome(self, a: int, k: int, fail_at: int) -> tuple[int, int, float]:
+        """Robot ``a``'s attempt on ``k`` that fails on unit ``fail_at`` (``units``: never):
         (duration, units left, cost)."""
-        u, d, c = self.units[k], self.robot_dur[k], self.robot_cost[k]
+        u, d, c = self.units[k], self.dur[a][k], self.cost[a][k]
         if fail_at >= u:
             return d, 0, c
         return max(1, -(-(fail_at + 1) * d // u)), u - fail_at, c * (fail_at + 1) / u
 
     # --------------------------------------------------------------------- draws, states
     def draw(self, episodes: int, seed: int) -> npt.NDArray[np.int64]:
-        """(episodes, n): the unit each robot attempt would fail on (``units``: never), the
-        common random numbers every strategy is run on."""
+        """The unit each robot's attempt would fail on (``units``: never), the common
+        random numbers every strategy is run on: (episodes, n) with one robot, (episodes,
+        n, robots) with several (the same uniform numbers per unit, each robot failing
+        where they fall below its own probability)."""
         rng = np.random.default_rng(seed)
         n, top = self.n, max(self.units)
         u = rng.random((episodes, n, top))
-        q = np.array(self.fail_prob)[None, :, None]
         fits = np.arange(top)[None, None, :] < np.array(self.units)[None, :, None]
-        fails = (u < q) & fits
         units = np.array(self.units)[None, :]
-        return np.where(fails.any(axis=2), fails.argmax(axis=2), units).astype(np.int64)
+        per_robot = []
+        for a in self.robots:
+            q = np.array([s.fail_prob if s else 0.0 for s in self.specs[a]])[None, :, None]
+            fails = (u < q) & fits
+            per_robot.append(np.where(fails.any(axis=2), fails.argmax(axis=2), units))
+        if len(per_robot) == 1:
+            return per_robot[0].astype(np.int64)
+        if not per_robot:
+            return np.broadcast_to(units, (episodes, n)).astype(np.int64)
+        return np.stack(per_robot, axis=2).astype(np.int64)
+
+    def fail_unit(self, row: npt.NDArray[np.int64], a: int, k: int) -> int:
+        """In one draw, the unit robot ``a``'s attempt on ``k`` fails on."""
+        return int(row[k] if row.ndim == 1 else row[k, self.robots.index(a)])
+
+    def never_fails(self) -> npt.NDArray[np.int64]:
+        """The draw in which no attempt fails."""
+        units = np.array(self.units, dtype=np.int64)
+        if len(self.robots) <= 1:
+            return units
+        return np.repeat(units[:, None], len(self.robots), axis=1)
 
     def midstate(self, s: State, time: int, cost: float) -> DisassemblyState:
         """The disassembly state (:mod:`hrcd.midstate`) of process state ``s`` at ``time``,
-        for replanning. A running robot attempt is reported as if it will succeed."""
-        done, faulty, hj, hl, rj, re = s
+        for replanning. A running robot attempt is reported as if it will succeed; a tool
+        change under way as finished (callers replan when none is)."""
         ids = self.ids
+        pair = self.product.is_pair
         active = []
-        if hj != IDLE:
-            active.append(ActiveTask(ids[hj], "human", hl))
-        if rj != IDLE:
-            active.append(ActiveTask(ids[rj], "robot", self.robot_dur[rj] - re))
+        for a, kind in enumerate(self.kinds):
+            j, c = self.job(s, a), self.count(s, a)
+            if j < 0:
+                continue
+            left = c if kind == "human" else self.dur[a][j] - c
+            active.append(ActiveTask(ids[j], kind, left, "" if pair else self.agent_ids[a]))
+        tools = []
+        for a in self.robots:
+            tool, _ = self.mounted(s, a)
+            if tool >= 0:
+                tools.append((self.agent_ids[a], self.team[a].tools[tool]))
+        done, faulty = s[0], s[1]
         return DisassemblyState(
             time=time,
             cost=cost,
@@ -227,7 +417,22 @@ class Model:
             faulty=tuple(
                 FaultyTask(ids[k], self.faulty_left(faulty, k)) for k in self.faulty_tasks(faulty)
             ),
+            tools=tuple(tools),
         )
 
 
-START: State = (0, 0, IDLE, 0, IDLE, 0)
+def _releases(attempt: Attempt) -> dict[int, list[Release]]:
+    """For each elapsed step at which an attempt may end: the outcomes, with their
+    probabilities given that the robot was still busy before that step."""
+    by_step: dict[int, list[tuple[float, int, float]]] = {}
+    for prob, dur, left, cost in attempt:
+        if prob > 0:
+            by_step.setdefault(dur, []).append((prob, left, cost))
+    out: dict[int, list[Release]] = {}
+    alive = 1.0
+    for step in sorted(by_step):
+        here = by_step[step]
+        out[step] = [Release(prob / alive, left, cost) for prob, left, cost in here]
+        alive -= sum(prob for prob, _, _ in here)
+        alive = max(alive, 0.0)
+    return out

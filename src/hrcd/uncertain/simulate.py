@@ -205,7 +205,11 @@ def simulate(
     out: dict[str, StrategyStats] = {}
     for name in names:
         if name == "clairvoyant":
-            res = run_clairvoyant(model, draws, tick(name))
+            try:
+                res = run_clairvoyant(model, draws, tick(name))
+            except TooLargeError as exc:  # a team product's draws beyond the programme
+                notes.append(f"clairvoyant left out: {exc}")
+                continue
         elif name == "static":
             res = run_strategy(model, QueuePolicy.of_plan(model, plan), draws, tick(name))
         elif name == "replan":
