@@ -84,14 +84,14 @@ def optimum(
 def team_optimum(product: Product, state: DisassemblyState | None = None) -> float:
     """Minimal J of a team product (or of the rest of one from ``state``): the same
     depth-first search, with an agent (not a role) chosen for each task as it is placed.
-    Written out here from the product file's rules, not taken from hrcd: an agent can do a task if its ``by`` entry allows it, else if its
-    kind's spec does, and a robot only if it has the task's tool; a robot whose mounted tool
-    is not the task's changes first (``tool_change`` steps after its previous task,
-    ``tool_change_cost`` more), a task without a tool leaves the tool mounted; tasks of one
-    zone never overlap. From a state: done tasks need nothing, active ones hold their agent
-    (and zone) until time + left, a faulty one goes to a human at its remaining screws'
-    share, each robot starts from the tool the state names, nothing starts before the
-    state's time.
+    Written out here from the product file's rules, not taken from hrcd: an agent can do a
+    task if its ``by`` entry allows it, else if its kind's spec does, and a robot only if it
+    has the task's tool; a robot whose mounted tool is not the task's changes first
+    (``tool_change`` steps after its previous task, ``tool_change_cost`` more), a task
+    without a tool leaves the tool mounted; tasks of one zone never overlap. From a state:
+    done tasks need nothing, active ones hold their agent (and zone) until time + left, a
+    faulty one goes to a human at its remaining screws' share, each robot starts from the
+    tool the state names, nothing starts before the state's time.
     For a fixed order and allocation the earliest-start schedule is again the best one
     (sorting an optimal schedule by start time gives the order whose greedy schedule is no
     later anywhere), so the minimum over the tree is the optimum."""

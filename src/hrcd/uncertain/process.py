@@ -403,11 +403,17 @@ class Model:
                 continue
             left = c if kind == "human" else self.dur[a][j] - c
             active.append(ActiveTask(ids[j], kind, left, "" if pair else self.agent_ids[a]))
-        tools = []
+        tools = []  # every robot with tools, as a state file read back lists them
         for a in self.robots:
+            agent = self.team[a]
             tool, _ = self.mounted(s, a)
+            j = self.job(s, a)
             if tool >= 0:
-                tools.append((self.agent_ids[a], self.team[a].tools[tool]))
+                tools.append((agent.id, agent.tools[tool]))
+            elif j >= 0 and self.product.tasks[j].tool is not None:
+                tools.append((agent.id, self.product.tasks[j].tool or ""))
+            elif agent.start_tool is not None:  # one tool, or changes that cost nothing
+                tools.append((agent.id, agent.start_tool))
         done, faulty = s[0], s[1]
         return DisassemblyState(
             time=time,
