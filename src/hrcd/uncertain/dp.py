@@ -44,7 +44,9 @@ class ExpectedDP:
         self._w: dict[State, float] = {}
         # the optimum does not care which of two interchangeable agents does what; a given
         # decision rule may
-        self._key: Callable[[State], State] = model.canonical if policy is None else (lambda s: s)
+        self._key: Callable[[State], State] | None = (
+            model.canonical if policy is None and model.twins else None
+        )
 
     @property
     def states(self) -> int:
@@ -69,7 +71,7 @@ class ExpectedDP:
         best_val = math.inf
         for d in self.model.joint(s):
             c, post = self.model.start(s, d)
-            val = c + self._w.get(self._key(post), math.inf)
+            val = c + self._w.get(self._key(post) if self._key else post, math.inf)
             if val < best_val - 1e-9:
                 best, best_val = d, val
         if best is None:
@@ -79,7 +81,7 @@ class ExpectedDP:
     # -------------------------------------------------------------------- recursion
 
     def _value(self, s: State) -> float:
-        key = self._key(s)
+        key = self._key(s) if self._key else s
         v = self._v.get(key)
         if v is not None:
             return v
@@ -104,7 +106,7 @@ class ExpectedDP:
         return best
 
     def _after(self, post: State) -> float:
-        key = self._key(post)
+        key = self._key(post) if self._key else post
         w = self._w.get(key)
         if w is not None:
             return w

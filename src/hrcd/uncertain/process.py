@@ -83,16 +83,19 @@ class Model:
         self.team = p.team
         self.agent_ids = [a.id for a in p.team]
         self.kinds = [a.kind for a in p.team]
+        self.is_human = [kind == "human" for kind in self.kinds]
         self.robots = [a for a, kind in enumerate(self.kinds) if kind == "robot"]
         self.humans = [a for a, kind in enumerate(self.kinds) if kind == "human"]
         self.specs: list[list[RoleSpec | None]] = [
             [p.spec_of(t, agent) for t in p.tasks] for agent in p.team
         ]
         self.can = [[s is not None for s in row] for row in self.specs]
+        self.can_mask = [sum(1 << k for k, ok in enumerate(row) if ok) for row in self.can]
         self.cost = [[s.cost if s else 0.0 for s in row] for row in self.specs]
         self.dur = [[s.duration if s else 0 for s in row] for row in self.specs]
         zones = sorted({t.zone for t in p.tasks if t.zone is not None})
         self.zone = [zones.index(t.zone) if t.zone is not None else -1 for t in p.tasks]
+        self.zoned = bool(zones)
         # the mounted tool is state only where a change costs time or money
         self.mount_at: list[int | None] = [None] * len(p.team)
         self.need: list[list[int]] = []
@@ -195,7 +198,13 @@ class Model:
         return (faulty // self.radix[k]) % (self.units[k] + 1)
 
     def faulty_tasks(self, faulty: int) -> list[int]:
-        return [k for k in range(self.n) if faulty and self.faulty_left(faulty, k)]
+        out, k = [], 0
+        while faulty:  # the mixed-radix digits, lowest first
+            faulty, left = divmod(faulty, self.units[k] + 1)
+            if left:
+                out.append(k)
+            k += 1
+        return out
 
     def options(self, s: State) -> list[list[int]]:
         """What each agent may do now: ``[IDLE, tasks and changes...]``, or ``[]`` while it
@@ -203,79 +212,88 @@ class Model:
         :meth:`joint` keeps the combinations that fit together."""
         done, faulty = s[0], s[1]
         jobs = s[2 : 2 + 2 * len(self.team) : 2]
-        running = {j for j in jobs if j >= 0}
-        zones = {self.zone[j] for j in running} - {-1}
+        running = 0
+        zones: set[int] = set()
+        for j in jobs:
+            if j >= 0:
+                running |= 1 << j
+                if self.zone[j] >= 0:
+                    zones.add(self.zone[j])
+        waiting = self.faulty_tasks(faulty) if faulty else []
+        blocked = done | running
+        for k in waiting:
+            blocked |= 1 << k
+        pred = self.pred_mask
         free = [
             k
             for k in range(self.n)
-            if not done >> k & 1
-            and k not in running
-            and self.zone[k] not in zones
-            and not (faulty and self.faulty_left(faulty, k))
-            and self.pred_mask[k] & done == self.pred_mask[k]
+            if not blocked >> k & 1
+            and pred[k] & done == pred[k]
+            and not (zones and self.zone[k] in zones)
         ]
-        waiting = self.faulty_tasks(faulty)
+        if zones:
+            waiting = [k for k in waiting if self.zone[k] not in zones]
         out: list[list[int]] = []
         for a, job in enumerate(jobs):
             if job != IDLE:
                 out.append([])
                 continue
-            mine = [IDLE]
+            can = self.can_mask[a]
             if self.kinds[a] == "human":
-                mine += [k for k in waiting if self.can[a][k] and self.zone[k] not in zones]
-                mine += [k for k in free if self.can[a][k]]
-                out.append(sorted(mine))
+                mine = [k for k in free if can >> k & 1]
+                if waiting:
+                    mine = sorted(mine + [k for k in waiting if can >> k & 1])
+                out.append([IDLE, *mine])
                 continue
-            tool, fresh = self.mounted(s, a)
-            agent = self.team[a]
-            need = self.need[a]
-            for k in free:
-                if not self.can[a][k]:
-                    continue
-                if tool >= 0 and (
-                    (fresh and need[k] != tool)
-                    or (need[k] >= 0 and need[k] != tool and agent.tool_change > 0)
-                ):
-                    continue
-                mine.append(k)
-            if tool >= 0 and agent.tool_change > 0:
-                left = [
-                    k
-                    for k in range(self.n)
-                    if self.can[a][k]
-                    and not done >> k & 1
-                    and k not in running
-                    and not (faulty and self.faulty_left(faulty, k))
-                ]
-                wanted = {need[k] for k in left} - {-1}
-                if not (fresh and tool in wanted):
-                    mine += [change_job(x) for x in sorted(wanted - {tool})]
-            out.append(mine)
+            at = self.mount_at[a]
+            if at is None:
+                out.append([IDLE, *(k for k in free if can >> k & 1)])
+                continue
+            out.append(self._robot_options(a, s[at] >> 1, bool(s[at] & 1), free, blocked))
         return out
+
+    def _robot_options(
+        self, a: int, tool: int, fresh: bool, free: list[int], blocked: int
+    ) -> list[int]:
+        """A tool-changing robot's options: the free tasks its mounted tool allows (only
+        those needing it while fresh), a task needing another tool when a change takes no
+        time, and changes to the tools its remaining tasks need."""
+        can, need = self.can_mask[a], self.need[a]
+        slow = self.team[a].tool_change > 0
+        mine = [IDLE]
+        for k in free:
+            if not can >> k & 1 or (fresh and need[k] != tool):
+                continue
+            if slow and need[k] >= 0 and need[k] != tool:
+                continue
+            mine.append(k)
+        if slow:
+            wanted = {need[k] for k in range(self.n) if can >> k & 1 and not blocked >> k & 1}
+            wanted.discard(-1)
+            if not (fresh and tool in wanted):
+                mine += [change_job(x) for x in sorted(wanted - {tool})]
+        return mine
 
     def joint(self, s: State) -> list[tuple[int, ...]]:
         """Every joint decision at ``s``: one option per agent (IDLE for a busy one), no task
         twice, no two new tasks of one zone, and not all waiting with nothing running."""
-        per = [o or [IDLE] for o in self.options(s)]
-        idle_all = self.nothing_runs(s)
+        options = self.options(s)
+        all_free = all(options)
         out: list[tuple[int, ...]] = [()]
-        for opts in per:
-            grown = []
-            for partial in out:
-                for o in opts:
-                    if o >= 0 and (
-                        o in partial
-                        or (
-                            self.zone[o] >= 0
-                            and any(j >= 0 and self.zone[j] == self.zone[o] for j in partial)
-                        )
-                    ):
-                        continue
-                    grown.append((*partial, o))
-            out = grown
-        if idle_all:
-            out = [d for d in out if any(o != IDLE for o in d)]
-        return out
+        for opts in options:
+            if not opts:
+                out = [(*d, IDLE) for d in out]
+            elif len(out) == 1:
+                out = [(*out[0], o) for o in opts]
+            else:
+                out = [(*d, o) for d in out for o in opts if o < 0 or o not in d]
+        if self.zoned:
+            out = [d for d in out if self._zones_apart(d)]
+        return out[1:] if all_free else out  # every option list starts with IDLE
+
+    def _zones_apart(self, d: tuple[int, ...]) -> bool:
+        zones = [self.zone[k] for k in d if k >= 0 and self.zone[k] >= 0]
+        return len(set(zones)) == len(zones)
 
     def start(self, s: State, decision: tuple[int, ...]) -> tuple[float, State]:
         """Start each free agent's decided task or change (``IDLE``: wait; ignored for a
@@ -314,25 +332,28 @@ class Model:
         """One time step after a decision: (probability, cost, next state) of each branch.
         The step's ``time_cost`` is not included."""
         base = list(s)
-        robots: list[tuple[int, int, int]] = []  # (agent, task, elapsed) of running attempts
-        for a in range(len(self.team)):
-            j = base[2 + 2 * a]
+        ending: list[tuple[int, int, list[Release]]] = []  # attempts that may end now
+        human = self.is_human
+        for a in range(len(human)):
+            i = 2 + 2 * a
+            j = base[i]
             if j == IDLE:
                 continue
-            if self.kinds[a] == "human" or j < IDLE:
-                base[3 + 2 * a] -= 1
-                if base[3 + 2 * a] == 0:
+            if j < IDLE or human[a]:
+                base[i + 1] -= 1
+                if base[i + 1] == 0:
                     if j >= 0:
                         base[0] |= 1 << j
-                    base[2 + 2 * a] = IDLE
+                    base[i] = IDLE
             else:
-                base[3 + 2 * a] += 1
-                robots.append((a, j, base[3 + 2 * a]))
+                base[i + 1] += 1
+                here = self.releases[a][j].get(base[i + 1])
+                if here:
+                    ending.append((a, j, here))
+        if not ending:
+            return [(1.0, 0.0, tuple(base))]
         out: list[tuple[float, float, list[int]]] = [(1.0, 0.0, base)]
-        for a, k, elapsed in robots:
-            here = self.releases[a][k].get(elapsed, ())
-            if not here:
-                continue
+        for a, k, here in ending:
             grown = []
             for prob, cost, st in out:
                 for rel in here:
