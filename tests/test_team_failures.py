@@ -16,6 +16,7 @@ from hrcd import load_product, parse_product, solve
 from hrcd.limits import TooLargeError
 from hrcd.midstate import DisassemblyState, StateError, parse_state
 from hrcd.product import Product, ProductError
+from hrcd.teamsolver import solve_team_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import Model, State
 from hrcd.uncertain.simulate import simulate
@@ -25,6 +26,7 @@ from hrcd.uncertain.strategies import (
     ReplanPolicy,
     Strategy,
     clairvoyant_episode,
+    known_outcomes,
     run_episode,
 )
 from test_teamsolver import _team_products, random_team_product
@@ -84,13 +86,35 @@ def test_the_team_programme_is_the_probability_weighted_sum_over_every_draw(chun
         assert optimal == pytest.approx(dp.value(), rel=1e-9), p.name
         assert planned == pytest.approx(ExpectedDP(model, policy=static).value(), rel=1e-9)
         assert optimal <= planned + 1e-9 and optimal <= replan + 1e-9
-        try:
-            clair = sum(pr * clairvoyant_episode(model, d).objective for pr, d in draws)
-        except TooLargeError:
-            continue
+        clair = sum(pr * clairvoyant_episode(model, d).objective for pr, d in draws)
         assert clair <= optimal + 1e-9
         checked += 1
-    assert checked >= 4
+    assert checked >= 5
+
+
+def test_the_team_clairvoyant_by_cp_sat_agrees_with_the_programme() -> None:
+    """Each draw's optimum knowing its failures: the programme over the known outcomes and
+    the CP-SAT model with a chosen human's rest after each known failure, on 60 draws."""
+    checked = 0
+    for p in _failing_team_products(16, 6, 4):
+        model = Model(p)
+        for row in model.draw(5, 1):
+            dp = ExpectedDP(known_outcomes(model, row), max_states=40_000)
+            try:
+                value = dp.value()
+            except TooLargeError:
+                continue
+            fails = {
+                (model.ids[k], model.agent_ids[a]): model.fail_unit(row, a, k)
+                for a in model.robots
+                for k in range(model.n)
+                if model.can[a][k]
+            }
+            plan = solve_team_knowing_failures(p, fails)
+            assert plan.optimal
+            assert plan.objective == pytest.approx(value, abs=1e-6), p.name
+            checked += 1
+    assert checked >= 50, checked
 
 
 def test_interchangeable_agents_share_their_states_and_not_their_value() -> None:

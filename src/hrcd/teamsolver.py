@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import replace
 
 from ortools.sat.python import cp_model
@@ -43,7 +44,7 @@ from hrcd.midstate import ActiveTask, DisassemblyState, takeover
 from hrcd.product import Product, RoleSpec
 from hrcd.schedule import Plan, ScheduledTask, ToolChange, make_team_plan
 
-__all__ = ["TeamSolverError", "solve_team"]
+__all__ = ["TeamSolverError", "solve_team", "solve_team_knowing_failures"]
 
 
 class TeamSolverError(RuntimeError):
@@ -80,6 +81,22 @@ def solve_team(
     if method == "auto" and product.mode == "layered" and product.n_levels > 1:
         return _joint_with_relaxation(product, time_limit, workers, seed)
     return _joint(product, time_limit, workers, seed)
+
+
+def solve_team_knowing_failures(
+    product: Product,
+    fails: Mapping[tuple[str, str], int],
+    time_limit: float | None = None,
+    *,
+    workers: int = 1,
+    seed: int = 0,
+) -> Plan:
+    """The optimum of a team product when each robot attempt's outcome is known in advance
+    (the clairvoyant bound of a failure draw): robot ``r``'s attempt on task ``t`` fails on
+    unit ``fails[t, r]`` (not listed, or ``>= units``: it succeeds), is charged its share
+    and is followed by the takeover of one human of the team, the model choosing which. In
+    the schedule a failed task appears twice: the robot's attempt, then the human's rest."""
+    return _joint(product, time_limit, workers, seed, fails=fails)
 
 
 def _joint_with_relaxation(
@@ -120,6 +137,7 @@ def _joint(
     seed: int,
     hint: Plan | None = None,
     state: DisassemblyState | None = None,
+    fails: Mapping[tuple[str, str], int] | None = None,
 ) -> Plan:
     tasks, team = product.tasks, product.team
     st = state or DisassemblyState()
@@ -128,6 +146,8 @@ def _joint(
     faulty = {f.task: f.screws_left for f in st.faulty}
     planned = [i for i, t in enumerate(tasks) if t.id not in active and t.id not in st.done]
     options: dict[tuple[int, int], RoleSpec] = {}
+    # a robot's known failure on a task: the human (of those who can) who completes it
+    rests: dict[tuple[int, int], dict[int, RoleSpec]] = {}
     for i in planned:
         t = tasks[i]
         for k, agent in enumerate(team):
@@ -138,9 +158,22 @@ def _joint(
                 if agent.kind == "human":
                     options[i, k] = takeover(product, t.id, faulty[t.id], spec)
                 continue
+            f = (fails or {}).get((t.id, agent.id), t.units)
+            if agent.kind == "robot" and f < t.units:  # a known failure: a human completes it
+                u = t.units
+                options[i, k] = RoleSpec(
+                    spec.cost * (f + 1) / u, max(1, -(-(f + 1) * spec.duration // u)), 1
+                )
+                rests[i, k] = {
+                    h: takeover(product, t.id, u - f, hs)
+                    for h, human in enumerate(team)
+                    if human.kind == "human" and (hs := product.spec_of(t, human)) is not None
+                }
+                continue
             options[i, k] = spec
     scale = integer_scale(
         [s.cost for s in options.values()]
+        + [r.cost for rest in rests.values() for r in rest.values()]
         + [a.tool_change_cost for a in team]
         + [product.time_cost]
     )
@@ -150,9 +183,10 @@ def _joint(
     for a in st.active:
         ready[_agent_index(product, a)] = t0 + a.left
     mounted = dict(st.tools)
-    horizon = max(ready) + sum(
-        max(s.duration for (j, _), s in options.items() if j == i) for i in planned
-    )
+    longest = {key: s.duration for key, s in options.items()}
+    for key, rest in rests.items():
+        longest[key] += max(r.duration for r in rest.values())
+    horizon = max(ready) + sum(max(d for (j, _), d in longest.items() if j == i) for i in planned)
     horizon += sum(team[k].tool_change * len(planned) for k in changing)
 
     m = cp_model.CpModel()
@@ -172,7 +206,24 @@ def _joint(
             s_of[i, k], spec.duration, e_of[i, k], x[i, k], f"iv_{name}"
         )
         m.add(start[i] == s_of[i, k]).only_enforce_if(x[i, k])
-        m.add(end[i] == e_of[i, k]).only_enforce_if(x[i, k])
+        if (i, k) not in rests:
+            m.add(end[i] == e_of[i, k]).only_enforce_if(x[i, k])
+    y: dict[tuple[int, int, int], cp_model.IntVar] = {}
+    rest_s: dict[tuple[int, int, int], cp_model.IntVar] = {}
+    rest_iv: dict[tuple[int, int, int], cp_model.IntervalVar] = {}
+    for (i, k), rest in rests.items():
+        for h, spec in rest.items():
+            trio = (i, k, h)
+            name = f"{tasks[i].id}_{team[k].id}_{team[h].id}"
+            y[trio] = m.new_bool_var(f"y_{name}")
+            rest_s[trio] = m.new_int_var(t0, horizon, f"rs_{name}")
+            rest_e = m.new_int_var(t0, horizon, f"re_{name}")
+            rest_iv[trio] = m.new_optional_interval_var(
+                rest_s[trio], spec.duration, rest_e, y[trio], f"rest_{name}"
+            )
+            m.add(rest_s[trio] >= e_of[i, k]).only_enforce_if(y[trio])
+            m.add(end[i] == rest_e).only_enforce_if(y[trio])
+        m.add(sum(y[i, k, h] for h in rest) == x[i, k])
     running: dict[int, cp_model.IntervalVar] = {}  # the active tasks, where they are
     for a in st.active:
         running[product.index[a.task]] = m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}")
@@ -186,17 +237,20 @@ def _joint(
                 m.add(start[i] >= t0 + active[tasks[p].id].left)
     for k in range(len(team)):
         mine = [iv for (i, kk), iv in intervals.items() if kk == k]
+        mine += [iv for (_, _, h), iv in rest_iv.items() if h == k]
         mine += [running[product.index[a.task]] for a in st.active if _agent_index(product, a) == k]
         m.add_no_overlap(mine)
         # redundant, for the bound: an agent's work fits in the makespan
         work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
-        m.add(ready[k] + work <= makespan)
+        rest_work = sum(rests[i, r][h].duration * v for (i, r, h), v in y.items() if h == k)
+        m.add(ready[k] + work + rest_work <= makespan)
     zones: dict[str, list[int]] = {}
     for i, t in enumerate(tasks):
         if t.zone is not None:
             zones.setdefault(t.zone, []).append(i)
     for members in zones.values():
         ivs = [iv for (i, _), iv in intervals.items() if i in members]
+        ivs += [iv for (i, _, _), iv in rest_iv.items() if i in members]
         ivs += [iv for i, iv in running.items() if i in members]
         m.add_no_overlap(ivs)
     changes: dict[tuple[int, int], cp_model.IntVar] = {}
@@ -208,13 +262,14 @@ def _joint(
         work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
         turns = sum(team[k].tool_change * c for (_, kk), c in changes.items() if kk == k)
         m.add(ready[k] + work + turns <= makespan)
-    if state is None:  # agents of a state under way differ by what they are doing
+    if state is None and not fails:  # agents then differ by what they do or will fail on
         for one, other in itertools.pairwise(range(len(team))):
             if product.interchangeable(team[one], team[other]):
                 _first_task_order(m, len(tasks), one, other, x)
 
     terms = [round(s.cost * scale) * x[key] for key, s in options.items()]
     terms += [round(team[k].tool_change_cost * scale) * c for (_, k), c in changes.items()]
+    terms += [round(rests[i, k][h].cost * scale) * v for (i, k, h), v in y.items()]
     m.minimize(sum(terms) + round(product.time_cost * scale) * makespan)
 
     solver = cp_solver(time_limit, workers, seed)
@@ -244,12 +299,18 @@ def _joint(
     ]
     optimal = status == cp_model.OPTIMAL
     expected = solver.objective_value / scale
-    if state is None:
+    if state is None and not fails:
         # the changes follow from each robot's sequence: the checker finds them again, and
         # its J is the model's only if the model charged exactly those
         plan = make_team_plan(product, schedule, optimal=optimal)
     else:
-        plan = _rest_plan(product, st, schedule, options, x, changes, solver, optimal)
+        taken = [key for key, v in y.items() if solver.boolean_value(v)]
+        for i, k, h in taken:  # after a known failure: the human's rest
+            at = solver.value(rest_s[i, k, h])
+            took = rests[i, k][h].duration
+            schedule.append(ScheduledTask(tasks[i].id, "human", at, at + took, team[h].id))
+        extra = sum(rests[i, k][h].cost for i, k, h in taken)
+        plan = _rest_plan(product, st, schedule, options, x, changes, solver, optimal, extra)
         expected += st.cost
     assert math.isclose(plan.objective, expected, rel_tol=1e-6, abs_tol=1e-6), (
         plan.objective,
@@ -272,18 +333,21 @@ def _rest_plan(
     changes: dict[tuple[int, int], cp_model.IntVar],
     solver: cp_model.CpSolver,
     optimal: bool,
+    extra: float = 0.0,
 ) -> Plan:
     """The plan of the rest of a disassembly: the active tasks from now on, then what the
-    model chose, with J of the whole disassembly."""
+    model chose (``extra`` the cost of what follows known failures), with J of the whole
+    disassembly."""
     team, tasks = product.team, product.tasks
     schedule = schedule + [
         ScheduledTask(a.task, a.role, st.time, st.time + a.left, a.who) for a in st.active
     ]
-    total = st.cost + sum(s.cost for key, s in options.items() if solver.boolean_value(x[key]))
+    chosen = sum(s.cost for key, s in options.items() if solver.boolean_value(x[key]))
+    total = st.cost + chosen + extra
     made = []
     for (i, k), c in changes.items():
         if solver.boolean_value(c):
-            at = next(e.start for e in schedule if e.task == tasks[i].id)
+            at = next(e.start for e in schedule if (e.task, e.who) == (tasks[i].id, team[k].id))
             tool = tasks[i].tool
             assert tool is not None
             made.append(ToolChange(team[k].id, tool, at - team[k].tool_change, at))

@@ -205,11 +205,7 @@ def simulate(
     out: dict[str, StrategyStats] = {}
     for name in names:
         if name == "clairvoyant":
-            try:
-                res = run_clairvoyant(model, draws, tick(name))
-            except TooLargeError as exc:  # a team product's draws beyond the programme
-                notes.append(f"clairvoyant left out: {exc}")
-                continue
+            res = run_clairvoyant(model, draws, tick(name))
         elif name == "static":
             res = run_strategy(model, QueuePolicy.of_plan(model, plan), draws, tick(name))
         elif name == "replan":

@@ -22,6 +22,7 @@ import numpy.typing as npt
 from hrcd.limits import TooLargeError
 from hrcd.schedule import Plan, ScheduledTask, ToolChange
 from hrcd.solver import solve, solve_knowing_failures
+from hrcd.teamsolver import solve_team_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, Release, State, change_job
 
@@ -293,7 +294,8 @@ def known_outcomes(model: Model, fail_at: npt.NDArray[np.int64]) -> Model:
 class Clairvoyant:
     """The optimal disassembly of each draw, knowing every attempt's outcome in advance:
     by the dynamic programme while it stays small (it is then exact and fast), else by
-    CP-SAT (:func:`hrcd.solver.solve_knowing_failures`; the two agree, tested)."""
+    CP-SAT (:func:`hrcd.solver.solve_knowing_failures`, for a team
+    :func:`hrcd.teamsolver.solve_team_knowing_failures`; the two agree, tested)."""
 
     def __init__(self, model: Model, max_states: int = CLAIRVOYANT_DP_STATES) -> None:
         self.model = model
@@ -310,13 +312,17 @@ class Clairvoyant:
             else:
                 return run_episode(self.model, OptimalPolicy(dp), fail_at)
         m = self.model
-        if not m.product.is_pair:
-            raise TooLargeError(
-                f"the clairvoyant bound of a team product needs more than "
-                f"{self.max_states:,} states per draw"
-            )
-        fails = {m.ids[k]: m.fail_unit(fail_at, m.robots[0], k) for k in range(m.n)}
-        plan = solve_knowing_failures(m.product, fails)
+        if m.product.is_pair:
+            fails = {m.ids[k]: m.fail_unit(fail_at, m.robots[0], k) for k in range(m.n)}
+            plan = solve_knowing_failures(m.product, fails)
+        else:
+            known = {
+                (m.ids[k], m.agent_ids[a]): m.fail_unit(fail_at, a, k)
+                for a in m.robots
+                for k in range(m.n)
+                if m.can[a][k]
+            }
+            plan = solve_team_knowing_failures(m.product, known)
         seen: set[str] = set()
         takeovers = 0
         for e in plan.schedule:
