@@ -65,6 +65,9 @@ def test_demo_runs_the_pipeline(tmp_path: Path, paper_path: Path) -> None:
         "Exact optimum" in r.stdout and "manual only" in r.stdout and "Table 8 analogue" in r.stdout
     )
     assert "best episode return -159.2" in r.stdout
+    # the cell of three under the robots' failures, exactly
+    said = " ".join(r.stdout.split())
+    assert "under the robots' failures: E[J]* = 158.43 (exact, 1,195 states)" in said
     # the shipped generalist plans the paper module zero-shot, at J*
     shown = r.stdout.split("The pretrained generalist", 1)[1]
     assert "plan J = 155.2, J* = 155.2, gap 0.00%" in shown

@@ -154,3 +154,12 @@ def _demo_team(path: Path, pair: Plan) -> None:
         f"{fmt_num(pair.objective)}; J for every team size: hrcd solve {path} --compare-teams",
         highlight=False,
     )
+    from hrcd.uncertain.expected import expected_optimum
+
+    result = expected_optimum(team)
+    console.print(
+        f"under the robots' failures: E[J]* = {result.expected_objective:.2f} (exact, "
+        f"{result.states:,} states), the plan above run as planned "
+        f"{result.static_expected:.2f}; simulated: hrcd simulate {path}",
+        highlight=False,
+    )

@@ -141,8 +141,16 @@ def run_clairvoyant(
     model: Model,
     draws: npt.NDArray[np.int64],
     progress: Callable[[int, int], None] | None = None,
+    notes: list[str] | None = None,
 ) -> Outcomes:
-    return _per_draw(draws, Clairvoyant(model).episode, progress)
+    bound = Clairvoyant(model)
+    out = _per_draw(draws, bound.episode, progress)
+    if bound.unproven and notes is not None:
+        notes.append(
+            f"clairvoyant: {bound.unproven:,} distinct draw(s) not proven optimal in "
+            f"{bound.time_limit:g} s each count at CP-SAT's lower bound (still a bound)"
+        )
+    return out
 
 
 def _per_draw(
@@ -205,7 +213,7 @@ def simulate(
     out: dict[str, StrategyStats] = {}
     for name in names:
         if name == "clairvoyant":
-            res = run_clairvoyant(model, draws, tick(name))
+            res = run_clairvoyant(model, draws, tick(name), notes)
         elif name == "static":
             res = run_strategy(model, QueuePolicy.of_plan(model, plan), draws, tick(name))
         elif name == "replan":

@@ -41,6 +41,8 @@ __all__ = [
 
 CLAIRVOYANT_DP_STATES = 200_000
 """Above this many states per draw the clairvoyant bound is solved by CP-SAT instead."""
+CLAIRVOYANT_SECONDS = 10.0
+"""CP-SAT's time limit for one draw's clairvoyant bound."""
 
 
 @dataclass(frozen=True)
@@ -295,12 +297,21 @@ class Clairvoyant:
     """The optimal disassembly of each draw, knowing every attempt's outcome in advance:
     by the dynamic programme while it stays small (it is then exact and fast), else by
     CP-SAT (:func:`hrcd.solver.solve_knowing_failures`, for a team
-    :func:`hrcd.teamsolver.solve_team_knowing_failures`; the two agree, tested)."""
+    :func:`hrcd.teamsolver.solve_team_knowing_failures`; the two agree, tested), with
+    ``time_limit`` seconds a draw: a draw not proven in time counts at CP-SAT's lower bound,
+    so that the row stays a bound no strategy can beat (``unproven`` counts them)."""
 
-    def __init__(self, model: Model, max_states: int = CLAIRVOYANT_DP_STATES) -> None:
+    def __init__(
+        self,
+        model: Model,
+        max_states: int = CLAIRVOYANT_DP_STATES,
+        time_limit: float = CLAIRVOYANT_SECONDS,
+    ) -> None:
         self.model = model
         self.max_states = max_states
+        self.time_limit = time_limit
         self.use_dp = True
+        self.unproven = 0
 
     def episode(self, fail_at: npt.NDArray[np.int64]) -> Episode:
         if self.use_dp:
@@ -314,7 +325,7 @@ class Clairvoyant:
         m = self.model
         if m.product.is_pair:
             fails = {m.ids[k]: m.fail_unit(fail_at, m.robots[0], k) for k in range(m.n)}
-            plan = solve_knowing_failures(m.product, fails)
+            plan = solve_knowing_failures(m.product, fails, self.time_limit)
         else:
             known = {
                 (m.ids[k], m.agent_ids[a]): m.fail_unit(fail_at, a, k)
@@ -322,13 +333,16 @@ class Clairvoyant:
                 for k in range(m.n)
                 if m.can[a][k]
             }
-            plan = solve_team_knowing_failures(m.product, known)
+            plan = solve_team_knowing_failures(m.product, known, self.time_limit)
         seen: set[str] = set()
         takeovers = 0
         for e in plan.schedule:
             takeovers += e.task in seen
             seen.add(e.task)
-        return Episode(plan.objective, plan.makespan, takeovers)
+        if not plan.optimal:
+            self.unproven += 1
+        value = plan.objective if plan.optimal else (plan.bound or 0.0)
+        return Episode(value, plan.makespan, takeovers)
 
 
 def clairvoyant_episode(model: Model, fail_at: npt.NDArray[np.int64]) -> Episode:
