@@ -157,7 +157,7 @@ def _replan_times(product: Product, seed: int) -> list[float]:
         assert plan is not None
         started = False
         for role in ("human", "robot"):
-            nxt = machine.next_for(role, plan)
+            nxt = machine.next_for(role, role, plan)
             if nxt["action"] == "start":
                 machine.apply(Event(role, nxt["task"], "start", machine.time))
                 t0 = time.perf_counter()

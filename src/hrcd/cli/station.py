@@ -58,7 +58,6 @@ def station(
     from hrcd.station.token import load_or_create_token
 
     p = load_product(product)
-    p.require_pair("the station")  # before any file is made
     db_path = db or product.with_suffix(".station.db")
     token_path = token_file or db_path.with_name(db_path.name + ".token")
     token = load_or_create_token(token_path)
@@ -97,11 +96,16 @@ def robot_sim(
     packs: Annotated[
         int, typer.Option(min=1, max=100_000, help="packs to work, one after another")
     ] = 1,
+    agent: Annotated[
+        list[str] | None,
+        typer.Option("--agent", help="simulate only this team member (repeatable)"),
+    ] = None,
 ) -> None:
-    """Work a station's plan as the simulated robot (and operator) through its API.
+    """Work a station's plan as the simulated robots (and operators) through its API.
 
-    The robot (and the operator with --human-sim) follow /api/next with the product's
-    durations and failure model."""
+    Every robot of the team (and the operators with --human-sim; with --agent, only the
+    agents named) follows /api/next?agent=ID with the product's durations and failure
+    model: one process for the whole team, or one per robot with --agent."""
     _needs_station_extra()
     from hrcd.station.sim import SimError, run_sim
     from hrcd.station.token import read_token
@@ -115,6 +119,7 @@ def robot_sim(
             seed=seed,
             fail_scale=fail_scale,
             packs=packs,
+            agents=tuple(agent or ()),
         )
     except SimError as exc:
         raise UserError(str(exc)) from None

@@ -5,12 +5,14 @@
 | ``GET /`` | the operator page (no token: the page asks for it once) |
 | ``GET /docs``, ``GET /openapi.json`` | the API's OpenAPI description |
 | ``GET /api/state`` | the mid-disassembly state, ``plan`` (the rest), ``finished`` |
-| ``GET /api/next?role=human|robot`` | ``{"action": "start"|"wait"|"finished", "task"}`` |
+| ``GET /api/next?agent=ID`` | ``{"action": "start"|"wait"|"finished", "task"}`` |
 | ``GET /api/product`` | the product (as a product file would hold it) |
 | ``POST /api/packs`` | start the next pack once this one is finished (409 before) |
 | ``POST /api/events`` | one event; 200 and the new state, or 409 and why (state unchanged) |
 
-Every ``/api`` request carries ``Authorization: Bearer TOKEN`` (401 otherwise; the OpenAPI
+``/api/next`` takes ``role=human|robot`` instead of ``agent`` where the team has one agent
+of that kind (the pair's agents are ``human`` and ``robot``). Every ``/api`` request
+carries ``Authorization: Bearer TOKEN`` (401 otherwise; the OpenAPI
 description declares it as a bearer security scheme). A body that is not an event (a
 missing field, a wrong type) is 422 with one line naming the field. Every route's answer
 has its schema in ``/openapi.json`` (the models below).
@@ -40,7 +42,10 @@ __all__ = ["create_app"]
 class EventBody(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
-    role: Literal["human", "robot"]
+    role: Literal["human", "robot"] | None = Field(
+        None, description="the agent's kind (enough where the team has one of it)"
+    )
+    agent: str | None = Field(None, max_length=200, description="the team member's id")
     task: str = Field(max_length=200)
     event: Literal["start", "done", "fail", "blocked"]
     screw: int | None = Field(None, ge=0, le=1000)
@@ -54,6 +59,14 @@ class _Out(BaseModel):
 class ScheduledOut(_Out):
     task: str
     role: Literal["human", "robot"]
+    agent: str | None = Field(None, description="the team member (a team product's plan)")
+    start: int
+    end: int
+
+
+class ToolChangeOut(_Out):
+    agent: str
+    tool: str
     start: int
     end: int
 
@@ -68,11 +81,13 @@ class PlanOut(_Out):
     optimal: bool
     bound: float | None = None
     schedule: list[ScheduledOut]
+    tool_changes: list[ToolChangeOut] | None = None
 
 
 class ActiveOut(_Out):
     task: str
     role: Literal["human", "robot"]
+    agent: str | None = Field(None, description="the team member doing it (a team product)")
     left: int = Field(description="steps left of the running task")
 
 
@@ -88,7 +103,10 @@ class StateOut(_Out):
     cost: float = Field(description="cost charged so far")
     done: list[str]
     active: list[ActiveOut]
-    faulty: list[FaultyOut] = Field(description="tasks the robot failed on, for the human")
+    faulty: list[FaultyOut] = Field(description="tasks a robot failed on, for a human")
+    tools: dict[str, str] | None = Field(
+        None, description="the end-effector each robot has mounted (a team product)"
+    )
     plan: PlanOut | None = Field(description="the whole pack's plan from now (None: finished)")
     finished: bool
     planner: Literal["policy", "cp-sat", "done"]
@@ -219,10 +237,16 @@ def create_app(service: Service, token: str) -> FastAPI:
     def product() -> dict[str, Any]:
         return service.product.to_dict()
 
-    @api.get("/next", response_model=NextOut, **shape)
-    def next_task(role: Annotated[Literal["human", "robot"], Query()]) -> dict[str, Any]:
-        """What the role should do now: start a task, wait, or nothing (finished)."""
-        return service.next(role)
+    @api.get("/next", response_model=NextOut, responses=conflict, **shape)
+    def next_task(
+        role: Annotated[Literal["human", "robot"] | None, Query()] = None,
+        agent: Annotated[str | None, Query(max_length=200)] = None,
+    ) -> dict[str, Any]:
+        """What an agent should do now: start a task, wait, or nothing (finished)."""
+        try:
+            return service.next(role, agent)
+        except Conflict as exc:
+            raise HTTPException(409, str(exc)) from None
 
     @api.post("/events", response_model=StateOut, responses=conflict, **shape)
     def events(body: EventBody) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from hrcd.product import ROLES, Product, ProductError, parse_product
-from hrcd.schedule import Plan, ScheduledTask
+from hrcd.schedule import Plan, ScheduledTask, ToolChange
 from hrcd.station.errors import StationError
 from hrcd.station.machine import Conflict, Event, Machine
 
@@ -146,7 +146,14 @@ class Ledger:
         for seq, wall, event, state, plan in rows:
             try:
                 e = json.loads(event)
-                ev = Event(e["role"], e["task"], e["event"], int(e["time"]), e.get("screw"))
+                ev = Event(
+                    e["role"],
+                    e["task"],
+                    e["event"],
+                    int(e["time"]),
+                    e.get("screw"),
+                    str(e.get("agent", "")),
+                )
                 yield Record(
                     int(seq), float(wall), ev, json.loads(state), plan and json.loads(plan)
                 )
@@ -177,11 +184,24 @@ class Ledger:
         try:
             d = json.loads(text)
             schedule = tuple(
-                ScheduledTask(str(e["task"]), e["role"], int(e["start"]), int(e["end"]))
+                ScheduledTask(
+                    str(e["task"]),
+                    e["role"],
+                    int(e["start"]),
+                    int(e["end"]),
+                    str(e.get("agent", "")),
+                )
                 for e in d["schedule"]
             )
-            if any(e.task not in product.index or e.role not in ROLES for e in schedule):
-                raise ValueError("a task or role the product does not have")
+            team = {a.id for a in product.team}
+            if any(
+                e.task not in product.index
+                or e.role not in ROLES
+                or (e.agent and e.agent not in team)
+                for e in schedule
+            ):
+                raise ValueError("a task or agent the product does not have")
+            changes = d.get("tool_changes")
             return Plan(
                 product.name,
                 schedule,
@@ -190,6 +210,12 @@ class Ledger:
                 int(d["makespan"]),
                 bool(d["optimal"]),
                 None if d.get("bound") is None else float(d["bound"]),
+                None
+                if changes is None
+                else tuple(
+                    ToolChange(str(c["agent"]), str(c["tool"]), int(c["start"]), int(c["end"]))
+                    for c in changes
+                ),
             )
         except (ValueError, KeyError, TypeError) as exc:
             raise LedgerError(f"{self.path}: a stored plan is damaged ({exc})") from None

@@ -2,21 +2,26 @@
 
 Events (one per request, checked against the state before anything changes):
 
-    {"role": "human"|"robot", "task": ID, "event": "start"|"done"|"fail"|"blocked",
-     "screw": K, "time": T}
+    {"agent": ID, "task": ID, "event": "start"|"done"|"fail"|"blocked", "screw": K,
+     "time": T}
 
-- ``start``: the role starts the task. It must be free, able to do the task (a task the
-  robot was blocked on is the human's), and the task available: its predecessors done, or
-  faulty (then only the human). The task's cost is charged now (a faulty task: the human's
-  takeover cost, :func:`hrcd.midstate.takeover`).
-- ``done``: the role finished the task it is doing.
-- ``fail`` (robot only): the robot failed on screw ``K`` (0-based; omitted or 0 for a task
+``agent`` is a team member's id; the pair's agents are ``human`` and ``robot``, and an
+event may name its ``role`` instead where the team has one agent of that kind.
+
+- ``start``: the agent starts the task. It must be free, able to do the task (a task the
+  robots were blocked on is the humans'), and the task available: its predecessors done,
+  or faulty (then only a human). The task's cost is charged now (a faulty task: that
+  human's takeover cost, :func:`hrcd.midstate.takeover`). A robot whose mounted
+  end-effector is not the task's changes it first: the job takes ``tool_change`` steps
+  more and is charged ``tool_change_cost`` more.
+- ``done``: the agent finished the task it is doing.
+- ``fail`` (robots only): the robot failed on screw ``K`` (0-based; omitted or 0 for a task
   without screws) of the task it is doing. It is released, is charged (K+1)/units of the
-  task's robot cost (the charge at start is corrected), and the task is faulty with
-  ``units - K`` units left for the human.
-- ``blocked`` (either role may report it): the robot cannot do this task on this pack. A
-  pending task becomes the human's; if the robot is doing it, the robot stops, its charge is
-  refunded and the task returns to pending, the human's.
+  task's cost (the charge at start is corrected; a tool change stays charged), and the
+  task is faulty with ``units - K`` units left for a human.
+- ``blocked`` (any agent may report it): no robot can do this task on this pack. A pending
+  task becomes the humans'; if a robot is doing it, the robot stops, its charge for the
+  task is refunded and the task returns to pending, the humans'.
 
 ``time`` is in steps since the start and never goes back; without it the caller supplies
 the wall clock's step. After every accepted event the rest is re-planned with CP-SAT from the
@@ -30,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from hrcd.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
-from hrcd.product import Product, Role
+from hrcd.product import Product, Role, Task
 from hrcd.schedule import Plan
 from hrcd.solver import solve
 
@@ -52,14 +57,18 @@ class Event:
     event: EventKind
     time: int
     screw: int | None = None
+    agent: str = ""
+    """The team member (empty: the pair's agent of ``role``)."""
+
+    @property
+    def who(self) -> str:
+        return self.agent or self.role
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "role": self.role,
-            "task": self.task,
-            "event": self.event,
-            "time": self.time,
-        }
+        out: dict[str, Any] = {"role": self.role}
+        if self.agent:
+            out["agent"] = self.agent
+        out |= {"task": self.task, "event": self.event, "time": self.time}
         if self.screw is not None:
             out["screw"] = self.screw
         return out
@@ -72,6 +81,13 @@ class Job:
     start: int
     duration: int
     charged: float
+    agent: str = ""
+    change: float = 0.0
+    """The cost of the tool change that came first (kept when the attempt fails)."""
+
+    @property
+    def who(self) -> str:
+        return self.agent or self.role
 
 
 @dataclass
@@ -82,10 +98,17 @@ class Machine:
     time: int = 0
     cost: float = 0.0
     done: list[str] = field(default_factory=list)
-    active: dict[Role, Job] = field(default_factory=dict)
+    active: dict[str, Job] = field(default_factory=dict)
+    """The running job of each busy agent, by id (the pair's: ``human``, ``robot``)."""
     faulty: dict[str, int] = field(default_factory=dict)
     blocked: set[str] = field(default_factory=set)
     finished_at: int | None = None
+    tools: dict[str, str] = field(default_factory=dict)
+    """The end-effector each robot with tools has mounted."""
+
+    def __post_init__(self) -> None:
+        if not self.tools:
+            self.tools = {a.id: a.start_tool for a in self.product.team if a.start_tool is not None}
 
     def copy(self) -> Machine:
         """An independent copy (the containers too): a trial to apply an event to."""
@@ -95,7 +118,31 @@ class Machine:
             active=dict(self.active),
             faulty=dict(self.faulty),
             blocked=set(self.blocked),
+            tools=dict(self.tools),
         )
+
+    def agent_of(self, role: str | None, agent: str | None) -> tuple[Role, str]:
+        """The (kind, id) an event or request names: its ``agent``, else the only agent of
+        its ``role``. :class:`Conflict` when it names none, or no one of the team."""
+        team = self.product.team
+        if agent:
+            found = next((a for a in team if a.id == agent), None)
+            if found is None:
+                raise Conflict(f"no agent '{agent}' in the team")
+            if role is not None and role != found.kind:
+                raise Conflict(f"'{agent}' is a {found.kind}, not a {role}")
+            return found.kind, found.id
+        kind = next((r for r in ("human", "robot") if r == role), None)
+        if kind is None:
+            raise Conflict("name the 'agent' (or the 'role' where the team has one of its kind)")
+        of_kind = [a.id for a in team if a.kind == kind]
+        if len(of_kind) != 1:
+            raise Conflict(f"the team has {len(of_kind)} {kind}s: name the 'agent'")
+        return kind, of_kind[0]
+
+    def event_agent(self, agent_id: str) -> str:
+        """An agent's id as events and jobs carry it (empty for the pair's)."""
+        return "" if self.product.is_pair else agent_id
 
     @property
     def finished(self) -> bool:
@@ -110,81 +157,112 @@ class Machine:
         if ev.time < self.time:
             raise Conflict(f"time {ev.time} is before the station's time {self.time}")
         t = p.task(ev.task)
-        mine = self.active.get(ev.role)
+        who = ev.who
+        agent = next((a for a in p.team if a.id == who), None)
+        if agent is None or agent.kind != ev.role:
+            raise Conflict(f"no {ev.role} '{who}' in the team")
+        mine = self.active.get(who)
         if ev.task in self.done:
             raise Conflict(f"'{ev.task}' is done already")
         if ev.event == "start":
             if mine is not None:
-                raise Conflict(f"the {ev.role} is doing '{mine.task}'")
+                raise Conflict(f"the {who} is doing '{mine.task}'")
             other = next((j for j in self.active.values() if j.task == ev.task), None)
             if other is not None:
-                raise Conflict(f"the {other.role} is doing '{ev.task}'")
+                raise Conflict(f"the {other.who} is doing '{ev.task}'")
+            zone = t.zone
+            busy = next(
+                (j for j in self.active.values() if zone and p.task(j.task).zone == zone), None
+            )
+            if busy is not None:
+                raise Conflict(f"zone '{zone}' is taken: the {busy.who} is doing '{busy.task}'")
             if ev.task in self.faulty:
-                if ev.role != "human":
-                    raise Conflict(f"'{ev.task}' is faulty: only the human completes it")
+                if ev.role != "human" or p.spec_of(t, agent) is None:
+                    raise Conflict(f"'{ev.task}' is faulty: only a human completes it")
                 return
-            if t.spec(ev.role) is None or (ev.role == "robot" and ev.task in self.blocked):
-                raise Conflict(f"the {ev.role} cannot do '{ev.task}'")
+            if p.spec_of(t, agent) is None or (ev.role == "robot" and ev.task in self.blocked):
+                raise Conflict(f"the {who} cannot do '{ev.task}'")
             waiting = [q for q in t.after if q not in self.done]
             if waiting:
                 raise Conflict(f"'{ev.task}' is not available: '{waiting[0]}' is not done")
         elif ev.event in ("done", "fail"):
             if ev.event == "fail" and ev.role != "robot":
-                raise Conflict("only the robot reports a failure")
+                raise Conflict(f"only {'the' if p.is_pair else 'a'} robot reports a failure")
             if mine is None or mine.task != ev.task:
                 doing = f"'{mine.task}'" if mine else "nothing"
-                raise Conflict(f"the {ev.role} is not doing '{ev.task}' (it is doing {doing})")
+                raise Conflict(f"the {who} is not doing '{ev.task}' (it is doing {doing})")
             if ev.event == "fail":
                 k = 0 if ev.screw is None else ev.screw
                 if not 0 <= k < t.units:
                     what = f"0 to {t.screws - 1}" if t.screws else "0 or omitted (no screws)"
                     raise Conflict(f"screw {k} of '{ev.task}': expected {what}")
-                if t.human is None:
+                if not self._humans_can(t.id):
                     raise Conflict(f"'{ev.task}' cannot fail over to the human (human null)")
         else:  # blocked
-            if t.human is None:
+            if not self._humans_can(t.id):
                 raise Conflict(
                     f"'{ev.task}' cannot be blocked for the robot: the human cannot do it"
                 )
             if ev.task in self.faulty:
-                raise Conflict(f"'{ev.task}' is faulty: it is the human's already")
-            human = self.active.get("human")
-            if human is not None and human.task == ev.task:
-                raise Conflict(f"the human is doing '{ev.task}'")
+                if p.is_pair:
+                    raise Conflict(f"'{ev.task}' is faulty: it is the human's already")
+                raise Conflict(f"'{ev.task}' is faulty: it is the humans' already")
+            human = next(
+                (j for j in self.active.values() if j.role == "human" and j.task == ev.task), None
+            )
+            if human is not None:
+                raise Conflict(f"the {human.who} is doing '{ev.task}'")
             if ev.task in self.blocked:
                 raise Conflict(f"'{ev.task}' is blocked for the robot already")
+
+    def _humans_can(self, task_id: str) -> bool:
+        t = self.product.task(task_id)
+        return any(self.product.spec_of(t, a) for a in self.product.team if a.kind == "human")
 
     def apply(self, ev: Event) -> None:
         """Apply a checked event (:meth:`check` first; this raises the same conflicts)."""
         self.check(ev)
         p = self.product
         t = p.task(ev.task)
+        who = ev.who
+        agent = p.agent(who)
         self.time = ev.time
         if ev.event == "start":
+            spec = p.spec_of(t, agent)
+            assert spec is not None
             if ev.task in self.faulty:
-                spec = takeover(p, ev.task, self.faulty.pop(ev.task))
-            else:
-                s = t.spec(ev.role)
-                assert s is not None
-                spec = s
-            self.active[ev.role] = Job(ev.task, ev.role, ev.time, spec.duration, spec.cost)
-            self.cost += spec.cost
+                spec = takeover(p, ev.task, self.faulty.pop(ev.task), spec)
+            change = 0.0
+            duration = spec.duration
+            mounted = self.tools.get(who)
+            if agent.kind == "robot" and t.tool is not None and mounted != t.tool:
+                if agent.changes_tools:  # a change that takes no time and costs nothing: none
+                    change = agent.tool_change_cost
+                    duration += agent.tool_change
+                self.tools[who] = t.tool
+            self.active[who] = Job(
+                ev.task, ev.role, ev.time, duration, spec.cost + change, ev.agent, change
+            )
+            self.cost += spec.cost + change
         elif ev.event == "done":
-            del self.active[ev.role]
+            del self.active[who]
             self.done.append(ev.task)
             if self.finished:
                 self.finished_at = ev.time
         elif ev.event == "fail":
-            job = self.active.pop("robot")
+            job = self.active.pop(who)
             k = 0 if ev.screw is None else ev.screw
-            worked = job.charged * (k + 1) / t.units
-            self.cost += worked - job.charged
+            attempt = job.charged - job.change
+            worked = attempt * (k + 1) / t.units
+            self.cost += worked - attempt
             self.faulty[ev.task] = t.units - k
         else:
-            running = self.active.get("robot")
-            if running is not None and running.task == ev.task:
-                del self.active["robot"]
-                self.cost -= running.charged
+            running = next(
+                (j for j in self.active.values() if j.role == "robot" and j.task == ev.task), None
+            )
+            if running is not None:
+                del self.active[running.who]
+                self.cost -= running.charged - running.change
             self.blocked.add(ev.task)
 
     # ------------------------------------------------------------------------ planning
@@ -195,20 +273,24 @@ class Machine:
             cost=self.cost,
             done=tuple(self.done),
             active=tuple(
-                ActiveTask(j.task, j.role, max(1, j.start + j.duration - self.time))
+                ActiveTask(j.task, j.role, max(1, j.start + j.duration - self.time), j.agent)
                 for j in self.active.values()
             ),
             faulty=tuple(FaultyTask(k, left) for k, left in self.faulty.items()),
+            tools=tuple((a.id, self.tools[a.id]) for a in self.product.team if a.id in self.tools),
         )
 
     def planning_product(self) -> Product:
-        """The product as it is on this pack: the blocked tasks are the human's."""
+        """The product as it is on this pack: the blocked tasks are the humans'."""
         if not self.blocked:
             return self.product
-        tasks = tuple(
-            dataclasses.replace(t, robot=None) if t.id in self.blocked else t
-            for t in self.product.tasks
-        )
+        robots = {a.id for a in self.product.team if a.kind == "robot"}
+
+        def humans_only(t: Task) -> Task:
+            by = tuple((who, None if who in robots else s) for who, s in t.by)
+            return dataclasses.replace(t, robot=None, by=by)
+
+        tasks = tuple(humans_only(t) if t.id in self.blocked else t for t in self.product.tasks)
         return dataclasses.replace(self.product, tasks=tasks)
 
     def replan(self, time_limit: float = REPLAN_SECONDS) -> Plan | None:
@@ -222,11 +304,12 @@ class Machine:
         end = self.finished_at if self.finished_at is not None else self.time
         return self.cost + self.product.time_cost * end
 
-    def next_for(self, role: Role, plan: Plan | None) -> dict[str, Any]:
-        """``/api/next``: start the role's next planned task if it may start now, else wait."""
+    def next_for(self, role: Role, agent: str, plan: Plan | None) -> dict[str, Any]:
+        """``/api/next``: start the agent's next planned task if it may start now, else
+        wait (``agent`` a team member's id; the pair's are its roles)."""
         if self.finished:
             return {"action": "finished", "task": None}
-        job = self.active.get(role)
+        job = self.active.get(agent)
         if job is not None:
             return {"action": "wait", "task": None, "doing": job.task}
         running = {j.task for j in self.active.values()}
@@ -234,7 +317,7 @@ class Machine:
             (
                 e
                 for e in (plan.schedule if plan else ())
-                if e.role == role and e.task not in running
+                if e.who == agent and e.task not in running
             ),
             key=lambda e: (e.start, e.task),
         )
@@ -242,7 +325,7 @@ class Machine:
             return {"action": "wait", "task": None}
         nxt = mine[0].task
         try:
-            self.check(Event(role, nxt, "start", self.time))
+            self.check(Event(role, nxt, "start", self.time, agent=self.event_agent(agent)))
         except Conflict:
             return {"action": "wait", "task": nxt}
         return {"action": "start", "task": nxt}

@@ -1,7 +1,8 @@
 """What the station plans after each event: the exact expected-cost policy where the
 product is small enough, CP-SAT from the mid-disassembly state otherwise.
 
-With the policy (:mod:`hrcd.uncertain.dp`, one per set of blocked tasks, kept): ``/api/next``
+A team is planned by CP-SAT (its plan of the rest from the state, tools and all). With the
+policy (:mod:`hrcd.uncertain.dp`, one per set of blocked tasks, kept): ``/api/next``
 is the policy's decision in the current state, and the plan shown is what the policy does
 from now if nothing else fails (its J is that; ``expected_objective`` adds what failures
 are expected to cost). With CP-SAT: the optimal rest assuming no further failures, and
@@ -45,6 +46,8 @@ class Planner:
         self._policies: dict[frozenset[str], tuple[Model, ExpectedDP] | None] = {}
 
     def _policy(self, machine: Machine) -> tuple[Model, ExpectedDP] | None:
+        if not machine.product.is_pair:
+            return None  # a team is re-planned by CP-SAT after every event
         key = frozenset(machine.blocked)
         if key not in self._policies:
             model = Model(machine.planning_product())
@@ -99,10 +102,12 @@ class Planner:
         already = _running_robot_cost(model, machine)
         return machine.cost - already + dp.value(process_state(model, machine))
 
-    def next_for(self, machine: Machine, role: Role, planned: Planned) -> dict[str, Any]:
+    def next_for(
+        self, machine: Machine, role: Role, agent: str, planned: Planned
+    ) -> dict[str, Any]:
         policy = self._policy(machine) if planned.method == "policy" else None
-        if policy is None or machine.finished or role in machine.active:
-            return machine.next_for(role, planned.plan)
+        if policy is None or machine.finished or agent in machine.active:
+            return machine.next_for(role, agent, planned.plan)
         model, dp = policy
         h, r = dp.decide(process_state(model, machine))
         k = h if role == "human" else r
@@ -113,7 +118,7 @@ class Planner:
                 return {"action": "start", "task": task}
             except Conflict:
                 pass
-        waiting = machine.next_for(role, planned.plan)
+        waiting = machine.next_for(role, agent, planned.plan)
         return {"action": "wait", "task": waiting.get("task")}
 
 

@@ -44,7 +44,6 @@ class _Committed:
 
 class Service:
     def __init__(self, product: Product, db: Path) -> None:
-        product.require_pair("the station")
         self.ledger = Ledger(db)
         stored = self.ledger.product()
         previous: Plan | None = None
@@ -105,22 +104,26 @@ class Service:
         out["pack"] = self.pack
         return out
 
-    def next(self, role: str) -> dict[str, Any]:
-        if role not in ("human", "robot"):
-            raise Conflict(f"role must be 'human' or 'robot', not '{role}'")
+    def next(self, role: str | None = None, agent: str | None = None) -> dict[str, Any]:
+        """What an agent (by id, or the only one of its role) should do now."""
         view = self._view
-        return self.planner.next_for(view.machine, role, view.planned)  # type: ignore[arg-type]
+        if agent is None and role not in ("human", "robot"):
+            raise Conflict(f"role must be 'human' or 'robot', not '{role}'")
+        kind, who = view.machine.agent_of(role, agent)
+        return self.planner.next_for(view.machine, kind, who, view.planned)
 
     # ------------------------------------------------------------------------ writing
     def post(self, body: EventIn) -> dict[str, Any]:
         """Check, apply, replan and commit one event; :class:`Conflict` changes nothing."""
         with self._lock:
+            kind, who = self.machine.agent_of(body.get("role"), body.get("agent"))
             ev = Event(
-                body["role"],
+                kind,
                 body["task"],
                 body["event"],
                 self.clock() if body.get("time") is None else int(body["time"]),
                 body.get("screw"),
+                self.machine.event_agent(who),
             )
             self.machine.check(ev)
             before = self.planned.plan
@@ -152,7 +155,7 @@ class Service:
 
 
 def _changes(before: Plan | None, after: Plan | None) -> list[str]:
-    """What the replan changed, in words: tasks that moved to the other role or in time."""
+    """What the replan changed, in words: tasks that moved to another agent or in time."""
     if before is None or after is None:
         return []
     old = {e.task: e for e in before.schedule}
@@ -161,8 +164,8 @@ def _changes(before: Plan | None, after: Plan | None) -> list[str]:
         was = old.get(e.task)
         if was is None:
             continue
-        if was.role != e.role:
-            out.append(f"{e.task}: now the {e.role}'s (was the {was.role}'s)")
+        if was.who != e.who:
+            out.append(f"{e.task}: now the {e.who}'s (was the {was.who}'s)")
         elif was.start != e.start:
             out.append(f"{e.task}: starts at step {e.start} (was {was.start})")
     if not math.isclose(before.objective, after.objective):

@@ -1,10 +1,12 @@
-"""``hrcd robot-sim``: a simulated robot (and, with ``human=True``, operator) that works a
-station's plan through its HTTP API, so the whole loop runs on one machine.
+"""``hrcd robot-sim``: the simulated robots of the team (and, with ``human=True``, its
+operators; with ``agents``, only those) that work a station's plan through its HTTP API,
+so the whole loop runs on one machine.
 
-Each simulated role asks ``/api/next``; on ``start`` it posts the start and works the task
-for its duration in steps (a faulty task: the takeover's). The robot's attempt fails on each
-unit with the product's ``fail_prob`` (× ``fail_scale``), drawn from ``seed``: then it posts
-``fail`` with the screw after the steps it worked, else ``done``. The simulator keeps its own
+Each simulated agent asks ``/api/next?agent=ID``; on ``start`` it posts the start and works
+the task for its duration in steps (a faulty task: the takeover's; a tool change first: its
+steps too). A robot's attempt fails on each unit with its ``fail_prob`` (× ``fail_scale``),
+drawn from ``seed``: then it posts ``fail`` with the screw after the steps it worked, else
+``done``. The simulator keeps its own
 step clock and sends it as every event's ``time`` (never behind the station's), so runs are
 reproducible; ``seconds_per_step`` only paces it in real time.
 """
@@ -18,7 +20,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from hrcd.product import Product, Role, parse_product, scale_failures
+from hrcd.product import Product, parse_product, scale_failures
 
 __all__ = ["SimError", "SimResult", "run_sim"]
 
@@ -85,6 +87,7 @@ def run_sim(
     max_steps: int = 100_000,
     latencies: list[float] | None = None,
     packs: int = 1,
+    agents: tuple[str, ...] = (),
 ) -> SimResult:
     """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
     (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
@@ -92,11 +95,19 @@ def run_sim(
     client = _Client(url, token, latencies)
     try:
         product = scale_failures(parse_product(client.get("/api/product")), fail_scale)
+        team = {a.id: a for a in product.team}
+        unknown = [a for a in agents if a not in team]
+        if unknown:
+            raise SimError(f"--agent: no agent '{unknown[0]}' in the team ({', '.join(team)})")
+        if agents:
+            mine = tuple(a.id for a in product.team if a.id in agents)
+        else:
+            mine = tuple(a.id for a in product.team if a.kind == "robot" or human)
         events = failures = 0
         for i in range(packs):
             if i:
                 client.post_to("/api/packs", {})
-            r = _loop(client, product, human, seconds_per_step, seed + i, max_steps)
+            r = _loop(client, product, mine, seconds_per_step, seed + i, max_steps)
             events, failures = events + r.events, failures + r.failures
         return SimResult(events, failures, r.objective, r.time)
     except httpx.HTTPError as exc:
@@ -108,35 +119,34 @@ def run_sim(
 def _loop(
     client: _Client,
     product: Product,
-    human: bool,
+    mine: tuple[str, ...],
     seconds_per_step: float,
     seed: int,
     max_steps: int,
 ) -> SimResult:
     rng = np.random.default_rng(seed)
-    roles: tuple[Role, ...] = ("human", "robot") if human else ("robot",)
-    jobs: dict[Role, _Job] = {}
+    humans = any(product.agent(a).kind == "human" for a in mine)
+    jobs: dict[str, _Job] = {}
     state = client.get("/api/state")
     clock = int(state["time"])
     events = failures = 0
     while not state["finished"]:
-        busy = {a["role"] for a in state["active"]}
-        for role in roles:
-            if role in jobs or role in busy:
+        busy = {a.get("agent") or a["role"] for a in state["active"]}
+        for who in mine:
+            if who in jobs or who in busy:
                 continue
-            nxt = client.get("/api/next", role=role)
+            nxt = client.get("/api/next", agent=who)
             if nxt["action"] != "start":
                 continue
-            state = client.post(
-                {"role": role, "task": nxt["task"], "event": "start", "time": clock}
-            )
+            start = {"agent": who, "task": nxt["task"], "event": "start", "time": clock}
+            state = client.post(start)
             events += 1
-            left = next(a["left"] for a in state["active"] if a["role"] == role)
-            jobs[role] = _plan_job(product, role, nxt["task"], clock, left, rng)
+            left = next(a["left"] for a in state["active"] if (a.get("agent") or a["role"]) == who)
+            jobs[who] = _plan_job(product, who, nxt["task"], clock, left, rng)
         if not jobs:
-            if human:
+            if humans and len(mine) == len(product.team):
                 raise SimError(f"at step {clock} nobody can start anything (the plan is stuck)")
-            time.sleep(max(seconds_per_step, 0.2))  # the operator's turn: wait for them
+            time.sleep(max(seconds_per_step, 0.2))  # another agent's turn: wait for it
             state = client.get("/api/state")
             clock = max(clock, int(state["time"]))
             continue
@@ -145,14 +155,10 @@ def _loop(
             time.sleep((end - clock) * seconds_per_step)
         state = client.get("/api/state")
         clock = max(end, int(state["time"]))
-        for role in [r for r, j in jobs.items() if j.end == end]:
-            job = jobs.pop(role)
-            body: dict[str, Any] = {
-                "role": role,
-                "task": job.task,
-                "event": job.event,
-                "time": clock,
-            }
+        for who in [a for a, j in jobs.items() if j.end == end]:
+            job = jobs.pop(who)
+            body: dict[str, Any] = {"agent": who, "task": job.task, "event": job.event}
+            body["time"] = clock
             if job.screw is not None:
                 body["screw"] = job.screw
             state = client.post(body)
@@ -164,13 +170,17 @@ def _loop(
 
 
 def _plan_job(
-    product: Product, role: Role, task: str, now: int, left: int, rng: np.random.Generator
+    product: Product, who: str, task: str, now: int, left: int, rng: np.random.Generator
 ) -> _Job:
-    """When the job the role just started ends, and how (the robot's failure draw)."""
+    """When the job the agent just started ends, and how (a robot's failure draw; ``left``
+    the steps the station gave the job, a tool change included)."""
     t = product.task(task)
-    if role == "robot" and t.robot is not None and t.robot.fail_prob > 0:
+    agent = product.agent(who)
+    spec = product.spec_of(t, agent)
+    if agent.kind == "robot" and spec is not None and spec.fail_prob > 0:
+        change = max(0, left - spec.duration)
         for unit in range(t.units):
-            if rng.random() < t.robot.fail_prob:
-                worked = max(1, -(-(unit + 1) * t.robot.duration // t.units))
+            if rng.random() < spec.fail_prob:
+                worked = change + max(1, -(-(unit + 1) * spec.duration // t.units))
                 return _Job(task, now + worked, "fail", unit if t.screws else None)
     return _Job(task, now + left, "done", None)
