@@ -265,7 +265,6 @@ def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
 @pytest.mark.parametrize(
     "args",
     [
-        ("station", str(TEAM), "--db", "{tmp}/s.db"),
         ("train", str(TEAM), "--out", "{tmp}/run"),
         ("render", str(TEAM), "--out", "{tmp}/grid.png"),
     ],

@@ -219,7 +219,7 @@ def create_app(service: Service, token: str) -> FastAPI:
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def page() -> str:
-        return operator_page(service.product.name)
+        return operator_page(service.product)
 
     api = APIRouter(prefix="/api", dependencies=[Depends(authorized)])
     conflict: dict[int | str, dict[str, Any]] = {

@@ -24,7 +24,8 @@ def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -
     first = ledger.first_plan(product, pack)
     machine = Machine(product)
     table = Table(title=f"{product.name} — pack {pack} of {ledger.path}")
-    for col in ("#", "step", "s", "role", "task", "event", "charged so far", "J so far"):
+    who = "role" if product.is_pair else "agent"
+    for col in ("#", "step", "s", who, "task", "event", "charged so far", "J so far"):
         table.add_column(col)
     for rec in ledger.records(pack):
         machine.apply(rec.event)
@@ -34,7 +35,7 @@ def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -
             str(rec.seq),
             str(ev.time),
             f"{ev.time * product.step_seconds:g}",
-            ev.role,
+            ev.who,
             ev.task,
             what,
             f"{machine.cost:.2f}",

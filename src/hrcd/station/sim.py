@@ -8,11 +8,14 @@ steps too). A robot's attempt fails on each unit with its ``fail_prob`` (× ``fa
 drawn from ``seed``: then it posts ``fail`` with the screw after the steps it worked, else
 ``done``. The simulator keeps its own
 step clock and sends it as every event's ``time`` (never behind the station's), so runs are
-reproducible; ``seconds_per_step`` only paces it in real time.
+reproducible; ``seconds_per_step`` only paces it in real time. Simulators of different
+agents in separate processes (``agents``) share the station: where one's event has moved
+the station's clock past another's, the other's next event is sent at the station's step.
 """
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +30,17 @@ __all__ = ["SimError", "SimResult", "run_sim"]
 
 class SimError(RuntimeError):
     """The station refused something the simulator did, or cannot be reached (one line)."""
+
+
+class _BehindError(SimError):
+    """Another simulator's event moved the station's clock past this one's."""
+
+    def __init__(self, message: str, station_time: int) -> None:
+        super().__init__(message)
+        self.station_time = station_time
+
+
+BEHIND = re.compile(r"time \d+ is before the station's time (\d+)")
 
 
 @dataclass(frozen=True)
@@ -72,8 +86,22 @@ class _Client:
                 detail = r.json().get("detail", r.text)
             except ValueError:
                 detail = r.text
-            raise SimError(f"{r.request.method} {r.request.url.path}: {r.status_code} {detail}")
+            message = f"{r.request.method} {r.request.url.path}: {r.status_code} {detail}"
+            behind = BEHIND.search(str(detail)) if r.status_code == 409 else None
+            if behind:
+                raise _BehindError(message, int(behind.group(1)))
+            raise SimError(message)
         return r.json()
+
+    def post_at(self, body: dict[str, Any], clock: int) -> tuple[Any, int]:
+        """Post an event at step ``clock``, or, where simulators of other agents of the same
+        station have moved its clock on, at the station's step (the answer and the step)."""
+        for _ in range(100):
+            try:
+                return self.post(body | {"time": clock}), clock
+            except _BehindError as exc:
+                clock = exc.station_time
+        raise SimError(f"POST /api/events: the station's clock keeps moving past step {clock}")
 
 
 def run_sim(
@@ -138,8 +166,8 @@ def _loop(
             nxt = client.get("/api/next", agent=who)
             if nxt["action"] != "start":
                 continue
-            start = {"agent": who, "task": nxt["task"], "event": "start", "time": clock}
-            state = client.post(start)
+            start = {"agent": who, "task": nxt["task"], "event": "start"}
+            state, clock = client.post_at(start, clock)
             events += 1
             left = next(a["left"] for a in state["active"] if (a.get("agent") or a["role"]) == who)
             jobs[who] = _plan_job(product, who, nxt["task"], clock, left, rng)
@@ -158,10 +186,9 @@ def _loop(
         for who in [a for a, j in jobs.items() if j.end == end]:
             job = jobs.pop(who)
             body: dict[str, Any] = {"agent": who, "task": job.task, "event": job.event}
-            body["time"] = clock
             if job.screw is not None:
                 body["screw"] = job.screw
-            state = client.post(body)
+            state, clock = client.post_at(body, clock)
             events += 1
             failures += job.event == "fail"
         if clock > max_steps:

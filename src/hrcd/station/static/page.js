@@ -5,6 +5,7 @@ if (fromHash) { token = fromHash; sessionStorage.setItem(KEY, token); history.re
 if (!token) { token = prompt("Station token (printed by hrcd station, or in its token file):") || "";
   sessionStorage.setItem(KEY, token); }
 const $ = (id) => document.getElementById(id);
+const HUMANS = TEAM.filter((a) => a.kind === "human");
 async function api(path, body) {
   const opts = {headers: {"Authorization": "Bearer " + token}};
   if (body) { opts.method = "POST"; opts.headers["Content-Type"] = "application/json";
@@ -20,24 +21,26 @@ async function post(ev) {
   try { await api("/api/events", ev); $("error").textContent = ""; refresh(); }
   catch (e) { $("error").textContent = e.message; }
 }
-function doing(state, role) { const a = state.active.find((x) => x.role === role); return a ? a.task : null; }
+const who = (x) => x.agent || x.role;
+function doing(state, id) { const a = state.active.find((x) => who(x) === id); return a ? a.task : null; }
 function draw(state, next) {
   view = {state, next};
-  for (const role of ["human", "robot"]) {
-    const now = doing(state, role);
-    $(role + "-now").textContent = state.finished ? "finished" : (now ? "doing " + now : "free");
-    const n = next[role];
-    $(role + "-next").textContent = n.task ? (n.action === "start" ? "next: " + n.task + " (start now)"
+  for (const a of TEAM) {
+    const now = doing(state, a.id), n = next[a.id];
+    const tool = state.tools && state.tools[a.id] ? " [" + state.tools[a.id] + "]" : "";
+    $(a.id + "-now").textContent = state.finished ? "finished" : (now ? "doing " + now : "free") + tool;
+    $(a.id + "-next").textContent = n.task ? (n.action === "start" ? "next: " + n.task + " (start now)"
       : "next: " + n.task + " (wait)") : "";
+    if (a.kind === "human") {
+      $(a.id + "-start").style.display = n.action === "start" ? "" : "none";
+      $(a.id + "-start").textContent = "Start " + (n.task || "");
+      $(a.id + "-done").style.display = now ? "" : "none";
+      $(a.id + "-done").textContent = "Done " + (now || "");
+    } else {
+      $(a.id + "-fail").style.display = now ? "" : "none";
+      $(a.id + "-blocked").style.display = (now || n.task) && !state.finished ? "" : "none";
+    }
   }
-  const h = next.human, hNow = doing(state, "human"), rNow = doing(state, "robot");
-  $("human-start").style.display = h.action === "start" ? "" : "none";
-  $("human-start").textContent = "Start " + (h.task || "");
-  $("human-done").style.display = hNow ? "" : "none";
-  $("human-done").textContent = "Done " + (hNow || "");
-  $("robot-fail").style.display = rNow ? "" : "none";
-  const blockable = rNow || (next.robot.task);
-  $("robot-blocked").style.display = blockable && !state.finished ? "" : "none";
   $("next-pack").style.display = state.finished ? "" : "none";
   $("pack").textContent = state.pack;
   $("time").textContent = state.time;
@@ -45,33 +48,44 @@ function draw(state, next) {
   $("planned").textContent = state.plan ? state.plan.objective.toFixed(1) : state.objective_so_far.toFixed(1);
   $("first").textContent = state.first_plan_objective.toFixed(1);
   const g = $("gantt"); g.innerHTML = "";
+  g.style.height = (8 + 36 * TEAM.length) + "px";
   if (state.plan) {
     const t0 = state.time, span = Math.max(1, state.plan.makespan - t0);
-    for (const e of state.plan.schedule) {
+    const lane = (id) => Math.max(0, TEAM.findIndex((a) => a.id === id));
+    const bar = (cls, id, start, end, text) => {
       const d = document.createElement("div");
-      d.className = "bar " + e.role;
-      d.style.left = (100 * (e.start - t0) / span) + "%";
-      d.style.width = (100 * (e.end - e.start) / span) + "%";
-      d.title = e.task + " " + e.start + "–" + e.end; d.textContent = e.task;
+      d.className = "bar " + cls;
+      d.style.top = (4 + 36 * lane(id)) + "px";
+      d.style.left = (100 * (start - t0) / span) + "%";
+      d.style.width = (100 * (end - start) / span) + "%";
+      d.title = text + " " + start + "–" + end; d.textContent = text;
       g.appendChild(d);
-    }
+    };
+    for (const e of state.plan.schedule) bar(e.role, who(e), e.start, e.end, e.task);
+    for (const c of state.plan.tool_changes || []) bar("change", c.agent, c.start, c.end, "→ " + c.tool);
   }
   $("changes").innerHTML = "";
   for (const c of state.changes) { const li = document.createElement("li"); li.textContent = c; $("changes").appendChild(li); }
 }
 async function refresh() {
   try {
-    const [state, human, robot] = await Promise.all([api("/api/state"),
-      api("/api/next?role=human"), api("/api/next?role=robot")]);
-    draw(state, {human, robot});
+    const [state, ...nexts] = await Promise.all([api("/api/state"),
+      ...TEAM.map((a) => api("/api/next?agent=" + encodeURIComponent(a.id)))]);
+    const next = {}; TEAM.forEach((a, i) => { next[a.id] = nexts[i]; });
+    draw(state, next);
   } catch (e) { $("error").textContent = e.message; }
 }
-$("human-start").onclick = () => post({role: "human", task: view.next.human.task, event: "start"});
-$("human-done").onclick = () => post({role: "human", task: doing(view.state, "human"), event: "done"});
-$("robot-fail").onclick = () => post({role: "robot", task: doing(view.state, "robot"), event: "fail",
-  screw: parseInt($("screw").value || "0", 10)});
-$("robot-blocked").onclick = () => post({role: "human", event: "blocked",
-  task: doing(view.state, "robot") || view.next.robot.task});
+for (const a of TEAM) {
+  if (a.kind === "human") {
+    $(a.id + "-start").onclick = () => post({agent: a.id, task: view.next[a.id].task, event: "start"});
+    $(a.id + "-done").onclick = () => post({agent: a.id, task: doing(view.state, a.id), event: "done"});
+  } else {
+    $(a.id + "-fail").onclick = () => post({agent: a.id, task: doing(view.state, a.id), event: "fail",
+      screw: parseInt($(a.screw).value || "0", 10)});
+    $(a.id + "-blocked").onclick = () => post({agent: HUMANS.length ? HUMANS[0].id : a.id, event: "blocked",
+      task: doing(view.state, a.id) || view.next[a.id].task});
+  }
+}
 $("next-pack").onclick = async () => {
   try { await api("/api/packs", {}); $("error").textContent = ""; refresh(); }
   catch (e) { $("error").textContent = e.message; }
