@@ -56,6 +56,7 @@ EXAMPLES = [
     ROOT / "examples" / "ms372p5s_team.yaml",
 ]
 PAPER = EXAMPLES[0]
+TEAM_EXAMPLE = EXAMPLES[2]
 SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml"))
 
 VALUES = st.one_of(
@@ -347,16 +348,40 @@ STATES: list[dict[str, Any]] = [
 ]
 
 
+TEAM_STATES: list[dict[str, Any]] = [
+    {
+        "time": 3,
+        "cost": 20.0,
+        "done": ["remove_upper_cover"],
+        "active": [{"task": "loosen_m6_screws", "agent": "nutrunner_arm", "left": 1}],
+        "faulty": [],
+        "tools": {"gripper_arm": "gripper"},
+    },
+    {
+        "time": 2,
+        "cost": 4.0,
+        "done": ["remove_upper_cover"],
+        "active": [],
+        "faulty": [{"task": "loosen_m6_screws", "screws_left": 3}],
+        "tools": {"nutrunner_arm": "gripper", "gripper_arm": "gripper"},
+    },
+]
+
+
 @st.composite
-def state_texts(draw: st.DrawFn) -> str:
-    """The text of a mutated state file of the paper module (JSON, as hrcd writes them)."""
-    return mutated_text(draw, copy.deepcopy(draw(st.sampled_from(STATES))), as_json=True)
+def state_texts(draw: st.DrawFn) -> tuple[Path, str]:
+    """(product, the text of a mutated state file of it): the paper module's, or the team
+    example's (agents and mounted tools), as hrcd writes them."""
+    team = draw(st.booleans())
+    state = copy.deepcopy(draw(st.sampled_from(TEAM_STATES if team else STATES)))
+    return (TEAM_EXAMPLE if team else PAPER), mutated_text(draw, state, as_json=True)
 
 
-def check_state(text: str, tmp: Path) -> str:
+def check_state(case: tuple[Path, str], tmp: Path) -> str:
+    product, text = case
     path = tmp / "state.json"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    args = ["solve", str(PAPER), "--from", str(path), "--time-limit", "5", "--json"]
+    args = ["solve", str(product), "--from", str(path), "--time-limit", "5", "--json"]
     return unchanged(args, tmp, solve_json=True)
 
 
@@ -447,9 +472,6 @@ def check_sheet(case: tuple[str, list[list[Any]], list[list[Any]] | None, int], 
 
 
 # ------------------------------------------------------------------------ plan files
-TEAM_EXAMPLE = EXAMPLES[2]
-
-
 @functools.cache
 def _plans() -> list[tuple[Path, dict[str, Any]]]:
     from hrcd import load_product, solve
@@ -647,20 +669,21 @@ TASKS = [
 HTTP_VALUES: list[Any] = [None, True, -1, 0, 1, 3, 10**12, 1.5, "1", [], {}, "start", "robot"]
 
 
-@st.composite
-def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
+def _requests(draw: st.DrawFn, who: list[str], by_agent: bool) -> tuple[str, str, Any]:
     """(method, path with query, JSON body or raw bytes): mostly events of every shape;
-    ("FOLLOW", role, event) works the plan as a robot or operator would (:func:`check_http`
+    ("FOLLOW", agent, event) works the plan as a robot or operator would (:func:`check_http`
     turns it into the event that fits the state), so that the station goes through whole
-    packs."""
+    packs. ``who``: the team's agents; ``by_agent``: events name an ``agent``, else a
+    ``role``."""
     kinds = ["next", "read", "raw"] + ["event"] * 7 + ["follow"] * 6
     kind = kinds[draw(st.integers(0, 2**32)) % len(kinds)]  # small draws are likelier
     if kind == "follow":
-        role = draw(st.sampled_from(["human", "robot"]))
-        return "FOLLOW", role, draw(st.sampled_from(["done", "done", "fail", "blocked"]))
+        agent = draw(st.sampled_from(who))
+        return "FOLLOW", agent, draw(st.sampled_from(["done", "done", "fail", "blocked"]))
     if kind == "next":
-        query = draw(st.sampled_from(["role=human", "role=robot", "role=cat", "", "role=", "x=1"]))
-        return "GET", f"/api/next?{query}", None
+        queries = ["role=human", "role=robot", "role=cat", "", "role=", "x=1"]
+        queries += [f"agent={a}" for a in who] + ["agent=arm_z", "agent=", "agent=x&role=robot"]
+        return "GET", f"/api/next?{draw(st.sampled_from(queries))}", None
     if kind == 1:
         return (
             "GET",
@@ -670,34 +693,54 @@ def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
     if kind == "raw":
         raw = draw(st.sampled_from([b"{", b"[]", b"null", b"\xff\xfe", b'{"role": "human"', b"42"]))
         return "POST", "/api/events", raw
-    body: dict[str, Any] = {
-        "role": draw(st.sampled_from(["human", "robot", "cat", None])),
-        "task": draw(st.sampled_from(TASKS)),
-        "event": draw(st.sampled_from(["start", "done", "fail", "blocked", "explode"])),
-    }
+    body: dict[str, Any] = {}
+    if by_agent:
+        body["agent"] = draw(st.sampled_from([*who, "arm_z", "", None]))
+        if draw(st.integers(0, 3)) == 0:
+            body["role"] = draw(st.sampled_from(["human", "robot", "cat"]))
+    else:
+        body["role"] = draw(st.sampled_from(["human", "robot", "cat", None]))
+    body["task"] = draw(st.sampled_from(TASKS))
+    body["event"] = draw(st.sampled_from(["start", "done", "fail", "blocked", "explode"]))
     for key in ("screw", "time", "extra"):
         if draw(st.booleans()):
             body[key] = draw(st.one_of(st.sampled_from(HTTP_VALUES), VALUES))
     if draw(st.integers(0, 3)) == 0:
-        del body[draw(st.sampled_from(["role", "task", "event"]))]
+        del body[draw(st.sampled_from(list(body)[:3]))]
     return "POST", "/api/events", body
 
 
-def _follow(station: Any, state: dict[str, Any], role: str, event: str) -> tuple[str, str, Any]:
+@st.composite
+def http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
+    """Requests to the pair's station (events by role)."""
+    return _requests(draw, ["human", "robot"], by_agent=False)
+
+
+TEAM_AGENTS = ["operator", "nutrunner_arm", "gripper_arm"]
+"""The team of ``examples/ms372p5s_team.yaml``."""
+
+
+@st.composite
+def team_http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
+    """Requests to a team's station (events by agent)."""
+    return _requests(draw, TEAM_AGENTS, by_agent=True)
+
+
+def _follow(station: Any, state: dict[str, Any], who: str, event: str) -> tuple[str, str, Any]:
     """The request a worker following the plan sends now: start its next task, or end
-    (done; for the robot maybe fail or blocked) the one it is doing; a finished pack is
+    (done; for a robot maybe fail or blocked) the one it is doing; a finished pack is
     followed by the next pack."""
     if state["finished"]:
         return "POST", "/api/packs", {}
-    nxt = station.http.get("/api/next", params={"role": role}).json()
-    doing = next((a for a in state["active"] if a["role"] == role), None)
+    nxt = station.http.get("/api/next", params={"agent": who}).json()
+    doing = next((a for a in state["active"] if (a.get("agent") or a["role"]) == who), None)
     if doing is not None:
-        ending = event if role == "robot" else "done"
+        ending = event if doing["role"] == "robot" else "done"
         at = state["time"] + doing["left"]
-        body = {"role": role, "task": doing["task"], "event": ending, "time": at}
+        body = {"agent": who, "task": doing["task"], "event": ending, "time": at}
         return "POST", "/api/events", body
     if nxt.get("action") == "start":
-        body = {"role": role, "task": nxt["task"], "event": "start", "time": state["time"]}
+        body = {"agent": who, "task": nxt["task"], "event": "start", "time": state["time"]}
         return "POST", "/api/events", body
     return "GET", "/api/state", None
 
@@ -745,12 +788,16 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("options", option_args, 0.2),
     ("run directories", run_damage, 1 / 3),
     ("station HTTP", http_requests, 1.0),
+    ("team station HTTP", team_http_requests, 0.5),
 ]
 """Each surface's case strategy and its share of ``--cases``."""
 
 
-def checker(surface: str, tmp: Path, run: Path, station: Any) -> Callable[[Any], str]:
-    """The check of one case of ``surface``."""
+def checker(
+    surface: str, tmp: Path, run: Path, station: Any, team_station: Any = None
+) -> Callable[[Any], str]:
+    """The check of one case of ``surface`` (``team_station``: a station of the team
+    example, for its surface)."""
     return {
         "product files": lambda case: check_product(case, tmp),
         "state files": lambda case: check_state(case, tmp),
@@ -761,6 +808,7 @@ def checker(surface: str, tmp: Path, run: Path, station: Any) -> Callable[[Any],
         "options": lambda case: check_option(case, tmp),
         "run directories": lambda case: check_run(run, case, tmp),
         "station HTTP": lambda case: check_http(station, case),
+        "team station HTTP": lambda case: check_http(team_station, case),
     }[surface]
 
 
@@ -809,6 +857,9 @@ def main() -> None:
         station = Station(tmp / "station-dir")
         station.tmp.mkdir()
         station.start()
+        team_station = Station(tmp / "team-station-dir", TEAM_EXAMPLE)
+        team_station.tmp.mkdir()
+        team_station.start()
         try:
             for name, strategy, share in SURFACES:
                 if args.only and name != args.only:
@@ -816,11 +867,13 @@ def main() -> None:
                 work = tmp / "work"
                 work.mkdir(exist_ok=True)
                 n = max(1, round(args.cases * share))
-                counts, found = fuzz(name, strategy, n, checker(name, work, run, station))
+                check = checker(name, work, run, station, team_station)
+                counts, found = fuzz(name, strategy, n, check)
                 rows.append((name, counts))
                 crashes += found
         finally:
             station.kill(signal.SIGTERM)
+            team_station.kill(signal.SIGTERM)
     print(f"| {'surface':<16} | cases | refused | accepted | crashed | hung |")
     print(f"|{'-' * 18}|------:|--------:|---------:|--------:|-----:|")
     total: Counter[str] = Counter()

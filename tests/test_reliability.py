@@ -525,6 +525,7 @@ FUZZ_CASES = {
     "options": 16,
     "run directories": 30,
     "station HTTP": 120,
+    "team station HTTP": 60,
 }
 """Cases per surface in the suite (``python tests/fuzzing.py --cases 1500`` is the long run)."""
 
@@ -536,25 +537,27 @@ def test_every_input_surface_fuzzed(
     """Every way into hrcd (tests/fuzzing.py): each case accepted, or refused in one line
     leaving files and the station's state as they were; never a crash or a hang (fixed
     seed)."""
-    from fuzzing import SURFACES, checker, fuzz
+    from fuzzing import SURFACES, TEAM_EXAMPLE, checker, fuzz
     from stations import Station
 
     assert set(FUZZ_CASES) == {name for name, _, _ in SURFACES}  # no surface left out
     tmp = tmp_path_factory.mktemp("fuzz")
     station = Station(tmp_path_factory.mktemp("station"))
     station.start()
+    team_station = Station(tmp_path_factory.mktemp("team-station"), TEAM_EXAMPLE)
+    team_station.start()
     try:
         for name, strategy, _ in SURFACES:
             work = tmp / name.strip("-").replace(" ", "-")
             work.mkdir()
-            counts, crashes = fuzz(
-                name, strategy, FUZZ_CASES[name], checker(name, work, finished_run, station)
-            )
+            check = checker(name, work, finished_run, station, team_station)
+            counts, crashes = fuzz(name, strategy, FUZZ_CASES[name], check)
             assert not crashes, crashes[:3]
             assert counts["hung"] == 0, name
             assert counts["refused"] > 0, (name, counts)  # the surface was exercised
     finally:
         station.kill(signal.SIGTERM)
+        team_station.kill(signal.SIGTERM)
 
 
 def test_the_documented_setting_ranges_are_the_enforced_ones() -> None:
