@@ -58,3 +58,16 @@ def test_top_cover_reproduces_table8_shape(cover_path: Path) -> None:
     human_bolt_s = sum(p.task(b).human.duration for b in bolts) * s  # type: ignore[union-attr]
     robot_bolt_s = sum(p.task(b).robot.duration for b in bolts) * s  # type: ignore[union-attr]
     assert human_bolt_s == 120 and robot_bolt_s == pytest.approx(76, abs=5)
+
+
+def test_the_pack_cell_example_is_planned_by_its_whole_team() -> None:
+    """The 24-task pack in a cell of four: J* = 197 proven, every agent working, the
+    high-voltage and coolant steps the operator's, no module lifted by the handling arm."""
+    p = load_product(Path(__file__).resolve().parents[1] / "examples" / "pack_cell.yaml")
+    plan = solve(p)
+    assert plan.optimal and plan.objective == pytest.approx(197.0)
+    by = {e.task: e.who for e in plan.schedule}
+    assert set(by.values()) == {a.id for a in p.team}
+    for task in ("disconnect_service_plug", "disconnect_hv_cable_1", "disconnect_coolant_lines"):
+        assert by[task] == "operator"
+    assert by["lift_module_1"] != "handling_arm" and by["lift_module_2"] != "handling_arm"
