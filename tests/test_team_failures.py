@@ -283,3 +283,27 @@ def test_the_team_example_expected_optimum_and_simulation() -> None:
     opt = sim.strategies["optimal"]
     assert abs(opt.mean - sim.expected_optimum) <= opt.ci95
     assert sim.strategies["clairvoyant"].mean <= opt.mean + 1e-9
+
+
+def test_the_report_of_a_team_simulation_shows_the_team(tmp_path: Path) -> None:
+    """``hrcd report`` on ``hrcd simulate --out`` of the team example: the product, the
+    optimum with one column (and one Gantt lane) per agent, manual-only against this team,
+    every smaller team, and the simulation."""
+    from command import hrcd
+
+    out = tmp_path / "sim"
+    r = hrcd("simulate", str(TEAM), "--episodes", "300", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert load_product(out / "product.yaml") == load_product(TEAM)
+    r = hrcd("report", str(out))
+    assert r.returncode == 0, r.stderr
+    page = (out / "report.html").read_text()
+    for needle in (
+        "<th>operator</th><th>nutrunner_arm</th><th>gripper_arm</th>",
+        "HRC optimum, this team",
+        "<h2>Team sizes</h2>",
+        "1H+2R",
+        "Gantt chart: Optimal plan",
+        "<h2>Under uncertainty</h2>",
+    ):
+        assert needle in page, needle

@@ -187,7 +187,7 @@ def simulate(
                 )
             )
     if out is not None:
-        _write_simulation(p, results, scales if sweep is not None else None, out)
+        _write_simulation(p, product, results, scales if sweep is not None else None, out)
     if json_out:
         docs = [r.to_json() for r in results]
         typer.echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2))
@@ -232,15 +232,23 @@ def _simulation_progress() -> Iterator[Callable[[str, int, int], None] | None]:
 
 
 def _write_simulation(
-    p: Product, results: list[Any], scales: list[float] | None, out: Path
+    p: Product, source: Path, results: list[Any], scales: list[float] | None, out: Path
 ) -> None:
+    from hrcd.files import write_atomic
     from hrcd.report.plots import fail_sweep, objective_histogram
     from hrcd.runs.rundir import write_json
-    from hrcd.runs.simulation import SIMULATION_FIGURE, SIMULATION_FILE, SWEEP_FIGURE, SWEEP_FILE
+    from hrcd.runs.simulation import (
+        SIMULATION_FIGURE,
+        SIMULATION_FILE,
+        SIMULATION_PRODUCT,
+        SWEEP_FIGURE,
+        SWEEP_FILE,
+    )
     from hrcd.schedule import manual_plan
 
     out.mkdir(parents=True, exist_ok=True)
     main = results[-1] if scales is None else max(results, key=lambda r: r.fail_scale)
+    write_atomic(out / SIMULATION_PRODUCT, source.read_bytes())  # the report plans it again
     write_json(out / SIMULATION_FILE, main.to_json())
     objective_histogram(
         {k: v.objectives for k, v in main.strategies.items()},
@@ -274,20 +282,12 @@ def _compare_teams(p: Product, time_limit: float | None, json_out: bool) -> None
         ]
         typer.echo(json.dumps(out, indent=2))
         return
+    from hrcd.report.text import team_size_rows
+
+    header, cells = team_size_rows(p, rows)
     table = Table(title=f"Team sizes — {p.name}")
-    for col in ("team", "agents", "J", "makespan (s)", "tasks each", "proven"):
+    for col in header:
         table.add_column(col)
-    for r in rows:
-        if r.plan is None:
-            table.add_row(r.label, ", ".join(r.agents), "—", "—", r.why, "")
-            continue
-        each = ", ".join(f"{a}: {sum(e.who == a for e in r.plan.schedule)}" for a in r.agents)
-        table.add_row(
-            r.label,
-            ", ".join(r.agents),
-            fmt_num(r.plan.objective),
-            fmt_num(r.plan.makespan * p.step_seconds),
-            each,
-            "yes" if r.plan.optimal else f"gap {r.plan.gap or 0:.1%}",
-        )
+    for row in cells:
+        table.add_row(*row)
     console.print(table)

@@ -26,7 +26,14 @@ from hrcd.product import Product
 from hrcd.report.graph import precedence_graph
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
-from hrcd.report.text import plan_summary, product_rows, product_title, step_rows
+from hrcd.report.text import (
+    plan_summary,
+    product_rows,
+    product_title,
+    step_rows,
+    team_size_rows,
+    team_step_rows,
+)
 from hrcd.runs import RunDir, read_comparison
 from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
 from hrcd.runs.simulation import (
@@ -34,6 +41,7 @@ from hrcd.runs.simulation import (
     SIMULATION_FILE,
     SWEEP_FIGURE,
     read_simulation,
+    read_simulation_product,
     read_sweep,
 )
 from hrcd.runs.sweep import (
@@ -109,11 +117,19 @@ def _plan_section(product: Product, plan: Plan, title: str, optimum: float | Non
         cls = "ok" if at_optimum(plan.objective, optimum) else "bad"
         g = gap(plan.objective, optimum)
         to_optimum = f' — <span class="{cls}">gap to J* {g:.2%}</span>'
-    rows = [[k, f"{fmt_num(s)}–{fmt_num(e)}", h, r] for k, s, e, h, r in step_rows(product, plan)]
+    if plan.tool_changes is not None:  # a team plan: one column per agent
+        header = ["step", "time (s)", *(a.id for a in product.team)]
+        rows: list[list[str]] = team_step_rows(product, plan)
+    else:
+        header = ["step", "time (s)", "human", "robot"]
+        rows = [
+            [str(k), f"{fmt_num(s)}–{fmt_num(e)}", h, r]
+            for k, s, e, h, r in step_rows(product, plan)
+        ]
     return (
         f"<h3>{_esc(title)}</h3><p>{_esc(plan_summary(product, plan))}{to_optimum}</p>"
         + _figure(lambda p: gantt_chart(product, plan, p, title=title), f"Gantt chart: {title}")
-        + _table(["step", "time (s)", "human", "robot"], rows)
+        + _table(header, rows)
     )
 
 
@@ -380,6 +396,30 @@ def _best_final_plan(
     return best
 
 
+REPORT_SOLVE_SECONDS = 60.0
+"""CP-SAT's time limit for a simulated product's optimum in its report."""
+TEAM_SIZE_SECONDS = 10.0
+"""CP-SAT's time limit per team composition in a report (the table says what is proven)."""
+
+
+def _simulated_product(product: Product) -> str:
+    """A simulated product's own sections: the product, its exact optimum, manual-only
+    against it (with its team), and for a team every smaller composition of it."""
+    optimum = solve(product, REPORT_SOLVE_SECONDS)
+    label = "HRC optimum" if product.is_pair else "HRC optimum, this team"
+    body = _product_section(product, optimum) + _manual_section(product, [(label, optimum)])
+    if not product.is_pair:
+        from hrcd.teamsizes import compare_teams
+
+        header, rows = team_size_rows(product, compare_teams(product, TEAM_SIZE_SECONDS))
+        body += (
+            "<h2>Team sizes</h2><p>The exact optimum with every count of humans and robots up "
+            "to this team's (hrcd solve --compare-teams): what a second robot is worth.</p>"
+            + _table(header, rows)
+        )
+    return body
+
+
 def _uncertainty_section(directory: Path) -> str:
     """What ``hrcd simulate --out`` left in the directory: the table, the sweep, the
     histogram; empty if it holds no simulation."""
@@ -439,6 +479,9 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
     elif (directory / SIMULATION_FILE).exists():
         sim = read_simulation(directory)
         title, body = f"Under uncertainty — {sim['product'] if sim else ''}", ""
+        product = read_simulation_product(directory)
+        if product is not None:
+            body = _simulated_product(product)
     else:
         raise ReportError(
             f"{directory}: not a run (no result.json), comparison (no compare.json), sweep "

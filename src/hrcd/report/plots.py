@@ -11,7 +11,7 @@ import numpy as np
 
 from hrcd.algorithms import ALGORITHMS
 from hrcd.files import atomic_path
-from hrcd.product import ROLES, Product
+from hrcd.product import Product
 from hrcd.schedule import Plan
 
 if TYPE_CHECKING:
@@ -149,29 +149,37 @@ def _boundaries(product: Product, plan: Plan) -> list[tuple[float, str]]:
 
 
 def gantt_chart(product: Product, plan: Plan, path: Path, title: str = "") -> None:
-    """Human and robot lanes, one bar per task with its name, times in seconds, and a dashed
-    line where each level (layered) or DAG layer is finished."""
+    """One lane per agent (the pair's: human and robot), one bar per task with its name, a
+    robot's tool changes as grey bars, times in seconds, and a dashed line where each level
+    (layered) or DAG layer is finished."""
     plt = _pyplot()
     s = product.step_seconds
     span = max(plan.makespan * s, s)
-    height = 1.6 + 0.9 * len(ROLES)
+    lanes = [a.id for a in product.team]
+    height = 1.6 + 0.9 * len(lanes)
     fig, ax = plt.subplots(figsize=(max(8.0, min(16.0, 0.35 * len(plan.schedule) + 6)), height))
     fig.set_dpi(110)
-    for lane, role in enumerate(ROLES):
-        y = len(ROLES) - 1 - lane
-        for e in (e for e in plan.schedule if e.role == role):
-            x, w = e.start * s, (e.end - e.start) * s
-            ax.broken_barh([(x, w)], (y - 0.38, 0.76), facecolor=ROLE_COLORS[role], edgecolor="k")
-            name = product.task(e.task).name
-            # a label that does not fit its bar is shortened rather than spilling over
-            room = max(1, math.floor(w / span * fig.get_figwidth() * 10.5))
-            text = name if len(name) <= room else name[: max(1, room - 1)] + "…"
-            ax.text(x + w / 2, y, text, ha="center", va="center", fontsize=7)
+
+    def bar(lane: int, start: int, end: int, color: str, name: str, **style: Any) -> None:
+        y = len(lanes) - 1 - lane
+        x, w = start * s, (end - start) * s
+        ax.broken_barh([(x, w)], (y - 0.38, 0.76), facecolor=color, edgecolor="k", **style)
+        # a label that does not fit its bar is shortened rather than spilling over
+        room = max(1, math.floor(w / span * fig.get_figwidth() * 10.5))
+        text = name if len(name) <= room else name[: max(1, room - 1)] + "…"
+        ax.text(x + w / 2, y, text, ha="center", va="center", fontsize=7)
+
+    for e in plan.schedule:
+        if e.who in lanes:
+            bar(lanes.index(e.who), e.start, e.end, ROLE_COLORS[e.role], product.task(e.task).name)
+    for c in plan.tool_changes or ():
+        if c.end > c.start:
+            bar(lanes.index(c.agent), c.start, c.end, "0.8", f"→ {c.tool}", hatch="//")
     for t, label in _boundaries(product, plan):
         ax.axvline(t, color="0.35", ls=":", lw=0.9)
-        ax.text(t, len(ROLES) - 0.45, label, rotation=90, fontsize=6, ha="right", va="top")
-    ax.set_yticks(range(len(ROLES)), list(reversed(ROLES)))
-    ax.set_ylim(-0.6, len(ROLES) - 0.4)
+        ax.text(t, len(lanes) - 0.45, label, rotation=90, fontsize=6, ha="right", va="top")
+    ax.set_yticks(range(len(lanes)), list(reversed(lanes)))
+    ax.set_ylim(-0.6, len(lanes) - 0.4)
     ax.set_xlim(0, span * 1.01)
     ax.set_xlabel("time (s)")
     ax.set_title(title or f"{product.name}: J = {plan.objective:g}, {plan.makespan * s:g} s")

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from rich.console import Console
 from rich.table import Table
 
 from hrcd.numbers import fmt_num
 from hrcd.product import ROLES, Product, Task
 from hrcd.schedule import Plan
+from hrcd.teamsizes import TeamRow
 
 __all__ = [
     "can_do",
@@ -150,3 +153,25 @@ def plan_summary(product: Product, plan: Plan) -> str:
 def print_plan(console: Console, product: Product, plan: Plan, title: str = "Plan") -> None:
     console.print(plan_table(product, plan, title))
     console.print(plan_summary(product, plan))
+
+
+def team_size_rows(product: Product, rows: Sequence[TeamRow]) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of the team sizes comparison (``hrcd solve --compare-teams``)."""
+    header = ["team", "agents", "J", "makespan (s)", "tasks each", "proven"]
+    out = []
+    for r in rows:
+        if r.plan is None:
+            out.append([r.label, ", ".join(r.agents), "—", "—", r.why, ""])
+            continue
+        each = ", ".join(f"{a}: {sum(e.who == a for e in r.plan.schedule)}" for a in r.agents)
+        out.append(
+            [
+                r.label,
+                ", ".join(r.agents),
+                fmt_num(r.plan.objective),
+                fmt_num(r.plan.makespan * product.step_seconds),
+                each,
+                "yes" if r.plan.optimal else f"gap {r.plan.gap or 0:.1%}",
+            ]
+        )
+    return header, out

@@ -4,6 +4,7 @@
   expected_optimum, deterministic_objective, strategies: {name: mean, ci95, p50, p95,
   makespan_mean, takeover_share});
 - ``simulation.png``: a histogram of J per strategy;
+- ``product.yaml``: a copy of the product file (so the directory stands alone);
 - ``fail_sweep.json`` / ``fail_sweep.png`` (with ``--sweep-fail-scale``): E[J] per
   strategy at each failure scale, and manual-only.
 """
@@ -14,18 +15,22 @@ import math
 from pathlib import Path
 from typing import Any
 
+from hrcd.product import Product, ProductError, load_product
 from hrcd.runs.rundir import RunError, read_json
 
 __all__ = [
     "SIMULATION_FIGURE",
     "SIMULATION_FILE",
+    "SIMULATION_PRODUCT",
     "SWEEP_FIGURE",
     "SWEEP_FILE",
     "read_simulation",
+    "read_simulation_product",
     "read_sweep",
 ]
 
 SIMULATION_FILE, SIMULATION_FIGURE = "simulation.json", "simulation.png"
+SIMULATION_PRODUCT = "product.yaml"
 SWEEP_FILE, SWEEP_FIGURE = "fail_sweep.json", "fail_sweep.png"
 _STATS = ("mean", "ci95", "p50", "p95", "makespan_mean")
 """null where a learned policy finished no episode."""
@@ -78,3 +83,14 @@ def read_sweep(directory: Path) -> dict[str, Any] | None:
             _number(path, f"means.{name}[{i}]", y)
     _number(path, "manual", data.get("manual"))
     return data
+
+
+def read_simulation_product(directory: Path) -> Product | None:
+    """The product a simulation directory holds a copy of (None for one without)."""
+    path = directory / SIMULATION_PRODUCT
+    if not path.exists():
+        return None
+    try:
+        return load_product(path)
+    except ProductError as exc:
+        raise RunError(str(exc)) from None
