@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -34,6 +35,14 @@ def station(
     replay: Annotated[
         Path | None, typer.Option(help="print a station file's event log and its J, and stop")
     ] = None,
+    csv_out: Annotated[
+        Path | None,
+        typer.Option("--csv", help="with --replay: the pack records as CSV, one row per event"),
+    ] = None,
+    json_out: Annotated[
+        Path | None,
+        typer.Option("--json", help="with --replay: the pack records as JSON, one per pack"),
+    ] = None,
 ) -> None:
     """Serve a live disassembly: operator page, robot/PLC API, replanning, SQLite ledger.
 
@@ -42,12 +51,26 @@ def station(
     _needs_station_extra()
     from hrcd.station.ledger import Ledger
 
+    if (csv_out or json_out) and replay is None:
+        raise UserError("--csv and --json export a station file: give it with --replay DB")
     if replay is not None:
         if not replay.exists():
             raise UserError(f"--replay: {replay}: no such station file")
-        from hrcd.station.replay import print_replay
+        from hrcd.station.replay import pack_records, print_replay, records_csv
 
-        print_replay(console, Ledger(replay))
+        ledger = Ledger(replay, migrate=False)
+        if csv_out is None and json_out is None:
+            print_replay(console, ledger)
+            return
+        records = pack_records(ledger)
+        from hrcd.files import write_atomic
+
+        if csv_out is not None:
+            write_atomic(csv_out, records_csv(records))
+        if json_out is not None:
+            write_atomic(json_out, json.dumps(records, indent=2) + "\n")
+        wrote = " and ".join(str(p) for p in (csv_out, json_out) if p is not None)
+        console.print(f"wrote {wrote}: {len(records)} pack(s)", highlight=False)
         return
     if product is None:
         raise UserError("give a PRODUCT file (or --replay DB)")
@@ -100,6 +123,13 @@ def robot_sim(
         list[str] | None,
         typer.Option("--agent", help="simulate only this team member (repeatable)"),
     ] = None,
+    truth: Annotated[
+        Path | None,
+        typer.Option(
+            help="the cell as it really is: durations and failure rates from this product "
+            "file (same tasks and team), not the station's"
+        ),
+    ] = None,
 ) -> None:
     """Work a station's plan as the simulated robots (and operators) through its API.
 
@@ -110,10 +140,12 @@ def robot_sim(
     from hrcd.station.sim import SimError, run_sim
     from hrcd.station.token import read_token
 
+    real = load_product(truth) if truth is not None else None
     try:
         r = run_sim(
             url,
             read_token(token_file),
+            truth=real,
             human=human_sim,
             seconds_per_step=seconds_per_step,
             seed=seed,
@@ -146,3 +178,82 @@ def _check_port(host: str, port: int) -> None:
             raise UserError(
                 f"--host {host} --port {port}: cannot listen there ({exc.strerror})"
             ) from None
+
+
+@app.command()
+def calibrate(
+    db: Annotated[Path, typer.Argument(help="a station file (SQLite) with recorded packs")],
+    product: Annotated[Path, typer.Argument(help="the product file the station ran")],
+    out: Annotated[Path, typer.Option(help="write the calibrated product file here")],
+    prior_units: Annotated[
+        float,
+        typer.Option(
+            min=0.0, max=1e6, help="the file's fail_prob counts as this many observed screws"
+        ),
+    ] = 20.0,
+) -> None:
+    """Durations and failure probabilities from the recorded packs.
+
+    Each (task, agent)'s duration becomes the median of its realized ones (takeovers and
+    tool changes left out), each robot task's per-screw failure probability the mean of a
+    Beta posterior with the file's value as prior, shown with its 90 % interval; the new
+    product file says what changed, and how J* and E[J]* move."""
+    if importlib.util.find_spec("scipy") is None:
+        raise UserError("hrcd calibrate needs the station extra: pip install -e '.[station]'")
+    from hrcd.station.calibrate import calibrate as run_calibration
+    from hrcd.station.ledger import Ledger
+
+    if not db.exists():
+        raise UserError(f"{db}: no such station file")
+    p = load_product(product)
+    result = run_calibration(Ledger(db, migrate=False), p, prior_units)
+    _print_calibration(p, result)
+    from hrcd.files import write_atomic
+    from hrcd.product.yaml12 import dump_yaml
+
+    header = [f"# calibrated by hrcd calibrate from {db.name}: {result.packs} pack(s)"]
+    header += [f"# {c}" for c in result.changes] or ["# nothing changed"]
+    write_atomic(out, "\n".join(header) + "\n" + dump_yaml(result.product.to_dict(minimal=True)))
+    load_product(out)  # what was written reads back
+    console.print(f"wrote {out}: {len(result.changes)} field(s) changed", highlight=False)
+
+
+def _print_calibration(p: Any, result: Any) -> None:
+    from rich.table import Table
+
+    from hrcd.numbers import fmt_num
+    from hrcd.solver import solve as solve_product
+
+    table = Table(title=f"What {result.packs} pack(s) measured — {p.name}")
+    for col in ("task", "agent", "duration", "n", "fail_prob", "90 % interval", "screws"):
+        table.add_column(col)
+    for e in result.estimates:
+        spec = p.spec_of(p.task(e.task), p.agent(e.agent))
+        was = f" (was {spec.duration})" if spec and e.duration != spec.duration else ""
+        table.add_row(
+            e.task,
+            e.agent,
+            "—" if e.duration is None else f"{e.duration}{was}",
+            str(e.durations),
+            "—" if e.fail_prob is None else f"{e.fail_prob:.4f}",
+            "—" if e.interval is None else f"{e.interval[0]:.4f}–{e.interval[1]:.4f}",
+            f"{e.failures}/{e.screws}" if e.attempts else "—",
+        )
+    console.print(table)
+    before, after = solve_product(p, 30), solve_product(result.product, 30)
+    console.print(
+        f"J*: {fmt_num(before.objective)} -> {fmt_num(after.objective)} (makespan "
+        f"{before.makespan} -> {after.makespan} steps)",
+        highlight=False,
+    )
+    from hrcd.limits import TooLargeError
+    from hrcd.uncertain.dp import ExpectedDP
+    from hrcd.uncertain.process import Model
+
+    try:
+        old = ExpectedDP(Model(p), max_states=500_000).value()
+        new = ExpectedDP(Model(result.product), max_states=500_000).value()
+    except TooLargeError:
+        console.print("E[J]*: the exact programme is too large here (hrcd solve --expected)")
+        return
+    console.print(f"E[J]*: {old:.2f} -> {new:.2f}", highlight=False)

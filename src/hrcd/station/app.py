@@ -7,12 +7,13 @@
 | ``GET /api/state`` | the mid-disassembly state, ``plan`` (the rest), ``finished`` |
 | ``GET /api/next?agent=ID`` | ``{"action": "start"|"wait"|"finished", "task"}`` |
 | ``GET /api/product`` | the product (as a product file would hold it) |
-| ``POST /api/packs`` | start the next pack once this one is finished (409 before) |
+| ``POST /api/packs`` | ``{"serial", "note"}``: the next pack once this one is finished |
 | ``POST /api/events`` | one event; 200 and the new state, or 409 and why (state unchanged) |
 
-``/api/next`` takes ``role=human|robot`` instead of ``agent`` where the team has one agent
-of that kind (the pair's agents are ``human`` and ``robot``). Every ``/api`` request
-carries ``Authorization: Bearer TOKEN`` (401 otherwise; the OpenAPI
+``POST /api/packs`` before the current pack's first event labels that one instead (and 409
+while a pack is under way). ``/api/next`` takes ``role=human|robot`` instead of ``agent``
+where the team has one agent of that kind (the pair's agents are ``human`` and ``robot``).
+Every ``/api`` request carries ``Authorization: Bearer TOKEN`` (401 otherwise; the OpenAPI
 description declares it as a bearer security scheme). A body that is not an event (a
 missing field, a wrong type) is 422 with one line naming the field. Every route's answer
 has its schema in ``/openapi.json`` (the models below).
@@ -50,6 +51,19 @@ class EventBody(BaseModel):
     event: Literal["start", "done", "fail", "blocked"]
     screw: int | None = Field(None, ge=0, le=1000)
     time: int | None = Field(None, ge=0, le=10**7)
+
+
+class PackBody(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    serial: str | None = Field(
+        None,
+        min_length=1,
+        max_length=100,
+        pattern=r"^[^\x00-\x1f\x7f]+$",
+        description="the pack's serial, as scanned or typed",
+    )
+    note: str | None = Field(None, max_length=1000, description="the operator's note")
 
 
 class _Out(BaseModel):
@@ -119,6 +133,8 @@ class StateOut(_Out):
     changes: list[str] = Field(description="what the last replan changed, in words")
     version: int = Field(description="events accepted on this pack")
     pack: int
+    serial: str | None = Field(None, description="the pack's serial (None: not given)")
+    note: str | None = None
 
 
 class NextOut(_Out):
@@ -257,10 +273,12 @@ def create_app(service: Service, token: str) -> FastAPI:
             raise HTTPException(409, str(exc)) from None
 
     @api.post("/packs", response_model=StateOut, responses=conflict, **shape)
-    def next_pack() -> dict[str, Any]:
-        """Start the next pack of the same product (409 before this one is finished)."""
+    def next_pack(body: PackBody | None = None) -> dict[str, Any]:
+        """Start the next pack of the same product with its serial (409 before this one is
+        finished); before the current pack's first event, label that one."""
+        labels = body or PackBody()
         try:
-            return service.next_pack()
+            return service.next_pack(labels.serial, labels.note)
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
 

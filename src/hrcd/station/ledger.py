@@ -6,8 +6,13 @@ acknowledged. Opening an existing file replays its events through the same state
 and takes the last stored plan, so a restarted station is where it was, with the same plan.
 
     meta(key PRIMARY KEY, value)                    product (its YAML)
-    packs(pack PRIMARY KEY, started, first_plan)    one row per disassembly (pack 1, 2, ...)
+    packs(pack PRIMARY KEY, started, first_plan, serial, note)
+                                                    one row per disassembly (pack 1, 2, ...)
     events(seq PRIMARY KEY, pack, wall, event, state, plan)    event, state, plan: JSON
+
+The file's format is its ``user_version`` (:data:`LEDGER_VERSION`); opening a file of an
+older format migrates it in place, in one transaction (format 1 had no serial and note).
+A file of a newer format is refused in one line.
 """
 
 from __future__ import annotations
@@ -27,7 +32,10 @@ from hrcd.schedule import Plan, ScheduledTask, ToolChange
 from hrcd.station.errors import StationError
 from hrcd.station.machine import Conflict, Event, Machine
 
-__all__ = ["Ledger", "LedgerError", "Record"]
+__all__ = ["LEDGER_VERSION", "Ledger", "LedgerError", "Record"]
+
+LEDGER_VERSION = 2
+"""The station file's format: 1 the first; 2 adds each pack's serial and note."""
 
 
 class LedgerError(StationError):
@@ -46,7 +54,8 @@ class Record:
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS packs (
-    pack INTEGER PRIMARY KEY, started REAL NOT NULL, first_plan TEXT NOT NULL
+    pack INTEGER PRIMARY KEY, started REAL NOT NULL, first_plan TEXT NOT NULL,
+    serial TEXT, note TEXT
 );
 CREATE TABLE IF NOT EXISTS events (
     seq INTEGER PRIMARY KEY, pack INTEGER NOT NULL, wall REAL NOT NULL, event TEXT NOT NULL,
@@ -56,15 +65,43 @@ CREATE TABLE IF NOT EXISTS events (
 
 
 class Ledger:
-    def __init__(self, path: Path) -> None:
+    """A station file; ``migrate=False`` reads one of an older format as it is (for
+    ``--replay``, which changes nothing)."""
+
+    def __init__(self, path: Path, *, migrate: bool = True) -> None:
         self.path = path
         try:
             self.db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
-            self.db.execute("PRAGMA journal_mode=WAL")
+            if migrate:
+                self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
-            self.db.executescript(_SCHEMA)
+            version = int(self.db.execute("PRAGMA user_version").fetchone()[0])
+            if version > LEDGER_VERSION:
+                raise LedgerError(
+                    f"{path}: a station file of format {version}, newer than this hrcd's "
+                    f"({LEDGER_VERSION}): open it with a newer hrcd"
+                )
+            self.version = version
+            tables = {str(r[0]) for r in self.db.execute("SELECT name FROM sqlite_master")}
+            if not migrate and not {"meta", "packs", "events"} <= tables:
+                raise LedgerError(f"{path}: not a station file (no meta, packs and events)")
+            if migrate:
+                with self._transaction():  # executescript would commit: one at a time
+                    for statement in _SCHEMA.split(";"):
+                        if statement.strip():
+                            self.db.execute(statement)
+                    self._migrate()
+                self.version = LEDGER_VERSION
         except sqlite3.DatabaseError as exc:
             raise LedgerError(f"{path}: not a station file ({exc})") from None
+
+    def _migrate(self) -> None:
+        """Bring a file of an older format to :data:`LEDGER_VERSION` (inside a transaction)."""
+        columns = {str(r[1]) for r in self.db.execute("PRAGMA table_info(packs)")}
+        for column in ("serial", "note"):  # format 1 -> 2
+            if column not in columns:
+                self.db.execute(f"ALTER TABLE packs ADD COLUMN {column} TEXT")
+        self.db.execute(f"PRAGMA user_version = {LEDGER_VERSION}")
 
     def close(self) -> None:
         self.db.close()
@@ -94,6 +131,23 @@ class Ledger:
             (pack, started, json.dumps(first.to_json())),
         )
         return started
+
+    def label(self, pack: int, serial: str | None, note: str | None) -> None:
+        """Give ``pack`` the serial and note the operator scanned or typed."""
+        with self._transaction():
+            self.db.execute(
+                "UPDATE packs SET serial = ?, note = ? WHERE pack = ?", (serial, note, pack)
+            )
+
+    def labels(self, pack: int) -> tuple[str | None, str | None]:
+        """(serial, note) of ``pack`` (none in a file of format 1)."""
+        if self.version < 2:
+            self.started(pack)  # the pack exists
+            return None, None
+        row = self.db.execute("SELECT serial, note FROM packs WHERE pack = ?", (pack,)).fetchone()
+        if row is None:
+            raise LedgerError(f"{self.path}: no pack {pack}")
+        return row[0], row[1]
 
     def current_pack(self) -> int:
         row = self.db.execute("SELECT MAX(pack) FROM packs").fetchone()

@@ -84,6 +84,10 @@ class Job:
     agent: str = ""
     change: float = 0.0
     """The cost of the tool change that came first (kept when the attempt fails)."""
+    setup: int = 0
+    """The steps of that tool change (in ``duration``)."""
+    takeover: bool = False
+    """A human completing a task a robot failed on."""
 
     @property
     def who(self) -> str:
@@ -230,18 +234,25 @@ class Machine:
         if ev.event == "start":
             spec = p.spec_of(t, agent)
             assert spec is not None
-            if ev.task in self.faulty:
+            rest = ev.task in self.faulty
+            if rest:
                 spec = takeover(p, ev.task, self.faulty.pop(ev.task), spec)
-            change = 0.0
-            duration = spec.duration
+            change, setup = 0.0, 0
             mounted = self.tools.get(who)
             if agent.kind == "robot" and t.tool is not None and mounted != t.tool:
                 if agent.changes_tools:  # a change that takes no time and costs nothing: none
-                    change = agent.tool_change_cost
-                    duration += agent.tool_change
+                    change, setup = agent.tool_change_cost, agent.tool_change
                 self.tools[who] = t.tool
             self.active[who] = Job(
-                ev.task, ev.role, ev.time, duration, spec.cost + change, ev.agent, change
+                ev.task,
+                ev.role,
+                ev.time,
+                spec.duration + setup,
+                spec.cost + change,
+                ev.agent,
+                change,
+                setup,
+                rest,
             )
             self.cost += spec.cost + change
         elif ev.event == "done":

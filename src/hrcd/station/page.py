@@ -62,12 +62,15 @@ def operator_page(product: Product) -> str:
 <html lang="en"><head><meta charset="utf-8"><title>hrcd station — {name}</title>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <style>{_asset("page.css")}</style></head>
-<body><header>hrcd station — {name} — pack <span id="pack">1</span></header>
+<body><header>hrcd station — {name} — pack <span id="pack">1</span>
+<span id="serial"></span></header>
 <main>
 {panels}
 <section class="wide"><div class="figures">
 <div>elapsed (steps)<b id="time">–</b></div><div>J so far<b id="so-far">–</b></div>
 <div>planned J now<b id="planned">–</b></div><div>first plan's J<b id="first">–</b></div></div>
+<label>serial <input id="serial-in" maxlength="100" placeholder="scan or type"></label>
+<button id="label-pack" style="display:none">Set this pack's serial</button>
 <button class="go" id="next-pack" style="display:none">Start the next pack</button>
 <div id="error"></div></section>
 <section class="wide"><h2>The rest of the plan ({lanes})</h2>

@@ -1,7 +1,9 @@
 """One station: its state machine, its SQLite file and its current plan, behind one lock.
 
 A station works one pack at a time; when a pack is finished, ``POST /api/packs`` starts the
-next pack of the same product (a fresh disassembly, numbered; the file keeps them all).
+next pack of the same product (a fresh disassembly, numbered; the file keeps them all),
+with the serial the operator scanned or typed and a note. Posted before a pack's first
+event, it gives that pack its serial and note instead (a new station's first pack too).
 
 Every request that changes something goes through :meth:`Service.post`: the event is
 checked, applied, re-planned and committed to the file before the answer; a conflict
@@ -69,6 +71,7 @@ class Service:
         self.product = self.machine.product
         self.changes: list[str] = _changes(previous, self.planned.plan)
         self.version = self.ledger.count(self.pack)
+        self.labels = self.ledger.labels(self.pack)
         self._lock = threading.Lock()  # writers, one at a time
         self._commit()
 
@@ -102,6 +105,7 @@ class Service:
         out["changes"] = list(self.changes)
         out["version"] = self.version
         out["pack"] = self.pack
+        out["serial"], out["note"] = self.labels
         return out
 
     def next(self, role: str | None = None, agent: str | None = None) -> dict[str, Any]:
@@ -138,9 +142,17 @@ class Service:
             self._commit()
             return self._view.state
 
-    def next_pack(self) -> dict[str, Any]:
-        """Start the next pack of the same product (once this one is finished)."""
+    def next_pack(self, serial: str | None = None, note: str | None = None) -> dict[str, Any]:
+        """Start the next pack of the same product (once this one is finished) with its
+        serial and note; before the current pack's first event, label that one instead."""
         with self._lock:
+            if self.version == 0 and not self.machine.finished:
+                if self.labels[0] is not None and serial is not None:
+                    raise Conflict(f"pack {self.pack} has its serial already: {self.labels[0]}")
+                self.ledger.label(self.pack, serial, note)
+                self.labels = (serial, note)
+                self._commit()
+                return self._view.state
             if not self.machine.finished:
                 left = len(self.product.tasks) - len(self.machine.done)
                 raise Conflict(f"pack {self.pack} is not finished ({left} task(s) left)")
@@ -148,8 +160,9 @@ class Service:
             planned = self.planner.plan(machine)
             assert planned.plan is not None
             self.pack, self.started = self.ledger.new_pack(planned.plan)
+            self.ledger.label(self.pack, serial, note)
             self.machine, self.planned, self.first = machine, planned, planned.plan
-            self.changes, self.version = [], 0
+            self.changes, self.version, self.labels = [], 0, (serial, note)
             self._commit()
             return self._view.state
 

@@ -8,7 +8,10 @@ steps too). A robot's attempt fails on each unit with its ``fail_prob`` (× ``fa
 drawn from ``seed``: then it posts ``fail`` with the screw after the steps it worked, else
 ``done``. The simulator keeps its own
 step clock and sends it as every event's ``time`` (never behind the station's), so runs are
-reproducible; ``seconds_per_step`` only paces it in real time. Simulators of different
+reproducible; ``seconds_per_step`` only paces it in real time. With ``truth`` (a product
+file of the same tasks and team) the simulated cell works at that file's durations and
+fails at its rates while the station plans with its own: packs to calibrate the station's
+file from (``hrcd calibrate``). Simulators of different
 agents in separate processes (``agents``) share the station: where one's event has moved
 the station's clock past another's, the other's next event is sent at the station's step.
 """
@@ -116,13 +119,20 @@ def run_sim(
     latencies: list[float] | None = None,
     packs: int = 1,
     agents: tuple[str, ...] = (),
+    truth: Product | None = None,
 ) -> SimResult:
     """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
     (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
     in seconds (for the benchmark). The result is the last pack's, with all the events."""
     client = _Client(url, token, latencies)
     try:
-        product = scale_failures(parse_product(client.get("/api/product")), fail_scale)
+        station = parse_product(client.get("/api/product"))
+        if truth is not None and (
+            [t.id for t in truth.tasks] != [t.id for t in station.tasks]
+            or [a.id for a in truth.team] != [a.id for a in station.team]
+        ):
+            raise SimError(f"--truth: {truth.source} has other tasks or agents than the station")
+        product = scale_failures(truth or station, fail_scale)
         team = {a.id: a for a in product.team}
         unknown = [a for a in agents if a not in team]
         if unknown:
@@ -135,7 +145,8 @@ def run_sim(
         for i in range(packs):
             if i:
                 client.post_to("/api/packs", {})
-            r = _loop(client, product, mine, seconds_per_step, seed + i, max_steps)
+            planned = None if truth is None else station
+            r = _loop(client, product, planned, mine, seconds_per_step, seed + i, max_steps)
             events, failures = events + r.events, failures + r.failures
         return SimResult(events, failures, r.objective, r.time)
     except httpx.HTTPError as exc:
@@ -147,6 +158,7 @@ def run_sim(
 def _loop(
     client: _Client,
     product: Product,
+    station: Product | None,
     mine: tuple[str, ...],
     seconds_per_step: float,
     seed: int,
@@ -167,9 +179,12 @@ def _loop(
             if nxt["action"] != "start":
                 continue
             start = {"agent": who, "task": nxt["task"], "event": "start"}
+            faulty_before = {f["task"]: f["screws_left"] for f in state["faulty"]}
             state, clock = client.post_at(start, clock)
             events += 1
             left = next(a["left"] for a in state["active"] if (a.get("agent") or a["role"]) == who)
+            if station is not None:  # the real cell's time, not the station's plan
+                left = _true_steps(station, product, who, nxt["task"], left, faulty_before)
             jobs[who] = _plan_job(product, who, nxt["task"], clock, left, rng)
         if not jobs:
             if humans and len(mine) == len(product.team):
@@ -194,6 +209,22 @@ def _loop(
         if clock > max_steps:
             raise SimError(f"not finished after {max_steps} steps")
     return SimResult(events, failures, float(state["objective_so_far"]), int(state["time"]))
+
+
+def _true_steps(
+    station: Product, truth: Product, who: str, task: str, left: int, faulty: dict[str, int]
+) -> int:
+    """A job's steps in the real cell: the station's ``left`` with the station's duration
+    of it (a takeover's by the takeover rule) replaced by the real one; a tool change that
+    came first stays as the station counted it."""
+    from hrcd.midstate import takeover
+
+    def steps(p: Product) -> int:
+        spec = p.spec_of(p.task(task), p.agent(who))
+        assert spec is not None
+        return takeover(p, task, faulty[task], spec).duration if task in faulty else spec.duration
+
+    return max(1, left - steps(station) + steps(truth))
 
 
 def _plan_job(

@@ -42,7 +42,9 @@ function draw(state, next) {
     }
   }
   $("next-pack").style.display = state.finished ? "" : "none";
+  $("label-pack").style.display = state.version === 0 && !state.serial && !state.finished ? "" : "none";
   $("pack").textContent = state.pack;
+  $("serial").textContent = state.serial ? "— serial " + state.serial : "";
   $("time").textContent = state.time;
   $("so-far").textContent = state.objective_so_far.toFixed(1);
   $("planned").textContent = state.plan ? state.plan.objective.toFixed(1) : state.objective_so_far.toFixed(1);
@@ -86,8 +88,12 @@ for (const a of TEAM) {
       task: doing(view.state, a.id) || view.next[a.id].task});
   }
 }
-$("next-pack").onclick = async () => {
-  try { await api("/api/packs", {}); $("error").textContent = ""; refresh(); }
+async function pack() {
+  const serial = $("serial-in").value.trim();
+  try { await api("/api/packs", serial ? {serial} : {}); $("serial-in").value = "";
+    $("error").textContent = ""; refresh(); }
   catch (e) { $("error").textContent = e.message; }
-};
+}
+$("next-pack").onclick = pack;
+$("label-pack").onclick = pack;
 refresh(); setInterval(refresh, 1000);
