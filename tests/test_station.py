@@ -388,7 +388,9 @@ def test_operator_page_in_a_real_browser(station: Station, tmp_path: Path) -> No
         f"{station.url}/#token={station.token}",
         tmp=tmp_path,
     ).stdout
-    assert "next: remove_upper_cover (start now)" in dom
+    # names, with the id in small print, and times in minutes and seconds
+    assert "next: Remove the upper cover<small> remove_upper_cover</small> (start now)" in dom
+    assert '<b id="time">0 s</b>' in dom
     assert dom.count('class="bar human"') >= 5 and 'class="bar robot"' in dom
     assert '<b id="first">155.2</b>' in dom
     wrong = chromium(
@@ -493,6 +495,7 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
     takeovers = {e["task"] for e in events if e["event"] == "start" and e["role"] == "human"}
     assert failed <= takeovers
     assert any(task in text for task in failed for text in seen), seen  # the page showed it
+    assert any("verify, then remove the" in text for text in seen), seen  # and what to do
     import matplotlib.image
 
     pixels = matplotlib.image.imread(shot)

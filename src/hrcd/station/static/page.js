@@ -5,7 +5,28 @@ if (fromHash) { token = fromHash; sessionStorage.setItem(KEY, token); history.re
 if (!token) { token = prompt("Station token (printed by hrcd station, or in its token file):") || "";
   sessionStorage.setItem(KEY, token); }
 const $ = (id) => document.getElementById(id);
+const TEAM = PAGE.team, TASKS = PAGE.tasks;
 const HUMANS = TEAM.filter((a) => a.kind === "human");
+const name = (id) => (TASKS[id] ? TASKS[id].name : id);
+function clock(steps) {  // steps as minutes and seconds, from the product's step_seconds
+  const s = Math.round(steps * PAGE.step);
+  return s < 60 ? s + " s" : Math.floor(s / 60) + " min " + String(s % 60).padStart(2, "0") + " s";
+}
+function show(el, before, task, after) {  // "before <name> (id) after", the id in small print
+  el.textContent = before;
+  if (task) {
+    el.append(name(task));
+    const small = document.createElement("small"); small.textContent = " " + task; el.append(small);
+  }
+  if (after) el.append(after);
+}
+function todo(state, task) {  // what a human does with a task a robot failed on
+  const f = state.faulty.find((x) => x.task === task);
+  if (!f) return "";
+  const screws = TASKS[task] && TASKS[task].screws;
+  return screws ? " — verify, then remove the " + f.screws_left + " remaining screw" + (f.screws_left > 1 ? "s" : "")
+    : " — verify, then finish it";
+}
 async function api(path, body) {
   const opts = {headers: {"Authorization": "Bearer " + token}};
   if (body) { opts.method = "POST"; opts.headers["Content-Type"] = "application/json";
@@ -28,14 +49,17 @@ function draw(state, next) {
   for (const a of TEAM) {
     const now = doing(state, a.id), n = next[a.id];
     const tool = state.tools && state.tools[a.id] ? " [" + state.tools[a.id] + "]" : "";
-    $(a.id + "-now").textContent = state.finished ? "finished" : (now ? "doing " + now : "free") + tool;
-    $(a.id + "-next").textContent = n.task ? (n.action === "start" ? "next: " + n.task + " (start now)"
-      : "next: " + n.task + " (wait)") : "";
+    if (state.finished) show($(a.id + "-now"), "finished");
+    else if (now) show($(a.id + "-now"), "doing ", now, tool);
+    else show($(a.id + "-now"), "free" + tool);
+    if (n.task) show($(a.id + "-next"), "next: ", n.task,
+      (n.action === "start" ? " (start now)" : " (wait)") + (a.kind === "human" ? todo(state, n.task) : ""));
+    else $(a.id + "-next").textContent = "";
     if (a.kind === "human") {
       $(a.id + "-start").style.display = n.action === "start" ? "" : "none";
-      $(a.id + "-start").textContent = "Start " + (n.task || "");
+      $(a.id + "-start").textContent = "Start " + (n.task ? name(n.task) : "");
       $(a.id + "-done").style.display = now ? "" : "none";
-      $(a.id + "-done").textContent = "Done " + (now || "");
+      $(a.id + "-done").textContent = "Done " + (now ? name(now) : "");
     } else {
       $(a.id + "-fail").style.display = now ? "" : "none";
       $(a.id + "-blocked").style.display = (now || n.task) && !state.finished ? "" : "none";
@@ -45,7 +69,12 @@ function draw(state, next) {
   $("label-pack").style.display = state.version === 0 && !state.serial && !state.finished ? "" : "none";
   $("pack").textContent = state.pack;
   $("serial").textContent = state.serial ? "— serial " + state.serial : "";
-  $("time").textContent = state.time;
+  $("time").textContent = clock(state.time);
+  const alerts = state.faulty.map((f) => "Robot failure: " + name(f.task) + " waits for a human ("
+    + f.screws_left + (TASKS[f.task] && TASKS[f.task].screws ? " screws left)" : " unit left)"));
+  if (state.blocked.length) alerts.push("No robot does " + state.blocked.map(name).join(", ") + " on this pack");
+  $("alert").textContent = alerts.join(" · ");
+  $("alert").style.display = alerts.length ? "block" : "none";
   $("so-far").textContent = state.objective_so_far.toFixed(1);
   $("planned").textContent = state.plan ? state.plan.objective.toFixed(1) : state.objective_so_far.toFixed(1);
   $("first").textContent = state.first_plan_objective.toFixed(1);
@@ -60,10 +89,10 @@ function draw(state, next) {
       d.style.top = (4 + 36 * lane(id)) + "px";
       d.style.left = (100 * (start - t0) / span) + "%";
       d.style.width = (100 * (end - start) / span) + "%";
-      d.title = text + " " + start + "–" + end; d.textContent = text;
+      d.title = text + ": " + clock(start) + " – " + clock(end); d.textContent = text;
       g.appendChild(d);
     };
-    for (const e of state.plan.schedule) bar(e.role, who(e), e.start, e.end, e.task);
+    for (const e of state.plan.schedule) bar(e.role, who(e), e.start, e.end, name(e.task));
     for (const c of state.plan.tool_changes || []) bar("change", c.agent, c.start, c.end, "→ " + c.tool);
   }
   $("changes").innerHTML = "";
