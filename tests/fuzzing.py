@@ -654,6 +654,78 @@ def check_option(case: tuple[tuple[str, ...], str], tmp: Path) -> str:
     return unchanged(args, tmp, solve_json=args[0] == "solve", made=run)
 
 
+# ------------------------------------------------------------------------ station files
+STATION_FILE = ROOT / "tests" / "data" / "station_format1.db"
+"""Two finished packs of the paper module, in the first format (opened, it migrates)."""
+
+
+@st.composite
+def station_file_damage(draw: st.DrawFn) -> tuple[str, Any]:
+    """(how, what): a station file's bytes cut or flipped, or one of its rows, its
+    product, a stored plan or its format replaced through SQL."""
+    how = draw(
+        st.sampled_from(["cut", "flip", "event", "event", "plan", "product", "version", "drop"])
+    )
+    if how == "cut":
+        return how, draw(st.integers(0, 70_000))
+    if how == "flip":
+        return how, (draw(st.integers(0, 65_535)), draw(st.integers(0, 255)))
+    if how == "event":
+        keys = ["role", "agent", "task", "event", "time", "screw"]
+        body = draw(st.dictionaries(st.sampled_from(keys), VALUES, max_size=6))
+        return how, (draw(st.integers(1, 46)), json.dumps(body, default=str))
+    if how == "plan":
+        return how, json.dumps(draw(VALUES), default=str)
+    if how == "product":
+        return how, draw(st.sampled_from(["", "name: x", "{", "tasks: []", "\x00"]))
+    if how == "version":
+        return how, draw(st.sampled_from([-1, 1, 3, 2**31 - 1]))
+    return how, draw(st.sampled_from(["events", "packs", "meta"]))
+
+
+def _damage_station_file(path: Path, how: str, what: Any) -> None:
+    import sqlite3
+
+    data = bytearray(path.read_bytes())
+    if how == "cut":
+        path.write_bytes(bytes(data[: what % (len(data) + 1)]))
+        return
+    if how == "flip":
+        at, value = what
+        data[at % len(data)] = value
+        path.write_bytes(bytes(data))
+        return
+    with sqlite3.connect(path) as db:
+        if how == "event":
+            db.execute("UPDATE events SET event = ? WHERE seq = ?", (what[1], what[0]))
+        elif how == "plan":
+            db.execute("UPDATE packs SET first_plan = ? WHERE pack = 1", (what,))
+        elif how == "product":
+            db.execute("UPDATE meta SET value = ? WHERE key = 'product'", (what,))
+        elif how == "version":
+            db.execute(f"PRAGMA user_version = {int(what)}")
+        else:
+            db.execute(f"DROP TABLE {what}")
+    db.close()
+
+
+def check_station_file(case: tuple[str, Any], tmp: Path) -> str:
+    """``hrcd station --replay F --json`` (which must not change F) and ``hrcd calibrate
+    F PAPER``: accepted, or refused in one line with nothing written."""
+    path = tmp / "station.db"
+    path.write_bytes(STATION_FILE.read_bytes())
+    _damage_station_file(path, *case)
+    before = path.read_bytes()
+    out = tmp / "records.json"
+    out.unlink(missing_ok=True)
+    replayed = unchanged(["station", "--replay", str(path), "--json", str(out)], tmp)
+    assert path.read_bytes() == before, (case, "an export changed the station file")
+    calibrated = tmp / "calibrated.yaml"
+    calibrated.unlink(missing_ok=True)
+    unchanged(["calibrate", str(path), str(PAPER), "--out", str(calibrated)], tmp)
+    return replayed
+
+
 # ------------------------------------------------------------------ the station's HTTP API
 TASKS = [
     "remove_upper_cover",
@@ -675,8 +747,12 @@ def _requests(draw: st.DrawFn, who: list[str], by_agent: bool) -> tuple[str, str
     turns it into the event that fits the state), so that the station goes through whole
     packs. ``who``: the team's agents; ``by_agent``: events name an ``agent``, else a
     ``role``."""
-    kinds = ["next", "read", "raw"] + ["event"] * 7 + ["follow"] * 6
+    kinds = ["next", "read", "raw", "pack"] + ["event"] * 7 + ["follow"] * 6
     kind = kinds[draw(st.integers(0, 2**32)) % len(kinds)]  # small draws are likelier
+    if kind == "pack":  # a pack's serial and note, of every shape
+        labels = st.sampled_from(["serial", "note", "extra"])
+        serial = st.one_of(st.sampled_from(["SN-1", "", "a\nb", "x" * 101]), VALUES)
+        return "POST", "/api/packs", draw(st.dictionaries(labels, serial, max_size=3))
     if kind == "follow":
         agent = draw(st.sampled_from(who))
         return "FOLLOW", agent, draw(st.sampled_from(["done", "done", "fail", "blocked"]))
@@ -787,6 +863,7 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("--set settings", setting_args, 0.1),
     ("options", option_args, 0.2),
     ("run directories", run_damage, 1 / 3),
+    ("station files", station_file_damage, 0.2),
     ("station HTTP", http_requests, 1.0),
     ("team station HTTP", team_http_requests, 0.5),
 ]
@@ -807,6 +884,7 @@ def checker(
         "--set settings": lambda case: check_setting(case, tmp),
         "options": lambda case: check_option(case, tmp),
         "run directories": lambda case: check_run(run, case, tmp),
+        "station files": lambda case: check_station_file(case, tmp),
         "station HTTP": lambda case: check_http(station, case),
         "team station HTTP": lambda case: check_http(team_station, case),
     }[surface]

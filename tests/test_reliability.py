@@ -524,6 +524,7 @@ FUZZ_CASES = {
     "--set settings": 8,
     "options": 16,
     "run directories": 30,
+    "station files": 24,
     "station HTTP": 120,
     "team station HTTP": 60,
 }

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from hrcd.product import Product, Task
 from hrcd.station.ledger import Ledger, LedgerError
-from hrcd.station.machine import Machine
+from hrcd.station.machine import Job, Machine
 
 __all__ = ["DEFAULT_PRIOR_UNITS", "Calibration", "Estimate", "calibrate"]
 
@@ -85,10 +85,11 @@ def calibrate(
     packs = ledger.packs()
     for pack in packs:
         machine = Machine(stored)
-        for rec in ledger.records(pack):
+        running: dict[str, Job] = {}
+        for rec in ledger.replay(machine, pack):
             ev = rec.event
-            job = machine.active.get(ev.who)
-            machine.apply(ev)
+            job = running.get(ev.who)
+            running = dict(machine.active)
             if job is None or ev.event not in ("done", "fail"):
                 continue
             key = (ev.task, ev.who)

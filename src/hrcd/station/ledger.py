@@ -108,7 +108,7 @@ class Ledger:
 
     # ----------------------------------------------------------------- product, packs
     def meta(self, key: str) -> str | None:
-        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        row = self._one("SELECT value FROM meta WHERE key = ?", (key,))
         return None if row is None else str(row[0])
 
     def create(self, product: Product, first: Plan) -> float:
@@ -144,17 +144,17 @@ class Ledger:
         if self.version < 2:
             self.started(pack)  # the pack exists
             return None, None
-        row = self.db.execute("SELECT serial, note FROM packs WHERE pack = ?", (pack,)).fetchone()
+        row = self._one("SELECT serial, note FROM packs WHERE pack = ?", (pack,))
         if row is None:
             raise LedgerError(f"{self.path}: no pack {pack}")
         return row[0], row[1]
 
     def current_pack(self) -> int:
-        row = self.db.execute("SELECT MAX(pack) FROM packs").fetchone()
+        row = self._one("SELECT MAX(pack) FROM packs")
         return int(row[0] or 0)
 
     def packs(self) -> list[int]:
-        return [int(r[0]) for r in self.db.execute("SELECT pack FROM packs ORDER BY pack")]
+        return [int(r[0]) for r in self._rows("SELECT pack FROM packs ORDER BY pack")]
 
     def product(self) -> Product | None:
         text = self.meta("product")
@@ -166,13 +166,13 @@ class Ledger:
             raise LedgerError(f"{self.path}: its product is damaged ({exc})") from None
 
     def started(self, pack: int) -> float:
-        row = self.db.execute("SELECT started FROM packs WHERE pack = ?", (pack,)).fetchone()
+        row = self._one("SELECT started FROM packs WHERE pack = ?", (pack,))
         if row is None:
             raise LedgerError(f"{self.path}: no pack {pack}")
         return float(row[0])
 
     def first_plan(self, product: Product, pack: int) -> Plan:
-        row = self.db.execute("SELECT first_plan FROM packs WHERE pack = ?", (pack,)).fetchone()
+        row = self._one("SELECT first_plan FROM packs WHERE pack = ?", (pack,))
         return self._plan(product, None if row is None else str(row[0]))
 
     # ------------------------------------------------------------------------- events
@@ -190,29 +190,31 @@ class Ledger:
             )
 
     def count(self, pack: int) -> int:
-        row = self.db.execute("SELECT COUNT(*) FROM events WHERE pack = ?", (pack,)).fetchone()
+        row = self._one("SELECT COUNT(*) FROM events WHERE pack = ?", (pack,))
         return int(row[0])
 
     def records(self, pack: int) -> Iterator[Record]:
-        rows = self.db.execute(
+        rows = self._rows(
             "SELECT seq, wall, event, state, plan FROM events WHERE pack = ? ORDER BY seq", (pack,)
         )
         for seq, wall, event, state, plan in rows:
             try:
-                e = json.loads(event)
-                ev = Event(
-                    e["role"],
-                    e["task"],
-                    e["event"],
-                    int(e["time"]),
-                    e.get("screw"),
-                    str(e.get("agent", "")),
-                )
+                ev = _event(json.loads(event))
                 yield Record(
                     int(seq), float(wall), ev, json.loads(state), plan and json.loads(plan)
                 )
-            except (ValueError, KeyError, TypeError) as exc:
+            except (ValueError, KeyError, TypeError, AttributeError) as exc:
                 raise LedgerError(f"{self.path}: event {seq} is damaged ({exc})") from None
+
+    def replay(self, machine: Machine, pack: int) -> Iterator[Record]:
+        """Each stored event of ``pack``, applied to ``machine`` before it is yielded: what
+        a restart, ``--replay`` and ``hrcd calibrate`` read."""
+        for rec in self.records(pack):
+            try:
+                machine.apply(rec.event)
+            except Conflict as exc:
+                raise LedgerError(f"{self.path}: event {rec.seq} does not replay ({exc})") from None
+            yield rec
 
     def restore(self, product: Product, pack: int) -> tuple[Machine, Plan | None, Plan | None]:
         """The machine after every stored event of ``pack``, the plan stored with the last
@@ -220,11 +222,7 @@ class Ledger:
         machine = Machine(product)
         plan: Plan | None = self.first_plan(product, pack)
         before: Plan | None = None
-        for rec in self.records(pack):
-            try:
-                machine.apply(rec.event)
-            except Conflict as exc:
-                raise LedgerError(f"{self.path}: event {rec.seq} does not replay ({exc})") from None
+        for rec in self.replay(machine, pack):
             before = plan
             plan = None if rec.plan is None else self._plan(product, json.dumps(rec.plan))
         return machine, plan, before
@@ -276,6 +274,34 @@ class Ledger:
 
     def _transaction(self) -> Any:
         return _Transaction(self.db)
+
+    def _rows(self, sql: str, args: tuple[Any, ...] = ()) -> list[Any]:
+        """A query's rows; a damaged file is a :class:`LedgerError` naming it."""
+        try:
+            return self.db.execute(sql, args).fetchall()
+        except sqlite3.Error as exc:
+            raise LedgerError(f"{self.path}: the station file is damaged ({exc})") from None
+
+    def _one(self, sql: str, args: tuple[Any, ...] = ()) -> Any:
+        rows = self._rows(sql, args)
+        return rows[0] if rows else None
+
+
+def _event(e: Any) -> Event:
+    """A stored event, its fields of the right types (a damaged file's are not)."""
+    if not isinstance(e, dict):
+        raise ValueError("not an object")
+    time, screw, agent = e["time"], e.get("screw"), e.get("agent", "")
+    if e["role"] not in ROLES or e["event"] not in ("start", "done", "fail", "blocked"):
+        raise ValueError(f"role {e['role']!r} or event {e['event']!r}")
+    if not isinstance(e["task"], str) or not isinstance(agent, str):
+        raise ValueError("task and agent must be text")
+    for name, value in (("time", time), ("screw", screw)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+            raise ValueError(f"{name} must be a whole number")
+    if time is None or time < 0:
+        raise ValueError("time must be a whole number >= 0")
+    return Event(e["role"], e["task"], e["event"], time, screw, agent)
 
 
 class _Transaction:

@@ -7,8 +7,9 @@ blocked for the robots; one panel per team member with its current and next task
 in large type (the id in small print; a robot's mounted end-effector; for a faulty task
 what to do: verify, then the screws left), elapsed time in minutes and seconds, J so far
 against the plan's, the rest of the plan as a Gantt chart with one lane per agent and its
-tool changes, and what the last replan changed; the pack's serial, typed or scanned. Its buttons post the operator's events: a human's start and done, a
-robot's failure (it needs a human) and a task no robot can do on this pack.
+tool changes, and what the last replan changed; the pack's serial, typed or scanned. Its
+buttons post the operator's events: a human's start and done, a robot's failure (it needs
+a human) and a task no robot can do on this pack.
 """
 
 from __future__ import annotations

@@ -35,8 +35,7 @@ def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -
     who = "role" if product.is_pair else "agent"
     for col in ("#", "step", "s", who, "task", "event", "charged so far", "J so far"):
         table.add_column(col)
-    for rec in ledger.records(pack):
-        machine.apply(rec.event)
+    for rec in ledger.replay(machine, pack):
         ev = rec.event
         what = ev.event + (f" (screw {ev.screw})" if ev.screw is not None else "")
         table.add_row(
@@ -79,8 +78,7 @@ def pack_records(ledger: Ledger) -> list[dict[str, Any]]:
         serial, note = ledger.labels(pack)
         machine = Machine(product)
         events = []
-        for rec in ledger.records(pack):
-            machine.apply(rec.event)
+        for rec in ledger.replay(machine, pack):
             ev = rec.event
             events.append(
                 {

@@ -144,9 +144,11 @@ class Service:
 
     def next_pack(self, serial: str | None = None, note: str | None = None) -> dict[str, Any]:
         """Start the next pack of the same product (once this one is finished) with its
-        serial and note; before the current pack's first event, label that one instead."""
+        serial and note; given a serial or note before the current pack's first event,
+        label that one instead."""
         with self._lock:
-            if self.version == 0 and not self.machine.finished:
+            labelling = serial is not None or note is not None
+            if labelling and self.version == 0 and not self.machine.finished:
                 if self.labels[0] is not None and serial is not None:
                     raise Conflict(f"pack {self.pack} has its serial already: {self.labels[0]}")
                 self.ledger.label(self.pack, serial, note)
