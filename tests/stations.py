@@ -79,3 +79,36 @@ class Station:
         r = self.http.get("/api/state")
         assert r.status_code == 200, r.text
         return dict(r.json())
+
+
+def robot_sim(st: Station, *args: str) -> subprocess.Popen[str]:
+    """``hrcd robot-sim`` against ``st`` in its own process (output captured)."""
+    command = [sys.executable, "-m", "hrcd", "robot-sim", st.url, "--token-file"]
+    return subprocess.Popen(
+        [*command, str(st.token_file), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def chrome(profile: Path, size: str = "1280,800") -> Any:
+    """A headless Chromium under Selenium and chromedriver (Debian's packages)."""
+    import shutil
+
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service as DriverService
+
+    driver_path = shutil.which("chromedriver")
+    assert driver_path is not None, "the station test needs chromium-driver (apt install)"
+    options = Options()
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        f"--window-size={size}",
+        f"--user-data-dir={profile}",
+    ):
+        options.add_argument(flag)
+    return webdriver.Chrome(options=options, service=DriverService(driver_path))

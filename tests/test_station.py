@@ -18,7 +18,7 @@ import pytest
 
 from hrcd import load_product
 from hrcd.product import Product
-from stations import Station, free_port
+from stations import Station, chrome, free_port, robot_sim
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -407,44 +407,11 @@ def test_an_operator_clicks_through_the_page_while_the_robot_works(
     human's start and done buttons while the simulated robot works; the robot fails
     (p = 0.99 per screw), the replanned takeover appears as the human's next task, the
     disassembly finishes, and the screenshot is not blank."""
-    import shutil
-
-    from selenium import webdriver
     from selenium.common.exceptions import WebDriverException
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service as DriverService
     from selenium.webdriver.common.by import By
 
-    driver_path = shutil.which("chromedriver")
-    assert driver_path is not None, "the station test needs chromium-driver (apt install)"
-    robot = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hrcd",
-            "robot-sim",
-            station.url,
-            "--token-file",
-            str(station.token_file),
-            "--seconds-per-step",
-            "0.2",
-            "--fail-scale",
-            "19.8",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    options = Options()
-    for flag in (
-        "--headless=new",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--window-size=1200,900",
-        f"--user-data-dir={tmp_path / 'profile'}",
-    ):
-        options.add_argument(flag)
-    browser = webdriver.Chrome(options=options, service=DriverService(driver_path))
+    robot = robot_sim(station, "--seconds-per-step", "0.2", "--fail-scale", "19.8")
+    browser = chrome(tmp_path / "profile", "1200,900")
     # Every text the page gave the human's "next" line, recorded in the page itself: polling it
     # from here races the page's redraw (the page can show a takeover and have it clicked
     # between two polls).

@@ -8,8 +8,6 @@ import io
 import json
 import shutil
 import sqlite3
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,7 +18,7 @@ from command import hrcd
 from hrcd import load_product
 from hrcd.station.ledger import LEDGER_VERSION, Ledger
 from hrcd.station.replay import pack_records
-from stations import Station
+from stations import Station, robot_sim
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -29,14 +27,10 @@ FORMAT_1 = ROOT / "tests" / "data" / "station_format1.db"
 failures), written by hrcd before packs had serials."""
 
 
-def _sim(st: Station, *args: str) -> subprocess.CompletedProcess[str]:
-    command = [sys.executable, "-m", "hrcd", "robot-sim", st.url]
-    return subprocess.run(
-        [*command, "--token-file", str(st.token_file), *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+def _sim(st: Station, *args: str) -> None:
+    proc = robot_sim(st, *args)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
 
 
 @pytest.fixture
@@ -91,12 +85,12 @@ def test_serials_label_packs_and_the_records_export(paper_station: Station, tmp_
     for bad in ({"serial": "a\nb"}, {"serial": ""}, {"serial": "x" * 101}, {"serial": 5}):
         r = st.http.post("/api/packs", json=bad)
         assert r.status_code == 422 and "\n" not in r.text, (bad, r.text)
-    assert _sim(st, "--human-sim", "--fail-scale", "6").returncode == 0
+    _sim(st, "--human-sim", "--fail-scale", "6")
     one = st.state()
     assert one["finished"]
     r = st.http.post("/api/packs", json={"serial": "SN-002"})
     assert r.status_code == 200 and r.json()["pack"] == 2 and r.json()["serial"] == "SN-002"
-    assert _sim(st, "--human-sim", "--seed", "1").returncode == 0
+    _sim(st, "--human-sim", "--seed", "1")
     two = st.state()
     st.kill()
     out_csv, out_json = tmp_path / "packs.csv", tmp_path / "packs.json"
@@ -146,8 +140,7 @@ def test_calibration_recovers_the_real_cell_from_recorded_packs(
     failure rate inside its 90 % interval; the written file reads back with them."""
     st = paper_station
     truth = _truth(tmp_path)
-    r = _sim(st, "--human-sim", "--truth", str(truth), "--packs", "120", "--seed", "5")
-    assert r.returncode == 0, r.stderr
+    _sim(st, "--human-sim", "--truth", str(truth), "--packs", "120", "--seed", "5")
     st.kill()
     out = tmp_path / "calibrated.yaml"
     r = hrcd("calibrate", str(st.db), str(PAPER), "--out", str(out))

@@ -5,8 +5,6 @@ page in Chromium."""
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,7 +15,7 @@ import pytest
 from command import hrcd
 from hrcd import load_product
 from hrcd.product import Product
-from stations import Station
+from stations import Station, chrome, robot_sim
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
@@ -187,27 +185,8 @@ def test_one_simulator_per_agent_finish_the_team_pack_together(team_station: Sta
     pack finishes and its J is the station file's replayed J."""
     st = team_station
     procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "hrcd",
-                "robot-sim",
-                st.url,
-                "--token-file",
-                str(st.token_file),
-                "--agent",
-                agent,
-                "--seconds-per-step",
-                "0.05",
-                "--fail-scale",
-                "8",
-                "--seed",
-                "3",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
+        robot_sim(
+            st, "--agent", agent, "--seconds-per-step", "0.05", "--fail-scale", "8", "--seed", "3"
         )
         for agent in ("operator", "nutrunner_arm", "gripper_arm")
     ]
@@ -235,43 +214,12 @@ def test_the_operator_works_the_team_page_in_chromium(
 ) -> None:
     """Chromium opens the team's page: one panel per agent and a Gantt lane per agent; the
     operator's buttons are clicked while a simulator drives both robots, to the end."""
-    import shutil
-
-    from selenium import webdriver
     from selenium.common.exceptions import WebDriverException
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service as DriverService
     from selenium.webdriver.common.by import By
 
     st = team_station
-    driver_path = shutil.which("chromedriver")
-    assert driver_path is not None, "the station test needs chromium-driver (apt install)"
-    robots = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hrcd",
-            "robot-sim",
-            st.url,
-            "--token-file",
-            str(st.token_file),
-            "--seconds-per-step",
-            "0.2",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    options = Options()
-    for flag in (
-        "--headless=new",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--window-size=1280,800",
-        f"--user-data-dir={tmp_path / 'profile'}",
-    ):
-        options.add_argument(flag)
-    browser = webdriver.Chrome(options=options, service=DriverService(driver_path))
+    robots = robot_sim(st, "--seconds-per-step", "0.2")
+    browser = chrome(tmp_path / "profile")
     try:
         browser.get(f"{st.url}/#token={st.token}")
         for agent in ("operator", "nutrunner_arm", "gripper_arm"):
