@@ -307,3 +307,16 @@ def test_the_report_of_a_team_simulation_shows_the_team(tmp_path: Path) -> None:
         "<h2>Under uncertainty</h2>",
     ):
         assert needle in page, needle
+
+
+def test_a_team_beyond_the_programme_gets_a_labelled_a_priori_plan() -> None:
+    """With the programme's state limit below the team example's, E[J] is that of a fixed
+    plan on simulated draws, said so, and not below E[J]* beyond its interval."""
+    from hrcd.uncertain.expected import expected_optimum
+
+    p = load_product(TEAM)
+    exact = expected_optimum(p).expected_objective
+    r = expected_optimum(p, max_states=100)
+    assert r.method == "a-priori" and r.ci95 is not None and "upper bound" in r.note
+    assert r.expected_objective + 3 * r.ci95 >= exact
+    assert set(r.first_decisions) == {a.id for a in p.team}
