@@ -152,7 +152,7 @@ class Product:
     @cached_property
     def is_pair(self) -> bool:
         """The paper's problem: the default pair, no tools, zones or per-agent specs. Every
-        part of hrcd plans it; a team product is planned by the solver alone so far."""
+        part of hrcd plans it; a team product everything but the grid world and learning."""
         return self.team == DEFAULT_TEAM and not any(t.tool or t.zone or t.by for t in self.tasks)
 
     def agent(self, agent_id: str) -> Agent:
@@ -180,7 +180,8 @@ class Product:
         if not self.is_pair:
             raise ProductError(
                 f"{self.source}: {what} is built for the human-robot pair only so far; this "
-                f"product has {self.team_words()} (hrcd validate and hrcd solve plan it)"
+                f"product has {self.team_words()} (hrcd validate, solve, simulate and station "
+                "plan it)"
             )
 
     def team_words(self) -> str:
