@@ -1,6 +1,7 @@
 """The station under load: event latency over HTTP, and the replanning time per event.
 
     python benchmarks/station.py [--sustain 60] [--rate 200] [--packs 20] [--fail-scale 4]
+                                 [--only-replan]
 
 Part 0: one station under a paced stream of ``--rate`` events per second for ``--sustain``
 seconds (the events of one simulated pack, replayed pack after pack): achieved rate and
@@ -13,8 +14,8 @@ event's round trip is timed from the client: p50, p99, max, and events per secon
 pack runs (each event is committed to SQLite and re-planned before the answer).
 
 Part 2: in-process, the planner's time per event over one simulated disassembly: the paper
-module (the exact policy), and generated 40-task and 71-task DAG products (CP-SAT from
-the state).
+module (the exact policy), generated 40-task and 71-task DAG products, and the two team
+examples (CP-SAT from the state). ``--only-replan`` runs this part alone.
 """
 
 from __future__ import annotations
@@ -156,10 +157,11 @@ def _replan_times(product: Product, seed: int) -> list[float]:
     while not machine.finished:
         assert plan is not None
         started = False
-        for role in ("human", "robot"):
-            nxt = machine.next_for(role, role, plan)
+        for agent in product.team:
+            nxt = machine.next_for(agent.kind, agent.id, plan)
             if nxt["action"] == "start":
-                machine.apply(Event(role, nxt["task"], "start", machine.time))
+                who = machine.event_agent(agent.id)
+                machine.apply(Event(agent.kind, nxt["task"], "start", machine.time, agent=who))
                 t0 = time.perf_counter()
                 plan = planner.plan(machine).plan
                 times.append(time.perf_counter() - t0)
@@ -167,9 +169,8 @@ def _replan_times(product: Product, seed: int) -> list[float]:
         if started:
             continue
         job = min(machine.active.values(), key=lambda j: (j.start + j.duration, rng.random()))
-        machine.apply(
-            Event(job.role, job.task, "done", max(machine.time, job.start + job.duration))
-        )
+        end = max(machine.time, job.start + job.duration)
+        machine.apply(Event(job.role, job.task, "done", end, agent=job.agent))
         t0 = time.perf_counter()
         plan = planner.plan(machine).plan
         times.append(time.perf_counter() - t0)
@@ -185,6 +186,8 @@ def part2() -> None:
         ("paper module", load_product(PAPER)),
         ("generated DAG, seed 3", generate(40, "dag", 3)),
         ("generated DAG, seed 3", generate(71, "dag", 3)),
+        ("module, operator + 2 robots", load_product(ROOT / "examples" / "ms372p5s_team.yaml")),
+        ("pack cell, operator + 3 robots", load_product(ROOT / "examples" / "pack_cell.yaml")),
     ]
     for name, p in cases:
         method = Planner().plan(Machine(p)).method
@@ -202,7 +205,11 @@ def main() -> None:
     ap.add_argument("--fail-scale", type=float, default=4.0)
     ap.add_argument("--sustain", type=float, default=60.0, help="seconds of the paced run")
     ap.add_argument("--rate", type=float, default=200.0, help="events per second")
+    ap.add_argument("--only-replan", action="store_true", help="part 2 alone")
     args = ap.parse_args()
+    if args.only_replan:
+        part2()
+        return
     sustained(args.sustain, args.rate, args.fail_scale)
     part1(args.packs, args.fail_scale)
     part2()
