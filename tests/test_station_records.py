@@ -169,3 +169,35 @@ def test_calibration_recovers_the_real_cell_from_recorded_packs(
     text = out.read_text()
     assert "# loosen_m6_screws.robot.duration: 2 -> 3 (median of" in text
     assert "# loosen_m6_screws.robot.fail_prob: 0.05 ->" in text
+
+
+@pytest.mark.slow
+def test_a_team_is_calibrated_agent_by_agent(tmp_path: Path) -> None:
+    """The cell of three, its gripper arm really taking 3 steps for the cells (the file: 2)
+    and its nutrunner arm 3 for the M6 screws (2): 6 packs give both back, each in that
+    agent's ``by`` entry, and a task the file says never fails keeps 0."""
+    team = ROOT / "examples" / "ms372p5s_team.yaml"
+    doc = yaml.safe_load(team.read_text())
+    for t in doc["tasks"]:
+        if t["id"] == "loosen_m6_screws":
+            t["robot"] |= {"duration": 3}
+        elif t["id"] == "remove_battery_cells":
+            t["by"]["gripper_arm"] |= {"duration": 3}
+    truth = tmp_path / "truth.yaml"
+    truth.write_text(yaml.safe_dump(doc, sort_keys=False))
+    st = Station(tmp_path, team)
+    st.start()
+    try:
+        _sim(st, "--human-sim", "--truth", str(truth), "--packs", "6", "--seed", "2")
+    finally:
+        st.kill()
+    out = tmp_path / "calibrated.yaml"
+    r = hrcd("calibrate", str(st.db), str(team), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    got = load_product(out)
+    arm, gripper = got.agent("nutrunner_arm"), got.agent("gripper_arm")
+    m6 = got.spec_of(got.task("loosen_m6_screws"), arm)
+    cells = got.spec_of(got.task("remove_battery_cells"), gripper)
+    assert m6 is not None and cells is not None
+    assert (m6.duration, cells.duration) == (3, 3)
+    assert cells.fail_prob == 0.0  # never fails in the file, never failed on the floor

@@ -18,7 +18,7 @@ from hrcd.cli.app import (
 from hrcd.limits import (
     MAX_SEED,
 )
-from hrcd.product import load_product
+from hrcd.product import load_product, parse_product
 
 
 @app.command()
@@ -213,8 +213,9 @@ def calibrate(
 
     header = [f"# calibrated by hrcd calibrate from {db.name}: {result.packs} pack(s)"]
     header += [f"# {c}" for c in result.changes] or ["# nothing changed"]
-    write_atomic(out, "\n".join(header) + "\n" + dump_yaml(result.product.to_dict(minimal=True)))
-    load_product(out)  # what was written reads back
+    body = result.product.to_dict(minimal=True)
+    parse_product(body, str(out))  # a file that would not read back is not written
+    write_atomic(out, "\n".join(header) + "\n" + dump_yaml(body))
     console.print(f"wrote {out}: {len(result.changes)} field(s) changed", highlight=False)
 
 

@@ -11,7 +11,8 @@ known with its agent, start and end:
   at screw ``k`` is ``k`` successes and one failure. With the file's ``fail_prob`` p as the
   prior mean and ``prior_units`` as its weight, the posterior is Beta(a, b) with a = p n +
   failures and b = (1 − p) n + successes (each of p n and (1 − p) n at least 0.5, so that a
-  prior of 0 or 1 still learns); the estimate is its mean, with its 90 % interval.
+  prior of 0 or 1 still learns); the estimate is its mean, with its 90 % interval. A task
+  the file says never fails and that never failed keeps 0: no evidence says otherwise.
 
 A (task, agent) without observations keeps the file's numbers. The calibrated product
 writes each number where the file would: the kind's spec when the team has one agent of
@@ -117,7 +118,7 @@ def calibrate(
                 round(statistics.median(realized)) if realized else None,
                 len(realized),
             )
-            if agent.kind == "robot" and key in tries:
+            if agent.kind == "robot" and key in tries and (tries[key][2] or spec.fail_prob):
                 attempts, screws, failures = tries[key]
                 a = max(0.5, spec.fail_prob * prior_units) + failures
                 b = max(0.5, (1 - spec.fail_prob) * prior_units) + screws - failures
