@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +80,15 @@ class Station:
         r = self.http.get("/api/state")
         assert r.status_code == 200, r.text
         return dict(r.json())
+
+
+def served(tmp: Path, product: Path = PAPER) -> Iterator[Station]:
+    """A fixture's body: a station of ``product`` started in ``tmp``, stopped after."""
+    st = Station(tmp, product)
+    st.start()
+    yield st
+    if st.proc is not None and st.proc.poll() is None:
+        st.kill(signal.SIGTERM)
 
 
 def robot_sim(st: Station, *args: str) -> subprocess.Popen[str]:

@@ -18,7 +18,7 @@ import pytest
 
 from hrcd import load_product
 from hrcd.product import Product
-from stations import Station, chrome, free_port, robot_sim
+from stations import Station, chrome, free_port, robot_sim, served
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -40,11 +40,7 @@ def _cover_removed(st: Station) -> None:
 
 @pytest.fixture()
 def station(tmp_path: Path) -> Iterator[Station]:
-    s = Station(tmp_path)
-    s.start()
-    yield s
-    if s.proc is not None and s.proc.poll() is None:
-        s.kill(signal.SIGTERM)
+    yield from served(tmp_path)
 
 
 def _expected_j(product: Product, events: list[dict[str, Any]]) -> float:

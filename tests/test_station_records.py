@@ -18,7 +18,7 @@ from command import hrcd
 from hrcd import load_product
 from hrcd.station.ledger import LEDGER_VERSION, Ledger
 from hrcd.station.replay import pack_records
-from stations import Station, robot_sim
+from stations import Station, robot_sim, served
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -35,11 +35,7 @@ def _sim(st: Station, *args: str) -> None:
 
 @pytest.fixture
 def paper_station(tmp_path: Path) -> Iterator[Station]:
-    st = Station(tmp_path, PAPER)
-    st.start()
-    yield st
-    if st.proc is not None and st.proc.poll() is None:
-        st.kill()
+    yield from served(tmp_path, PAPER)
 
 
 def test_a_station_file_of_format_1_is_read_as_it_is_and_migrated_on_start(

@@ -15,7 +15,7 @@ import pytest
 from command import hrcd
 from hrcd import load_product
 from hrcd.product import Product
-from stations import Station, chrome, robot_sim
+from stations import Station, chrome, robot_sim, served
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
@@ -23,11 +23,7 @@ TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
 
 @pytest.fixture
 def team_station(tmp_path: Path) -> Iterator[Station]:
-    st = Station(tmp_path, TEAM)
-    st.start()
-    yield st
-    if st.proc is not None and st.proc.poll() is None:
-        st.kill()
+    yield from served(tmp_path, TEAM)
 
 
 def _expected_j(product: Product, events: list[dict[str, Any]]) -> float:

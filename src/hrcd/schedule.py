@@ -32,6 +32,7 @@ __all__ = [
     "manual_plan",
     "plan_from_json",
     "required_changes",
+    "rest_plan",
     "retime",
 ]
 
@@ -316,6 +317,31 @@ def make_team_plan(
             )
         total += agent.tool_change_cost
     return _plan(product, entries, total, optimal, bound, tuple(given))
+
+
+def rest_plan(
+    product: Product,
+    schedule: Iterable[ScheduledTask],
+    time: int,
+    total: float,
+    optimal: bool,
+    tool_changes: tuple[ToolChange, ...] | None = None,
+) -> Plan:
+    """The plan of the rest of a disassembly from step ``time`` (its active tasks included in
+    ``schedule``), with J of the whole one: ``total`` (what was charged and will be) plus
+    time_cost × the makespan from 0. Not re-checked: its takeovers and running tasks do not
+    take a whole task's duration."""
+    entries = tuple(schedule)
+    span = max([time, *(e.end for e in entries)])
+    return Plan(
+        product.name,
+        entries,
+        total + product.time_cost * span,
+        total,
+        span,
+        optimal,
+        tool_changes=tool_changes,
+    )
 
 
 def retime(product: Product, orders: Mapping[Role, Sequence[str]]) -> Plan:

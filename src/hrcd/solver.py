@@ -33,7 +33,7 @@ from hrcd.cpsat import cp_solver, integer_scale
 from hrcd.limits import usable_cores
 from hrcd.midstate import DisassemblyState, takeover
 from hrcd.product import Product, Role, RoleSpec
-from hrcd.schedule import Plan, ScheduledTask, make_plan, retime
+from hrcd.schedule import Plan, ScheduledTask, make_plan, rest_plan, retime
 from hrcd.teamsolver import TeamSolverError, solve_team
 
 __all__ = [
@@ -292,17 +292,9 @@ def _solve_joint(
         plan = make_plan(product, schedule, optimal=optimal)
     else:  # the rest of a disassembly: J of the whole one, the active tasks from now on
         schedule += [ScheduledTask(a.task, a.role, t0, t0 + a.left) for a in st.active]
-        span = max([t0, *(e.end for e in schedule)])
         total = st.cost + sum(spec.cost for _, _, spec in chosen)
         total += sum(rests[i].cost for i, role, _ in chosen if role == "robot" and i in rests)
-        plan = Plan(
-            product.name,
-            tuple(schedule),
-            total + product.time_cost * span,
-            total,
-            span,
-            optimal,
-        )
+        plan = rest_plan(product, schedule, t0, total, optimal)
     # The bound is CP-SAT's on the scaled objective; report it in J's units, never above J.
     raw_bound = st.cost + solver.best_objective_bound / scale
     bound = plan.objective if optimal else min(plan.objective, raw_bound)

@@ -42,7 +42,7 @@ from ortools.sat.python import cp_model
 from hrcd.cpsat import cp_solver, integer_scale
 from hrcd.midstate import ActiveTask, DisassemblyState, takeover
 from hrcd.product import Product, RoleSpec
-from hrcd.schedule import Plan, ScheduledTask, ToolChange, make_team_plan
+from hrcd.schedule import Plan, ScheduledTask, ToolChange, make_team_plan, rest_plan
 
 __all__ = ["TeamSolverError", "solve_team", "solve_team_knowing_failures"]
 
@@ -352,16 +352,7 @@ def _rest_plan(
             assert tool is not None
             made.append(ToolChange(team[k].id, tool, at - team[k].tool_change, at))
             total += team[k].tool_change_cost
-    span = max([st.time, *(e.end for e in schedule)])
-    return Plan(
-        product.name,
-        tuple(schedule),
-        total + product.time_cost * span,
-        total,
-        span,
-        optimal,
-        tool_changes=tuple(made),
-    )
+    return rest_plan(product, schedule, st.time, total, optimal, tuple(made))
 
 
 def _ancestors(product: Product) -> list[set[int]]:

@@ -16,7 +16,7 @@ from typing import Any
 
 from hrcd.limits import TooLargeError
 from hrcd.product import Role
-from hrcd.schedule import Plan, ScheduledTask
+from hrcd.schedule import Plan, ScheduledTask, rest_plan
 from hrcd.station.machine import REPLAN_SECONDS, Conflict, Event, Machine
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, State
@@ -72,15 +72,7 @@ class Planner:
         ep = run_episode(model, OptimalPolicy(dp), never, trace, start=s, time=machine.time)
         already = _running_robot_cost(model, machine)
         rest = ep.objective - model.time_cost * ep.makespan - already
-        span = max(ep.makespan, machine.time)
-        plan = Plan(
-            machine.product.name,
-            tuple(trace),
-            machine.cost + rest + model.time_cost * span,
-            machine.cost + rest,
-            span,
-            True,
-        )
+        plan = rest_plan(machine.product, trace, machine.time, machine.cost + rest, True)
         return Planned(plan, "policy", self._expected(machine, model, dp))
 
     def method(self, machine: Machine) -> str:
