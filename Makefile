@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# The CPU build first: an open torch requirement would otherwise pull a CUDA build.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,tensorboard,fast,station,ray]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,tensorboard,fast,station,opcua,ray]'
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -843,6 +843,70 @@ def check_http(station: Any, request: tuple[str, str, Any]) -> str:
     return "accepted"
 
 
+OPCUA_ARGS: list[Any] = [None, True, -1, 0, 3, 2**40, 1.5, "", "x" * 300, "a\nb", b"\xff"]
+"""Plain Python values, sent as asyncua types them (int: Int64, float: Double, ...)."""
+
+
+def _int32(v: int) -> Any:
+    from asyncua import ua
+
+    return ua.Variant(v, ua.VariantType.Int32)
+
+
+@st.composite
+def opcua_calls(draw: st.DrawFn) -> tuple[str, str, list[Any]]:
+    """(object, method, arguments) for the pair station's OPC UA server: methods of every
+    agent (and of none) with arguments of every type, count and range; ("FOLLOW", agent,
+    event) works the plan over OPC UA as :func:`_follow` does over HTTP."""
+    if draw(st.integers(0, 2**32)) % 2 == 0:  # as often as not (small draws are likelier)
+        agent = draw(st.sampled_from(["human", "robot"]))
+        return "FOLLOW", agent, [draw(st.sampled_from(["done", "done", "fail", "blocked"]))]
+    where = draw(st.sampled_from(["Agents/human", "Agents/robot", "Agents/arm_z", ""]))
+    method = draw(st.sampled_from(["Start", "Done", "Fail", "Blocked", "NextPack", "Explode"]))
+    ints = st.sampled_from([-2, -1, 0, 1, 2, 5, 1000, 1001, 10**7 + 1, 2**31 - 1]).map(_int32)
+    arrays = st.lists(st.integers(-3, 3), min_size=1, max_size=3)  # an Int64 array
+    one = st.one_of(st.sampled_from(TASKS), ints, st.sampled_from(OPCUA_ARGS), arrays)
+    return where, method, draw(st.lists(one, max_size=4))
+
+
+def check_opcua(station: Any, call: tuple[str, str, list[Any]]) -> str:
+    """Accepted (Good) or refused (a Bad status with the reason in a LastError, the state
+    unchanged); an unexpected or internal error, a lost session or an address space that
+    no longer agrees with the HTTP state is a crash."""
+    from asyncua import ua
+
+    from hrcd.station.opcua import NAMESPACE, node_id
+
+    client = station.ua()
+    ns = client.get_namespace_index(NAMESPACE)
+    where, method, args = call
+    before = station.state()
+    if where == "FOLLOW":
+        _, path, body = _follow(station, before, method, args[0])
+        if path == "/api/state":
+            return "accepted"
+        if path == "/api/packs":
+            where, method, args = "", "NextPack", ["", ""]
+        else:
+            where, method = f"Agents/{body['agent']}", body["event"].capitalize()
+            args = [body["task"], *([_int32(0)] if method == "Fail" else []), _int32(body["time"])]
+    parent = node_id("Station" + (f"/{where}" if where else ""), ns)
+    try:
+        client.get_node(parent).call_method(
+            node_id(f"Station/{where}/{method}".replace("//", "/"), ns), *args
+        )
+        outcome = "accepted"
+    except ua.UaStatusCodeError as exc:
+        name = type(exc).__name__
+        assert name not in ("BadUnexpectedError", "BadInternalError"), (call, name)
+        assert station.state() == before, (call, "a refused call changed the state")
+        outcome = "refused"
+    after = station.state()
+    seen = json.loads(client.get_node(node_id("Station/State", ns)).read_value())
+    assert seen == after, (call, "OPC UA and HTTP disagree")
+    return outcome
+
+
 def finished_run(tmp: Path) -> Path:
     from hrcd import generate, load_product
     from hrcd.learn.training import run_training
@@ -866,6 +930,7 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("station files", station_file_damage, 0.2),
     ("station HTTP", http_requests, 1.0),
     ("team station HTTP", team_http_requests, 0.5),
+    ("station OPC UA", opcua_calls, 0.3),
 ]
 """Each surface's case strategy and its share of ``--cases``."""
 
@@ -887,6 +952,7 @@ def checker(
         "station files": lambda case: check_station_file(case, tmp),
         "station HTTP": lambda case: check_http(station, case),
         "team station HTTP": lambda case: check_http(team_station, case),
+        "station OPC UA": lambda case: check_opcua(station, case),
     }[surface]
 
 
@@ -932,7 +998,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         run = finished_run(tmp)
-        station = Station(tmp / "station-dir")
+        station = Station(tmp / "station-dir", opcua=True)
         station.tmp.mkdir()
         station.start()
         team_station = Station(tmp / "team-station-dir", TEAM_EXAMPLE)

@@ -1,5 +1,6 @@
 """A station for tests and the fuzz harness: ``hrcd station`` started for real on
-127.0.0.1 in its own process, with an httpx client that holds its token."""
+127.0.0.1 in its own process, with an httpx client that holds its token (and, with
+``opcua=True``, its OPC UA server beside the HTTP one and a client of it)."""
 
 from __future__ import annotations
 
@@ -26,12 +27,14 @@ def free_port() -> int:
 
 
 class Station:
-    def __init__(self, tmp: Path, product: Path = PAPER) -> None:
+    def __init__(self, tmp: Path, product: Path = PAPER, opcua: bool = False) -> None:
         self.tmp, self.product = tmp, product
         self.db, self.token_file = tmp / "s.db", tmp / "token"
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
+        self.opcua_url = f"opc.tcp://127.0.0.1:{free_port()}" if opcua else None
         self.proc: subprocess.Popen[str] | None = None
+        self._ua: Any = None
 
     def start(self) -> None:
         self.proc = subprocess.Popen(
@@ -47,6 +50,7 @@ class Station:
                 str(self.port),
                 "--token-file",
                 str(self.token_file),
+                *(["--opcua", self.opcua_url] if self.opcua_url else []),
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -67,9 +71,24 @@ class Station:
             time.sleep(0.2)
         raise AssertionError("the station did not come up")
 
+    def ua(self) -> Any:
+        """A connected OPC UA client of the station (``hrcd.station.opcua_client``), kept."""
+        from hrcd.station.opcua_client import open_client
+
+        assert self.opcua_url is not None, "a station started without --opcua"
+        if self._ua is None:
+            self._ua = open_client(self.opcua_url, self.token)
+        return self._ua
+
     def kill(self, sig: int = signal.SIGKILL) -> None:
         assert self.proc is not None
         self.http.close()
+        if self._ua is not None:
+            try:
+                self._ua.disconnect()
+            except Exception:  # the server may be gone first: the client's loop still stops
+                self._ua.tloop.stop()
+            self._ua = None
         os.kill(self.proc.pid, sig)
         self.proc.wait(timeout=30)
 
@@ -82,18 +101,19 @@ class Station:
         return dict(r.json())
 
 
-def served(tmp: Path, product: Path = PAPER) -> Iterator[Station]:
+def served(tmp: Path, product: Path = PAPER, opcua: bool = False) -> Iterator[Station]:
     """A fixture's body: a station of ``product`` started in ``tmp``, stopped after."""
-    st = Station(tmp, product)
+    st = Station(tmp, product, opcua)
     st.start()
     yield st
     if st.proc is not None and st.proc.poll() is None:
         st.kill(signal.SIGTERM)
 
 
-def robot_sim(st: Station, *args: str) -> subprocess.Popen[str]:
-    """``hrcd robot-sim`` against ``st`` in its own process (output captured)."""
-    command = [sys.executable, "-m", "hrcd", "robot-sim", st.url, "--token-file"]
+def robot_sim(st: Station, *args: str, url: str | None = None) -> subprocess.Popen[str]:
+    """``hrcd robot-sim`` against ``st`` (its HTTP API, or ``url``) in its own process
+    (output captured)."""
+    command = [sys.executable, "-m", "hrcd", "robot-sim", url or st.url, "--token-file"]
     return subprocess.Popen(
         [*command, str(st.token_file), *args],
         stdout=subprocess.PIPE,

@@ -527,6 +527,7 @@ FUZZ_CASES = {
     "station files": 24,
     "station HTTP": 120,
     "team station HTTP": 60,
+    "station OPC UA": 40,
 }
 """Cases per surface in the suite (``python tests/fuzzing.py --cases 1500`` is the long run)."""
 
@@ -543,7 +544,7 @@ def test_every_input_surface_fuzzed(
 
     assert set(FUZZ_CASES) == {name for name, _, _ in SURFACES}  # no surface left out
     tmp = tmp_path_factory.mktemp("fuzz")
-    station = Station(tmp_path_factory.mktemp("station"))
+    station = Station(tmp_path_factory.mktemp("station"), opcua=True)
     station.start()
     team_station = Station(tmp_path_factory.mktemp("team-station"), TEAM_EXAMPLE)
     team_station.start()

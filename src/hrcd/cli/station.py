@@ -43,11 +43,18 @@ def station(
         Path | None,
         typer.Option("--json", help="with --replay: the pack records as JSON, one per pack"),
     ] = None,
+    opcua: Annotated[
+        str | None,
+        typer.Option(
+            help="also serve OPC UA there, e.g. opc.tcp://127.0.0.1:4840 (the opcua extra)"
+        ),
+    ] = None,
 ) -> None:
     """Serve a live disassembly: operator page, robot/PLC API, replanning, SQLite ledger.
 
     The operator page is at /, the JSON API for the robot or PLC under /api (OpenAPI at
-    /docs); the rest is re-planned after every event, and every event is kept in SQLite."""
+    /docs), with --opcua an OPC UA server for the PLC and robot controllers beside it; the
+    rest is re-planned after every event, and every event is kept in SQLite."""
     _needs_station_extra()
     from hrcd.station.ledger import Ledger
 
@@ -81,6 +88,14 @@ def station(
     from hrcd.station.token import load_or_create_token
 
     p = load_product(product)
+    endpoint = None
+    if opcua is not None:
+        if importlib.util.find_spec("asyncua") is None:
+            raise UserError("--opcua needs the opcua extra: pip install -e '.[opcua]'")
+        from hrcd.station.opcua import parse_endpoint
+
+        endpoint = parse_endpoint(opcua)
+        _check_port(endpoint.host, endpoint.port)
     db_path = db or product.with_suffix(".station.db")
     token_path = token_file or db_path.with_name(db_path.name + ".token")
     token = load_or_create_token(token_path)
@@ -97,7 +112,28 @@ def station(
                 f"{service.version} events so far)",
                 highlight=False,
             )
-            uvicorn.run(create_app(service, token), host=host, port=port, log_level="warning")
+            web = create_app(service, token)
+            if endpoint is None:
+                uvicorn.run(web, host=host, port=port, log_level="warning")
+                return
+            import asyncio
+
+            from hrcd.station.opcua import certificate_files, serve_opcua
+
+            console.print(
+                f"OPC UA: {endpoint.url} (Basic256Sha256 Sign & Encrypt, certificate "
+                f"{certificate_files(db_path)[0]}; user-name token, the password the token)",
+                highlight=False,
+            )
+
+            async def both() -> None:
+                server = uvicorn.Server(
+                    uvicorn.Config(web, host=host, port=port, log_level="warning")
+                )
+                async with serve_opcua(service, token, endpoint, db_path):
+                    await server.serve()
+
+            asyncio.run(both())
     except LockedError as exc:
         raise UserError(f"{db_path}: served by another station (process {exc.owner})") from None
 

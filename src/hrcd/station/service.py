@@ -11,7 +11,9 @@ changes nothing. ``changes`` says, for the operator page, what the last replan c
 
 Writers take turns (one lock); readers take no lock: they see the last committed state, a
 snapshot replaced whole after each commit, so ``/api/state`` and ``/api/next`` answer at
-once while an event's replan (up to CP-SAT's time limit) runs.
+once while an event's replan (up to CP-SAT's time limit) runs. Each commit is told to the
+listeners (:meth:`Service.listen`): the OPC UA server beside the HTTP one refreshes its
+address space from it, whichever interface brought the event.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,19 +32,21 @@ from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
 from hrcd.station.planner import Planned, Planner
 
-__all__ = ["EventIn", "Service"]
+__all__ = ["Committed", "EventIn", "Service"]
 
 EventIn = dict[str, Any]
 
 
 @dataclass(frozen=True)
-class _Committed:
-    """What readers see: a machine and its plan as committed, and the state JSON of both
-    (neither is changed after it is made: a write builds new ones)."""
+class Committed:
+    """What readers see: a machine and its plan as committed, the state JSON of both and
+    each agent's last event of the pack (none is changed after it is made: a write builds
+    new ones)."""
 
     machine: Machine
     planned: Planned
     state: dict[str, Any]
+    last: dict[str, Event]
 
 
 class Service:
@@ -72,7 +77,9 @@ class Service:
         self.changes: list[str] = _changes(previous, self.planned.plan)
         self.version = self.ledger.count(self.pack)
         self.labels = self.ledger.labels(self.pack)
+        self.last = {rec.event.who: rec.event for rec in self.ledger.records(self.pack)}
         self._lock = threading.Lock()  # writers, one at a time
+        self._listeners: list[Callable[[], None]] = []
         self._commit()
 
     def close(self) -> None:
@@ -85,8 +92,18 @@ class Service:
 
     # ------------------------------------------------------------------------ reading
     def _commit(self) -> None:
-        """Publish the written state to readers (one reference, replaced whole)."""
-        self._view = _Committed(self.machine, self.planned, self._state())
+        """Publish the written state to readers (one reference, replaced whole), then tell
+        the listeners (in the writer's thread: a listener only schedules its work)."""
+        self._view = Committed(self.machine, self.planned, self._state(), dict(self.last))
+        for listener in self._listeners:
+            listener()
+
+    def listen(self, listener: Callable[[], None]) -> None:
+        """Call ``listener`` after every commit from now on."""
+        self._listeners.append(listener)
+
+    def committed(self) -> Committed:
+        return self._view
 
     def state(self) -> dict[str, Any]:
         return self._view.state
@@ -108,9 +125,12 @@ class Service:
         out["serial"], out["note"] = self.labels
         return out
 
-    def next(self, role: str | None = None, agent: str | None = None) -> dict[str, Any]:
-        """What an agent (by id, or the only one of its role) should do now."""
-        view = self._view
+    def next(
+        self, role: str | None = None, agent: str | None = None, view: Committed | None = None
+    ) -> dict[str, Any]:
+        """What an agent (by id, or the only one of its role) should do now (as of ``view``,
+        default the last commit)."""
+        view = view or self._view
         if agent is None and role not in ("human", "robot"):
             raise Conflict(f"role must be 'human' or 'robot', not '{role}'")
         kind, who = view.machine.agent_of(role, agent)
@@ -137,6 +157,7 @@ class Service:
             # committed before the state changes in memory: an answer means it is on disk
             self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan)
             self.machine, self.planned = trial, planned
+            self.last[ev.who] = ev
             self.version += 1
             self.changes = _changes(before, planned.plan)
             self._commit()
@@ -165,6 +186,7 @@ class Service:
             self.ledger.label(self.pack, serial, note)
             self.machine, self.planned, self.first = machine, planned, planned.plan
             self.changes, self.version, self.labels = [], 0, (serial, note)
+            self.last = {}
             self._commit()
             return self._view.state
 

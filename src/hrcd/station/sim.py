@@ -1,6 +1,6 @@
 """``hrcd robot-sim``: the simulated robots of the team (and, with ``human=True``, its
-operators; with ``agents``, only those) that work a station's plan through its HTTP API,
-so the whole loop runs on one machine.
+operators; with ``agents``, only those) that work a station's plan through its HTTP API
+or its OPC UA server (the URL says which), so the whole loop runs on one machine.
 
 Each simulated agent asks ``/api/next?agent=ID``; on ``start`` it posts the start and works
 the task for its duration in steps (a faulty task: the takeover's; a tool change first: its
@@ -21,21 +21,21 @@ from __future__ import annotations
 import re
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import httpx
 import numpy as np
 
 from hrcd.product import Product, parse_product, scale_failures
 
-__all__ = ["SimError", "SimResult", "run_sim"]
+__all__ = ["BehindError", "Link", "SimError", "SimResult", "connect", "refused", "run_sim"]
 
 
 class SimError(RuntimeError):
     """The station refused something the simulator did, or cannot be reached (one line)."""
 
 
-class _BehindError(SimError):
+class BehindError(SimError):
     """Another simulator's event moved the station's clock past this one's."""
 
     def __init__(self, message: str, station_time: int) -> None:
@@ -62,25 +62,56 @@ class _Job:
     screw: int | None
 
 
-class _Client:
+class Link(Protocol):
+    """How the simulator talks to a station: its HTTP API or its OPC UA server."""
+
+    def product(self) -> dict[str, Any]: ...
+    def state(self) -> dict[str, Any]: ...
+    def next(self, agent: str) -> dict[str, Any]: ...
+    def event(self, body: dict[str, Any]) -> dict[str, Any]:
+        """Post one event and answer the new state (:class:`SimError` when it is refused,
+        :class:`BehindError` when the station's clock is past its time)."""
+        ...
+
+    def new_pack(self) -> None: ...
+    def close(self) -> None: ...
+
+
+def refused(message: str) -> SimError:
+    """The error for a refused event's message (a :class:`BehindError` where it says the
+    station's clock has moved on)."""
+    behind = BEHIND.search(message)
+    return BehindError(message, int(behind.group(1))) if behind else SimError(message)
+
+
+class _Http:
     def __init__(self, url: str, token: str, latencies: list[float] | None) -> None:
         self.http = httpx.Client(
             base_url=url.rstrip("/"), headers={"Authorization": f"Bearer {token}"}, timeout=60
         )
         self.latencies = latencies
 
-    def get(self, path: str, **params: str) -> Any:
-        return self._check(self.http.get(path, params=params))
+    def product(self) -> dict[str, Any]:
+        return dict(self._check(self.http.get("/api/product")))
 
-    def post(self, body: dict[str, Any]) -> Any:
-        return self.post_to("/api/events", body)
+    def state(self) -> dict[str, Any]:
+        return dict(self._check(self.http.get("/api/state")))
 
-    def post_to(self, path: str, body: dict[str, Any]) -> Any:
+    def next(self, agent: str) -> dict[str, Any]:
+        return dict(self._check(self.http.get("/api/next", params={"agent": agent})))
+
+    def event(self, body: dict[str, Any]) -> dict[str, Any]:
         t0 = time.perf_counter()
-        r = self.http.post(path, json=body)
+        r = self.http.post("/api/events", json=body)
         if self.latencies is not None:
             self.latencies.append(time.perf_counter() - t0)
-        return self._check(r)
+        return dict(self._check(r))
+
+    def new_pack(self) -> None:
+        self._check(self.http.post("/api/packs", json={}))
+
+    def close(self) -> None:
+        self.http.close()
 
     @staticmethod
     def _check(r: httpx.Response) -> Any:
@@ -90,21 +121,32 @@ class _Client:
             except ValueError:
                 detail = r.text
             message = f"{r.request.method} {r.request.url.path}: {r.status_code} {detail}"
-            behind = BEHIND.search(str(detail)) if r.status_code == 409 else None
-            if behind:
-                raise _BehindError(message, int(behind.group(1)))
-            raise SimError(message)
+            raise refused(message) if r.status_code == 409 else SimError(message)
         return r.json()
 
-    def post_at(self, body: dict[str, Any], clock: int) -> tuple[Any, int]:
-        """Post an event at step ``clock``, or, where simulators of other agents of the same
-        station have moved its clock on, at the station's step (the answer and the step)."""
-        for _ in range(100):
-            try:
-                return self.post(body | {"time": clock}), clock
-            except _BehindError as exc:
-                clock = exc.station_time
-        raise SimError(f"POST /api/events: the station's clock keeps moving past step {clock}")
+
+def _post_at(link: Link, body: dict[str, Any], clock: int) -> tuple[dict[str, Any], int]:
+    """Post an event at step ``clock``, or, where simulators of other agents of the same
+    station have moved its clock on, at the station's step (the new state and the step)."""
+    for _ in range(100):
+        try:
+            return link.event(body | {"time": clock}), clock
+        except BehindError as exc:
+            clock = exc.station_time
+    raise SimError(f"event: the station's clock keeps moving past step {clock}")
+
+
+def connect(url: str, token: str, latencies: list[float] | None = None) -> Link:
+    """The link for ``url``: ``http://`` the HTTP API, ``opc.tcp://`` the OPC UA server."""
+    if url.startswith("opc.tcp://"):
+        try:
+            from hrcd.station.opcua_client import OpcuaLink
+        except ImportError:
+            raise SimError("OPC UA needs the opcua extra: pip install -e '.[opcua]'") from None
+        return OpcuaLink(url, token)
+    if not url.startswith(("http://", "https://")):
+        raise SimError(f"{url}: not a station (http://HOST:PORT or opc.tcp://HOST:PORT)")
+    return _Http(url, token, latencies)
 
 
 def run_sim(
@@ -124,9 +166,9 @@ def run_sim(
     """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
     (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
     in seconds (for the benchmark). The result is the last pack's, with all the events."""
-    client = _Client(url, token, latencies)
+    client = connect(url, token, latencies)
     try:
-        station = parse_product(client.get("/api/product"))
+        station = parse_product(client.product())
         if truth is not None and (
             [t.id for t in truth.tasks] != [t.id for t in station.tasks]
             or [a.id for a in truth.team] != [a.id for a in station.team]
@@ -144,19 +186,19 @@ def run_sim(
         events = failures = 0
         for i in range(packs):
             if i:
-                client.post_to("/api/packs", {})
+                client.new_pack()
             planned = None if truth is None else station
             r = _loop(client, product, planned, mine, seconds_per_step, seed + i, max_steps)
             events, failures = events + r.events, failures + r.failures
         return SimResult(events, failures, r.objective, r.time)
-    except httpx.HTTPError as exc:
-        raise SimError(f"{url}: {exc}") from None
+    except (httpx.HTTPError, OSError, TimeoutError) as exc:  # a lost station, either link
+        raise SimError(f"{url}: {exc or type(exc).__name__}") from None
     finally:
-        client.http.close()
+        client.close()
 
 
 def _loop(
-    client: _Client,
+    client: Link,
     product: Product,
     station: Product | None,
     mine: tuple[str, ...],
@@ -167,7 +209,7 @@ def _loop(
     rng = np.random.default_rng(seed)
     humans = any(product.agent(a).kind == "human" for a in mine)
     jobs: dict[str, _Job] = {}
-    state = client.get("/api/state")
+    state = client.state()
     clock = int(state["time"])
     events = failures = 0
     while not state["finished"]:
@@ -175,12 +217,12 @@ def _loop(
         for who in mine:
             if who in jobs or who in busy:
                 continue
-            nxt = client.get("/api/next", agent=who)
+            nxt = client.next(who)
             if nxt["action"] != "start":
                 continue
             start = {"agent": who, "task": nxt["task"], "event": "start"}
             faulty_before = {f["task"]: f["screws_left"] for f in state["faulty"]}
-            state, clock = client.post_at(start, clock)
+            state, clock = _post_at(client, start, clock)
             events += 1
             left = next(a["left"] for a in state["active"] if (a.get("agent") or a["role"]) == who)
             if station is not None:  # the real cell's time, not the station's plan
@@ -190,20 +232,20 @@ def _loop(
             if humans and len(mine) == len(product.team):
                 raise SimError(f"at step {clock} nobody can start anything (the plan is stuck)")
             time.sleep(max(seconds_per_step, 0.2))  # another agent's turn: wait for it
-            state = client.get("/api/state")
+            state = client.state()
             clock = max(clock, int(state["time"]))
             continue
         end = min(j.end for j in jobs.values())
         if seconds_per_step > 0:
             time.sleep((end - clock) * seconds_per_step)
-        state = client.get("/api/state")
+        state = client.state()
         clock = max(end, int(state["time"]))
         for who in [a for a, j in jobs.items() if j.end == end]:
             job = jobs.pop(who)
             body: dict[str, Any] = {"agent": who, "task": job.task, "event": job.event}
             if job.screw is not None:
                 body["screw"] = job.screw
-            state, clock = client.post_at(body, clock)
+            state, clock = _post_at(client, body, clock)
             events += 1
             failures += job.event == "fail"
         if clock > max_steps:

@@ -1,0 +1,452 @@
+"""The station's OPC UA server (asyncua), beside its HTTP one: the same service, so the same
+state machine, ledger and replanning, whichever interface brings an event.
+
+The address space, in the namespace ``urn:hrcd:station`` (string node ids, the same on
+every start of the station, so a PLC program's node ids stay valid):
+
+``Objects/Station`` — the station's variables (:data:`STATION`) and ``NextPack(Serial,
+Note)``; ``Objects/Station/Agents/<id>`` — one object per team member (the pair's are
+``human`` and ``robot``) with its variables (:data:`AGENT`) and the methods ``Start(Task,
+Time)``, ``Done(Task, Time)``, ``Fail(Task, Screw, Time)`` and ``Blocked(Task, Time)``.
+``Time`` -1 means the station's clock; ``Screw`` -1 a task without screws; an empty
+``Serial`` or ``Note`` means none. A method answers the pack's new ``Version``; an event
+the state refuses is ``BadInvalidState`` (an argument out of range ``BadInvalidArgument``)
+with the reason in the agent's (or the station's) ``LastError``, and nothing changes.
+
+An agent's ``JobState`` uses the job-order states of ISA-95 job control (OPC 10031-4) for
+its current job — the task it is doing, else its next planned one: ``Running`` while it
+works a task, ``AllowedToStart`` when its next task may start now, ``NotAllowedToStart``
+while that task waits (for predecessors, a zone, another agent) or it has nothing planned
+yet, ``Ended`` once the pack is finished. ``LastJobState`` is its last job's end: ``Ended``
+(done) or ``Aborted`` (a failure, or blocked). Only these names are used, not the companion
+specification's object types.
+
+Security: one endpoint, Basic256Sha256 with Sign & Encrypt, with a certificate the station
+makes on its first start and keeps beside its file (``DB.opcua.der``, key ``DB.opcua.pem``;
+made again when it expires, after a year). Sessions authenticate with a user-name token
+whose password is the station's token (any user name); anonymous sessions are refused.
+Every variable is read-only to clients. A client's own certificate only secures its channel.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import re
+import secrets
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+from asyncua import Server, ua
+from asyncua.common.node import Node
+from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from asyncua.crypto.permission_rules import User, UserRole
+from cryptography.x509.oid import ExtendedKeyUsageOID
+
+from hrcd.station.errors import StationError
+from hrcd.station.machine import Conflict
+from hrcd.station.service import Committed, Service
+
+__all__ = [
+    "AGENT",
+    "NAMESPACE",
+    "STATION",
+    "OpcuaEndpoint",
+    "certificate_files",
+    "node_id",
+    "parse_endpoint",
+    "serve_opcua",
+    "snapshot",
+]
+
+NAMESPACE = "urn:hrcd:station"
+APPLICATION_URI = "urn:hrcd:station"
+
+_S, _I, _D, _B = (
+    ua.VariantType.String,
+    ua.VariantType.Int32,
+    ua.VariantType.Double,
+    ua.VariantType.Boolean,
+)
+
+STATION: tuple[tuple[str, ua.VariantType, str], ...] = (
+    ("Product", _S, "the product's name"),
+    ("Pack", _I, "the pack's number in the station file"),
+    ("Serial", _S, "the pack's serial ('' not given)"),
+    ("Note", _S, "the operator's note on the pack"),
+    ("Time", _I, "steps since the pack's start, as of its last event"),
+    ("StepSeconds", _D, "seconds one step stands for"),
+    ("Objective", _D, "J of the pack as planned now (the plan of the rest from what is done)"),
+    ("ObjectiveSoFar", _D, "J charged so far"),
+    ("Makespan", _I, "the planned makespan in steps"),
+    ("Finished", _B, "the pack is taken apart"),
+    ("Version", _I, "events accepted on this pack"),
+    ("Planner", _S, "policy, cp-sat or done"),
+    ("Changes", _S, "what the last replan changed, in words ('; ' between)"),
+    ("LastError", _S, "why the last refused NextPack was refused"),
+    ("State", _S, "the state as GET /api/state answers it (JSON)"),
+    ("ProductFile", _S, "the product as GET /api/product answers it (JSON)"),
+)
+"""The station object's variables: (name, type, what it holds)."""
+
+AGENT: tuple[tuple[str, ua.VariantType, str], ...] = (
+    ("Kind", _S, "human or robot"),
+    ("Tool", _S, "the end-effector mounted ('' none)"),
+    ("JobState", _S, "Running, AllowedToStart, NotAllowedToStart or Ended"),
+    ("CurrentTask", _S, "the task it is doing ('' none)"),
+    ("CurrentLeft", _I, "planned steps left of it (-1 none)"),
+    ("NextAction", _S, "start, wait or finished (as GET /api/next)"),
+    ("NextTask", _S, "the task to start, or the one waited for ('' none)"),
+    ("NextTaskName", _S, "that task's name"),
+    ("NextTool", _S, "the end-effector that task needs ('' none)"),
+    ("NextStart", _I, "its planned start step (-1 none)"),
+    ("NextDuration", _I, "its planned steps (-1 none)"),
+    ("LastTask", _S, "the task of its last event ('' none this pack)"),
+    ("LastJobState", _S, "Ended (done) or Aborted (failed, blocked)"),
+    ("LastError", _S, "why its last refused method call was refused"),
+)
+"""Each agent object's variables."""
+
+MAX_TEXT = 200
+MAX_TIME = 10**7
+SERIAL = re.compile(r"^[^\x00-\x1f\x7f]{1,100}$")
+
+
+@dataclass(frozen=True)
+class OpcuaEndpoint:
+    host: str
+    port: int
+
+    @property
+    def url(self) -> str:
+        return f"opc.tcp://{self.host}:{self.port}"
+
+
+def parse_endpoint(url: str) -> OpcuaEndpoint:
+    """``opc.tcp://HOST:PORT`` (:class:`StationError` for anything else)."""
+    parsed = urlparse(url)
+    try:
+        port = parsed.port
+    except ValueError:
+        port = None
+    if (
+        parsed.scheme != "opc.tcp"
+        or not parsed.hostname
+        or port is None
+        or parsed.path not in ("", "/")
+    ):
+        raise StationError(f"--opcua {url}: not an endpoint (opc.tcp://HOST:PORT expected)")
+    return OpcuaEndpoint(parsed.hostname, port)
+
+
+def node_id(path: str, ns: int) -> ua.NodeId:
+    """The node of ``path`` (e.g. ``Station/Agents/robot/Start``) in namespace ``ns``."""
+    return ua.NodeId(path, ns)
+
+
+def certificate_files(db: Path) -> tuple[Path, Path]:
+    """The station's certificate (DER) and private key (PEM), beside its file."""
+    return db.with_name(db.name + ".opcua.der"), db.with_name(db.name + ".opcua.pem")
+
+
+# ---------------------------------------------------------------------------- values
+def snapshot(service: Service, view: Committed | None = None) -> dict[str, Any]:
+    """Every variable's value (by path under ``Station``) as of one commit."""
+    view = view or service.committed()
+    p, m, state = service.product, view.machine, view.state
+    plan = view.planned.plan
+    out: dict[str, Any] = {
+        "Product": p.name,
+        "Pack": int(state["pack"]),
+        "Serial": state.get("serial") or "",
+        "Note": state.get("note") or "",
+        "Time": int(state["time"]),
+        "StepSeconds": float(p.step_seconds),
+        "Objective": float(plan.objective if plan else state["objective_so_far"]),
+        "ObjectiveSoFar": float(state["objective_so_far"]),
+        "Makespan": int(plan.makespan if plan else state["time"]),
+        "Finished": bool(state["finished"]),
+        "Version": int(state["version"]),
+        "Planner": str(state["planner"]),
+        "Changes": "; ".join(state["changes"]),
+        "State": json.dumps(state, sort_keys=True),
+    }
+    entries = {e.task: e for e in plan.schedule} if plan else {}
+    left = {a.get("agent") or a["role"]: int(a["left"]) for a in state["active"]}
+    for a in p.team:
+        nxt = service.next(agent=a.id, view=view)
+        job = m.active.get(a.id)
+        task = nxt.get("task") or ""
+        entry = entries.get(task)
+        if job is not None:
+            job_state = "Running"
+        elif nxt["action"] == "finished":
+            job_state = "Ended"
+        else:
+            job_state = "AllowedToStart" if nxt["action"] == "start" else "NotAllowedToStart"
+        last = view.last.get(a.id)
+        prefix = f"Agents/{a.id}/"
+        values: dict[str, Any] = {
+            "Kind": a.kind,
+            "Tool": m.tools.get(a.id) or "",
+            "JobState": job_state,
+            "CurrentTask": job.task if job else "",
+            "CurrentLeft": left.get(a.id, -1),
+            "NextAction": nxt["action"],
+            "NextTask": task,
+            "NextTaskName": p.task(task).name if task else "",
+            "NextTool": (p.task(task).tool or "") if task and a.kind == "robot" else "",
+            "NextStart": entry.start if entry else -1,
+            "NextDuration": entry.end - entry.start if entry else -1,
+            "LastTask": last.task if last else "",
+            "LastJobState": ""
+            if last is None or last.event == "start"
+            else ("Ended" if last.event == "done" else "Aborted"),
+        }
+        out.update({prefix + k: v for k, v in values.items()})
+    return out
+
+
+# ---------------------------------------------------------------------------- server
+class _Users:
+    """The user-name token's password must be the station's token."""
+
+    def __init__(self, token: str) -> None:
+        self.token = token
+
+    def get_user(
+        self,
+        iserver: Any,
+        username: str | None = None,
+        password: str | None = None,
+        certificate: Any = None,
+    ) -> User | None:
+        if not username or not isinstance(password, str):
+            return None
+        if not secrets.compare_digest(password.encode(), self.token.encode()):
+            return None
+        return User(role=UserRole.User, name=username)
+
+
+class _Space:
+    """The station's nodes and the values last written to them (a write only on change,
+    so a subscription hears of each change once)."""
+
+    def __init__(self, server: Server, ns: int) -> None:
+        self.server, self.ns = server, ns
+        self.nodes: dict[str, Node] = {}
+        self.types: dict[str, ua.VariantType] = {}
+        self.values: dict[str, Any] = {}
+
+    async def variable(
+        self, parent: Node, path: str, kind: ua.VariantType, doc: str, value: Any
+    ) -> None:
+        name = path.rsplit("/", 1)[-1]
+        node = await parent.add_variable(
+            node_id("Station/" + path, self.ns),
+            ua.QualifiedName(name, self.ns),
+            ua.Variant(value, kind),
+        )
+        await node.write_attribute(
+            ua.AttributeIds.Description,
+            ua.DataValue(ua.Variant(ua.LocalizedText(doc), ua.VariantType.LocalizedText)),
+        )
+        self.nodes[path], self.types[path], self.values[path] = node, kind, value
+
+    async def write(self, values: dict[str, Any]) -> None:
+        for path, value in values.items():
+            if self.values.get(path) != value:
+                await self.nodes[path].write_value(ua.Variant(value, self.types[path]))
+                self.values[path] = value
+
+
+class _RefusedError(Exception):
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class _Station:
+    """The address space over one service, refreshed after every commit."""
+
+    def __init__(self, server: Server, service: Service, ns: int) -> None:
+        self.server, self.service, self.ns = server, service, ns
+        self.space = _Space(server, ns)
+        self.loop = asyncio.get_running_loop()
+        self.dirty = asyncio.Event()
+        self.lock = asyncio.Lock()  # one refresh at a time, each from the latest commit
+        self.refresher: asyncio.Task[None] | None = None
+
+    async def build(self) -> None:
+        ns, values = self.ns, snapshot(self.service)
+        station = await self.server.nodes.objects.add_object(
+            node_id("Station", ns), ua.QualifiedName("Station", ns)
+        )
+        for name, kind, doc in STATION:
+            value = (
+                json.dumps(self.service.product.to_dict())
+                if name == "ProductFile"
+                else values.get(name, "")
+            )
+            await self.space.variable(station, name, kind, doc, value)
+        await self._method(station, "NextPack", [("Serial", _S), ("Note", _S)], self._next_pack)
+        agents = await station.add_object(
+            node_id("Station/Agents", ns), ua.QualifiedName("Agents", ns)
+        )
+        for a in self.service.product.team:
+            obj = await agents.add_object(
+                node_id(f"Station/Agents/{a.id}", ns), ua.QualifiedName(a.id, ns)
+            )
+            for name, kind, doc in AGENT:
+                path = f"Agents/{a.id}/{name}"
+                await self.space.variable(obj, path, kind, doc, values.get(path, ""))
+            for event, args in (
+                ("Start", [("Task", _S), ("Time", _I)]),
+                ("Done", [("Task", _S), ("Time", _I)]),
+                ("Fail", [("Task", _S), ("Screw", _I), ("Time", _I)]),
+                ("Blocked", [("Task", _S), ("Time", _I)]),
+            ):
+                await self._method(
+                    obj, event, args, self._event_handler(a.id, event.lower()), f"Agents/{a.id}/"
+                )
+        self.service.listen(self._changed)
+        self.refresher = asyncio.create_task(self._refresh_forever())
+
+    def _changed(self) -> None:
+        """A commit (from any thread): the refresher wakes in the loop."""
+        self.loop.call_soon_threadsafe(self.dirty.set)
+
+    async def _method(
+        self,
+        parent: Node,
+        name: str,
+        args: list[tuple[str, ua.VariantType]],
+        handler: Callable[..., Any],
+        prefix: str = "",
+    ) -> None:
+        def argument(arg: str, kind: ua.VariantType) -> ua.Argument:
+            a = ua.Argument()
+            a.Name, a.DataType, a.ValueRank = arg, ua.NodeId(kind.value), -1
+            return a
+
+        async def call(parent_id: ua.NodeId, *given: ua.Variant) -> Any:
+            try:
+                if len(given) != len(args):
+                    raise _RefusedError(
+                        ua.StatusCodes.BadArgumentsMissing,
+                        f"{name}: {len(args)} argument(s) expected",
+                    )
+                for (arg, kind), v in zip(args, given, strict=True):
+                    if v.VariantType != kind:
+                        raise _RefusedError(
+                            ua.StatusCodes.BadTypeMismatch, f"{name}: {arg} must be {kind.name}"
+                        )
+                version = await handler(*(v.Value for v in given))
+            except _RefusedError as exc:
+                await self.space.write({prefix + "LastError": str(exc)})
+                return ua.StatusCode(exc.code)  # asyncua answers a raised one as unexpected
+            return [ua.Variant(version, _I)]
+
+        await parent.add_method(
+            node_id(f"Station/{prefix}{name}", self.ns),
+            ua.QualifiedName(name, self.ns),
+            call,
+            [argument(a, k) for a, k in args],
+            [argument("Version", _I)],
+        )
+
+    def _event_handler(self, agent: str, event: str) -> Callable[..., Any]:
+        async def handle(task: str, *rest: int) -> int:
+            screw = rest[0] if event == "fail" else -1
+            at = rest[-1]
+            if not task or len(task) > MAX_TEXT:
+                raise _RefusedError(
+                    ua.StatusCodes.BadInvalidArgument, f"Task: 1 to {MAX_TEXT} characters"
+                )
+            if not -1 <= at <= MAX_TIME:
+                raise _RefusedError(
+                    ua.StatusCodes.BadInvalidArgument, f"Time: -1 (now) or 0 to {MAX_TIME}"
+                )
+            if not -1 <= screw <= 1000:
+                raise _RefusedError(
+                    ua.StatusCodes.BadInvalidArgument, "Screw: -1 (none) or 0 to 1000"
+                )
+            body: dict[str, Any] = {"agent": agent, "task": task, "event": event}
+            body |= {"time": None if at < 0 else at, "screw": None if screw < 0 else screw}
+            return await self._write(lambda: self.service.post(body))
+
+        return handle
+
+    async def _next_pack(self, serial: str, note: str) -> int:
+        if serial and not SERIAL.match(serial):
+            raise _RefusedError(
+                ua.StatusCodes.BadInvalidArgument,
+                "Serial: 1 to 100 characters, no control characters",
+            )
+        if len(note) > 1000:
+            raise _RefusedError(ua.StatusCodes.BadInvalidArgument, "Note: at most 1000 characters")
+        return await self._write(lambda: self.service.next_pack(serial or None, note or None))
+
+    async def _write(self, change: Callable[[], dict[str, Any]]) -> int:
+        """Run a change in a worker thread (a replan may take seconds: the server keeps
+        serving), and refresh the address space before the answer, so a client reading
+        right after its call sees what it did."""
+        try:
+            state = await self.loop.run_in_executor(None, change)
+        except Conflict as exc:
+            raise _RefusedError(ua.StatusCodes.BadInvalidState, str(exc)) from None
+        await self._refresh()
+        await self.space.write({"LastError": ""})
+        return int(state["version"])
+
+    async def _refresh(self) -> None:
+        async with self.lock:
+            self.dirty.clear()
+            await self.space.write(snapshot(self.service))
+
+    async def _refresh_forever(self) -> None:
+        while True:
+            await self.dirty.wait()
+            await self._refresh()
+
+
+@asynccontextmanager
+async def serve_opcua(
+    service: Service, token: str, endpoint: OpcuaEndpoint, db: Path
+) -> AsyncIterator[None]:
+    """Serve ``service`` over OPC UA at ``endpoint`` while the block runs (in the running
+    loop; the certificate made beside ``db`` on the first start)."""
+    logging.getLogger("asyncua").setLevel(logging.ERROR)
+    cert, key = certificate_files(db)
+    await setup_self_signed_certificate(
+        key,
+        cert,
+        APPLICATION_URI,
+        endpoint.host,
+        [ExtendedKeyUsageOID.SERVER_AUTH],
+        {"commonName": f"hrcd station {service.product.name}"[:64]},
+    )
+    key.chmod(0o600)
+    server = Server(user_manager=_Users(token))
+    await server.init()
+    server.set_endpoint(endpoint.url)
+    server.set_server_name(f"hrcd station — {service.product.name}")
+    await server.set_application_uri(APPLICATION_URI)
+    server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
+    server.set_identity_tokens([ua.UserNameIdentityToken])
+    await server.load_certificate(str(cert))
+    await server.load_private_key(str(key))
+    ns = await server.register_namespace(NAMESPACE)
+    station = _Station(server, service, ns)
+    await station.build()
+    async with server:
+        try:
+            yield
+        finally:
+            if station.refresher is not None:
+                station.refresher.cancel()

@@ -1,0 +1,122 @@
+"""A client of the station's OPC UA server, as a controller would be one: a secure channel
+(Basic256Sha256, Sign & Encrypt) with a certificate of its own, a user-name token whose
+password is the station's token. ``robot-sim opc.tcp://...`` drives the station with it.
+
+The client's certificate is made for the connection and thrown away: the station accepts
+any client certificate for the channel and authenticates the session by its token. The
+station's certificate is taken from its endpoint (a plant's client would pin the station's
+``DB.opcua.der`` instead).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from asyncua import ua
+from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+from asyncua.sync import Client
+from cryptography.x509.oid import ExtendedKeyUsageOID
+
+from hrcd.station.opcua import NAMESPACE, node_id, parse_endpoint
+from hrcd.station.sim import SimError, refused
+
+__all__ = ["OpcuaLink", "open_client"]
+
+CLIENT_URI = "urn:hrcd:client"
+
+
+def open_client(url: str, token: str, user: str = "hrcd", timeout: float = 10) -> Client:
+    """A connected sync client of the station at ``url`` (:class:`SimError` if it cannot
+    connect or is refused)."""
+    endpoint = parse_endpoint(url)
+    logging.getLogger("asyncua").setLevel(logging.ERROR)  # its notes on our own certificates
+    client = Client(url, timeout=timeout)
+    client.application_uri = CLIENT_URI
+    client.set_user(user)
+    client.set_password(token)
+    try:
+        with tempfile.TemporaryDirectory(prefix="hrcd-opcua-") as tmp:
+            cert, key = Path(tmp) / "client.der", Path(tmp) / "client.pem"
+            asyncio.run(
+                setup_self_signed_certificate(
+                    key,
+                    cert,
+                    CLIENT_URI,
+                    endpoint.host,
+                    [ExtendedKeyUsageOID.CLIENT_AUTH],
+                    {"commonName": "hrcd client"},
+                )
+            )
+            client.set_security(
+                SecurityPolicyBasic256Sha256,
+                str(cert),
+                str(key),
+                mode=ua.MessageSecurityMode.SignAndEncrypt,
+            )
+        client.connect()
+    except ua.UaError as exc:
+        client.tloop.stop()
+        raise SimError(f"{url}: the station refused the session ({type(exc).__name__})") from None
+    except (OSError, TimeoutError) as exc:
+        client.tloop.stop()
+        raise SimError(f"{url}: cannot reach the station ({exc or type(exc).__name__})") from None
+    return client
+
+
+class OpcuaLink:
+    """The simulator's link to a station over OPC UA (the HTTP link's answers, read from
+    the station's variables and methods)."""
+
+    def __init__(self, url: str, token: str) -> None:
+        self.url = url
+        self.client = open_client(url, token, user="robot-sim")
+        self.ns = self.client.get_namespace_index(NAMESPACE)
+
+    def node(self, path: str) -> Any:
+        return self.client.get_node(node_id("Station/" + path, self.ns))
+
+    def product(self) -> dict[str, Any]:
+        return dict(json.loads(self.node("ProductFile").read_value()))
+
+    def state(self) -> dict[str, Any]:
+        return dict(json.loads(self.node("State").read_value()))
+
+    def next(self, agent: str) -> dict[str, Any]:
+        action, task = self.client.read_values(
+            [self.node(f"Agents/{agent}/NextAction"), self.node(f"Agents/{agent}/NextTask")]
+        )
+        return {"action": action, "task": task or None}
+
+    def event(self, body: dict[str, Any]) -> dict[str, Any]:
+        agent, task, event = body["agent"], body["task"], body["event"]
+        at = ua.Variant(-1 if body.get("time") is None else int(body["time"]), ua.VariantType.Int32)
+        args: list[Any] = [task]
+        if event == "fail":
+            screw = body.get("screw")
+            args.append(ua.Variant(-1 if screw is None else int(screw), ua.VariantType.Int32))
+        method = {"start": "Start", "done": "Done", "fail": "Fail", "blocked": "Blocked"}[event]
+        try:
+            self.node(f"Agents/{agent}").call_method(
+                node_id(f"Station/Agents/{agent}/{method}", self.ns), *args, at
+            )
+        except ua.UaStatusCodeError as exc:
+            why = self.node(f"Agents/{agent}/LastError").read_value()
+            raise refused(f"{method}({task}): {type(exc).__name__}: {why}") from None
+        return self.state()
+
+    def new_pack(self) -> None:
+        try:
+            station = self.client.get_node(node_id("Station", self.ns))
+            station.call_method(node_id("Station/NextPack", self.ns), "", "")
+        except ua.UaStatusCodeError as exc:
+            why = self.node("LastError").read_value()
+            raise SimError(f"NextPack: {type(exc).__name__}: {why}") from None
+
+    def close(self) -> None:
+        self.client.disconnect()
