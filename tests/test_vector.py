@@ -108,9 +108,9 @@ def test_compiled_equals_numpy(product: Product) -> None:
 def test_compiled_sums_follow_numpys_order() -> None:
     """The potential's cost sum in NumPy's own pairwise order, for every length up to 300
     and a few long ones (NumPy splits runs above 128 in halves)."""
-    from hrcd.env.compiled import _compile
+    from hrcd.env.kernels import compile_kernels
 
-    pairwise = _compile()["_pairwise_sum"]
+    pairwise = compile_kernels()["_pairwise_sum"]
     rng = np.random.default_rng(0)
     for n in [*range(1, 301), 511, 1000, 4099]:
         x = rng.random(n) * 100
