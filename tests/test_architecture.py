@@ -65,14 +65,14 @@ def test_report_of_a_run_imports_no_torch(finished_run: Path, tmp_path: Path) ->
 
 def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """hrcd plan builds the agent network from the checkpoint: no trainer, no solver run."""
-    import hrcd.learn.config as config
+    import hrcd.learn.setup as setup
     import hrcd.learn.training as training
     from hrcd.learn.loop import Trainer
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("loading a run must not solve or build a trainer")
 
-    monkeypatch.setattr(config, "solve", refuse)  # what solve_setup calls
+    monkeypatch.setattr(setup, "solve", refuse)  # what solve_setup calls
     monkeypatch.setattr(Trainer, "__init__", refuse)
     _, plan, optimum = training.load_run(finished_run)
     assert optimum == json.loads((finished_run / "result.json").read_text())["optimum"]

@@ -80,7 +80,8 @@ def test_the_replay_keeps_the_features_exactly(feature_run: tuple[Path, Product]
     must come back from the replay as the agents saw them."""
     from hrcd.learn import Trainer
     from hrcd.learn.acting import collect
-    from hrcd.learn.config import TrainConfig, TrainSetup
+    from hrcd.learn.config import TrainConfig
+    from hrcd.learn.setup import TrainSetup
 
     state = torch.load(feature_run[0] / "checkpoint.pt", weights_only=True)
     cfg = TrainConfig.from_dict(state["config"])

@@ -246,7 +246,7 @@ def test_epsilon_anneals_linearly() -> None:
 
 
 def test_the_default_budget_grows_with_the_product_and_a_given_one_is_kept() -> None:
-    from hrcd.learn.config import describe_setup
+    from hrcd.learn.setup import describe_setup
 
     paper = load_product(Path(__file__).parents[1] / "examples" / "ms372p5s_module.yaml")
     large = generate(25, "dag", 3)
@@ -678,7 +678,7 @@ def test_plan_samples_reads_the_best_of_several_rollouts() -> None:
     and N − 1 sampled ones (the run says so), so it is never worse than the greedy plan of
     the same weights; 1 (the default) is the greedy rollout itself; 0 is refused."""
     from hrcd.learn.acting import greedy_rollout
-    from hrcd.learn.config import describe_setup
+    from hrcd.learn.setup import describe_setup
 
     product = generate(7, "dag", 4)
     cfg = TrainConfig(episodes=64, num_envs=16, plan_samples=16, stop_after_optimal=0)

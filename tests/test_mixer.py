@@ -80,7 +80,8 @@ def test_qmix_trains_and_resumes_with_the_attention_mixer(tmp_path: Path) -> Non
     back exactly (the task features are rebuilt from the product, not stored), and the
     run resumes to its budget."""
     from hrcd.learn import Trainer
-    from hrcd.learn.config import TrainConfig, TrainSetup
+    from hrcd.learn.config import TrainConfig
+    from hrcd.learn.setup import TrainSetup
     from hrcd.learn.training import resume_training, run_training
 
     product = generate(6, "dag", 2)

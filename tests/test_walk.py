@@ -65,7 +65,8 @@ def test_a_default_step_limit_gives_way_to_a_longer_demonstration() -> None:
     """Half a makespan plus the grid (24 steps on the paper module) is shorter than the
     walk (29): with demonstrations the run's limit becomes the walk's length, so the
     demonstration ends finished; a limit given as episode_limit stays and is refused."""
-    from hrcd.learn.config import TrainConfig, describe_setup
+    from hrcd.learn.config import TrainConfig
+    from hrcd.learn.setup import describe_setup
     from hrcd.learn.training import solve_setup
 
     product = load_product(EXAMPLES / "ms372p5s_module.yaml")

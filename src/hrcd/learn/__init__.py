@@ -1,6 +1,7 @@
 """Learning: QMIX-HRC and its baselines (VDN, IQL, DQN) in one trainer.
 
-config.py      the training settings (TrainConfig, checked), the setup a run derives
+config.py      the training settings (TrainConfig, checked), recipes and --set overrides
+setup.py       what a run derives from its product's optimum (TrainSetup), in words too
 modules.py     agent networks and mixers
 buffer.py      episode replay
 learner.py     the networks of one algorithm, targets, optimiser, TD(λ) loss
@@ -25,9 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from hrcd.algorithms import ALGOS
-from hrcd.learn.config import TrainConfig, TrainSetup, with_recipe
+from hrcd.learn.config import TrainConfig, with_recipe
 from hrcd.learn.loop import Trainer, TrainResult
 from hrcd.learn.policy import load_policy_file
+from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import failure_product, run_config, solve_setup
 from hrcd.product import Product

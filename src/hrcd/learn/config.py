@@ -15,13 +15,8 @@ import annotated_types as at
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 
 from hrcd.algorithms import ALGOS, algorithm
-from hrcd.env.layout import Layout
-from hrcd.env.walk import demonstration_walk
 from hrcd.limits import MAX_EPISODES, MAX_SAMPLES, MAX_SECONDS, MAX_SEED
-from hrcd.product import Product
 from hrcd.recipes import recipe
-from hrcd.schedule import Plan
-from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = [
     "ALGOS",
@@ -30,17 +25,13 @@ __all__ = [
     "REFERENCE_TASKS",
     "RETURN_DEFINITION",
     "TrainConfig",
-    "TrainSetup",
     "budget_scale",
     "check_override",
     "epsilon_at",
-    "grid_walk",
     "obs_options",
     "parse_overrides",
-    "planning_config",
     "run_budget",
     "setting_range",
-    "solve_setup",
     "with_recipe",
 ]
 
@@ -313,152 +304,6 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"'{unknown[0]}' is not a TrainConfig field")
         return cls(**data)
-
-
-@dataclass(frozen=True)
-class TrainSetup:
-    """What a run needs to know of its product's optimum: the trainer is given these and
-    never calls the solver (the caller solves once, and a checkpoint stores them)."""
-
-    optimum: float
-    """J* of the product: every gap and the stability are measured against it."""
-    gamma: float
-    """The discount actually used (``TrainConfig.gamma`` or the product-derived default)."""
-    step_limit: int
-    """Step limit of training episodes and greedy rollouts."""
-    episodes: int = EPISODES
-    """The episode budget (``TrainConfig.episodes`` or the product-derived default)."""
-    epsilon_anneal_episodes: int = EPSILON_ANNEAL_EPISODES
-    """Episodes over which ε falls (the config's or the product-derived default)."""
-    eval_interval: int = EVAL_INTERVAL
-    """Episodes between greedy evaluations (the config's or the product-derived default)."""
-    demonstration: tuple[tuple[int, int], ...] = ()
-    """The joint actions of the solver's plan walked through the grid world, when the
-    config asks for demonstrations (empty otherwise)."""
-
-    @classmethod
-    def derive(
-        cls,
-        product: Product,
-        config: TrainConfig,
-        optimum: Plan,
-        grid: int,
-    ) -> TrainSetup:
-        """The defaults of ``config`` made concrete for a product whose optimal plan is
-        ``optimum``; ``grid`` is the grid's height + width (the walk)."""
-        makespan = optimum.makespan
-        gamma = (
-            config.gamma
-            if config.gamma is not None
-            else max(0.99, 1.0 - product.time_cost / (2.0 * max(optimum.objective, 1e-9)))
-        )
-        limit = config.episode_limit or int(config.episode_limit_makespans * makespan + grid)
-        demo: tuple[tuple[int, int], ...] = ()
-        if config.demonstrations:
-            # a default limit gives way to the walk (which may wait and detour), a given one not
-            reach = limit if config.episode_limit else DEMONSTRATION_REACH * limit
-            demo = demonstration_walk(product, optimum, max_steps=reach).actions
-            limit = max(limit, len(demo))
-        return cls(
-            optimum.objective,
-            gamma,
-            limit,
-            **run_budget(config, len(product.tasks)),
-            demonstration=demo,
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> TrainSetup:
-        """The setup a checkpoint stored."""
-        demo = tuple((int(h), int(r)) for h, r in data["demonstration"])
-        budget = {key: int(data[key]) for key in BUDGET_FIELDS}
-        return cls(data["optimum"], data["gamma"], data["step_limit"], **budget, demonstration=demo)
-
-
-def solve_setup(product: Product, config: TrainConfig) -> tuple[TrainSetup, Plan]:
-    """Solve ``product`` once: the run's J*, γ and step limit, and the optimal plan (the same
-    plan on every machine, so that a seed fixes the run there too)."""
-    best = solve(product, workers=MACHINE_FREE_WORKERS)
-    return TrainSetup.derive(product, config, best, grid_walk(product)), best
-
-
-def planning_config(config: TrainConfig) -> TrainConfig:
-    """``config`` for planning a product with a trained policy: no demonstrations (nothing
-    is learned, and the walk they need can fail on a product training never met)."""
-    return replace(config, demonstrations=0, demonstration_margin=0.0)
-
-
-def grid_walk(product: Product) -> int:
-    """The grid's height + width: the longest walk, which the step limit leaves room for."""
-    lay = Layout.of(product)
-    return lay.height + lay.width
-
-
-def describe_setup(
-    config: TrainConfig, setup: TrainSetup, makespan: int, grid: int, tasks: int
-) -> str:
-    """One line saying what a run will do and where each number came from."""
-    if config.episode_limit:
-        limit = f"step limit {setup.step_limit} (episode_limit)"
-    elif setup.step_limit > int(config.episode_limit_makespans * makespan + grid):
-        limit = f"step limit {setup.step_limit}, the walked demonstration's length"
-    else:
-        limit = (
-            f"step limit {setup.step_limit} = {config.episode_limit_makespans:g} × the optimal "
-            f"makespan {makespan} + the grid's {grid}"
-        )
-    gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
-    why = ""
-    if any(getattr(config, key) is None for key in BUDGET_FIELDS) and tasks > REFERENCE_TASKS:
-        why = f" ({tasks} tasks: {budget_scale(tasks):g} × the budget of a 10-task product)"
-    budget = (
-        f"{setup.episodes:,} episodes"
-        + (f" or {config.seconds:g} s" if config.seconds is not None else "")
-        + why
-    )
-    return (
-        f"{config.algo}: J* = {setup.optimum:g}; {limit}; {gamma} {setup.gamma:.4g}; budget "
-        f"{budget}; ε {config.epsilon_start:g} → {config.epsilon_finish:g} over "
-        f"{setup.epsilon_anneal_episodes:,} episodes; evaluated every {setup.eval_interval} "
-        "episodes"
-        + (
-            f" (the best plan of {config.plan_samples} rollouts: the greedy one and "
-            f"{config.plan_samples - 1} sampled)"
-            if config.plan_samples > 1
-            else ""
-        )
-        + (
-            f"; rewards × {config.reward_scale:g} / J* in the replay"
-            if config.reward_scale is not None
-            else ""
-        )
-        + "; "
-        + (
-            f"stops after {config.stop_after_optimal} optimal evaluations in a row"
-            if config.stops_early
-            else "runs the whole budget"
-            + (
-                " (failures on: the plan is evaluated without them)"
-                if config.train_failures
-                else ""
-            )
-        )
-        + (
-            f"; learns from demonstrations, not pure RL: {config.demonstrations} copies of "
-            f"the solver's plan walked through the grid world ({len(setup.demonstration)} "
-            "steps) stay in the replay"
-            + (
-                f", with DQfD's margin loss (margin {config.demonstration_margin:g})"
-                if config.demonstration_margin
-                else ""
-            )
-            if config.demonstrations
-            else ""
-        )
-    )
 
 
 def with_recipe(

@@ -45,19 +45,13 @@ from hrcd.env.walk import WalkError
 from hrcd.files import append_csv_row, write_atomic
 from hrcd.learn.acting import collect, greedy_rollout
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import (
-    TrainConfig,
-    TrainSetup,
-    epsilon_at,
-    obs_options,
-    planning_config,
-    solve_setup,
-)
+from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
 from hrcd.learn.learner import QLearner
 from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate, scaled_rewards
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.policy import POLICY_FILE, POOL_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.pool import held_out_products, products_of
+from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
 from hrcd.runs import RunDir, RunError

@@ -38,8 +38,9 @@ from hrcd.learn.acting import (
     rollout_memory,
 )
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import TrainConfig, TrainSetup, epsilon_at, obs_options
+from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
 from hrcd.learn.learner import Agent, QLearner
+from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import Sink
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product

@@ -26,16 +26,9 @@ import torch
 from hrcd.env.core import ACTIONS, Core
 from hrcd.files import atomic_path
 from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, greedy_rollout, q_temperature
-from hrcd.learn.config import (
-    ARCHITECTURE,
-    RETURN_DEFINITION,
-    TrainConfig,
-    TrainSetup,
-    obs_options,
-    planning_config,
-    solve_setup,
-)
+from hrcd.learn.config import ARCHITECTURE, RETURN_DEFINITION, TrainConfig, obs_options
 from hrcd.learn.learner import Agent, build_agent
+from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.product import Product
 from hrcd.runs import RunDir, RunError
 

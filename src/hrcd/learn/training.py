@@ -17,12 +17,8 @@ from hrcd.learn.config import (
     FAILURE_BUDGET,
     REFERENCE_TASKS,
     TrainConfig,
-    TrainSetup,
-    describe_setup,
-    grid_walk,
     obs_options,
     run_budget,
-    solve_setup,
     with_recipe,
 )
 from hrcd.learn.learner import Agent, build_agent
@@ -35,6 +31,7 @@ from hrcd.learn.policy import (
     load_policy_file,
     load_weights,
 )
+from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.numbers import fmt_num
 from hrcd.product import Product, scale_failures
