@@ -1,5 +1,5 @@
-"""Products: the model (:mod:`~hrcd.product.model`), the product file's schema and its
-validation (:mod:`~hrcd.product.schema`), and the YAML 1.2 reader
+"""Products: the model (:mod:`~hrcd.product.model`), the product file's schema
+(:mod:`~hrcd.product.schema`) and its reading (:mod:`~hrcd.product.parse`), and the YAML 1.2 reader
 (:mod:`~hrcd.product.yaml12`). The names most code needs are here."""
 
 from hrcd.product.model import (
@@ -15,7 +15,8 @@ from hrcd.product.model import (
     Task,
     scale_failures,
 )
-from hrcd.product.schema import MAX_DURATION, MAX_TASKS, load_product, parse_product
+from hrcd.product.parse import load_product, parse_product
+from hrcd.product.schema import MAX_DURATION, MAX_TASKS
 from hrcd.product.yaml12 import read_yaml
 
 __all__ = [
