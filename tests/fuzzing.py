@@ -392,7 +392,7 @@ def sheet_cases(draw: st.DrawFn) -> tuple[str, list[list[Any]], list[list[Any]] 
     cells, columns or rows changed, as CSV or a workbook (cut: bytes of it kept, 0 all)."""
     from hrcd import generate, load_product
     from hrcd.generate import with_team
-    from hrcd.sheets import _sheets
+    from hrcd.sheets.write import _sheets
 
     source = draw(st.sampled_from(["paper", "cover", "team", "generated", "generated team"]))
     if source in ("paper", "cover", "team"):

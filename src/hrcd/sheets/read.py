@@ -1,16 +1,5 @@
-"""Product files as spreadsheets: ``hrcd import`` and ``hrcd export``.
-
-One row per task, one column per field of the product file (the dotted path of the YAML key:
-``human.beta``, ``robot.fail_prob``, ``by.arm_b.duration``); a team on a second table, the
-product's name and time cost on a third. In a workbook (.xlsx) the three are the sheets
-``tasks``, ``team`` and ``product``; as CSV they are ``NAME.csv``, ``NAME.team.csv`` and
-``NAME.product.csv``. The columns are listed in :data:`TASK_COLUMNS` and ``docs/authoring.md``.
-
-A table is read into the same document a YAML file holds and checked by the same validation
-(:func:`hrcd.product.parse_product`); a problem is one line naming the file, the sheet, the
-row and the column. Exporting writes what differs from the defaults only (a cost that is
-β × base_cost is left to the formula), so an engineer who changes β sees the cost follow.
-"""
+"""A product's tables read (``hrcd import``): CSV files or a workbook, into the document a
+product file holds, checked by the product file's validation."""
 
 from __future__ import annotations
 
@@ -22,109 +11,31 @@ import zipfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-from hrcd.files import atomic_path, read_bounded
+from hrcd.files import read_bounded
 from hrcd.product import (
-    MAX_TASKS,
     Product,
     ProductError,
-    Role,
     parse_product,
 )
 from hrcd.product.schema import MAX_FILE_BYTES, MAX_TEAM
 from hrcd.product.yaml12 import printable
-
-__all__ = [
-    "PRODUCT_KEYS",
-    "TASK_COLUMNS",
-    "TEAM_COLUMNS",
-    "Column",
-    "read_table",
-    "write_table",
-    "write_template",
-]
-
-Kind = Literal["id", "text", "ids", "int", "number", "no"]
-
-
-@dataclass(frozen=True)
-class Column:
-    """A column of a sheet: its header, what its cells hold, what it means."""
-
-    name: str
-    kind: Kind
-    meaning: str
-
-
-TASK_COLUMNS: tuple[Column, ...] = (
-    Column("id", "id", "required: unique task id (letters, digits, _ . -)"),
-    Column("name", "text", "what the operator reads (default: the id)"),
-    Column("level", "int", "layered mode: every task of a level after every task of the one below"),
-    Column("after", "ids", "DAG mode: ids of the tasks finished first, separated by spaces or ,"),
-    Column("base_cost", "number", "required: the cost that beta and alpha scale"),
-    Column("screws", "int", "screws to remove: the default duration (at least 1 step)"),
-    Column("human", "no", "'no' where no human can do the task"),
-    Column("human.beta", "number", "human cost multiplier, 1 to 5 (default 1)"),
-    Column("human.cost", "number", "explicit human cost instead of beta x base_cost"),
-    Column("human.duration", "int", "human time steps (default: screws)"),
-    Column("human.verify", "int", "steps to verify a task the robot failed on"),
-    Column("human.verify_cost", "number", "cost of that verification"),
-    Column("robot", "no", "'no' where no robot can do the task"),
-    Column("robot.alpha", "number", "robot cost multiplier, 1 to 99 (99: cannot; default 1)"),
-    Column("robot.cost", "number", "explicit robot cost instead of alpha x base_cost"),
-    Column("robot.duration", "int", "robot time steps (default: screws)"),
-    Column("robot.fail_prob", "number", "chance that one screw fails for the robot, 0 to <1"),
-    Column("tool", "id", "the end-effector a robot needs for the task"),
-    Column("zone", "id", "tasks of one zone never run at the same time"),
-)
-"""The task sheet's fixed columns. Per team member there are also ``by.AGENT`` ('no' where
-that agent cannot do the task) and ``by.AGENT.FIELD`` for the fields of its kind (``beta``,
-``cost``, ``duration``, ``verify``, ``verify_cost`` for a human; ``alpha``, ``cost``,
-``duration``, ``fail_prob`` for a robot): what differs for that agent."""
-
-TEAM_COLUMNS: tuple[Column, ...] = (
-    Column("id", "id", "required: unique agent id"),
-    Column("kind", "text", "required: human or robot"),
-    Column("tools", "ids", "robots: the end-effectors it can mount, separated by spaces or ,"),
-    Column("start_tool", "id", "robots: the end-effector mounted at the start (default: first)"),
-    Column("tool_change", "int", "robots: time steps of one change of end-effector"),
-    Column("tool_change_cost", "number", "robots: cost of one change of end-effector"),
+from hrcd.sheets.columns import (
+    MAX_COLUMNS,
+    MAX_ROWS,
+    MAX_UNPACKED,
+    PRODUCT_KEYS,
+    SPEC_FIELDS,
+    SPLIT,
+    TASK_COLUMNS,
+    TEAM_COLUMNS,
+    Kind,
 )
 
-PRODUCT_KEYS: tuple[Column, ...] = (
-    Column("name", "text", "the product's name (default: the file's name)"),
-    Column("description", "text", "free text"),
-    Column("time_cost", "number", "cost of one time step of makespan (default 1)"),
-    Column("step_seconds", "number", "seconds of one time step (default 1)"),
-)
-
-_SPEC_FIELDS: dict[Role, tuple[tuple[str, Kind], ...]] = {
-    "human": (
-        ("beta", "number"),
-        ("cost", "number"),
-        ("duration", "int"),
-        ("verify", "int"),
-        ("verify_cost", "number"),
-    ),
-    "robot": (
-        ("alpha", "number"),
-        ("cost", "number"),
-        ("duration", "int"),
-        ("fail_prob", "number"),
-    ),
-}
-
-MAX_ROWS = MAX_TASKS + 1000
-"""Rows read from one sheet (tasks, comments and blank rows); more is refused."""
-MAX_COLUMNS = 200
-MAX_UNPACKED = 64 * 1024 * 1024
-"""Bytes a workbook may unpack to: a small file that inflates to gigabytes is refused."""
-SHEETS = ("tasks", "team", "product")
-_SPLIT = re.compile(r"[\s,;]+")
+__all__ = ["read_table"]
 
 
-# ------------------------------------------------------------------------------ reading
 @dataclass(frozen=True)
 class _Table:
     """One sheet as read: its header and rows of cells, with the row numbers a user sees."""
@@ -213,7 +124,7 @@ def _cell(table: _Table, row: int, col: int, value: object, kind: Kind) -> objec
     if kind == "ids":
         if isinstance(value, (int, float)):
             return [str(int(value))] if float(value).is_integer() else [str(value)]
-        return [x for x in _SPLIT.split(value) if x]
+        return [x for x in SPLIT.split(value) if x]
     if kind == "no":
         if isinstance(value, str) and value.lower() in ("no", "yes"):
             return value.lower() == "no"
@@ -253,7 +164,7 @@ def _by_kind(name: str) -> Kind | None:
         return None
     if len(parts) == 2:
         return "no"
-    fields = dict(_SPEC_FIELDS["human"]) | dict(_SPEC_FIELDS["robot"])
+    fields = dict(SPEC_FIELDS["human"]) | dict(SPEC_FIELDS["robot"])
     return fields.get(parts[2])
 
 
@@ -485,161 +396,3 @@ def _read_workbook(path: Path, sheet: str | None) -> tuple[_Table, _Table | None
     finally:
         book.close()
     return tasks, team, product
-
-
-# ------------------------------------------------------------------------------ writing
-def _flat(doc: Mapping[str, Any], prefix: str = "") -> dict[str, object]:
-    """A task's nested mapping as dotted columns: ``None`` is 'no', a list ids by spaces."""
-    out: dict[str, object] = {}
-    for key, value in doc.items():
-        name = f"{prefix}{key}"
-        if name == "by":
-            for who, spec in value.items():
-                # 'yes': this agent's entry is there and changes nothing
-                out[f"by.{who}"] = "no" if spec is None else (None if spec else "yes")
-                out |= _flat(spec or {}, f"by.{who}.")
-        elif isinstance(value, Mapping):
-            out |= _flat(value, f"{name}.")
-        elif value is None:
-            out[name] = "no"
-        elif isinstance(value, list):
-            out[name] = " ".join(str(x) for x in value)
-        else:
-            out[name] = value
-    return out
-
-
-def _sheets(product: Product) -> dict[str, list[list[object]]]:
-    """The product's three tables, each a header and rows (cells: str, int, float, None)."""
-    doc = product.to_dict(minimal=True)
-    flats = [_flat(task) for task in doc["tasks"]]
-    order = [c.name for c in TASK_COLUMNS]
-    level_or_after = "level" if product.mode == "layered" else "after"
-    used = {"id", "base_cost", level_or_after} | {
-        k for f in flats for k, v in f.items() if v is not None
-    }
-    agents = [a.id for a in product.team]
-    extra = sorted(
-        (k for k in used if k not in order),
-        key=lambda k: (agents.index(k.split(".")[1]), k.count("."), k),
-    )
-    header = [c for c in order if c in used] + extra
-    sheets: dict[str, list[list[object]]] = {
-        "tasks": [list(header), *[[f.get(c) for c in header] for f in flats]]
-    }
-    if "team" in doc:
-        team_header = [c.name for c in TEAM_COLUMNS]
-        rows = [[_cell_out(a.get(c)) for c in team_header] for a in doc["team"]]
-        sheets["team"] = [list[object](team_header), *rows]
-    sheets["product"] = [
-        ["key", "value"],
-        *[[c.name, doc[c.name]] for c in PRODUCT_KEYS if c.name in doc],
-    ]
-    return sheets
-
-
-def _cell_out(value: object) -> object:
-    return " ".join(value) if isinstance(value, list) else value
-
-
-def write_table(product: Product, path: Path) -> list[Path]:
-    """Write ``product`` as a workbook or CSV files (by ``path``'s suffix); the paths written."""
-    return _write(path, _sheets(product), {})
-
-
-def write_template(path: Path) -> list[Path]:
-    """An empty, annotated table: the headers, and what each column holds."""
-    keys: list[list[object]] = [[c.name, None] for c in PRODUCT_KEYS]
-    sheets: dict[str, list[list[object]]] = {
-        "tasks": [[c.name for c in TASK_COLUMNS]],
-        "team": [[c.name for c in TEAM_COLUMNS]],
-        "product": [["key", "value"], *keys],
-    }
-    notes = {
-        "tasks": {c.name: c.meaning for c in TASK_COLUMNS},
-        "team": {c.name: c.meaning for c in TEAM_COLUMNS},
-    }
-    return _write(path, sheets, notes)
-
-
-_BY_NOTE = (
-    "per team member AGENT, extra columns: by.AGENT ('no': that agent cannot do the task) and "
-    "by.AGENT.FIELD (beta/alpha, cost, duration, fail_prob, verify, verify_cost) for what "
-    "differs for that agent"
-)
-
-
-def _write(
-    path: Path, sheets: Mapping[str, list[list[object]]], notes: Mapping[str, Mapping[str, str]]
-) -> list[Path]:
-    suffix = path.suffix.lower()
-    if suffix == ".xlsx":
-        _write_workbook(path, sheets, notes)
-        return [path]
-    if suffix != ".csv":
-        raise ProductError(f"{path}: expected a .xlsx or .csv file to write")
-    stem = path.with_suffix("")
-    written: list[Path] = []
-    for name in SHEETS:
-        stale = stem.with_name(f"{stem.name}.{name}.csv")
-        if name not in sheets and stale.exists():
-            stale.unlink()  # an old team beside a product without one would be read back
-    for name, rows in sheets.items():
-        target = path if name == "tasks" else stem.with_name(f"{stem.name}.{name}.csv")
-        buf = io.StringIO()
-        writer = csv.writer(buf, lineterminator="\n")
-        for column, meaning in notes.get(name, {}).items():
-            writer.writerow([f"# {column}: {meaning}"])
-        if name == "tasks" and notes:
-            writer.writerow([f"# {_BY_NOTE}"])
-            writer.writerow(
-                [f"# a team goes in {stem.name}.team.csv, the name in {stem.name}.product.csv"]
-            )
-        for row in rows:
-            writer.writerow(["" if v is None else _text(v) for v in row])
-        with atomic_path(target) as tmp:
-            tmp.write_text(buf.getvalue(), encoding="utf-8")
-        written.append(target)
-    return written
-
-
-def _text(value: object) -> str:
-    if isinstance(value, float) and value.is_integer():
-        return str(int(value))
-    return repr(value) if isinstance(value, float) else str(value)
-
-
-def _write_workbook(
-    path: Path, sheets: Mapping[str, list[list[object]]], notes: Mapping[str, Mapping[str, str]]
-) -> None:
-    import openpyxl
-    from openpyxl.comments import Comment
-    from openpyxl.styles import Font
-
-    book = openpyxl.Workbook()
-    book.remove(book.active)
-    for name, rows in sheets.items():
-        ws = book.create_sheet(name)
-        for row in rows:
-            ws.append([_cell_out(v) for v in row])
-        for line in ws.iter_rows():
-            for cell in line:
-                if isinstance(cell.value, str) and cell.value.startswith("="):
-                    cell.data_type = "s"  # text that starts with '=', not a formula
-        for cell in ws[1]:
-            cell.font = Font(bold=True)
-            meaning = notes.get(name, {}).get(str(cell.value))
-            if meaning:
-                cell.comment = Comment(meaning, "hrcd")
-        ws.freeze_panes = "B2" if name == "tasks" else "A2"
-    if notes:
-        ws = book.create_sheet("columns")
-        ws.append(["sheet", "column", "meaning"])
-        for name, meanings in notes.items():
-            for column, meaning in meanings.items():
-                ws.append([name, column, meaning])
-        ws.append(["tasks", "by.AGENT, by.AGENT.FIELD", _BY_NOTE])
-        for cell in ws[1]:
-            cell.font = Font(bold=True)
-    with atomic_path(path) as tmp:
-        book.save(tmp)
