@@ -296,3 +296,31 @@ def test_stall_report_says_where_an_unfinished_episode_stands(paper_path: Path) 
     assert "the human has stood at the entry row, column 1 for 20 steps" in why
     assert why.endswith("the learned policy stalls: a task it could start is left")
     assert stall_report(p, env_optimum(p).actions) == "the episode finished"
+
+
+def test_the_global_state_holds_what_its_layout_declares() -> None:
+    """Each column of Core.global_state is where hrcd.env.state.GlobalLayout says: a task's
+    status one-hot, each agent's row, column and timer, the lowest open layer and the time."""
+    from hrcd.env.state import TASK_STATES
+
+    product = generate(7, "dag", 4)
+    core = Core(product, 3)
+    rngs = [np.random.default_rng(s) for s in range(3)]
+    core.reset(np.arange(3), rngs)
+    rng = np.random.default_rng(0)
+    for _ in range(12):  # legal moves: agents walk, start tasks, finish some
+        avail = core.avail_actions()
+        core.step(np.array([[rng.choice(np.flatnonzero(m)) for m in env] for env in avail]))
+    g, lay, s = core.global_layout, core.layout, core.global_state()
+    assert s.shape == (3, g.size)
+    status = s[:, : g.status_width].reshape(3, core.n, len(TASK_STATES))
+    assert np.array_equal(status[..., TASK_STATES.index("done")], core.status == DONE)
+    active_robot = (core.status == ACTIVE) & (core.worker == ROBOT)
+    assert np.array_equal(status[..., TASK_STATES.index("active_robot")], active_robot)
+    assert (status.sum(axis=-1) == 1).all()
+    for a in range(2):
+        assert np.allclose(s[:, g.agent_at("row") + a], core.row[:, a] / (lay.height - 1))
+        assert np.allclose(s[:, g.agent_at("col") + a], core.col[:, a] / max(1, lay.width - 1))
+        assert np.allclose(s[:, g.agent_at("busy") + a], core.busy[:, a] / core.dur.max())
+    assert np.allclose(s[:, g.env_at("time")], core.t / core.max_steps)
+    assert g.env_at("time") == g.size - 1

@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from hrcd.env.features import view_features
 from hrcd.env.layout import Layout
-from hrcd.env.state import StateLayout
+from hrcd.env.state import TASK_STATES, GlobalLayout, StateLayout
 from hrcd.product import Product
 
 __all__ = ["ACTIONS", "Core", "StepOut"]
@@ -50,11 +50,6 @@ CELL_FEATURES = N_CELL + 1
 """Per viewed cell: the one-hot of what it holds, and the other-agent bit."""
 VIEW_CELLS = 9
 """The 3×3 cells around the agent, row-major."""
-# the global state (for the mixer): per task a one-hot of these, per agent its row, column
-# and busy timer, then the current layer and the time
-TASK_STATES = ("pending", "active_human", "active_robot", "faulty", "done")
-AGENT_STATE_FEATURES = 3
-ENV_STATE_FEATURES = 2
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -174,7 +169,8 @@ class Core:
         self._keep_human = np.stack([self.can_fail, np.zeros(n, dtype=bool)])
         self._alone_pending = np.stack([self.can_do[ROBOT] & ~self.can_fail, self.can_do[HUMAN]])
         self._alone_faulty = np.stack([np.zeros(n, dtype=bool), np.ones(n, dtype=bool)])
-        self.state_size = len(TASK_STATES) * n + AGENT_STATE_FEATURES * 2 + ENV_STATE_FEATURES
+        self.global_layout = GlobalLayout(n)
+        self.state_size = self.global_layout.size
 
     # ----------------------------------------------------------------------------- reset
     def reset(self, envs: IntArray, rngs: list[np.random.Generator]) -> None:
@@ -475,32 +471,27 @@ class Core:
         return obs
 
     def global_state(self) -> FloatArray:
-        """(B, state_size): every task's status, both agents' positions and timers, level, time."""
-        st, wk = self.status, self.worker
-        status = np.stack(
-            [
-                st == PENDING,
-                (st == ACTIVE) & (wk == HUMAN),
-                (st == ACTIVE) & (wk == ROBOT),
-                st == FAULTY,
-                st == DONE,
-            ],
-            axis=-1,
-        ).reshape(self.num_envs, -1)
-        lay = self.layout
+        """(B, state_size) as :class:`~hrcd.env.state.GlobalLayout` declares it."""
+        st, wk, lay, g = self.status, self.worker, self.layout, self.global_layout
+        out = np.zeros((self.num_envs, g.size), dtype=np.float32)
+        status = out[:, : g.status_width].reshape(self.num_envs, self.n, len(TASK_STATES))
+        active = st == ACTIVE
+        ones = (st == PENDING, active & (wk == HUMAN), active & (wk == ROBOT), st == FAULTY)
+        for i, on in enumerate((*ones, st == DONE)):  # in TASK_STATES order
+            status[..., i] = on
+        for name, value, scale in (
+            ("row", self.row, lay.height - 1),
+            ("col", self.col, lay.width - 1),
+            ("busy", self.busy, int(self.dur.max())),
+        ):
+            at = g.agent_at(name)
+            out[:, at : at + 2] = value / max(1, scale)
         unfinished = st != DONE
         level = np.where(
             unfinished.any(axis=1),
             np.where(unfinished, self.row_of, lay.height).min(axis=1),
             lay.height,
         )
-        agents = np.concatenate(
-            [
-                self.row / max(1, lay.height - 1),
-                self.col / max(1, lay.width - 1),
-                self.busy / max(1, int(self.dur.max())),
-            ],
-            axis=1,
-        )
-        extra = np.stack([level / lay.height, self.t / self.max_steps], axis=1)
-        return np.concatenate([status, agents, extra], axis=1).astype(np.float32)
+        out[:, g.env_at("level")] = level / lay.height
+        out[:, g.env_at("time")] = self.t / self.max_steps
+        return out

@@ -33,10 +33,9 @@ from hrcd.env.core import (
     RIGHT,
     ROBOT,
     STAY,
-    TASK_STATES,
     VIEW_CELLS,
 )
-from hrcd.env.state import FIELDS
+from hrcd.env.state import AGENT_FEATURES, ENV_FEATURES, FIELDS, TASK_STATES
 
 __all__ = ["compile_kernels"]
 
@@ -58,6 +57,9 @@ __all__ = ["compile_kernels"]
 ) = range(len(FIELDS))
 assert [f.name for f in FIELDS][F_T] == "t" and [f.name for f in FIELDS][F_ROW] == "row"
 N_TASK_STATES = len(TASK_STATES)
+# the global state's columns (GlobalLayout, two agents): each agent feature's block, then env
+G_ROW, G_COL, G_BUSY = (2 * AGENT_FEATURES.index(f) for f in ("row", "col", "busy"))
+G_LEVEL, G_TIME = (2 * len(AGENT_FEATURES) + ENV_FEATURES.index(f) for f in ("level", "time"))
 
 assert TASK_STATES == ("pending", "active_human", "active_robot", "faulty", "done")
 
@@ -309,7 +311,7 @@ def _global_state(S: Any, T: Any, envs: Any, out: Any) -> None:
         level = H
         for k in range(n):
             st, wk = S[b, o_st + k], S[b, o_wk + k]
-            at = N_TASK_STATES * k  # in TASK_STATES order
+            at = N_TASK_STATES * k  # in TASK_STATES order (GlobalLayout)
             out[b, at + 0] = 1.0 if st == PENDING else 0.0
             out[b, at + 1] = 1.0 if st == ACTIVE and wk == HUMAN else 0.0
             out[b, at + 2] = 1.0 if st == ACTIVE and wk == ROBOT else 0.0
@@ -319,11 +321,11 @@ def _global_state(S: Any, T: Any, envs: Any, out: Any) -> None:
                 level = T.row_of[k]
         at = N_TASK_STATES * n
         for a in range(2):
-            out[b, at + a] = S[b, off[F_ROW] + a] / max(1, H - 1)
-            out[b, at + 2 + a] = S[b, off[F_COL] + a] / max(1, W - 1)
-            out[b, at + 4 + a] = S[b, off[F_BUSY] + a] / max(1, T.dur_max)
-        out[b, at + 6] = level / H
-        out[b, at + 7] = S[b, off[F_T]] / T.max_steps
+            out[b, at + G_ROW + a] = S[b, off[F_ROW] + a] / max(1, H - 1)
+            out[b, at + G_COL + a] = S[b, off[F_COL] + a] / max(1, W - 1)
+            out[b, at + G_BUSY + a] = S[b, off[F_BUSY] + a] / max(1, T.dur_max)
+        out[b, at + G_LEVEL] = level / H
+        out[b, at + G_TIME] = S[b, off[F_T]] / T.max_steps
 
 
 def _block_sum(x: Any, lo: int, n: int) -> float:

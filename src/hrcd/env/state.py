@@ -1,4 +1,5 @@
-"""The grid world's state: which fields an environment's integer row holds, and where.
+"""The grid world's state: which fields an environment's integer row holds, and where; and
+the float global state the mixer reads (:class:`GlobalLayout`).
 
 All mutable state of environment ``b`` is one int64 row ``S[b]``, so a snapshot is a copy
 and B environments are one array. The fields are declared here once; the core reads them
@@ -32,7 +33,15 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["FIELDS", "Field", "StateLayout"]
+__all__ = [
+    "AGENT_FEATURES",
+    "ENV_FEATURES",
+    "FIELDS",
+    "TASK_STATES",
+    "Field",
+    "GlobalLayout",
+    "StateLayout",
+]
 
 
 @dataclass(frozen=True)
@@ -82,3 +91,37 @@ class StateLayout:
 
 # the key is a prefix: every dynamics field must come before the bookkeeping ones
 assert [f.dynamics for f in FIELDS] == sorted((f.dynamics for f in FIELDS), reverse=True)
+
+
+TASK_STATES = ("pending", "active_human", "active_robot", "faulty", "done")
+"""The global state's one-hot of each task's status, in this order."""
+AGENT_FEATURES = ("row", "col", "busy")
+"""Per agent, scaled to [0, 1]: its grid row and column, and the steps left of its job."""
+ENV_FEATURES = ("level", "time")
+"""The lowest unfinished layer and the time, scaled to [0, 1]."""
+
+
+@dataclass(frozen=True)
+class GlobalLayout:
+    """Where each part of the float global state (the mixer's input) sits: every task's
+    status one-hot, task after task; then each agent feature as a block of one column per
+    agent; then the environment's features. The NumPy core, the compiled kernels and the
+    attention mixer all read this declaration."""
+
+    n_tasks: int
+    n_agents: int = 2
+
+    @property
+    def status_width(self) -> int:
+        return len(TASK_STATES) * self.n_tasks
+
+    def agent_at(self, feature: str) -> int:
+        """The first column of ``feature``'s block (agent 0's; agent a's is at + a)."""
+        return self.status_width + AGENT_FEATURES.index(feature) * self.n_agents
+
+    def env_at(self, feature: str) -> int:
+        return self.status_width + len(AGENT_FEATURES) * self.n_agents + ENV_FEATURES.index(feature)
+
+    @property
+    def size(self) -> int:
+        return self.env_at(ENV_FEATURES[-1]) + 1

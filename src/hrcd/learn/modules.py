@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from hrcd.env.core import AGENT_STATE_FEATURES, ENV_STATE_FEATURES, TASK_STATES
+from hrcd.env.state import AGENT_FEATURES, ENV_FEATURES, TASK_STATES, GlobalLayout
 
 __all__ = ["AttentionMixer", "MLPAgent", "QMixer", "RNNAgent", "VDNMixer"]
 
@@ -131,9 +131,8 @@ class AttentionMixer(nn.Module):
     """
 
     tasks: Tensor
-    # the layout of Core.global_state: per task its status one-hot; per agent its row,
-    # column and timer; then the lowest unfinished layer and the time
-    STATUS, AGENT, ENV = len(TASK_STATES), AGENT_STATE_FEATURES, ENV_STATE_FEATURES
+    # the global state's parts (hrcd.env.state.GlobalLayout)
+    STATUS, AGENT, ENV = len(TASK_STATES), len(AGENT_FEATURES), len(ENV_FEATURES)
 
     def __init__(self, n_agents: int, task_features: Tensor, embed: int) -> None:
         super().__init__()
@@ -158,12 +157,13 @@ class AttentionMixer(nn.Module):
         lead = qs.shape[:-1]
         n, k = self.tasks.shape[0], self.n_agents
         s = states.reshape(-1, states.shape[-1])
-        status = s[:, : self.STATUS * n].view(-1, n, self.STATUS)
+        g = GlobalLayout(n, k)
+        status = s[:, : g.status_width].view(-1, n, self.STATUS)
         # the features are the same at every step: embedded once, added to each status
         tasks = torch.relu(self.task_status(status) + self.task_kind(self.tasks))  # (N, n, E)
-        rest = s[:, self.STATUS * n :]
-        per_agent = rest[:, : self.AGENT * k].view(-1, self.AGENT, k).transpose(1, 2)
-        env = rest[:, self.AGENT * k :].unsqueeze(1).expand(-1, k, -1)
+        first, env_at = g.agent_at(AGENT_FEATURES[0]), g.env_at(ENV_FEATURES[0])
+        per_agent = s[:, first:env_at].view(-1, self.AGENT, k).transpose(1, 2)
+        env = s[:, env_at : g.size].unsqueeze(1).expand(-1, k, -1)
         agents = torch.relu(self.agent_in(torch.cat([per_agent, env], dim=-1)) + self.agent_id)
         scores = (self.query(agents) @ tasks.transpose(1, 2)) / self.embed**0.5  # (N, k, n)
         found = torch.softmax(scores, dim=-1) @ tasks  # (N, k, E)
