@@ -1,5 +1,6 @@
-"""Acting (PyMARL's controller and episode runner): ε-greedy episode collection in the
-vectorized env, and the greedy rollout a plan is read from."""
+"""Acting (PyMARL's controller and episode runner): the vectorized env a run acts in,
+ε-greedy episode collection, the solver's plan walked as episodes (demonstrations), and the
+greedy rollout a plan is read from."""
 
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ from hrcd.env.core import N_ACTIONS, STAY, Core
 from hrcd.env.replay import plan_of
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
+from hrcd.learn.config import TrainConfig, obs_options
 from hrcd.learn.learner import Agent
 from hrcd.learn.modules import Hidden
+from hrcd.learn.setup import TrainSetup
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
 from hrcd.schedule import Plan
@@ -25,9 +28,12 @@ __all__ = [
     "PLAN_TEMPERATURE",
     "GreedyRollout",
     "collect",
+    "demonstration_batch",
     "greedy_rollout",
+    "make_vec",
     "q_temperature",
     "rollout_memory",
+    "scaled_rewards",
     "select_actions",
 ]
 
@@ -249,3 +255,60 @@ def greedy_rollout(
     best = min(done)[1] if done else 0
     taken = tuple((int(a[best, 0]), int(a[best, 1])) for a in actions[: lengths[best]])
     return GreedyRollout(plans[best], float(cost[best]), taken)
+
+
+def make_vec(
+    product: Product,
+    config: TrainConfig,
+    setup: TrainSetup,
+    num_envs: int,
+    seed: int,
+    deterministic: bool,
+) -> VecEnv:
+    """The vectorized env as a run's config and setup make it."""
+    c = config
+    return VecEnv(
+        product,
+        num_envs,
+        seed=seed,
+        deterministic=deterministic,
+        max_steps=setup.step_limit,
+        **obs_options(c),
+        lag_weight=c.shaping_lag if c.shaping else None,
+        walk_weight=c.shaping_walk if c.shaping else 0.0,
+        backend=c.env_backend,
+    )
+
+
+def scaled_rewards(batch: EpisodeBatch, scale: float | None, optimum: float) -> EpisodeBatch:
+    """``batch`` with its rewards × ``scale`` / J* (``optimum``); unchanged for None."""
+    if scale is None:
+        return batch
+    return batch._replace(reward=batch.reward * (scale / max(optimum, 1e-9)))
+
+
+def demonstration_batch(
+    product: Product,
+    config: TrainConfig,
+    setup: TrainSetup,
+    agent: Agent,
+    device: torch.device,
+    copies: int,
+) -> EpisodeBatch:
+    """The solver's plan walked through the env, stored as a trainer stores its own
+    episodes (same observations, shaping and termination), ``copies`` times."""
+    c, demo = config, setup.demonstration
+    if not demo:
+        raise ValueError("demonstrations asked for, but the setup carries none")
+    batch, _, _ = collect(
+        make_vec(product, c, setup, 1, 0, True),
+        agent,
+        0.0,
+        np.random.default_rng(0),  # not the run's generator: it is not drawn from
+        masked=c.masked,
+        device=device,
+        shaping_gamma=setup.gamma if c.shaping else None,
+        timeout_charge=c.timeout_charge,
+        scripted=demo,
+    )
+    return EpisodeBatch(*(x.repeat_interleave(copies, dim=0) for x in batch))

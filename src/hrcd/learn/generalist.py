@@ -43,11 +43,11 @@ from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.env.walk import WalkError
 from hrcd.files import append_csv_row, write_atomic
-from hrcd.learn.acting import collect, greedy_rollout
+from hrcd.learn.acting import collect, demonstration_batch, greedy_rollout, make_vec, scaled_rewards
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
 from hrcd.learn.learner import QLearner
-from hrcd.learn.loop import demonstration_batch, make_vec, memory_estimate, scaled_rewards
+from hrcd.learn.memory import memory_estimate
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.policy import POLICY_FILE, POOL_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.pool import held_out_products, products_of
