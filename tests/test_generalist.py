@@ -429,3 +429,41 @@ def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
     assert rescued == 2  # the benchmark's products whose greedy rollouts stall
     with pytest.raises(ValueError, match="samples"):
         greedy_rollout(product, policy.agent, torch.device("cpu"), samples=0)
+
+
+@pytest.mark.slow
+def test_a_run_on_many_products_resumes_after_kill_9(tmp_path: Path) -> None:
+    """``hrcd train --products`` killed with SIGKILL after a checkpoint; ``--resume``
+    continues from it with the pool it held then, to the end of the budget, and
+    zero_shot.csv stays one evaluation every eval_interval episodes."""
+    import csv
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "many"
+    args = [a if a != "96" else "240" for a in GENERALIST_ARGS]
+    args += ["--set", "checkpoint_interval=32", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hrcd", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "zero_shot.csv").exists():  # a checkpoint came first (32 < 48)
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert (out / "checkpoint.pt").exists()
+    r = hrcd("train", "--resume", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "resuming at episode" in r.stdout
+    rows = list(csv.DictReader((out / "zero_shot.csv").open()))
+    assert [int(x["episode"]) for x in rows] == list(range(48, 241, 48))
+    pool = json.loads((out / "products.json").read_text())
+    assert len(pool["products"]) >= 3 + 3  # new ones at 64, 128 and 192: the stream went on
+    r = hrcd("train", "--resume", str(tmp_path / "nothing"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import io
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
@@ -88,6 +89,16 @@ def append_csv_row(path: Path, fields: Sequence[str], row: Mapping[str, object])
         if new:
             w.writeheader()
         w.writerow(row)
+
+
+def write_csv_rows(path: Path, fields: Sequence[str], rows: Sequence[Mapping[str, object]]) -> None:
+    """A CSV file of ``rows`` written whole and atomically (a resumed run's table, cut back
+    to its checkpoint)."""
+    out = io.StringIO()
+    w = csv.DictWriter(out, fieldnames=list(fields), extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(path, out.getvalue())
 
 
 class LockedError(RuntimeError):

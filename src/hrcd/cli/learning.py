@@ -6,7 +6,7 @@ import importlib.util
 import json
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -31,6 +31,9 @@ from hrcd.product import ProductError, load_product
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.text import print_plan
 from hrcd.runs import RunError
+
+if TYPE_CHECKING:
+    from hrcd.learn.generalist import GeneralistTrainer
 
 
 @app.command()
@@ -114,6 +117,11 @@ def train(
     if resume is not None:
         if settings or recipe != DEFAULT_RECIPE:
             raise UserError("--resume continues a run as it was set up: give no --set or --recipe")
+        if (resume / "products.json").exists():  # a run on many products
+            from hrcd.learn.training import resume_generalist
+
+            _print_many(resume_generalist(resume, console=console), resume)
+            return
         result = resume_training(resume, console=console)
         p = load_product(resume / "product.yaml")
         if result.plan is not None:
@@ -189,7 +197,7 @@ def _train_many(
     overwrite: bool,
 ) -> None:
     from hrcd.learn.config import parse_overrides
-    from hrcd.learn.generalist import train_generalist
+    from hrcd.learn.training import train_generalist
 
     try:
         overrides = parse_overrides(settings or [])
@@ -207,6 +215,10 @@ def _train_many(
         if isinstance(exc, (ProductError, RunError)):
             raise
         raise UserError(f"--products: {exc}") from None
+    _print_many(trainer, run_dir)
+
+
+def _print_many(trainer: GeneralistTrainer, run_dir: Path) -> None:
     last = trainer.rows[-1]
     console.print(
         f"{trainer.episode:,} episodes on {len(trainer.names)} products "

@@ -15,10 +15,15 @@ run sees hundreds of products while holding ``count``. Measured (docs/generaliza
 fixed pool of 32 is learned (every pool product planned within a few percent) but not
 generalized from.
 
-Every ``eval_interval`` episodes the greedy policy plans a fixed held-out set of products it
-never trains on, zero-shot, and the row (finished plans, median and worst gap to J*) goes to
+The run is :class:`~hrcd.learn.loop.RunLoop`'s, as a run on one product is. Every
+``eval_interval`` episodes the greedy policy plans a fixed held-out set of products it never
+trains on, zero-shot, and the row (finished plans, median and worst gap to J*) goes to
 ``DIR/zero_shot.csv``. The policy at the end (not the best on the held-out set, which would
 make that set part of training) is written to ``DIR/policy.pt`` (:mod:`hrcd.learn.policy`).
+Every ``checkpoint_interval`` episodes the run is saved to ``DIR/checkpoint.pt`` (the
+networks, optimiser, counters, generators, and which products the pool holds; not the
+replays, which refill), and :func:`hrcd.learn.training.resume_generalist` continues it
+from there.
 
 The pools (a directory, or a generator range that streams) are :mod:`hrcd.learn.pool`'s.
 """
@@ -28,8 +33,7 @@ from __future__ import annotations
 import copy
 import json
 import math
-import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,22 +46,27 @@ from hrcd.env.core import N_ACTIONS, Core
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.env.walk import WalkError
-from hrcd.files import append_csv_row, write_atomic
 from hrcd.learn.acting import collect, demonstration_batch, greedy_rollout, make_vec, scaled_rewards
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
-from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
+from hrcd.learn.config import TrainConfig, obs_options
 from hrcd.learn.learner import QLearner
+from hrcd.learn.loop import RunLoop
 from hrcd.learn.memory import memory_estimate
 from hrcd.learn.modules import AttentionMixer
-from hrcd.learn.policy import POLICY_FILE, POOL_FILE, REWARD_SCALE, save_policy
-from hrcd.learn.pool import held_out_products, products_of
+from hrcd.learn.policy import POLICY_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
+from hrcd.learn.sinks import RowsSink
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
-from hrcd.runs import RunDir, RunError
+from hrcd.runs import RunDir
 from hrcd.schedule import gap
 
-__all__ = ["GENERALIST_EPISODES", "ZERO_SHOT_FILE", "GeneralistTrainer", "train_generalist"]
+__all__ = [
+    "GENERALIST_EPISODES",
+    "ZERO_SHOT",
+    "ZERO_SHOT_FILE",
+    "GeneralistTrainer",
+]
 
 GENERALIST_EPISODES = 20_000
 """The default episode budget of a run on many products (5 × the paper module's)."""
@@ -73,13 +82,16 @@ class _Member:
     product: Product
     setup: TrainSetup
     features: torch.Tensor
+    k: int = -1
+    """Its index in the stream (a directory pool's: in the pool), to rebuild it on resume."""
     vec: VecEnv | None = None
     buffer: EpisodeBuffer | None = None
 
 
-class GeneralistTrainer:
-    """The run loop on many products (see the module docstring). ``source`` gives product
-    k of the stream (k counting on from the first pool), every ``new_every`` episodes."""
+class GeneralistTrainer(RunLoop):
+    """A run on many products (see the module docstring). ``source`` gives product k of
+    the stream (k counting on from the first pool), every ``new_every`` episodes;
+    ``members`` rebuilds a resumed run's pool from the products' indices (its checkpoint's)."""
 
     def __init__(
         self,
@@ -91,6 +103,7 @@ class GeneralistTrainer:
         new_every: int = 0,
         run_dir: Path | None = None,
         console: Console | None = None,
+        members: list[int] | None = None,
     ) -> None:
         if config.obs != "features":
             raise ValueError("a policy for many products needs obs=features")
@@ -99,18 +112,23 @@ class GeneralistTrainer:
                 "the hypernetwork mixer reads one product's fixed-length state: "
                 "use mixer=attention (or algo vdn or iql)"
             )
-        self.cfg, self.run_dir, self.console = config, run_dir, console
+        checkpoint = RunDir(run_dir).checkpoint_path if run_dir is not None else None
+        sinks = [RowsSink(run_dir / ZERO_SHOT_FILE, ZERO_SHOT)] if run_dir is not None else []
+        super().__init__(config, sinks=sinks, checkpoint=checkpoint)
+        self.run_dir, self.console = run_dir, console
         self.source, self.new_every = source, new_every if source is not None else 0
-        torch.manual_seed(config.seed)
-        self.rng = np.random.default_rng(config.seed)
-        self.episodes = config.episodes or GENERALIST_EPISODES
-        self.anneal = config.epsilon_anneal_episodes or self.episodes // 2
-        self.eval_interval = config.eval_interval or GENERALIST_EVAL_INTERVAL
+        self._episodes = config.episodes or GENERALIST_EPISODES
+        self._anneal = config.epsilon_anneal_episodes or self._episodes // 2
+        self._eval_interval = config.eval_interval or GENERALIST_EVAL_INTERVAL
+        self.next_new = self.new_every
         # each product's own replay: pinned demonstrations, then at least two batches
         self.capacity = max(2 * config.batch_size, config.buffer_size // len(pool))
         self.held_out = [self._member(p, demonstration=False) for p in held_out]
         self.next_k, self.skipped = len(pool), 0  # the stream's next product; unwalkable ones
-        solved = [self._solved_or_next(p) for p in pool]
+        if members is None:
+            solved = [self._solved_or_next(p, k) for k, p in enumerate(pool)]
+        else:
+            solved = [self._member(self._product_at(k, pool), k=k) for k in members]
         self._check_memory(solved)
         first = solved[0]
         vec = make_vec(first.product, config, first.setup, 1, 0, True)
@@ -129,28 +147,47 @@ class GeneralistTrainer:
         self.drawn = 0  # products that entered the pool
         self.names: list[str] = []
         self.members = [self._enter(m) for m in solved]
-        self.episode = 0
-        self.rows: list[dict[str, float]] = []
 
-    def _member(self, product: Product, *, demonstration: bool = True) -> _Member:
+    @property
+    def episodes(self) -> int:
+        return self._episodes
+
+    @property
+    def anneal(self) -> int:
+        return self._anneal
+
+    @property
+    def eval_interval(self) -> int:
+        return self._eval_interval
+
+    @property
+    def rows(self) -> list[dict[str, float]]:
+        """The zero-shot rows so far (as zero_shot.csv holds them)."""
+        return self.metrics
+
+    def _product_at(self, k: int, pool: list[Product]) -> Product:
+        return self.source(k) if self.source is not None else pool[k]
+
+    def _member(self, product: Product, *, demonstration: bool = True, k: int = -1) -> _Member:
         """The product solved (J*, γ, step limit; and the walked demonstration when the
         config asks for one and ``demonstration``: a held-out product needs none)."""
         cfg = self.cfg if demonstration else planning_config(self.cfg)
         setup, _ = solve_setup(product, cfg)
-        return _Member(product, setup, torch.from_numpy(task_features(product)))
+        return _Member(product, setup, torch.from_numpy(task_features(product)), k)
 
-    def _solved_or_next(self, product: Product) -> _Member:
-        """``product`` solved; where its optimal plan cannot be walked through the grid
-        world for a demonstration (the walker gives up on some DAG products), the stream's
-        next product instead (without a stream, the error names the product)."""
+    def _solved_or_next(self, product: Product, k: int) -> _Member:
+        """``product`` (index ``k``) solved; where its optimal plan cannot be walked through
+        the grid world for a demonstration (the walker gives up on some DAG products), the
+        stream's next product instead (without a stream, the error names the product)."""
         while True:
             try:
-                return self._member(product)
+                return self._member(product, k=k)
             except WalkError:
                 if self.source is None:
                     raise
                 self.skipped += 1
-                product, self.next_k = self.source(self.next_k), self.next_k + 1
+                k, self.next_k = self.next_k, self.next_k + 1
+                product = self.source(k)
 
     def describe(self) -> str:
         """One line saying what the run will do."""
@@ -223,9 +260,6 @@ class GeneralistTrainer:
     def _scaled(m: _Member, batch: EpisodeBatch) -> EpisodeBatch:
         return scaled_rewards(batch, REWARD_SCALE, m.setup.optimum)
 
-    def epsilon(self) -> float:
-        return epsilon_at(self.cfg, self.episode, self.anneal)
-
     def _update(self, m: _Member) -> float:
         assert m.buffer is not None
         learner = self.learner
@@ -257,11 +291,11 @@ class GeneralistTrainer:
             gaps.append(math.inf if r.plan is None else gap(r.plan.objective, m.setup.optimum))
         return gaps
 
-    def _collect(self, m: _Member) -> float:
-        """One round of ``num_envs`` episodes on ``m``; returns ε."""
+    def _collect(self, m: _Member) -> int:
+        """One round of ``num_envs`` episodes on ``m``: its environment steps."""
         c, eps = self.cfg, self.epsilon()
         assert m.vec is not None and m.buffer is not None
-        batch, _, _ = collect(
+        batch, _, lengths = collect(
             m.vec,
             self.learner.agent,
             eps,
@@ -273,127 +307,107 @@ class GeneralistTrainer:
         )
         m.buffer.add(self._scaled(m, batch))
         self.episode += c.num_envs
-        return eps
+        return int(lengths.sum())
 
-    def _renew(self) -> None:
+    def _renew(self) -> int:
         """The oldest product leaves; the stream's next one comes in and is collected on
-        until it holds a batch."""
+        until it holds a batch (the steps of those rounds)."""
         assert self.source is not None
         i = self.drawn % len(self.members)
-        product, self.next_k = self.source(self.next_k), self.next_k + 1
-        m = self.members[i] = self._enter(self._solved_or_next(product))
+        k, self.next_k = self.next_k, self.next_k + 1
+        m = self.members[i] = self._enter(self._solved_or_next(self.source(k), k))
         assert m.buffer is not None
+        steps = 0
         while m.buffer.size < self.cfg.batch_size:
-            self._collect(m)
+            steps += self._collect(m)
+        return steps
+
+    # ------------------------------------------------------------- the run loop's parts
+    def collect_round(self, eps: float) -> tuple[list[float], int]:
+        steps = 0
+        if self.new_every and self.episode >= self.next_new:
+            self.next_new += self.new_every
+            steps += self._renew()
+        steps += self._collect(self.members[int(self.rng.integers(len(self.members)))])
+        return [], steps
+
+    def ready(self) -> bool:
+        return any(
+            m.buffer is not None and m.buffer.size >= self.cfg.batch_size for m in self.members
+        )
+
+    def update(self) -> float:
+        ready = [
+            x for x in self.members if x.buffer is not None and x.buffer.size >= self.cfg.batch_size
+        ]
+        return self._update(ready[int(self.rng.integers(len(ready)))])
+
+    def evaluate_row(
+        self, returns: list[float], losses: list[float], eps: float
+    ) -> tuple[dict[str, float], bool]:
+        return self._zero_shot_row(eps, losses), False
+
+    def finish(self, evaluated: bool) -> None:
+        if not evaluated:
+            row = self._zero_shot_row(self.epsilon(), [])
+            self.metrics.append(row)
+            for sink in self.sinks:
+                sink.write(row)
 
     def run(self) -> list[dict[str, float]]:
-        c = self.cfg
-        start = time.perf_counter()
-        losses: list[float] = []
-        next_eval, next_new = self.eval_interval, self.new_every
-        last_target = 0
-        while self.episode < self.episodes:
-            if c.seconds is not None and time.perf_counter() - start >= c.seconds:
-                break
-            if self.new_every and self.episode >= next_new:
-                next_new += self.new_every
-                self._renew()
-            eps = self._collect(self.members[int(self.rng.integers(len(self.members)))])
-            ready = [
-                x for x in self.members if x.buffer is not None and x.buffer.size >= c.batch_size
-            ]
-            for _ in range(c.updates_per_iteration if ready else 0):
-                losses.append(self._update(ready[int(self.rng.integers(len(ready)))]))
-            if self.episode - last_target >= c.target_update_interval:
-                self.learner.update_targets()
-                last_target = self.episode
-            if self.episode >= next_eval:
-                next_eval += self.eval_interval
-                self._evaluate_row(time.perf_counter() - start, eps, losses)
-                losses = []
-        if not self.rows or self.rows[-1]["episode"] != self.episode:
-            self._evaluate_row(time.perf_counter() - start, self.epsilon(), losses)
+        self.loop()
         return self.rows
 
-    def _evaluate_row(self, wall: float, eps: float, losses: list[float]) -> None:
+    def _zero_shot_row(self, eps: float, losses: list[float]) -> dict[str, float]:
         gaps = self.evaluate()
         finished = [g for g in gaps if math.isfinite(g)]
         row = {
             "episode": self.episode,
-            "wall_seconds": round(wall, 3),
+            "wall_seconds": round(self.wall, 3),
             "epsilon": round(eps, 6),
             "loss": float(np.mean(losses)) if losses else math.nan,
             "finished": len(finished),
             "median_gap": float(np.median(gaps)),
             "worst_gap": max(finished) if finished else math.nan,
         }
-        self.rows.append(row)
         if self.run_dir is not None:
-            append_csv_row(self.run_dir / ZERO_SHOT_FILE, ZERO_SHOT, row)
             save_policy(self.run_dir / POLICY_FILE, self.cfg, self.policy, self.learner.mixer)
         if self.console is not None:
             self.console.print(
                 f"episode {self.episode:,}: zero-shot on {len(gaps)} held-out products, "
                 f"{len(finished)} finish, median gap {_pct(row['median_gap'])}, "
-                f"worst finished {_pct(row['worst_gap'])}  ({wall:.0f} s)"
+                f"worst finished {_pct(row['worst_gap'])}  ({self.wall:.0f} s)"
             )
+        return row
+
+    # -------------------------------------------------------------------- checkpoints
+    def extra_counters(self) -> dict[str, Any]:
+        return {"next_new": self.next_new, "next_k": self.next_k, "drawn": self.drawn}
+
+    def extra_state(self) -> dict[str, Any]:
+        pool = {
+            "members": [m.k for m in self.members],
+            "names": self.names,
+            "skipped": self.skipped,
+            "env_rngs": [
+                [r.bit_generator.state for r in m.vec.rngs] for m in self.members if m.vec
+            ],
+        }
+        average = self.policy.state_dict() if self.policy is not self.learner.agent else {}
+        return {"setup": None, "pool": json.dumps(pool), "policy_average": average}
+
+    def load_extra_state(self, state: Mapping[str, Any]) -> None:
+        k = state["counters"]
+        self.next_new, self.next_k, self.drawn = k["next_new"], k["next_k"], k["drawn"]
+        pool = json.loads(state["pool"])
+        self.names, self.skipped = list(pool["names"]), int(pool["skipped"])
+        for m, rngs in zip(self.members, pool["env_rngs"], strict=True):
+            assert m.vec is not None
+            for r, saved in zip(m.vec.rngs, rngs, strict=True):
+                r.bit_generator.state = saved
+        if state["policy_average"]:
+            self.policy.load_state_dict(state["policy_average"])
 
 
 def _pct(x: float) -> str:
     return "—" if math.isnan(x) else ("none" if math.isinf(x) else f"{x:.2%}")
-
-
-def train_generalist(
-    spec: str,
-    run_dir: Path,
-    *,
-    held_out: str | None = None,
-    console: Console | None = None,
-    overwrite: bool = False,
-    **overrides: Any,
-) -> GeneralistTrainer:
-    """Train one policy on the products of ``spec`` into ``run_dir`` (see the module
-    docstring); ``held_out`` as :func:`hrcd.learn.pool.held_out_products` reads it.
-    ``run_dir`` gets ``products.json`` (what it trains and evaluates on), ``zero_shot.csv``
-    and ``policy.pt``."""
-    pool, gen = products_of(spec)
-    tests = held_out_products(held_out, gen)
-    overrides.setdefault("obs", "features")
-    overrides.setdefault("mixer", "attention")
-    config = TrainConfig.from_dict(overrides)
-    run = RunDir(run_dir)
-    with run.lock():
-        outputs = [run.path / f for f in (POOL_FILE, ZERO_SHOT_FILE, POLICY_FILE)]
-        if not overwrite and any(f.exists() for f in outputs):
-            raise RunError(f"{run_dir}: already holds a run on many products; --overwrite it")
-        if not overwrite and run.has_run():
-            raise RunError(f"{run_dir}: already holds a training run; --overwrite it")
-        # built before anything is written: a run refused here (memory) leaves no files
-        trainer = GeneralistTrainer(
-            pool,
-            tests,
-            config,
-            source=gen.product if gen.new else None,
-            new_every=gen.new,
-            run_dir=run.path,
-            console=console,
-        )
-        for f in outputs:
-            f.unlink(missing_ok=True)
-        if console is not None:
-            console.print(trainer.describe())
-
-        def pool_file() -> None:
-            info = {
-                "spec": spec,
-                "held_out_spec": held_out,
-                "config": config.to_dict(),
-                "products": trainer.names,
-                "held_out": [m.product.name for m in trainer.held_out],
-            }
-            write_atomic(run.path / POOL_FILE, json.dumps(info, indent=2))
-
-        pool_file()  # before training: the directory says what it is while the run goes
-        trainer.run()
-        pool_file()  # every product the run drew
-    return trainer

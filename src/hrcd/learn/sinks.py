@@ -10,11 +10,12 @@ from typing import Any, Protocol
 
 from rich.console import Console
 
+from hrcd.files import append_csv_row
 from hrcd.numbers import fmt_num
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import METRICS, RunDir
 
-__all__ = ["CSVSink", "CallbackSink", "ProgressSink", "Sink", "TensorBoardSink"]
+__all__ = ["CSVSink", "CallbackSink", "ProgressSink", "RowsSink", "Sink", "TensorBoardSink"]
 
 
 class Sink(Protocol):
@@ -31,6 +32,20 @@ class CSVSink:
 
     def write(self, row: Mapping[str, float]) -> None:
         self.run.append_metrics(row)
+
+    def close(self) -> None:
+        pass
+
+
+class RowsSink:
+    """Appends each row to a CSV file of its own columns (a run on many products'
+    zero_shot.csv)."""
+
+    def __init__(self, path: Path, columns: tuple[str, ...]) -> None:
+        self.path, self.columns = path, columns
+
+    def write(self, row: Mapping[str, float]) -> None:
+        append_csv_row(self.path, self.columns, row)
 
     def close(self) -> None:
         pass

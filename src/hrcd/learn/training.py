@@ -1,8 +1,11 @@
-"""Training into a run directory (``hrcd train``, ``--resume``) and loading a trained policy
-back (``hrcd plan``). The directory's files are :mod:`hrcd.runs`' format."""
+"""Training into a run directory (``hrcd train``, ``--resume``), on one product or on many
+(``--products``), and loading a trained policy back (``hrcd plan``). The directory's files
+are :mod:`hrcd.runs`' format; a run on many products adds ``products.json`` and
+``zero_shot.csv`` (:mod:`hrcd.learn.generalist`)."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -12,6 +15,7 @@ import yaml
 from rich.console import Console
 
 from hrcd.env.core import N_ACTIONS, Core
+from hrcd.files import write_atomic, write_csv_rows
 from hrcd.learn.acting import GreedyRollout
 from hrcd.learn.config import (
     FAILURE_BUDGET,
@@ -21,16 +25,19 @@ from hrcd.learn.config import (
     run_budget,
     with_recipe,
 )
+from hrcd.learn.generalist import ZERO_SHOT, ZERO_SHOT_FILE, GeneralistTrainer
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Trainer, TrainResult
 from hrcd.learn.policy import (
     POLICY_FILE,
+    POOL_FILE,
     Policy,
     fine_tune_config,
     is_generalist_run,
     load_policy_file,
     load_weights,
 )
+from hrcd.learn.pool import held_out_products, products_of
 from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.numbers import fmt_num
@@ -38,6 +45,7 @@ from hrcd.product import Product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
+from hrcd.runs.rundir import read_metrics_csv
 from hrcd.schedule import Plan
 
 __all__ = [
@@ -46,10 +54,13 @@ __all__ = [
     "load_policy",
     "load_rollout",
     "load_run",
+    "read_pool_file",
+    "resume_generalist",
     "resume_training",
     "run_config",
     "run_training",
     "solve_setup",
+    "train_generalist",
 ]
 
 
@@ -332,3 +343,123 @@ def load_run(run_dir: Path, last: bool = False) -> tuple[Product, Plan | None, f
     directory."""
     product, rollout, setup = load_rollout(run_dir, last=last)
     return product, rollout.plan, setup.optimum
+
+
+# ------------------------------------------------------------ runs on many products
+def train_generalist(
+    spec: str,
+    run_dir: Path,
+    *,
+    held_out: str | None = None,
+    console: Console | None = None,
+    overwrite: bool = False,
+    **overrides: Any,
+) -> GeneralistTrainer:
+    """Train one policy on the products of ``spec`` into ``run_dir`` (see the module
+    docstring); ``held_out`` as :func:`hrcd.learn.pool.held_out_products` reads it.
+    ``run_dir`` gets ``products.json`` (what it trains and evaluates on), ``zero_shot.csv``,
+    ``policy.pt`` and ``checkpoint.pt``."""
+    overrides.setdefault("obs", "features")
+    overrides.setdefault("mixer", "attention")
+    config = TrainConfig.from_dict(overrides)
+    run = RunDir(run_dir)
+    with run.lock():
+        outputs = [run.path / f for f in (POOL_FILE, ZERO_SHOT_FILE, POLICY_FILE)]
+        if not overwrite and any(f.exists() for f in outputs):
+            raise RunError(
+                f"{run_dir}: already holds a run on many products; continue it with --resume "
+                f"{run_dir}, or replace it with --overwrite"
+            )
+        if not overwrite and run.has_run():
+            raise RunError(f"{run_dir}: already holds a training run; --overwrite it")
+        # built before anything is written: a run refused here (memory) leaves no files
+        trainer = _trainer(spec, held_out, config, run, console)
+        for f in [*outputs, run.checkpoint_path]:
+            f.unlink(missing_ok=True)
+        if console is not None:
+            console.print(trainer.describe())
+        return _run(trainer, spec, held_out, run)
+
+
+def resume_generalist(run_dir: Path, *, console: Console | None = None) -> GeneralistTrainer:
+    """Continue an interrupted run on many products from its last checkpoint: the pool it
+    held then, its networks, counters and generators; its replays refill. Rows after the
+    checkpoint are dropped from zero_shot.csv, so that it stays continuous."""
+    run = RunDir(run_dir)
+    info = read_pool_file(run)
+    path = run.checkpoint_path
+    if not path.exists():
+        raise RunError(f"{run_dir}: no checkpoint.pt to resume from")
+    state = load_weights(path, "hrcd checkpoint")
+    if not isinstance(state, dict) or "pool" not in state:
+        raise RunError(f"{path}: not the checkpoint of a run on many products")
+    with run.lock():
+        try:
+            config = TrainConfig.from_dict(state["config"])
+            members = [int(k) for k in json.loads(state["pool"])["members"]]
+            trainer = _trainer(info["spec"], info["held_out_spec"], config, run, console, members)
+            trainer.load_state_dict(state)
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            raise RunError(f"{path}: does not fit the run in {run_dir} ({exc})") from None
+        table = run.path / ZERO_SHOT_FILE
+        rows = [r for r in read_metrics_csv(table, ZERO_SHOT) if r["episode"] <= trainer.episode]
+        trainer.metrics = rows
+        write_csv_rows(table, ZERO_SHOT, rows)
+        if console is not None:
+            console.print(f"resuming at episode {trainer.episode:,} of {trainer.episodes:,}")
+        return _run(trainer, info["spec"], info["held_out_spec"], run)
+
+
+def read_pool_file(run: RunDir) -> dict[str, Any]:
+    """``products.json`` of a run on many products (:class:`RunError` where it is missing or
+    damaged)."""
+    path = run.path / POOL_FILE
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RunError(f"{run.path}: no {POOL_FILE} (not a run on many products)") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise RunError(f"{path}: unreadable ({exc})") from None
+    if not isinstance(info, dict) or not isinstance(info.get("spec"), str):
+        raise RunError(f"{path}: not a run's products file (no 'spec')")
+    return info
+
+
+def _trainer(
+    spec: str,
+    held_out: str | None,
+    config: TrainConfig,
+    run: RunDir,
+    console: Console | None,
+    members: list[int] | None = None,
+) -> GeneralistTrainer:
+    pool, gen = products_of(spec)
+    return GeneralistTrainer(
+        pool,
+        held_out_products(held_out, gen),
+        config,
+        source=gen.product if gen.new else None,
+        new_every=gen.new,
+        run_dir=run.path,
+        console=console,
+        members=members,
+    )
+
+
+def _run(
+    trainer: GeneralistTrainer, spec: str, held_out: str | None, run: RunDir
+) -> GeneralistTrainer:
+    def pool_file() -> None:
+        info = {
+            "spec": spec,
+            "held_out_spec": held_out,
+            "config": trainer.cfg.to_dict(),
+            "products": trainer.names,
+            "held_out": [m.product.name for m in trainer.held_out],
+        }
+        write_atomic(run.path / POOL_FILE, json.dumps(info, indent=2))
+
+    pool_file()  # before training: the directory says what it is while the run goes
+    trainer.run()
+    pool_file()  # every product the run drew
+    return trainer

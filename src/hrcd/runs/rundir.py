@@ -294,8 +294,9 @@ class RunDir:
         write_json(self.result_path, result)
 
 
-def read_metrics_csv(path: Path) -> list[dict[str, float]]:
-    """metrics.csv as float rows; :class:`RunError` naming the line for a damaged one."""
+def read_metrics_csv(path: Path, columns: Sequence[str] = METRICS) -> list[dict[str, float]]:
+    """metrics.csv (or another table of ``columns``, each row an evaluation's) as float
+    rows; :class:`RunError` naming the line for a damaged one."""
     if not path.exists():
         return []
     try:
@@ -309,10 +310,10 @@ def read_metrics_csv(path: Path) -> list[dict[str, float]]:
                 if None in r or any(v is None for v in r.values()):
                     raise RunError(f"{path}: line {line} has the wrong number of fields")
                 try:
-                    row = {k: float(v) for k, v in r.items() if k in METRICS}
+                    row = {k: float(v) for k, v in r.items() if k in columns}
                 except ValueError as exc:
                     raise RunError(f"{path}: line {line}: {exc}") from None
-                for k in METRICS:
+                for k in columns:
                     row.setdefault(k, math.nan)
                 rows.append(row)
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
