@@ -8,10 +8,9 @@ are vectorized for the CPU at hand (AVX2 or AVX-512) and MKL picks its code path
 which change the order of additions and so the last bits of a loss, and a few hundred
 episodes later an action. So the runs are made in a process with one thread, ATen's
 unvectorized kernels, MKL's processor-independent path and oneDNN below AVX
-(:data:`ENV`): slower, and the same on any x86-64 machine. The file was first written by the
-trainer before it was split into learner, loop and sinks (on an AVX-512 machine without
-these settings); the rows were rewritten under these settings by the code that still gave
-those rows exactly (commit 5f7b08a), so they stand for the same trainer.
+(:data:`ENV`): slower, and the same on any x86-64 machine. The rows were written under
+these settings at commit 5f7b08a, by a trainer that gave the rows of the first stored file
+exactly, so they stand for the same trainer.
 """
 
 from __future__ import annotations

@@ -507,10 +507,10 @@ def test_parse_overrides_reads_json_values_and_names_bad_fields() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", golden.CASES)
-def test_metrics_rows_as_before_the_architecture_pass(case: str) -> None:
-    """tests/data/golden_metrics.json holds the rows of the trainer before it was split into
-    learner, loop and sinks: the same seed must still give the very same rows (run in a
-    process whose arithmetic is the same on any x86-64 machine; tests/golden.py says why)."""
+def test_metrics_rows_equal_the_stored_golden_rows(case: str) -> None:
+    """tests/data/golden_metrics.json holds the rows each case's seed gives: the same seed
+    must give the very same rows (run in a process whose arithmetic is the same on any
+    x86-64 machine; tests/golden.py says why)."""
     want = json.loads(golden.FILE.read_text())[case]
     got = golden.golden_rows(case)
     assert repr(got["rows"]) == repr(want["rows"])

@@ -46,7 +46,7 @@ from hrcd.env.core import N_ACTIONS, Core
 from hrcd.env.features import task_features
 from hrcd.env.vector import VecEnv
 from hrcd.env.walk import WalkError
-from hrcd.learn.acting import collect, demonstration_batch, greedy_rollout, make_vec, scaled_rewards
+from hrcd.learn.acting import demonstration_batch, greedy_rollout, make_vec, scaled_rewards
 from hrcd.learn.buffer import EpisodeBatch, EpisodeBuffer
 from hrcd.learn.config import TrainConfig, obs_options
 from hrcd.learn.learner import QLearner
@@ -293,21 +293,8 @@ class GeneralistTrainer(RunLoop):
 
     def _collect(self, m: _Member) -> int:
         """One round of ``num_envs`` episodes on ``m``: its environment steps."""
-        c, eps = self.cfg, self.epsilon()
         assert m.vec is not None and m.buffer is not None
-        batch, _, lengths = collect(
-            m.vec,
-            self.learner.agent,
-            eps,
-            self.rng,
-            masked=c.masked,
-            device=self.learner.device,
-            shaping_gamma=m.setup.gamma if c.shaping else None,
-            timeout_charge=c.timeout_charge,
-        )
-        m.buffer.add(self._scaled(m, batch))
-        self.episode += c.num_envs
-        return int(lengths.sum())
+        return self.collect_into(m.vec, m.buffer, m.setup, REWARD_SCALE, self.epsilon())[1]
 
     def _renew(self) -> int:
         """The oldest product leaves; the stream's next one comes in and is collected on

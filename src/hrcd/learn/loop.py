@@ -32,6 +32,7 @@ import torch
 
 from hrcd.env.core import N_ACTIONS
 from hrcd.env.features import task_features
+from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
 from hrcd.learn.acting import (
     PLAN_TEMPERATURE,
@@ -159,6 +160,31 @@ class RunLoop:
         pass
 
     # ------------------------------------------------------------------------ the loop
+    def collect_into(
+        self,
+        vec: VecEnv,
+        buffer: EpisodeBuffer,
+        setup: TrainSetup,
+        scale: float | None,
+        eps: float,
+    ) -> tuple[list[float], int]:
+        """One round of ``num_envs`` ε-greedy episodes of ``vec`` into ``buffer`` (rewards ×
+        ``scale`` / J*): their returns and environment steps."""
+        c = self.cfg
+        batch, rets, lengths = collect(
+            vec,
+            self.learner.agent,
+            eps,
+            self.rng,
+            masked=c.masked,
+            device=self.learner.device,
+            shaping_gamma=setup.gamma if c.shaping else None,
+            timeout_charge=c.timeout_charge,
+        )
+        buffer.add(scaled_rewards(batch, scale, setup.optimum))
+        self.episode += c.num_envs
+        return rets.tolist(), int(lengths.sum())
+
     def epsilon(self) -> float:
         return epsilon_at(self.cfg, self.episode, self.anneal)
 
@@ -325,20 +351,7 @@ class Trainer(RunLoop):
         )
 
     def collect_round(self, eps: float) -> tuple[list[float], int]:
-        c = self.cfg
-        batch, rets, lengths = collect(
-            self.vec,
-            self.agent,
-            eps,
-            self.rng,
-            masked=c.masked,
-            device=self.learner.device,
-            shaping_gamma=self.setup.gamma if c.shaping else None,
-            timeout_charge=c.timeout_charge,
-        )
-        self.buffer.add(scaled_rewards(batch, c.reward_scale, self.optimum))
-        self.episode += c.num_envs
-        return rets.tolist(), int(lengths.sum())
+        return self.collect_into(self.vec, self.buffer, self.setup, self.cfg.reward_scale, eps)
 
     def ready(self) -> bool:
         return self.buffer.size >= self.cfg.batch_size
