@@ -432,10 +432,11 @@ def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
 
 
 @pytest.mark.slow
-def test_a_run_on_many_products_resumes_after_kill_9(tmp_path: Path) -> None:
+def test_a_run_on_many_products_resumes_after_kill_9_and_reports(tmp_path: Path) -> None:
     """``hrcd train --products`` killed with SIGKILL after a checkpoint; ``--resume``
     continues from it with the pool it held then, to the end of the budget, and
-    zero_shot.csv stays one evaluation every eval_interval episodes."""
+    zero_shot.csv stays one evaluation every eval_interval episodes; ``hrcd report``
+    renders the run."""
     import csv
     import signal
     import subprocess
@@ -465,5 +466,12 @@ def test_a_run_on_many_products_resumes_after_kill_9(tmp_path: Path) -> None:
     assert [int(x["episode"]) for x in rows] == list(range(48, 241, 48))
     pool = json.loads((out / "products.json").read_text())
     assert len(pool["products"]) >= 3 + 3  # new ones at 64, 128 and 192: the stream went on
+    # the report of such a run: its zero-shot curve and rows, what it trained and held out
+    r = hrcd("report", str(out))
+    assert r.returncode == 0, r.stderr
+    page = (out / "report.html").read_text()
+    assert "Zero-shot on the held-out products" in page and "data:image/png;base64," in page
+    assert all(name in page for name in pool["held_out"] + pool["products"])
+    assert page.count("<tr><td>") >= len(rows)
     r = hrcd("train", "--resume", str(tmp_path / "nothing"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

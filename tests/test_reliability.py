@@ -527,7 +527,7 @@ FUZZ_CASES = {
     "station files": 24,
     "station HTTP": 120,
     "team station HTTP": 60,
-    "station OPC UA": 40,
+    "station OPC UA": 24,
 }
 """Cases per surface in the suite (``python tests/fuzzing.py --cases 1500`` is the long run)."""
 

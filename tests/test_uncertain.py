@@ -370,3 +370,36 @@ def test_a_damaged_simulation_directory_is_one_line(
     r = _hrcd("report", str(sim))
     assert r.returncode == 2 and needle in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1 and not (sim / "report.html").exists()
+
+
+def test_the_library_trains_with_a_failure_scale_as_the_command_line(tmp_path: Path) -> None:
+    """``hrcd.train(product, fail_scale=4, ...)`` gives the rows of ``hrcd train
+    --fail-scale 4``; a given ``--set episodes=N`` holds under a failure scale (only the
+    default budget doubles)."""
+    import csv
+
+    import yaml
+
+    import hrcd
+    from command import hrcd as cli
+
+    product = generate(4, "layered", 2, fail_prob=0.1)
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(product.to_dict(), sort_keys=False))
+    sets = ("episodes=32", "eval_interval=16", "num_envs=8", "batch_size=8")
+    args = ["train", str(path), "--fail-scale", "4", "--seed", "1", "--out", str(tmp_path / "c")]
+    r = cli(*args, *(x for s in sets for x in ("--set", s)))
+    assert r.returncode == 0, r.stderr
+    with (tmp_path / "c" / "metrics.csv").open() as f:
+        by_cli = list(csv.DictReader(f))
+    assert [int(row["episode"]) for row in by_cli] == [16, 32]
+    settings = {k: int(v) for k, v in (s.split("=") for s in sets)}
+    result = hrcd.train(hrcd.load_product(path), seed=1, fail_scale=4, **settings)
+    drop = ("wall_seconds",)
+    by_library = [{k: v for k, v in row.items() if k not in drop} for row in result.metrics]
+    assert len(by_library) == len(by_cli)
+    for a, b in zip(by_library, by_cli, strict=True):
+        for key, value in a.items():
+            assert math.isclose(float(b[key]), value, rel_tol=1e-6) or (
+                math.isnan(value) and b[key] == "nan"
+            ), (key, a, b)

@@ -150,7 +150,9 @@ def sweep(
 
 @app.command()
 def report(
-    directory: Annotated[Path, typer.Argument(help="a run (hrcd train) or comparison directory")],
+    directory: Annotated[
+        Path, typer.Argument(help="a run (hrcd train), comparison, sweep or simulation directory")
+    ],
     out: Annotated[Path | None, typer.Option(help="HTML file (default DIR/report.html)")] = None,
 ) -> None:
     """One self-contained HTML report of a run or a comparison (figures embedded)."""

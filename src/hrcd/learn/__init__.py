@@ -5,12 +5,14 @@ setup.py       what a run derives from its product's optimum (TrainSetup), in wo
 modules.py     agent networks and mixers
 buffer.py      episode replay
 learner.py     the networks of one algorithm, targets, optimiser, TD(λ) loss
-acting.py      ε-greedy collection in the vectorized env, the greedy rollout
-loop.py        the run loop: collect, update, evaluate, stop, checkpoint
+acting.py      the env a run acts in, ε-greedy collection, demonstrations, the greedy rollout
+memory.py      what a run's episodes take in memory, checked before allocating them
+loop.py        the one run loop (collect, update, evaluate, stop, checkpoint); one product
 sinks.py       where evaluation rows go: metrics.csv, TensorBoard, progress, callbacks
-training.py    a run's config, training into a run directory, resuming, loading back
+training.py    a run's config, training into a run directory (one product or many),
+               resuming, loading back
 policy.py      policy files: saving, loading, planning a product with one
-generalist.py  one policy for many products (``hrcd train --products``)
+generalist.py  the run on many products (``hrcd train --products``) on that loop
 pool.py        the product pools such a run trains on
 parallel.py    independent runs in parallel processes
 on_ray.py      the same runs as Ray tasks

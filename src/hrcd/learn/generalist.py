@@ -59,20 +59,17 @@ from hrcd.learn.sinks import RowsSink
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
 from hrcd.runs import RunDir
+from hrcd.runs.rundir import ZERO_SHOT, ZERO_SHOT_FILE
 from hrcd.schedule import gap
 
 __all__ = [
     "GENERALIST_EPISODES",
-    "ZERO_SHOT",
-    "ZERO_SHOT_FILE",
     "GeneralistTrainer",
 ]
 
 GENERALIST_EPISODES = 20_000
 """The default episode budget of a run on many products (5 × the paper module's)."""
 GENERALIST_EVAL_INTERVAL = 512
-ZERO_SHOT_FILE = "zero_shot.csv"
-ZERO_SHOT = ("episode", "wall_seconds", "epsilon", "loss", "finished", "median_gap", "worst_gap")
 
 
 @dataclass

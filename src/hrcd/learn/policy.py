@@ -31,11 +31,11 @@ from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.product import Product
 from hrcd.runs import RunDir, RunError
+from hrcd.runs.rundir import POOL_FILE
 
 __all__ = [
     "FINE_TUNE_EPSILON",
     "POLICY_FILE",
-    "POOL_FILE",
     "REWARD_SCALE",
     "Policy",
     "fine_tune_config",
@@ -48,8 +48,6 @@ __all__ = [
 ]
 
 POLICY_FILE = "policy.pt"
-POOL_FILE = "products.json"
-"""What a run on many products (``hrcd train --products``) trained and evaluated on."""
 FORMAT, VERSION = "hrcd-policy", 1
 FINE_TUNE_EPSILON = 0.2
 """ε at the start of a run that starts from a policy's weights (``--init``); measured on the

@@ -25,12 +25,11 @@ from hrcd.learn.config import (
     run_budget,
     with_recipe,
 )
-from hrcd.learn.generalist import ZERO_SHOT, ZERO_SHOT_FILE, GeneralistTrainer
+from hrcd.learn.generalist import GeneralistTrainer
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Trainer, TrainResult
 from hrcd.learn.policy import (
     POLICY_FILE,
-    POOL_FILE,
     Policy,
     fine_tune_config,
     is_generalist_run,
@@ -45,7 +44,7 @@ from hrcd.product import Product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
-from hrcd.runs.rundir import read_metrics_csv
+from hrcd.runs.rundir import POOL_FILE, ZERO_SHOT, ZERO_SHOT_FILE, read_metrics_csv
 from hrcd.schedule import Plan
 
 __all__ = [

@@ -9,11 +9,8 @@ analogue (comparisons), and the Table 8 analogue (manual-only vs HRC).
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 import math
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -25,6 +22,8 @@ from hrcd.numbers import fmt_num
 from hrcd.product import Product
 from hrcd.report.graph import precedence_graph
 from hrcd.report.manual import manual_vs_hrc
+from hrcd.report.many import many_products_report
+from hrcd.report.parts import card, esc, figure, page, png, table
 from hrcd.report.plots import comparison_curves, frame_strip, gantt_chart, learning_curve
 from hrcd.report.text import (
     plan_summary,
@@ -36,6 +35,7 @@ from hrcd.report.text import (
 )
 from hrcd.runs import RunDir, read_comparison
 from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
+from hrcd.runs.rundir import POOL_FILE
 from hrcd.runs.simulation import (
     SIMULATION_FIGURE,
     SIMULATION_FILE,
@@ -55,60 +55,12 @@ from hrcd.runs.sweep import (
 )
 from hrcd.schedule import Plan, at_optimum, gap
 from hrcd.solver import solve
-from hrcd.version import __version__
 
 __all__ = ["ReportError", "write_report"]
 
 
 class ReportError(ValueError):
     """The directory is neither a run (hrcd train) nor a comparison (hrcd compare)."""
-
-
-STYLE = """
-body { font: 15px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; color: #1d2330;
-       max-width: 1180px; margin: 0 auto; padding: 24px 32px 64px; background: #fbfbfd; }
-h1 { font-size: 26px; margin-bottom: 0; } h2 { margin-top: 38px; border-bottom: 2px solid #dde;
-     padding-bottom: 4px; } h3 { margin-bottom: 6px; }
-.sub { color: #5a6275; margin-top: 4px; }
-.cards { display: flex; gap: 14px; flex-wrap: wrap; margin: 18px 0; }
-.card { background: #fff; border: 1px solid #e1e4ec; border-radius: 8px; padding: 10px 16px;
-        min-width: 150px; } .card b { display: block; font-size: 22px; }
-.card span { color: #5a6275; font-size: 13px; }
-table { border-collapse: collapse; margin: 8px 0 14px; background: #fff; font-size: 13.5px; }
-th, td { border: 1px solid #e1e4ec; padding: 4px 9px; text-align: left; vertical-align: top; }
-th { background: #f0f2f7; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
-img { max-width: 100%; border: 1px solid #e1e4ec; border-radius: 6px; background: #fff; }
-.ok { color: #1b7f3b; font-weight: 600; } .bad { color: #b3261e; font-weight: 600; }
-footer { margin-top: 48px; color: #7a8194; font-size: 12.5px; }
-"""
-
-
-def _esc(x: object) -> str:
-    return html.escape(str(x))
-
-
-def _table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    head = "".join(f"<th>{_esc(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{_esc(c)}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def _figure(draw: Callable[[Path], None], alt: str) -> str:
-    """Draw a PNG with ``draw(path)`` and return it as an <img> with a data: URI."""
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "figure.png"
-        draw(path)
-        return _png(path, alt)
-
-
-def _png(path: Path, alt: str) -> str:
-    """A PNG file as an <img> with a data: URI."""
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
-    return f'<p><img alt="{_esc(alt)}" src="data:image/png;base64,{data}"></p>'
-
-
-def _card(value: str, label: str) -> str:
-    return f'<div class="card"><b>{_esc(value)}</b><span>{_esc(label)}</span></div>'
 
 
 def _plan_section(product: Product, plan: Plan, title: str, optimum: float | None) -> str:
@@ -127,9 +79,9 @@ def _plan_section(product: Product, plan: Plan, title: str, optimum: float | Non
             for k, s, e, h, r in step_rows(product, plan)
         ]
     return (
-        f"<h3>{_esc(title)}</h3><p>{_esc(plan_summary(product, plan))}{to_optimum}</p>"
-        + _figure(lambda p: gantt_chart(product, plan, p, title=title), f"Gantt chart: {title}")
-        + _table(header, rows)
+        f"<h3>{esc(title)}</h3><p>{esc(plan_summary(product, plan))}{to_optimum}</p>"
+        + figure(lambda p: gantt_chart(product, plan, p, title=title), f"Gantt chart: {title}")
+        + table(header, rows)
     )
 
 
@@ -142,23 +94,23 @@ def _rollout_section(run: RunDir, product: Product, title: str) -> str:
     frames: list[np.ndarray] = []
     replay(product, rollout.actions, max_steps=rollout.max_steps, frames=frames)
     return (
-        f"<h3>{_esc(title)}</h3><p>The greedy rollout in the grid world itself, walking "
+        f"<h3>{esc(title)}</h3><p>The greedy rollout in the grid world itself, walking "
         "included (the plan above is that rollout's task order, retimed without walking). "
         "Grey: pending; yellow: ready; orange: active; red: faulty; pale green: done. "
         "The human is the blue square, the robot the green one.</p>"
-        + _figure(lambda p: frame_strip(frames, p), f"rollout: {title}")
+        + figure(lambda p: frame_strip(frames, p), f"rollout: {title}")
     )
 
 
 def _product_section(product: Product, optimum: Plan) -> str:
     header, rows = product_rows(product)
     return (
-        f"<h2>Product</h2><p>{_esc(product_title(product))}; {product.mode} precedence; "
+        f"<h2>Product</h2><p>{esc(product_title(product))}; {product.mode} precedence; "
         f"time_cost {fmt_num(product.time_cost)} per step of {fmt_num(product.step_seconds)} s."
-        f"</p>{_table(header, rows)}"
+        f"</p>{table(header, rows)}"
         "<h3>Precedence graph</h3><p>Tasks by precedence level, each coloured by who does "
         "it in the exact optimum, with its time steps (hrcd graph draws the same).</p>"
-        + _figure(lambda p: precedence_graph(product, p, optimum), "precedence graph")
+        + figure(lambda p: precedence_graph(product, p, optimum), "precedence graph")
         + "<h2>Exact optimum (OR-Tools CP-SAT)</h2>"
         + _plan_section(product, optimum, "Optimal plan" if optimum.optimal else "Best plan", None)
     )
@@ -170,17 +122,7 @@ def _manual_section(product: Product, plans: Sequence[tuple[str, Plan]]) -> str:
         "<h2>Manual-only vs human-robot collaboration (Table 8 analogue)</h2>"
         "<p>Manual only: every task by the human in a precedence order. Screw tasks: the "
         "working time spent on tasks with screws. Human share: the human's busy time over "
-        "both agents' busy time.</p>" + _table(header, rows)
-    )
-
-
-def _page(title: str, body: str) -> str:
-    return (
-        "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
-        f"<meta name='viewport' content='width=device-width, initial-scale=1'>"
-        f"<title>{_esc(title)}</title><style>{STYLE}</style></head><body>{body}"
-        f"<footer>Written by hrcd {_esc(__version__)} (hrcd report). Self-contained: no "
-        "network, no scripts.</footer></body></html>\n"
+        "both agents' busy time.</p>" + table(header, rows)
     )
 
 
@@ -201,15 +143,15 @@ def _run_report(directory: Path) -> tuple[str, str]:
     algo, seed = result["algo"], result["seed"]
     conv = result["converged_episode"]
     cards = [
-        _card(fmt_num(optimum.objective), "J* (CP-SAT)"),
-        _card(fmt_num(learned.objective) if learned else "unfinished", f"learned plan J ({algo})"),
-        _card("—" if result["gap"] is None else f"{result['gap']:.2%}", "gap to J*"),
-        _card("not reached" if conv is None else f"{conv:,}", "episodes to J* (and stayed)"),
-        _card(f"{result['episodes']:,}", "episodes trained"),
-        _card(f"{result['wall_seconds']:.0f} s", "training wall time"),
+        card(fmt_num(optimum.objective), "J* (CP-SAT)"),
+        card(fmt_num(learned.objective) if learned else "unfinished", f"learned plan J ({algo})"),
+        card("—" if result["gap"] is None else f"{result['gap']:.2%}", "gap to J*"),
+        card("not reached" if conv is None else f"{conv:,}", "episodes to J* (and stayed)"),
+        card(f"{result['episodes']:,}", "episodes trained"),
+        card(f"{result['wall_seconds']:.0f} s", "training wall time"),
     ]
     title = f"{product.name} — {algo}, seed {seed}"
-    body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd training run {_esc(directory)}</p>"
+    body = f"<h1>{esc(title)}</h1><p class='sub'>hrcd training run {esc(directory)}</p>"
     body += '<div class="cards">' + "".join(cards) + "</div>"
     body += _product_section(product, optimum)
     when = result.get("best_episode")
@@ -223,7 +165,7 @@ def _run_report(directory: Path) -> tuple[str, str]:
         body += "<p class='bad'>The greedy rollout did not finish within the step limit"
         if rollout is not None:
             why = stall_report(product, rollout.actions, rollout.max_steps)
-            body += f": {_esc(why)}"
+            body += f": {esc(why)}"
         body += ".</p>"
     last = run.read_plan(product, last=True)
     # the run ended on a worse policy than its best: show the last one's plan too
@@ -238,13 +180,13 @@ def _run_report(directory: Path) -> tuple[str, str]:
             label = "The last policy's plan (hrcd plan --last)"
             body += _plan_section(product, last, label, optimum.objective)
     if metrics:
-        body += "<h2>Learning curve</h2>" + _figure(
+        body += "<h2>Learning curve</h2>" + figure(
             lambda p: learning_curve(metrics, optimum.objective, p, title=title), "learning curve"
         )
     plans = [("HRC optimum", optimum)] + ([(f"learned ({algo})", learned)] if learned else [])
     body += _manual_section(product, plans)
     settings = [[k, json.dumps(v)] for k, v in cfg.items()]
-    body += "<h2>Training configuration</h2>" + _table(["setting", "value"], settings)
+    body += "<h2>Training configuration</h2>" + table(["setting", "value"], settings)
     return title, body
 
 
@@ -255,12 +197,12 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     algos = ", ".join(str(r["algo"]) for r in comp.table)
     title = f"{product.name} — comparison of {algos}"
     seeds = max(int(r["seeds"]) for r in comp.table)
-    body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd comparison {_esc(directory)}: "
-    body += f"{seeds} seeds per algorithm; budget {_esc(_budget(comp.budget))}</p>"
-    cards = [_card(fmt_num(optimum.objective), "J* (CP-SAT)")]
+    body = f"<h1>{esc(title)}</h1><p class='sub'>hrcd comparison {esc(directory)}: "
+    body += f"{seeds} seeds per algorithm; budget {esc(_budget(comp.budget))}</p>"
+    cards = [card(fmt_num(optimum.objective), "J* (CP-SAT)")]
     for r in comp.table:
         cards.append(
-            _card(
+            card(
                 f"{round(float(r['success_rate']) * int(r['seeds']))}/{r['seeds']}",
                 f"{r['algo']}: seeds that reached J*",
             )
@@ -273,9 +215,9 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
     body += "Stability: mean |J_episode − J*| of the training episodes after that point; "
     body += "late deviation: the same over the last quarter of each run's episodes. "
     body += "Final gap: the greedy plan at the end, over all seeds.</p>"
-    body += _table(TABLE7_HEADER, table7_cells(comp.table))
+    body += table(TABLE7_HEADER, table7_cells(comp.table))
     body += "<h2>Learning curves (Fig. 9 analogue)</h2>"
-    body += _figure(
+    body += figure(
         lambda p: comparison_curves(comp.metrics, comp.optimum, p, title=product.name), "curves"
     )
     per_seed = [
@@ -292,7 +234,7 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
         ]
         for s in comp.summaries
     ]
-    body += "<h3>Every run</h3>" + _table(
+    body += "<h3>Every run</h3>" + table(
         [
             "algo",
             "seed",
@@ -313,7 +255,7 @@ def _comparison_report(directory: Path) -> tuple[str, str]:
             comp.run_dir, product, [s.seed for s in comp.summaries if s.algo == algo], algo
         )
         if best is None:
-            body += f"<p class='bad'>{_esc(algo)}: no seed's greedy rollout finished.</p>"
+            body += f"<p class='bad'>{esc(algo)}: no seed's greedy rollout finished.</p>"
             continue
         seed, learned = best
         label = f"{algo}, seed {seed} (the best of its seeds' plans)"
@@ -330,32 +272,32 @@ def _sweep_report(directory: Path) -> tuple[str, str]:
     products = list(dict.fromkeys(t.product for t in data.trials))
     title = f"Sweep — {counted(len(data.trials), 'trial')} over {counted(len(products), 'product')}"
     done = sum(1 for o in data.outcomes.values() if o.get("status") == "finished")
-    body = f"<h1>{_esc(title)}</h1><p class='sub'>hrcd sweep {_esc(directory)} on Ray Tune: "
+    body = f"<h1>{esc(title)}</h1><p class='sub'>hrcd sweep {esc(directory)} on Ray Tune: "
     b = data.budget
     per = f"{b.get('episodes') or 'the default'} episodes"
     if b.get("seconds") is not None:
         per += f" or {b['seconds']} s"
     body += (
-        f"{counted(len(data.configs), 'configuration')}; {_esc(per)} and {b.get('cpus_per_trial')} "
+        f"{counted(len(data.configs), 'configuration')}; {esc(per)} and {b.get('cpus_per_trial')} "
     )
     body += f"CPU per trial{', ASHA' if b.get('asha') else ''}</p>"
     nodes = {o.get("node_id") for o in data.outcomes.values() if o.get("node_id")}
     cards = [
-        _card(f"{done}/{len(data.trials)}", "trials that ran their whole budget"),
-        _card(str(len(nodes)), "Ray nodes that ran them"),
+        card(f"{done}/{len(data.trials)}", "trials that ran their whole budget"),
+        card(str(len(nodes)), "Ray nodes that ran them"),
     ]
     body += '<div class="cards">' + "".join(cards) + "</div>"
     body += "<h2>Per product, configuration and algorithm (Table 7 columns)</h2>"
     body += "<p>Median [inter-quartile range] over seeds, as in a comparison. <i>done</i>: "
     body += "trials that ran their whole budget; ASHA stops the others early.</p>"
     header, rows = sweep_cells(data)
-    body += _table(header, rows)
+    body += table(header, rows)
     body += "<h3>Best configuration</h3><ul>"
-    body += "".join(f"<li>{_esc(best_line(b))}</li>" for b in best_configurations(data.table))
+    body += "".join(f"<li>{esc(best_line(b))}</li>" for b in best_configurations(data.table))
     body += "</ul>"
     failed = failed_trials(data)
     if failed:
-        body += "<h3>Failed trials</h3>" + _table(["trial", "error"], failed)
+        body += "<h3>Failed trials</h3>" + table(["trial", "error"], failed)
     body += "<h2>Learning curves per product (median and IQR over seeds)</h2>"
     for product in products:
         curves: dict[str, list[list[dict[str, float]]]] = {}
@@ -364,7 +306,7 @@ def _sweep_report(directory: Path) -> tuple[str, str]:
                 curves.setdefault(f"{t.config} {t.algo}", []).append(
                     data.run_dir(t.key).read_metrics()
                 )
-        body += _figure(_curves(curves, data.optima[product], product), f"curves of {product}")
+        body += figure(_curves(curves, data.optima[product], product), f"curves of {product}")
     return title, body
 
 
@@ -415,7 +357,7 @@ def _simulated_product(product: Product) -> str:
         body += (
             "<h2>Team sizes</h2><p>The exact optimum with every count of humans and robots up "
             "to this team's (hrcd solve --compare-teams): what a second robot is worth.</p>"
-            + _table(header, rows)
+            + table(header, rows)
         )
     return body
 
@@ -448,22 +390,22 @@ def _uncertainty_section(directory: Path) -> str:
         "<h2>Under uncertainty</h2>"
         f"<p>{int(sim['episodes']):,} episodes with the robot's failures × "
         f"{fmt_num(sim['fail_scale'])} (every strategy on the same draws, seed "
-        f"{_esc(sim.get('seed'))}). J* if nothing fails: "
+        f"{esc(sim.get('seed'))}). J* if nothing fails: "
         f"{fmt_num(sim['deterministic_objective'])}"
         + (f"; exact E[J]*: {exact:.2f}" if isinstance(exact, int | float) else "")
         + ". <i>static</i>: the deterministic optimum as planned, a faulty rest to the human "
         "first; <i>replan</i>: CP-SAT from the state after each failure; <i>optimal</i>: the "
         "exact expected-cost policy; <i>clairvoyant</i>: each draw solved knowing its failures "
         "(a lower bound).</p>"
-        + _table(
+        + table(
             ["strategy", "E[J]", "± 95 %", "p50", "p95", "makespan", "takeover share", "finished"],
             rows,
         )
     )
     if read_sweep(directory) is not None and (directory / SWEEP_FIGURE).exists():
-        body += _png(directory / SWEEP_FIGURE, "E[J] against the failure scale")
+        body += png(directory / SWEEP_FIGURE, "E[J] against the failure scale")
     if (directory / SIMULATION_FIGURE).exists():
-        body += _png(directory / SIMULATION_FIGURE, "histogram of J")
+        body += png(directory / SIMULATION_FIGURE, "histogram of J")
     return body
 
 
@@ -476,6 +418,8 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
         title, body = _sweep_report(directory)
     elif (directory / "result.json").exists():
         title, body = _run_report(directory)
+    elif (directory / POOL_FILE).exists():
+        title, body = many_products_report(directory)
     elif (directory / SIMULATION_FILE).exists():
         sim = read_simulation(directory)
         title, body = f"Under uncertainty — {sim['product'] if sim else ''}", ""
@@ -484,10 +428,11 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
             body = _simulated_product(product)
     else:
         raise ReportError(
-            f"{directory}: not a run (no result.json), comparison (no compare.json), sweep "
-            "(no trials.json) or simulation (no simulation.json) directory"
+            f"{directory}: not a run (no result.json), run on many products (no "
+            "products.json), comparison (no compare.json), sweep (no trials.json) or "
+            "simulation (no simulation.json) directory"
         )
     body += _uncertainty_section(directory)
     path = out or directory / "report.html"
-    write_atomic(path, _page(title, body))
+    write_atomic(path, page(title, body))
     return path

@@ -24,6 +24,7 @@ __all__ = [
     "gantt_chart",
     "learning_curve",
     "objective_histogram",
+    "zero_shot_curve",
 ]
 
 ROLE_COLORS = {"human": "#f2a541", "robot": "#3c8dbc"}
@@ -72,6 +73,32 @@ def learning_curve(
     ax.axhline(optimum, color="tab:red", ls="--", lw=1.5, label=f"J* = {optimum:g} (CP-SAT)")
     ax.set_xlabel("training episode")
     ax.set_ylabel("cost")
+    ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def zero_shot_curve(
+    rows: list[dict[str, float]], held_out: int, path: Path, title: str = ""
+) -> None:
+    """A run on many products: the held-out products' median and worst finished gap to J*
+    (zero-shot) per evaluation, and how many of them finish."""
+    plt = _pyplot()
+    ep = [r["episode"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+
+    def pct(key: str) -> list[float]:  # inf (half or more do not finish) as a gap in the line
+        return [100 * r[key] if math.isfinite(r[key]) else math.nan for r in rows]
+
+    ax.plot(ep, pct("median_gap"), color="tab:blue", lw=2, label="median gap to J*")
+    ax.plot(ep, pct("worst_gap"), color="tab:orange", lw=1.2, label="worst finished gap")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("gap to J* (%)")
+    done = ax.twinx()
+    done.step(ep, [r["finished"] for r in rows], where="post", color="0.5", lw=1, ls=":")
+    done.set_ylim(0, max(1, held_out) * 1.05)
+    done.set_ylabel(f"held-out products finished (of {held_out})", color="0.4")
     ax.set_title(title)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()

@@ -37,7 +37,17 @@ from hrcd.files import LockedError, append_csv_row, hold_lock, write_atomic
 from hrcd.product import Product, ProductError, load_product
 from hrcd.schedule import Plan, ScheduleError, plan_from_json
 
-__all__ = ["METRICS", "RESULT_KEYS", "Rollout", "RunDir", "RunError", "read_json"]
+__all__ = [
+    "METRICS",
+    "POOL_FILE",
+    "RESULT_KEYS",
+    "ZERO_SHOT",
+    "ZERO_SHOT_FILE",
+    "Rollout",
+    "RunDir",
+    "RunError",
+    "read_json",
+]
 
 METRICS = (
     "episode",
@@ -55,6 +65,12 @@ the last evaluation; ``train_deviation``: their mean |cost − J*|; ``plan_objec
 the greedy plan (NaN when its rollout did not finish)."""
 
 _INT_COLUMNS = ("episode", "env_steps")
+
+POOL_FILE = "products.json"
+"""What a run on many products (``hrcd train --products``) trained and evaluated on."""
+ZERO_SHOT_FILE = "zero_shot.csv"
+ZERO_SHOT = ("episode", "wall_seconds", "epsilon", "loss", "finished", "median_gap", "worst_gap")
+"""The columns of a run on many products' zero_shot.csv: one row per evaluation."""
 
 RESULT_KEYS: dict[str, tuple[type, ...]] = {
     "algo": (str,),
