@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 import yaml
 
-from command import hrcd
+from helpers.command import hrcd
 from hrcd import generate, load_product
 from hrcd.generate import with_team
 from hrcd.product import Product, ProductError, parse_product

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-import oracle
+from helpers import oracle
 from hrcd import load_product, manual_plan, solve
 
 FIG10_ROBOT = {"loosen_m6_screws", "loosen_m4_screws"}

@@ -14,7 +14,7 @@ import pytest
 import torch
 import yaml
 
-from command import hrcd
+from helpers.command import hrcd
 from hrcd import generate
 from hrcd.env import VecEnv
 from hrcd.env.features import VIEW_FEATURES

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-import golden
+from helpers import golden
 from hrcd import generate, load_product
 from hrcd.learn import TrainConfig, Trainer, TrainSetup, train
 from hrcd.learn.acting import select_actions
@@ -510,7 +510,7 @@ def test_parse_overrides_reads_json_values_and_names_bad_fields() -> None:
 def test_metrics_rows_equal_the_stored_golden_rows(case: str) -> None:
     """tests/data/golden_metrics.json holds the rows each case's seed gives: the same seed
     must give the very same rows (run in a process whose arithmetic is the same on any
-    x86-64 machine; tests/golden.py says why)."""
+    x86-64 machine; tests/helpers/golden.py says why)."""
     want = json.loads(golden.FILE.read_text())[case]
     got = golden.golden_rows(case)
     assert repr(got["rows"]) == repr(want["rows"])

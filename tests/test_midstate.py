@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import oracle
+from helpers import oracle
 from hrcd import generate, load_product, solve
 from hrcd.midstate import (
     ActiveTask,

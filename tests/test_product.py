@@ -11,7 +11,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fuzzing import _paths
+from helpers.fuzzing import _paths
 from hrcd.product import ProductError, load_product, parse_product
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "ms372p5s_module.yaml"

@@ -24,11 +24,11 @@ import pytest
 import torch
 import yaml
 
-from command import hrcd as run_hrcd
+from helpers.command import hrcd as run_hrcd
+from helpers.procs import alive, descendants
 from hrcd import generate, load_product
 from hrcd.learn.loop import CHECKPOINT_VERSION
 from hrcd.product import MAX_DURATION, ProductError
-from procs import alive, descendants
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
@@ -529,18 +529,19 @@ FUZZ_CASES = {
     "team station HTTP": 60,
     "station OPC UA": 24,
 }
-"""Cases per surface in the suite (``python tests/fuzzing.py --cases 1500`` is the long run)."""
+"""Cases per surface in the suite (the long run: ``python tests/helpers/fuzzing.py --cases
+1500``)."""
 
 
 @pytest.mark.slow
 def test_every_input_surface_fuzzed(
     finished_run: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
-    """Every way into hrcd (tests/fuzzing.py): each case accepted, or refused in one line
+    """Every way into hrcd (tests/helpers/fuzzing.py): each case accepted, or refused in one line
     leaving files and the station's state as they were; never a crash or a hang (fixed
     seed)."""
-    from fuzzing import SURFACES, TEAM_EXAMPLE, checker, fuzz
-    from stations import Station
+    from helpers.fuzzing import SURFACES, TEAM_EXAMPLE, checker, fuzz
+    from helpers.stations import Station
 
     assert set(FUZZ_CASES) == {name for name, _, _ in SURFACES}  # no surface left out
     tmp = tmp_path_factory.mktemp("fuzz")

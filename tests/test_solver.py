@@ -4,7 +4,7 @@ import itertools
 
 import pytest
 
-import oracle
+from helpers import oracle
 from hrcd import generate, make_plan, parse_product, solve
 from hrcd.product import Product
 from hrcd.schedule import ScheduledTask

@@ -16,9 +16,9 @@ from typing import Any
 import httpx
 import pytest
 
+from helpers.stations import Station, chrome, free_port, robot_sim, served
 from hrcd import load_product
 from hrcd.product import Product
-from stations import Station, chrome, free_port, robot_sim, served
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"

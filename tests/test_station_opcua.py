@@ -14,11 +14,11 @@ from typing import Any
 import pytest
 from asyncua import Client, ua
 
+from helpers.stations import ROOT, Station, robot_sim, served
 from hrcd.station.ledger import Ledger
 from hrcd.station.opcua import AGENT, NAMESPACE, STATION, node_id
 from hrcd.station.opcua_client import open_client
 from hrcd.station.sim import SimError, run_sim
-from stations import ROOT, Station, robot_sim, served
 
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
 

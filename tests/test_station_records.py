@@ -14,11 +14,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from command import hrcd
+from helpers.command import hrcd
+from helpers.stations import Station, robot_sim, served
 from hrcd import load_product
 from hrcd.station.ledger import LEDGER_VERSION, Ledger
 from hrcd.station.replay import pack_records
-from stations import Station, robot_sim, served
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"

@@ -12,10 +12,10 @@ from typing import Any
 
 import pytest
 
-from command import hrcd
+from helpers.command import hrcd
+from helpers.stations import Station, chrome, robot_sim, served
 from hrcd import load_product
 from hrcd.product import Product
-from stations import Station, chrome, robot_sim, served
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"

@@ -24,9 +24,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from helpers.procs import descendants, title
 from hrcd.learn.sweep_spec import load_sweep
 from hrcd.runs.sweep import SweepError
-from procs import descendants, title
 
 RAY = Path(sys.executable).parent / "ray"
 NODE_ENV = {

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import oracle
+from helpers import oracle
 from hrcd import load_product, parse_product, solve
 from hrcd.limits import TooLargeError
 from hrcd.midstate import DisassemblyState, StateError, parse_state
@@ -250,7 +250,7 @@ def test_a_bad_team_state_is_one_line(changes: dict[str, Any], message: str) -> 
 
 
 def test_the_team_example_from_a_state_on_the_command_line(tmp_path: Path) -> None:
-    from command import hrcd
+    from helpers.command import hrcd
 
     state = tmp_path / "state.json"
     state.write_text(json.dumps(_team_state()))
@@ -269,7 +269,7 @@ def test_the_team_example_expected_optimum_and_simulation() -> None:
     """The operator and two robots under the module's failure rates: E[J]* between the
     clairvoyant and the static plan's exact E[J]; 20,000 simulated episodes of the optimal
     policy put E[J]* inside their 95 % interval."""
-    from command import hrcd
+    from helpers.command import hrcd
 
     r = hrcd("solve", str(TEAM), "--expected", "--json")
     assert r.returncode == 0, r.stderr
@@ -289,7 +289,7 @@ def test_the_report_of_a_team_simulation_shows_the_team(tmp_path: Path) -> None:
     """``hrcd report`` on ``hrcd simulate --out`` of the team example: the product, the
     optimum with one column (and one Gantt lane) per agent, manual-only against this team,
     every smaller team, and the simulation."""
-    from command import hrcd
+    from helpers.command import hrcd
 
     out = tmp_path / "sim"
     r = hrcd("simulate", str(TEAM), "--episodes", "300", "--out", str(out))

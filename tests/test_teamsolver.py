@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 import yaml
 
-import oracle
+from helpers import oracle
 from hrcd import generate, load_product, parse_product, solve
 from hrcd.product import ProductError
 from hrcd.schedule import ScheduledTask, ScheduleError, ToolChange, make_team_plan, plan_from_json
@@ -226,7 +226,7 @@ def test_zones_keep_their_tasks_apart() -> None:
 def test_a_bad_team_file_is_one_line_naming_the_item(
     change: dict[str, Any], needle: str, tmp_path: Path
 ) -> None:
-    from command import hrcd
+    from helpers.command import hrcd
 
     doc: dict[str, Any] = {
         "name": "bad team",
@@ -253,7 +253,7 @@ def test_a_team_product_round_trips_through_its_file_form() -> None:
 def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
     """validate's and solve's output, the plan JSON and the file form of the examples and
     three generated products, byte for byte as the code before teams gave them."""
-    import pair_golden
+    from helpers import pair_golden
 
     want = json.loads(pair_golden.FILE.read_text())
     got = pair_golden.outputs()
@@ -272,7 +272,7 @@ def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
 def test_the_parts_built_for_the_pair_refuse_a_team_in_one_line_and_write_nothing(
     args: tuple[str, ...], tmp_path: Path
 ) -> None:
-    from command import hrcd
+    from helpers.command import hrcd
 
     r = hrcd(*(a.replace("{tmp}", str(tmp_path)) for a in args))
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
@@ -285,7 +285,7 @@ def test_compare_teams_lists_every_size_and_more_agents_never_cost_more() -> Non
     """--compare-teams on the paper module (copies of its pair) and on the team example (its
     own agents): every composition, 1H+1R at the pair's J*, and J never rises when a team
     gains an agent (the larger team can leave it idle)."""
-    from command import hrcd
+    from helpers.command import hrcd
 
     for path, labels in (
         (ROOT / "examples" / "ms372p5s_module.yaml", ["1H+1R", "1H+2R", "2H+1R", "2H+2R"]),

@@ -381,7 +381,7 @@ def test_the_library_trains_with_a_failure_scale_as_the_command_line(tmp_path: P
     import yaml
 
     import hrcd
-    from command import hrcd as cli
+    from helpers.command import hrcd as cli
 
     product = generate(4, "layered", 2, fail_prob=0.1)
     path = tmp_path / "p.yaml"

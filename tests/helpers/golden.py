@@ -1,7 +1,7 @@
 """The golden metrics rows (tests/data/golden_metrics.json): three short training runs whose
 every row must stay the same while the code around them changes.
 
-    python tests/golden.py [--write]     # prints the rows (or rewrites the file)
+    python tests/helpers/golden.py [--write]   # prints the rows (or rewrites the file)
 
 Bitwise-equal floats across machines need the same arithmetic on each: torch's own kernels
 are vectorized for the CPU at hand (AVX2 or AVX-512) and MKL picks its code path by CPU,
@@ -22,8 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-FILE = Path(__file__).parent / "data" / "golden_metrics.json"
+ROOT = Path(__file__).resolve().parents[2]
+FILE = Path(__file__).parents[1] / "data" / "golden_metrics.json"
 CASES = ("paper-qmix", "paper-dqn", "dag6-qmix-gru-failures")
 ENV = {
     "MKL_CBWR": "COMPATIBLE",

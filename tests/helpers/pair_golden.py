@@ -3,7 +3,7 @@ the plan JSON and the product's file form, for the shipped examples and three ge
 products. A product without a team must give these exactly, whatever teams add; the file
 was written by the code from before teams existed.
 
-    python tests/pair_golden.py [--write]     # prints the outputs (or rewrites the file)
+    python tests/helpers/pair_golden.py [--write]   # prints the outputs (or rewrites the file)
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typing import Any
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-FILE = Path(__file__).parent / "data" / "pair_outputs.json"
+ROOT = Path(__file__).resolve().parents[2]
+FILE = Path(__file__).parents[1] / "data" / "pair_outputs.json"
 GENERATED = ((8, "dag", 3), (12, "layered", 5), (20, "dag", 1))
 
 

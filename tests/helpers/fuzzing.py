@@ -23,7 +23,7 @@ HTTP 2xx), *refused* (exit 2, exactly one line on stderr; HTTP 4xx with a one-li
 that runs past its alarm is *hung*. A refused case must leave everything as it was (no
 file written or changed, the station's state the same): checked, not assumed.
 
-    python tests/fuzzing.py --cases 1000      # prints the table (docs/reliability.md)
+    python tests/helpers/fuzzing.py --cases 1000   # prints the table (docs/reliability.md)
 
 ``tests/test_reliability.py`` runs the same cases under hypothesis with a fixed seed.
 """
@@ -49,7 +49,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = [
     ROOT / "examples" / "ms372p5s_module.yaml",
     ROOT / "examples" / "pack_top_cover.yaml",
@@ -250,7 +250,7 @@ def _alarm(signum: int, frame: Any) -> None:
 def run_cli(args: list[str], seconds: int = 60) -> tuple[int, str, str]:
     """The command line in this process with captured output (``command.hrcd``), given
     ``seconds`` before it counts as hung: (status, stdout, stderr)."""
-    from command import hrcd
+    from helpers.command import hrcd
 
     previous = signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(seconds)
@@ -986,7 +986,7 @@ def fuzz(
 
 
 def main() -> None:
-    from stations import Station
+    from helpers.stations import Station
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument(
@@ -1037,5 +1037,5 @@ def main() -> None:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(ROOT / "src"))
-    sys.path.insert(0, str(Path(__file__).parent))
+    sys.path.insert(0, str(ROOT / "tests"))  # run as a script: the helpers package
     main()
