@@ -250,9 +250,9 @@ def test_a_team_product_round_trips_through_its_file_form() -> None:
 
 
 @pytest.mark.slow
-def test_a_product_without_a_team_gives_what_it_gave_before_teams() -> None:
+def test_a_product_without_a_team_gives_the_stored_pair_outputs() -> None:
     """validate's and solve's output, the plan JSON and the file form of the examples and
-    three generated products, byte for byte as the code before teams gave them."""
+    three generated products, byte for byte as tests/data/pair_outputs.json holds them."""
     from helpers import pair_golden
 
     want = json.loads(pair_golden.FILE.read_text())

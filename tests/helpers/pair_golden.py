@@ -1,7 +1,7 @@
 """The pair's outputs (tests/data/pair_outputs.json): ``validate`` and ``solve`` as printed,
 the plan JSON and the product's file form, for the shipped examples and three generated
-products. A product without a team must give these exactly, whatever teams add; the file
-was written by the code from before teams existed.
+products. A product without a team must give these exactly, whatever teams add (the file
+holds the pair's outputs as they were stored once, by a version without teams).
 
     python tests/helpers/pair_golden.py [--write]   # prints the outputs (or rewrites the file)
 """
