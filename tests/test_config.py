@@ -1,0 +1,98 @@
+"""Training settings: Table 6's defaults, the ε schedule, budgets that grow with the product,
+--set overrides and recipes."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from hrcd import generate, load_product
+from hrcd.learn import TrainConfig, Trainer, TrainSetup
+from hrcd.learn.training import solve_setup
+
+SMALL = generate(4, "layered", 2)
+
+
+def test_epsilon_anneals_linearly() -> None:
+    cfg = TrainConfig(episodes=8, epsilon_anneal_episodes=100)
+    tr = Trainer(SMALL, cfg, solve_setup(SMALL, cfg)[0])
+    tr.episode = 50
+    assert tr.epsilon() == pytest.approx(1.0 + 0.5 * (0.05 - 1.0))
+    tr.episode = 1000
+    assert tr.epsilon() == pytest.approx(0.05)
+
+
+def test_the_default_budget_grows_with_the_product_and_a_given_one_is_kept() -> None:
+    from hrcd.learn.setup import describe_setup
+
+    paper = load_product(Path(__file__).parents[1] / "examples" / "ms372p5s_module.yaml")
+    large = generate(25, "dag", 3)
+    budgets = {}
+    for product in (SMALL, paper, large):
+        setup, plan = solve_setup(product, TrainConfig())
+        budgets[len(product.tasks)] = (
+            setup.episodes,
+            setup.epsilon_anneal_episodes,
+            setup.eval_interval,
+        )
+    # up to 10 tasks the paper module's budget; 25 tasks: 2.5 times it
+    assert budgets == {4: (4000, 2000, 16), 10: (4000, 2000, 16), 25: (10000, 5000, 40)}
+    line = describe_setup(TrainConfig(), setup, plan.makespan, 10, 25)
+    assert "budget 10,000 episodes (25 tasks: 2.5 × the budget of a 10-task product)" in line
+    assert "over 5,000 episodes; evaluated every 40 episodes" in line
+    given = TrainConfig(episodes=600, epsilon_anneal_episodes=300, eval_interval=8)
+    setup = solve_setup(large, given)[0]
+    assert (setup.episodes, setup.epsilon_anneal_episodes, setup.eval_interval) == (600, 300, 8)
+    assert "(25 tasks" not in describe_setup(given, setup, plan.makespan, 10, 25)
+    assert TrainSetup.from_dict(setup.to_dict()) == setup  # as a checkpoint stores it
+    # the trainer runs the setup's budget: 48 episodes, an evaluation every 16
+    cfg = TrainConfig(episodes=48, num_envs=8, eval_interval=16, stop_after_optimal=0)
+    result = Trainer(SMALL, cfg, solve_setup(SMALL, cfg)[0]).run()
+    assert [row["episode"] for row in result.metrics] == [16, 32, 48]
+
+
+def test_config_defaults_follow_table6() -> None:
+    c = TrainConfig()
+    assert (
+        c.batch_size,
+        c.buffer_size,
+        c.hidden_dim,
+        c.mixing_embed_dim,
+        c.hypernet_layers,
+        c.rnn,
+    ) == (32, 500, 64, 32, 1, "lstm")
+    # the documented deviations (docs/learning.md): Table 6 says 5000 episodes, 200 and 5e-4
+    assert (c.target_update_interval, c.lr, c.updates_per_iteration) == (8, 2e-3, 8)
+    assert replace(c, algo="dqn").masked is False and c.masked is True
+
+
+def test_parse_overrides_reads_json_values_and_names_bad_fields() -> None:
+    from hrcd.learn.config import parse_overrides
+
+    got = parse_overrides(["lr=0.002", "rnn=gru", "gamma=null", "shaping=false"])
+    assert got == {"lr": 0.002, "rnn": "gru", "gamma": None, "shaping": False}
+    with pytest.raises(ValueError, match="'epsilon=1'"):
+        parse_overrides(["epsilon=1"])
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        parse_overrides(["lr"])
+
+
+def test_a_recipe_s_fields_give_way_to_overrides_and_not_to_a_policy_s_return() -> None:
+    """``train(recipe=...)`` and ``hrcd train --recipe`` build their config here: the
+    recipe's fields over the base, the caller's overrides over those; the default recipe
+    is the base itself; a fine-tuning run refuses any other."""
+    from hrcd.learn import RECIPES, with_recipe
+
+    base = TrainConfig(seed=3)
+    assert with_recipe(base, "pure-rl", {}) == base
+    assert with_recipe(base, "pure-rl", {}, fine_tuning=True) == base
+    cfg = with_recipe(base, "demonstrations", {"plan_samples": 8})
+    assert cfg.seed == 3 and cfg.plan_samples == 8
+    assert cfg.demonstrations == RECIPES["demonstrations"]["demonstrations"] > 0
+    assert cfg.reward_scale == 100.0 and cfg.timeout_charge and cfg.demonstration_margin > 0
+    with pytest.raises(ValueError, match="from random weights"):
+        with_recipe(base, "demonstrations", {}, fine_tuning=True)
+    with pytest.raises(ValueError, match="no recipe 'dqfd': expected one of pure-rl, demo"):
+        with_recipe(base, "dqfd", {})
