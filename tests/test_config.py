@@ -96,3 +96,22 @@ def test_a_recipe_s_fields_give_way_to_overrides_and_not_to_a_policy_s_return() 
         with_recipe(base, "demonstrations", {}, fine_tuning=True)
     with pytest.raises(ValueError, match="no recipe 'dqfd': expected one of pure-rl, demo"):
         with_recipe(base, "dqfd", {})
+
+
+def test_a_setting_the_run_would_ignore_is_refused(tmp_path: Path) -> None:
+    """policy_average only means something for a run on many products, reward_scale only for
+    a run on one: each is refused where it would be silently ignored."""
+    from helpers.command import hrcd
+    from hrcd.learn.generalist import GeneralistTrainer
+    from hrcd.learn.training import run_config
+
+    with pytest.raises(ValueError, match="policy_average averages the weights"):
+        run_config(overrides={"policy_average": 0.5})
+    assert run_config(overrides={"policy_average": 0.0}).policy_average == 0.0
+    config = TrainConfig(obs="features", mixer="attention", reward_scale=10.0)
+    with pytest.raises(ValueError, match="reward_scale is for a run on one product"):
+        GeneralistTrainer([SMALL], [], config)
+    many = ("train", "--products", "tasks=5-6,count=2", "--out", str(tmp_path / "m"))
+    r = hrcd(*many, "--set", "reward_scale=10")
+    assert r.returncode == 2 and "reward_scale is for a run on one product" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "m").exists()

@@ -65,6 +65,7 @@ from hrcd.schedule import gap
 __all__ = [
     "GENERALIST_EPISODES",
     "GeneralistTrainer",
+    "check_config",
 ]
 
 GENERALIST_EPISODES = 20_000
@@ -85,6 +86,23 @@ class _Member:
     buffer: EpisodeBuffer | None = None
 
 
+def check_config(config: TrainConfig) -> None:
+    """Refuse (``ValueError``) a config a run on many products cannot train, or one with a
+    setting it would ignore."""
+    if config.obs != "features":
+        raise ValueError("a policy for many products needs obs=features")
+    if config.reward_scale is not None:  # a setting the run would otherwise ignore
+        raise ValueError(
+            "a run on many products scales each product's rewards by its own J* "
+            f"(× {REWARD_SCALE:g}); reward_scale is for a run on one product"
+        )
+    if config.algo == "qmix" and config.mixer != "attention":
+        raise ValueError(
+            "the hypernetwork mixer reads one product's fixed-length state: "
+            "use mixer=attention (or algo vdn or iql)"
+        )
+
+
 class GeneralistTrainer(RunLoop):
     """A run on many products (see the module docstring). ``source`` gives product k of
     the stream (k counting on from the first pool), every ``new_every`` episodes;
@@ -102,13 +120,7 @@ class GeneralistTrainer(RunLoop):
         console: Console | None = None,
         members: list[int] | None = None,
     ) -> None:
-        if config.obs != "features":
-            raise ValueError("a policy for many products needs obs=features")
-        if config.algo == "qmix" and config.mixer != "attention":
-            raise ValueError(
-                "the hypernetwork mixer reads one product's fixed-length state: "
-                "use mixer=attention (or algo vdn or iql)"
-            )
+        check_config(config)
         checkpoint = RunDir(run_dir).checkpoint_path if run_dir is not None else None
         sinks = [RowsSink(run_dir / ZERO_SHOT_FILE, ZERO_SHOT)] if run_dir is not None else []
         super().__init__(config, sinks=sinks, checkpoint=checkpoint)

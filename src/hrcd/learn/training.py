@@ -25,7 +25,7 @@ from hrcd.learn.config import (
     run_budget,
     with_recipe,
 )
-from hrcd.learn.generalist import GeneralistTrainer
+from hrcd.learn.generalist import GeneralistTrainer, check_config
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.loop import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Trainer, TrainResult
 from hrcd.learn.policy import (
@@ -81,6 +81,11 @@ def run_config(
     :func:`hrcd.learn.train`, ``hrcd compare`` and sweeps decide their config here."""
     base = TrainConfig() if start is None else fine_tune_config(TrainConfig(), start)
     chosen = dict(overrides or {})
+    if chosen.get("policy_average"):  # a setting the run would otherwise ignore
+        raise ValueError(
+            "policy_average averages the weights a run on many products writes (--products); "
+            "a run on one product keeps its best evaluated policy instead"
+        )
     cfg = with_recipe(base, recipe, chosen, fine_tuning=start is not None)
     if fail_scale is None:
         return cfg
@@ -361,6 +366,7 @@ def train_generalist(
     overrides.setdefault("obs", "features")
     overrides.setdefault("mixer", "attention")
     config = TrainConfig.from_dict(overrides)
+    check_config(config)  # before the directory is made
     run = RunDir(run_dir)
     with run.lock():
         outputs = [run.path / f for f in (POOL_FILE, ZERO_SHOT_FILE, POLICY_FILE)]
