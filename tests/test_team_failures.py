@@ -320,3 +320,53 @@ def test_a_team_beyond_the_programme_gets_a_labelled_a_priori_plan() -> None:
     assert r.method == "a-priori" and r.ci95 is not None and "upper bound" in r.note
     assert r.expected_objective + 3 * r.ci95 >= exact
     assert set(r.first_decisions) == {a.id for a in p.team}
+
+
+def test_a_first_decision_that_changes_tool_names_the_task_it_is_for() -> None:
+    """A robot whose first move is a change of end-effector starts the task that change is
+    for: the first decisions name that task (not "waits"), by the exact programme and by the
+    a-priori plan alike."""
+    from hrcd.uncertain.expected import expected_optimum
+
+    product = parse_product(
+        {
+            "name": "change first",
+            "time_cost": 1.0,
+            "team": [
+                {"id": "op", "kind": "human"},
+                {
+                    "id": "arm",
+                    "kind": "robot",
+                    "tools": ["nutrunner", "gripper"],
+                    "start_tool": "nutrunner",
+                    "tool_change": 1,
+                },
+            ],
+            "tasks": [
+                {
+                    "id": "lift_cover",
+                    "level": 1,
+                    "base_cost": 10,
+                    "human": {"beta": 5, "duration": 6},
+                    "robot": {"alpha": 1, "duration": 2},
+                    "tool": "gripper",
+                },
+                {
+                    "id": "unscrew",
+                    "level": 2,
+                    "base_cost": 2,
+                    "human": {"beta": 1, "duration": 2},
+                    "robot": {"alpha": 1, "duration": 2},
+                    "tool": "nutrunner",
+                },
+            ],
+        }
+    )
+    model = Model(product)
+    dp = ExpectedDP(model)
+    robot = model.agent_ids.index("arm")
+    assert dp.decide(model.initial)[robot] <= -2  # the programme changes tool first
+    exact = expected_optimum(product)
+    assert exact.method == "dp" and exact.first_decisions["arm"] == "lift_cover"
+    apriori = expected_optimum(product, max_states=1)
+    assert apriori.method == "a-priori" and apriori.first_decisions["arm"] == "lift_cover"

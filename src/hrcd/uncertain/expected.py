@@ -22,7 +22,7 @@ from hrcd.product import Product, RoleSpec, Task
 from hrcd.schedule import Plan, ScheduledTask
 from hrcd.solver import solve
 from hrcd.uncertain.dp import DEFAULT_MAX_STATES, ExpectedDP
-from hrcd.uncertain.process import Model
+from hrcd.uncertain.process import IDLE, Model
 from hrcd.uncertain.simulate import run_strategy
 from hrcd.uncertain.strategies import OptimalPolicy, QueuePolicy, run_episode
 
@@ -117,7 +117,7 @@ def expected_optimum(
         deterministic_objective=plan.objective,
         method="dp",
         states=dp.states,
-        first_decisions={aid: _id(model, k) for aid, k in zip(model.agent_ids, first, strict=True)},
+        first_decisions=_first_tasks(model, trace, dict(zip(model.agent_ids, first, strict=True))),
         static_expected=static_value,
         ci95=None,
         nominal=tuple(trace),
@@ -126,9 +126,32 @@ def expected_optimum(
     )
 
 
-def _id(model: Model, k: int) -> str | None:
-    """A decision's task (a tool change is the first step of the robot's next task)."""
-    return model.ids[k] if k >= 0 else None
+def _first_tasks(
+    model: Model, trace: list[ScheduledTask], decisions: dict[str, int] | None = None
+) -> dict[str, str | None]:
+    """What each agent does first: the task it starts at step 0, or the one a tool change
+    at step 0 is the first step of (None: it waits). ``decisions`` are the policy's at the
+    start (a task index, IDLE, or a tool change); without them the nominal ``trace`` says."""
+    out: dict[str, str | None] = {}
+    for aid in model.agent_ids:
+        mine = sorted((e for e in trace if e.who == aid), key=lambda e: e.start)
+        first = mine[0] if mine else None
+        k = None if decisions is None else decisions[aid]
+        if k is not None:
+            if k >= 0:
+                out[aid] = model.ids[k]
+            else:  # waits, or changes tool for its next task
+                out[aid] = None if k == IDLE or first is None else first.task
+            continue
+        agent = model.product.agent(aid)
+        changes_first = (
+            first is not None
+            and agent.kind == "robot"
+            and model.product.task(first.task).tool not in (None, agent.start_tool)
+            and first.start == agent.tool_change
+        )
+        out[aid] = first.task if first and (first.start == 0 or changes_first) else None
+    return out
 
 
 def _departures(plan: Plan, trace: list[ScheduledTask]) -> tuple[Departure, ...]:
@@ -189,10 +212,7 @@ def _a_priori(
     mean, ci, best = min(results, key=lambda x: x[0])
     trace: list[ScheduledTask] = []
     run_episode(model, QueuePolicy.of_plan(model, best), model.never_fails(), trace)
-    first = {
-        aid: next((e.task for e in trace if e.who == aid and e.start == 0), None)
-        for aid in model.agent_ids
-    }
+    first = _first_tasks(model, trace)
     return ExpectedResult(
         product=model.product.name,
         fail_scale=fail_scale,
