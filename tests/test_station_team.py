@@ -186,8 +186,14 @@ def test_one_simulator_per_agent_finish_the_team_pack_together(team_station: Sta
         )
         for agent in ("operator", "nutrunner_arm", "gripper_arm")
     ]
-    try:
-        outs = [p.communicate(timeout=240) for p in procs]
+    try:  # one that stops with an error fails the test at once, with what it said
+        deadline = time.monotonic() + 240
+        while any(p.poll() is None for p in procs):
+            failed = [p for p in procs if p.poll() not in (None, 0)]
+            assert not failed, failed[0].communicate()[1]
+            assert time.monotonic() < deadline, "the simulators did not finish in 240 s"
+            time.sleep(0.1)
+        outs = [p.communicate() for p in procs]
     finally:
         for p in procs:
             p.kill()

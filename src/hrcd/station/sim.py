@@ -28,14 +28,31 @@ import numpy as np
 
 from hrcd.product import Product, parse_product, scale_failures
 
-__all__ = ["BehindError", "Link", "SimError", "SimResult", "connect", "refused", "run_sim"]
+__all__ = [
+    "BehindError",
+    "Link",
+    "RefusedError",
+    "SimError",
+    "SimResult",
+    "connect",
+    "refused",
+    "run_sim",
+]
+
+MAX_RACES = 100
+"""Starts in a row another simulator's event may overtake before the simulator gives up."""
 
 
 class SimError(RuntimeError):
     """The station refused something the simulator did, or cannot be reached (one line)."""
 
 
-class BehindError(SimError):
+class RefusedError(SimError):
+    """The station refused an event as not fitting its state (HTTP 409, OPC UA
+    BadInvalidState)."""
+
+
+class BehindError(RefusedError):
     """Another simulator's event moved the station's clock past this one's."""
 
     def __init__(self, message: str, station_time: int) -> None:
@@ -77,11 +94,11 @@ class Link(Protocol):
     def close(self) -> None: ...
 
 
-def refused(message: str) -> SimError:
+def refused(message: str) -> RefusedError:
     """The error for a refused event's message (a :class:`BehindError` where it says the
     station's clock has moved on)."""
     behind = BEHIND.search(message)
-    return BehindError(message, int(behind.group(1))) if behind else SimError(message)
+    return BehindError(message, int(behind.group(1))) if behind else RefusedError(message)
 
 
 class _Http:
@@ -209,6 +226,7 @@ def _loop(
     rng = np.random.default_rng(seed)
     humans = any(product.agent(a).kind == "human" for a in mine)
     jobs: dict[str, _Job] = {}
+    races = 0
     state = client.state()
     clock = int(state["time"])
     events = failures = 0
@@ -222,7 +240,17 @@ def _loop(
                 continue
             start = {"agent": who, "task": nxt["task"], "event": "start"}
             faulty_before = {f["task"]: f["screws_left"] for f in state["faulty"]}
-            state, clock = _post_at(client, start, clock)
+            try:
+                state, clock = _post_at(client, start, clock)
+            except RefusedError:
+                # another simulator's event came between /api/next and this start and the
+                # replan moved the task (or its zone): ask again, from the new state
+                races += 1
+                if len(mine) == len(product.team) or races > MAX_RACES:
+                    raise
+                state = client.state()
+                continue
+            races = 0
             events += 1
             left = next(a["left"] for a in state["active"] if (a.get("agent") or a["role"]) == who)
             if station is not None:  # the real cell's time, not the station's plan
