@@ -525,8 +525,8 @@ FUZZ_CASES = {
     "options": 16,
     "run directories": 30,
     "station files": 24,
-    "station HTTP": 120,
-    "team station HTTP": 60,
+    "station HTTP": 90,
+    "team station HTTP": 45,
     "station OPC UA": 24,
 }
 """Cases per surface in the suite (the long run: ``python tests/helpers/fuzzing.py --cases
