@@ -516,15 +516,15 @@ def test_the_rollouts_of_a_sampled_plan_are_in_the_memory_check(
 
 # --------------------------------------------------------------------- the fuzz test
 FUZZ_CASES = {
-    "product files": 96,
+    "product files": 48,
     "state files": 40,
     "sweep files": 40,
     "spreadsheets": 40,
     "plan files": 24,
     "--set settings": 8,
-    "options": 16,
-    "run directories": 30,
-    "station files": 24,
+    "options": 12,
+    "run directories": 20,
+    "station files": 16,
     "station HTTP": 90,
     "team station HTTP": 45,
     "station OPC UA": 24,

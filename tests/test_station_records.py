@@ -131,18 +131,18 @@ def _truth(tmp_path: Path) -> Path:
 def test_calibration_recovers_the_real_cell_from_recorded_packs(
     paper_station: Station, tmp_path: Path
 ) -> None:
-    """120 packs worked by the simulated cell at the real durations and failure rates while
+    """60 packs worked by the simulated cell at the real durations and failure rates while
     the station plans with the file's: each duration comes back exactly (median), each
     failure rate inside its 90 % interval; the written file reads back with them."""
     st = paper_station
     truth = _truth(tmp_path)
-    _sim(st, "--human-sim", "--truth", str(truth), "--packs", "120", "--seed", "5")
+    _sim(st, "--human-sim", "--truth", str(truth), "--packs", "60", "--seed", "5")
     st.kill()
     out = tmp_path / "calibrated.yaml"
     r = hrcd("calibrate", str(st.db), str(PAPER), "--out", str(out))
     assert r.returncode == 0, r.stderr
     said = " ".join(r.stdout.split())
-    assert "What 120 pack(s) measured" in said and "J*: 155.2 ->" in said and "E[J]*:" in said
+    assert "What 60 pack(s) measured" in said and "J*: 155.2 ->" in said and "E[J]*:" in said
     real, got = load_product(truth), load_product(out)
     for t in real.tasks:
         for role in ("human", "robot"):

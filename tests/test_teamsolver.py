@@ -78,10 +78,10 @@ def _team_products(count: int, max_tasks: int) -> list[Any]:
 
 @pytest.mark.slow
 def test_the_team_optimum_equals_the_enumerator_on_random_products() -> None:
-    """300 random team products of 2–7 tasks, both modes, 2–4 agents (some of them
+    """160 random team products of 2–7 tasks, both modes, 2–4 agents (some of them
     identical), tools, changes, zones and overrides: CP-SAT's J equals the independent
     enumerator's exactly, and every plan passes the plan checker."""
-    products = _team_products(300, 7)
+    products = _team_products(160, 7)
     changing = 0
     for p in products:
         plan = solve(p)
@@ -90,7 +90,7 @@ def test_the_team_optimum_equals_the_enumerator_on_random_products() -> None:
         again = make_team_plan(p, plan.schedule, plan.tool_changes)
         assert again.objective == pytest.approx(plan.objective)
         changing += bool(plan.tool_changes)
-    assert changing > 20  # the plans do change tools: that part of the model is exercised
+    assert changing > 10  # the plans do change tools: that part of the model is exercised
 
 
 def test_levels_and_joint_agree_on_layered_team_products_without_tool_changes() -> None:

@@ -40,6 +40,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -1012,24 +1013,26 @@ def main() -> None:
                 work.mkdir(exist_ok=True)
                 n = max(1, round(args.cases * share))
                 check = checker(name, work, run, station, team_station)
+                began = time.perf_counter()
                 counts, found = fuzz(name, strategy, n, check)
-                rows.append((name, counts))
+                rows.append((name, counts, time.perf_counter() - began))
                 crashes += found
         finally:
             station.kill(signal.SIGTERM)
             team_station.kill(signal.SIGTERM)
-    print(f"| {'surface':<16} | cases | refused | accepted | crashed | hung |")
-    print(f"|{'-' * 18}|------:|--------:|---------:|--------:|-----:|")
+    print(f"| {'surface':<17} | cases | refused | accepted | crashed | hung | seconds |")
+    print(f"|{'-' * 19}|------:|--------:|---------:|--------:|-----:|--------:|")
     total: Counter[str] = Counter()
-    for name, c in rows:
+    for name, c, seconds in rows:
         total.update(c)
         print(
-            f"| {name:<16} | {sum(c.values()):>5} | {c['refused']:>7} | {c['accepted']:>8} "
-            f"| {c['crashed']:>7} | {c['hung']:>4} |"
+            f"| {name:<17} | {sum(c.values()):>5} | {c['refused']:>7} | {c['accepted']:>8} "
+            f"| {c['crashed']:>7} | {c['hung']:>4} | {seconds:>7.1f} |"
         )
     print(
-        f"| {'all':<16} | {sum(total.values()):>5} | {total['refused']:>7} | "
-        f"{total['accepted']:>8} | {total['crashed']:>7} | {total['hung']:>4} |"
+        f"| {'all':<17} | {sum(total.values()):>5} | {total['refused']:>7} | "
+        f"{total['accepted']:>8} | {total['crashed']:>7} | {total['hung']:>4} | "
+        f"{sum(r[2] for r in rows):>7.1f} |"
     )
     for c in crashes[:20]:
         print("CRASH", c)
