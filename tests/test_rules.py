@@ -10,36 +10,39 @@ import pytest
 from hrcd import generate, solve
 from hrcd.env import env_optimum, make_env
 from hrcd.env.core import DONE, Core
-from hrcd.env.optimum import JOINT
+from hrcd.env.optimum import joint_actions
+from hrcd.generate import with_team
 from hrcd.product import Product
 
 
 def reachable(product: Product, fail_at: np.ndarray) -> tuple[dict[bytes, list[bytes]], set[bytes]]:  # type: ignore[type-arg]
-    """The graph of all states reachable under every allowed joint action."""
+    """The graph of all states reachable under every allowed joint action (``fail_at``: per
+    robot and task, the unit each robot fails on)."""
     batch = 32
-    core = Core(product, batch * 16, deterministic=False, max_steps=10**9)
     root = Core(product, 1, deterministic=False)
+    joint = joint_actions(root.n_agents)
+    J = len(joint)
+    core = Core(product, batch * J, deterministic=False, max_steps=10**9)
     root.reset(np.array([0]), [np.random.default_rng(0)])
-    root.fail_at[0] = fail_at
+    root.fail_at[0] = fail_at.reshape(root.fail_at.shape[1:])
     kw = core.key_width
     start = root.S[0].copy()
     rows = {start[:kw].tobytes(): start}
     edges: dict[bytes, list[bytes]] = {}
     terminal: set[bytes] = set()
     frontier = [start[:kw].tobytes()]
-    actions = np.tile(JOINT, (batch, 1))
+    actions = np.tile(joint, (batch, 1))
     while frontier:
         chunk, frontier = frontier[:batch], frontier[batch:]
         for i in range(batch):
-            core.S[i * 16 : (i + 1) * 16] = rows[chunk[min(i, len(chunk) - 1)]]
+            core.S[i * J : (i + 1) * J] = rows[chunk[min(i, len(chunk) - 1)]]
         core.S[:, -1] = 0
         mask = core.avail_actions()
-        slots = np.arange(len(actions))
-        valid = mask[slots, 0, actions[:, 0]] & mask[slots, 1, actions[:, 1]]
+        valid = np.take_along_axis(mask, actions[..., None], axis=-1)[..., 0].all(axis=1)
         out = core.step(actions)
         for i, key in enumerate(chunk):
             succ = edges.setdefault(key, [])
-            for s in range(i * 16, (i + 1) * 16):
+            for s in range(i * J, (i + 1) * J):
                 if not valid[s]:
                     continue
                 ck = core.S[s, :kw].tobytes()
@@ -73,15 +76,50 @@ def small_products() -> list[Product]:
     return out
 
 
-@pytest.mark.parametrize("product", small_products(), ids=lambda p: p.name)
+def small_team_products() -> list[Product]:
+    """Teams of 3 on 3-task products and of 4 on a 2-task one: failures, tools, a tool
+    change, zones."""
+    out = []
+    for seed in range(3):
+        base = generate(
+            3 - seed // 2,
+            "layered" if seed % 2 else "dag",
+            700 + seed,
+            fail_prob=0.5,
+            max_duration=2,
+            single_role_share=0.3,
+        )
+        humans, robots = ((1, 2), (2, 1), (2, 2))[seed]
+        out.append(with_team(base, humans, robots, seed=seed, tool_change=1, zones=1))
+    return out
+
+
+@pytest.mark.parametrize(
+    "product", small_products() + small_team_products(), ids=lambda p: p.source
+)
 def test_no_reachable_deadlock(product: Product) -> None:
-    """From every reachable state, for every way the robot's attempts can fail (each screw;
+    """From every reachable state, for every way the robots' attempts can fail (each screw;
     a task without screws as a whole), the episode can still finish (every state reaches a
-    terminal state)."""
-    choices = [range(t.units + 1) if t.may_fail else [t.units] for t in product.tasks]
+    terminal state). Robots draw one number per screw (hrcd.env.core), so robots with one
+    failure probability fail on the same screw: one choice per task covers them all. In a
+    team the choices are the first screw and never (a later screw only changes how much is
+    left), for time."""
+    robots = [a for a in product.team if a.kind == "robot"]
+    fails = [
+        [(s := product.spec_of(t, r)) is not None and s.fail_prob > 0 for t in product.tasks]
+        for r in robots
+    ]
+    choices = [
+        ([0, t.units] if not product.is_pair else range(t.units + 1))
+        if any(f[k] for f in fails)
+        else [t.units]
+        for k, t in enumerate(product.tasks)
+    ]
     total = 0
-    for fail_at in itertools.product(*choices):
-        edges, terminal = reachable(product, np.array(fail_at))
+    for chosen in itertools.product(*choices):
+        units = [t.units for t in product.tasks]
+        fail_at = np.array([[c if f[k] else units[k] for k, c in enumerate(chosen)] for f in fails])
+        edges, terminal = reachable(product, fail_at)
         assert terminal, "no terminal state reachable"
         reverse: dict[bytes, list[bytes]] = {}
         for a, bs in edges.items():

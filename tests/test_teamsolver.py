@@ -262,25 +262,6 @@ def test_a_product_without_a_team_gives_the_stored_pair_outputs() -> None:
         assert got[name] == want[name], name
 
 
-@pytest.mark.parametrize(
-    "args",
-    [
-        ("train", str(TEAM), "--out", "{tmp}/run"),
-        ("render", str(TEAM), "--out", "{tmp}/grid.png"),
-    ],
-)
-def test_the_parts_built_for_the_pair_refuse_a_team_in_one_line_and_write_nothing(
-    args: tuple[str, ...], tmp_path: Path
-) -> None:
-    from helpers.command import hrcd
-
-    r = hrcd(*(a.replace("{tmp}", str(tmp_path)) for a in args))
-    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-    assert "built for the human-robot pair only so far" in r.stderr
-    assert "a team of 1 human(s) and 2 robot(s)" in r.stderr
-    assert list(tmp_path.iterdir()) == []
-
-
 def test_compare_teams_lists_every_size_and_more_agents_never_cost_more() -> None:
     """--compare-teams on the paper module (copies of its pair) and on the team example (its
     own agents): every composition, 1H+1R at the pair's J*, and J never rises when a team

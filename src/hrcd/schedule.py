@@ -34,6 +34,7 @@ __all__ = [
     "required_changes",
     "rest_plan",
     "retime",
+    "retime_team",
 ]
 
 
@@ -379,6 +380,41 @@ def retime(product: Product, orders: Mapping[Role, Sequence[str]]) -> Plan:
             heads = ", ".join(f"{r}: '{queues[r][0]}'" for r in ROLES if queues[r])
             raise ScheduleError(f"the task orders wait on each other ({heads})")
     return make_plan(product, out)
+
+
+def retime_team(product: Product, starts: Sequence[tuple[str, str]]) -> Plan:
+    """The earliest-start schedule of a team product's tasks, taken in the order ``starts``
+    lists them as (task, agent): each starts once its agent is free (and, for a robot, has
+    changed to the task's tool where it must), its predecessors have ended and the last
+    task of its zone so far has ended. With one task order per agent and per zone this is
+    the best schedule keeping those orders. Used to strip walking time from a team's
+    learned rollout; the changes sit right before their tasks."""
+    if sorted(t for t, _ in starts) != sorted(t.id for t in product.tasks):
+        raise ScheduleError("the task orders must list every task exactly once")
+    team = {a.id: a for a in product.team}
+    free = dict.fromkeys(team, 0)
+    mounted = {a.id: a.start_tool for a in product.team}
+    zone_free: dict[str, int] = {}
+    end: dict[str, int] = {}
+    out: list[ScheduledTask] = []
+    for task_id, agent_id in starts:
+        task, agent = product.task(task_id), team[agent_id]
+        spec = product.spec_of(task, agent)
+        if spec is None:
+            raise ScheduleError(f"task '{task_id}': {agent_id} cannot do it")
+        missing = [p for p in task.after if p not in end]
+        if missing:
+            raise ScheduleError(f"task '{task_id}' is listed before '{missing[0]}' it needs")
+        ready = free[agent_id]
+        if agent.kind == "robot" and task.tool is not None and task.tool != mounted[agent_id]:
+            ready += agent.tool_change
+            mounted[agent_id] = task.tool
+        start = max([ready, zone_free.get(task.zone or "", 0), *(end[p] for p in task.after)])
+        end[task_id] = free[agent_id] = start + spec.duration
+        if task.zone is not None:
+            zone_free[task.zone] = end[task_id]
+        out.append(ScheduledTask(task_id, agent.kind, start, end[task_id], agent_id))
+    return make_team_plan(product, out)
 
 
 def manual_plan(product: Product) -> Plan:

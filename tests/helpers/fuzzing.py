@@ -313,10 +313,7 @@ def check_product(text: str, tmp: Path) -> str:
     assert len(outcomes) == 1, (text[:500], outcomes)  # the file is good or bad for both
     outcome = outcomes.pop()
     rendered = unchanged(["render", str(path)], tmp)
-    if rendered != outcome:  # the grid world takes the pair only: a good team file is refused
-        from hrcd import load_product
-
-        assert outcome == "accepted" and not load_product(path).is_pair, (text[:500], rendered)
+    assert rendered == outcome, (text[:500], rendered)  # the grid world takes every product
     return outcome
 
 

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import Core
+from hrcd.env.core import HUMAN, ROBOT, Core
 from hrcd.env.kernels import compile_kernels
 from hrcd.env.state import FIELDS
 
@@ -87,27 +87,29 @@ def tables_of(core: Core) -> Tables:
         else np.zeros(1, dtype=np.int64)
     )
     b = np.ascontiguousarray
+    # the kernels' leave rule is the pair's: a table per (me, task) of what the other does
+    can_fail = np.broadcast_to(core.can_fail[0], (core.n,))
     return Tables(
         off=np.array([core.state_layout.offset[f.name] for f in FIELDS], dtype=np.int64),
         can_do=b(core.can_do),
         cost=b(core.cost, dtype=np.float64),
         dur=b(core.dur),
         units=b(core.units),
-        verify=b(core.verify),
-        verify_cost=b(core.verify_cost, dtype=np.float64),
-        can_fail=b(np.broadcast_to(core.can_fail, (core.n,))),
+        verify=b(core.verify[HUMAN]),
+        verify_cost=b(core.verify_cost[HUMAN], dtype=np.float64),
+        can_fail=b(can_fail),
         pred_ptr=ptr,
         pred_idx=idx,
         row_of=b(core.row_of),
-        fail_dur=b(core.fail_dur, dtype=np.int64),
+        fail_dur=b(core.fail_dur[0], dtype=np.int64),
         fail_share=b(core.fail_share, dtype=np.float64),
         cell_task=b(lay.cell_task),
         pad_task=b(core.pad_task),
         pad_base=b(core.pad_base),
         view_offsets=b(core.view, dtype=np.int64),
-        keep_human=b(core._keep_human),
-        alone_pending=b(core._alone_pending),
-        alone_faulty=b(core._alone_faulty),
+        keep_human=b(np.stack([can_fail, np.zeros(core.n, dtype=bool)])),
+        alone_pending=b(np.stack([core.can_do[ROBOT] & ~can_fail, core.can_do[HUMAN]])),
+        alone_faulty=b(np.stack([np.zeros(core.n, dtype=bool), np.ones(core.n, dtype=bool)])),
         min_cost=b(core._min_cost, dtype=np.float64),
         min_dur=b(core._min_dur, dtype=np.int64),
         topo=b(core._topo, dtype=np.int64),

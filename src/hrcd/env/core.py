@@ -22,7 +22,7 @@ import numpy.typing as npt
 from hrcd.env.features import view_features
 from hrcd.env.layout import Layout
 from hrcd.env.state import TASK_STATES, GlobalLayout, StateLayout
-from hrcd.product import Product
+from hrcd.product import ROLES, Product
 
 __all__ = ["ACTIONS", "Core", "StepOut"]
 
@@ -62,7 +62,7 @@ class StepOut:
     terminated: BoolArray
     truncated: BoolArray
     invalid: BoolArray
-    """(B, 2): the agent's action was not available (treated as stay, penalised)."""
+    """(B, A): the agent's action was not available (treated as stay, penalised)."""
 
 
 class Core:
@@ -90,36 +90,78 @@ class Core:
         self.invalid_penalty = invalid_penalty
         tasks = product.tasks
 
-        # static task tables, indexed [role, task]
-        self.can_do = np.array([[t.spec(r) is not None for t in tasks] for r in ("human", "robot")])
-        self.cost = np.array(
-            [[(s.cost if (s := t.spec(r)) else 0.0) for t in tasks] for r in ("human", "robot")]
-        )
-        self.dur = np.array(
-            [[(s.duration if (s := t.spec(r)) else 1) for t in tasks] for r in ("human", "robot")],
-            dtype=np.int64,
-        )
+        # the team: agent a is product.team[a]; the pair is (human, robot), so HUMAN and
+        # ROBOT index it as they always did
+        team = product.team
+        self.agent_ids = tuple(a.id for a in team)
+        self.n_agents = A = len(team)
+        self.is_human = np.array([a.kind == "human" for a in team])
+        self.humans = np.nonzero(self.is_human)[0]
+        self.robots = np.nonzero(~self.is_human)[0]
+        self.robot_of = np.full(A, -1, dtype=np.int64)  # robot a's index among the robots
+        self.robot_of[self.robots] = np.arange(len(self.robots))
+        self.with_team = not product.is_pair
+        """Whether what an agent sees says who it is (its kind, the tool changes it would
+        need); the pair's observation is the paper's."""
+
+        # static task tables, indexed [agent, task]
+        specs = [[product.spec_of(t, a) for t in tasks] for a in team]
+        self.can_do = np.array([[s is not None for s in row] for row in specs])
+        self.cost = np.array([[(s.cost if s else 0.0) for s in row] for row in specs])
+        self.dur = np.array([[(s.duration if s else 1) for s in row] for row in specs], np.int64)
         self.screws = np.array([t.screws for t in tasks], dtype=np.int64)
         # what a robot attempt can fail on: each screw, or a task without screws as a whole
         self.units = np.array([t.units for t in tasks], dtype=np.int64)
-        # a faulty task's human verification (steps, cost) before completing it
-        self.verify = np.array([t.human.verify if t.human else 0 for t in tasks], dtype=np.int64)
-        self.verify_cost = np.array([t.human.verify_cost if t.human else 0.0 for t in tasks])
-        self.fail_prob = np.array([t.robot.fail_prob if t.robot else 0.0 for t in tasks])
+        # a faulty task's verification by a human (steps, cost) before completing it
+        self.verify = np.array([[(s.verify if s else 0) for s in row] for row in specs], np.int64)
+        self.verify_cost = np.array([[(s.verify_cost if s else 0.0) for s in row] for row in specs])
+        # [robot, task]: each robot's chance to fail one unit, and whether it can
+        self.fail_prob = np.array(
+            [[(s.fail_prob if s else 0.0) for s in specs[a]] for a in self.robots]
+        ).reshape(len(self.robots), n)
         self.can_fail = (self.fail_prob > 0) & (not deterministic)
+        self.can_fail_agent = np.zeros((A, n), dtype=bool)
+        self.can_fail_agent[self.robots] = self.can_fail
         self.pred = np.zeros((n, n), dtype=np.float32)  # pred[j, i] = 1: j precedes i
         for i, ps in enumerate(product.predecessors):
             self.pred[list(ps), i] = 1.0
         self.n_pred = self.pred.sum(axis=0)
         self.row_of, self.col_of = lay.task_row, lay.task_col
         self.max_screws = int(self.units.max())
-        # the robot's duration and cost share when it fails on unit f (0-based), per task
-        screw = np.arange(self.max_screws)[None, :]
-        per = self.units[:, None]
-        self.fail_dur = np.maximum(1, -(-(screw + 1) * self.dur[ROBOT][:, None] // per))
-        self.fail_share = (screw + 1) / per
-        self._can_fail_screw = (screw < per) & self.can_fail[:, None]
-        worst = self.dur.max(axis=0) + np.where(self.can_fail, self.dur[HUMAN] + self.verify, 0)
+        # each robot's duration and cost share when it fails on unit f (0-based), per task
+        screw = np.arange(self.max_screws)[None, None, :]
+        per = self.units[None, :, None]
+        robot_dur = self.dur[self.robots][:, :, None]
+        self.fail_dur = np.maximum(1, -(-(screw + 1) * robot_dur // per))
+        self.fail_share = (screw[0] + 1) / per[0]
+        self._can_fail_screw = (screw < per) & self.can_fail[:, :, None]
+        # end-effectors: the product's tools, each task's, what each agent carries and mounts
+        self.tools = tuple(sorted({x for a in team for x in a.tools}))
+        self.tooled = bool(self.tools)
+        tool_index = {x: i for i, x in enumerate(self.tools)}
+        self.task_tool = np.array(
+            [tool_index[t.tool] if t.tool else -1 for t in tasks], dtype=np.int64
+        )
+        self.start_tool = np.array(
+            [tool_index[a.start_tool] if a.start_tool else -1 for a in team], dtype=np.int64
+        )
+        self.change_steps = np.array([a.tool_change for a in team], dtype=np.int64)
+        self.change_cost = np.array([a.tool_change_cost for a in team])
+        zones = sorted({t.zone for t in tasks if t.zone})
+        self.zoned = bool(zones)
+        self.task_zone = np.array(
+            [zones.index(t.zone) if t.zone else -1 for t in tasks], dtype=np.int64
+        )
+        self._same_zone = (self.task_zone[:, None] == self.task_zone[None, :]) & (
+            self.task_zone[:, None] >= 0
+        )
+        worst = self.dur.max(axis=0) + np.where(
+            self.can_fail.any(axis=0),
+            (self.dur + self.verify)[self.humans].max(axis=0, initial=0),
+            0,
+        )
+        if self.tooled:
+            worst = worst + np.where(self.task_tool >= 0, self.change_steps.max(), 0)
         self.max_steps = max_steps or int(2 * (worst.sum() + lay.height * lay.width))
 
         # observation geometry: the grid padded by one "outside" cell on each side
@@ -134,29 +176,32 @@ class Core:
         self.view = np.array([dr * self.pad_w + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
 
         # the state: one int row per env (hrcd.env.state); the named arrays are views into it
-        self.state_layout = StateLayout(n)
+        self.state_layout = StateLayout(n, A, len(self.robots), self.tooled)
         self.S = np.zeros((B, self.state_layout.row_width), dtype=np.int64)
         v = self.state_layout.views(self.S)
         self.status, self.worker = v["status"], v["worker"]
-        self.fail_at, self.remaining = v["fail_at"], v["remaining"]
+        self.fail_at = v["fail_at"].reshape(B, len(self.robots), n)
+        self.remaining = v["remaining"]
         self.row, self.col, self.busy = v["row"], v["col"], v["busy"]
-        self.job, self.job_fails = v["job"], v["job_fails"]
+        self.job, self.job_fails, self.tool = v["job"], v["job_fails"], v["tool"]
         self.last_action, self.t = v["last_action"], v["t"][:, 0]
         self.started_by, self.start_t = v["started_by"], v["start_t"]
         self.key_width = self.state_layout.key_width
 
         # per task, what each agent sees of it besides its status (view_features); kept even
         # without task_view, empty, so the compiled kernels take one type
-        self.view_table = view_features(product) if task_view else np.zeros((2, n, 0), np.float32)
+        self.view_table = view_features(product) if task_view else np.zeros((A, n, 0), np.float32)
+        self.team_size = (len(ROLES) + VIEW_CELLS) * self.with_team
         self.obs_size = (
             VIEW_CELLS * CELL_FEATURES
             + 1
-            + 2 * agent_id
+            + A * agent_id
             + len(ACTIONS) * last_action
             + VIEW_CELLS * int(self.view_table.shape[2])
+            + self.team_size
         )
-        # offsets of each agent's 9 viewed cells in a flat (B, 2, obs_size) buffer
-        self._obs_base = (np.arange(B * 2) * self.obs_size)[:, None] + np.arange(
+        # offsets of each agent's 9 viewed cells in a flat (B, A, obs_size) buffer
+        self._obs_base = (np.arange(B * A) * self.obs_size)[:, None] + np.arange(
             VIEW_CELLS
         ) * CELL_FEATURES
         # cost-to-go bound tables
@@ -164,12 +209,8 @@ class Core:
         self._min_dur = np.where(self.can_do, self.dur, np.iinfo(np.int64).max).min(axis=0)
         self._topo = np.argsort(self.row_of, kind="stable")
         self._pred_idx = [np.nonzero(self.pred[:, k])[0] for k in range(n)]
-        # leave rule tables, indexed [me, task] (me = the agent that would move down)
-        self._other = np.array([ROBOT, HUMAN])
-        self._keep_human = np.stack([self.can_fail, np.zeros(n, dtype=bool)])
-        self._alone_pending = np.stack([self.can_do[ROBOT] & ~self.can_fail, self.can_do[HUMAN]])
-        self._alone_faulty = np.stack([np.zeros(n, dtype=bool), np.ones(n, dtype=bool)])
-        self.global_layout = GlobalLayout(n)
+        self._others = ~np.eye(A, dtype=bool)  # [me, other]
+        self.global_layout = GlobalLayout(n, A)
         self.state_size = self.global_layout.size
 
     # ----------------------------------------------------------------------------- reset
@@ -180,15 +221,18 @@ class Core:
         self.job[envs] = -1
         self.last_action[envs] = STAY  # "no previous action" reads as stay
         self.started_by[envs] = -1
+        if self.tooled:
+            self.tool[envs] = self.start_tool
         lay = self.layout
         self.row[envs] = lay.start_row
         self.col[envs] = lay.start_col
         if self.can_fail.any():
-            # the first unit (0-based) the robot would fail on; units = never. Each env
-            # draws from its own generator, the comparisons run on all of them at once.
+            # the first unit (0-based) each robot would fail on; units = never. Each env
+            # draws from its own generator, one number per unit that every robot compares
+            # with its own probability; the comparisons run on all envs at once.
             u = np.stack([rng.random((self.n, self.max_screws)) for rng in rngs])
-            fails = (u < self.fail_prob[None, :, None]) & self._can_fail_screw[None]
-            self.fail_at[envs] = np.where(fails.any(axis=2), fails.argmax(axis=2), self.units)
+            fails = (u[:, None] < self.fail_prob[None, :, :, None]) & self._can_fail_screw[None]
+            self.fail_at[envs] = np.where(fails.any(axis=3), fails.argmax(axis=3), self.units)
         else:
             self.fail_at[envs] = self.units
 
@@ -209,48 +253,69 @@ class Core:
         done = (self.status == DONE).astype(np.float32)
         return np.asarray(done @ self.pred >= self.n_pred)
 
+    def zone_busy(self) -> BoolArray:
+        """(B, n): another task of the task's zone is in progress."""
+        active = (self.status == ACTIVE).astype(np.float32)
+        return np.asarray(active @ self._same_zone.astype(np.float32) > 0)
+
     def startable(self, preds_done: BoolArray | None = None) -> BoolArray:
-        """(B, 2, n): the task is available to that agent right now."""
+        """(B, A, n): the task is available to that agent right now."""
         pd = self.preds_done() if preds_done is None else preds_done
         pending = (self.status == PENDING) & pd
         out = pending[:, None, :] & self.can_do[None, :, :]
-        out[:, HUMAN] |= self.status == FAULTY
+        out[:, self.humans] |= (self.status == FAULTY)[:, None, :]
+        if self.zoned:
+            out &= ~self.zone_busy()[:, None, :]
         return np.asarray(out)
 
     def _may_leave(self, row: IntArray | None = None) -> BoolArray:
-        """(B, 2): the agent may move down without leaving work nobody can finish.
+        """(B, A): the agent may move down without leaving work nobody can finish.
 
-        Every unfinished task in the agent's row or above must be one the other agent can
-        and will finish: in progress by it, or pending/faulty with the other at or above
-        that row and able to do it alone. A task the robot may fail on keeps the human.
+        Every unfinished task in the agent's row or above must be one another agent can and
+        will finish: in progress by it, or pending/faulty with it at or above that row and
+        able to do it alone. Work a robot may fail on keeps a human at or above its row.
         """
-        st, wk = self.status[:, None, :], self.worker[:, None, :]  # (B, me, n)
+        st, wk = self.status[:, None, :], self.worker  # (B, 1, n), (B, n)
         row = self.row if row is None else row
-        done = st == DONE
-        by_other = (st == ACTIVE) & (wk == self._other[None, :, None]) & ~self._keep_human[None]
-        alone = ((st == PENDING) & self._alone_pending[None]) | (
-            (st == FAULTY) & self._alone_faulty[None]
+        above = row[:, :, None] <= self.row_of[None, None, :]  # (B, other, n)
+        other_human = self._others[None, :, :, None] & self.is_human[None, None, :, None]
+        human_left = (other_human & above[:, None]).any(axis=2)  # (B, me, n)
+        # pending: another agent at or above it can do it, and finish what it may fail
+        alone = self.can_do & (~self.can_fail_agent | self.is_human[:, None])  # (other, n)
+        helper = self._others[None, :, :, None] & above[:, None] & self.can_do[None, None]
+        helped = helper & (alone[None, None] | human_left[:, :, None])
+        pending_ok = helped.any(axis=2)
+        # in progress by another: fine unless that robot may fail and no human is left
+        w = np.maximum(wk, 0)
+        k = np.arange(self.n)[None, :]
+        risky = (wk >= 0) & self.can_fail_agent[w, k]  # (B, n)
+        active_ok = (wk[:, None, :] != np.arange(self.n_agents)[None, :, None]) & (
+            ~risky[:, None, :] | human_left
         )
-        other_above = row[:, ::-1, None] <= self.row_of[None, None, :]
-        ok = done | by_other | (alone & other_above)
+        ok = (
+            (st == DONE)
+            | ((st == ACTIVE) & active_ok)
+            | ((st == PENDING) & pending_ok)
+            | ((st == FAULTY) & human_left)
+        )
         mine = self.row_of[None, None, :] <= row[:, :, None]
         return np.asarray(~(mine & ~ok).any(axis=-1))
 
     def _targets(self) -> tuple[IntArray, IntArray]:
-        """(B, 2, 4) row and column each action would lead to."""
+        """(B, A, 4) row and column each action would lead to."""
         r = np.stack([self.row + 1, self.row, self.row, self.row], axis=-1)
         c = np.stack([self.col, self.col - 1, self.col + 1, self.col], axis=-1)
         return r, c
 
     def avail_actions(self, startable: BoolArray | None = None) -> BoolArray:
-        """(B, 2, 4) action mask; "stay" is always available."""
+        """(B, A, 4) action mask; "stay" is always available."""
         lay = self.layout
         ok_start = self.startable() if startable is None else startable
         r, c = self._targets()
         inside = (r < lay.height) & (c >= 0) & (c < lay.width)
         task = lay.cell_task[np.minimum(r, lay.height - 1), np.clip(c, 0, lay.width - 1)]
         b = np.arange(self.num_envs)[:, None, None]
-        a = np.arange(2)[None, :, None]
+        a = np.arange(self.n_agents)[None, :, None]
         status = self.status[b, np.maximum(task, 0)]
         enter = (task < 0) | (status == DONE) | ok_start[b, a, np.maximum(task, 0)]
         mask = inside & enter
@@ -266,12 +331,12 @@ class Core:
         startable: BoolArray | None = None,
         mask: BoolArray | None = None,
     ) -> StepOut:
-        """Advance every env one time step with ``actions`` of shape (B, 2).
+        """Advance every env one time step with ``actions`` of shape (B, A).
 
         ``startable`` and ``mask`` may be passed when the caller computed them for the
         current state already (the vectorized env does, for the observation).
         """
-        B = self.num_envs
+        B, A = self.num_envs, self.n_agents
         b = np.arange(B)
         lay = self.layout
         ok_start = self.startable() if startable is None else startable
@@ -286,32 +351,37 @@ class Core:
         task = lay.cell_task[new_r, new_c]
         moved = act != STAY
         starts = moved & (task >= 0)
-        starts &= ok_start[b[:, None], np.arange(2)[None, :], np.maximum(task, 0)]
-        # Both agents claim the same block: neither gets it and both stay put. (Giving it to
-        # one of them makes that agent's move pay off whatever the other does, so the other
-        # could never learn to take the block: a bias no training fixes.)
-        clash = starts[:, HUMAN] & starts[:, ROBOT] & (task[:, HUMAN] == task[:, ROBOT])
-        starts &= ~clash[:, None]
-        moved &= ~clash[:, None]
-        # both go down at once: the human's move is settled first, and the robot may only
-        # follow if that still leaves nobody's work stranded
-        both_down = moved.all(axis=1) & (act == DOWN).all(axis=1)
-        if both_down.any():
-            after = np.where(
-                both_down[:, None],
-                np.stack([new_r[:, HUMAN], self.row[:, ROBOT]], axis=1),
-                self.row,
-            )
-            stranding = both_down & ~self._may_leave(after)[:, ROBOT]
-            starts[:, ROBOT] &= ~stranding
-            moved[:, ROBOT] &= ~stranding
+        starts &= ok_start[b[:, None], np.arange(A)[None, :], np.maximum(task, 0)]
+        # Two agents claim one block (or two blocks of one zone): none of them gets it and
+        # they stay put. (Giving it to one makes that agent's move pay off whatever the
+        # other does, so the other could never learn to take the block: a bias no training
+        # fixes.)
+        same = task[:, :, None] == task[:, None, :]
+        if self.zoned:
+            same |= self._same_zone[np.maximum(task, 0)[:, :, None], np.maximum(task, 0)[:, None]]
+        rival = starts[:, :, None] & starts[:, None, :] & same & self._others[None]
+        clash = rival.any(axis=2)
+        starts &= ~clash
+        moved &= ~clash
+        # several go down at once: the moves are settled in agent order, and an agent may
+        # only follow if that still leaves nobody's work stranded
+        down = moved & (act == DOWN)
+        settled = self.row.copy()
+        for agent in range(A):
+            follow = down[:, agent] & down[:, :agent].any(axis=1)
+            if follow.any():
+                stranding = follow & ~self._may_leave(settled)[:, agent]
+                starts[:, agent] &= ~stranding
+                moved[:, agent] &= ~stranding
+                down[:, agent] &= ~stranding
+            settled[:, agent] = np.where(moved[:, agent], new_r[:, agent], settled[:, agent])
         self.row[:] = np.where(moved, new_r, self.row)
         self.col[:] = np.where(moved, new_c, self.col)
         self.last_action[:] = actions
 
         reward = np.full(B, -self.product.time_cost)
         reward -= self.invalid_penalty * invalid.sum(axis=1)
-        for agent in (HUMAN, ROBOT):
+        for agent in range(A):
             envs = np.nonzero(starts[:, agent])[0]
             if len(envs):
                 reward[envs] -= self._start(envs, agent, task[envs, agent])
@@ -320,7 +390,7 @@ class Core:
         working = self.job >= 0
         self.busy[:] = np.where(working, self.busy - 1, 0)
         finished = working & (self.busy == 0)
-        for agent in (HUMAN, ROBOT):
+        for agent in range(A):
             envs = np.nonzero(finished[:, agent])[0]
             if len(envs):
                 k = self.job[envs, agent]
@@ -334,39 +404,60 @@ class Core:
         return StepOut(reward, terminated, truncated, invalid)
 
     def task_orders(self, b: int = 0) -> dict[str, list[str]]:
-        """Each role's tasks in the order it started them (faulty takeovers not counted)."""
-        out: dict[str, list[str]] = {"human": [], "robot": []}
-        for agent, role in ((HUMAN, "human"), (ROBOT, "robot")):
+        """Each agent's tasks (by agent id: ``human`` and ``robot`` for the pair) in the
+        order it started them (faulty takeovers not counted)."""
+        out: dict[str, list[str]] = {}
+        for agent, name in enumerate(self.agent_ids):
             mine = np.nonzero(self.started_by[b] == agent)[0]
-            for k in mine[np.argsort(self.start_t[b, mine], kind="stable")]:
-                out[role].append(self.product.tasks[int(k)].id)
+            out[name] = [
+                self.product.tasks[int(k)].id
+                for k in mine[np.argsort(self.start_t[b, mine], kind="stable")]
+            ]
         return out
+
+    def task_starts(self, b: int = 0) -> list[tuple[str, str]]:
+        """Every started task as (task id, agent id), in the order their work began (faulty
+        takeovers not counted)."""
+        k = np.nonzero(self.started_by[b] >= 0)[0]
+        k = k[np.argsort(self.start_t[b, k], kind="stable")]
+        return [
+            (self.product.tasks[int(i)].id, self.agent_ids[int(self.started_by[b, i])]) for i in k
+        ]
 
     def _start(self, envs: IntArray, agent: int, k: IntArray) -> npt.NDArray[np.float64]:
         """Put ``agent`` to work on task ``k`` in ``envs``; return what it costs."""
         faulty = self.status[envs, k] == FAULTY
         s = self.units[k]
         extra = np.zeros(len(envs))
-        if agent == HUMAN:  # a faulty task: verification, then the remaining share
+        setup = np.zeros(len(envs), dtype=np.int64)
+        if self.is_human[agent]:  # a faulty task: verification, then the remaining share
             rem = self.remaining[envs, k]
             share = np.where(faulty, rem / s, 1.0)
-            extra = np.where(faulty, self.verify_cost[k], 0.0)
+            extra = np.where(faulty, self.verify_cost[agent, k], 0.0)
             dur = np.where(
                 faulty,
-                self.verify[k] + np.maximum(1, -(-rem * self.dur[HUMAN, k] // s)),
-                self.dur[HUMAN, k],
+                self.verify[agent, k] + np.maximum(1, -(-rem * self.dur[agent, k] // s)),
+                self.dur[agent, k],
             )
             fails = np.zeros(len(envs), dtype=np.int64)
         else:
-            f = self.fail_at[envs, k]
+            r = self.robot_of[agent]
+            f = self.fail_at[envs, r, k]
             fails = (f < s).astype(np.int64)
             fi = np.minimum(f, self.max_screws - 1)
             share = np.where(fails == 1, self.fail_share[k, fi], 1.0)
-            dur = np.where(fails == 1, self.fail_dur[k, fi], self.dur[ROBOT, k])
+            dur = np.where(fails == 1, self.fail_dur[r, k, fi], self.dur[agent, k])
             self.remaining[envs, k] = np.where(fails == 1, s - f, 0)
+            if self.tooled:  # a task that needs another end-effector: change it first
+                need = self.task_tool[k]
+                change = (need >= 0) & (need != self.tool[envs, agent])
+                setup = np.where(change, self.change_steps[agent], 0)
+                extra = np.where(change, self.change_cost[agent], 0.0)
+                self.tool[envs, agent] = np.where(change, need, self.tool[envs, agent])
+                dur = dur + setup
         fresh = self.status[envs, k] == PENDING
         self.started_by[envs[fresh], k[fresh]] = agent
-        self.start_t[envs[fresh], k[fresh]] = self.t[envs[fresh]]
+        self.start_t[envs[fresh], k[fresh]] = (self.t[envs] + setup)[fresh]
         self.status[envs, k] = ACTIVE
         self.worker[envs, k] = agent
         self.job[envs, agent] = k
@@ -385,12 +476,18 @@ class Core:
         st = self.status
         s = self.units
         rem = self.remaining
-        faulty_cost = self.verify_cost + self.cost[HUMAN] * rem / s
-        faulty_dur = self.verify + np.maximum(1, -(-rem * self.dur[HUMAN] // s))
+        h = self.humans
+        if len(h) == 1:  # the pair's (and any one operator's): no minimum to take
+            faulty_cost = self.verify_cost[h[0]] + self.cost[h[0]] * rem / s
+            faulty_dur = self.verify[h[0]] + np.maximum(1, -(-rem * self.dur[h[0]] // s))
+        else:  # the cheapest and the quickest human's takeover
+            rem3 = rem[:, None, :]
+            faulty_cost = (self.verify_cost[h] + self.cost[h] * rem3 / s).min(axis=1)
+            faulty_dur = (self.verify[h] + np.maximum(1, -(-rem3 * self.dur[h] // s))).min(axis=1)
         cost = np.where(st == PENDING, self._min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
         left = np.where(st == PENDING, self._min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
         b = np.arange(self.num_envs)
-        for a in range(2):
+        for a in range(self.n_agents):
             working = self.job[:, a] >= 0
             left[b[working], self.job[working, a]] = self.busy[working, a]
         finish = np.zeros(left.shape, dtype=np.int64)
@@ -427,11 +524,15 @@ class Core:
 
     # ------------------------------------------------------------------ what agents see
     def task_codes(self, startable: BoolArray) -> IntArray:
-        """(B, 2, n): each task block as each agent sees it."""
+        """(B, A, n): each task block as each agent sees it."""
         st = self.status[:, None, :]
         pending = st == PENDING
         # a pending task startable by someone has its predecessors done: no need to recount
-        other_can = startable[:, ::-1, :] & pending
+        if self.n_agents == 2:
+            other_can = startable[:, ::-1, :] & pending
+        else:
+            anyone = startable.sum(axis=1, keepdims=True)
+            other_can = (anyone - startable > 0) & pending
         code = np.select(
             [st == DONE, st == ACTIVE, st == FAULTY, startable & pending, other_can],
             [BLOCK_DONE, IN_PROGRESS, BLOCK_FAULTY, AVAIL_ME, AVAIL_OTHER],
@@ -440,43 +541,64 @@ class Core:
         return np.asarray(code)
 
     def observe(self, startable: BoolArray | None = None) -> FloatArray:
-        """(B, 2, obs_size): the 3×3 cells around each agent, one-hot, + other-agent bit, busy."""
+        """(B, A, obs_size): the 3×3 cells around each agent, one-hot, + other-agent bit,
+        busy (then the options: agent id, last action, task view, who the agent is)."""
         ok = self.startable() if startable is None else startable
         codes = self.task_codes(ok)
-        flat_pos = (self.row + 1) * self.pad_w + (self.col + 1)  # (B, 2) in the padded grid
-        cells = flat_pos[..., None] + self.view  # (B, 2, 9)
+        A = self.n_agents
+        flat_pos = (self.row + 1) * self.pad_w + (self.col + 1)  # (B, A) in the padded grid
+        cells = flat_pos[..., None] + self.view  # (B, A, 9)
         task = self.pad_task[cells]
         b = np.arange(self.num_envs)[:, None, None]
-        a = np.arange(2)[None, :, None]
+        a = np.arange(A)[None, :, None]
         code = np.where(task >= 0, codes[b, a, np.maximum(task, 0)], self.pad_base[cells])
         B, size = self.num_envs, self.obs_size
-        obs = np.zeros((B, 2, size), dtype=np.float32)
+        obs = np.zeros((B, A, size), dtype=np.float32)
         flat = obs.reshape(-1)  # one-hot by index: far cheaper than building eye(9)[code]
-        flat[(self._obs_base + code.reshape(B * 2, VIEW_CELLS)).ravel()] = 1.0
-        other = cells == flat_pos[:, ::-1, None]
-        flat[(self._obs_base + N_CELL)[other.reshape(B * 2, VIEW_CELLS)]] = 1.0
+        flat[(self._obs_base + code.reshape(B * A, VIEW_CELLS)).ravel()] = 1.0
+        if A == 2:
+            other = cells == flat_pos[:, ::-1, None]
+        else:
+            here = cells[:, :, None, :] == flat_pos[:, None, :, None]  # (B, me, other, 9)
+            other = (here & self._others[None, :, :, None]).any(axis=2)
+        flat[(self._obs_base + N_CELL)[other.reshape(B * A, VIEW_CELLS)]] = 1.0
         at = VIEW_CELLS * CELL_FEATURES
         obs[..., at] = self.busy > 0
         at += 1
         if self.with_agent_id:  # PyMARL's obs_agent_id
-            obs[:, 0, at] = obs[:, 1, at + 1] = 1.0
-            at += 2
+            obs[:, np.arange(A), at + np.arange(A)] = 1.0
+            at += A
         if self.with_last_action:  # PyMARL's obs_last_action
             b2 = np.arange(B)[:, None]
-            obs[b2, np.arange(2)[None, :], at + self.last_action] = 1.0
+            obs[b2, np.arange(A)[None, :], at + self.last_action] = 1.0
             at += len(ACTIONS)
+        width = VIEW_CELLS * int(self.view_table.shape[2])
         if self.with_task_view:  # each viewed block's features, zero off the blocks
             seen = self.view_table[a, np.maximum(task, 0)] * (task >= 0)[..., None]
-            obs[..., at:] = seen.reshape(B, 2, -1)
+            obs[..., at : at + width] = seen.reshape(B, A, -1)
+        at += width
+        if self.with_team:  # who I am: my kind, and which viewed blocks need a tool change
+            obs[..., at] = self.is_human[None, :]
+            obs[..., at + 1] = ~self.is_human[None, :]
+            at += len(ROLES)
+            if self.tooled:
+                need = self.task_tool[np.maximum(task, 0)]
+                mounted = self.tool[:, :, None]
+                robot = ~self.is_human[None, :, None]
+                obs[..., at : at + VIEW_CELLS] = (
+                    (task >= 0) & (need >= 0) & (need != mounted) & robot
+                )
         return obs
 
     def global_state(self) -> FloatArray:
         """(B, state_size) as :class:`~hrcd.env.state.GlobalLayout` declares it."""
         st, wk, lay, g = self.status, self.worker, self.layout, self.global_layout
+        A = self.n_agents
         out = np.zeros((self.num_envs, g.size), dtype=np.float32)
         status = out[:, : g.status_width].reshape(self.num_envs, self.n, len(TASK_STATES))
         active = st == ACTIVE
-        ones = (st == PENDING, active & (wk == HUMAN), active & (wk == ROBOT), st == FAULTY)
+        by_human = active & self.is_human[np.maximum(wk, 0)]
+        ones = (st == PENDING, by_human, active & ~by_human, st == FAULTY)
         for i, on in enumerate((*ones, st == DONE)):  # in TASK_STATES order
             status[..., i] = on
         for name, value, scale in (
@@ -485,7 +607,7 @@ class Core:
             ("busy", self.busy, int(self.dur.max())),
         ):
             at = g.agent_at(name)
-            out[:, at : at + 2] = value / max(1, scale)
+            out[:, at : at + A] = value / max(1, scale)
         unfinished = st != DONE
         level = np.where(
             unfinished.any(axis=1),

@@ -62,6 +62,7 @@ def env_expected_optimum(
     stochastic shortest-path problem: every reachable canonical state and its branches are
     enumerated first (batched core steps), then value iteration runs to ``tolerance``.
     """
+    product.require_pair("the grid world's expected optimum")
     t0 = time.perf_counter()
     graph = _Graph(product, fail_scale, max_states, batch)
     graph.explore()

@@ -76,8 +76,13 @@ def task_features(product: Product) -> npt.NDArray[np.float32]:
 
 
 def view_features(product: Product) -> npt.NDArray[np.float32]:
-    """(2, tasks, len(VIEW_FEATURES)): row 0 as the human sees each task, row 1 as the robot
-    does. The same scaling as :func:`task_features`; screws over the product's most."""
+    """(agents, tasks, len(VIEW_FEATURES)): how each agent of the team sees each task (the
+    pair: row 0 the human, row 1 the robot). The same scaling as :func:`task_features`;
+    screws over the product's most. In a team, "other" is the best of the other agents that
+    can do it (the cheapest cost, the shortest duration), and a human's failure probability
+    is the riskiest robot's that can do the task (what it may have to take over)."""
+    if not product.is_pair:
+        return _team_view(product)
     f = task_features(product)
     col = {name: k for k, name in enumerate(TASK_FEATURES)}
     top_screws = max(1, max(t.screws for t in product.tasks))
@@ -95,4 +100,36 @@ def view_features(product: Product) -> npt.NDArray[np.float32]:
     out[:, :, 8] = f[:, col["tail"]]
     top_cost = max(s.cost for t in product.tasks for s in (t.human, t.robot) if s is not None)
     out[:, :, 9] = min(1.0, product.time_cost / max(top_cost, 1e-9))
+    return out
+
+
+def _team_view(product: Product) -> npt.NDArray[np.float32]:
+    team, tasks = product.team, product.tasks
+    specs = [[product.spec_of(t, a) for t in tasks] for a in team]
+    given = [s for row in specs for s in row if s is not None]
+    top_cost = max(max(s.cost for s in given), 1e-9)
+    top_duration = max(max(s.duration for s in given), 1)
+    top_screws = max(1, max(t.screws for t in tasks))
+    tail = task_features(product)[:, TASK_FEATURES.index("tail")]
+    out = np.zeros((len(team), len(tasks), len(VIEW_FEATURES)), dtype=np.float32)
+    for k in range(len(tasks)):
+        column = [row[k] for row in specs]
+        risks = [s.fail_prob for a, s in zip(team, column, strict=True) if s and a.kind == "robot"]
+        for me, agent in enumerate(team):
+            mine = column[me]
+            theirs = [s for o, s in enumerate(column) if o != me and s is not None]
+            if mine is not None:
+                out[me, k, 0:2] = mine.cost / top_cost, mine.duration / top_duration
+                out[me, k, 4] = 1.0
+            if theirs:
+                out[me, k, 2] = min(s.cost for s in theirs) / top_cost
+                out[me, k, 3] = min(s.duration for s in theirs) / top_duration
+                out[me, k, 5] = 1.0
+            if agent.kind == "robot":
+                out[me, k, 6] = mine.fail_prob if mine is not None else 0.0
+            else:
+                out[me, k, 6] = max(risks, default=0.0)
+    out[:, :, 7] = [t.screws / top_screws for t in tasks]
+    out[:, :, 8] = tail
+    out[:, :, 9] = min(1.0, product.time_cost / top_cost)
     return out

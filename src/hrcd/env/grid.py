@@ -1,9 +1,9 @@
-"""The partially observable two-agent HRC disassembly grid world (paper section 4.1).
+"""The partially observable multi-agent HRC disassembly grid world (paper section 4.1).
 
 | Import             | ``hrcd.make_env(product, deterministic=False, seed=None)``                |
 |--------------------|---------------------------------------------------------------------------|
 | API                | PettingZoo ``ParallelEnv`` (also ``hrcd.env.PyMARLEnv``, ``VecEnv``)      |
-| Agents             | ``human``, ``robot``                                                      |
+| Agents             | ``human``, ``robot``; a team product: its agents' ids, in its order      |
 | Actions            | ``Discrete(4)``: 0 down, 1 left, 2 right, 3 stay                          |
 | Observation        | ``Dict(observation=Box(0, 1, (91 [+2] [+4],)), action_mask=(4,) 0/1)`` |
 | State              | ``Box(0, 1, (5·n + 8,))`` via ``state()`` (for the mixer only)            |
@@ -57,7 +57,25 @@ sub-tasks, at that share of its cost and duration (at least one step). The robot
 for the sub-tasks it worked (the failed one included). Failures are drawn at reset from the
 env's seeded generator; ``deterministic=True`` turns them off.
 
-Version history: v0 — first release.
+**Teams.** A product with a ``team`` (several humans and robots, end-effectors, zones) has
+one agent per member, named by its id, each with its own position, view and moves; agent a
+starts at (0, min(a, W)). The rules above hold with "the other" read as "any other agent":
+a block is available to an agent that can do it (its kind's spec, its ``by`` override, a
+robot's tools) while no task of the block's zone is in progress; a faulty block is
+available to every human, and the human that takes it verifies and finishes it with its
+own spec. A robot walking onto a block whose tool it has not mounted changes end-effector
+there first (``tool_change`` steps and ``tool_change_cost`` before the task's work; the
+block, and its zone, are held meanwhile — the plan model lets a change happen outside the
+zone, so a zone-bound change can make the env's best episode a little longer). Robots draw
+their failures from one number per screw, each against its own probability. Two agents
+claiming one block, or two blocks of one zone, in one step: none of them gets it. Several
+going down at once are settled in the team's order. ``down`` keeps a human at or above
+work a robot may fail on. The observation gains, after the options, the agent's kind
+(human, robot) and, per viewed cell, whether taking that block would need a tool change;
+``task_view``'s "other" is the best other agent. The state's blocks hold one column per
+agent; "in progress by the human/robot" reads by any human/robot.
+
+Version history: v0 — first release; teams added without changing the pair's env.
 """
 
 from __future__ import annotations
@@ -71,7 +89,7 @@ from pettingzoo import ParallelEnv
 
 from hrcd.env.core import ACTIONS, Core
 from hrcd.env.render import render_ansi, render_rgb
-from hrcd.product import ROLES, Product
+from hrcd.product import Product
 
 __all__ = ["HRCEnv", "make_env"]
 
@@ -109,7 +127,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
             last_action=last_action,
             task_view=task_view,
         )
-        self.possible_agents: list[str] = list(ROLES)
+        self.possible_agents: list[str] = list(self.core.agent_ids)
         self.agents: list[str] = []
         self.render_mode = render_mode
         self._rng = np.random.default_rng(seed)
@@ -122,7 +140,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
         self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
         self.action_spaces = {a: spaces.Discrete(len(ACTIONS)) for a in self.possible_agents}
         self.state_space = spaces.Box(0.0, 1.0, (self.core.state_size,), np.float32)
-        self._mask = np.ones((1, 2, len(ACTIONS)), dtype=bool)
+        self._mask = np.ones((1, self.core.n_agents, len(ACTIONS)), dtype=bool)
 
     def observation_space(self, agent: str) -> spaces.Space[Any]:
         return self.observation_spaces[agent]

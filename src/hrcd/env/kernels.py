@@ -50,6 +50,7 @@ __all__ = ["compile_kernels"]
     F_BUSY,
     F_JOB,
     F_JOB_FAILS,
+    F_TOOL,
     F_LAST_ACTION,
     F_STARTED_BY,
     F_START_T,

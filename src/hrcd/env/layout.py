@@ -8,7 +8,8 @@
 
 ``W`` is the largest number of tasks in one layer; the tasks of a layer fill its row from
 the left in file order. Column ``W`` is the waiting area, so every row has a cell that is not
-a task block. The human starts at (0, 0), the robot at (0, 1) (or (0, W) when W = 1).
+a task block. The human starts at (0, 0), the robot at (0, 1); in a team, agent a (in
+the team's order) starts at (0, min(a, W)), so agents may share the waiting cell.
 """
 
 from __future__ import annotations
@@ -31,12 +32,11 @@ class Layout:
     task_col: npt.NDArray[np.int64]
     cell_task: npt.NDArray[np.int64]
     """(height, width): the task index of each cell, -1 where there is no block."""
-    start_row: tuple[int, int]
-    start_col: tuple[int, int]
+    start_row: tuple[int, ...]
+    start_col: tuple[int, ...]
 
     @classmethod
     def of(cls, product: Product) -> Layout:
-        product.require_pair("the grid world")
         n_slots = max(len(level) for level in product.levels)
         height, width = product.n_levels + 1, n_slots + 1
         n = len(product.tasks)
@@ -47,8 +47,9 @@ class Layout:
             for c, i in enumerate(level):
                 task_row[i], task_col[i] = k + 1, c
                 cell_task[k + 1, c] = i
-        robot_col = 1 if n_slots > 1 else n_slots
-        return cls(height, width, task_row, task_col, cell_task, (0, 0), (0, robot_col))
+        agents = range(len(product.team))
+        cols = tuple(min(a, width - 1) for a in agents)
+        return cls(height, width, task_row, task_col, cell_task, tuple(0 for _ in agents), cols)
 
     @property
     def waiting_col(self) -> int:

@@ -29,15 +29,22 @@ from hrcd.schedule import Plan
 
 __all__ = ["EnvOptimum", "env_optimum"]
 
-JOINT = np.array(list(itertools.product(range(4), repeat=2)), dtype=np.int64)  # (16, 2)
+
+def joint_actions(n_agents: int) -> npt.NDArray[np.int64]:
+    """(4^n_agents, n_agents): every joint action, the first agent's slowest-changing."""
+    return np.array(list(itertools.product(range(4), repeat=n_agents)), dtype=np.int64)
+
+
+JOINT = joint_actions(2)  # (16, 2): the pair's
 
 
 @dataclass(frozen=True)
 class EnvOptimum:
     best_return: float
     """The largest achievable return (−cost of the best episode)."""
-    actions: tuple[tuple[int, int], ...]
-    """One optimal joint action sequence (human, robot), replayable from ``reset()``."""
+    actions: tuple[tuple[int, ...], ...]
+    """One optimal joint action sequence (one action per agent, in the team's order: human,
+    robot for the pair), replayable from ``reset()``."""
     expanded: int
     seconds: float
     plan: Plan
@@ -50,15 +57,17 @@ def env_optimum(
 ) -> EnvOptimum:
     """Exact best return of ``make_env(product, deterministic=True)`` from its reset state.
 
-    Up to ``batch`` of the most promising states are expanded in one batched core step (16
-    joint actions each). Popping several at once means a finished state is not final when
-    first seen: the search stops once no queued state's bound can beat the best finish.
+    Up to ``batch`` of the most promising states are expanded in one batched core step
+    (every joint action: 16 for the pair, 4^A for A agents, so a team of 3–4 is for small
+    products). Popping several at once means a finished state is not final when first
+    seen: the search stops once no queued state's bound can beat the best finish.
     ``heuristic=False`` makes it plain (batched) Dijkstra, a check on the bound.
     """
     t0 = time.perf_counter()
     root = Core(product, 1, deterministic=True)
     root.reset(np.array([0]), [np.random.default_rng(0)])
-    core = Core(product, batch * len(JOINT), deterministic=True, max_steps=10**9)
+    joint = joint_actions(root.n_agents)
+    core = Core(product, batch * len(joint), deterministic=True, max_steps=10**9)
     start = root.snapshot(0)
     start_key = root.key(0)
     rows: dict[bytes, npt.NDArray[np.int64]] = {start_key: start}
@@ -66,7 +75,7 @@ def env_optimum(
     parent: dict[bytes, tuple[bytes, int]] = {}
     heap: list[tuple[float, float, int, bytes]] = [(0.0, 0.0, 0, start_key)]
     counter = itertools.count(1)
-    actions = np.tile(JOINT, (batch, 1))
+    actions = np.tile(joint, (batch, 1))
     best_end, best_key = np.inf, b""
     expanded = 0
     while heap and heap[0][0] < best_end - 1e-9:
@@ -82,25 +91,26 @@ def env_optimum(
             raise RuntimeError(f"env_optimum: more than {max_expansions} states expanded")
         for i in range(batch):
             core.restore(
-                slice(i * len(JOINT), (i + 1) * len(JOINT)),
+                slice(i * len(joint), (i + 1) * len(joint)),
                 rows[popped[min(i, len(popped) - 1)][1]],
             )
         core.t[:] = 0  # time plays no part (and never truncates here)
         mask = core.avail_actions()
-        slots = np.arange(len(actions))
-        valid = mask[slots, 0, actions[:, 0]] & mask[slots, 1, actions[:, 1]]
-        valid[len(popped) * len(JOINT) :] = False
+        valid = np.asarray(
+            np.take_along_axis(mask, actions[..., None], axis=-1)[..., 0].all(axis=1)
+        )
+        valid[len(popped) * len(joint) :] = False
         out = core.step(actions)
         h = core.cost_to_go() if heuristic else np.zeros(len(actions))
         for slot in np.nonzero(valid)[0].tolist():
-            g, key = popped[slot // len(JOINT)]
+            g, key = popped[slot // len(joint)]
             ck = core.key(slot)
             cg = g - float(out.reward[slot])
             if cg >= best_g.get(ck, np.inf) - 1e-9:
                 continue
             best_g[ck] = cg
             rows[ck] = core.snapshot(slot)
-            parent[ck] = (key, int(slot % len(JOINT)))
+            parent[ck] = (key, int(slot % len(joint)))
             if out.terminated[slot]:
                 if cg < best_end:
                     best_end, best_key = cg, ck
@@ -108,15 +118,17 @@ def env_optimum(
                 heapq.heappush(heap, (cg + float(h[slot]), cg, next(counter), ck))
     if not best_key:
         raise RuntimeError("env_optimum: no finishing episode (a deadlock in the env rules)")
-    path = _path(parent, best_key)
+    path = _path(parent, best_key, joint)
     plan = replay(product, path).plan
     assert plan is not None  # the search's best episode finishes
     return EnvOptimum(-best_end, path, expanded, time.perf_counter() - t0, plan)
 
 
-def _path(parent: dict[bytes, tuple[bytes, int]], key: bytes) -> tuple[tuple[int, int], ...]:
+def _path(
+    parent: dict[bytes, tuple[bytes, int]], key: bytes, joint: npt.NDArray[np.int64]
+) -> tuple[tuple[int, ...], ...]:
     out = []
     while key in parent:
         key, j = parent[key]
-        out.append((int(JOINT[j, 0]), int(JOINT[j, 1])))
+        out.append(tuple(int(x) for x in joint[j]))
     return tuple(reversed(out))

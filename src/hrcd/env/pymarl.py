@@ -37,7 +37,7 @@ class PyMARLEnv:
             agent_id=agent_id,
             last_action=last_action,
         )
-        self.n_agents = 2
+        self.n_agents = self.core.n_agents
         self.n_actions = len(ACTIONS)
         self.episode_limit = self.core.max_steps
         self._rng = np.random.default_rng(seed)
@@ -50,7 +50,7 @@ class PyMARLEnv:
         return self.get_obs(), self.get_state()
 
     def step(self, actions: Any) -> tuple[float, bool, dict[str, Any]]:
-        out = self.core.step(np.asarray(actions, dtype=np.int64).reshape(1, 2))
+        out = self.core.step(np.asarray(actions, dtype=np.int64).reshape(1, self.n_agents))
         info: dict[str, Any] = {"invalid_actions": int(out.invalid.sum())}
         if out.truncated[0]:
             info["episode_limit"] = True
@@ -58,7 +58,7 @@ class PyMARLEnv:
 
     def get_obs(self) -> list[npt.NDArray[np.float32]]:
         obs = self.core.observe()[0]
-        return [obs[0], obs[1]]
+        return list(obs)
 
     def get_obs_agent(self, agent_id: int) -> npt.NDArray[np.float32]:
         return self.get_obs()[agent_id]
@@ -74,7 +74,7 @@ class PyMARLEnv:
 
     def get_avail_actions(self) -> list[list[int]]:
         mask = self.core.avail_actions()[0].astype(int)
-        return [mask[0].tolist(), mask[1].tolist()]
+        return [row.tolist() for row in mask]
 
     def get_avail_agent_actions(self, agent_id: int) -> list[int]:
         return self.get_avail_actions()[agent_id]

@@ -25,15 +25,19 @@ _COLOURS = {
 
 def render_ansi(core: Core, b: int = 0) -> str:
     """A text picture: ``[i s]`` task block i with status (' ' pending, * active, ! faulty,
-    . done), ``~`` waiting area, ``H``/``R`` the agents (``B`` both)."""
+    . done), ``~`` waiting area, ``H``/``R`` the agents by kind (``B`` both of the pair;
+    in a team, the number of agents sharing a cell)."""
     lay = core.layout
     lines = [f"t={int(core.t[b])}  {core.product.name}"]
     for r in range(lay.height):
         cells = []
         for c in range(lay.width):
             k = int(lay.cell_task[r, c])
-            here = [a for a in (HUMAN, ROBOT) if core.row[b, a] == r and core.col[b, a] == c]
-            who = "B" if len(here) == 2 else ("H" if here == [HUMAN] else "R" if here else " ")
+            here = [a for a in range(core.n_agents) if core.row[b, a] == r and core.col[b, a] == c]
+            if len(here) > 1:
+                who = "B" if core.n_agents == 2 else str(min(len(here), 9))
+            else:
+                who = ("H" if core.is_human[here[0]] else "R") if here else " "
             if k >= 0:
                 cells.append(f"[{k:>2}{_STATUS_CHAR[int(core.status[b, k])]}{who}]")
             else:
@@ -76,10 +80,19 @@ def render_rgb(core: Core, b: int = 0, cell: int | None = None) -> npt.NDArray[n
                 ]
             img[r * cell + 1 : (r + 1) * cell - 1, c * cell + 1 : (c + 1) * cell - 1] = colour
     q = cell // 4
-    for a, name, dx in ((HUMAN, "human", 0), (ROBOT, "robot", cell // 2)):
+    for a, name, dx in _marks(core, cell):
         r0, c0 = int(core.row[b, a]) * cell + q, int(core.col[b, a]) * cell + dx + cell // 8
         img[r0 : r0 + 2 * q, c0 : c0 + q + q // 2] = _COLOURS[name]
     return img
+
+
+def _marks(core: Core, cell: int) -> list[tuple[int, str, int]]:
+    """Each agent's (index, kind, x offset in its cell): the pair side by side, a team's
+    agents spread across the cell."""
+    if core.n_agents == 2:
+        return [(HUMAN, "human", 0), (ROBOT, "robot", cell // 2)]
+    step = max(1, (cell * 3 // 4) // core.n_agents)
+    return [(a, "human" if core.is_human[a] else "robot", a * step) for a in range(core.n_agents)]
 
 
 def save_figure(core: Core, path: str, b: int = 0, title: str | None = None) -> None:
@@ -123,8 +136,9 @@ def save_figure(core: Core, path: str, b: int = 0, title: str | None = None) -> 
         fontsize=7,
     )
     q = cell // 4
-    for a, name in ((HUMAN, "H"), (ROBOT, "R")):
-        x = int(core.col[b, a]) * cell + (0 if a == HUMAN else cell // 2) + cell // 8 + 3 * q / 4
+    for a, kind, dx in _marks(core, cell):
+        name = "H" if kind == "human" else "R"
+        x = int(core.col[b, a]) * cell + dx + cell // 8 + 3 * q / 4
         y = int(core.row[b, a]) * cell + 2 * q
         ax.text(x, y, name, color="white", ha="center", va="center", fontsize=7, fontweight="bold")
     ax.set_xlim(-60, lay.width * cell + 190)

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, ROBOT, Core
+from hrcd.env.core import ACTIVE, DONE, FAULTY, Core
 from hrcd.env.render import render_rgb
 from hrcd.product import Product
-from hrcd.schedule import Plan, ScheduleError, retime
+from hrcd.schedule import Plan, ScheduleError, retime, retime_team
 
 __all__ = ["Replay", "plan_of", "replay", "stall_report"]
 
@@ -31,14 +31,16 @@ class Replay:
 def plan_of(core: Core, b: int = 0) -> Plan | None:
     """The plan of environment ``b``'s finished episode (None if it is not finished)."""
     try:
-        return retime(core.product, core.task_orders(b))  # type: ignore[arg-type]
+        if core.product.is_pair:
+            return retime(core.product, core.task_orders(b))  # type: ignore[arg-type]
+        return retime_team(core.product, core.task_starts(b))
     except ScheduleError:
         return None
 
 
 def replay(
     product: Product,
-    actions: Sequence[tuple[int, int]],
+    actions: Sequence[tuple[int, ...]],
     *,
     max_steps: int | None = None,
     frames: list[npt.NDArray[np.uint8]] | None = None,
@@ -65,23 +67,24 @@ def replay(
 
 
 def stall_report(
-    product: Product, actions: Sequence[tuple[int, int]], max_steps: int | None = None
+    product: Product, actions: Sequence[tuple[int, ...]], max_steps: int | None = None
 ) -> str:
     """Why an episode did not finish, in words: what is left at its end, where each agent
     is and how long it has stood there, and what it could have started."""
     core = Core(product, 1, deterministic=True, max_steps=max_steps or len(actions) + 1)
     core.reset(np.array([0]), [np.random.default_rng(0)])
-    still = [0, 0]  # steps each agent has stood idle at the same cell, up to the end
+    agents = range(core.n_agents)
+    still = [0 for _ in agents]  # steps each agent has stood idle at the same cell, to the end
     for joint in actions:
-        before = [(int(core.row[0, a]), int(core.col[0, a])) for a in (HUMAN, ROBOT)]
+        before = [(int(core.row[0, a]), int(core.col[0, a])) for a in agents]
         out = core.step(np.array([joint], dtype=np.int64))
-        for a in (HUMAN, ROBOT):
+        for a in agents:
             idle = core.busy[0, a] == 0 and before[a] == (int(core.row[0, a]), int(core.col[0, a]))
             still[a] = still[a] + 1 if idle else 0
         if out.terminated[0]:
             return "the episode finished"
     ok = core.startable()[0]
-    names = ("human", "robot")
+    names = core.agent_ids
     left = [k for k in range(core.n) if core.status[0, k] != DONE]
     parts, waiting = [], 0
     for k in left:
@@ -91,9 +94,9 @@ def stall_report(
                 f"'{product.tasks[k].id}' in progress by the {names[int(core.worker[0, k])]}"
             )
         elif st == FAULTY:
-            parts.append(f"'{product.tasks[k].id}' faulty, waiting for the human")
+            parts.append(f"'{product.tasks[k].id}' faulty, waiting for a human")
         elif ok[:, k].any():
-            who = " and the ".join(names[a] for a in (HUMAN, ROBOT) if ok[a, k])
+            who = " and the ".join(names[a] for a in agents if ok[a, k])
             parts.append(f"'{product.tasks[k].id}' available to the {who}")
         else:
             waiting += 1
@@ -101,20 +104,20 @@ def stall_report(
     if waiting:
         shown.append(f"{waiting} waiting on predecessors")
     lay = core.layout
-    agents = []
-    for a in (HUMAN, ROBOT):
+    said = []
+    for a in agents:
         r, c = int(core.row[0, a]), int(core.col[0, a])
         where = "the entry row" if r == 0 else f"layer {r}"
         cell = "the waiting area" if c == lay.waiting_col else f"column {c + 1}"
         could = [product.tasks[k].id for k in left if ok[a, k]]
         tail = f", and could start '{could[0]}'" if could and still[a] else ""
-        agents.append(f"the {names[a]} has stood at {where}, {cell} for {still[a]} steps{tail}")
+        said.append(f"the {names[a]} has stood at {where}, {cell} for {still[a]} steps{tail}")
     verdict = (
         "the learned policy stalls: a task it could start is left"
-        if any(ok[a].any() and still[a] for a in (HUMAN, ROBOT))
+        if any(ok[a].any() and still[a] for a in agents)
         else "no agent could start anything there"
     )
     return (
         f"after {len(actions)} steps {len(left)} tasks are left ({', '.join(shown)}); "
-        f"{'; '.join(agents)}: {verdict}"
+        f"{'; '.join(said)}: {verdict}"
     )

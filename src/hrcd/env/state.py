@@ -6,20 +6,25 @@ and B environments are one array. The fields are declared here once; the core re
 as named column views, the search keys states by the dynamics part, and the compiled step
 reads the same row through the offsets.
 
-    field        per    part         meaning
-    status       task   dynamics     PENDING, ACTIVE, FAULTY or DONE
-    worker       task   dynamics     the agent working it (−1: none)
-    fail_at      task   dynamics     the unit (0-based screw; a screwless task is one) the robot
-                                     would fail on; units = never
-    remaining    task   dynamics     units left for the human after a failure
-    row, col     agent  dynamics     position in the grid
-    busy         agent  dynamics     steps of work left on the current job
-    job          agent  dynamics     the task being worked (−1: none)
-    job_fails    agent  dynamics     1: the current job ends in a failure
-    last_action  agent  bookkeeping  the previous action (the ``last_action`` observation)
-    started_by   task   bookkeeping  the agent that started the task first (the plan's roles)
-    start_t      task   bookkeeping  when it did (the plan's order)
-    t            env    bookkeeping  time steps since the reset
+    field        per           part         meaning
+    status       task          dynamics     PENDING, ACTIVE, FAULTY or DONE
+    worker       task          dynamics     the agent working it (−1: none)
+    fail_at      robot × task  dynamics     the unit (0-based screw; a screwless task is one)
+                                            that robot would fail on; units = never
+    remaining    task          dynamics     units left for a human after a failure
+    row, col     agent         dynamics     position in the grid
+    busy         agent         dynamics     steps of work left on the current job
+    job          agent         dynamics     the task being worked (−1: none)
+    job_fails    agent         dynamics     1: the current job ends in a failure
+    tool         tooled agent  dynamics     the end-effector mounted (index into the product's
+                                            tools; −1: none); no columns without tools
+    last_action  agent         bookkeeping  the previous action (the ``last_action`` observation)
+    started_by   task          bookkeeping  the agent that started the task first (the plan)
+    start_t      task          bookkeeping  when its work began, after any tool change
+    t            env           bookkeeping  time steps since the reset
+
+Robots are numbered among themselves for ``fail_at`` (robot r's block of columns is
+``r * tasks`` on); the pair has one robot, so its row is what it always was.
 
 Dynamics fields come first: they alone decide what can happen next, so the prefix
 ``S[b, :key_width]`` is the env optimum's search key (bookkeeping and time are not in it).
@@ -47,20 +52,21 @@ __all__ = [
 @dataclass(frozen=True)
 class Field:
     name: str
-    per: Literal["task", "agent", "env"]
+    per: Literal["task", "agent", "env", "robot_task", "tooled"]
     dynamics: bool
 
 
 FIELDS = (
     Field("status", "task", True),
     Field("worker", "task", True),
-    Field("fail_at", "task", True),
+    Field("fail_at", "robot_task", True),
     Field("remaining", "task", True),
     Field("row", "agent", True),
     Field("col", "agent", True),
     Field("busy", "agent", True),
     Field("job", "agent", True),
     Field("job_fails", "agent", True),
+    Field("tool", "tooled", True),
     Field("last_action", "agent", False),
     Field("started_by", "task", False),
     Field("start_t", "task", False),
@@ -69,16 +75,26 @@ FIELDS = (
 
 
 class StateLayout:
-    """Offsets of every field in the state row of a product with ``n_tasks`` tasks."""
+    """Offsets of every field in the state row of a product with ``n_tasks`` tasks, worked
+    by ``n_agents`` agents of which ``n_robots`` robots (``tooled``: some mount tools)."""
 
-    def __init__(self, n_tasks: int) -> None:
-        widths = {"task": n_tasks, "agent": 2, "env": 1}
+    def __init__(
+        self, n_tasks: int, n_agents: int = 2, n_robots: int = 1, tooled: bool = False
+    ) -> None:
+        widths = {
+            "task": n_tasks,
+            "agent": n_agents,
+            "env": 1,
+            "robot_task": n_robots * n_tasks,
+            "tooled": n_agents if tooled else 0,
+        }
         self.offset: dict[str, int] = {}
         self.width: dict[str, int] = {}
         at = 0
         for f in FIELDS:
             self.offset[f.name], self.width[f.name] = at, widths[f.per]
             at += widths[f.per]
+        self.widths = widths
         self.row_width = at
         """Length of the whole row."""
         self.key_width = sum(widths[f.per] for f in FIELDS if f.dynamics)
@@ -94,7 +110,8 @@ assert [f.dynamics for f in FIELDS] == sorted((f.dynamics for f in FIELDS), reve
 
 
 TASK_STATES = ("pending", "active_human", "active_robot", "faulty", "done")
-"""The global state's one-hot of each task's status, in this order."""
+"""The global state's one-hot of each task's status, in this order (in progress by a human
+or by a robot, whichever one)."""
 AGENT_FEATURES = ("row", "col", "busy")
 """Per agent, scaled to [0, 1]: its grid row and column, and the steps left of its job."""
 ENV_FEATURES = ("level", "time")

@@ -26,13 +26,20 @@ __all__ = ["Backend", "VecEnv", "VecStep", "resolve_backend"]
 Backend = Literal["auto", "numpy", "numba"]
 
 
-def resolve_backend(backend: Backend) -> Literal["numpy", "numba"]:
-    """``auto`` → numba where it is installed, else numpy; numba without it is an error."""
+def resolve_backend(backend: Backend, product: Product | None = None) -> Literal["numpy", "numba"]:
+    """``auto`` → numba where it is installed and the product is the pair's (the compiled
+    kernels are written for two agents), else numpy; numba where it cannot run is an error."""
     has_numba = available()
     if backend == "numba" and not has_numba:
         raise RuntimeError("backend 'numba' needs the fast extra: pip install -e '.[fast]'")
+    pair = product is None or product.is_pair
+    if backend == "numba" and product is not None and not pair:
+        raise RuntimeError(
+            f"backend 'numba' is built for the human-robot pair only so far; {product.source} "
+            f"has {product.team_words()} (use backend 'numpy')"
+        )
     if backend == "auto":
-        return "numba" if has_numba else "numpy"
+        return "numba" if has_numba and pair else "numpy"
     return backend
 
 
@@ -43,7 +50,7 @@ BoolArray = npt.NDArray[np.bool_]
 @dataclass
 class VecStep:
     obs: FloatArray
-    """(B, 2, obs_size); for envs that just finished, the first obs of their next episode."""
+    """(B, A, obs_size); for envs that just finished, the first obs of their next episode."""
     state: FloatArray
     avail: BoolArray
     reward: npt.NDArray[np.float64]
@@ -61,7 +68,8 @@ class VecStep:
 
 
 class VecEnv:
-    """Batched HRC grid world: ``reset()`` then ``step(actions)`` with actions of shape (B, 2)."""
+    """Batched HRC grid world: ``reset()`` then ``step(actions)`` with actions of shape (B, A)
+    (A: the team's agents, two for the pair)."""
 
     def __init__(
         self,
@@ -93,7 +101,7 @@ class VecEnv:
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
         self.obs_size, self.state_size = self.core.obs_size, self.core.state_size
-        self.backend = resolve_backend(backend)
+        self.backend = resolve_backend(backend, product)
         self._compiled = _CompiledSteps(self) if self.backend == "numba" else None
 
     def _observe(self) -> tuple[FloatArray, FloatArray, BoolArray]:

@@ -31,7 +31,7 @@ from hrcd.algorithms import ALGOS
 from hrcd.learn.config import TrainConfig, with_recipe
 from hrcd.learn.loop import Trainer, TrainResult
 from hrcd.learn.policy import load_policy_file
-from hrcd.learn.setup import TrainSetup
+from hrcd.learn.setup import TrainSetup, check_trainable
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import failure_product, run_config, solve_setup
 from hrcd.product import Product
@@ -69,10 +69,10 @@ def train(
     field) override in turn; ``fail_scale`` trains with the robot's failures on, every
     fail_prob × the scale, as ``hrcd train --fail-scale``. The config is
     :func:`hrcd.learn.training.run_config`'s, as for every run."""
-    product.require_pair("training")
     start = load_policy_file(Path(init)) if init is not None else None
     given = {"algo": algo, "seed": seed, "seconds": seconds, "episodes": episodes}
     cfg = run_config(recipe, given | overrides, start, fail_scale, len(product.tasks))
+    check_trainable(product, cfg)
     product, _ = failure_product(product, fail_scale)
     setup, _ = solve_setup(product, cfg)
     sinks: list[Sink] = []

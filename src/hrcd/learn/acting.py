@@ -51,7 +51,8 @@ def select_actions(
     rng: np.random.Generator,
     masked: bool,
 ) -> npt.NDArray[np.int64]:
-    """ε-greedy over (B, 2, A) Q-values; with ``masked`` only available actions are chosen."""
+    """ε-greedy over (B, agents, actions) Q-values; with ``masked`` only available actions
+    are chosen."""
     allowed = avail if masked else np.ones_like(avail)
     qv = q.detach().cpu().numpy()
     greedy = np.where(allowed, qv, -np.inf).argmax(axis=-1)
@@ -70,7 +71,7 @@ def collect(
     device: torch.device,
     shaping_gamma: float | None = None,
     timeout_charge: bool = False,
-    scripted: Sequence[tuple[int, int]] = (),
+    scripted: Sequence[tuple[int, ...]] = (),
 ) -> tuple[EpisodeBatch, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """One episode in each of the B envs; returns the batch, the returns and the lengths.
 
@@ -85,17 +86,17 @@ def collect(
     With ``scripted`` joint actions every env takes those (a demonstration) instead of the
     agents' choice, for as many steps as there are.
     """
-    B, T = vec.num_envs, vec.core.max_steps
+    B, T, N = vec.num_envs, vec.core.max_steps, vec.core.n_agents
     obs, state, avail = vec.reset()
-    OBS = np.zeros((T + 1, B, 2, vec.obs_size), dtype=np.float32)
+    OBS = np.zeros((T + 1, B, N, vec.obs_size), dtype=np.float32)
     S = np.zeros((T + 1, B, vec.state_size), dtype=np.float32)
-    M = np.zeros((T + 1, B, 2, N_ACTIONS), dtype=bool)
-    A = np.zeros((T, B, 2), dtype=np.int64)
+    M = np.zeros((T + 1, B, N, N_ACTIONS), dtype=bool)
+    A = np.zeros((T, B, N), dtype=np.int64)
     R = np.zeros((T, B))
     term = np.zeros((T, B), dtype=bool)
     filled = np.zeros((T, B), dtype=bool)
     active = np.ones(B, dtype=bool)
-    hidden: Hidden = agent.init_hidden(B * 2, device)
+    hidden: Hidden = agent.init_hidden(B * N, device)
     OBS[0], S[0], M[0] = obs, state, avail
     phi = (
         vec.core.potential(vec.lag_weight or 0.0, vec.walk_weight)
@@ -106,8 +107,8 @@ def collect(
     lengths = np.full(B, T, dtype=np.int64)
     with torch.no_grad():
         for t in range(T):
-            q, hidden = agent(torch.from_numpy(obs).to(device).view(B * 2, -1), hidden)
-            actions = select_actions(q.view(B, 2, -1), avail, epsilon, rng, masked)
+            q, hidden = agent(torch.from_numpy(obs).to(device).view(B * N, -1), hidden)
+            actions = select_actions(q.view(B, N, -1), avail, epsilon, rng, masked)
             if t < len(scripted):
                 actions = np.tile(np.asarray(scripted[t], dtype=np.int64), (B, 1))
             out = vec.step(actions)
@@ -142,7 +143,7 @@ class GreedyRollout:
     """Its task orders retimed without walking; None if it did not finish."""
     cost: float
     """−return of the episode: the plan's J plus what walking and waiting added."""
-    actions: tuple[tuple[int, int], ...]
+    actions: tuple[tuple[int, ...], ...]
     """The joint actions it took (replayable with :func:`hrcd.env.replay.replay`)."""
 
 
@@ -226,7 +227,8 @@ def greedy_rollout(
     core = make(B)
     rng = np.random.default_rng(seed)
     core.reset(np.arange(B), [np.random.default_rng(0) for _ in range(B)])
-    hidden: Hidden = agent.init_hidden(2 * B, device)
+    N = core.n_agents
+    hidden: Hidden = agent.init_hidden(N * B, device)
     cost = np.zeros(B)
     actions: list[npt.NDArray[np.int64]] = []
     active = np.ones(B, dtype=bool)
@@ -236,8 +238,8 @@ def greedy_rollout(
         while active.any():
             ok = core.startable()
             avail = core.avail_actions(ok)
-            q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(2 * B, -1), hidden)
-            qv = np.where(avail, q.view(B, 2, -1).cpu().numpy(), -np.inf)
+            q, hidden = agent(torch.from_numpy(core.observe(ok)).to(device).view(N * B, -1), hidden)
+            qv = np.where(avail, q.view(B, N, -1).cpu().numpy(), -np.inf)
             joint = qv.argmax(-1)
             if B > 1:  # Gumbel-max: argmax of Q/τ plus Gumbel noise draws from softmax(Q/τ)
                 noisy = qv / temperature + rng.gumbel(size=qv.shape)
@@ -253,7 +255,7 @@ def greedy_rollout(
     plans = [plan_of(core, b) if finished[b] else None for b in range(B)]
     done = [(p.objective, b) for b, p in enumerate(plans) if p is not None]
     best = min(done)[1] if done else 0
-    taken = tuple((int(a[best, 0]), int(a[best, 1])) for a in actions[: lengths[best]])
+    taken = tuple(tuple(int(x) for x in a[best]) for a in actions[: lengths[best]])
     return GreedyRollout(plans[best], float(cost[best]), taken)
 
 

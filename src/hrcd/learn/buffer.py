@@ -16,10 +16,10 @@ class EpisodeBatch(NamedTuple):
     """B episodes of up to T steps. Index t of obs/state/avail is what was seen before step t;
     index T is what was seen after the last step (for the bootstrap)."""
 
-    obs: Tensor  # (B, T+1, 2, obs) float
+    obs: Tensor  # (B, T+1, agents, obs) float
     state: Tensor  # (B, T+1, state) float
-    avail: Tensor  # (B, T+1, 2, A) bool
-    actions: Tensor  # (B, T, 2) long
+    avail: Tensor  # (B, T+1, agents, actions) bool
+    actions: Tensor  # (B, T, agents) long
     reward: Tensor  # (B, T) float
     terminated: Tensor  # (B, T) bool: the episode ended for real at this step (no bootstrap)
     filled: Tensor  # (B, T) bool: the step happened (padding is False)
@@ -41,16 +41,17 @@ class EpisodeBuffer:
         n_actions: int,
         *,
         one_hot_obs: bool = True,
+        n_agents: int = 2,
     ):
-        c, t = capacity, max_steps
+        c, t, n = capacity, max_steps, n_agents
         self.capacity, self.max_steps = c, t
         # the paper's observations are one-hot: bytes keep 5000 episodes in a few hundred MB;
         # the blocks' features (obs="features") are fractions, kept exactly
         obs_type = torch.uint8 if one_hot_obs else torch.float32
-        self.obs = torch.zeros((c, t + 1, 2, n_obs), dtype=obs_type)
+        self.obs = torch.zeros((c, t + 1, n, n_obs), dtype=obs_type)
         self.state = torch.zeros((c, t + 1, n_state), dtype=torch.float32)
-        self.avail = torch.zeros((c, t + 1, 2, n_actions), dtype=torch.bool)
-        self.actions = torch.zeros((c, t, 2), dtype=torch.long)
+        self.avail = torch.zeros((c, t + 1, n, n_actions), dtype=torch.bool)
+        self.actions = torch.zeros((c, t, n), dtype=torch.long)
         self.reward = torch.zeros((c, t), dtype=torch.float32)
         self.terminated = torch.zeros((c, t), dtype=torch.bool)
         self.filled = torch.zeros((c, t), dtype=torch.bool)

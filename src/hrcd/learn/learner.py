@@ -50,7 +50,10 @@ def build_agent(config: TrainConfig, n_obs: int, n_actions: int) -> Agent:
 
 
 def build_mixer(
-    config: TrainConfig, n_state: int, task_features: np.ndarray | None = None
+    config: TrainConfig,
+    n_state: int,
+    task_features: np.ndarray | None = None,
+    n_agents: int = 2,
 ) -> nn.Module | None:
     """The mixer of ``config.algo``: QMIX's (hypernetworks of the state, or attention over
     its entities, which needs the product's ``task_features``), the VDN sum, or None
@@ -59,25 +62,30 @@ def build_mixer(
     if kind == "qmix" and config.mixer == "attention":
         if task_features is None:
             raise ValueError("the attention mixer needs the product's task features")
-        return AttentionMixer(2, torch.from_numpy(task_features), config.mixing_embed_dim)
+        return AttentionMixer(n_agents, torch.from_numpy(task_features), config.mixing_embed_dim)
     if kind == "qmix":
         return QMixer(
-            2, n_state, config.mixing_embed_dim, config.hypernet_layers, config.hypernet_embed
+            n_agents,
+            n_state,
+            config.mixing_embed_dim,
+            config.hypernet_layers,
+            config.hypernet_embed,
         )
     return VDNMixer() if kind == "vdn" else None
 
 
 def time_major(obs: Tensor) -> Tensor:
-    """Episodes (B, T, 2, obs) as time-major sequences (T, B·2, obs), one per (episode, agent)."""
-    B, T = obs.shape[:2]
-    return obs.transpose(0, 1).reshape(T, B * 2, -1)
+    """Episodes (B, T, N, obs) as time-major sequences (T, B·N, obs), one per (episode,
+    agent)."""
+    B, T, N = obs.shape[:3]
+    return obs.transpose(0, 1).reshape(T, B * N, -1)
 
 
-def unroll(agent: Agent, seqs: Tensor) -> Tensor:
-    """Q-values (B, T, 2, A) of an agent over ``time_major(obs)``, hidden state reset at 0."""
+def unroll(agent: Agent, seqs: Tensor, n_agents: int = 2) -> Tensor:
+    """Q-values (B, T, N, A) of an agent over ``time_major(obs)``, hidden state reset at 0."""
     q, _ = agent.forward_seq(seqs)
-    T, N, A = q.shape
-    return q.view(T, N // 2, 2, A).transpose(0, 1)
+    T, BN, A = q.shape
+    return q.view(T, BN // n_agents, n_agents, A).transpose(0, 1)
 
 
 def lambda_targets(
@@ -138,11 +146,12 @@ def td_loss(
     learning alone values only the actions a demonstration took; this makes them the
     greedy ones, by the margin.
     """
+    n = batch.actions.shape[-1]
     seqs = time_major(batch.obs)  # one copy for both networks
-    q = unroll(agent, seqs)  # (B, T+1, 2, A)
+    q = unroll(agent, seqs, n)  # (B, T+1, N, A)
     with torch.no_grad():
-        q_next_target = unroll(target_agent, seqs)[:, 1:]
-    chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, 2)
+        q_next_target = unroll(target_agent, seqs, n)[:, 1:]
+    chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, N)
     filled = batch.filled.float()
     # padded steps have no mask stored: let every action through there (they are zeroed anyway)
     avail_next = batch.avail[:, 1:] | ~batch.filled[..., None, None]
@@ -172,19 +181,19 @@ def td_loss(
                 lambda_targets(
                     batch.reward, batch.terminated, batch.filled, target[..., a], gamma, lam
                 )
-                for a in range(2)
+                for a in range(n)
             ],
             dim=-1,
         )
     td = (chosen - y) * filled[..., None]
-    return (_hysteretic(td, hysteresis) * td**2).sum() / (2 * filled.sum()) + extra
+    return (_hysteretic(td, hysteresis) * td**2).sum() / (n * filled.sum()) + extra
 
 
 def _margin_loss(
     q: Tensor, batch: EpisodeBatch, demonstrated: Tensor, masked: bool, margin: float
 ) -> Tensor:
-    """DQfD's large-margin loss of the demonstrated episodes' Q-values ``q`` (D, T, 2, A)."""
-    actions = batch.actions[demonstrated].unsqueeze(-1)  # (D, T, 2, 1)
+    """DQfD's large-margin loss of the demonstrated episodes' Q-values ``q`` (D, T, N, A)."""
+    actions = batch.actions[demonstrated].unsqueeze(-1)  # (D, T, N, 1)
     valid = batch.filled[demonstrated]
     filled = valid.float()
     bonus = torch.full_like(q, margin).scatter(-1, actions, 0.0)
@@ -195,7 +204,7 @@ def _margin_loss(
         avail = batch.avail[demonstrated, :-1] | ~valid[..., None, None]
         scored = scored.masked_fill(~avail, -math.inf)
     gap = (scored.max(-1).values - q.gather(-1, actions).squeeze(-1)) * filled[..., None]
-    return gap.sum() / (2 * filled.sum())
+    return gap.sum() / (actions.shape[2] * filled.sum())
 
 
 def _hysteretic(td: Tensor, weight: float) -> Tensor | float:
@@ -213,11 +222,12 @@ class QLearner:
         n_actions: int,
         gamma: float,
         task_features: np.ndarray | None = None,
+        n_agents: int = 2,
     ) -> None:
         self.cfg, self.gamma = config, gamma
         self.device = torch.device(config.device)
         self.agent: Agent = build_agent(config, n_obs, n_actions).to(self.device)
-        mixer = build_mixer(config, n_state, task_features)
+        mixer = build_mixer(config, n_state, task_features, n_agents)
         self.mixer = mixer.to(self.device) if mixer is not None else None
         self.target_agent = copy.deepcopy(self.agent)
         self.target_mixer = copy.deepcopy(self.mixer)

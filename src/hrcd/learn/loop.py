@@ -298,6 +298,7 @@ class Trainer(RunLoop):
             N_ACTIONS,
             setup.gamma,
             task_features(product),
+            self.vec.core.n_agents,
         )
         self.buffer = EpisodeBuffer(
             capacity,
@@ -306,6 +307,7 @@ class Trainer(RunLoop):
             self.vec.state_size,
             N_ACTIONS,
             one_hot_obs=config.obs == "paper",
+            n_agents=self.vec.core.n_agents,
         )
         if config.demonstrations:
             demo = demonstration_batch(

@@ -21,11 +21,37 @@ from hrcd.learn.config import (
     budget_scale,
     run_budget,
 )
-from hrcd.product import Product
+from hrcd.product import Product, ProductError
 from hrcd.schedule import Plan
 from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
-__all__ = ["TrainSetup", "describe_setup", "grid_walk", "planning_config", "solve_setup"]
+__all__ = [
+    "TrainSetup",
+    "check_trainable",
+    "describe_setup",
+    "grid_walk",
+    "planning_config",
+    "solve_setup",
+]
+
+
+def check_trainable(product: Product, config: TrainConfig) -> None:
+    """Refuse, in one line, what a run on a team product cannot do yet: the solver's
+    demonstrations (the plan walk is the pair's), the compiled env (its kernels are the
+    pair's) and the attention mixer (its entities are the pair's two agents)."""
+    if product.is_pair:
+        return
+    what = {
+        "demonstrations": config.demonstrations > 0,
+        "env_backend=numba": config.env_backend == "numba",
+        "mixer=attention": config.mixer == "attention",
+    }
+    for setting, asked in what.items():
+        if asked:
+            raise ProductError(
+                f"{product.source}: {setting} is built for the human-robot pair only so far; "
+                f"this product has {product.team_words()} (train without it)"
+            )
 
 
 @dataclass(frozen=True)

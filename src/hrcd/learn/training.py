@@ -37,7 +37,7 @@ from hrcd.learn.policy import (
     load_weights,
 )
 from hrcd.learn.pool import held_out_products, products_of
-from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
+from hrcd.learn.setup import TrainSetup, check_trainable, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.numbers import fmt_num
 from hrcd.product import Product, scale_failures
@@ -140,9 +140,9 @@ def run_training(
     A directory that already holds a run is refused unless ``overwrite`` (continue one with
     :func:`resume_training`); one that another process is writing is refused in any case.
     """
-    product.require_pair("training")  # before the run directory is made
     start = load_policy_file(init) if init is not None else None
     cfg = run_config(recipe, overrides, start, fail_scale, len(product.tasks))
+    check_trainable(product, cfg)  # before the run directory is made
     product, scaled_text = failure_product(product, fail_scale)
     product_text = scaled_text or product_text
     run = RunDir(run_dir)

@@ -37,6 +37,7 @@ def policy_runners(
 ) -> tuple[Callable[[Model, npt.NDArray[np.int64]], Outcomes], ...]:
     """(grid world J, retimed J) runners of the run's greedy policy."""
     product, cfg, _, agent = load_policy(run_dir)
+    product.require_pair("simulating a trained run")
     task_view = cfg.obs == "features"
     # the two runners share one batch of episodes: the last (model, draws) and its result,
     # held (not keyed by id: a later array could reuse a freed one's address)
@@ -88,7 +89,7 @@ def _grid_episodes(
     core = Core(model.product, B, agent_id=True, last_action=True, task_view=task_view)
     envs = np.arange(B)
     core.reset(envs, [np.random.default_rng(0)] * B)
-    core.fail_at[:] = rows  # the common draws, not the env's own
+    core.fail_at[:, 0] = rows  # the common draws (the one robot's), not the env's own
     cost = np.zeros(B)
     steps = np.full(B, core.max_steps, dtype=np.int64)
     finished = np.zeros(B, dtype=bool)

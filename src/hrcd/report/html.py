@@ -33,7 +33,7 @@ from hrcd.report.text import (
     team_size_rows,
     team_step_rows,
 )
-from hrcd.runs import RunDir, read_comparison
+from hrcd.runs import RunDir, RunError, read_comparison
 from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
 from hrcd.runs.rundir import POOL_FILE
 from hrcd.runs.simulation import (
@@ -91,13 +91,18 @@ def _rollout_section(run: RunDir, product: Product, title: str) -> str:
     rollout = run.read_rollout()
     if rollout is None:
         return ""
+    if rollout.actions and len(rollout.actions[0]) != len(product.team):
+        raise RunError(
+            f"{run.rollout_path}: joint actions of {len(rollout.actions[0])} agents, the "
+            f"product has {len(product.team)}"
+        )
     frames: list[np.ndarray] = []
     replay(product, rollout.actions, max_steps=rollout.max_steps, frames=frames)
     return (
         f"<h3>{esc(title)}</h3><p>The greedy rollout in the grid world itself, walking "
         "included (the plan above is that rollout's task order, retimed without walking). "
         "Grey: pending; yellow: ready; orange: active; red: faulty; pale green: done. "
-        "The human is the blue square, the robot the green one.</p>"
+        "Humans are blue squares, robots green ones.</p>"
         + figure(lambda p: frame_strip(frames, p), f"rollout: {title}")
     )
 

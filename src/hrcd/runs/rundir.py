@@ -121,8 +121,9 @@ def write_json(path: Path, data: Mapping[str, Any]) -> None:
 class Rollout:
     """A greedy rollout as stored in rollout.json."""
 
-    actions: tuple[tuple[int, int], ...]
-    """Joint actions (human, robot) from the reset state of the deterministic env."""
+    actions: tuple[tuple[int, ...], ...]
+    """Joint actions (one per agent: human, robot for the pair) from the reset state of the
+    deterministic env."""
     cost: float
     """−return of the episode: the plan's J plus what walking and waiting added."""
     max_steps: int
@@ -272,10 +273,12 @@ class RunDir:
             return None
         data = read_json(self.rollout_path)
         try:
-            actions = tuple((int(h), int(r)) for h, r in data["actions"])
+            actions = tuple(tuple(int(x) for x in joint) for joint in data["actions"])
             rollout = Rollout(actions, float(data["cost"]), int(data["max_steps"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise RunError(f"{self.rollout_path}: damaged ({exc!r})") from None
+        if len({len(joint) for joint in actions}) > 1 or any(len(j) < 2 for j in actions):
+            raise RunError(f"{self.rollout_path}: damaged (joint actions of unequal sizes)")
         if any(not (0 <= a < 4) for pair in actions for a in pair):
             raise RunError(f"{self.rollout_path}: an action outside 0..3")
         return rollout

@@ -1,0 +1,78 @@
+"""QMIX-HRC and its baselines with a team: N agents sharing one network, the mixer over N,
+plans read off the policies and checked by the plan checker."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+import hrcd
+from helpers.command import hrcd as run_hrcd
+from hrcd import load_product
+from hrcd.schedule import make_team_plan, plan_from_json
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+TEAM = EXAMPLES / "ms372p5s_team.yaml"
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as f:
+        return [
+            {k: v for k, v in row.items() if "second" not in k and k != "time"}
+            for row in csv.DictReader(f)
+        ]
+
+
+def test_train_a_team_then_plan_with_the_plan_checker(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = run_hrcd("train", str(TEAM), "--seed", "0", "--episodes", "16", "--out", str(run))
+    assert r.returncode == 0, r.stderr
+    assert "J* = 153.2" in r.stdout
+    r = run_hrcd("plan", str(run), "--json")
+    product = load_product(TEAM)
+    if (run / "plan.json").exists():
+        assert r.returncode == 0, r.stderr
+        data = json.loads(r.stdout)
+        assert {e["agent"] for e in data["schedule"]} <= {a.id for a in product.team}
+        plan = plan_from_json(product, data)
+        again = make_team_plan(product, plan.schedule, plan.tool_changes)
+        assert again.objective == pytest.approx(data["objective"])
+        assert again.objective >= 153.2 - 1e-9
+    else:
+        assert r.returncode == 2 and "does not finish" in r.stderr
+
+
+@pytest.mark.parametrize("algo", ["qmix", "vdn", "iql", "dqn"])
+def test_every_algorithm_trains_three_agents_and_a_seed_fixes_the_run(
+    algo: str, tmp_path: Path
+) -> None:
+    product = load_product(TEAM)
+    first = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "a")
+    again = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "b")
+    assert first.optimum == pytest.approx(153.2)
+    assert _rows(tmp_path / "a" / "metrics.csv") == _rows(tmp_path / "b" / "metrics.csv")
+    assert first.rollout is not None and again.rollout is not None
+    assert first.rollout.actions == again.rollout.actions
+    assert all(len(joint) == 3 for joint in first.rollout.actions)
+
+
+@pytest.mark.parametrize(
+    ("setting", "word"),
+    [
+        ("demonstrations=4", "demonstrations"),
+        ("env_backend=numba", "env_backend=numba"),
+        ("mixer=attention", "mixer=attention"),
+    ],
+)
+def test_what_a_team_cannot_train_with_yet_is_one_line(
+    setting: str, word: str, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    r = run_hrcd("train", str(TEAM), "--episodes", "4", "--set", setting, "--out", str(out))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert f"{word} is built for the human-robot pair only so far" in r.stderr
+    assert "a team of 1 human(s) and 2 robot(s)" in r.stderr
+    assert list(tmp_path.iterdir()) == []
