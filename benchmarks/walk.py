@@ -24,7 +24,7 @@ from hrcd.schedule import Plan
 from hrcd.solver import solve
 
 WALKS: dict[str, Callable[[Product, Plan], Walk]] = {
-    "optimal plan": lambda product, best: walk_plan(product, best.task_orders()),
+    "optimal plan": lambda product, best: walk_plan(product, best.agent_orders()),
     "demonstration": demonstration_walk,
 }
 

@@ -185,3 +185,56 @@ def test_the_compiled_backend_refuses_a_team_in_one_line() -> None:
     with pytest.raises(RuntimeError, match="built for the human-robot pair only so far"):
         VecEnv(TEAM_EXAMPLE, 2, backend="numba")
     assert VecEnv(TEAM_EXAMPLE, 2).backend == "numpy"  # auto: the NumPy core
+
+
+@pytest.mark.parametrize(
+    "product",
+    [
+        generate(8, "dag", 21, fail_prob=0.4, fail_screwless=True, max_verify=3),
+        with_team(generate(8, "layered", 22, fail_prob=0.4, max_verify=2), 2, 2, seed=1),
+    ],
+    ids=["pair", "team"],
+)
+def test_the_env_s_takeover_is_the_planners(product: Product) -> None:
+    """A human finishing a faulty task in the grid world pays and takes what
+    ``hrcd.midstate.takeover`` says (the rule the planners and the station use), for every
+    human, task and count of screws left. The compiled kernels equal the core bit for bit
+    (tests/test_vector.py), so all three agree."""
+    from hrcd.midstate import takeover
+
+    core = Core(product, 1)
+    checked = 0
+    for h in core.humans:
+        human = product.team[h]
+        for k, t in enumerate(product.tasks):
+            spec = product.spec_of(t, human)
+            if not t.may_fail or spec is None:
+                continue
+            for left in range(1, t.units + 1):
+                core.reset(np.array([0]), [np.random.default_rng(0)])
+                core.status[0, k], core.remaining[0, k] = 2, left  # FAULTY
+                cost = core._start(np.array([0]), int(h), np.array([k]))
+                want = takeover(product, t.id, left, spec)
+                assert cost[0] == pytest.approx(want.cost) and core.busy[0, h] == want.duration
+                checked += 1
+    assert checked >= 4
+
+
+def test_a_team_s_optimal_plan_walks_in_the_grid_world() -> None:
+    """The plan walk (the trainer's demonstrations) carries out each agent's orders: on the
+    team example at J*, on generated team products as a checked plan no better than J*."""
+    from hrcd.env.walk import demonstration_walk, walk_plan
+
+    best = solve(TEAM_EXAMPLE)
+    walk = walk_plan(TEAM_EXAMPLE, best.agent_orders())
+    assert walk.plan.objective == pytest.approx(best.objective)
+    assert replay(TEAM_EXAMPLE, walk.actions).cost == pytest.approx(walk.cost)
+    for seed in range(3):
+        product = with_team(
+            generate(9, "dag" if seed % 2 else "layered", 60 + seed), 1, 2, seed=seed
+        )
+        star = solve(product)
+        demo = demonstration_walk(product, star)
+        assert demo.plan.objective >= star.objective - 1e-9
+        make_team_plan(product, demo.plan.schedule, demo.plan.tool_changes)
+        assert len(demo.actions[0]) == 3

@@ -59,10 +59,18 @@ def test_every_algorithm_trains_three_agents_and_a_seed_fixes_the_run(
     assert all(len(joint) == 3 for joint in first.rollout.actions)
 
 
+def test_a_team_learns_from_the_solver_s_demonstrations_and_says_so(tmp_path: Path) -> None:
+    r = run_hrcd(
+        "train", str(TEAM), "--recipe", "demonstrations", "--episodes", "8",
+        "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "demonstration" in " ".join(r.stdout.split())
+
+
 @pytest.mark.parametrize(
     ("setting", "word"),
     [
-        ("demonstrations=4", "demonstrations"),
         ("env_backend=numba", "env_backend=numba"),
         ("mixer=attention", "mixer=attention"),
     ],

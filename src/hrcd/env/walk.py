@@ -1,18 +1,20 @@
 """A plan carried out in the grid world: the joint actions that walk each agent to its tasks.
 
 A plan says who does which task in which order, not how the agents move. :func:`walk_plan`
-turns the per-role task orders into moves in the deterministic env: at every step each free
-agent takes the first move of a shortest path to its next task (through floor, the waiting
-area and done blocks only, so it starts nothing on the way), enters the block once the task
-is available to it, and otherwise waits beside it. The trainer's demonstrations come from
-here (``TrainConfig.demonstrations``).
+turns the per-agent task orders (by agent id: ``human`` and ``robot`` for the pair) into
+moves in the deterministic env: at every step each free agent takes the first move of a
+shortest path to its next task (through floor, the waiting area and done blocks only, so it
+starts nothing on the way), enters the block once the task is available to it, and
+otherwise waits beside it. The trainer's demonstrations come from here
+(``TrainConfig.demonstrations``).
 
 The grid world has no move up, and a block is entered, not passed. So each agent's tasks are
 first put in layer order (stable: the plan's order within a layer stays); when pending blocks
 bar the way to its next task, the agent starts a later task of its own in the same row, and
-when both agents are free and walled off by each other's blocks, one takes a block of the
-other's. The walked plan's J can then be above the plan's (:attr:`Walk.plan` reports it);
-when nothing helps, :class:`WalkError` says so.
+when every agent is free and walled off by the others' blocks, the first (in the team's
+order) that can take a block of another's in its row does so. The walked plan's J can then
+be above the plan's (:attr:`Walk.plan` reports it); when nothing helps, :class:`WalkError`
+says so.
 
 A DAG product's optimal plan often has an agent go back up a level (a task of level 1
 after one of level 2 that does not need it); walked in layer order its timing breaks.
@@ -35,9 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import DONE, DOWN, HUMAN, LEFT, RIGHT, ROBOT, STAY, Core
+from hrcd.env.core import DONE, DOWN, LEFT, RIGHT, STAY, Core
 from hrcd.env.replay import plan_of
-from hrcd.product import ROLES, Product, ProductError, Role
+from hrcd.product import Product, ProductError
 from hrcd.schedule import Plan, at_optimum
 from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
@@ -57,7 +59,7 @@ class WalkError(ProductError):
 
 @dataclass(frozen=True)
 class Walk:
-    actions: tuple[tuple[int, int], ...]
+    actions: tuple[tuple[int, ...], ...]
     """The joint actions from the env's reset to the last task's end."""
     cost: float
     """−return of the episode: the plan's J plus the walking."""
@@ -66,33 +68,34 @@ class Walk:
 
 
 def walk_plan(
-    product: Product, orders: Mapping[Role, Sequence[str]], max_steps: int | None = None
+    product: Product, orders: Mapping[str, Sequence[str]], max_steps: int | None = None
 ) -> Walk:
-    """The joint actions that carry out ``orders`` (role → task ids in start order)."""
+    """The joint actions that carry out ``orders`` (agent id → task ids in start order)."""
     core = Core(product, 1, deterministic=True, max_steps=max_steps)
     core.reset(np.array([0]), [np.random.default_rng(0)])
     index = {t.id: k for k, t in enumerate(product.tasks)}
+    agents = range(core.n_agents)
     queues = []
-    roles: tuple[Role, Role] = ("human", "robot")
-    for role in roles:
-        ks = [index[t] for t in orders.get(role, ())]
+    for name in core.agent_ids:
+        ks = [index[t] for t in orders.get(name, ())]
         queues.append(deque(sorted(ks, key=lambda k: int(core.row_of[k]))))
-    actions: list[tuple[int, int]] = []
+    actions: list[tuple[int, ...]] = []
     cost = 0.0
     while True:
         ok = core.startable()
         mask = core.avail_actions(ok)[0]
-        moves = [_own_move(core, a, queues[a], ok) for a in (HUMAN, ROBOT)]
-        if moves[HUMAN] is None and moves[ROBOT] is None:
-            # both free and walled off, each by the other's next block: the first that can
-            # take a block of the other's in its row does so
-            for a in (HUMAN, ROBOT):
-                moves[a] = _take_over(core, a, queues[1 - a], ok)
+        moves = [_own_move(core, a, queues[a], ok) for a in agents]
+        if all(m is None for m in moves):
+            # all free and walled off, each by another's next block: the first that can
+            # take a block of another's in its row does so
+            for a in agents:
+                theirs = [k for o in agents if o != a for k in queues[o]]
+                moves[a] = _take_over(core, a, theirs, ok)
                 if moves[a] is not None:
                     break
         joint = [STAY if m is None or not mask[a, m] else m for a, m in enumerate(moves)]
         out = core.step(np.array([joint], dtype=np.int64), ok)
-        actions.append((joint[0], joint[1]))
+        actions.append(tuple(joint))
         cost -= float(out.reward[0])
         for q in queues:
             for k in list(q):
@@ -123,12 +126,12 @@ def demonstration_walk(
     search of the module docstring while above J*. :class:`WalkError` only when neither
     plan walks."""
     candidates = [optimum]
-    if not _in_level_order(product, optimum):
+    if product.is_pair and not _in_level_order(product, optimum):  # the pair's solver only
         candidates.append(solve(product, level_order=True, workers=MACHINE_FREE_WORKERS))
-    tried: list[tuple[Walk, dict[Role, list[str]]]] = []
+    tried: list[tuple[Walk, dict[str, list[str]]]] = []
     error: WalkError | None = None
     for plan in candidates:
-        orders = plan.task_orders()
+        orders = plan.agent_orders()
         try:
             tried.append((walk_plan(product, orders, max_steps), orders))
         except WalkError as e:
@@ -146,7 +149,7 @@ def _key(walk: Walk) -> tuple[float, float]:
 
 def reorder_walk(
     product: Product,
-    orders: Mapping[Role, Sequence[str]],
+    orders: Mapping[str, Sequence[str]],
     target: float,
     max_steps: int | None = None,
     budget: int = SEARCH_WALKS,
@@ -155,12 +158,12 @@ def reorder_walk(
     """The walk of ``orders`` (``walked``, when the caller has it), improved by the local
     search of the module docstring until its plan's J is at ``target``, a pass finds
     nothing better, or ``budget`` walks are spent; deterministic."""
-    orders = {role: list(orders.get(role, ())) for role in ROLES}
+    orders = {a.id: list(orders.get(a.id, ())) for a in product.team}
     best = walked if walked is not None else walk_plan(product, orders, max_steps)
     improved = True
     while improved and not at_optimum(best.plan.objective, target):
         improved = False
-        for role in ROLES:
+        for role in orders:
             for i in range(len(orders[role])):
                 seq = orders[role]
                 for j in range(i + 1, min(len(seq), i + 1 + _REACH)):
@@ -182,7 +185,7 @@ def reorder_walk(
 
 def _in_level_order(product: Product, plan: Plan) -> bool:
     level = {t.id: t.level for t in product.tasks}
-    for tasks in plan.task_orders().values():
+    for tasks in plan.agent_orders().values():
         levels = [level[t] for t in tasks]
         if levels != sorted(levels):
             return False
@@ -205,8 +208,8 @@ def _own_move(core: Core, a: int, queue: deque[int], ok: BoolArray) -> int | Non
     return None
 
 
-def _take_over(core: Core, a: int, theirs: deque[int], ok: BoolArray) -> int | None:
-    """A move onto a block of the other agent's queue in this agent's row, if there is one
+def _take_over(core: Core, a: int, theirs: Sequence[int], ok: BoolArray) -> int | None:
+    """A move onto a block of the other agents' queues in this agent's row, if there is one
     it can start and reach."""
     row = core.row[0, a]
     for k in theirs:

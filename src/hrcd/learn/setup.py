@@ -36,13 +36,12 @@ __all__ = [
 
 
 def check_trainable(product: Product, config: TrainConfig) -> None:
-    """Refuse, in one line, what a run on a team product cannot do yet: the solver's
-    demonstrations (the plan walk is the pair's), the compiled env (its kernels are the
-    pair's) and the attention mixer (its entities are the pair's two agents)."""
+    """Refuse, in one line, what a run on a team product cannot do yet: the compiled env
+    (its kernels are the pair's) and the attention mixer (its entities are the pair's two
+    agents)."""
     if product.is_pair:
         return
     what = {
-        "demonstrations": config.demonstrations > 0,
         "env_backend=numba": config.env_backend == "numba",
         "mixer=attention": config.mixer == "attention",
     }
@@ -71,7 +70,7 @@ class TrainSetup:
     """Episodes over which ε falls (the config's or the product-derived default)."""
     eval_interval: int = EVAL_INTERVAL
     """Episodes between greedy evaluations (the config's or the product-derived default)."""
-    demonstration: tuple[tuple[int, int], ...] = ()
+    demonstration: tuple[tuple[int, ...], ...] = ()
     """The joint actions of the solver's plan walked through the grid world, when the
     config asks for demonstrations (empty otherwise)."""
 
@@ -92,7 +91,7 @@ class TrainSetup:
             else max(0.99, 1.0 - product.time_cost / (2.0 * max(optimum.objective, 1e-9)))
         )
         limit = config.episode_limit or int(config.episode_limit_makespans * makespan + grid)
-        demo: tuple[tuple[int, int], ...] = ()
+        demo: tuple[tuple[int, ...], ...] = ()
         if config.demonstrations:
             # a default limit gives way to the walk (which may wait and detour), a given one not
             reach = limit if config.episode_limit else DEMONSTRATION_REACH * limit
@@ -112,7 +111,7 @@ class TrainSetup:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainSetup:
         """The setup a checkpoint stored."""
-        demo = tuple((int(h), int(r)) for h, r in data["demonstration"])
+        demo = tuple(tuple(int(a) for a in joint) for joint in data["demonstration"])
         budget = {key: int(data[key]) for key in BUDGET_FIELDS}
         return cls(data["optimum"], data["gamma"], data["step_limit"], **budget, demonstration=demo)
 
