@@ -45,13 +45,15 @@ def test_train_a_team_then_plan_with_the_plan_checker(tmp_path: Path) -> None:
         assert r.returncode == 2 and "does not finish" in r.stderr
 
 
-@pytest.mark.parametrize("algo", ["qmix", "vdn", "iql", "dqn"])
+@pytest.mark.parametrize("algo", ["qmix", "vdn", "iql", "dqn", "qmix-attention"])
 def test_every_algorithm_trains_three_agents_and_a_seed_fixes_the_run(
     algo: str, tmp_path: Path
 ) -> None:
     product = load_product(TEAM)
-    first = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "a")
-    again = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "b")
+    algo, _, mixer = algo.partition("-")
+    extra = {"mixer": mixer} if mixer else {}
+    first = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "a", **extra)
+    again = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "b", **extra)
     assert first.optimum == pytest.approx(153.2)
     assert _rows(tmp_path / "a" / "metrics.csv") == _rows(tmp_path / "b" / "metrics.csv")
     assert first.rollout is not None and again.rollout is not None
@@ -72,7 +74,6 @@ def test_a_team_learns_from_the_solver_s_demonstrations_and_says_so(tmp_path: Pa
     ("setting", "word"),
     [
         ("env_backend=numba", "env_backend=numba"),
-        ("mixer=attention", "mixer=attention"),
     ],
 )
 def test_what_a_team_cannot_train_with_yet_is_one_line(

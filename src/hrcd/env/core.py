@@ -1,7 +1,10 @@
-"""The rules of the HRC grid world, for B environments at once (the only implementation).
+"""The rules of the HRC grid world, for B environments at once: the reference the compiled
+kernels (:mod:`hrcd.env.compiled`) are tested against bit for bit.
 
 The single PettingZoo env is this core with B = 1, the vectorized env is it with B > 1 plus
-auto-reset, and the env-optimum search steps it too, so the three cannot drift apart.
+auto-reset, and the env-optimum search steps it too, so the three cannot drift apart. What
+the agents see is :mod:`hrcd.env.observation`'s, the bounds on what is left
+:mod:`hrcd.env.bounds`'s; the core calls both.
 
 All mutable state of environment ``b`` lives in one integer row ``S[b]``, laid out by
 :mod:`hrcd.env.state`; the named arrays below are column views into it, and
@@ -19,37 +22,62 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from hrcd.env import bounds, observation
 from hrcd.env.features import view_features
 from hrcd.env.layout import Layout
-from hrcd.env.state import TASK_STATES, GlobalLayout, StateLayout
+from hrcd.env.observation import (
+    AVAIL_ME,
+    AVAIL_OTHER,
+    BLOCK_DONE,
+    BLOCK_FAULTY,
+    BLOCK_PENDING,
+    CELL_FEATURES,
+    FLOOR,
+    IN_PROGRESS,
+    N_CELL,
+    OUTSIDE,
+    VIEW_CELLS,
+    WAITING,
+)
+from hrcd.env.state import ACTIVE, DONE, FAULTY, PENDING, GlobalLayout, StateLayout
 from hrcd.product import ROLES, Product
 
-__all__ = ["ACTIONS", "Core", "StepOut"]
+# the cells' codes (hrcd.env.observation) and the task states (hrcd.env.state) are named
+# here too: the core is where the env's users and the compiled kernels look for them
+__all__ = [
+    "ACTIONS",
+    "ACTIVE",
+    "AVAIL_ME",
+    "AVAIL_OTHER",
+    "BLOCK_DONE",
+    "BLOCK_FAULTY",
+    "BLOCK_PENDING",
+    "CELL_FEATURES",
+    "DONE",
+    "DOWN",
+    "FAULTY",
+    "FLOOR",
+    "HUMAN",
+    "IN_PROGRESS",
+    "LEFT",
+    "N_ACTIONS",
+    "N_CELL",
+    "OUTSIDE",
+    "PENDING",
+    "RIGHT",
+    "ROBOT",
+    "STAY",
+    "VIEW_CELLS",
+    "WAITING",
+    "Core",
+    "StepOut",
+]
 
 ACTIONS = ("down", "left", "right", "stay")
 N_ACTIONS = len(ACTIONS)
 DOWN, LEFT, RIGHT, STAY = range(4)
 HUMAN, ROBOT = 0, 1
 
-# task status
-PENDING, ACTIVE, FAULTY, DONE = 0, 1, 2, 3
-# what an observed cell holds (one-hot), plus a separate "other agent here" bit
-(
-    OUTSIDE,
-    FLOOR,
-    WAITING,
-    BLOCK_PENDING,
-    AVAIL_ME,
-    AVAIL_OTHER,
-    IN_PROGRESS,
-    BLOCK_DONE,
-    BLOCK_FAULTY,
-) = range(9)
-N_CELL = 9
-CELL_FEATURES = N_CELL + 1
-"""Per viewed cell: the one-hot of what it holds, and the other-agent bit."""
-VIEW_CELLS = 9
-"""The 3×3 cells around the agent, row-major."""
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -100,9 +128,7 @@ class Core:
         self.robots = np.nonzero(~self.is_human)[0]
         self.robot_of = np.full(A, -1, dtype=np.int64)  # robot a's index among the robots
         self.robot_of[self.robots] = np.arange(len(self.robots))
-        self.with_team = not product.is_pair
-        """Whether what an agent sees says who it is (its kind, the tool changes it would
-        need); the pair's observation is the paper's."""
+        self.with_team = not product.is_pair  # the agents see who they are; the pair: no
 
         # static task tables, indexed [agent, task]
         specs = [[product.spec_of(t, a) for t in tasks] for a in team]
@@ -149,12 +175,9 @@ class Core:
         self.change_cost = np.array([a.tool_change_cost for a in team])
         zones = sorted({t.zone for t in tasks if t.zone})
         self.zoned = bool(zones)
-        self.task_zone = np.array(
-            [zones.index(t.zone) if t.zone else -1 for t in tasks], dtype=np.int64
-        )
-        self._same_zone = (self.task_zone[:, None] == self.task_zone[None, :]) & (
-            self.task_zone[:, None] >= 0
-        )
+        self.task_zone = np.array([zones.index(t.zone) if t.zone else -1 for t in tasks])
+        zone = self.task_zone
+        self._same_zone = (zone[:, None] == zone[None, :]) & (zone[:, None] >= 0)
         worst = self.dur.max(axis=0) + np.where(
             self.can_fail.any(axis=0),
             (self.dur + self.verify)[self.humans].max(axis=0, initial=0),
@@ -403,27 +426,6 @@ class Core:
         truncated = ~terminated & (self.t >= self.max_steps)
         return StepOut(reward, terminated, truncated, invalid)
 
-    def task_orders(self, b: int = 0) -> dict[str, list[str]]:
-        """Each agent's tasks (by agent id: ``human`` and ``robot`` for the pair) in the
-        order it started them (faulty takeovers not counted)."""
-        out: dict[str, list[str]] = {}
-        for agent, name in enumerate(self.agent_ids):
-            mine = np.nonzero(self.started_by[b] == agent)[0]
-            out[name] = [
-                self.product.tasks[int(k)].id
-                for k in mine[np.argsort(self.start_t[b, mine], kind="stable")]
-            ]
-        return out
-
-    def task_starts(self, b: int = 0) -> list[tuple[str, str]]:
-        """Every started task as (task id, agent id), in the order their work began (faulty
-        takeovers not counted)."""
-        k = np.nonzero(self.started_by[b] >= 0)[0]
-        k = k[np.argsort(self.start_t[b, k], kind="stable")]
-        return [
-            (self.product.tasks[int(i)].id, self.agent_ids[int(self.started_by[b, i])]) for i in k
-        ]
-
     def _start(self, envs: IntArray, agent: int, k: IntArray) -> npt.NDArray[np.float64]:
         """Put ``agent`` to work on task ``k`` in ``envs``; return what it costs."""
         faulty = self.status[envs, k] == FAULTY
@@ -466,36 +468,8 @@ class Core:
         return np.asarray(extra + share * self.cost[agent, k], dtype=np.float64)
 
     def cost_to_go(self) -> npt.NDArray[np.float64]:
-        """(B,) an admissible lower bound on the cost still to pay (minus the return to come).
-
-        The cheapest role's cost of every task not started (the human's share of faulty
-        ones) plus ``time_cost`` times the longest chain of remaining work (cheapest
-        durations; running tasks count their remaining busy time). The env optimum's A*
-        heuristic, and the potential the trainer shapes its rewards with.
-        """
-        st = self.status
-        s = self.units
-        rem = self.remaining
-        h = self.humans
-        if len(h) == 1:  # the pair's (and any one operator's): no minimum to take
-            faulty_cost = self.verify_cost[h[0]] + self.cost[h[0]] * rem / s
-            faulty_dur = self.verify[h[0]] + np.maximum(1, -(-rem * self.dur[h[0]] // s))
-        else:  # the cheapest and the quickest human's takeover
-            rem3 = rem[:, None, :]
-            faulty_cost = (self.verify_cost[h] + self.cost[h] * rem3 / s).min(axis=1)
-            faulty_dur = (self.verify[h] + np.maximum(1, -(-rem3 * self.dur[h] // s))).min(axis=1)
-        cost = np.where(st == PENDING, self._min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
-        left = np.where(st == PENDING, self._min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
-        b = np.arange(self.num_envs)
-        for a in range(self.n_agents):
-            working = self.job[:, a] >= 0
-            left[b[working], self.job[working, a]] = self.busy[working, a]
-        finish = np.zeros(left.shape, dtype=np.int64)
-        for k in self._topo:
-            ps = self._pred_idx[k]
-            start = finish[:, ps].max(axis=1) if len(ps) else 0
-            finish[:, k] = start + left[:, k]
-        return np.asarray(cost.sum(axis=1) + self.product.time_cost * finish.max(axis=1))
+        """(B,) an admissible lower bound on the cost still to pay (:mod:`hrcd.env.bounds`)."""
+        return bounds.cost_to_go(self)
 
     @property
     def walk_steps(self) -> float:
@@ -505,115 +479,20 @@ class Core:
     def potential(
         self, lag_weight: float = 0.0, walk_weight: float = 0.0
     ) -> npt.NDArray[np.float64]:
-        """(B,) a shaping potential: −cost_to_go, minus ``lag_weight`` × time_cost per row
-        that each agent is behind the first unfinished layer (an agent left behind cannot
-        help), minus ``walk_weight`` × time_cost × :attr:`walk_steps` per task not started
-        yet (pending or faulty: somebody still has to walk to it, which the admissible bound
-        leaves out). Any function of the state shapes rewards without changing optimal
-        policies."""
-        phi = -self.cost_to_go()
-        if walk_weight:
-            left = ((self.status == PENDING) | (self.status == FAULTY)).sum(axis=1)
-            phi -= walk_weight * self.product.time_cost * self.walk_steps * left
-        if lag_weight:
-            unfinished = self.status != DONE
-            frontier = np.where(unfinished, self.row_of, self.layout.height).min(axis=1)
-            lag = np.maximum(0, frontier[:, None] - self.row).sum(axis=1)
-            phi -= lag_weight * self.product.time_cost * lag
-        return phi
+        """(B,) the shaping potential of :func:`hrcd.env.bounds.potential`."""
+        return bounds.potential(self, lag_weight, walk_weight)
 
     # ------------------------------------------------------------------ what agents see
+
     def task_codes(self, startable: BoolArray) -> IntArray:
         """(B, A, n): each task block as each agent sees it."""
-        st = self.status[:, None, :]
-        pending = st == PENDING
-        # a pending task startable by someone has its predecessors done: no need to recount
-        if self.n_agents == 2:
-            other_can = startable[:, ::-1, :] & pending
-        else:
-            anyone = startable.sum(axis=1, keepdims=True)
-            other_can = (anyone - startable > 0) & pending
-        code = np.select(
-            [st == DONE, st == ACTIVE, st == FAULTY, startable & pending, other_can],
-            [BLOCK_DONE, IN_PROGRESS, BLOCK_FAULTY, AVAIL_ME, AVAIL_OTHER],
-            default=BLOCK_PENDING,
-        )
-        return np.asarray(code)
+        return observation.task_codes(self, startable)
 
     def observe(self, startable: BoolArray | None = None) -> FloatArray:
         """(B, A, obs_size): the 3×3 cells around each agent, one-hot, + other-agent bit,
         busy (then the options: agent id, last action, task view, who the agent is)."""
-        ok = self.startable() if startable is None else startable
-        codes = self.task_codes(ok)
-        A = self.n_agents
-        flat_pos = (self.row + 1) * self.pad_w + (self.col + 1)  # (B, A) in the padded grid
-        cells = flat_pos[..., None] + self.view  # (B, A, 9)
-        task = self.pad_task[cells]
-        b = np.arange(self.num_envs)[:, None, None]
-        a = np.arange(A)[None, :, None]
-        code = np.where(task >= 0, codes[b, a, np.maximum(task, 0)], self.pad_base[cells])
-        B, size = self.num_envs, self.obs_size
-        obs = np.zeros((B, A, size), dtype=np.float32)
-        flat = obs.reshape(-1)  # one-hot by index: far cheaper than building eye(9)[code]
-        flat[(self._obs_base + code.reshape(B * A, VIEW_CELLS)).ravel()] = 1.0
-        if A == 2:
-            other = cells == flat_pos[:, ::-1, None]
-        else:
-            here = cells[:, :, None, :] == flat_pos[:, None, :, None]  # (B, me, other, 9)
-            other = (here & self._others[None, :, :, None]).any(axis=2)
-        flat[(self._obs_base + N_CELL)[other.reshape(B * A, VIEW_CELLS)]] = 1.0
-        at = VIEW_CELLS * CELL_FEATURES
-        obs[..., at] = self.busy > 0
-        at += 1
-        if self.with_agent_id:  # PyMARL's obs_agent_id
-            obs[:, np.arange(A), at + np.arange(A)] = 1.0
-            at += A
-        if self.with_last_action:  # PyMARL's obs_last_action
-            b2 = np.arange(B)[:, None]
-            obs[b2, np.arange(A)[None, :], at + self.last_action] = 1.0
-            at += len(ACTIONS)
-        width = VIEW_CELLS * int(self.view_table.shape[2])
-        if self.with_task_view:  # each viewed block's features, zero off the blocks
-            seen = self.view_table[a, np.maximum(task, 0)] * (task >= 0)[..., None]
-            obs[..., at : at + width] = seen.reshape(B, A, -1)
-        at += width
-        if self.with_team:  # who I am: my kind, and which viewed blocks need a tool change
-            obs[..., at] = self.is_human[None, :]
-            obs[..., at + 1] = ~self.is_human[None, :]
-            at += len(ROLES)
-            if self.tooled:
-                need = self.task_tool[np.maximum(task, 0)]
-                mounted = self.tool[:, :, None]
-                robot = ~self.is_human[None, :, None]
-                obs[..., at : at + VIEW_CELLS] = (
-                    (task >= 0) & (need >= 0) & (need != mounted) & robot
-                )
-        return obs
+        return observation.observe(self, self.startable() if startable is None else startable)
 
     def global_state(self) -> FloatArray:
         """(B, state_size) as :class:`~hrcd.env.state.GlobalLayout` declares it."""
-        st, wk, lay, g = self.status, self.worker, self.layout, self.global_layout
-        A = self.n_agents
-        out = np.zeros((self.num_envs, g.size), dtype=np.float32)
-        status = out[:, : g.status_width].reshape(self.num_envs, self.n, len(TASK_STATES))
-        active = st == ACTIVE
-        by_human = active & self.is_human[np.maximum(wk, 0)]
-        ones = (st == PENDING, by_human, active & ~by_human, st == FAULTY)
-        for i, on in enumerate((*ones, st == DONE)):  # in TASK_STATES order
-            status[..., i] = on
-        for name, value, scale in (
-            ("row", self.row, lay.height - 1),
-            ("col", self.col, lay.width - 1),
-            ("busy", self.busy, int(self.dur.max())),
-        ):
-            at = g.agent_at(name)
-            out[:, at : at + A] = value / max(1, scale)
-        unfinished = st != DONE
-        level = np.where(
-            unfinished.any(axis=1),
-            np.where(unfinished, self.row_of, lay.height).min(axis=1),
-            lay.height,
-        )
-        out[:, g.env_at("level")] = level / lay.height
-        out[:, g.env_at("time")] = self.t / self.max_steps
-        return out
+        return observation.global_state(self)

@@ -17,7 +17,7 @@ from hrcd.env.render import render_rgb
 from hrcd.product import Product
 from hrcd.schedule import Plan, ScheduleError, retime, retime_team
 
-__all__ = ["Replay", "plan_of", "replay", "stall_report"]
+__all__ = ["Replay", "plan_of", "replay", "stall_report", "task_orders", "task_starts"]
 
 
 @dataclass(frozen=True)
@@ -28,12 +28,33 @@ class Replay:
     """−return of the episode: the plan's J plus what walking and waiting added."""
 
 
+def task_orders(core: Core, b: int = 0) -> dict[str, list[str]]:
+    """Each agent's tasks (by agent id: ``human`` and ``robot`` for the pair) in the
+    order it started them (faulty takeovers not counted)."""
+    out: dict[str, list[str]] = {}
+    for agent, name in enumerate(core.agent_ids):
+        mine = np.nonzero(core.started_by[b] == agent)[0]
+        out[name] = [
+            core.product.tasks[int(k)].id
+            for k in mine[np.argsort(core.start_t[b, mine], kind="stable")]
+        ]
+    return out
+
+
+def task_starts(core: Core, b: int = 0) -> list[tuple[str, str]]:
+    """Every started task as (task id, agent id), in the order their work began (faulty
+    takeovers not counted)."""
+    k = np.nonzero(core.started_by[b] >= 0)[0]
+    k = k[np.argsort(core.start_t[b, k], kind="stable")]
+    return [(core.product.tasks[int(i)].id, core.agent_ids[int(core.started_by[b, i])]) for i in k]
+
+
 def plan_of(core: Core, b: int = 0) -> Plan | None:
     """The plan of environment ``b``'s finished episode (None if it is not finished)."""
     try:
         if core.product.is_pair:
-            return retime(core.product, core.task_orders(b))  # type: ignore[arg-type]
-        return retime_team(core.product, core.task_starts(b))
+            return retime(core.product, task_orders(core, b))  # type: ignore[arg-type]
+        return retime_team(core.product, task_starts(core, b))
     except ScheduleError:
         return None
 

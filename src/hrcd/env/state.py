@@ -39,14 +39,22 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ACTIVE",
     "AGENT_FEATURES",
+    "DONE",
     "ENV_FEATURES",
+    "FAULTY",
     "FIELDS",
+    "PENDING",
     "TASK_STATES",
     "Field",
     "GlobalLayout",
     "StateLayout",
 ]
+
+
+PENDING, ACTIVE, FAULTY, DONE = 0, 1, 2, 3
+"""A task's status (the ``status`` field)."""
 
 
 @dataclass(frozen=True)

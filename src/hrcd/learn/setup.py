@@ -37,14 +37,10 @@ __all__ = [
 
 def check_trainable(product: Product, config: TrainConfig) -> None:
     """Refuse, in one line, what a run on a team product cannot do yet: the compiled env
-    (its kernels are the pair's) and the attention mixer (its entities are the pair's two
-    agents)."""
+    (its kernels are the pair's)."""
     if product.is_pair:
         return
-    what = {
-        "env_backend=numba": config.env_backend == "numba",
-        "mixer=attention": config.mixer == "attention",
-    }
+    what = {"env_backend=numba": config.env_backend == "numba"}
     for setting, asked in what.items():
         if asked:
             raise ProductError(
