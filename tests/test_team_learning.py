@@ -27,8 +27,13 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def test_train_a_team_then_plan_with_the_plan_checker(tmp_path: Path) -> None:
+    """``hrcd plan RUN`` reads the plan as the run did (here from 8 rollouts, the run's
+    ``plan_samples``): the run's own plan.json, checked by the plan checker."""
     run = tmp_path / "run"
-    r = run_hrcd("train", str(TEAM), "--seed", "0", "--episodes", "16", "--out", str(run))
+    r = run_hrcd(
+        "train", str(TEAM), "--seed", "0", "--episodes", "16", "--set", "plan_samples=8",
+        "--out", str(run),
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "J* = 153.2" in r.stdout
     r = run_hrcd("plan", str(run), "--json")
@@ -36,6 +41,7 @@ def test_train_a_team_then_plan_with_the_plan_checker(tmp_path: Path) -> None:
     if (run / "plan.json").exists():
         assert r.returncode == 0, r.stderr
         data = json.loads(r.stdout)
+        assert data == json.loads((run / "plan.json").read_text())
         assert {e["agent"] for e in data["schedule"]} <= {a.id for a in product.team}
         plan = plan_from_json(product, data)
         again = make_team_plan(product, plan.schedule, plan.tool_changes)

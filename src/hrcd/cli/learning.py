@@ -268,8 +268,8 @@ def plan(
             min=1,
             max=MAX_SAMPLES,
             help=f"read the plan from the best of N rollouts, the greedy one and N − 1 "
-            f"sampled near-greedily (default {PLAN_SAMPLES} with --product, else 1: the "
-            "greedy plan)",
+            f"sampled near-greedily (default {PLAN_SAMPLES} with --product, else the "
+            "run's plan_samples: 1, the greedy plan, unless it was trained with more)",
         ),
     ] = None,
 ) -> None:
@@ -286,9 +286,11 @@ def plan(
         return
     if run_dir is None:
         raise UserError("give a RUN_DIR (or --generalist --product FILE)")
-    from hrcd.learn.training import load_rollout
+    from hrcd.learn.training import load_rollout, run_plan_samples
 
     other = load_product(product) if product is not None else None
+    if samples is None and other is None:
+        n = run_plan_samples(run_dir)  # as the run read its own plans
     p, rollout, setup = load_rollout(run_dir, other, n, last=last)
     learned, optimum = rollout.plan, setup.optimum
     if learned is None:

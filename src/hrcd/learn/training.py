@@ -39,6 +39,7 @@ from hrcd.learn.policy import (
 from hrcd.learn.pool import held_out_products, products_of
 from hrcd.learn.setup import TrainSetup, check_trainable, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
+from hrcd.limits import MAX_SAMPLES
 from hrcd.numbers import fmt_num
 from hrcd.product import Product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
@@ -340,6 +341,16 @@ def load_rollout(
         return product, rollout, setup
     _, rollout = policy.plan(trained_on, samples, setup=setup)
     return trained_on, rollout, setup
+
+
+def run_plan_samples(run_dir: Path) -> int:
+    """How many rollouts the run read its plans from (its ``plan_samples``; 1 where its
+    config does not say: the greedy plan)."""
+    try:
+        value = RunDir(run_dir).read_config().get("plan_samples", 1)
+    except RunError:
+        return 1
+    return value if isinstance(value, int) and 1 <= value <= MAX_SAMPLES else 1
 
 
 def load_run(run_dir: Path, last: bool = False) -> tuple[Product, Plan | None, float]:
