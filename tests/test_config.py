@@ -115,3 +115,21 @@ def test_a_setting_the_run_would_ignore_is_refused(tmp_path: Path) -> None:
     r = hrcd(*many, "--set", "reward_scale=10")
     assert r.returncode == 2 and "reward_scale is for a run on one product" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "m").exists()
+
+
+def test_a_team_s_budget_grows_by_half_per_agent_and_its_plans_are_sampled() -> None:
+    from hrcd.learn.config import TEAM_PLAN_SAMPLES, run_budget
+    from hrcd.learn.setup import describe_setup
+    from hrcd.learn.training import run_config
+
+    team = load_product(Path(__file__).parents[1] / "examples" / "ms372p5s_team.yaml")
+    setup, plan = solve_setup(team, TrainConfig())
+    assert (setup.episodes, setup.epsilon_anneal_episodes, setup.eval_interval) == (6000, 3000, 24)
+    assert run_budget(TrainConfig(), 25, 4)["episodes"] == 20000  # 2.5 × 2
+    line = describe_setup(TrainConfig(), setup, plan.makespan, 10, 9, 3)
+    assert "(9 tasks, 3 agents: 1.5 × the budget of a 10-task product with two agents)" in line
+    # the plans of a team's run come from several rollouts unless asked otherwise
+    assert run_config(tasks=9, agents=3).plan_samples == TEAM_PLAN_SAMPLES
+    assert run_config(tasks=9, agents=2).plan_samples == 1
+    assert run_config(overrides={"plan_samples": 1}, tasks=9, agents=3).plan_samples == 1
+    assert run_config("demonstrations", tasks=9, agents=3).plan_samples == 64

@@ -6,12 +6,15 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
+import yaml
 
 import hrcd
 from helpers.command import hrcd as run_hrcd
-from hrcd import load_product
+from hrcd import generate, load_product
+from hrcd.generate import with_team
 from hrcd.schedule import make_team_plan, plan_from_json
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -91,3 +94,39 @@ def test_what_a_team_cannot_train_with_yet_is_one_line(
     assert f"{word} is built for the human-robot pair only so far" in r.stderr
     assert "a team of 1 human(s) and 2 robot(s)" in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_a_trained_team_run_against_its_own_plan(tmp_path: Path) -> None:
+    """``hrcd simulate --strategies RUN`` with a team run: each robot fails by its own column
+    of the common draws; without failures every episode is the run's own greedy episode
+    (its cost in rollout.json) and its retimed plan (plan.json's J)."""
+    product = tmp_path / "p.yaml"
+    team = with_team(generate(4, "layered", 7, fail_prob=0.2), 1, 2, seed=1)
+    product.write_text(yaml.safe_dump(team.to_dict()))
+    run = tmp_path / "run"
+    r = run_hrcd(
+        "train", str(product), "--fail-scale", "2", "--episodes", "64", "--out", str(run),
+        "--recipe", "demonstrations", "--set", "plan_samples=1", "--set", "num_envs=8",
+        "--set", "eval_interval=8",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    stored = str(run / "product.yaml")
+
+    def simulate(scale: str) -> dict[str, Any]:
+        s = run_hrcd(
+            "simulate", stored, "--strategies", f"static,{run}", "--episodes", "200",
+            "--fail-scale", scale, "--json",
+        )  # fmt: skip
+        assert s.returncode == 0, s.stderr
+        return dict(json.loads(s.stdout)["strategies"])
+
+    calm = simulate("0")
+    plan = json.loads((run / "plan.json").read_text())
+    rollout = json.loads((run / "rollout.json").read_text())
+    assert calm["run"]["finished_share"] == 1.0
+    assert calm["run"]["mean"] == pytest.approx(rollout["cost"])
+    assert calm["run (retimed)"]["mean"] == pytest.approx(plan["objective"])
+    rough = simulate("1")
+    assert rough["run"]["finished_share"] == rough["run (retimed)"]["finished_share"]
+    if rough["run"]["finished_share"] > 0:  # the same episodes without walking: never dearer
+        assert rough["run (retimed)"]["mean"] <= rough["run"]["mean"] + 1e-9

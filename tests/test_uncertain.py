@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hrcd import generate, load_product, solve
+from hrcd.generate import with_team
 from hrcd.product import Product
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.expected import expected_optimum
@@ -236,7 +237,8 @@ def test_simulate_cli_json_and_files(tmp_path: Path) -> None:
 
 def test_grid_world_expected_optimum() -> None:
     """At fail_scale 0 the value iteration finds A*'s deterministic optimum; with failures it
-    is never below the schedule-level E[J]* (walking only adds)."""
+    is never below the schedule-level E[J]* (walking only adds), for the pair and for
+    teams."""
     from hrcd.env import env_optimum
     from hrcd.env.expected import env_expected_optimum
 
@@ -251,6 +253,9 @@ def test_grid_world_expected_optimum() -> None:
         )
         for i in range(4)
     ]
+    # teams of three: two robots, two operators (their branches combine; a tool change
+    # comes before an attempt's clock starts)
+    products += [with_team(products[1], 1, 2, seed=1), with_team(products[3], 2, 1, seed=3)]
     for p in products:
         assert env_expected_optimum(p, 0.0).expected_cost == pytest.approx(
             -env_optimum(p).best_return, abs=1e-9

@@ -209,6 +209,7 @@ class Core:
         self.job, self.job_fails, self.tool = v["job"], v["job_fails"], v["tool"]
         self.last_action, self.t = v["last_action"], v["t"][:, 0]
         self.started_by, self.start_t = v["started_by"], v["start_t"]
+        self.last_worker = np.full((B, n), -1)  # who started each task's latest job; no state
         self.key_width = self.state_layout.key_width
 
         # per task, what each agent sees of it besides its status (view_features); kept even
@@ -461,7 +462,7 @@ class Core:
         self.started_by[envs[fresh], k[fresh]] = agent
         self.start_t[envs[fresh], k[fresh]] = (self.t[envs] + setup)[fresh]
         self.status[envs, k] = ACTIVE
-        self.worker[envs, k] = agent
+        self.worker[envs, k] = self.last_worker[envs, k] = agent
         self.job[envs, agent] = k
         self.busy[envs, agent] = dur
         self.job_fails[envs, agent] = fails

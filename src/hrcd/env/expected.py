@@ -8,7 +8,10 @@ schedule-level process does (:mod:`hrcd.uncertain.process`): for each failure th
 release the robot after exactly the steps it has now worked, a row in which the task is
 faulty with that many units left, at that failure's conditional probability, and the
 robot's charge corrected to the share it worked. The rest of the mass continues (or, at the
-full duration, succeeded). What the policy sees in a canonical row (positions, statuses,
+full duration, succeeded). With several robots at work, their branches combine (each
+robot's attempt fails or goes on independently: every task is attempted by one robot at
+most). A robot that changes its end-effector to start a task starts the attempt's clock
+after the change. What the policy sees in a canonical row (positions, statuses,
 the robot's steps worked) is what it could see in the env, so the least fixed point of
 
     V(row) = min over joint actions of  step cost + sum over branches of
@@ -28,15 +31,17 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import ACTIVE, DONE, FAULTY, PENDING, ROBOT, Core
-from hrcd.env.state import StateLayout
+from hrcd.env.core import ACTIVE, DONE, FAULTY, PENDING, Core
+from hrcd.env.optimum import joint_actions
 from hrcd.limits import TooLargeError
 from hrcd.product import Product
 from hrcd.uncertain.process import Model
 
 __all__ = ["EnvExpected", "env_expected_optimum"]
 
-JOINT = np.array(list(itertools.product(range(4), repeat=2)), dtype=np.int64)
+Branch = tuple[float, int, int, float]
+"""One way a robot's step can end: probability, its task, units left (0: it goes on) and
+the correction of its charge."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +67,6 @@ def env_expected_optimum(
     stochastic shortest-path problem: every reachable canonical state and its branches are
     enumerated first (batched core steps), then value iteration runs to ``tolerance``.
     """
-    product.require_pair("the grid world's expected optimum")
     t0 = time.perf_counter()
     graph = _Graph(product, fail_scale, max_states, batch)
     graph.explore()
@@ -81,17 +85,20 @@ class _Graph:
         root = Core(p, 1, deterministic=not failing)
         root.reset(np.array([0]), [np.random.default_rng(0)])
         root.fail_at[:] = root.units
+        self.joint = joint_actions(root.n_agents)
         self.batch = batch
-        self.core = Core(p, batch * len(JOINT), deterministic=not failing, max_steps=10**9)
-        layout = StateLayout(len(p.tasks))
+        self.core = Core(p, batch * len(self.joint), deterministic=not failing, max_steps=10**9)
+        layout = root.state_layout
         self.key_width = layout.key_width
         self.max_states = max_states
-        self.robot_dur = root.dur[ROBOT]
-        self.robot_cost = root.cost[ROBOT]
+        self.robots = [int(a) for a in root.robots]
+        self.dur, self.robot_cost = root.dur, root.cost
+        self.change_steps = root.change_steps if root.tooled else None
         off = layout.offset
         self.o_status, self.o_worker = off["status"], off["worker"]
         self.o_remaining, self.o_started = off["remaining"], off["started_by"]
         self.o_busy, self.o_job, self.o_fails = off["busy"], off["job"], off["job_fails"]
+        self.o_tool = off["tool"]
         self.keys: dict[bytes, int] = {}
         self.rows: list[npt.NDArray[np.int64]] = []
         self._index(root.snapshot(0))
@@ -115,47 +122,67 @@ class _Graph:
         return i
 
     def explore(self) -> None:
-        core, n, A = self.core, self.model.n, len(JOINT)
-        actions = np.tile(JOINT, (self.batch, 1))
+        core, J = self.core, len(self.joint)
+        actions = np.tile(self.joint, (self.batch, 1))
         slots = np.arange(len(actions))
         done = 0
         while done < len(self.rows):
             todo = list(range(done, min(done + self.batch, len(self.rows))))
             done = todo[-1] + 1
             for i, s in enumerate(todo):
-                core.restore(slice(i * A, (i + 1) * A), self.rows[s])
+                core.restore(slice(i * J, (i + 1) * J), self.rows[s])
             core.t[:] = 0
-            before = core.S[::A].copy()
+            before = core.S[::J].copy()
             mask = core.avail_actions()
-            valid = mask[slots, 0, actions[:, 0]] & mask[slots, 1, actions[:, 1]]
-            valid[len(todo) * A :] = False
+            chosen = mask[slots[:, None], np.arange(core.n_agents)[None, :], actions]
+            valid = np.asarray(chosen.all(axis=1))
+            valid[len(todo) * J :] = False
             out = core.step(actions)
             after = core.S.copy()
             for slot in np.nonzero(valid)[0].tolist():
-                i = slot // A
-                s, row, nxt = todo[i], before[i], after[slot]
+                s, row, nxt = todo[slot // J], before[slot // J], after[slot]
                 pair = len(self.pair_state)
                 self.pair_state.append(s)
-                k = int(row[self.o_job + ROBOT])
-                e = int(self.robot_dur[k] - row[self.o_busy + ROBOT]) + 1 if k >= 0 else 0
-                if k < 0:  # did the robot start a task this step?
-                    st0 = row[self.o_status : self.o_status + n]
-                    st1 = nxt[self.o_status : self.o_status + n]
-                    by = nxt[self.o_started : self.o_started + n]
-                    mine = np.nonzero((st0 == PENDING) & (st1 != PENDING) & (by == ROBOT))[0]
-                    k, e = (int(mine[0]), 1) if len(mine) else (-1, 0)
                 cost = float(-out.reward[slot])
-                rest = 1.0
-                if k >= 0:
-                    for rel in self.model.releases[ROBOT][k].get(e, ()):
-                        if rel.units_left:
-                            rest -= rel.prob
-                            failed = self._failed(nxt, k, rel.units_left)
-                            fix = rel.cost - self.robot_cost[k]
-                            self._branch(pair, s, rel.prob, cost + fix, self._index(failed))
-                if rest > 1e-12:
-                    ended = bool(out.terminated[slot])
-                    self._branch(pair, s, rest, cost, -1 if ended else self._index(nxt))
+                per_robot = [self._releases(row, nxt, a) for a in self.robots]
+                for combo in itertools.product(*per_robot):
+                    prob, fix, state = 1.0, 0.0, nxt
+                    for a, (p_a, k, left, c_a) in zip(self.robots, combo, strict=True):
+                        prob *= p_a
+                        fix += c_a
+                        if left:
+                            state = self._failed(state, a, k, left)
+                    if prob <= 1e-12:
+                        continue
+                    ended = state is nxt and bool(out.terminated[slot])
+                    self._branch(pair, s, prob, cost + fix, -1 if ended else self._index(state))
+
+    def _releases(
+        self, row: npt.NDArray[np.int64], nxt: npt.NDArray[np.int64], a: int
+    ) -> list[Branch]:
+        """How robot ``a``'s step from ``row`` to ``nxt`` (stepped as a success) can end: a
+        failure releasing it now (per failing unit) or, with the rest of the mass, going on."""
+        n = self.model.n
+        k = int(row[self.o_job + a])
+        e = int(self.dur[a, k] - row[self.o_busy + a]) + 1 if k >= 0 else 0
+        if k < 0:  # did the robot start a task this step?
+            st0 = row[self.o_status : self.o_status + n]
+            st1 = nxt[self.o_status : self.o_status + n]
+            by = nxt[self.o_started : self.o_started + n]
+            mine = np.nonzero((st0 == PENDING) & (st1 != PENDING) & (by == a))[0]
+            if not len(mine):
+                return [(1.0, -1, 0, 0.0)]
+            k, e = int(mine[0]), 1
+            if self.change_steps is not None and nxt[self.o_tool + a] != row[self.o_tool + a]:
+                e -= int(self.change_steps[a])  # the attempt starts after the change
+        out: list[Branch] = []
+        rest = 1.0
+        for rel in self.model.releases[a][k].get(e, ()):
+            if rel.units_left:
+                rest -= rel.prob
+                out.append((rel.prob, k, rel.units_left, rel.cost - self.robot_cost[a, k]))
+        out.append((rest, k, 0, 0.0))
+        return out
 
     def _branch(self, pair: int, state: int, prob: float, cost: float, nxt: int) -> None:
         self.pair.append(pair)
@@ -186,15 +213,17 @@ class _Graph:
             v = new
         raise RuntimeError("value iteration did not converge")
 
-    def _failed(self, row: npt.NDArray[np.int64], k: int, left: int) -> npt.NDArray[np.int64]:
-        """``row`` (the attempt on ``k`` stepped as a success) with the attempt failed now."""
+    def _failed(
+        self, row: npt.NDArray[np.int64], a: int, k: int, left: int
+    ) -> npt.NDArray[np.int64]:
+        """``row`` with robot ``a``'s attempt on ``k`` (stepped as a success) failed now."""
         out = row.copy()
         assert out[self.o_status + k] in (ACTIVE, DONE)
         out[self.o_status + k] = FAULTY
         out[self.o_worker + k] = -1
         out[self.o_remaining + k] = left
-        if out[self.o_job + ROBOT] == k:
-            out[self.o_job + ROBOT] = -1
-            out[self.o_busy + ROBOT] = 0
-            out[self.o_fails + ROBOT] = 0
+        if out[self.o_job + a] == k:
+            out[self.o_job + a] = -1
+            out[self.o_busy + a] = 0
+            out[self.o_fails + a] = 0
         return out

@@ -71,7 +71,9 @@ def train(
     :func:`hrcd.learn.training.run_config`'s, as for every run."""
     start = load_policy_file(Path(init)) if init is not None else None
     given = {"algo": algo, "seed": seed, "seconds": seconds, "episodes": episodes}
-    cfg = run_config(recipe, given | overrides, start, fail_scale, len(product.tasks))
+    cfg = run_config(
+        recipe, given | overrides, start, fail_scale, len(product.tasks), len(product.team)
+    )
     check_trainable(product, cfg)
     product, _ = failure_product(product, fail_scale)
     setup, _ = solve_setup(product, cfg)

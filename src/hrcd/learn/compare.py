@@ -136,7 +136,9 @@ def _run_locked(
     address: str | None,
 ) -> Comparison:
     here = RunDir(out)
-    budget_episodes = run_budget(TrainConfig(episodes=episodes), len(product.tasks))["episodes"]
+    budget_episodes = run_budget(
+        TrainConfig(episodes=episodes), len(product.tasks), len(product.team)
+    )["episodes"]
     if overwrite:
         shutil.rmtree(out / "runs", ignore_errors=True)
         (out / "compare.json").unlink(missing_ok=True)

@@ -24,6 +24,7 @@ __all__ = [
     "EPISODES",
     "REFERENCE_TASKS",
     "RETURN_DEFINITION",
+    "TEAM_PLAN_SAMPLES",
     "TrainConfig",
     "budget_scale",
     "check_override",
@@ -55,6 +56,10 @@ REFERENCE_TASKS = 10
 on it (Table 6 and docs/learning.md); for a larger product they grow with its task count."""
 EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 """Those three at the reference size."""
+TEAM_PLAN_SAMPLES = 64
+"""A run on a product with more than two agents reads its plans from this many rollouts
+unless its config or recipe says otherwise (``plan_samples``): with greedy decoding alone
+an agent idle in the first good plans stays idle (docs/teams.md)."""
 FAILURE_BUDGET = 2
 """A run asked for with a failure scale (``hrcd train --fail-scale``, ``hrcd.learn.train(...,
 fail_scale=K)``) defaults to this many times the episodes and ε schedule of one without:
@@ -83,10 +88,13 @@ DEMONSTRATION_REACH = 4
 then grows to the walk's length, so that the demonstration ends as a finished episode."""
 
 
-def budget_scale(tasks: int) -> float:
-    """How many reference-size products a product of ``tasks`` tasks counts for (at least
-    one: a smaller product keeps the paper module's budget and stops early once at J*)."""
-    return max(1.0, tasks / REFERENCE_TASKS)
+def budget_scale(tasks: int, agents: int = 2) -> float:
+    """How many reference-size products a product of ``tasks`` tasks worked by ``agents``
+    agents counts for (at least one: a smaller product keeps the paper module's budget and
+    stops early once at J*). Each agent beyond the pair's two adds half the budget: the
+    joint action space grows fourfold with each, and an agent that is idle in every plan
+    the others find first needs the longer exploration to be found useful (docs/teams.md)."""
+    return max(1.0, tasks / REFERENCE_TASKS) * max(1.0, agents / 2)
 
 
 def epsilon_at(config: TrainConfig, episode: int, anneal_episodes: int) -> float:
@@ -102,10 +110,11 @@ def obs_options(config: TrainConfig) -> dict[str, bool]:
     return {"agent_id": True, "last_action": True, "task_view": config.obs == "features"}
 
 
-def run_budget(config: TrainConfig, tasks: int) -> dict[str, int]:
+def run_budget(config: TrainConfig, tasks: int, agents: int = 2) -> dict[str, int]:
     """The episode budget, ε schedule and evaluation interval of a run on a product of
-    ``tasks`` tasks: the config's where it gives them, else grown from the reference size."""
-    scale = budget_scale(tasks)
+    ``tasks`` tasks and ``agents`` agents: the config's where it gives them, else grown
+    from the reference size."""
+    scale = budget_scale(tasks, agents)
     return {
         "episodes": config.episodes or round(EPISODES * scale),
         "epsilon_anneal_episodes": (

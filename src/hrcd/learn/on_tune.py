@@ -100,7 +100,7 @@ def _prepare(spec: SweepSpec, sweep_file: Path, out: Path) -> None:
         "episodes": spec.episodes,
         # ASHA's horizon: the longest budget of any trial (the default grows with the product)
         "max_episodes": max(
-            run_budget(TrainConfig(episodes=spec.episodes), len(p.tasks))["episodes"]
+            run_budget(TrainConfig(episodes=spec.episodes), len(p.tasks), len(p.team))["episodes"]
             for p in spec.products.values()
         ),
         "seconds": spec.seconds,

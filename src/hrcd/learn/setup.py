@@ -97,7 +97,7 @@ class TrainSetup:
             optimum.objective,
             gamma,
             limit,
-            **run_budget(config, len(product.tasks)),
+            **run_budget(config, len(product.tasks), len(product.team)),
             demonstration=demo,
         )
 
@@ -132,7 +132,7 @@ def grid_walk(product: Product) -> int:
 
 
 def describe_setup(
-    config: TrainConfig, setup: TrainSetup, makespan: int, grid: int, tasks: int
+    config: TrainConfig, setup: TrainSetup, makespan: int, grid: int, tasks: int, agents: int = 2
 ) -> str:
     """One line saying what a run will do and where each number came from."""
     if config.episode_limit:
@@ -146,8 +146,13 @@ def describe_setup(
         )
     gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
     why = ""
-    if any(getattr(config, key) is None for key in BUDGET_FIELDS) and tasks > REFERENCE_TASKS:
-        why = f" ({tasks} tasks: {budget_scale(tasks):g} × the budget of a 10-task product)"
+    if any(getattr(config, key) is None for key in BUDGET_FIELDS) and budget_scale(
+        tasks, agents
+    ) > budget_scale(REFERENCE_TASKS):
+        size, of = f"{tasks} tasks", "a 10-task product"
+        if agents > 2:
+            size, of = f"{size}, {agents} agents", f"{of} with two agents"
+        why = f" ({size}: {budget_scale(tasks, agents):g} × the budget of {of})"
     budget = (
         f"{setup.episodes:,} episodes"
         + (f" or {config.seconds:g} s" if config.seconds is not None else "")

@@ -20,6 +20,7 @@ from hrcd.learn.acting import GreedyRollout
 from hrcd.learn.config import (
     FAILURE_BUDGET,
     REFERENCE_TASKS,
+    TEAM_PLAN_SAMPLES,
     TrainConfig,
     obs_options,
     run_budget,
@@ -43,6 +44,7 @@ from hrcd.limits import MAX_SAMPLES
 from hrcd.numbers import fmt_num
 from hrcd.product import Product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
+from hrcd.recipes import recipe as recipe_of
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
 from hrcd.runs.rundir import POOL_FILE, ZERO_SHOT, ZERO_SHOT_FILE, read_metrics_csv
@@ -70,9 +72,12 @@ def run_config(
     start: Policy | None = None,
     fail_scale: float | None = None,
     tasks: int = REFERENCE_TASKS,
+    agents: int = 2,
 ) -> TrainConfig:
-    """The config of a run on a product of ``tasks`` tasks: the recipe's fields
-    (:mod:`hrcd.recipes`), then ``overrides``.
+    """The config of a run on a product of ``tasks`` tasks and ``agents`` agents: the
+    recipe's fields (:mod:`hrcd.recipes`), then ``overrides``. With more than two agents
+    the plans are read from :data:`~hrcd.learn.config.TEAM_PLAN_SAMPLES` rollouts unless
+    the recipe or the overrides set ``plan_samples``.
 
     Starting from a policy's weights (``start``), the base is
     :func:`~hrcd.learn.policy.fine_tune_config` (its architecture and return, ε from 0.2).
@@ -88,9 +93,11 @@ def run_config(
             "a run on one product keeps its best evaluated policy instead"
         )
     cfg = with_recipe(base, recipe, chosen, fine_tuning=start is not None)
+    if agents > 2 and "plan_samples" not in chosen and "plan_samples" not in recipe_of(recipe):
+        cfg = replace(cfg, plan_samples=TEAM_PLAN_SAMPLES)
     if fail_scale is None:
         return cfg
-    usual = run_budget(cfg, tasks)
+    usual = run_budget(cfg, tasks, agents)
     return replace(
         cfg,
         train_failures=True,
@@ -142,7 +149,7 @@ def run_training(
     :func:`resume_training`); one that another process is writing is refused in any case.
     """
     start = load_policy_file(init) if init is not None else None
-    cfg = run_config(recipe, overrides, start, fail_scale, len(product.tasks))
+    cfg = run_config(recipe, overrides, start, fail_scale, len(product.tasks), len(product.team))
     check_trainable(product, cfg)  # before the run directory is made
     product, scaled_text = failure_product(product, fail_scale)
     product_text = scaled_text or product_text
@@ -156,7 +163,14 @@ def run_training(
         setup, optimum = solve_setup(product, cfg)
         if console is not None:
             console.print(
-                describe_setup(cfg, setup, optimum.makespan, grid_walk(product), len(product.tasks))
+                describe_setup(
+                    cfg,
+                    setup,
+                    optimum.makespan,
+                    grid_walk(product),
+                    len(product.tasks),
+                    len(product.team),
+                )
             )
         # built before anything is written: a run refused here (memory) leaves no files
         trainer = Trainer(product, cfg, setup, checkpoint=run.checkpoint_path)

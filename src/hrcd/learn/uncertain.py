@@ -1,12 +1,12 @@
 """A trained run directory as a strategy under failures: its greedy policy in the grid world.
 
 Each distinct failure draw is one env of a batch, its robot outcomes set from the draw (so
-the policy meets the same failures as every other strategy); an episode the policy does not
-finish within the env's step limit has no J (NaN: the simulation reports the share
-finished). Two numbers per episode: the
-grid world's J (walking included: what the policy really takes), and its *retimed* J: the
-jobs each agent started, in its order, run at their earliest start without walking (the
-human's takeovers where the policy placed them).
+the policy meets the same failures as every other strategy; with several robots, each
+robot's outcome from its own column of the draw); an episode the policy does not finish
+within the env's step limit has no J (NaN: the simulation reports the share finished). Two
+numbers per episode: the grid world's J (walking included: what the policy really takes),
+and its *retimed* J: the jobs each agent started, in its order, run at their earliest start
+without walking (the takeovers by the humans the policy sent to them, where it placed them).
 """
 
 from __future__ import annotations
@@ -18,10 +18,9 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from hrcd.env.core import FAULTY, HUMAN, PENDING, Core
+from hrcd.env.core import FAULTY, PENDING, Core
 from hrcd.learn.modules import Hidden
 from hrcd.learn.training import load_policy
-from hrcd.product import Role
 from hrcd.runs import RunError
 from hrcd.uncertain.process import Model
 from hrcd.uncertain.simulate import Outcomes
@@ -37,7 +36,6 @@ def policy_runners(
 ) -> tuple[Callable[[Model, npt.NDArray[np.int64]], Outcomes], ...]:
     """(grid world J, retimed J) runners of the run's greedy policy."""
     product, cfg, _, agent = load_policy(run_dir)
-    product.require_pair("simulating a trained run")
     task_view = cfg.obs == "features"
     # the two runners share one batch of episodes: the last (model, draws) and its result,
     # held (not keyed by id: a later array could reuse a freed one's address)
@@ -47,6 +45,8 @@ def policy_runners(
         if not last or last[0][0] is not model or last[0][1] is not draws:
             if [t.id for t in model.product.tasks] != [t.id for t in product.tasks]:
                 raise RunError(f"{run_dir}: trained on '{product.name}', not on this product")
+            if model.agent_ids != [a.id for a in product.team]:
+                raise RunError(f"{run_dir}: trained with another team than this product's")
             last[:] = [(model, draws, _run(model, agent, draws, task_view))]
         return last[0][2]
 
@@ -87,37 +87,36 @@ def _grid_episodes(
 ]:
     B = len(rows)
     core = Core(model.product, B, agent_id=True, last_action=True, task_view=task_view)
+    N = core.n_agents
     envs = np.arange(B)
     core.reset(envs, [np.random.default_rng(0)] * B)
-    core.fail_at[:, 0] = rows  # the common draws (the one robot's), not the env's own
+    if len(core.robots):  # the common draws, not the env's own: (B, n) or (B, n, robots)
+        core.fail_at[:] = rows.reshape(B, core.n, -1).transpose(0, 2, 1)
     cost = np.zeros(B)
     steps = np.full(B, core.max_steps, dtype=np.int64)
     finished = np.zeros(B, dtype=bool)
-    orders: list[dict[str, list[str]]] = [{"human": [], "robot": []} for _ in range(B)]
+    orders: list[dict[str, list[str]]] = [{a: [] for a in model.agent_ids} for _ in range(B)]
     takeovers = np.zeros(B, dtype=np.int64)
     ids = model.ids
-    hidden: Hidden = agent.init_hidden(B * 2, torch.device("cpu"))  # type: ignore[operator]
+    hidden: Hidden = agent.init_hidden(B * N, torch.device("cpu"))  # type: ignore[operator]
     with torch.no_grad():
         for t in range(core.max_steps):
             ok = core.startable()
             avail = core.avail_actions(ok)
-            q, hidden = agent(torch.from_numpy(core.observe(ok)).view(B * 2, -1), hidden)
-            qv = np.where(avail.reshape(B * 2, -1), q.numpy(), -np.inf)
-            joint = qv.argmax(axis=-1).reshape(B, 2)
+            q, hidden = agent(torch.from_numpy(core.observe(ok)).view(B * N, -1), hidden)
+            qv = np.where(avail.reshape(B * N, -1), q.numpy(), -np.inf)
+            joint = qv.argmax(axis=-1).reshape(B, N)
             before = core.status.copy()
             out = core.step(joint, ok, avail)
             live = ~finished
             cost += np.where(live, -out.reward, 0.0)
-            # what started this step (a one-step job is over already): a pending task that
-            # is no longer pending, by whoever started it; a faulty one, by the human
+            # what started this step (a one-step job is over already), by whoever started
+            # it: a pending task that is no longer pending, a faulty one taken over
             fresh = (before == PENDING) & (core.status != PENDING)
             taken = (before == FAULTY) & (core.status != FAULTY)
-            for b, k in zip(*np.nonzero(fresh), strict=True):
-                role: Role = "human" if core.started_by[b, k] == HUMAN else "robot"
-                orders[b][role].append(ids[k])
-            for b, k in zip(*np.nonzero(taken), strict=True):
-                orders[b]["human"].append(ids[k])
-                takeovers[b] += 1
+            for b, k in zip(*np.nonzero(fresh | taken), strict=True):
+                orders[b][model.agent_ids[core.last_worker[b, k]]].append(ids[k])
+            takeovers += taken.sum(axis=1)
             ended = live & out.terminated
             steps[ended] = t + 1
             finished |= ended
