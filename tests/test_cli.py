@@ -203,3 +203,14 @@ def test_every_command_has_a_one_line_summary() -> None:
         assert doc, command.name
         summary = doc.strip().split("\n\n")[0]
         assert "\n" not in summary and len(summary) <= 88, (command.callback, summary)
+
+
+def test_every_command_s_help_keeps_each_paragraph_on_one_line() -> None:
+    """The help printer keeps a paragraph's single line breaks: each command's help is its
+    docstring reflowed, so no sentence breaks where the source wraps it."""
+    from hrcd.cli import app
+
+    for command in app.registered_commands:
+        assert command.help, command.name
+        for paragraph in command.help.split("\n\n"):
+            assert "\n" not in paragraph and paragraph == paragraph.strip(), command.name

@@ -7,6 +7,7 @@ Bad input never ends in a traceback: domain errors print one line on stderr and 
 
 from __future__ import annotations
 
+import inspect
 import sys
 
 import typer
@@ -26,6 +27,17 @@ __all__ = ["app", "main"]
 
 # the command modules register themselves on import; this keeps them imported (and ordered)
 COMMAND_GROUPS = (planning, authoring, station, world, learning, evidence, demo)
+
+
+def _reflow(doc: str) -> str:
+    """A docstring with each paragraph on one line: the help printer keeps a paragraph's
+    single line breaks, which would break its sentences where the source wraps them."""
+    return "\n\n".join(" ".join(p.split()) for p in inspect.cleandoc(doc).split("\n\n"))
+
+
+for _command in app.registered_commands:
+    if _command.help is None and _command.callback is not None and _command.callback.__doc__:
+        _command.help = _reflow(_command.callback.__doc__)
 
 
 def main() -> None:
