@@ -181,12 +181,6 @@ def test_a_failure_goes_to_whichever_human_takes_it() -> None:
     assert ok.tolist() == [a.kind == "human" for a in product.team]
 
 
-def test_the_compiled_backend_refuses_a_team_in_one_line() -> None:
-    with pytest.raises(RuntimeError, match="built for the human-robot pair only so far"):
-        VecEnv(TEAM_EXAMPLE, 2, backend="numba")
-    assert VecEnv(TEAM_EXAMPLE, 2).backend == "numpy"  # auto: the NumPy core
-
-
 @pytest.mark.parametrize(
     "product",
     [

@@ -58,11 +58,17 @@ def test_train_a_team_then_plan_with_the_plan_checker(tmp_path: Path) -> None:
 def test_every_algorithm_trains_three_agents_and_a_seed_fixes_the_run(
     algo: str, tmp_path: Path
 ) -> None:
+    """Same seed, same rows and plan, on the NumPy core and on the compiled kernels."""
     product = load_product(TEAM)
     algo, _, mixer = algo.partition("-")
-    extra = {"mixer": mixer} if mixer else {}
-    first = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "a", **extra)
-    again = hrcd.train(product, algo=algo, seed=3, episodes=12, out=tmp_path / "b", **extra)
+    extra: dict[str, Any] = {"mixer": mixer} if mixer else {}
+    extra |= {"eval_interval": 6}
+    first = hrcd.train(
+        product, algo=algo, seed=3, episodes=12, out=tmp_path / "a", env_backend="numpy", **extra
+    )
+    again = hrcd.train(
+        product, algo=algo, seed=3, episodes=12, out=tmp_path / "b", env_backend="numba", **extra
+    )
     assert first.optimum == pytest.approx(153.2)
     assert _rows(tmp_path / "a" / "metrics.csv") == _rows(tmp_path / "b" / "metrics.csv")
     assert first.rollout is not None and again.rollout is not None
@@ -77,23 +83,6 @@ def test_a_team_learns_from_the_solver_s_demonstrations_and_says_so(tmp_path: Pa
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "demonstration" in " ".join(r.stdout.split())
-
-
-@pytest.mark.parametrize(
-    ("setting", "word"),
-    [
-        ("env_backend=numba", "env_backend=numba"),
-    ],
-)
-def test_what_a_team_cannot_train_with_yet_is_one_line(
-    setting: str, word: str, tmp_path: Path
-) -> None:
-    out = tmp_path / "run"
-    r = run_hrcd("train", str(TEAM), "--episodes", "4", "--set", setting, "--out", str(out))
-    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-    assert f"{word} is built for the human-robot pair only so far" in r.stderr
-    assert "a team of 1 human(s) and 2 robot(s)" in r.stderr
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_simulate_a_trained_team_run_against_its_own_plan(tmp_path: Path) -> None:

@@ -11,6 +11,7 @@ from hrcd import generate, load_product
 from hrcd.env import VecEnv, make_env
 from hrcd.env.features import VIEW_FEATURES
 from hrcd.env.vector import Backend
+from hrcd.generate import with_team
 from hrcd.product import Product
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -77,13 +78,20 @@ COMPILED_CASES = [
     generate(40, "dag", 5, fail_prob=0.1, single_role_share=0.3),
     generate(30, "layered", 7, fail_prob=0.3, fail_screwless=True, max_verify=2),
     generate(150, "dag", 6, fail_prob=0.05),  # NumPy sums 128+ terms in halves
+    # teams: tools and changes, zones, several humans and robots
+    load_product(EXAMPLES / "ms372p5s_team.yaml"),
+    load_product(EXAMPLES / "pack_cell.yaml"),
+    with_team(generate(9, "dag", 31, fail_prob=0.4, max_verify=2), 2, 2, seed=1),
+    with_team(generate(15, "dag", 33, fail_prob=0.4, max_verify=2), 2, 1, seed=3),
+    with_team(generate(21, "layered", 35, fail_prob=0.3), 2, 3, seed=5),
 ]
 
 
 @pytest.mark.parametrize("product", COMPILED_CASES, ids=lambda p: p.name)
 def test_compiled_equals_numpy(product: Product) -> None:
     """The compiled kernels and the NumPy core, side by side over long random runs with
-    failures on: identical obs, state, masks, rewards, dones and shaping potentials."""
+    failures on: identical obs, state, masks, rewards, dones and shaping potentials, for
+    the pair and for teams."""
     B, steps = 32, 400 if len(product.tasks) < 100 else 120
     kw = {"seed": 7, "agent_id": True, "last_action": True, "max_steps": 80}
     kw |= {"lag_weight": 1.0, "walk_weight": 0.5}
@@ -96,7 +104,8 @@ def test_compiled_equals_numpy(product: Product) -> None:
     avail, dones = a[2], 0
     for _ in range(steps):
         legal = np.argmax(rng.random(avail.shape) * avail, axis=-1)
-        actions = np.where(rng.random((B, 2)) < 0.05, rng.integers(0, 4, (B, 2)), legal)
+        A = avail.shape[1]
+        actions = np.where(rng.random((B, A)) < 0.05, rng.integers(0, 4, (B, A)), legal)
         r, f = ref.step(actions), fast.step(actions)
         for name in r.__dataclass_fields__:
             assert np.array_equal(getattr(r, name), getattr(f, name)), name
@@ -135,7 +144,9 @@ def test_walk_term_charges_each_task_not_started_half_the_grid() -> None:
 
 
 @pytest.mark.parametrize(
-    "product", [CASES[0], COMPILED_CASES[7], COMPILED_CASES[8]], ids=lambda p: p.name
+    "product",
+    [CASES[0], COMPILED_CASES[7], COMPILED_CASES[8], COMPILED_CASES[11], COMPILED_CASES[13]],
+    ids=lambda p: p.name,
 )
 def test_compiled_equals_numpy_with_the_task_view(product: Product) -> None:
     """The same with each viewed block's features in the observation."""

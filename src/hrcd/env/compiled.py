@@ -1,11 +1,11 @@
 """The grid world's step, masks, observations, state and potential compiled with numba.
 
-The same rules as :class:`~hrcd.env.core.Core`, written as loops over environments that
-numba compiles (``nopython`` mode) and run on the core's own state array, so one can take
-over from the other at any step. The NumPy core stays the reference: the tests step both
-side by side and require identical observations, states, masks, rewards, dones and
-potentials (bit for bit: the float sums follow NumPy's order). The kernels themselves are
-:mod:`hrcd.env.kernels`'s.
+The same rules as :class:`~hrcd.env.core.Core`, for any team, written as loops over
+environments that numba compiles (``nopython`` mode) and run on the core's own state
+array, so one can take over from the other at any step. The NumPy core stays the
+reference: the tests step both side by side and require identical observations, states,
+masks, rewards, dones and potentials (bit for bit: the float sums follow NumPy's order).
+The kernels themselves are :mod:`hrcd.env.kernels`'s and :mod:`hrcd.env.kernel_views`'s.
 
 NumPy's vectorized core makes about ten passes over its arrays per step; here each
 environment is stepped in one pass while its row is in cache. ``benchmarks/env.py`` prints
@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.env.core import HUMAN, ROBOT, Core
+from hrcd.env.core import Core
 from hrcd.env.kernels import compile_kernels
 from hrcd.env.state import FIELDS
 
@@ -36,28 +36,32 @@ def available() -> bool:
 
 
 class Tables(NamedTuple):
-    """The static tables of one product, as the kernels read them."""
+    """The static tables of one product, as the kernels read them ([agent, task] where a
+    table has an agent axis)."""
 
     off: npt.NDArray[np.int64]
+    is_human: npt.NDArray[np.bool_]
+    robot_of: npt.NDArray[np.int64]
     can_do: npt.NDArray[np.bool_]
+    can_fail: npt.NDArray[np.bool_]
     cost: npt.NDArray[np.float64]
     dur: npt.NDArray[np.int64]
     units: npt.NDArray[np.int64]
     verify: npt.NDArray[np.int64]
     verify_cost: npt.NDArray[np.float64]
-    can_fail: npt.NDArray[np.bool_]
     pred_ptr: npt.NDArray[np.int64]
     pred_idx: npt.NDArray[np.int64]
     row_of: npt.NDArray[np.int64]
     fail_dur: npt.NDArray[np.int64]
     fail_share: npt.NDArray[np.float64]
+    task_tool: npt.NDArray[np.int64]
+    change_steps: npt.NDArray[np.int64]
+    change_cost: npt.NDArray[np.float64]
+    zone: npt.NDArray[np.int64]
     cell_task: npt.NDArray[np.int64]
     pad_task: npt.NDArray[np.int64]
     pad_base: npt.NDArray[np.int64]
     view_offsets: npt.NDArray[np.int64]
-    keep_human: npt.NDArray[np.bool_]
-    alone_pending: npt.NDArray[np.bool_]
-    alone_faulty: npt.NDArray[np.bool_]
     min_cost: npt.NDArray[np.float64]
     min_dur: npt.NDArray[np.int64]
     topo: npt.NDArray[np.int64]
@@ -71,6 +75,9 @@ class Tables(NamedTuple):
     obs_size: int
     agent_id: bool
     last_action: bool
+    with_team: bool
+    tooled: bool
+    zoned: bool
     view_table: npt.NDArray[np.float32]
     dur_max: int
     walk_steps: float
@@ -87,29 +94,32 @@ def tables_of(core: Core) -> Tables:
         else np.zeros(1, dtype=np.int64)
     )
     b = np.ascontiguousarray
-    # the kernels' leave rule is the pair's: a table per (me, task) of what the other does
-    can_fail = np.broadcast_to(core.can_fail[0], (core.n,))
+    # a product without robots still hands the kernels a (1, n, screws) table
+    fail_dur = core.fail_dur if len(core.robots) else np.ones((1, core.n, core.max_screws))
     return Tables(
         off=np.array([core.state_layout.offset[f.name] for f in FIELDS], dtype=np.int64),
+        is_human=b(core.is_human),
+        robot_of=b(core.robot_of, dtype=np.int64),
         can_do=b(core.can_do),
+        can_fail=b(core.can_fail_agent),
         cost=b(core.cost, dtype=np.float64),
         dur=b(core.dur),
         units=b(core.units),
-        verify=b(core.verify[HUMAN]),
-        verify_cost=b(core.verify_cost[HUMAN], dtype=np.float64),
-        can_fail=b(can_fail),
+        verify=b(core.verify, dtype=np.int64),
+        verify_cost=b(core.verify_cost, dtype=np.float64),
         pred_ptr=ptr,
         pred_idx=idx,
         row_of=b(core.row_of),
-        fail_dur=b(core.fail_dur[0], dtype=np.int64),
+        fail_dur=b(fail_dur, dtype=np.int64),
         fail_share=b(core.fail_share, dtype=np.float64),
+        task_tool=b(core.task_tool, dtype=np.int64),
+        change_steps=b(core.change_steps, dtype=np.int64),
+        change_cost=b(core.change_cost, dtype=np.float64),
+        zone=b(core.task_zone, dtype=np.int64),
         cell_task=b(lay.cell_task),
         pad_task=b(core.pad_task),
         pad_base=b(core.pad_base),
         view_offsets=b(core.view, dtype=np.int64),
-        keep_human=b(np.stack([can_fail, np.zeros(core.n, dtype=bool)])),
-        alone_pending=b(np.stack([core.can_do[ROBOT] & ~can_fail, core.can_do[HUMAN]])),
-        alone_faulty=b(np.stack([np.zeros(core.n, dtype=bool), np.ones(core.n, dtype=bool)])),
         min_cost=b(core._min_cost, dtype=np.float64),
         min_dur=b(core._min_dur, dtype=np.int64),
         topo=b(core._topo, dtype=np.int64),
@@ -123,6 +133,9 @@ def tables_of(core: Core) -> Tables:
         obs_size=int(core.obs_size),
         agent_id=bool(core.with_agent_id),
         last_action=bool(core.with_last_action),
+        with_team=bool(core.with_team),
+        tooled=bool(core.tooled),
+        zoned=bool(core.zoned),
         view_table=b(core.view_table, dtype=np.float32),
         dur_max=int(core.dur.max()),
         walk_steps=float(core.walk_steps),

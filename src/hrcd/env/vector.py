@@ -26,20 +26,13 @@ __all__ = ["Backend", "VecEnv", "VecStep", "resolve_backend"]
 Backend = Literal["auto", "numpy", "numba"]
 
 
-def resolve_backend(backend: Backend, product: Product | None = None) -> Literal["numpy", "numba"]:
-    """``auto`` → numba where it is installed and the product is the pair's (the compiled
-    kernels are written for two agents), else numpy; numba where it cannot run is an error."""
+def resolve_backend(backend: Backend) -> Literal["numpy", "numba"]:
+    """``auto`` → numba where it is installed, else numpy; numba without it is an error."""
     has_numba = available()
     if backend == "numba" and not has_numba:
         raise RuntimeError("backend 'numba' needs the fast extra: pip install -e '.[fast]'")
-    pair = product is None or product.is_pair
-    if backend == "numba" and product is not None and not pair:
-        raise RuntimeError(
-            f"backend 'numba' is built for the human-robot pair only so far; {product.source} "
-            f"has {product.team_words()} (use backend 'numpy')"
-        )
     if backend == "auto":
-        return "numba" if has_numba and pair else "numpy"
+        return "numba" if has_numba else "numpy"
     return backend
 
 
@@ -101,7 +94,7 @@ class VecEnv:
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
         self.obs_size, self.state_size = self.core.obs_size, self.core.state_size
-        self.backend = resolve_backend(backend, product)
+        self.backend = resolve_backend(backend)
         self._compiled = _CompiledSteps(self) if self.backend == "numba" else None
 
     def _observe(self) -> tuple[FloatArray, FloatArray, BoolArray]:
@@ -155,10 +148,10 @@ class VecEnv:
 class _Frame:
     """One set of the arrays a compiled step hands out (and the masks the next step uses)."""
 
-    def __init__(self, B: int, n: int, obs_size: int, state_size: int) -> None:
-        self.startable = np.zeros((B, 2, n), dtype=bool)
-        self.avail = np.zeros((B, 2, N_ACTIONS), dtype=bool)
-        self.obs = np.zeros((B, 2, obs_size), dtype=np.float32)
+    def __init__(self, B: int, A: int, n: int, obs_size: int, state_size: int) -> None:
+        self.startable = np.zeros((B, A, n), dtype=bool)
+        self.avail = np.zeros((B, A, N_ACTIONS), dtype=bool)
+        self.obs = np.zeros((B, A, obs_size), dtype=np.float32)
         self.state = np.zeros((B, state_size), dtype=np.float32)
         self.potential = np.zeros(B)
 
@@ -177,11 +170,11 @@ class _CompiledSteps:
         from hrcd.env.compiled import Kernels
 
         self.vec, self.kernels = vec, Kernels(vec.core)
-        B, n = vec.num_envs, vec.core.n
+        B, A, n = vec.num_envs, vec.core.n_agents, vec.core.n
         self.all = np.arange(B, dtype=np.int64)
         # ring[slot] = (final, post): before and after the auto-reset
         self.ring = [
-            tuple(_Frame(B, n, vec.obs_size, vec.state_size) for _ in range(2)) for _ in range(2)
+            tuple(_Frame(B, A, n, vec.obs_size, vec.state_size) for _ in range(2)) for _ in range(2)
         ]
         self.slot = 0
         self.current = self.ring[0][1]
@@ -207,7 +200,8 @@ class _CompiledSteps:
     def step(self, actions: npt.NDArray[np.int64]) -> VecStep:
         vec, B, prev = self.vec, self.vec.num_envs, self.current
         reward, terminated = np.empty(B), np.empty(B, dtype=bool)
-        truncated, invalid = np.empty(B, dtype=bool), np.empty((B, 2), dtype=bool)
+        truncated = np.empty(B, dtype=bool)
+        invalid = np.empty((B, vec.core.n_agents), dtype=bool)
         acts = np.ascontiguousarray(actions, dtype=np.int64)
         self.kernels.step(acts, prev.startable, prev.avail, reward, terminated, truncated, invalid)
         self.slot ^= 1

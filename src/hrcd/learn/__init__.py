@@ -31,7 +31,7 @@ from hrcd.algorithms import ALGOS
 from hrcd.learn.config import TrainConfig, with_recipe
 from hrcd.learn.loop import Trainer, TrainResult
 from hrcd.learn.policy import load_policy_file
-from hrcd.learn.setup import TrainSetup, check_trainable
+from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import failure_product, run_config, solve_setup
 from hrcd.product import Product
@@ -74,7 +74,6 @@ def train(
     cfg = run_config(
         recipe, given | overrides, start, fail_scale, len(product.tasks), len(product.team)
     )
-    check_trainable(product, cfg)
     product, _ = failure_product(product, fail_scale)
     setup, _ = solve_setup(product, cfg)
     sinks: list[Sink] = []

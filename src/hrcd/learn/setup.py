@@ -21,32 +21,17 @@ from hrcd.learn.config import (
     budget_scale,
     run_budget,
 )
-from hrcd.product import Product, ProductError
+from hrcd.product import Product
 from hrcd.schedule import Plan
 from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = [
     "TrainSetup",
-    "check_trainable",
     "describe_setup",
     "grid_walk",
     "planning_config",
     "solve_setup",
 ]
-
-
-def check_trainable(product: Product, config: TrainConfig) -> None:
-    """Refuse, in one line, what a run on a team product cannot do yet: the compiled env
-    (its kernels are the pair's)."""
-    if product.is_pair:
-        return
-    what = {"env_backend=numba": config.env_backend == "numba"}
-    for setting, asked in what.items():
-        if asked:
-            raise ProductError(
-                f"{product.source}: {setting} is built for the human-robot pair only so far; "
-                f"this product has {product.team_words()} (train without it)"
-            )
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from hrcd.learn.policy import (
     load_weights,
 )
 from hrcd.learn.pool import held_out_products, products_of
-from hrcd.learn.setup import TrainSetup, check_trainable, describe_setup, grid_walk, solve_setup
+from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.limits import MAX_SAMPLES
 from hrcd.numbers import fmt_num
@@ -150,7 +150,6 @@ def run_training(
     """
     start = load_policy_file(init) if init is not None else None
     cfg = run_config(recipe, overrides, start, fail_scale, len(product.tasks), len(product.team))
-    check_trainable(product, cfg)  # before the run directory is made
     product, scaled_text = failure_product(product, fail_scale)
     product_text = scaled_text or product_text
     run = RunDir(run_dir)
