@@ -14,7 +14,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# The CPU build first: an open torch requirement would otherwise pull a CUDA build.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,tensorboard,fast,station,opcua,ray]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,tensorboard,fast,station,opcua,ray,peers]'
+	# BenchMARL without its dependencies: the peers extra has the ones it uses (pyproject.toml)
+	$(BIN)/python -m pip install --quiet --no-deps benchmarl==1.5.2
 	touch $(STAMP)
 
 install: $(STAMP)
