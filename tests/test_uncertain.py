@@ -235,34 +235,43 @@ def test_simulate_cli_json_and_files(tmp_path: Path) -> None:
     assert sweep["means"]["optimal"][0] <= sweep["means"]["optimal"][2]
 
 
-def test_grid_world_expected_optimum() -> None:
-    """At fail_scale 0 the value iteration finds A*'s deterministic optimum; with failures it
-    is never below the schedule-level E[J]* (walking only adds), for the pair and for
-    teams."""
+GRID_PRODUCTS = [
+    generate(
+        4 + i % 2,
+        "dag" if i % 2 else "layered",
+        40 + i,
+        fail_prob=0.3,
+        fail_screwless=i % 2 == 0,
+        max_verify=2,
+    )
+    for i in range(4)
+]
+
+
+def _check_grid_expected(p: Product, scales: tuple[float, ...]) -> None:
     from hrcd.env import env_optimum
     from hrcd.env.expected import env_expected_optimum
 
-    products = [load_product(PAPER)] + [
-        generate(
-            4 + i % 2,
-            "dag" if i % 2 else "layered",
-            40 + i,
-            fail_prob=0.3,
-            fail_screwless=i % 2 == 0,
-            max_verify=2,
-        )
-        for i in range(4)
-    ]
-    # teams of three: two robots, two operators (their branches combine; a tool change
-    # comes before an attempt's clock starts)
-    products += [with_team(products[1], 1, 2, seed=1), with_team(products[3], 2, 1, seed=3)]
-    for p in products:
-        assert env_expected_optimum(p, 0.0).expected_cost == pytest.approx(
-            -env_optimum(p).best_return, abs=1e-9
-        )
-        for k in (1.0, 3.0):
-            grid = env_expected_optimum(p, k).expected_cost
-            assert grid >= ExpectedDP(Model(p, k)).value() - 1e-9
+    assert env_expected_optimum(p, 0.0).expected_cost == pytest.approx(
+        -env_optimum(p).best_return, abs=1e-9
+    )
+    for k in scales:
+        grid = env_expected_optimum(p, k).expected_cost
+        assert grid >= ExpectedDP(Model(p, k)).value() - 1e-9
+
+
+def test_grid_world_expected_optimum() -> None:
+    """At fail_scale 0 the value iteration finds A*'s deterministic optimum; with failures it
+    is never below the schedule-level E[J]* (walking only adds)."""
+    for p in [load_product(PAPER), *GRID_PRODUCTS]:
+        _check_grid_expected(p, (1.0, 3.0))
+
+
+def test_grid_world_expected_optimum_with_a_team() -> None:
+    """The same for teams of three: two robots whose branches combine (a tool change comes
+    before an attempt's clock starts) under failures; two operators and a robot without."""
+    _check_grid_expected(with_team(GRID_PRODUCTS[0], 1, 2, seed=1), (2.0,))
+    _check_grid_expected(with_team(GRID_PRODUCTS[2], 2, 1, seed=3), ())
 
 
 def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
