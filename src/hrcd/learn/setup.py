@@ -131,9 +131,8 @@ def describe_setup(
         )
     gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
     why = ""
-    if any(getattr(config, key) is None for key in BUDGET_FIELDS) and budget_scale(
-        tasks, agents
-    ) > budget_scale(REFERENCE_TASKS):
+    # why the budget is what it is, where the product chose it
+    if config.episodes is None and budget_scale(tasks, agents) > budget_scale(REFERENCE_TASKS):
         size, of = f"{tasks} tasks", "a 10-task product"
         if agents > 2:
             size, of = f"{size}, {agents} agents", f"{of} with two agents"
