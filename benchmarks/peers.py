@@ -82,13 +82,10 @@ class _OutOfTimeError(Exception):
     """A peer run's wall budget is spent (raised from its callback to end the run)."""
 
 
-def _step_limit(product: Product) -> int:
-    return solve_setup(product, TrainConfig())[0].step_limit
-
-
 class GridTask(TaskClass):  # type: ignore[misc]
-    """hrcd's grid world of the product file ``config["product"]`` as a BenchMARL task
-    (BenchMARL pickles a task: it holds the file's path, not the product)."""
+    """hrcd's grid world of the product file ``config["product"]``, its episodes cut at
+    ``config["step_limit"]``, as a BenchMARL task (BenchMARL pickles a task: it holds the
+    file's path, not the product)."""
 
     def _product(self) -> Product:
         return load_product(self.config["product"])
@@ -96,8 +93,7 @@ class GridTask(TaskClass):  # type: ignore[misc]
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
     ) -> Any:
-        product = self._product()
-        limit = _step_limit(product)
+        product, limit = self._product(), self.config["step_limit"]
 
         def make() -> EnvBase:
             env = make_env(
@@ -128,7 +124,7 @@ class GridTask(TaskClass):  # type: ignore[misc]
         return False
 
     def max_steps(self, env: EnvBase) -> int:
-        return _step_limit(self._product())
+        return int(self.config["step_limit"])
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
         return dict(env.group_map)
@@ -171,11 +167,10 @@ class PlanProbe(Callback):  # type: ignore[misc]
     """Reads a plan off every greedy evaluation episode; ends the run at its first plan at
     J* or at the wall budget."""
 
-    def __init__(self, product: Product, seconds: float) -> None:
+    def __init__(self, product: Product, step_limit: int, seconds: float) -> None:
         super().__init__()
-        self.product, self.seconds = product, seconds
+        self.product, self.limit, self.seconds = product, step_limit, seconds
         self.optimum = solve(product).objective
-        self.limit = _step_limit(product)
         self.t0 = time.perf_counter()
         self.frames: int | None = None
         self.at: float | None = None
@@ -238,9 +233,10 @@ def _peer(path: Path, algo: str, tuned: bool, seed: int, seconds: float) -> dict
         else config.on_policy_collected_frames_per_batch
     )
     config.evaluation_interval = per_batch  # a greedy episode after every iteration
-    probe = PlanProbe(product, seconds)
+    limit = solve_setup(product, TrainConfig())[0].step_limit  # hrcd's own for the product
+    probe = PlanProbe(product, limit, seconds)
     experiment = Experiment(
-        task=GridTask(product.name.replace(" ", "_"), {"product": str(path)}),
+        task=GridTask(product.name.replace(" ", "_"), {"product": str(path), "step_limit": limit}),
         algorithm_config=algorithm,
         model_config=model,
         critic_model_config=MlpConfig.get_from_yaml(),

@@ -29,7 +29,7 @@ def test_the_grid_world_passes_torchrl_s_spec_check_with_a_team() -> None:
     from torchrl.envs.utils import check_env_specs
 
     peers = _peers()
-    task = peers.GridTask("team", {"product": str(TEAM)})
+    task = peers.GridTask("team", {"product": str(TEAM), "step_limit": 69})
     env = task.get_env_fun(1, False, 0, "cpu")()
     check_env_specs(env)  # reset and rollout agree with the declared specs
     assert task.group_map(env) == {"agents": ["operator", "nutrunner_arm", "gripper_arm"]}

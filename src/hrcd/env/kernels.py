@@ -68,11 +68,11 @@ def _startable(S: Any, T: Any, envs: Any, out: Any) -> None:
                     if S[b, o_st + T.pred_idx[j]] != DONE:
                         ok = False
                         break
-            if (ok or st == FAULTY) and T.zoned and _zone_busy(S, T, b, k):
-                ok = False
-                st = -1  # a faulty task waits for its zone too
+            free = not (T.zoned and _zone_busy(S, T, b, k))  # a faulty task waits too
             for a in range(A):
-                out[b, a, k] = (ok and T.can_do[a, k]) or (st == FAULTY and T.is_human[a])
+                out[b, a, k] = free and (
+                    (ok and T.can_do[a, k]) or (st == FAULTY and T.is_human[a])
+                )
 
 
 def _may_leave(S: Any, T: Any, b: int, me: int, rows: Any) -> bool:
