@@ -282,3 +282,21 @@ def test_compare_teams_lists_every_size_and_more_agents_never_cost_more() -> Non
             if large in j:
                 assert j[large] <= j[small] + 1e-9, (path.name, small, large)
     assert j["1H+2R"] == pytest.approx(153.2)  # the team example: its second robot pays
+
+
+def test_a_hinted_team_solve_returns_the_same_plan_every_time() -> None:
+    """A layered product whose robot changes tools is solved with the free-change plan as
+    a hint; among its several optimal plans the solver returns one, whatever the process
+    allocated before (a training run's demonstration and step limit come from it)."""
+    from hrcd import teamsolver
+    from hrcd.generate import with_drawn_team
+    from hrcd.learn.pool import PoolSpec
+
+    product = with_drawn_team(PoolSpec.parse("tasks=5-6").product(3), 2, 1, 1_000_003)
+    assert product.mode == "layered" and any(a.changes_tools for a in product.team)
+    plans, ballast = set(), []
+    for k in range(6):
+        ballast.append(bytearray(1 + 37_000 * k))  # what the process allocated before
+        plan = teamsolver.solve_team(product, workers=2)
+        plans.add(tuple((e.task, e.agent, e.start) for e in plan.schedule))
+    assert len(plans) == 1

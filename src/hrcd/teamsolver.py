@@ -274,6 +274,11 @@ def _joint(
 
     solver = cp_solver(time_limit, workers, seed)
     if hint is not None:  # where each task went and when, in a plan of a relaxed product
+        # with a hint, CP-SAT's neighbourhood search picks among equally good plans by
+        # something other than the workers' turns (measured: one product's plan changed
+        # with what the process had allocated before); without it the plan is the same
+        # every time, and the models solved with a hint are small enough not to need it
+        solver.parameters.use_lns = False
         chosen = {(e.task, e.who): e.start for e in hint.schedule}
         for (i, k), var in x.items():
             start_at = chosen.get((tasks[i].id, team[k].id))
