@@ -143,14 +143,16 @@ def test_walk_term_charges_each_task_not_started_half_the_grid() -> None:
     assert left.min() < len(product.tasks)  # some tasks were started along the way
 
 
+@pytest.mark.parametrize("identity", ["agent_id", "capabilities"])
 @pytest.mark.parametrize(
     "product",
     [CASES[0], COMPILED_CASES[7], COMPILED_CASES[8], COMPILED_CASES[11], COMPILED_CASES[13]],
     ids=lambda p: p.name,
 )
-def test_compiled_equals_numpy_with_the_task_view(product: Product) -> None:
-    """The same with each viewed block's features in the observation."""
-    B, kw = 16, {"seed": 3, "agent_id": True, "last_action": True, "task_view": True}
+def test_compiled_equals_numpy_with_the_task_view(product: Product, identity: str) -> None:
+    """The same with each viewed block's features in the observation, and the agents told
+    apart by an id or by what they are."""
+    B, kw = 16, {"seed": 3, identity: True, "last_action": True, "task_view": True}
     ref = VecEnv(product, B, backend="numpy", max_steps=60, **kw)  # type: ignore[arg-type]
     fast = VecEnv(product, B, backend="numba", max_steps=60, **kw)  # type: ignore[arg-type]
     a, b = ref.reset(), fast.reset()

@@ -79,6 +79,7 @@ class Tables(NamedTuple):
     tooled: bool
     zoned: bool
     view_table: npt.NDArray[np.float32]
+    member_table: npt.NDArray[np.float32]
     dur_max: int
     walk_steps: float
 
@@ -137,6 +138,7 @@ def tables_of(core: Core) -> Tables:
         tooled=bool(core.tooled),
         zoned=bool(core.zoned),
         view_table=b(core.view_table, dtype=np.float32),
+        member_table=b(core.member_table, dtype=np.float32),
         dur_max=int(core.dur.max()),
         walk_steps=float(core.walk_steps),
     )

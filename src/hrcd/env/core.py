@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env import bounds, observation
-from hrcd.env.features import view_features
+from hrcd.env.features import member_features, view_features
 from hrcd.env.layout import Layout
 from hrcd.env.observation import (
     AVAIL_ME,
@@ -107,6 +107,7 @@ class Core:
         agent_id: bool = False,
         last_action: bool = False,
         task_view: bool = False,
+        capabilities: bool = False,
     ) -> None:
         self.product = product
         self.with_agent_id, self.with_last_action = agent_id, last_action
@@ -128,7 +129,8 @@ class Core:
         self.robots = np.nonzero(~self.is_human)[0]
         self.robot_of = np.full(A, -1, dtype=np.int64)  # robot a's index among the robots
         self.robot_of[self.robots] = np.arange(len(self.robots))
-        self.with_team = not product.is_pair  # the agents see who they are; the pair: no
+        # the agents see who they are (the pair: no, unless asked for the capabilities)
+        self.with_team = capabilities or not product.is_pair
 
         # static task tables, indexed [agent, task]
         specs = [[product.spec_of(t, a) for t in tasks] for a in team]
@@ -216,6 +218,10 @@ class Core:
         # without task_view, empty, so the compiled kernels take one type
         self.view_table = view_features(product) if task_view else np.zeros((A, n, 0), np.float32)
         self.team_size = (len(ROLES) + VIEW_CELLS) * self.with_team
+        # what each member is (member_features), with ``capabilities``: in place of an id
+        self.member_table = (
+            member_features(product) if capabilities else np.zeros((A, 0), dtype=np.float32)
+        )
         self.obs_size = (
             VIEW_CELLS * CELL_FEATURES
             + 1
@@ -223,6 +229,7 @@ class Core:
             + len(ACTIONS) * last_action
             + VIEW_CELLS * int(self.view_table.shape[2])
             + self.team_size
+            + int(self.member_table.shape[1])
         )
         # offsets of each agent's 9 viewed cells in a flat (B, A, obs_size) buffer
         self._obs_base = (np.arange(B * A) * self.obs_size)[:, None] + np.arange(

@@ -10,7 +10,14 @@ import numpy.typing as npt
 
 from hrcd.product import Product
 
-__all__ = ["TASK_FEATURES", "VIEW_FEATURES", "task_features", "view_features"]
+__all__ = [
+    "MEMBER_FEATURES",
+    "TASK_FEATURES",
+    "VIEW_FEATURES",
+    "member_features",
+    "task_features",
+    "view_features",
+]
 
 TASK_FEATURES = (
     "human_cost",
@@ -43,6 +50,51 @@ VIEW_FEATURES = (
 """Columns of :func:`view_features`: a task block as one agent sees it, its own role first.
 ``step_cost`` is the product's cost of one step of makespan over its largest task cost (at
 most 1): what trading time for cost is worth, which the costs alone do not say."""
+
+
+MEMBER_FEATURES = (
+    "human",
+    "robot",
+    "can_share",
+    "mean_cost",
+    "mean_duration",
+    "mean_fail_prob",
+    "tool_share",
+    "tool_change",
+    "team_share",
+)
+"""Columns of :func:`member_features`: what one member of the team is, on a product-free
+scale. ``can_share`` is the share of the tasks it can do; ``mean_*`` its own cost, duration
+and failure probability averaged over those tasks (cost and duration over the product's
+largest); ``tool_share`` the share of the product's tools it carries; ``tool_change`` its
+tool change's steps over the largest duration; ``team_share`` one over the team's size."""
+
+
+def member_features(product: Product) -> npt.NDArray[np.float32]:
+    """(agents, len(MEMBER_FEATURES)): each team member described by what it can do rather
+    than by its place in the team, so that one network can act for, and one mixer mix, a
+    team it never saw (capability-conditioned, as CASH does for unseen robots: Fu et al.,
+    CoRL 2025)."""
+    team, tasks = product.team, product.tasks
+    specs = [[product.spec_of(t, a) for t in tasks] for a in team]
+    given = [s for row in specs for s in row if s is not None]
+    top_cost = max(max(s.cost for s in given), 1e-9)
+    top_duration = max(max(s.duration for s in given), 1)
+    tools = {x for a in team for x in a.tools}
+    out = np.zeros((len(team), len(MEMBER_FEATURES)), dtype=np.float64)
+    for me, (agent, row) in enumerate(zip(team, specs, strict=True)):
+        mine = [s for s in row if s is not None]
+        out[me, 0] = agent.kind == "human"
+        out[me, 1] = agent.kind == "robot"
+        out[me, 2] = len(mine) / len(tasks)
+        if mine:
+            out[me, 3] = np.mean([s.cost for s in mine]) / top_cost
+            out[me, 4] = np.mean([s.duration for s in mine]) / top_duration
+            out[me, 5] = np.mean([s.fail_prob for s in mine]) if agent.kind == "robot" else 0.0
+        out[me, 6] = len(agent.tools) / len(tools) if tools else 0.0
+        out[me, 7] = min(1.0, agent.tool_change / top_duration)
+        out[me, 8] = 1.0 / len(team)
+    return out.astype(np.float32)
 
 
 def task_features(product: Product) -> npt.NDArray[np.float32]:

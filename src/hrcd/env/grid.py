@@ -38,7 +38,12 @@ one-hot agent id, ``last_action`` the one-hot previous action. ``task_view`` (no
 paper) appends, for each of the 9 cells, the block's :data:`hrcd.env.features.VIEW_FEATURES`
 (its costs and durations for me and for the other role over the product's largest, who can do
 it, the robot's failure probability, screws, the work that must follow it; zeros off the
-blocks): what an agent needs to act on a product it was not trained on.
+blocks): what an agent needs to act on a product it was not trained on. ``capabilities``
+(not in the paper; for a policy across teams, used without ``agent_id``) appends the team
+fields even for the pair (the agent's kind, which viewed blocks need a tool change) and the
+agent's :data:`hrcd.env.features.MEMBER_FEATURES` (what share of the tasks it can do, at
+what mean cost and duration, its tools): agents told apart by what they are, not by their
+place in the team.
 
 **State.** Per task one-hot {pending, in progress by the human, in progress by the robot,
 faulty, done}; each agent's row, column and busy timer (normalised); the current layer (the
@@ -114,6 +119,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
         agent_id: bool = False,
         last_action: bool = False,
         task_view: bool = False,
+        capabilities: bool = False,
         render_mode: str | None = None,
     ) -> None:
         self.product = product
@@ -126,6 +132,7 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
             agent_id=agent_id,
             last_action=last_action,
             task_view=task_view,
+            capabilities=capabilities,
         )
         self.possible_agents: list[str] = list(self.core.agent_ids)
         self.agents: list[str] = []

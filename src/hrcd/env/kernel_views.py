@@ -122,6 +122,9 @@ def _observe(S: Any, T: Any, envs: Any, startable: Any, out: Any) -> None:
                         k = T.pad_task[me + T.view_offsets[v]]
                         if k >= 0 and T.task_tool[k] >= 0 and T.task_tool[k] != mounted:
                             out[b, a, at + v] = 1.0
+                at += VIEW_CELLS
+            for f in range(T.member_table.shape[1]):  # what I am (capabilities)
+                out[b, a, at + f] = T.member_table[a, f]
 
 
 def _global_state(S: Any, T: Any, envs: Any, out: Any) -> None:

@@ -61,7 +61,8 @@ def task_codes(core: Core, startable: BoolArray) -> IntArray:
 
 def observe(core: Core, startable: BoolArray) -> FloatArray:
     """(B, A, obs_size): the 3×3 cells around each agent, one-hot, + other-agent bit,
-    busy (then the options: agent id, last action, task view, who the agent is)."""
+    busy (then the options: agent id, last action, task view, who the agent is, what it
+    can do)."""
     ok = startable
     codes = task_codes(core, ok)
     A = core.n_agents
@@ -105,6 +106,10 @@ def observe(core: Core, startable: BoolArray) -> FloatArray:
             mounted = core.tool[:, :, None]
             robot = ~core.is_human[None, :, None]
             obs[..., at : at + VIEW_CELLS] = (task >= 0) & (need >= 0) & (need != mounted) & robot
+        at += VIEW_CELLS
+    members = core.member_table.shape[1]
+    if members:  # what I am, in place of an id (the capabilities option)
+        obs[..., at : at + members] = core.member_table[None]
     return obs
 
 

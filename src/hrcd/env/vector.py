@@ -76,6 +76,7 @@ class VecEnv:
         agent_id: bool = False,
         last_action: bool = False,
         task_view: bool = False,
+        capabilities: bool = False,
         lag_weight: float | None = None,
         walk_weight: float = 0.0,
         backend: Backend = "auto",
@@ -90,6 +91,7 @@ class VecEnv:
             agent_id=agent_id,
             last_action=last_action,
             task_view=task_view,
+            capabilities=capabilities,
         )
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
