@@ -18,6 +18,7 @@ from helpers.command import hrcd
 from hrcd import generate
 from hrcd.env import VecEnv
 from hrcd.env.features import VIEW_FEATURES
+from hrcd.learn.config import obs_options
 from hrcd.product import Product, parse_product
 
 
@@ -423,7 +424,11 @@ def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
             == policy.plan(product, 32, seed=3, setup=setup)[1]
         )
         one = greedy_rollout(
-            product, policy.agent, torch.device("cpu"), setup.step_limit, task_view=True
+            product,
+            policy.agent,
+            torch.device("cpu"),
+            setup.step_limit,
+            options=obs_options(policy.config),
         )
         assert one == greedy
     assert rescued == 2  # the benchmark's products whose greedy rollouts stall

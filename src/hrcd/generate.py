@@ -13,7 +13,7 @@ import numpy as np
 
 from hrcd.product import Product, parse_product
 
-__all__ = ["TOOLS", "generate", "with_team"]
+__all__ = ["TOOLS", "generate", "with_drawn_team", "with_team"]
 
 
 def generate(
@@ -124,3 +124,12 @@ def with_team(
             faster = {"duration": max(1, -(-r["duration"] * 4 // 5))}
             t["by"] = dict.fromkeys(specialists, faster)
     return parse_product(doc, f"{product.source} with a team of {humans}+{robots}")
+
+
+def with_drawn_team(product: Product, humans: int, robots: int, seed: int) -> Product:
+    """:func:`with_team` with its cell's tool change (1–3 steps) and zones (0–2) drawn from
+    ``seed`` too: the teams a pool of ``hrcd train --products`` and the zero-shot
+    benchmark give generated products."""
+    rng = np.random.default_rng([seed, humans, robots])
+    change, zones = int(rng.integers(1, 4)), int(rng.integers(0, 3))
+    return with_team(product, humans, robots, seed=seed, tool_change=change, zones=zones)

@@ -98,7 +98,7 @@ def train(
         typer.Option(
             "--init",
             help="start from this policy's weights (a run directory or a policy.pt; "
-            "'generalist' for the shipped one) instead of random ones",
+            "'generalist' or 'team-generalist' for the shipped ones) instead of random ones",
         ),
     ] = None,
 ) -> None:
@@ -203,8 +203,8 @@ def _train_many(
         overrides = parse_overrides(settings or [])
     except ValueError as exc:
         raise UserError(f"--set {exc}") from None
-    if overrides.get("obs", "features") != "features":
-        raise UserError("--products: a policy for many products needs obs=features")
+    if overrides.get("obs") == "paper":
+        raise UserError("--products: a policy for many products needs obs=features or capabilities")
     overrides |= {"algo": algo, "seed": seed, "seconds": seconds, "episodes": episodes}
     run_dir = out or Path("runs") / f"generalist-{algo}-seed{seed}"
     try:
@@ -260,7 +260,11 @@ def plan(
     ] = None,
     generalist: Annotated[
         bool,
-        typer.Option("--generalist", help="plan --product with the pretrained generalist"),
+        typer.Option(
+            "--generalist",
+            help="plan --product with a pretrained generalist (the pair's, or for a team "
+            "product the one trained across team compositions)",
+        ),
     ] = False,
     samples: Annotated[
         int | None,
@@ -314,7 +318,8 @@ def _plan_with_policy(path: Path | None, product: Path, json_out: bool, samples:
     from hrcd.learn.policy import generalist_path, load_policy_file
 
     p = load_product(product)
-    policy = load_policy_file(path or generalist_path())
+    # the shipped generalist for this product: the pair's, or the one for any team
+    policy = load_policy_file(path or generalist_path(team=not p.is_pair))
     setup, rollout = policy.plan(p, samples)
     if rollout.plan is None:
         why = stall_report(p, rollout.actions, setup.step_limit)

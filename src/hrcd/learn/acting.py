@@ -4,7 +4,7 @@ greedy rollout a plan is read from."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -189,7 +189,7 @@ def greedy_rollout(
     device: torch.device,
     max_steps: int | None = None,
     *,
-    task_view: bool = False,
+    options: Mapping[str, bool] | None = None,
     samples: int = 1,
     temperature: float = 1.0,
     seed: int = 0,
@@ -198,6 +198,8 @@ def greedy_rollout(
 
     Only available actions are taken (the env's executor never runs an unavailable one).
     The plan is ``None`` when the rollout does not finish within the step limit.
+    ``options`` are the grid world's observation options the agent was trained with
+    (:func:`hrcd.learn.config.obs_options`; default: PyMARL's agent id and last action).
 
     With ``samples`` > 1 the greedy rollout runs beside ``samples`` − 1 others that draw
     each agent's action from softmax(Q / ``temperature``) over its available actions
@@ -217,9 +219,7 @@ def greedy_rollout(
             envs,
             deterministic=True,
             max_steps=max_steps,
-            agent_id=True,
-            last_action=True,
-            task_view=task_view,
+            **(options or obs_options(TrainConfig())),
         )
 
     if B > 1:  # refused before the rollouts' arrays exist

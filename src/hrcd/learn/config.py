@@ -105,9 +105,16 @@ def epsilon_at(config: TrainConfig, episode: int, anneal_episodes: int) -> float
 
 
 def obs_options(config: TrainConfig) -> dict[str, bool]:
-    """The grid world's observation options for this config's agents (PyMARL's agent id and
-    last action, always; each viewed block's features with ``obs="features"``)."""
-    return {"agent_id": True, "last_action": True, "task_view": config.obs == "features"}
+    """The grid world's observation options for this config's agents: PyMARL's last action
+    always, and its agent id but with ``obs="capabilities"`` (which shows what each agent is
+    instead); each viewed block's features with ``features`` and ``capabilities``."""
+    by_capability = config.obs == "capabilities"
+    return {
+        "agent_id": not by_capability,
+        "last_action": True,
+        "task_view": config.task_view,
+        "capabilities": by_capability,
+    }
 
 
 def run_budget(config: TrainConfig, tasks: int, agents: int = 2) -> dict[str, int]:
@@ -145,11 +152,13 @@ class TrainConfig:
     """Agent hidden size (Table 6: LSTM hidden dim 64)."""
     mixing_embed_dim: Width = 32
     """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
-    obs: Literal["paper", "features"] = "paper"
-    """What an agent sees: ``paper`` (the paper's 3×3 view of cell kinds) or ``features``
+    obs: Literal["paper", "features", "capabilities"] = "paper"
+    """What an agent sees: ``paper`` (the paper's 3×3 view of cell kinds), ``features``
     (besides that, each viewed block's costs, durations, roles, failure probability, screws
     and following work, scaled within the product: an agent that can act on a product it was
-    not trained on)."""
+    not trained on) or ``capabilities`` (the features, and in place of PyMARL's one-hot agent
+    id the agent's kind and what it can do, :data:`hrcd.env.features.MEMBER_FEATURES`: the
+    input no longer depends on the team's size, so one network acts for any team)."""
     mixer: Literal["hypernet", "attention"] = "hypernet"
     """QMIX's mixer: ``hypernet`` (the paper's: hypernetworks of the flat global state) or
     ``attention`` (the state as a set of task and agent entities, each agent attending over
@@ -297,6 +306,11 @@ class TrainConfig:
     @property
     def masked(self) -> bool:
         return algorithm(self.algo).masked if self.use_masks is None else self.use_masks
+
+    @property
+    def task_view(self) -> bool:
+        """The agents see each viewed block's features (and can act on another product)."""
+        return self.obs != "paper"
 
     @property
     def recurrent(self) -> bool:

@@ -43,7 +43,7 @@ import torch
 from rich.console import Console
 
 from hrcd.env.core import N_ACTIONS, Core
-from hrcd.env.features import task_features
+from hrcd.env.features import member_features, task_features
 from hrcd.env.vector import VecEnv
 from hrcd.env.walk import WalkError
 from hrcd.learn.acting import demonstration_batch, greedy_rollout, make_vec, scaled_rewards
@@ -80,6 +80,8 @@ class _Member:
     product: Product
     setup: TrainSetup
     features: torch.Tensor
+    members: torch.Tensor
+    """Its team's member features (hrcd.env.features.member_features)."""
     k: int = -1
     """Its index in the stream (a directory pool's: in the pool), to rebuild it on resume."""
     vec: VecEnv | None = None
@@ -89,8 +91,8 @@ class _Member:
 def check_config(config: TrainConfig) -> None:
     """Refuse (``ValueError``) a config a run on many products cannot train, or one with a
     setting it would ignore."""
-    if config.obs != "features":
-        raise ValueError("a policy for many products needs obs=features")
+    if not config.task_view:
+        raise ValueError("a policy for many products needs obs=features (or capabilities)")
     if config.reward_scale is not None:  # a setting the run would otherwise ignore
         raise ValueError(
             "a run on many products scales each product's rewards by its own J* "
@@ -121,6 +123,12 @@ class GeneralistTrainer(RunLoop):
         members: list[int] | None = None,
     ) -> None:
         check_config(config)
+        sizes = {len(p.team) for p in [*pool, *held_out]}
+        if len(sizes) > 1 and config.obs != "capabilities":
+            raise ValueError(
+                "products with teams of different sizes need obs=capabilities (the agent "
+                "id's one-hot has the team's size)"
+            )
         checkpoint = RunDir(run_dir).checkpoint_path if run_dir is not None else None
         sinks = [RowsSink(run_dir / ZERO_SHOT_FILE, ZERO_SHOT)] if run_dir is not None else []
         super().__init__(config, sinks=sinks, checkpoint=checkpoint)
@@ -148,6 +156,8 @@ class GeneralistTrainer(RunLoop):
             N_ACTIONS,
             first.setup.gamma,
             first.features.numpy(),
+            vec.core.n_agents,
+            first.members.numpy(),
         )
         # the policy evaluated and written: the latest agent, or a moving average of it
         self.policy = (
@@ -182,7 +192,13 @@ class GeneralistTrainer(RunLoop):
         config asks for one and ``demonstration``: a held-out product needs none)."""
         cfg = self.cfg if demonstration else planning_config(self.cfg)
         setup, _ = solve_setup(product, cfg)
-        return _Member(product, setup, torch.from_numpy(task_features(product)), k)
+        return _Member(
+            product,
+            setup,
+            torch.from_numpy(task_features(product)),
+            torch.from_numpy(member_features(product)),
+            k,
+        )
 
     def _solved_or_next(self, product: Product, k: int) -> _Member:
         """``product`` (index ``k``) solved; where its optimal plan cannot be walked through
@@ -247,6 +263,7 @@ class GeneralistTrainer(RunLoop):
             m.vec.obs_size,
             m.vec.state_size,
             N_ACTIONS,
+            n_agents=m.vec.core.n_agents,
             one_hot_obs=False,
         )
         if c.demonstrations:
@@ -275,7 +292,7 @@ class GeneralistTrainer(RunLoop):
         learner.gamma = m.setup.gamma
         for mixer in (learner.mixer, learner.target_mixer):
             if isinstance(mixer, AttentionMixer):
-                mixer.set_tasks(m.features)
+                mixer.set_tasks(m.features, m.members if mixer.by_capability else None)
         loss = learner.update(*m.buffer.sample_marked(self.cfg.batch_size, self.rng))
         if self.policy is not learner.agent:
             decay = self.cfg.policy_average
@@ -295,7 +312,7 @@ class GeneralistTrainer(RunLoop):
                 self.policy,
                 self.learner.device,
                 m.setup.step_limit,
-                task_view=True,
+                options=obs_options(self.cfg),
             )
             gaps.append(math.inf if r.plan is None else gap(r.plan.objective, m.setup.optimum))
         return gaps

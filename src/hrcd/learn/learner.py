@@ -54,15 +54,25 @@ def build_mixer(
     n_state: int,
     task_features: np.ndarray | None = None,
     n_agents: int = 2,
+    members: np.ndarray | None = None,
 ) -> nn.Module | None:
     """The mixer of ``config.algo``: QMIX's (hypernetworks of the state, or attention over
-    its entities, which needs the product's ``task_features``), the VDN sum, or None
+    its entities, which needs the product's ``task_features``, and with
+    ``obs="capabilities"`` the team's ``members`` features), the VDN sum, or None
     (independent learners)."""
     kind = algorithm(config.algo).mixer
     if kind == "qmix" and config.mixer == "attention":
         if task_features is None:
             raise ValueError("the attention mixer needs the product's task features")
-        return AttentionMixer(n_agents, torch.from_numpy(task_features), config.mixing_embed_dim)
+        by_capability = config.obs == "capabilities"
+        if by_capability and members is None:
+            raise ValueError("a mixer for any team needs the team's member features")
+        return AttentionMixer(
+            n_agents,
+            torch.from_numpy(task_features),
+            config.mixing_embed_dim,
+            torch.from_numpy(members) if by_capability and members is not None else None,
+        )
     if kind == "qmix":
         return QMixer(
             n_agents,
@@ -223,11 +233,12 @@ class QLearner:
         gamma: float,
         task_features: np.ndarray | None = None,
         n_agents: int = 2,
+        members: np.ndarray | None = None,
     ) -> None:
         self.cfg, self.gamma = config, gamma
         self.device = torch.device(config.device)
         self.agent: Agent = build_agent(config, n_obs, n_actions).to(self.device)
-        mixer = build_mixer(config, n_state, task_features, n_agents)
+        mixer = build_mixer(config, n_state, task_features, n_agents, members)
         self.mixer = mixer.to(self.device) if mixer is not None else None
         self.target_agent = copy.deepcopy(self.agent)
         self.target_mixer = copy.deepcopy(self.mixer)

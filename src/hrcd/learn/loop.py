@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from hrcd.env.core import N_ACTIONS
-from hrcd.env.features import task_features
+from hrcd.env.features import member_features, task_features
 from hrcd.env.vector import VecEnv
 from hrcd.files import atomic_path
 from hrcd.learn.acting import (
@@ -45,7 +45,7 @@ from hrcd.learn.acting import (
     scaled_rewards,
 )
 from hrcd.learn.buffer import EpisodeBuffer
-from hrcd.learn.config import TrainConfig, epsilon_at
+from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
 from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.memory import check_memory
 from hrcd.learn.setup import TrainSetup
@@ -299,6 +299,7 @@ class Trainer(RunLoop):
             setup.gamma,
             task_features(product),
             self.vec.core.n_agents,
+            member_features(product),
         )
         self.buffer = EpisodeBuffer(
             capacity,
@@ -347,7 +348,7 @@ class Trainer(RunLoop):
             self.agent,
             self.learner.device,
             self.setup.step_limit,
-            task_view=self.cfg.obs == "features",
+            options=obs_options(self.cfg),
             samples=self.cfg.plan_samples,
             temperature=q_temperature(PLAN_TEMPERATURE, self.optimum, self.cfg.reward_scale),
         )

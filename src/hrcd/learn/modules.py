@@ -123,7 +123,8 @@ class AttentionMixer(nn.Module):
     hypernetworks of what it found give its first-layer mixing weights; the mean task
     embedding and the agents' give the bias, the final weights and V(s). ``abs`` on the
     weights keeps ∂Q_tot/∂Q_a ≥ 0, as in QMIX. No weight depends on the number of tasks,
-    so a trained mixer takes another product's features (:meth:`set_tasks`).
+    so a trained mixer takes another product's features (:meth:`set_tasks`); built with the
+    members' features, it takes another team too.
 
     Attention pooling rather than a full self-attention layer: the mixer runs on every
     step of every sampled episode, and a transformer layer over all tokens made training
@@ -131,31 +132,55 @@ class AttentionMixer(nn.Module):
     """
 
     tasks: Tensor
+    members: Tensor
     # the global state's parts (hrcd.env.state.GlobalLayout)
     STATUS, AGENT, ENV = len(TASK_STATES), len(AGENT_FEATURES), len(ENV_FEATURES)
 
-    def __init__(self, n_agents: int, task_features: Tensor, embed: int) -> None:
+    def __init__(
+        self,
+        n_agents: int,
+        task_features: Tensor,
+        embed: int,
+        members: Tensor | None = None,
+    ) -> None:
         super().__init__()
         self.n_agents, self.embed = n_agents, embed
         self.register_buffer("tasks", task_features.float(), persistent=False)
         self.task_status = nn.Linear(self.STATUS, embed)
         self.task_kind = nn.Linear(task_features.shape[1], embed, bias=False)
         self.agent_in = nn.Linear(self.AGENT + self.ENV, embed)
-        self.agent_id = nn.Parameter(torch.zeros(n_agents, embed))
+        # who each agent is: a learned embedding per place in a fixed team, or, given the
+        # members' features (hrcd.env.features.member_features), one of what each agent is,
+        # which any team has (then no weight depends on the number of agents either)
+        self.by_capability = members is not None
+        if members is None:
+            self.agent_id = nn.Parameter(torch.zeros(n_agents, embed))
+        else:
+            self.register_buffer("members", members.float(), persistent=False)
+            self.member_kind = nn.Linear(members.shape[1], embed, bias=False)
         self.query = nn.Linear(embed, embed, bias=False)
         self.w1 = nn.Linear(2 * embed, embed)
         self.b1 = nn.Linear(2 * embed, embed)
         self.wf = nn.Linear(2 * embed, embed)
         self.v = nn.Sequential(nn.Linear(2 * embed, embed), nn.ReLU(), nn.Linear(embed, 1))
 
-    def set_tasks(self, task_features: Tensor) -> None:
-        """Mix for another product (its features, the same columns)."""
+    def set_tasks(self, task_features: Tensor, members: Tensor | None = None) -> None:
+        """Mix for another product (its features, the same columns), and with
+        ``members`` (a mixer built with them) for its team."""
         self.tasks = task_features.float().to(self.tasks.device)
+        if members is not None:
+            if not self.by_capability:
+                raise ValueError("this mixer knows its agents by place, not by capability")
+            self.members = members.float().to(self.tasks.device)
+            self.n_agents = members.shape[0]
+
+    def _identity(self) -> Tensor:
+        return self.member_kind(self.members) if self.by_capability else self.agent_id
 
     def forward(self, qs: Tensor, states: Tensor) -> Tensor:
         """qs (..., n_agents), states (..., state_dim) → Q_tot (...)."""
         lead = qs.shape[:-1]
-        n, k = self.tasks.shape[0], self.n_agents
+        n, k = self.tasks.shape[0], qs.shape[-1]
         s = states.reshape(-1, states.shape[-1])
         g = GlobalLayout(n, k)
         status = s[:, : g.status_width].view(-1, n, self.STATUS)
@@ -164,7 +189,7 @@ class AttentionMixer(nn.Module):
         first, env_at = g.agent_at(AGENT_FEATURES[0]), g.env_at(ENV_FEATURES[0])
         per_agent = s[:, first:env_at].view(-1, self.AGENT, k).transpose(1, 2)
         env = s[:, env_at : g.size].unsqueeze(1).expand(-1, k, -1)
-        agents = torch.relu(self.agent_in(torch.cat([per_agent, env], dim=-1)) + self.agent_id)
+        agents = torch.relu(self.agent_in(torch.cat([per_agent, env], dim=-1)) + self._identity())
         scores = (self.query(agents) @ tasks.transpose(1, 2)) / self.embed**0.5  # (N, k, n)
         found = torch.softmax(scores, dim=-1) @ tasks  # (N, k, E)
         w1 = torch.abs(self.w1(torch.cat([agents, found], dim=-1)))  # (N, k, embed)

@@ -1,11 +1,12 @@
 """A trained policy on its own: the agents' weights and the config that built them, in one
 small file that plans products it was not trained on.
 
-Only a policy that sees the blocks' features (``TrainConfig.obs = "features"``) can: the
-paper's observation says where a task is, not what it costs or takes, so its policy is
-bound to the product it was trained on. Planning a product solves it once (J* for the gap,
-and the step limit the run's config derives from the optimal makespan), then rolls the
-greedy policy out in the deterministic grid world.
+Only a policy that sees the blocks' features (``TrainConfig.obs = "features"`` or
+``"capabilities"``) can: the paper's observation says where a task is, not what it costs or
+takes, so its policy is bound to the product it was trained on; and only one that sees what
+each agent is (``"capabilities"``) plans for a team of another size than its own. Planning
+a product solves it once (J* for the gap, and the step limit the run's config derives from
+the optimal makespan), then rolls the greedy policy out in the deterministic grid world.
 
 The file (``policy.pt``, read with ``torch.load(weights_only=True)``) holds
 ``format = "hrcd-policy"``, ``version``, ``config`` (a TrainConfig as a dict), ``agent``
@@ -16,6 +17,7 @@ where the algorithm has none).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -35,15 +37,16 @@ from hrcd.runs.rundir import POOL_FILE
 
 __all__ = [
     "FINE_TUNE_EPSILON",
+    "GENERALISTS",
     "POLICY_FILE",
     "REWARD_SCALE",
     "Policy",
     "fine_tune_config",
     "generalist_path",
+    "input_size",
     "is_generalist_run",
     "load_policy_file",
     "load_weights",
-    "obs_size",
     "save_policy",
 ]
 
@@ -57,11 +60,14 @@ REWARD_SCALE = 100.0
 episode returns about −100 whatever the product's costs."""
 
 
-def obs_size(config: TrainConfig) -> int:
-    """The agents' input size, which depends on the observation options, not the product."""
-    from hrcd import generate
-
-    return Core(generate(1), 1, **obs_options(config)).obs_size
+def input_size(agent: Mapping[str, torch.Tensor]) -> int:
+    """The input size of an agent network's weights (its first layer's): what the policy
+    was trained to read, which depends on the observation options and, with PyMARL's agent
+    id or a team's fields, on the team it was trained with."""
+    first = next((w for w in agent.values() if w.dim() == 2), None)
+    if first is None:
+        raise ValueError("no weight matrix")
+    return int(first.shape[1])
 
 
 @dataclass
@@ -91,24 +97,37 @@ class Policy:
         product is solved, and it must be one this policy can see (``obs="features"``).
         """
         if setup is None:
-            if self.config.obs != "features":
+            if not self.config.task_view:
                 raise RunError(
                     f"{self.source}: trained with the paper's observation (obs=paper), which "
                     "shows where each task is but not what it costs: it cannot plan another "
                     "product; train with --set obs=features"
                 )
+            self._check_team(product)
             setup, _ = solve_setup(product, planning_config(self.config))
         rollout = greedy_rollout(
             product,
             self.agent,
             torch.device("cpu"),
             setup.step_limit,
-            task_view=self.config.obs == "features",
+            options=obs_options(self.config),
             samples=samples,
             temperature=q_temperature(temperature, setup.optimum, self.reward_scale),
             seed=seed,
         )
         return setup, rollout
+
+    def _check_team(self, product: Product) -> None:
+        """Refuse (RunError) a product whose team this policy's agents cannot read: one
+        trained with agent ids (``obs="features"``) reads teams of its own size only."""
+        need = Core(product, 1, **obs_options(self.config)).obs_size
+        if need != input_size(self.agent.state_dict()):
+            raise RunError(
+                f"{self.source}: its agents read {input_size(self.agent.state_dict())} "
+                f"numbers, and {product.source}'s team of {len(product.team)} gives them "
+                f"{need}: trained with obs={self.config.obs}, it plans teams like its own "
+                "only; a policy trained with --set obs=capabilities plans any team"
+            )
 
 
 def fine_tune_config(base: TrainConfig, policy: Policy) -> TrainConfig:
@@ -165,7 +184,7 @@ def load_policy_file(path: Path) -> Policy:
         raise RunError(f"{path}: policy file version {state.get('version')}, expected {VERSION}")
     try:
         config = TrainConfig.from_dict(dict(state["config"]))
-        agent = build_agent(config, obs_size(config), len(ACTIONS))
+        agent = build_agent(config, input_size(state["agent"]), len(ACTIONS))
         agent.load_state_dict(state["agent"])
         agent.eval()
         mixer = dict(state["mixer"])
@@ -174,16 +193,24 @@ def load_policy_file(path: Path) -> Policy:
     return Policy(config, agent, mixer, path)
 
 
-def generalist_path() -> Path:
-    """The pretrained generalist shipped with the package."""
-    return Path(str(resources.files("hrcd.learn") / "data" / "generalist.pt"))
+GENERALISTS = {"generalist": "generalist.pt", "team-generalist": "team_generalist.pt"}
+"""The pretrained policies shipped with the package, by the names ``--init`` takes: the
+pair's generalist (agent ids), and the one across team compositions (capabilities)."""
+
+
+def generalist_path(team: bool = False) -> Path:
+    """A pretrained generalist shipped with the package: the pair's, or with ``team`` the
+    one trained across team compositions (which reads any team)."""
+    name = GENERALISTS["team-generalist" if team else "generalist"]
+    return Path(str(resources.files("hrcd.learn") / "data" / name))
 
 
 def policy_path(name: Path | str) -> Path:
     """A policy to start from or plan with, by the names ``--init`` takes: ``generalist``
-    (the shipped one), a run directory (its policy.pt), or a policy file."""
-    if str(name) == "generalist":
-        return generalist_path()
+    or ``team-generalist`` (the shipped ones), a run directory (its policy.pt), or a
+    policy file."""
+    if str(name) in GENERALISTS:
+        return generalist_path(team=str(name) == "team-generalist")
     path = Path(name)
     if path.is_dir() and (path / POLICY_FILE).is_file():
         return path / POLICY_FILE

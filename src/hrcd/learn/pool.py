@@ -3,11 +3,16 @@ a generator range that streams new products into the pool as training goes.
 
 A generator range is written as comma-separated ``key=value``: ``tasks`` (N or LO-HI),
 ``modes`` (``dag``, ``layered`` or ``dag+layered``), ``fail`` (the robot's per-screw failure
-probability, P or LO-HI), ``count`` (products held at once), ``new`` (episodes between two
+probability, P or LO-HI), ``teams`` (the team compositions to draw from, HUMANS+ROBOTS
+separated by ``/``, ``pair`` for the paper's human and robot: ``teams=pair/1+2/2+1``;
+default: the pair alone), ``count`` (products held at once), ``new`` (episodes between two
 new products; 0: a fixed pool) and ``seed``. Product k of a range is :func:`hrcd.generate`
 with a task count, mode and failure probability drawn from ``(seed, k)`` and generator seed
 1,000,000 + 100,000 × seed + k; its held-out set uses 2,000,000 + …, so that neither meets
-the small seeds of the examples and benchmarks, nor a pool its own held-out set.
+the small seeds of the examples and benchmarks, nor a pool its own held-out set. With
+``teams``, the product is then given a composition drawn from them, and
+:func:`hrcd.generate.with_drawn_team` its tools, zones, specialists and tool change (seeded
+by the same number).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hrcd.generate import generate
+from hrcd.generate import generate, with_drawn_team
 from hrcd.product import Product, ProductError, load_product
 
 __all__ = ["HELD_OUT_COUNT", "PoolSpec", "held_out_products", "products_of"]
@@ -27,6 +32,10 @@ __all__ = ["HELD_OUT_COUNT", "PoolSpec", "held_out_products", "products_of"]
 TRAIN_SEED_BASE, HELD_OUT_SEED_BASE, SEED_STRIDE = 1_000_000, 2_000_000, 100_000
 HELD_OUT_COUNT = 10
 """Products in a run's default held-out set."""
+PAIR = (0, 0)
+"""The paper's human and robot, in a pool's ``teams`` (``pair``): no tools, no zones."""
+MAX_TEAM = 6
+"""The largest team a pool draws (the grid world's tests cover 2 to 6 agents)."""
 Mode = Literal["layered", "dag"]
 
 
@@ -40,6 +49,9 @@ class PoolSpec:
     count: int = 32
     new: int = 64
     seed: int = 0
+    teams: tuple[tuple[int, int], ...] = ()
+    """(humans, robots) compositions to draw from; (1, 1) with no tools is the pair, and
+    empty means the pair alone."""
 
     @classmethod
     def parse(cls, text: str) -> PoolSpec:
@@ -71,6 +83,8 @@ class PoolSpec:
             if not 0.0 <= a <= b < 1.0:
                 raise ValueError("failure probabilities in [0, 1), low to high")
             return replace(self, fail=(a, b))
+        if key == "teams":
+            return replace(self, teams=tuple(_composition(c) for c in value.split("/")))
         if key == "count":
             if (n := int(value)) < 1:
                 raise ValueError("count must be positive")
@@ -83,7 +97,7 @@ class PoolSpec:
             if (n := int(value)) < 0:
                 raise ValueError("seed must be >= 0")
             return replace(self, seed=n)
-        raise ValueError(f"unknown key '{key}' (tasks, modes, fail, count, new, seed)")
+        raise ValueError(f"unknown key '{key}' (tasks, modes, fail, teams, count, new, seed)")
 
     def products(self, *, held_out: bool = False, count: int | None = None) -> list[Product]:
         """The first ``count`` (default: the pool's) products of the range."""
@@ -96,7 +110,29 @@ class PoolSpec:
         n = int(rng.integers(self.tasks[0], self.tasks[1] + 1))
         fail = float(rng.uniform(*self.fail)) if self.fail[1] > 0 else 0.0
         mode = self.modes[k % len(self.modes)]
-        return generate(n, mode, base + k, fail_prob=round(fail, 3))
+        product = generate(n, mode, base + k, fail_prob=round(fail, 3))
+        if not self.teams:
+            return product
+        humans, robots = self.teams[int(rng.integers(len(self.teams)))]
+        if (humans, robots) == PAIR:
+            return product
+        return with_drawn_team(product, humans, robots, base + k)
+
+
+def _composition(text: str) -> tuple[int, int]:
+    """``pair`` or HUMANS+ROBOTS (a team of 2 to MAX_TEAM with at least one of each)."""
+    if text.strip() == "pair":
+        return PAIR
+    humans, plus, robots = text.partition("+")
+    try:
+        h, r = int(humans), int(robots)
+    except ValueError:
+        raise ValueError(f"a team is pair or HUMANS+ROBOTS, e.g. 1+2; got '{text}'") from None
+    if not plus or h < 1 or r < 1 or h + r > MAX_TEAM:
+        raise ValueError(
+            f"a team has at least one human and one robot, {MAX_TEAM} at most; got '{text}'"
+        )
+    return h, r
 
 
 def _span(value: str, kind: Callable[[str], Any]) -> tuple[Any, Any]:

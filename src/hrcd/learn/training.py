@@ -37,7 +37,7 @@ from hrcd.learn.policy import (
     load_policy_file,
     load_weights,
 )
-from hrcd.learn.pool import held_out_products, products_of
+from hrcd.learn.pool import PoolSpec, held_out_products, products_of
 from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.limits import MAX_SAMPLES
@@ -387,7 +387,9 @@ def train_generalist(
     docstring); ``held_out`` as :func:`hrcd.learn.pool.held_out_products` reads it.
     ``run_dir`` gets ``products.json`` (what it trains and evaluates on), ``zero_shot.csv``,
     ``policy.pt`` and ``checkpoint.pt``."""
-    overrides.setdefault("obs", "features")
+    pool, gen = products_of(spec)
+    # agents told apart by what they are where the pool has teams: one network for any team
+    overrides.setdefault("obs", "capabilities" if gen.teams else "features")
     overrides.setdefault("mixer", "attention")
     config = TrainConfig.from_dict(overrides)
     check_config(config)  # before the directory is made
@@ -402,7 +404,7 @@ def train_generalist(
         if not overwrite and run.has_run():
             raise RunError(f"{run_dir}: already holds a training run; --overwrite it")
         # built before anything is written: a run refused here (memory) leaves no files
-        trainer = _trainer(spec, held_out, config, run, console)
+        trainer = _trainer(pool, gen, held_out, config, run, console)
         for f in [*outputs, run.checkpoint_path]:
             f.unlink(missing_ok=True)
         if console is not None:
@@ -426,7 +428,8 @@ def resume_generalist(run_dir: Path, *, console: Console | None = None) -> Gener
         try:
             config = TrainConfig.from_dict(state["config"])
             members = [int(k) for k in json.loads(state["pool"])["members"]]
-            trainer = _trainer(info["spec"], info["held_out_spec"], config, run, console, members)
+            pool, gen = products_of(info["spec"])
+            trainer = _trainer(pool, gen, info["held_out_spec"], config, run, console, members)
             trainer.load_state_dict(state)
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
             raise RunError(f"{path}: does not fit the run in {run_dir} ({exc})") from None
@@ -455,14 +458,14 @@ def read_pool_file(run: RunDir) -> dict[str, Any]:
 
 
 def _trainer(
-    spec: str,
+    pool: list[Product],
+    gen: PoolSpec,
     held_out: str | None,
     config: TrainConfig,
     run: RunDir,
     console: Console | None,
     members: list[int] | None = None,
 ) -> GeneralistTrainer:
-    pool, gen = products_of(spec)
     return GeneralistTrainer(
         pool,
         held_out_products(held_out, gen),

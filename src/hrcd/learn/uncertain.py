@@ -11,7 +11,7 @@ without walking (the takeovers by the humans the policy sent to them, where it p
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ import numpy.typing as npt
 import torch
 
 from hrcd.env.core import FAULTY, PENDING, Core
+from hrcd.learn.config import obs_options
 from hrcd.learn.modules import Hidden
 from hrcd.learn.training import load_policy
 from hrcd.runs import RunError
@@ -36,7 +37,7 @@ def policy_runners(
 ) -> tuple[Callable[[Model, npt.NDArray[np.int64]], Outcomes], ...]:
     """(grid world J, retimed J) runners of the run's greedy policy."""
     product, cfg, _, agent = load_policy(run_dir)
-    task_view = cfg.obs == "features"
+    options = obs_options(cfg)
     # the two runners share one batch of episodes: the last (model, draws) and its result,
     # held (not keyed by id: a later array could reuse a freed one's address)
     last: list[tuple[Model, npt.NDArray[np.int64], tuple[Outcomes, Outcomes]]] = []
@@ -47,14 +48,17 @@ def policy_runners(
                 raise RunError(f"{run_dir}: trained on '{product.name}', not on this product")
             if model.agent_ids != [a.id for a in product.team]:
                 raise RunError(f"{run_dir}: trained with another team than this product's")
-            last[:] = [(model, draws, _run(model, agent, draws, task_view))]
+            last[:] = [(model, draws, _run(model, agent, draws, options))]
         return last[0][2]
 
     return (lambda m, d: both(m, d)[0], lambda m, d: both(m, d)[1])
 
 
 def _run(
-    model: Model, agent: torch.nn.Module, draws: npt.NDArray[np.int64], task_view: bool
+    model: Model,
+    agent: torch.nn.Module,
+    draws: npt.NDArray[np.int64],
+    options: Mapping[str, bool],
 ) -> tuple[Outcomes, Outcomes]:
     unique, inverse = np.unique(draws, axis=0, return_inverse=True)
     inv = inverse.reshape(-1)
@@ -65,7 +69,7 @@ def _run(
     retimed_span = np.zeros(len(unique), dtype=np.int64)
     for lo in range(0, len(unique), BATCH):
         rows = unique[lo : lo + BATCH]
-        j, steps, failures, orders = _grid_episodes(model, agent, rows, task_view)
+        j, steps, failures, orders = _grid_episodes(model, agent, rows, options)
         walk[lo : lo + len(rows)], span[lo : lo + len(rows)] = j, steps
         take[lo : lo + len(rows)] = failures
         for b, row in enumerate(rows):
@@ -78,7 +82,10 @@ def _run(
 
 
 def _grid_episodes(
-    model: Model, agent: torch.nn.Module, rows: npt.NDArray[np.int64], task_view: bool
+    model: Model,
+    agent: torch.nn.Module,
+    rows: npt.NDArray[np.int64],
+    options: Mapping[str, bool],
 ) -> tuple[
     npt.NDArray[np.float64],
     npt.NDArray[np.int64],
@@ -86,7 +93,7 @@ def _grid_episodes(
     list[dict[str, list[str]]],
 ]:
     B = len(rows)
-    core = Core(model.product, B, agent_id=True, last_action=True, task_view=task_view)
+    core = Core(model.product, B, **options)
     N = core.n_agents
     envs = np.arange(B)
     core.reset(envs, [np.random.default_rng(0)] * B)
