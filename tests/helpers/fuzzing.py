@@ -582,8 +582,12 @@ OPTION_VALUES = [
     "x",
     "0x10",
     "--help",
+    "teams=0+2",
+    "teams=pair/9+9",
+    "teams=1+",
+    "tasks=4-5,count=2,teams=pair/1+2",
 ]
-"""What a hostile user types for a number."""
+"""What a hostile user types for a number (or a pool SPEC)."""
 OPTIONS: list[tuple[str, ...]] = [
     ("solve", "{paper}", "--json", "--time-limit", "{}"),
     ("solve", "{paper}", "--json", "--fail-scale", "{}", "--time-limit", "5"),
@@ -612,6 +616,7 @@ OPTIONS: list[tuple[str, ...]] = [
     ),
     ("train", "{small}", "--checkpoint-interval", "{}", "--episodes", "16", "--out", "{run}"),
     ("compare", "{small}", "--algos", "qmix", "--seeds", "{}", "--jobs", "0", "--out", "{run}"),
+    ("train", "--products", "{}", "--episodes", "16", "--seconds", "2", "--out", "{run}"),
     (
         "compare",
         "{small}",
