@@ -214,3 +214,28 @@ def test_a_run_across_teams_plans_teams_it_never_saw(tmp_path: Path) -> None:
             assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
             assert "rollouts finishes" in r.stderr
 
+
+def test_the_shipped_team_generalist_plans_teams_it_never_saw(tmp_path: Path) -> None:
+    """The packaged team generalist (capabilities) plans the team example at J* and a
+    generated product in a cell of two operators and two robots (a composition it never
+    trained on) within 15 % of J*, from the command line; each plan passes the plan checker;
+    ``--generalist`` picks it for a team product, the pair's for the pair."""
+    from hrcd.learn.policy import generalist_path, load_policy_file
+    from hrcd.teamsolver import solve_team
+
+    path = generalist_path(team=True)
+    assert path.stat().st_size < 2_000_000
+    assert load_policy_file(path).config.obs == "capabilities"
+    unseen = with_drawn_team(generate(9, "dag", 1), 2, 2, 1)
+    file = tmp_path / "unseen.yaml"
+    file.write_text(yaml.safe_dump(unseen.to_dict(), sort_keys=False))
+    for product, source, bound in ((load_product(TEAM), TEAM, 153.2), (unseen, file, None)):
+        r = hrcd("plan", "--generalist", "--product", str(source), "--json")
+        assert r.returncode == 0, r.stderr
+        plan = plan_from_json(product, json.loads(r.stdout))
+        checked = make_team_plan(product, plan.schedule, plan.tool_changes)
+        assert checked.objective == pytest.approx(plan.objective)
+        optimum = bound if bound is not None else solve_team(product).objective
+        assert optimum - 1e-9 <= checked.objective <= optimum * 1.15
+        if bound is not None:
+            assert checked.objective == pytest.approx(bound)

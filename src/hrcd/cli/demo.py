@@ -163,3 +163,13 @@ def _demo_team(path: Path, pair: Plan) -> None:
         f"{result.static_expected:.2f}; simulated: hrcd simulate {path}",
         highlight=False,
     )
+    from hrcd.learn.policy import generalist_path, load_policy_file
+
+    # the generalist across teams never trained on this product, nor on this exact team
+    _, rollout = load_policy_file(generalist_path(team=True)).plan(team, PLAN_SAMPLES)
+    shown = "does not finish" if rollout.plan is None else gap_line(rollout.plan, plan.objective)
+    console.print(
+        f"the pretrained team generalist, zero-shot (best of {PLAN_SAMPLES} rollouts): "
+        f"{shown}; hrcd plan --generalist --product {path}",
+        highlight=False,
+    )
