@@ -239,3 +239,19 @@ def test_the_shipped_team_generalist_plans_teams_it_never_saw(tmp_path: Path) ->
         assert optimum - 1e-9 <= checked.objective <= optimum * 1.15
         if bound is not None:
             assert checked.objective == pytest.approx(bound)
+
+
+def test_generate_writes_a_product_in_a_drawn_cell(tmp_path: Path) -> None:
+    """``hrcd generate --team H+R`` writes the product a pool with that composition would
+    hold (the same cell for the same seed); a composition out of range is one line."""
+    out = tmp_path / "g.yaml"
+    r = hrcd("generate", "7", "--mode", "dag", "--seed", "3", "--team", "2+2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    written = load_product(out)
+    assert written.to_dict() == with_drawn_team(generate(7, "dag", 3), 2, 2, 3).to_dict()
+    assert [a.kind for a in written.team] == ["human", "human", "robot", "robot"]
+    r = hrcd("generate", "7", "--team", "pair", "--out", str(out))
+    assert r.returncode == 0 and load_product(out).is_pair
+    r = hrcd("generate", "7", "--team", "1+6", "--out", str(tmp_path / "no.yaml"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "--team" in r.stderr and not (tmp_path / "no.yaml").exists()

@@ -13,7 +13,12 @@ import numpy as np
 
 from hrcd.product import Product, parse_product
 
-__all__ = ["TOOLS", "generate", "with_drawn_team", "with_team"]
+__all__ = ["MAX_TEAM", "PAIR", "TOOLS", "composition", "generate", "with_drawn_team", "with_team"]
+
+PAIR = (0, 0)
+"""The paper's human and robot as a composition (``pair``): no team, tools or zones."""
+MAX_TEAM = 6
+"""The largest team a composition names (the grid world's tests cover 2 to 6 agents)."""
 
 
 def generate(
@@ -133,3 +138,21 @@ def with_drawn_team(product: Product, humans: int, robots: int, seed: int) -> Pr
     rng = np.random.default_rng([seed, humans, robots])
     change, zones = int(rng.integers(1, 4)), int(rng.integers(0, 3))
     return with_team(product, humans, robots, seed=seed, tool_change=change, zones=zones)
+
+
+def composition(text: str) -> tuple[int, int]:
+    """``pair`` (:data:`PAIR`) or HUMANS+ROBOTS, a team of 2 to :data:`MAX_TEAM` with at
+    least one of each, as ``(humans, robots)``; anything else is a ``ValueError`` saying
+    what a composition is."""
+    if text.strip() == "pair":
+        return PAIR
+    humans, plus, robots = text.partition("+")
+    try:
+        h, r = int(humans), int(robots)
+    except ValueError:
+        raise ValueError(f"a team is pair or HUMANS+ROBOTS, e.g. 1+2; got '{text}'") from None
+    if not plus or h < 1 or r < 1 or h + r > MAX_TEAM:
+        raise ValueError(
+            f"a team has at least one human and one robot, {MAX_TEAM} at most; got '{text}'"
+        )
+    return h, r

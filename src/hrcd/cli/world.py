@@ -16,6 +16,7 @@ from hrcd.cli.app import (
     err_console,
 )
 from hrcd.files import atomic_path, write_atomic
+from hrcd.generate import PAIR, composition, with_drawn_team
 from hrcd.generate import generate as generate_product
 from hrcd.limits import (
     MAX_SEED,
@@ -30,12 +31,25 @@ def generate(
     seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="random seed")] = 0,
     fail_prob: Annotated[float, typer.Option(min=0.0, max=0.99, help="robot per-screw")] = 0.0,
     out: Annotated[Path | None, typer.Option(help="write the YAML here")] = None,
+    team: Annotated[
+        str,
+        typer.Option(
+            help="pair, or HUMANS+ROBOTS: the product in such a cell, its tools, zones, "
+            "specialists and tool change drawn from the seed (as a training pool draws them)"
+        ),
+    ] = "pair",
 ) -> None:
     """Write a seeded random product file (for tests, benchmarks, training)."""
     if mode not in ("layered", "dag"):
         raise UserError(f"--mode: expected 'layered' or 'dag', got '{mode}'")
+    try:
+        humans, robots = composition(team)
+    except ValueError as exc:
+        raise UserError(f"--team: {exc}") from None
     m: Literal["layered", "dag"] = "layered" if mode == "layered" else "dag"
     p = generate_product(n_tasks, m, seed, fail_prob=fail_prob)
+    if (humans, robots) != PAIR:
+        p = with_drawn_team(p, humans, robots, seed)
     text = yaml.safe_dump(p.to_dict(), sort_keys=False)
     if out is None:
         typer.echo(text, nl=False)

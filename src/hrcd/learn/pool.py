@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hrcd.generate import generate, with_drawn_team
+from hrcd.generate import PAIR, composition, generate, with_drawn_team
 from hrcd.product import Product, ProductError, load_product
 
 __all__ = ["HELD_OUT_COUNT", "PoolSpec", "held_out_products", "products_of"]
@@ -32,10 +32,6 @@ __all__ = ["HELD_OUT_COUNT", "PoolSpec", "held_out_products", "products_of"]
 TRAIN_SEED_BASE, HELD_OUT_SEED_BASE, SEED_STRIDE = 1_000_000, 2_000_000, 100_000
 HELD_OUT_COUNT = 10
 """Products in a run's default held-out set."""
-PAIR = (0, 0)
-"""The paper's human and robot, in a pool's ``teams`` (``pair``): no tools, no zones."""
-MAX_TEAM = 6
-"""The largest team a pool draws (the grid world's tests cover 2 to 6 agents)."""
 Mode = Literal["layered", "dag"]
 
 
@@ -84,7 +80,7 @@ class PoolSpec:
                 raise ValueError("failure probabilities in [0, 1), low to high")
             return replace(self, fail=(a, b))
         if key == "teams":
-            return replace(self, teams=tuple(_composition(c) for c in value.split("/")))
+            return replace(self, teams=tuple(composition(c) for c in value.split("/")))
         if key == "count":
             if (n := int(value)) < 1:
                 raise ValueError("count must be positive")
@@ -117,22 +113,6 @@ class PoolSpec:
         if (humans, robots) == PAIR:
             return product
         return with_drawn_team(product, humans, robots, base + k)
-
-
-def _composition(text: str) -> tuple[int, int]:
-    """``pair`` or HUMANS+ROBOTS (a team of 2 to MAX_TEAM with at least one of each)."""
-    if text.strip() == "pair":
-        return PAIR
-    humans, plus, robots = text.partition("+")
-    try:
-        h, r = int(humans), int(robots)
-    except ValueError:
-        raise ValueError(f"a team is pair or HUMANS+ROBOTS, e.g. 1+2; got '{text}'") from None
-    if not plus or h < 1 or r < 1 or h + r > MAX_TEAM:
-        raise ValueError(
-            f"a team has at least one human and one robot, {MAX_TEAM} at most; got '{text}'"
-        )
-    return h, r
 
 
 def _span(value: str, kind: Callable[[str], Any]) -> tuple[Any, Any]:
