@@ -71,6 +71,11 @@ def test_demo_runs_the_pipeline(tmp_path: Path, paper_path: Path) -> None:
     # the shipped generalist plans the paper module zero-shot, at J*
     shown = r.stdout.split("The pretrained generalist", 1)[1]
     assert "plan J = 155.2, J* = 155.2, gap 0.00%" in shown
+    # and the team generalist, which never saw the team example, plans it at its J*
+    assert (
+        "the pretrained team generalist, zero-shot (best of 64 rollouts): plan J = 153.2, "
+        "J* = 153.2, gap 0.00%" in said
+    )
 
 
 def test_bad_option_exits_2(paper_path: Path) -> None:
