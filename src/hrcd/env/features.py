@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.product import Product
+from hrcd.product import Product, RoleSpec
 
 __all__ = [
     "MEMBER_FEATURES",
@@ -76,10 +76,7 @@ def member_features(product: Product) -> npt.NDArray[np.float32]:
     team it never saw (capability-conditioned, as CASH does for unseen robots: Fu et al.,
     CoRL 2025)."""
     team, tasks = product.team, product.tasks
-    specs = [[product.spec_of(t, a) for t in tasks] for a in team]
-    given = [s for row in specs for s in row if s is not None]
-    top_cost = max(max(s.cost for s in given), 1e-9)
-    top_duration = max(max(s.duration for s in given), 1)
+    specs, top_cost, top_duration = _team_specs(product)
     tools = {x for a in team for x in a.tools}
     out = np.zeros((len(team), len(MEMBER_FEATURES)), dtype=np.float64)
     for me, (agent, row) in enumerate(zip(team, specs, strict=True)):
@@ -155,12 +152,17 @@ def view_features(product: Product) -> npt.NDArray[np.float32]:
     return out
 
 
+def _team_specs(product: Product) -> tuple[list[list[RoleSpec | None]], float, int]:
+    """Each member's spec of each task ([agent][task], None where it cannot do it), and
+    the largest cost and duration of them all: the team's scale."""
+    specs = [[product.spec_of(t, a) for t in product.tasks] for a in product.team]
+    given = [s for row in specs for s in row if s is not None]
+    return specs, max(max(s.cost for s in given), 1e-9), max(max(s.duration for s in given), 1)
+
+
 def _team_view(product: Product) -> npt.NDArray[np.float32]:
     team, tasks = product.team, product.tasks
-    specs = [[product.spec_of(t, a) for t in tasks] for a in team]
-    given = [s for row in specs for s in row if s is not None]
-    top_cost = max(max(s.cost for s in given), 1e-9)
-    top_duration = max(max(s.duration for s in given), 1)
+    specs, top_cost, top_duration = _team_specs(product)
     top_screws = max(1, max(t.screws for t in tasks))
     tail = task_features(product)[:, TASK_FEATURES.index("tail")]
     out = np.zeros((len(team), len(tasks), len(VIEW_FEATURES)), dtype=np.float32)

@@ -108,12 +108,11 @@ def obs_options(config: TrainConfig) -> dict[str, bool]:
     """The grid world's observation options for this config's agents: PyMARL's last action
     always, and its agent id but with ``obs="capabilities"`` (which shows what each agent is
     instead); each viewed block's features with ``features`` and ``capabilities``."""
-    by_capability = config.obs == "capabilities"
     return {
-        "agent_id": not by_capability,
+        "agent_id": not config.by_capability,
         "last_action": True,
         "task_view": config.task_view,
-        "capabilities": by_capability,
+        "capabilities": config.by_capability,
     }
 
 
@@ -311,6 +310,11 @@ class TrainConfig:
     def task_view(self) -> bool:
         """The agents see each viewed block's features (and can act on another product)."""
         return self.obs != "paper"
+
+    @property
+    def by_capability(self) -> bool:
+        """The agents are told apart by what they are, not by an id (any team)."""
+        return self.obs == "capabilities"
 
     @property
     def recurrent(self) -> bool:

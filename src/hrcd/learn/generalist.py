@@ -124,7 +124,7 @@ class GeneralistTrainer(RunLoop):
     ) -> None:
         check_config(config)
         sizes = {len(p.team) for p in [*pool, *held_out]}
-        if len(sizes) > 1 and config.obs != "capabilities":
+        if len(sizes) > 1 and not config.by_capability:
             raise ValueError(
                 "products with teams of different sizes need obs=capabilities (the agent "
                 "id's one-hot has the team's size)"

@@ -64,14 +64,13 @@ def build_mixer(
     if kind == "qmix" and config.mixer == "attention":
         if task_features is None:
             raise ValueError("the attention mixer needs the product's task features")
-        by_capability = config.obs == "capabilities"
-        if by_capability and members is None:
+        if config.by_capability and members is None:
             raise ValueError("a mixer for any team needs the team's member features")
         return AttentionMixer(
             n_agents,
             torch.from_numpy(task_features),
             config.mixing_embed_dim,
-            torch.from_numpy(members) if by_capability and members is not None else None,
+            torch.from_numpy(members) if config.by_capability and members is not None else None,
         )
     if kind == "qmix":
         return QMixer(

@@ -144,7 +144,7 @@ class AttentionMixer(nn.Module):
         members: Tensor | None = None,
     ) -> None:
         super().__init__()
-        self.n_agents, self.embed = n_agents, embed
+        self.embed = embed
         self.register_buffer("tasks", task_features.float(), persistent=False)
         self.task_status = nn.Linear(self.STATUS, embed)
         self.task_kind = nn.Linear(task_features.shape[1], embed, bias=False)
@@ -172,7 +172,6 @@ class AttentionMixer(nn.Module):
             if not self.by_capability:
                 raise ValueError("this mixer knows its agents by place, not by capability")
             self.members = members.float().to(self.tasks.device)
-            self.n_agents = members.shape[0]
 
     def _identity(self) -> Tensor:
         return self.member_kind(self.members) if self.by_capability else self.agent_id

@@ -121,12 +121,13 @@ class Policy:
         """Refuse (RunError) a product whose team this policy's agents cannot read: one
         trained with agent ids (``obs="features"``) reads teams of its own size only."""
         need = Core(product, 1, **obs_options(self.config)).obs_size
-        if need != input_size(self.agent.state_dict()):
+        have = input_size(self.agent.state_dict())
+        if need != have:
             raise RunError(
-                f"{self.source}: its agents read {input_size(self.agent.state_dict())} "
-                f"numbers, and {product.source}'s team of {len(product.team)} gives them "
-                f"{need}: trained with obs={self.config.obs}, it plans teams like its own "
-                "only; a policy trained with --set obs=capabilities plans any team"
+                f"{self.source}: its agents read {have} numbers, and {product.source}'s "
+                f"team of {len(product.team)} gives them {need}: trained with "
+                f"obs={self.config.obs}, it plans teams like its own only; a policy trained "
+                "with --set obs=capabilities plans any team"
             )
 
 

@@ -46,8 +46,8 @@ class PoolSpec:
     new: int = 64
     seed: int = 0
     teams: tuple[tuple[int, int], ...] = ()
-    """(humans, robots) compositions to draw from; (1, 1) with no tools is the pair, and
-    empty means the pair alone."""
+    """(humans, robots) compositions to draw from (:data:`hrcd.generate.PAIR` for the
+    paper's pair); empty means the pair alone."""
 
     @classmethod
     def parse(cls, text: str) -> PoolSpec:
