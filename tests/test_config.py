@@ -94,8 +94,31 @@ def test_a_recipe_s_fields_give_way_to_overrides_and_not_to_a_policy_s_return() 
     assert cfg.reward_scale == 100.0 and cfg.timeout_charge and cfg.demonstration_margin > 0
     with pytest.raises(ValueError, match="from random weights"):
         with_recipe(base, "demonstrations", {}, fine_tuning=True)
-    with pytest.raises(ValueError, match="no recipe 'dqfd': expected one of pure-rl, demo"):
+    with pytest.raises(
+        ValueError, match="no recipe 'dqfd': expected one of pure-rl, thorough, demo"
+    ):
         with_recipe(base, "dqfd", {})
+
+
+def test_the_budget_factor_grows_the_default_budget_and_epsilon_not_the_evaluations() -> None:
+    """``budget_factor`` (the ``thorough`` recipe's 1.5) multiplies the product-derived
+    budget and ε schedule; given values stay, the evaluation interval stays, and the run's
+    line says why its budget is what it is."""
+    from hrcd.learn import with_recipe
+    from hrcd.learn.config import run_budget
+    from hrcd.learn.setup import describe_setup
+
+    thorough = with_recipe(TrainConfig(), "thorough", {})
+    assert (thorough.budget_factor, thorough.plan_samples) == (1.5, 16)
+    budget = run_budget(thorough, 10)
+    assert budget == {"episodes": 6000, "epsilon_anneal_episodes": 3000, "eval_interval": 16}
+    assert run_budget(thorough, 20)["episodes"] == 12000
+    assert run_budget(replace(thorough, episodes=500), 20)["episodes"] == 500
+    assert run_budget(TrainConfig(), 10)["episodes"] == 4000
+    setup, plan = solve_setup(SMALL, thorough)
+    line = describe_setup(thorough, setup, plan.makespan, 6, len(SMALL.tasks))
+    assert "6,000 episodes (× 1.5: budget_factor)" in line and "over 3,000 episodes" in line
+    assert "the best plan of 16 rollouts" in line
 
 
 def test_a_setting_the_run_would_ignore_is_refused(tmp_path: Path) -> None:

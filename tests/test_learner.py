@@ -159,6 +159,50 @@ def test_hysteresis_scales_only_the_errors_of_estimates_above_target(algo: str) 
     assert loss(1.0) > 1.0 and loss(0.0) == 0.0
 
 
+@pytest.mark.parametrize("algo", ["qmix", "vdn"])
+def test_advantage_learning_lowers_each_target_by_alpha_times_the_target_nets_gap(
+    algo: str,
+) -> None:
+    """With one-step targets, advantage learning is plain Q-learning on rewards lowered by
+    α · (Q̄_tot(s, greedy) − Q̄_tot(s, a)), the target networks' gap at each step."""
+    torch.manual_seed(0)
+    b = episode_batch()
+    agent, target = RNNAgent(5, 4, 16), RNNAgent(5, 4, 16)
+    mixer, target_mixer = (
+        (QMixer(2, 4, 8), QMixer(2, 4, 8))
+        if algo == "qmix"
+        else (
+            VDNMixer(),
+            VDNMixer(),
+        )
+    )
+
+    def loss(batch: object, alpha: float) -> float:
+        return td_loss(
+            batch,  # type: ignore[arg-type]
+            agent,
+            target,
+            mixer,
+            target_mixer,
+            gamma=0.9,
+            double_q=True,
+            masked=True,
+            lam=0.0,
+            advantage=alpha,
+        ).item()
+
+    with torch.no_grad():
+        q = unroll(target, time_major(b.obs), 2)[:, :-1]
+        taken = q.gather(-1, b.actions.unsqueeze(-1)).squeeze(-1)
+        avail = b.avail[:, :-1] | ~b.filled[..., None, None]
+        greedy = q.masked_fill(~avail, -np.inf).max(-1).values
+        gap = target_mixer(greedy, b.state[:, :-1]) - target_mixer(taken, b.state[:, :-1])
+    assert (gap[b.filled] >= -1e-6).all() and (gap[b.filled] > 1e-3).any()
+    lowered = b._replace(reward=b.reward - 0.6 * gap * b.filled)
+    assert loss(b, 0.6) == pytest.approx(loss(lowered, 0.0), rel=1e-5)
+    assert loss(b, 0.6) != pytest.approx(loss(b, 0.0), rel=1e-3)
+
+
 def test_step_and_sequence_forward_agree_and_hidden_resets() -> None:
     torch.manual_seed(0)
     for cell in ("lstm", "gru"):

@@ -18,6 +18,11 @@ RECIPES: Mapping[str, Mapping[str, Any]] = MappingProxyType(
     {
         # QMIX-HRC as the paper trains it, with hrcd's defaults: nothing but the env's rewards
         DEFAULT_RECIPE: MappingProxyType({}),
+        # Pure RL, searched longer and read better: ε over 1.5 × the usual episodes, so
+        # that more seeds leave a worse plan before exploring ends, and each evaluation's
+        # plan the best of 16 rollouts (the greedy one and 15 sampled: hrcd train says so).
+        # Measured on generated 8–12-task products (docs/learning.md).
+        "thorough": MappingProxyType({"budget_factor": 1.5, "plan_samples": 16}),
         # Learning from the solver's demonstrations (not pure RL; hrcd train says so). One
         # setting measured from 8 to 40 tasks (docs/learning.md): the walked optimal plan
         # kept in the replay with DQfD's margin, which only outweighs the TD errors of long

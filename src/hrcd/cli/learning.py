@@ -64,8 +64,9 @@ def train(
     recipe: Annotated[
         str,
         typer.Option(
-            help="a named setting: pure-rl (the default) or demonstrations (learns from "
-            "the solver's optimal plan, not pure RL); --set overrides its fields",
+            help="a named setting: pure-rl (the default), thorough (pure RL, 1.5 × the "
+            "episodes and ε schedule, plans read from 16 rollouts) or demonstrations (learns "
+            "from the solver's optimal plan, not pure RL); --set overrides its fields",
         ),
     ] = DEFAULT_RECIPE,
     fail_scale: Annotated[

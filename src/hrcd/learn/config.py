@@ -56,6 +56,7 @@ REFERENCE_TASKS = 10
 on it (Table 6 and docs/learning.md); for a larger product they grow with its task count."""
 EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 """Those three at the reference size."""
+MAX_BUDGET_FACTOR = 100.0
 TEAM_PLAN_SAMPLES = 64
 """A run on a product with more than two agents reads its plans from this many rollouts
 unless its config or recipe says otherwise (``plan_samples``): with greedy decoding alone
@@ -120,13 +121,14 @@ def run_budget(config: TrainConfig, tasks: int, agents: int = 2) -> dict[str, in
     """The episode budget, ε schedule and evaluation interval of a run on a product of
     ``tasks`` tasks and ``agents`` agents: the config's where it gives them, else grown
     from the reference size."""
-    scale = budget_scale(tasks, agents)
+    scale = budget_scale(tasks, agents) * config.budget_factor
     return {
         "episodes": config.episodes or round(EPISODES * scale),
         "epsilon_anneal_episodes": (
             config.epsilon_anneal_episodes or round(EPSILON_ANNEAL_EPISODES * scale)
         ),
-        "eval_interval": config.eval_interval or round(EVAL_INTERVAL * scale),
+        # evaluated as often per episode with any budget_factor: a longer run evaluates more
+        "eval_interval": config.eval_interval or round(EVAL_INTERVAL * budget_scale(tasks, agents)),
     }
 
 
@@ -143,6 +145,11 @@ class TrainConfig:
     """Budget: training episodes at most. None: 4,000 per 10 tasks of the product (at least
     4,000): the state space and the episodes grow with the tasks, and 4,000 is what the
     paper module needs."""
+    budget_factor: Annotated[float, Field(gt=0, le=MAX_BUDGET_FACTOR)] = 1.0
+    """The product-derived episode budget and ε schedule times this (an ``episodes`` or
+    ``epsilon_anneal_episodes`` given stays as given; the evaluation interval does not
+    change). Ours: 1.5 in the ``thorough`` recipe, where ε over 3,000 episodes instead of
+    2,000 lets more seeds leave a worse plan (docs/learning.md)."""
     seconds: Annotated[float, Field(ge=0, le=MAX_SECONDS)] | None = None
     """Budget: wall seconds at most (whichever budget ends first)."""
     rnn: Literal["lstm", "gru"] = "lstm"
@@ -200,6 +207,13 @@ class TrainConfig:
     hysteresis: Fraction = 1.0
     """Weight of the squared TD error where the estimate is above its target (1: plain
     Q-learning; < 1: hysteretic, optimistic about the partner's exploration)."""
+    advantage_learning: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    """α of advantage learning (Bellemare et al., AAAI 2016, "Increasing the Action Gap"):
+    each target is lowered by α times how far the taken joint action's target value is
+    below the greedy one's, which widens the gap between the best action and the others
+    by 1 / (1 − α) at the fixed point without changing which is best. 0: plain Q-learning.
+    Ours, off by default: for the small gap between starting a task now and one step later
+    (docs/learning.md, "Why a policy stalls")."""
     double_q: bool = True
     """Double-Q targets: argmax from the online net, value from the target net."""
     epsilon_start: Fraction = 1.0

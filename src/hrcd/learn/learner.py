@@ -142,6 +142,7 @@ def td_loss(
     hysteresis: float = 1.0,
     demonstrated: Tensor | None = None,
     margin: float = 0.0,
+    advantage: float = 0.0,
 ) -> Tensor:
     """The masked TD(λ) loss of one batch (see the module docstring).
 
@@ -154,12 +155,18 @@ def td_loss(
     [Q_i(a) + margin · (a ≠ a_E)] − Q_i(a_E), averaged over the demonstrated steps. TD
     learning alone values only the actions a demonstration took; this makes them the
     greedy ones, by the margin.
+
+    ``advantage`` = α > 0 is advantage learning: each step's target is lowered by
+    α · (Q̄(s, greedy) − Q̄(s, a)), the target network's values of the greedy and of the
+    taken (joint) action at that step. The greedy joint action is each agent's own
+    argmax, which is the mixer's too (it is monotonic in every agent's utility).
     """
     n = batch.actions.shape[-1]
     seqs = time_major(batch.obs)  # one copy for both networks
     q = unroll(agent, seqs, n)  # (B, T+1, N, A)
     with torch.no_grad():
-        q_next_target = unroll(target_agent, seqs, n)[:, 1:]
+        q_target_all = unroll(target_agent, seqs, n)
+        q_next_target = q_target_all[:, 1:]
     chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, N)
     filled = batch.filled.float()
     # padded steps have no mask stored: let every action through there (they are zeroed anyway)
@@ -180,6 +187,10 @@ def td_loss(
         with torch.no_grad():
             next_tot = target_mixer(target, batch.state[:, 1:])
             y = lambda_targets(batch.reward, batch.terminated, batch.filled, next_tot, gamma, lam)
+            if advantage > 0:
+                now, greedy = _taken_and_greedy(q_target_all[:, :-1], batch, masked)
+                state = batch.state[:, :-1]
+                y = y - advantage * (target_mixer(greedy, state) - target_mixer(now, state))
         td = (q_taken - y) * filled
         loss: Tensor = (_hysteretic(td, hysteresis) * td**2).sum() / filled.sum() + extra
         return loss
@@ -194,8 +205,19 @@ def td_loss(
             ],
             dim=-1,
         )
+        if advantage > 0:
+            now, greedy = _taken_and_greedy(q_target_all[:, :-1], batch, masked)
+            y = y - advantage * (greedy - now)
     td = (chosen - y) * filled[..., None]
     return (_hysteretic(td, hysteresis) * td**2).sum() / (n * filled.sum()) + extra
+
+
+def _taken_and_greedy(q: Tensor, batch: EpisodeBatch, masked: bool) -> tuple[Tensor, Tensor]:
+    """(B, T, N) each agent's value of the action it took and of its best available one."""
+    now = q.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
+    if masked:  # padded steps have no mask stored: let every action through there
+        q = q.masked_fill(~(batch.avail[:, :-1] | ~batch.filled[..., None, None]), -math.inf)
+    return now, q.max(-1).values
 
 
 def _margin_loss(
@@ -262,6 +284,7 @@ class QLearner:
             masked=c.masked,
             lam=c.td_lambda,
             hysteresis=c.hysteresis,
+            advantage=c.advantage_learning,
             demonstrated=None if demonstrated is None else demonstrated.to(self.device),
             margin=c.demonstration_margin,
         )

@@ -137,6 +137,8 @@ def describe_setup(
         if agents > 2:
             size, of = f"{size}, {agents} agents", f"{of} with two agents"
         why = f" ({size}: {budget_scale(tasks, agents):g} × the budget of {of})"
+    if config.episodes is None and config.budget_factor != 1.0:
+        why += f" (× {config.budget_factor:g}: budget_factor)"
     budget = (
         f"{setup.episodes:,} episodes"
         + (f" or {config.seconds:g} s" if config.seconds is not None else "")
