@@ -4,7 +4,7 @@ only the median.
     python benchmarks/ablation.py --variant NAME=FIELD=VALUE[,FIELD=VALUE...] [--variant ...]
                                   [--products 10] [--tasks 8-12] [--seeds 3] [--seed 0]
                                   [--seconds 600] [--jobs 2] [--set FIELD=VALUE ...]
-                                  [--cache runs.jsonl] [--product FILE]
+                                  [--cache runs.jsonl] [--report] [--product FILE]
 
 Every variant trains QMIX-HRC (pure RL unless a variant says otherwise) on the same products
 as ``benchmarks/generated.py`` (``hrcd.generate(n, mode, i)``, n spread over the task range,
@@ -20,7 +20,8 @@ and median gap, where the spread over seeds shows.
 A run that does not finish a plan counts as an infinite gap. With ``--cache`` every finished
 run is appended to a JSON-lines file and a later call reuses the runs it finds there (same
 product, seed and settings), so a variant can be added without training the others again;
-delete the file when the trainer changes.
+delete the file when the trainer changes. ``--report`` trains nothing and prints what the
+cache holds (a variant's runs so far, while another call is still training).
 """
 
 from __future__ import annotations
@@ -113,6 +114,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE, every variant")
     ap.add_argument("--cache", type=Path, default=None, help="a JSON-lines file of runs")
     ap.add_argument("--product", type=Path, default=None, help="a product file instead")
+    ap.add_argument("--report", action="store_true", help="print the cached runs, train none")
     args = ap.parse_args()
     if not args.variant:
         raise SystemExit("give at least one --variant, e.g. --variant base= --variant long=...")
@@ -139,10 +141,11 @@ def main() -> None:
         for line in args.cache.read_text().splitlines():
             row = json.loads(line)
             done[row["key"]] = row
-    todo = [j for jobs in plan.values() for j in jobs if _key(j) not in done]
+    todo = [] if args.report else [j for jobs in plan.values() for j in jobs if _key(j) not in done]
     print(
         f"{len(variants)} variants × {len(sources)} products × {len(seeds)} seeds; "
-        f"{len(todo)} runs to train, {sum(len(j) for j in plan.values()) - len(todo)} cached; "
+        f"{len(todo)} runs to train, {sum(_key(j) in done for js in plan.values() for j in js)} "
+        "cached; "
         f"every variant: {common or 'the defaults'}",
         flush=True,
     )
@@ -154,7 +157,11 @@ def main() -> None:
                 f.write(json.dumps(row) + "\n")
 
     run_parallel(_one, todo, args.jobs, on_done=keep)
-    results = {name: [done[_key(j)] for j in jobs] for name, jobs in plan.items()}
+    results = {
+        name: [done[_key(j)] for j in jobs if _key(j) in done] for name, jobs in plan.items()
+    }
+    if not all(results.values()):
+        raise SystemExit("no run of some variant is in the cache yet")
     _report(variants, results, list(seeds))
 
 
@@ -172,8 +179,10 @@ def _report(
         rows = results[name]
         gaps = _gaps(rows)
         at = sum(r["at_optimum"] for r in rows)
-        per_seed = " / ".join(
-            str(sum(r["at_optimum"] for r in rows if r["seed"] == s)) for s in seeds
+        counts = [sum(r["at_optimum"] for r in rows if r["seed"] == s) for s in seeds]
+        # each seed's runs at J*; with many seeds, the fewest and the most of them
+        per_seed = (
+            " / ".join(map(str, counts)) if len(counts) <= 4 else f"{min(counts)}–{max(counts)}"
         )
         q1, q3 = _quartiles(gaps)
         secs = statistics.median(r["seconds"] for r in rows)
@@ -199,7 +208,8 @@ def _report(
         for name, _ in variants:
             rows = [r for r in results[name] if r["product"] == p]
             at = sum(r["at_optimum"] for r in rows)
-            cells.append(f"{at}/{len(rows)} {_pct(statistics.median(_gaps(rows)))}")
+            median = _pct(statistics.median(_gaps(rows))) if rows else "—"
+            cells.append(f"{at}/{len(rows)} {median}")
         print(f"{p:<28}" + "".join(f" {c:>14}" for c in cells))
 
 

@@ -130,15 +130,16 @@ def describe_setup(
             f"makespan {makespan} + the grid's {grid}"
         )
     gamma = "γ" if config.gamma is not None else "γ (finishing must beat stalling)"
-    why = ""
-    # why the budget is what it is, where the product chose it
+    reasons = []
+    # why the budget is what it is, where the product or the budget factor chose it
     if config.episodes is None and budget_scale(tasks, agents) > budget_scale(REFERENCE_TASKS):
         size, of = f"{tasks} tasks", "a 10-task product"
         if agents > 2:
             size, of = f"{size}, {agents} agents", f"{of} with two agents"
-        why = f" ({size}: {budget_scale(tasks, agents):g} × the budget of {of})"
+        reasons.append(f"{size}: {budget_scale(tasks, agents):g} × the budget of {of}")
     if config.episodes is None and config.budget_factor != 1.0:
-        why += f" (× {config.budget_factor:g}: budget_factor)"
+        reasons.append(f"× {config.budget_factor:g}: budget_factor")
+    why = f" ({'; '.join(reasons)})" if reasons else ""
     budget = (
         f"{setup.episodes:,} episodes"
         + (f" or {config.seconds:g} s" if config.seconds is not None else "")
