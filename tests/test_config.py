@@ -115,6 +115,8 @@ def test_the_budget_factor_grows_the_default_budget_and_epsilon_not_the_evaluati
     assert run_budget(thorough, 20)["episodes"] == 12000
     assert run_budget(replace(thorough, episodes=500), 20)["episodes"] == 500
     assert run_budget(TrainConfig(), 10)["episodes"] == 4000
+    tiny = run_budget(TrainConfig(budget_factor=1e-9), 10)
+    assert (tiny["episodes"], tiny["epsilon_anneal_episodes"]) == (1, 1)
     setup, plan = solve_setup(SMALL, thorough)
     line = describe_setup(thorough, setup, plan.makespan, 6, len(SMALL.tasks))
     assert "6,000 episodes (× 1.5: budget_factor)" in line and "over 3,000 episodes" in line

@@ -122,10 +122,10 @@ def run_budget(config: TrainConfig, tasks: int, agents: int = 2) -> dict[str, in
     ``tasks`` tasks and ``agents`` agents: the config's where it gives them, else grown
     from the reference size."""
     scale = budget_scale(tasks, agents) * config.budget_factor
-    return {
-        "episodes": config.episodes or round(EPISODES * scale),
+    return {  # at least one episode, whatever a small budget_factor makes of them
+        "episodes": config.episodes or max(1, round(EPISODES * scale)),
         "epsilon_anneal_episodes": (
-            config.epsilon_anneal_episodes or round(EPSILON_ANNEAL_EPISODES * scale)
+            config.epsilon_anneal_episodes or max(1, round(EPSILON_ANNEAL_EPISODES * scale))
         ),
         # evaluated as often per episode with any budget_factor: a longer run evaluates more
         "eval_interval": config.eval_interval or round(EVAL_INTERVAL * budget_scale(tasks, agents)),
