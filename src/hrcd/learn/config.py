@@ -212,8 +212,9 @@ class TrainConfig:
     each target is lowered by α times how far the taken joint action's target value is
     below the greedy one's, which widens the gap between the best action and the others
     by 1 / (1 − α) at the fixed point without changing which is best. 0: plain Q-learning.
-    Ours, off by default: for the small gap between starting a task now and one step later
-    (docs/learning.md, "Why a policy stalls")."""
+    Ours, off by default: aimed at the small gap between starting a task now and one step
+    later, it did worse than plain targets on generated products (docs/learning.md, "Why a
+    policy stalls")."""
     double_q: bool = True
     """Double-Q targets: argmax from the online net, value from the target net."""
     epsilon_start: Fraction = 1.0
