@@ -3,16 +3,19 @@ hysteresis and margin, and the agent networks' forward passes."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from helpers.batches import episode_batch
 from hrcd import generate, load_product
 from hrcd.learn import TrainConfig, Trainer
+from hrcd.learn.buffer import EpisodeBatch
 from hrcd.learn.learner import lambda_targets, td_loss, time_major, unroll
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.training import solve_setup
@@ -136,18 +139,7 @@ def test_hysteresis_scales_only_the_errors_of_estimates_above_target(algo: str) 
     mixer = VDNMixer() if algo == "vdn" else None
 
     def loss(h: float) -> float:
-        return td_loss(
-            b,
-            agent,
-            agent,
-            mixer,
-            mixer,
-            gamma=0.9,
-            double_q=True,
-            masked=True,
-            lam=0.5,
-            hysteresis=h,
-        ).item()
+        return _masked_loss(b, agent, agent, mixer, mixer, lam=0.5, hysteresis=h)
 
     mixed = loss(1.0), loss(0.0), loss(0.25)
     assert mixed[1] < mixed[0]  # some estimates are above their targets and count less
@@ -168,28 +160,11 @@ def test_advantage_learning_lowers_each_target_by_alpha_times_the_target_nets_ga
     torch.manual_seed(0)
     b = episode_batch()
     agent, target = RNNAgent(5, 4, 16), RNNAgent(5, 4, 16)
-    mixer, target_mixer = (
-        (QMixer(2, 4, 8), QMixer(2, 4, 8))
-        if algo == "qmix"
-        else (
-            VDNMixer(),
-            VDNMixer(),
-        )
-    )
+    make: Callable[[], nn.Module] = (lambda: QMixer(2, 4, 8)) if algo == "qmix" else VDNMixer
+    mixer, target_mixer = make(), make()
 
-    def loss(batch: object, alpha: float) -> float:
-        return td_loss(
-            batch,  # type: ignore[arg-type]
-            agent,
-            target,
-            mixer,
-            target_mixer,
-            gamma=0.9,
-            double_q=True,
-            masked=True,
-            lam=0.0,
-            advantage=alpha,
-        ).item()
+    def loss(batch: EpisodeBatch, alpha: float) -> float:
+        return _masked_loss(batch, agent, target, mixer, target_mixer, lam=0.0, advantage=alpha)
 
     with torch.no_grad():
         q = unroll(target, time_major(b.obs), 2)[:, :-1]
@@ -201,6 +176,33 @@ def test_advantage_learning_lowers_each_target_by_alpha_times_the_target_nets_ga
     lowered = b._replace(reward=b.reward - 0.6 * gap * b.filled)
     assert loss(b, 0.6) == pytest.approx(loss(lowered, 0.0), rel=1e-5)
     assert loss(b, 0.6) != pytest.approx(loss(b, 0.0), rel=1e-3)
+
+
+def _masked_loss(
+    batch: EpisodeBatch,
+    agent: RNNAgent,
+    target: RNNAgent,
+    mixer: nn.Module | None,
+    target_mixer: nn.Module | None,
+    *,
+    lam: float,
+    hysteresis: float = 1.0,
+    advantage: float = 0.0,
+) -> float:
+    """The TD loss with masks, γ = 0.9 and double-Q targets, as a number."""
+    return td_loss(
+        batch,
+        agent,
+        target,
+        mixer,
+        target_mixer,
+        gamma=0.9,
+        double_q=True,
+        masked=True,
+        lam=lam,
+        hysteresis=hysteresis,
+        advantage=advantage,
+    ).item()
 
 
 def test_step_and_sequence_forward_agree_and_hidden_resets() -> None:

@@ -57,6 +57,7 @@ on it (Table 6 and docs/learning.md); for a larger product they grow with its ta
 EPISODES, EPSILON_ANNEAL_EPISODES, EVAL_INTERVAL = 4000, 2000, 16
 """Those three at the reference size."""
 MAX_BUDGET_FACTOR = 100.0
+"""The largest ``budget_factor`` a config accepts."""
 TEAM_PLAN_SAMPLES = 64
 """A run on a product with more than two agents reads its plans from this many rollouts
 unless its config or recipe says otherwise (``plan_samples``): with greedy decoding alone
@@ -121,14 +122,15 @@ def run_budget(config: TrainConfig, tasks: int, agents: int = 2) -> dict[str, in
     """The episode budget, ε schedule and evaluation interval of a run on a product of
     ``tasks`` tasks and ``agents`` agents: the config's where it gives them, else grown
     from the reference size."""
-    scale = budget_scale(tasks, agents) * config.budget_factor
+    size = budget_scale(tasks, agents)
+    scale = size * config.budget_factor
     return {  # at least one episode, whatever a small budget_factor makes of them
         "episodes": config.episodes or max(1, round(EPISODES * scale)),
         "epsilon_anneal_episodes": (
             config.epsilon_anneal_episodes or max(1, round(EPSILON_ANNEAL_EPISODES * scale))
         ),
         # evaluated as often per episode with any budget_factor: a longer run evaluates more
-        "eval_interval": config.eval_interval or round(EVAL_INTERVAL * budget_scale(tasks, agents)),
+        "eval_interval": config.eval_interval or round(EVAL_INTERVAL * size),
     }
 
 

@@ -170,7 +170,7 @@ def td_loss(
     chosen = q[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)  # (B, T, N)
     filled = batch.filled.float()
     # padded steps have no mask stored: let every action through there (they are zeroed anyway)
-    avail_next = batch.avail[:, 1:] | ~batch.filled[..., None, None]
+    avail_next = _open_padding(batch.avail[:, 1:], batch.filled)
     if not masked:
         avail_next = torch.ones_like(avail_next)
     with torch.no_grad():
@@ -215,9 +215,15 @@ def td_loss(
 def _taken_and_greedy(q: Tensor, batch: EpisodeBatch, masked: bool) -> tuple[Tensor, Tensor]:
     """(B, T, N) each agent's value of the action it took and of its best available one."""
     now = q.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
-    if masked:  # padded steps have no mask stored: let every action through there
-        q = q.masked_fill(~(batch.avail[:, :-1] | ~batch.filled[..., None, None]), -math.inf)
+    if masked:
+        q = q.masked_fill(~_open_padding(batch.avail[:, :-1], batch.filled), -math.inf)
     return now, q.max(-1).values
+
+
+def _open_padding(avail: Tensor, filled: Tensor) -> Tensor:
+    """``avail`` (B, T, N, A) with every action let through at the padded steps (``filled``
+    False, (B, T)), which have no mask stored: they are zeroed in the loss anyway."""
+    return avail | ~filled[..., None, None]
 
 
 def _margin_loss(
@@ -232,7 +238,7 @@ def _margin_loss(
     if masked:
         # a demonstration shorter than the batch's longest episode is padded, and padded
         # steps have no mask stored: all -inf there would make the zeroed term −inf · 0
-        avail = batch.avail[demonstrated, :-1] | ~valid[..., None, None]
+        avail = _open_padding(batch.avail[demonstrated, :-1], valid)
         scored = scored.masked_fill(~avail, -math.inf)
     gap = (scored.max(-1).values - q.gather(-1, actions).squeeze(-1)) * filled[..., None]
     return gap.sum() / (actions.shape[2] * filled.sum())
