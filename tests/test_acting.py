@@ -30,6 +30,20 @@ def test_select_actions_respects_masks() -> None:
     assert (select_actions(q, avail, 0.0, rng, masked=False) == 0).all()
 
 
+def test_random_moves_stand_only_where_no_move_is_allowed() -> None:
+    rng = np.random.default_rng(0)
+    avail = np.zeros((400, 2, 4), dtype=bool)
+    avail[..., 3] = True
+    avail[:200, :, 1] = True  # a move left in the first half, nothing but standing after
+    q = torch.zeros(400, 2, 4)
+    uniform = select_actions(q, avail, 1.0, rng, masked=True)
+    moves = select_actions(q, avail, 1.0, rng, masked=True, moves=True)
+    assert (uniform[:200] == 3).any() and (uniform[:200] == 1).any()
+    assert (moves[:200] == 1).all() and (moves[200:] == 3).all()
+    greedy = select_actions(q + torch.tensor([0, 0, 0, 1.0]), avail, 0.0, rng, True, True)
+    assert (greedy == 3).all()  # the greedy action may stand: only exploring is steered
+
+
 def test_timeout_charge_stores_a_time_out_as_terminal_with_the_bound_as_its_cost() -> None:
     import torch
 

@@ -50,14 +50,19 @@ def select_actions(
     epsilon: float,
     rng: np.random.Generator,
     masked: bool,
+    moves: bool = False,
 ) -> npt.NDArray[np.int64]:
     """ε-greedy over (B, agents, actions) Q-values; with ``masked`` only available actions
-    are chosen."""
+    are chosen; with ``moves`` a random action stands only where no move is allowed."""
     allowed = avail if masked else np.ones_like(avail)
     qv = q.detach().cpu().numpy()
     greedy = np.where(allowed, qv, -np.inf).argmax(axis=-1)
     explore = rng.random(greedy.shape) < epsilon
-    random = np.argmax(rng.random(allowed.shape) * allowed, axis=-1)  # uniform over allowed
+    drawn = allowed
+    if moves:
+        drawn = allowed.copy()
+        drawn[..., STAY] &= ~allowed[..., :STAY].any(axis=-1)
+    random = np.argmax(rng.random(drawn.shape) * drawn, axis=-1)  # uniform over drawn
     return np.asarray(np.where(explore, random, greedy), dtype=np.int64)
 
 
@@ -71,6 +76,7 @@ def collect(
     device: torch.device,
     shaping_gamma: float | None = None,
     timeout_charge: bool = False,
+    explore_moves: bool = False,
     scripted: Sequence[tuple[int, ...]] = (),
 ) -> tuple[EpisodeBatch, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """One episode in each of the B envs; returns the batch, the returns and the lengths.
@@ -82,6 +88,8 @@ def collect(
     With ``timeout_charge`` (and shaping) a time-out is stored as terminal: no bootstrap
     from the cut-off state, whose shaped reward already carries γΦ(s_T), so the episode is
     charged the admissible bound of what is left instead of a learned estimate of it.
+
+    With ``explore_moves`` the random actions stand only where no move is available.
 
     With ``scripted`` joint actions every env takes those (a demonstration) instead of the
     agents' choice, for as many steps as there are.
@@ -108,7 +116,7 @@ def collect(
     with torch.no_grad():
         for t in range(T):
             q, hidden = agent(torch.from_numpy(obs).to(device).view(B * N, -1), hidden)
-            actions = select_actions(q.view(B, N, -1), avail, epsilon, rng, masked)
+            actions = select_actions(q.view(B, N, -1), avail, epsilon, rng, masked, explore_moves)
             if t < len(scripted):
                 actions = np.tile(np.asarray(scripted[t], dtype=np.int64), (B, 1))
             out = vec.step(actions)

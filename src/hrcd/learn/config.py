@@ -223,6 +223,11 @@ class TrainConfig:
     """ε at the start of training."""
     epsilon_finish: Fraction = 0.05
     """ε after annealing."""
+    explore_moves: bool = False
+    """ε's random actions stand still only where the agent has nothing else to do (no move
+    is available); off: uniform over the available actions, standing included, as in PyMARL.
+    A uniform random walk stands a quarter of its steps and covers a row of blocks slowly,
+    so on a 20-task product it rarely finishes within the step limit (docs/learning.md)."""
     epsilon_anneal_episodes: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
     """Episodes over which ε falls linearly. None: 2,000 per 10 tasks (at least 2,000), half
     of the default budget. Leaving a worse plan needs both agents to change at one step;

@@ -180,6 +180,7 @@ class RunLoop:
             device=self.learner.device,
             shaping_gamma=setup.gamma if c.shaping else None,
             timeout_charge=c.timeout_charge,
+            explore_moves=c.explore_moves,
         )
         buffer.add(scaled_rewards(batch, scale, setup.optimum))
         self.episode += c.num_envs
