@@ -442,6 +442,15 @@ def test_compare_into_an_existing_directory_keeps_finished_runs(tmp_path: Path) 
     refused(hrcd(*args[:6], "--episodes", "48", "--out", str(out)), "another budget")
     assert hrcd(*args, "--overwrite")[0] == 0
     assert not (out / "runs" / "dqn-seed1").exists()
+    # the settings every run shares: kept runs must have them too
+    refused(hrcd(*args, "--set", "lr=0.001"), "other settings (lr)")
+    recipe = ("--recipe", "thorough", "--set", "plan_samples=2")
+    assert hrcd(*args, *recipe, "--overwrite")[0] == 0
+    config = json.loads((out / "runs" / "dqn-seed0" / "config.json").read_text())
+    assert (config["budget_factor"], config["plan_samples"], config["lr"]) == (1.5, 2, 0.002)
+    budget = json.loads((out / "compare.json").read_text())["budget"]
+    assert (budget["recipe"], budget["settings"]) == ("thorough", {"plan_samples": 2})
+    refused(hrcd(*args), "other settings (budget_factor, plan_samples)")
 
 
 def test_the_checkpoint_loader_is_weights_only(finished_run: Path) -> None:
@@ -464,6 +473,9 @@ def test_the_checkpoint_loader_is_weights_only(finished_run: Path) -> None:
         (("train", str(PAPER), "--set", "seed=-1"), "seed must be an integer from 0"),
         (("train", str(PAPER), "--episodes", "10000001"), "'--episodes'"),
         (("compare", str(PAPER), "--seeds", "1001"), "'--seeds'"),
+        (("compare", str(PAPER), "--set", "seed=3"), "per run by the comparison: use --seeds"),
+        (("compare", str(PAPER), "--recipe", "nope"), "--recipe: no recipe 'nope'"),
+        (("compare", str(PAPER), "--set", "lr=2"), "--set 'lr=2': lr must be a number in (0, 1]"),
         (("generate", "1001"), "'n_tasks'"),
         (("solve", str(PAPER), "--time-limit", "nan"), "'--time-limit'"),
         (("solve", str(PAPER), "--expected", "--fail-scale", "inf"), "'--fail-scale'"),

@@ -207,7 +207,7 @@ def test_compare_then_report(tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     r = hrcd(
         "compare", str(product), "--algos", "qmix,dqn", "--seeds", "2", "--episodes", "64",
-        "--jobs", "2", "--out", str(out),
+        "--jobs", "2", "--out", str(out), "--set", "td_lambda=0.5",  # the default, said
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "| qmix | " in r.stdout and "| dqn | " in r.stdout
@@ -243,6 +243,7 @@ def test_compare_then_report(tmp_path: Path) -> None:
     text = page.read_text()
     for heading in ("Exact optimum", "Table 7 analogue", "Fig. 9 analogue", "Table 8 analogue"):
         assert heading in text
+    assert "parallel jobs; td_lambda=0.5" in text  # the settings the runs shared
     # the precedence graph, optimum Gantt, curves, and for each algorithm whose runs have a
     # plan (a run's best evaluated policy's) its Gantt chart and its rollout's frames
     planned = sum(

@@ -37,6 +37,20 @@ PAPER_MODULE = Path(__file__).resolve().parents[3] / "examples" / "ms372p5s_modu
 
 ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
 
+SettingsOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="FIELD=VALUE of hrcd.learn.TrainConfig (repeatable)"),
+]
+
+RecipeOpt = Annotated[
+    str,
+    typer.Option(
+        help="a named setting: pure-rl (the default), thorough (pure RL, 1.5 × the "
+        "episodes and ε schedule, plans read from 16 rollouts) or demonstrations (learns "
+        "from the solver's optimal plan, not pure RL); --set overrides its fields",
+    ),
+]
+
 
 def finite_scale(value: float | None) -> float | None:
     """A failure scale as typed: finite and at least 0 (click's ranges let nan through)."""

@@ -11,6 +11,8 @@ import typer
 from hrcd.algorithms import ALGOS
 from hrcd.cli.app import (
     ProductArg,
+    RecipeOpt,
+    SettingsOpt,
     UserError,
     app,
     console,
@@ -23,6 +25,7 @@ from hrcd.limits import (
 )
 from hrcd.numbers import fmt_num
 from hrcd.product import load_product
+from hrcd.recipes import DEFAULT_RECIPE
 
 
 @app.command()
@@ -51,11 +54,14 @@ def compare(
     address: Annotated[
         str | None, typer.Option(help="with --engine ray: a running cluster ('auto')")
     ] = None,
+    settings: SettingsOpt = None,
+    recipe: RecipeOpt = DEFAULT_RECIPE,
 ) -> None:
     """Table 7 analogue over seeds (CSV + markdown) and Fig. 9 curves with IQR bands.
 
-    Into an existing comparison directory, finished runs are kept and interrupted ones
-    resumed (same product and budget), unless --overwrite."""
+    Every run has the same settings (--recipe, --set), its own algorithm and seed. Into an
+    existing comparison directory, finished runs are kept and interrupted ones resumed
+    (same product, budget and settings), unless --overwrite."""
     names = [a.strip() for a in algos.split(",") if a.strip()]
     bad = [a for a in names if a not in ALGOS]
     if bad or not names:
@@ -68,8 +74,19 @@ def compare(
         raise UserError("--address: only with --engine ray")
     if engine == "ray" and importlib.util.find_spec("ray") is None:
         raise UserError("--engine ray needs the extra: pip install -e '.[ray]'")
+    from hrcd.learn.compare import comparison_settings, run_comparison
+    from hrcd.learn.config import parse_overrides
+
+    try:
+        overrides = parse_overrides(settings or [])
+    except ValueError as exc:
+        raise UserError(f"--set {exc}") from None
+    for flag, given in (("--recipe", {}), ("--set", overrides)):
+        try:
+            comparison_settings(recipe, given)
+        except ValueError as exc:
+            raise UserError(f"{flag}: {exc}") from None
     load_product(product)  # a bad file fails here, before any process starts
-    from hrcd.learn.compare import run_comparison
 
     out_dir = out or Path("runs") / f"{product.stem}-compare"
     comp = run_comparison(
@@ -84,6 +101,8 @@ def compare(
         overwrite=overwrite,
         engine=engine,
         address=address,
+        recipe=recipe,
+        overrides=overrides,
     )
     typer.echo((out_dir / "table7.md").read_text(), nl=False)  # markdown: never re-wrapped
     console.print(f"J* = {fmt_num(comp.optimum)}; wrote table7.csv, table7.md, curves.png")

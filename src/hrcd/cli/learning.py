@@ -13,6 +13,8 @@ import typer
 from hrcd.algorithms import ALGOS
 from hrcd.cli.app import (
     PLAN_SAMPLES,
+    RecipeOpt,
+    SettingsOpt,
     UserError,
     app,
     console,
@@ -57,18 +59,8 @@ def train(
         bool, typer.Option("--overwrite", help="replace a run already in --out")
     ] = False,
     tensorboard: Annotated[bool, typer.Option(help="log scalars to DIR/tb")] = False,
-    settings: Annotated[
-        list[str] | None,
-        typer.Option("--set", help="FIELD=VALUE of hrcd.learn.TrainConfig (repeatable)"),
-    ] = None,
-    recipe: Annotated[
-        str,
-        typer.Option(
-            help="a named setting: pure-rl (the default), thorough (pure RL, 1.5 × the "
-            "episodes and ε schedule, plans read from 16 rollouts) or demonstrations (learns "
-            "from the solver's optimal plan, not pure RL); --set overrides its fields",
-        ),
-    ] = DEFAULT_RECIPE,
+    settings: SettingsOpt = None,
+    recipe: RecipeOpt = DEFAULT_RECIPE,
     fail_scale: Annotated[
         float | None,
         typer.Option(

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +20,10 @@ from rich.console import Console
 from hrcd.algorithms import algorithm
 from hrcd.learn.config import TrainConfig, run_budget
 from hrcd.learn.parallel import report_event, run_parallel, threads_per_job
-from hrcd.learn.training import resume_training, run_training
+from hrcd.learn.training import resume_training, run_config, run_training
 from hrcd.limits import usable_cores
 from hrcd.product import Product, load_product
+from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import comparison_curves
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import (
@@ -37,9 +38,21 @@ from hrcd.runs.convergence import write_table7
 from hrcd.schedule import Plan
 from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
-__all__ = ["Comparison", "load_comparison", "run_comparison"]
+__all__ = ["Comparison", "comparison_settings", "load_comparison", "run_comparison"]
 
 Comparison = ComparisonData
+
+PER_RUN = {"algo": "--algos", "seed": "--seeds", "episodes": "--episodes", "seconds": "--seconds"}
+"""The TrainConfig fields a comparison sets per run (and the options that give them)."""
+
+
+def comparison_settings(recipe: str, overrides: Mapping[str, Any]) -> None:
+    """Check the settings every run of a comparison shares: a ``ValueError`` for a field the
+    comparison sets per run, an unknown recipe or a bad value."""
+    for key, option in PER_RUN.items():
+        if key in overrides:
+            raise ValueError(f"{key} is set per run by the comparison: use {option}")
+    run_config(recipe, overrides)
 
 
 def _train_one(job: dict[str, Any]) -> dict[str, Any]:
@@ -56,6 +69,8 @@ def _train_one(job: dict[str, Any]) -> dict[str, Any]:
         seed=seed,
         episodes=job["episodes"],
         seconds=job["seconds"],
+        recipe=job["recipe"],
+        **job["overrides"],
         on_row=lambda row: report_event((algo, seed, int(row["episode"]), row["plan_objective"])),
         overwrite=True,  # the parent decided: nothing worth keeping is there
     )
@@ -89,19 +104,26 @@ def run_comparison(
     overwrite: bool = False,
     engine: str = "local",
     address: str | None = None,
+    recipe: str = DEFAULT_RECIPE,
+    overrides: Mapping[str, Any] | None = None,
 ) -> Comparison:
-    """Train every (algorithm, seed) pair and write the Table 7 and Fig. 9 analogues.
+    """Train every (algorithm, seed) pair and write the Table 7 and Fig. 9 analogues. Every
+    run's config is :func:`~hrcd.learn.training.run_config`'s for ``recipe`` and
+    ``overrides`` (TrainConfig fields but those :data:`PER_RUN`), with its own algorithm and
+    seed and the budget given.
 
-    Into a directory that holds an earlier comparison of the same product and budget, the
-    finished runs are kept, interrupted ones resumed from their checkpoints, and only the
-    rest trained; a different product or budget there is refused unless ``overwrite``,
-    which starts afresh. ``engine``: ``local`` (a process pool) or ``ray`` (Ray tasks:
-    a local Ray for the call, or the cluster at ``address``).
+    Into a directory that holds an earlier comparison of the same product, budget and
+    settings, the finished runs are kept, interrupted ones resumed from their checkpoints,
+    and only the rest trained; a different product, budget or setting there is refused
+    unless ``overwrite``, which starts afresh. ``engine``: ``local`` (a process pool) or
+    ``ray`` (Ray tasks: a local Ray for the call, or the cluster at ``address``).
     """
     if engine not in ("local", "ray"):
         raise ValueError(f"engine: expected 'local' or 'ray', got '{engine}'")
     for a in algos:
         algorithm(a)  # an unknown name fails before any process starts
+    shared = dict(overrides or {})
+    comparison_settings(recipe, shared)
     product = load_product(product_path)
     here = RunDir(out)
     with here.lock():
@@ -118,6 +140,8 @@ def run_comparison(
             product,
             engine,
             address,
+            recipe,
+            shared,
         )
 
 
@@ -134,11 +158,17 @@ def _run_locked(
     product: Product,
     engine: str,
     address: str | None,
+    recipe: str,
+    overrides: dict[str, Any],
 ) -> Comparison:
     here = RunDir(out)
-    budget_episodes = run_budget(
-        TrainConfig(episodes=episodes), len(product.tasks), len(product.team)
-    )["episodes"]
+    size = len(product.tasks), len(product.team)
+
+    def config_of(algo: str, seed: int) -> TrainConfig:
+        given = {**overrides, "algo": algo, "seed": seed, "episodes": episodes, "seconds": seconds}
+        return run_config(recipe, given, None, None, *size)
+
+    budget_episodes = run_budget(config_of(algos[0], 0), *size)["episodes"]
     if overwrite:
         shutil.rmtree(out / "runs", ignore_errors=True)
         (out / "compare.json").unlink(missing_ok=True)
@@ -152,13 +182,7 @@ def _run_locked(
         for seed in range(seeds):
             rd = run_dir(out, algo, seed)
             if rd.has_run() and not overwrite:
-                cfg = rd.read_config()
-                if (cfg.get("episodes"), cfg.get("seconds")) != (episodes, seconds):
-                    given = cfg.get("episodes") or "the default"
-                    raise RunError(
-                        f"{rd.path}: trained with another budget ({given} episodes, "
-                        f"{cfg.get('seconds')} s); use --overwrite"
-                    )
+                _check_kept(rd, config_of(algo, seed))
                 if rd.result_path.exists():
                     kept[(algo, seed)] = rd.read_result()["plan_objective"]
                     continue
@@ -169,6 +193,8 @@ def _run_locked(
                     "seed": seed,
                     "episodes": episodes,
                     "seconds": seconds,
+                    "recipe": recipe,
+                    "overrides": overrides,
                     "run_dir": str(rd.path),
                     "resume": rd.checkpoint_path.exists() and not overwrite,
                 }
@@ -203,9 +229,32 @@ def _run_locked(
         "jobs": n_jobs,
         "threads_per_job": threads_per_job(n_jobs),
         "engine": engine,
+        "recipe": recipe,
+        "settings": overrides,
     }
     write_comparison_meta(out, product_path, algos, seeds, budget, optimum.objective, finals)
     return load_comparison(out)
+
+
+def _check_kept(rd: RunDir, wanted: TrainConfig) -> None:
+    """Refuse to keep a run trained with another budget or other settings than ``wanted``."""
+    stored = {k: v for k, v in rd.read_config().items() if k != "product"}
+    if (stored.get("episodes"), stored.get("seconds")) != (wanted.episodes, wanted.seconds):
+        given = stored.get("episodes") or "the default"
+        raise RunError(
+            f"{rd.path}: trained with another budget ({given} episodes, "
+            f"{stored.get('seconds')} s); use --overwrite"
+        )
+    try:
+        same = TrainConfig.from_dict(stored) == wanted
+    except ValueError:  # a field this version does not know
+        same = False
+    if not same:
+        want = wanted.to_dict()
+        differ = sorted(k for k in want.keys() | stored.keys() if stored.get(k) != want.get(k))
+        raise RunError(
+            f"{rd.path}: trained with other settings ({', '.join(differ)}); use --overwrite"
+        )
 
 
 def load_comparison(out: Path) -> Comparison:

@@ -20,6 +20,7 @@ from hrcd.env.replay import replay, stall_report
 from hrcd.files import write_atomic
 from hrcd.numbers import fmt_num
 from hrcd.product import Product
+from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.graph import precedence_graph
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.many import many_products_report
@@ -326,7 +327,13 @@ def _budget(budget: dict[str, object]) -> str:
     text = f"{episodes} episodes" if episodes else "the default episodes"
     if budget.get("seconds") is not None:
         text += f" or {budget['seconds']} s, whichever ends first,"
-    return f"{text} per run; {budget.get('jobs')} parallel jobs"
+    text = f"{text} per run; {budget.get('jobs')} parallel jobs"
+    if budget.get("recipe") not in (None, DEFAULT_RECIPE):
+        text += f"; recipe {budget['recipe']}"
+    settings = budget.get("settings")
+    if isinstance(settings, dict) and settings:
+        text += "; " + ", ".join(f"{k}={json.dumps(v)}" for k, v in sorted(settings.items()))
+    return text
 
 
 def _best_final_plan(
