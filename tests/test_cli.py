@@ -149,7 +149,7 @@ def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line
     for extra, says in (
         (
             ("--recipe", "fast"),
-            "no recipe 'fast': expected one of pure-rl, thorough, demonstrations",
+            "no recipe 'fast': expected one of pure-rl, thorough, large, demonstrations",
         ),
         (("--recipe", "demonstrations", "--init", "generalist"), "from random weights"),
         (("--set", "plan_samples=0"), "plan_samples must be an integer from 1 to 4,096, got 0"),

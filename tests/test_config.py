@@ -95,7 +95,7 @@ def test_a_recipe_s_fields_give_way_to_overrides_and_not_to_a_policy_s_return() 
     with pytest.raises(ValueError, match="from random weights"):
         with_recipe(base, "demonstrations", {}, fine_tuning=True)
     with pytest.raises(
-        ValueError, match="no recipe 'dqfd': expected one of pure-rl, thorough, demo"
+        ValueError, match="no recipe 'dqfd': expected one of pure-rl, thorough, large, demo"
     ):
         with_recipe(base, "dqfd", {})
 
@@ -121,6 +121,23 @@ def test_the_budget_factor_grows_the_default_budget_and_epsilon_not_the_evaluati
     line = describe_setup(thorough, setup, plan.makespan, 6, len(SMALL.tasks))
     assert "6,000 episodes (× 1.5: budget_factor)" in line and "over 3,000 episodes" in line
     assert "the best plan of 16 rollouts" in line
+
+
+def test_the_large_recipe_doubles_the_step_limit_and_charges_a_time_out() -> None:
+    from hrcd.learn import with_recipe
+    from hrcd.learn.setup import describe_setup, grid_walk
+
+    large = with_recipe(TrainConfig(), "large", {})
+    assert (large.budget_factor, large.plan_samples) == (1.5, 16)
+    assert large.timeout_charge and large.shaping_walk == 1.0
+    setup, plan = solve_setup(SMALL, large)
+    usual, _ = solve_setup(SMALL, TrainConfig())
+    grid = grid_walk(SMALL)
+    assert setup.step_limit == int(5 * plan.makespan + grid) > usual.step_limit
+    assert usual.step_limit == int(2.5 * plan.makespan + grid)
+    line = describe_setup(large, setup, plan.makespan, grid, len(SMALL.tasks))
+    assert f"step limit {setup.step_limit} = 5 × the optimal makespan" in line
+    assert with_recipe(TrainConfig(), "large", {"episode_limit_makespans": 3.0}).timeout_charge
 
 
 def test_a_setting_the_run_would_ignore_is_refused(tmp_path: Path) -> None:

@@ -46,8 +46,9 @@ RecipeOpt = Annotated[
     str,
     typer.Option(
         help="a named setting: pure-rl (the default), thorough (pure RL, 1.5 × the "
-        "episodes and ε schedule, plans read from 16 rollouts) or demonstrations (learns "
-        "from the solver's optimal plan, not pure RL); --set overrides its fields",
+        "episodes and ε schedule, plans read from 16 rollouts), large (thorough with twice "
+        "the step limit and a charged time-out, for 20-task products) or demonstrations "
+        "(learns from the solver's optimal plan, not pure RL); --set overrides its fields",
     ),
 ]
 
