@@ -20,7 +20,8 @@ and median gap, where the spread over seeds shows.
 A run that does not finish a plan counts as an infinite gap. With ``--cache`` every finished
 run is appended to a JSON-lines file and a later call reuses the runs it finds there (same
 product, seed and settings), so a variant can be added without training the others again;
-delete the file when the trainer changes. ``--report`` trains nothing and prints what the
+each run records the commit it trained at, and a call says when cached runs come from other
+commits (delete the file when the trainer changed). ``--report`` trains nothing and prints what the
 cache holds (a variant's runs so far, while another call is still training).
 """
 
@@ -30,6 +31,7 @@ import argparse
 import json
 import math
 import statistics
+import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -64,7 +66,23 @@ def _one(job: Job) -> dict[str, Any]:
         "at_optimum": plan is not None and at_optimum(plan, r.optimum),
         "gap": None if plan is None else max(0.0, relative_gap(plan, r.optimum)),
         "seconds": time.perf_counter() - t0,
+        "commit": _commit(),
     }
+
+
+def _commit() -> str | None:
+    """The commit of the checkout this script runs from (None outside a git checkout)."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return out.stdout.strip() or None
 
 
 def _key(job: Job) -> str:
@@ -142,6 +160,15 @@ def main() -> None:
             row = json.loads(line)
             done[row["key"]] = row
     todo = [] if args.report else [j for jobs in plan.values() for j in jobs if _key(j) not in done]
+    here = _commit()
+    wanted = {_key(j) for js in plan.values() for j in js}
+    other = sorted({str(r.get("commit")) for k, r in done.items() if k in wanted} - {str(here)})
+    if other:
+        print(
+            f"cached runs trained at other commits ({', '.join(other)}; here {here}): "
+            "delete the cache if the trainer changed since",
+            flush=True,
+        )
     print(
         f"{len(variants)} variants × {len(sources)} products × {len(seeds)} seeds; "
         f"{len(todo)} runs to train, {sum(_key(j) in done for js in plan.values() for j in js)} "
