@@ -3,19 +3,20 @@ only the median.
 
     python benchmarks/ablation.py --variant NAME=FIELD=VALUE[,FIELD=VALUE...] [--variant ...]
                                   [--products 10] [--tasks 8-12] [--seeds 3] [--seed 0]
-                                  [--seconds 600] [--jobs 2] [--set FIELD=VALUE ...]
+                                  [--seconds 600] [--jobs 2] [--recipe NAME]
+                                  [--set FIELD=VALUE ...]
                                   [--cache runs.jsonl] [--report] [--product FILE]
 
 Every variant trains QMIX-HRC (pure RL unless a variant says otherwise) on the same products
 as ``benchmarks/generated.py`` (``hrcd.generate(n, mode, i)``, n spread over the task range,
-the modes alternating) with the same training seeds; ``--set`` applies to every variant, a
-variant's own settings on top; ``--product FILE`` trains on that product file instead (its
-seeds as ``--seeds`` says) (``base=`` with no settings is the config as ``--set`` leaves
-it). Prints, per variant: runs at J* (and per training seed: the spread over seeds), the
-median gap with its quartiles and the worst, runs without a plan and the median seconds a
-run; then each variant against the first (more or fewer runs at J*, the median's
-difference, the time's ratio); then the products one per row, each variant's runs at J*
-and median gap, where the spread over seeds shows.
+the modes alternating) with the same training seeds; ``--recipe`` and ``--set`` apply to
+every variant (the recipe's fields, then ``--set``'s), a variant's own settings on top
+(``base=`` with no settings is the config as they leave it); ``--product FILE`` trains on
+that product file instead (its seeds as ``--seeds`` says). Prints, per variant: runs at J*
+(and per training seed: the spread over seeds), the median gap with its quartiles and the
+worst, runs without a plan and the median seconds a run; then each variant against the first
+(more or fewer runs at J*, the median's difference, the time's ratio); then the products one
+per row, each variant's runs at J* and median gap, where the spread over seeds shows.
 
 A run that does not finish a plan counts as an infinite gap. With ``--cache`` every finished
 run is appended to a JSON-lines file and a later call reuses the runs it finds there (same
@@ -40,6 +41,7 @@ from hrcd import generate, load_product
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
+from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.schedule import at_optimum
 from hrcd.schedule import gap as relative_gap
 
@@ -130,6 +132,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=600.0, help="wall budget of one run")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE, every variant")
+    ap.add_argument("--recipe", default=DEFAULT_RECIPE, help=f"one of {', '.join(RECIPES)}")
     ap.add_argument("--cache", type=Path, default=None, help="a JSON-lines file of runs")
     ap.add_argument("--product", type=Path, default=None, help="a product file instead")
     ap.add_argument("--report", action="store_true", help="print the cached runs, train none")
@@ -137,9 +140,9 @@ def main() -> None:
     if not args.variant:
         raise SystemExit("give at least one --variant, e.g. --variant base= --variant long=...")
     try:
-        common = parse_overrides(args.set)
+        common = recipe(args.recipe) | parse_overrides(args.set)
     except ValueError as exc:
-        raise SystemExit(f"--set: {exc}") from None
+        raise SystemExit(f"--recipe/--set: {exc}") from None
     variants = [_variant(v) for v in args.variant]
     lo, hi = (int(x) for x in args.tasks.split("-"))
     if args.product is not None:
