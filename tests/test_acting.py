@@ -12,7 +12,8 @@ import torch
 
 from hrcd import generate, load_product
 from hrcd.learn import TrainConfig, Trainer, TrainSetup
-from hrcd.learn.acting import select_actions
+from hrcd.learn.acting import collect, make_vec, select_actions
+from hrcd.learn.buffer import EpisodeBuffer
 from hrcd.learn.training import solve_setup
 
 SMALL = generate(4, "layered", 2)
@@ -126,3 +127,94 @@ def test_plan_samples_reads_the_best_of_several_rollouts() -> None:
     assert one.evaluate() == greedy
     with pytest.raises(ValueError, match="plan_samples"):
         TrainConfig(plan_samples=0)
+
+
+def test_self_imitation_keeps_the_best_plan_found_walked_in_the_replay(tmp_path: Path) -> None:
+    """self_imitation=2: each better plan an evaluation reads is walked through the env and
+    replaces the two reserved replay episodes, which the ring never overwrites; at the end
+    they are the best rollout's actions, terminated at its last step, their unshaped cost
+    its cost; a run restored from the checkpoint pins them again; with demonstrations it is
+    refused."""
+    cfg = TrainConfig(
+        episodes=96,
+        num_envs=16,
+        buffer_size=20,
+        batch_size=8,
+        self_imitation=2,
+        plan_samples=4,
+        shaping=False,
+        eval_interval=16,
+        seed=1,
+    )
+    setup, _ = solve_setup(SMALL, cfg)
+    tr = Trainer(SMALL, cfg, setup, checkpoint=tmp_path / "checkpoint.pt")
+    tr.run()
+    assert tr.best is not None
+    best = tr.best[1]
+    n = len(best.actions)
+    want = torch.tensor(best.actions)
+
+    def pinned_are_the_best(buf: EpisodeBuffer) -> None:
+        assert buf.pinned == 2
+        for i in range(2):
+            assert int(buf.length[i]) == n and torch.equal(buf.actions[i, :n], want)
+            assert bool(buf.terminated[i, n - 1]) and not buf.terminated[i, : n - 1].any()
+            assert float(-buf.reward[i, :n].sum()) == pytest.approx(best.cost, abs=1e-4)
+
+    pinned_are_the_best(tr.buffer)
+    assert tr.buffer.size == 20  # the ring filled past the reserved slots and turned over
+    restored = Trainer(SMALL, cfg, setup)
+    assert restored.buffer.pinned == 0
+    restored.load_state_dict(torch.load(tmp_path / "checkpoint.pt", weights_only=True))
+    pinned_are_the_best(restored.buffer)
+    with pytest.raises(ValueError, match="set one of them"):
+        TrainConfig(demonstrations=4, self_imitation=4)
+    TrainConfig(self_imitation=4, demonstration_margin=1.0)  # the margin applies to them
+    with pytest.raises(ValueError, match="needs demonstrations or self_imitation"):
+        TrainConfig(demonstration_margin=1.0)
+
+
+def test_refund_walking_stores_a_finished_episode_as_its_retimed_plans_cost() -> None:
+    """refund_walking: each finished random episode's stored return (shaping off) is −J of
+    its plan retimed without walking, the plan a greedy rollout of the same actions reads;
+    the returns reported stay the env's own, above it by the walking and waiting; episodes
+    cut off keep their own return. Refused with failures on, and on an env without
+    retime."""
+    from hrcd.env.replay import replay
+
+    product = generate(8, "dag", 1)
+    cfg = TrainConfig(refund_walking=True, shaping=False, num_envs=32, episode_limit=40)
+    setup, _ = solve_setup(product, cfg)
+    tr = Trainer(product, cfg, setup)
+    batch, returns, lengths = collect(
+        tr.vec,
+        tr.agent,
+        1.0,
+        np.random.default_rng(0),
+        masked=True,
+        device=torch.device("cpu"),
+        refund_walking=True,
+    )
+    finished = batch.terminated.any(dim=1).numpy()
+    assert 0 < finished.sum() < len(finished)  # some finish, some are cut off
+    stored = -batch.reward.sum(dim=1).double().numpy()
+    for b in np.nonzero(finished)[0]:
+        actions = [tuple(int(x) for x in a) for a in batch.actions[b, : lengths[b]]]
+        plan = replay(product, actions, max_steps=40).plan
+        assert plan is not None
+        assert stored[b] == pytest.approx(plan.objective, abs=1e-3)
+        assert -returns[b] >= plan.objective - 1e-9
+    assert (-returns[finished] - stored[finished]).sum() > 0  # the env charges walking too
+    assert np.allclose(stored[~finished], -returns[~finished], atol=1e-3)
+    with pytest.raises(ValueError, match="refund_walking needs the deterministic env"):
+        TrainConfig(refund_walking=True, train_failures=True)
+    with pytest.raises(ValueError, match="needs an env made with retime"):
+        collect(
+            make_vec(product, TrainConfig(), setup, 2, 0, True),
+            tr.agent,
+            1.0,
+            np.random.default_rng(0),
+            masked=True,
+            device=torch.device("cpu"),
+            refund_walking=True,
+        )

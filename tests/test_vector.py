@@ -91,10 +91,10 @@ COMPILED_CASES = [
 def test_compiled_equals_numpy(product: Product) -> None:
     """The compiled kernels and the NumPy core, side by side over long random runs with
     failures on: identical obs, state, masks, rewards, dones and shaping potentials, for
-    the pair and for teams."""
+    the pair and for teams, and the same retimed J of each finished episode's plan."""
     B, steps = 32, 400 if len(product.tasks) < 100 else 120
     kw = {"seed": 7, "agent_id": True, "last_action": True, "max_steps": 80}
-    kw |= {"lag_weight": 1.0, "walk_weight": 0.5}
+    kw |= {"lag_weight": 1.0, "walk_weight": 0.5, "retime": True}
     ref = VecEnv(product, B, backend="numpy", **kw)  # type: ignore[arg-type]
     fast = VecEnv(product, B, backend="numba", **kw)  # type: ignore[arg-type]
     a, b = ref.reset(), fast.reset()
@@ -108,7 +108,7 @@ def test_compiled_equals_numpy(product: Product) -> None:
         actions = np.where(rng.random((B, A)) < 0.05, rng.integers(0, 4, (B, A)), legal)
         r, f = ref.step(actions), fast.step(actions)
         for name in r.__dataclass_fields__:
-            assert np.array_equal(getattr(r, name), getattr(f, name)), name
+            assert np.array_equal(getattr(r, name), getattr(f, name), equal_nan=True), name
         assert np.array_equal(ref.core.S, fast.core.S)
         avail, dones = r.avail, dones + int((r.terminated | r.truncated).sum())
     assert dones >= B  # episodes ended (and auto-reset) along the way

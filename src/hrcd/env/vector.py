@@ -4,6 +4,10 @@ Environment ``i`` of ``VecEnv(product, B, seed=s)`` draws its failures from a ge
 seeded ``s + i``, exactly as ``make_env(product, seed=s + i)`` followed by ``reset()`` calls
 without a seed would; the equivalence test steps both side by side.
 
+With ``retime=True`` each step also reports, for the environments whose episode just
+finished, the J of that episode's plan retimed without walking (:func:`hrcd.env.replay.plan_of`,
+what a plan is judged by), read before the auto-reset clears it.
+
 ``backend="numba"`` steps the environments with the compiled kernels of
 :mod:`hrcd.env.compiled` (the ``fast`` extra) instead of the NumPy core; the results are
 identical (tested). ``"auto"`` (the default) takes numba where it is installed.
@@ -19,6 +23,7 @@ import numpy.typing as npt
 
 from hrcd.env.compiled import available
 from hrcd.env.core import N_ACTIONS, Core
+from hrcd.env.replay import plan_of
 from hrcd.product import Product
 
 __all__ = ["Backend", "VecEnv", "VecStep", "resolve_backend"]
@@ -58,6 +63,9 @@ class VecStep:
     with ``lag_weight`` (for reward shaping; ``walk_weight`` adds its walk term); zeros
     otherwise."""
     final_potential: npt.NDArray[np.float64]
+    plan_cost: npt.NDArray[np.float64]
+    """(B,) with ``retime``: the retimed J of the plan of each episode that finished
+    (terminated) at this step; NaN elsewhere, and everywhere without ``retime``."""
 
 
 class VecEnv:
@@ -80,8 +88,10 @@ class VecEnv:
         lag_weight: float | None = None,
         walk_weight: float = 0.0,
         backend: Backend = "auto",
+        retime: bool = False,
     ) -> None:
         self.lag_weight, self.walk_weight = lag_weight, walk_weight
+        self.retime = retime
         self.core = Core(
             product,
             num_envs,
@@ -111,6 +121,16 @@ class VecEnv:
             return np.zeros(self.num_envs)
         return self.core.potential(self.lag_weight, self.walk_weight)
 
+    def _plan_costs(self, terminated: BoolArray) -> npt.NDArray[np.float64]:
+        # before the auto-reset: the finished episodes' task records are still in the core
+        costs = np.full(self.num_envs, np.nan)
+        if self.retime:
+            for b in np.nonzero(terminated)[0]:
+                plan = plan_of(self.core, int(b))
+                if plan is not None:
+                    costs[b] = plan.objective
+        return costs
+
     def reset(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         self.core.reset(np.arange(self.num_envs), self.rngs)
         if self._compiled is not None:
@@ -123,6 +143,7 @@ class VecEnv:
         out = self.core.step(actions, self._startable, self._avail)
         obs, state, avail = self._observe()
         done = out.terminated | out.truncated
+        plan_cost = self._plan_costs(out.terminated)
         # every observation below is a fresh array: the reset's does not overwrite these
         final_obs, final_state, final_avail = obs, state, avail
         final_phi = self._potential()
@@ -144,6 +165,7 @@ class VecEnv:
             final_avail,
             phi,
             final_phi,
+            plan_cost,
         )
 
 
@@ -210,6 +232,7 @@ class _CompiledSteps:
         final, post = self.ring[self.slot]
         self._fill(final, self.all)
         done = terminated | truncated
+        plan_cost = vec._plan_costs(terminated)
         if done.any():
             envs = np.nonzero(done)[0]
             vec.core.reset(envs, [vec.rngs[i] for i in envs])
@@ -230,4 +253,5 @@ class _CompiledSteps:
             final.avail,
             post.potential,
             final.potential,
+            plan_cost,
         )

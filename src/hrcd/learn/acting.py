@@ -34,6 +34,7 @@ __all__ = [
     "q_temperature",
     "rollout_memory",
     "scaled_rewards",
+    "scripted_batch",
     "select_actions",
 ]
 
@@ -77,6 +78,7 @@ def collect(
     shaping_gamma: float | None = None,
     timeout_charge: bool = False,
     explore_moves: bool = False,
+    refund_walking: bool = False,
     scripted: Sequence[tuple[int, ...]] = (),
 ) -> tuple[EpisodeBatch, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """One episode in each of the B envs; returns the batch, the returns and the lengths.
@@ -91,10 +93,17 @@ def collect(
 
     With ``explore_moves`` the random actions stand only where no move is available.
 
+    With ``refund_walking`` (a ``vec`` made with ``retime``) a finished episode's last stored
+    reward gets back what its walking and waiting cost beyond its plan's retimed J, so that
+    the stored return is −J of the plan, what the plan is judged by; the returns reported
+    stay the env's own.
+
     With ``scripted`` joint actions every env takes those (a demonstration) instead of the
     agents' choice, for as many steps as there are.
     """
     B, T, N = vec.num_envs, vec.core.max_steps, vec.core.n_agents
+    if refund_walking and not vec.retime:
+        raise ValueError("refund_walking needs an env made with retime=True")
     obs, state, avail = vec.reset()
     OBS = np.zeros((T + 1, B, N, vec.obs_size), dtype=np.float32)
     S = np.zeros((T + 1, B, vec.state_size), dtype=np.float32)
@@ -129,6 +138,9 @@ def collect(
                 if shaping_gamma is None
                 else (out.reward + shaping_gamma * phi_next - phi)
             )
+            if refund_walking:  # what the episode cost so far beyond its plan's retimed J
+                spent = -R[: t + 1].sum(axis=0)
+                shaped = shaped + np.where(out.terminated & active, spent - out.plan_cost, 0.0)
             stored[t] = np.where(active, shaped, 0.0)
             phi = out.potential
             # what follows step t: the next obs, or the episode's final obs if it ended
@@ -287,6 +299,7 @@ def make_vec(
         lag_weight=c.shaping_lag if c.shaping else None,
         walk_weight=c.shaping_walk if c.shaping else 0.0,
         backend=c.env_backend,
+        retime=c.refund_walking,
     )
 
 
@@ -307,9 +320,23 @@ def demonstration_batch(
 ) -> EpisodeBatch:
     """The solver's plan walked through the env, stored as a trainer stores its own
     episodes (same observations, shaping and termination), ``copies`` times."""
-    c, demo = config, setup.demonstration
-    if not demo:
+    if not setup.demonstration:
         raise ValueError("demonstrations asked for, but the setup carries none")
+    return scripted_batch(product, config, setup, agent, device, setup.demonstration, copies)
+
+
+def scripted_batch(
+    product: Product,
+    config: TrainConfig,
+    setup: TrainSetup,
+    agent: Agent,
+    device: torch.device,
+    actions: Sequence[tuple[int, ...]],
+    copies: int,
+) -> EpisodeBatch:
+    """The joint ``actions`` taken in the deterministic env, stored as a trainer stores its
+    own episodes (same observations, shaping and termination), ``copies`` times."""
+    c = config
     batch, _, _ = collect(
         make_vec(product, c, setup, 1, 0, True),
         agent,
@@ -319,6 +346,7 @@ def demonstration_batch(
         device=device,
         shaping_gamma=setup.gamma if c.shaping else None,
         timeout_charge=c.timeout_charge,
-        scripted=demo,
+        refund_walking=c.refund_walking,
+        scripted=actions,
     )
     return EpisodeBatch(*(x.repeat_interleave(copies, dim=0) for x in batch))

@@ -30,7 +30,9 @@ class EpisodeBatch(NamedTuple):
 
 class EpisodeBuffer:
     """A ring buffer of ``capacity`` episodes of at most ``max_steps`` steps. Episodes
-    :meth:`pin`-ned take the first slots and stay; the ring turns over the rest."""
+    :meth:`pin`-ned take the first slots and stay; the ring turns over the rest. With
+    ``reserve`` slots the first ``reserve`` are kept for pinned episodes from the start, and
+    :meth:`pin` may replace them at any time (a run that pins what it finds as it goes)."""
 
     def __init__(
         self,
@@ -42,8 +44,11 @@ class EpisodeBuffer:
         *,
         one_hot_obs: bool = True,
         n_agents: int = 2,
+        reserve: int = 0,
     ):
         c, t, n = capacity, max_steps, n_agents
+        if not 0 <= reserve < capacity:
+            raise ValueError(f"reserve {reserve} slots of {capacity}: leave room for the ring")
         self.capacity, self.max_steps = c, t
         # the paper's observations are one-hot: bytes keep 5000 episodes in a few hundred MB;
         # the blocks' features (obs="features") are fractions, kept exactly
@@ -56,30 +61,50 @@ class EpisodeBuffer:
         self.terminated = torch.zeros((c, t), dtype=torch.bool)
         self.filled = torch.zeros((c, t), dtype=torch.bool)
         self.length = torch.zeros(c, dtype=torch.long)
-        self.size = 0
-        self.next = 0
+        self.reserve = reserve
+        self.front = reserve  # the ring's first slot: the slots before it hold pinned episodes
         self.pinned = 0
+        self.ring = 0  # episodes in the ring
+        self.next = reserve
+
+    @property
+    def size(self) -> int:
+        """Episodes held: the pinned ones and the ring's."""
+        return self.pinned + self.ring
 
     def pin(self, batch: EpisodeBatch) -> None:
-        """Keep ``batch``'s episodes for good (before any :meth:`add`)."""
-        if self.size > self.pinned or self.pinned + batch.obs.shape[0] >= self.capacity:
+        """Keep ``batch``'s episodes for good: in the reserved slots, in place of those pinned
+        before; without reserved slots, before any :meth:`add`."""
+        k = batch.obs.shape[0]
+        if self.reserve:
+            if k > self.reserve:
+                raise ValueError(f"{k} episodes to pin in {self.reserve} reserved slots")
+            for i in range(k):
+                self._write(i, batch, i)
+            self.pinned = k
+            return
+        if self.ring or self.pinned or k >= self.capacity:
             raise ValueError("pin before adding, and leave room for the ring")
-        self.add(batch)
-        self.pinned = self.next
+        for i in range(k):
+            self._write(i, batch, i)
+        self.pinned = self.front = self.next = k
 
     def add(self, batch: EpisodeBatch) -> None:
         for i in range(batch.obs.shape[0]):
             j = self.next
-            self.obs[j] = batch.obs[i].to(self.obs.dtype)
-            self.state[j] = batch.state[i]
-            self.avail[j] = batch.avail[i]
-            self.actions[j] = batch.actions[i]
-            self.reward[j] = batch.reward[i]
-            self.terminated[j] = batch.terminated[i]
-            self.filled[j] = batch.filled[i]
-            self.length[j] = int(batch.filled[i].sum())
-            self.next = j + 1 if j + 1 < self.capacity else self.pinned
-            self.size = min(self.size + 1, self.capacity)
+            self._write(j, batch, i)
+            self.next = j + 1 if j + 1 < self.capacity else self.front
+            self.ring = min(self.ring + 1, self.capacity - self.front)
+
+    def _write(self, j: int, batch: EpisodeBatch, i: int) -> None:
+        self.obs[j] = batch.obs[i].to(self.obs.dtype)
+        self.state[j] = batch.state[i]
+        self.avail[j] = batch.avail[i]
+        self.actions[j] = batch.actions[i]
+        self.reward[j] = batch.reward[i]
+        self.terminated[j] = batch.terminated[i]
+        self.filled[j] = batch.filled[i]
+        self.length[j] = int(batch.filled[i].sum())
 
     def sample(self, n: int, rng: np.random.Generator) -> EpisodeBatch:
         """n distinct episodes, trimmed to the longest of them (PyMARL's max_t_filled)."""
@@ -87,7 +112,10 @@ class EpisodeBuffer:
 
     def sample_marked(self, n: int, rng: np.random.Generator) -> tuple[EpisodeBatch, Tensor]:
         """:meth:`sample`, and which of the n episodes are pinned ones, (n,) bool."""
-        idx = torch.as_tensor(rng.choice(self.size, size=n, replace=False))
+        drawn = rng.choice(self.size, size=n, replace=False)
+        # the i-th held episode: the pinned ones first, then the ring past the reserved slots
+        ring = drawn - self.pinned + self.front
+        idx = torch.as_tensor(np.where(drawn < self.pinned, drawn, ring))
         t = int(self.length[idx].max())
         return EpisodeBatch(
             self.obs[idx, : t + 1].float(),

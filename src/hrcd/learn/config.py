@@ -81,7 +81,7 @@ ARCHITECTURE = (
 """The TrainConfig fields that shape the networks: a run started from a policy's weights
 takes them from the policy (its algorithm is the caller's; a mismatch is refused when the
 weights are loaded)."""
-RETURN_DEFINITION = ("shaping", "shaping_lag", "shaping_walk", "timeout_charge")
+RETURN_DEFINITION = ("shaping", "shaping_lag", "shaping_walk", "timeout_charge", "refund_walking")
 """The TrainConfig fields that define the return the Q-values estimate (with the reward
 scale): a run started from a policy's weights takes them from the policy too, or its first
 updates would pull every value towards another target."""
@@ -258,11 +258,19 @@ class TrainConfig:
     ``hrcd.env.walk.demonstration_walk``), kept in the replay for the whole run: learning
     from demonstrations, not pure RL (0, the default: pure RL). Each update then samples
     them at about demonstrations / buffer_size of its batch."""
+    self_imitation: Annotated[int, Field(ge=0, le=MAX_BUFFER)] = 0
+    """Copies of the run's own best plan so far — the best rollout its evaluations have read
+    (``plan_samples``), walked through the grid world — kept in the replay and replaced
+    whenever an evaluation reads a better one: self-imitation (Oh, Guo, Singh and Lee,
+    ICML 2018), still pure RL, since nothing but the run's own episodes is learned from.
+    With ``demonstration_margin`` their steps carry the margin loss too (0, the default:
+    off)."""
     demonstration_margin: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 0.0
-    """With ``demonstrations``: DQfD's large-margin loss on the demonstrated steps, so that
-    each agent's Q-value of the demonstrated action exceeds every other available one's by
-    this much (0, the default: TD learning only). Without it the demonstrations teach the
-    values of the actions they took and nothing of the others."""
+    """With ``demonstrations`` or ``self_imitation``: DQfD's large-margin loss on the
+    demonstrated steps, so that each agent's Q-value of the demonstrated action exceeds
+    every other available one's by this much (0, the default: TD learning only). Without it
+    the demonstrations teach the values of the actions they took and nothing of the
+    others."""
     policy_average: Annotated[float, Field(ge=0, lt=1)] = 0.0
     """A run on many products (``hrcd train --products``): the policy it evaluates and
     writes is an exponential moving average of the agent's weights, updated after every
@@ -280,6 +288,13 @@ class TrainConfig:
     tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
     learned value of the cut-off state. Off: the paper's setting (a time-out is not
     terminal)."""
+    refund_walking: bool = False
+    """Store a finished episode's return as −J of its plan retimed without walking, the J a
+    plan is judged by: its last step gets back what walking and waiting cost beyond that
+    (off: the env's own return, J plus walking, as in the paper). Not potential-based, on
+    purpose: the grid world's best episode walks the plan with the least walking, which on
+    a wide product is not a J* plan; with the refund the best episodes are those of the
+    best plans. Not with ``train_failures``: a retimed plan has no failures."""
     episode_limit: Annotated[int, Field(ge=1, le=MAX_STEPS)] | None = None
     """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
     makespan + the grid's height + width, or the walked demonstration's length where that is
@@ -315,8 +330,23 @@ class TrainConfig:
                 f"batch_size must be at most buffer_size ({self.buffer_size}): a batch is "
                 f"sampled from the replay; got {self.batch_size}"
             )
-        if self.demonstration_margin and not self.demonstrations:
-            raise ValueError("demonstration_margin needs demonstrations")
+        if self.demonstrations and self.self_imitation:
+            raise ValueError(
+                "demonstrations and self_imitation both fill the replay's pinned episodes: "
+                "set one of them"
+            )
+        if self.self_imitation >= self.buffer_size:
+            raise ValueError(
+                f"self_imitation must be fewer than buffer_size ({self.buffer_size}), "
+                f"got {self.self_imitation}"
+            )
+        if self.demonstration_margin and not (self.demonstrations or self.self_imitation):
+            raise ValueError("demonstration_margin needs demonstrations or self_imitation")
+        if self.refund_walking and self.train_failures:
+            raise ValueError(
+                "refund_walking needs the deterministic env: a plan retimed without walking "
+                "has no failures (train_failures)"
+            )
         if self.timeout_charge and not self.shaping:
             raise ValueError("timeout_charge needs shaping: the bound it charges is the potential")
 

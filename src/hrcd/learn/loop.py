@@ -43,6 +43,7 @@ from hrcd.learn.acting import (
     make_vec,
     q_temperature,
     scaled_rewards,
+    scripted_batch,
 )
 from hrcd.learn.buffer import EpisodeBuffer
 from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
@@ -181,6 +182,7 @@ class RunLoop:
             shaping_gamma=setup.gamma if c.shaping else None,
             timeout_charge=c.timeout_charge,
             explore_moves=c.explore_moves,
+            refund_walking=c.refund_walking,
         )
         buffer.add(scaled_rewards(batch, scale, setup.optimum))
         self.episode += c.num_envs
@@ -290,7 +292,8 @@ class Trainer(RunLoop):
             product, config, setup, config.num_envs, config.seed * 1000, not config.train_failures
         )
         # a short run needs no larger replay than its episodes, beside the pinned demonstrations
-        capacity = min(config.buffer_size, setup.episodes + config.num_envs + config.demonstrations)
+        pinned = config.demonstrations + config.self_imitation
+        capacity = min(config.buffer_size, setup.episodes + config.num_envs + pinned)
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
         self.learner = QLearner(
             config,
@@ -310,6 +313,7 @@ class Trainer(RunLoop):
             N_ACTIONS,
             one_hot_obs=config.obs == "paper",
             n_agents=self.vec.core.n_agents,
+            reserve=config.self_imitation,
         )
         if config.demonstrations:
             demo = demonstration_batch(
@@ -410,6 +414,24 @@ class Trainer(RunLoop):
             self.best = (self.episode, rollout)
             weights = self.agent.state_dict()
             self.best_agent = {k: v.detach().cpu().clone() for k, v in weights.items()}
+            self._imitate(rollout)
+
+    def _imitate(self, rollout: GreedyRollout) -> None:
+        """With ``self_imitation``: the best plan found so far, walked, in the replay's
+        reserved slots in place of the one before (TrainConfig.self_imitation)."""
+        c = self.cfg
+        if not c.self_imitation:
+            return
+        walked = scripted_batch(
+            self.product,
+            c,
+            self.setup,
+            self.agent,
+            self.learner.device,
+            rollout.actions,
+            c.self_imitation,
+        )
+        self.buffer.pin(scaled_rewards(walked, c.reward_scale, self.setup.optimum))
 
     def _row(
         self, plan: Plan | None, returns: list[float], losses: list[float], eps: float
@@ -452,6 +474,7 @@ class Trainer(RunLoop):
             actions = tuple((int(h), int(r)) for h, r in best["actions"])
             self.best = (int(best["episode"]), GreedyRollout(plan, float(best["cost"]), actions))
             self.best_agent = dict(state["best_agent"])
+            self._imitate(self.best[1])  # the replay is not checkpointed: pin it again
 
 
 def _best_json(episode: int, rollout: GreedyRollout) -> dict[str, Any]:

@@ -145,6 +145,11 @@ def describe_setup(
         + (f" or {config.seconds:g} s" if config.seconds is not None else "")
         + why
     )
+    margin = (
+        f", with DQfD's margin loss (margin {config.demonstration_margin:g})"
+        if config.demonstration_margin
+        else ""
+    )
     return (
         f"{config.algo}: J* = {setup.optimum:g}; {limit}; {gamma} {setup.gamma:.4g}; budget "
         f"{budget}; ε {config.epsilon_start:g} → {config.epsilon_finish:g} over "
@@ -175,13 +180,14 @@ def describe_setup(
         + (
             f"; learns from demonstrations, not pure RL: {config.demonstrations} copies of "
             f"the solver's plan walked through the grid world ({len(setup.demonstration)} "
-            "steps) stay in the replay"
-            + (
-                f", with DQfD's margin loss (margin {config.demonstration_margin:g})"
-                if config.demonstration_margin
-                else ""
-            )
+            "steps) stay in the replay" + margin
             if config.demonstrations
+            else ""
+        )
+        + (
+            f"; self-imitation (pure RL): {config.self_imitation} copies of the best plan "
+            "its evaluations have read so far stay in the replay" + margin
+            if config.self_imitation
             else ""
         )
     )
