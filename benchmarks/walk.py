@@ -1,6 +1,6 @@
 """The solver's plans walked through the grid world: how many can be, and at what J.
 
-    python benchmarks/walk.py [--sizes 8,12,20,30,40] [--products 5]
+    python benchmarks/walk.py [--sizes 8,12,20,30,40] [--products 5] [--each]
 
 For each size and mode, ``--products`` generated products (seeds 0..), two walks side by
 side: ``hrcd.env.walk.walk_plan`` of CP-SAT's optimal plan's task orders, and
@@ -8,7 +8,10 @@ side: ``hrcd.env.walk.walk_plan`` of CP-SAT's optimal plan's task orders, and
 best plan in level order), which is what ``TrainConfig.demonstrations`` puts in the replay.
 Prints, for each, how many walked to the end and the median and worst gap of the walked
 plan's J to J* (a block can bar the way to the plan's next task, and the grid world has no
-move up, so the walk may reorder or hand a task over).
+move up, so the walk may reorder or hand a task over), and the median of the walk's episode
+cost (−return: J plus the walking and waiting the grid world charges) above J*: what a
+policy that walks an optimal plan this way pays in the env's own return. ``--each`` also
+prints every product's J*, and each walk's J and episode cost.
 """
 
 from __future__ import annotations
@@ -29,34 +32,44 @@ WALKS: dict[str, Callable[[Product, Plan], Walk]] = {
 }
 
 
-def _cells(gaps: list[float], products: int) -> str:
+def _cells(gaps: list[float], costs: list[float], products: int) -> str:
     at = sum(g < 1e-9 for g in gaps)
     med = f"{statistics.median(gaps):.2%}" if gaps else "—"
     worst = f"{max(gaps):.2%}" if gaps else "—"
-    return f"{f'{len(gaps)}/{products}':>7} {f'{at}/{len(gaps)}':>6} {med:>8} {worst:>7}"
+    cost = f"{statistics.median(costs):.2%}" if costs else "—"
+    return f"{f'{len(gaps)}/{products}':>7} {f'{at}/{len(gaps)}':>6} {med:>8} {worst:>7} {cost:>9}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", default="8,12,20,30,40")
     ap.add_argument("--products", type=int, default=5)
+    ap.add_argument("--each", action="store_true", help="a line per product too")
     args = ap.parse_args()
-    head = f"{'walked':>7} {'at J*':>6} {'gap med':>8} {'worst':>7}"
-    print(f"{'':14} {'the optimal plan walked':<31} | {'the demonstration'}")
+    head = f"{'walked':>7} {'at J*':>6} {'gap med':>8} {'worst':>7} {'cost med':>9}"
+    print(f"{'':14} {'the optimal plan walked':<41} | {'the demonstration'}")
     print(f"{'tasks':>5} {'mode':<8} {head} | {head}")
     for n in (int(x) for x in args.sizes.split(",")):
         for mode in ("layered", "dag"):
             gaps: dict[str, list[float]] = {name: [] for name in WALKS}
+            costs: dict[str, list[float]] = {name: [] for name in WALKS}
             for seed in range(args.products):
                 product = generate(n, mode, seed)
                 best = solve(product)
                 for name, walk in WALKS.items():
                     try:
-                        j = walk(product, best).plan.objective
+                        walked = walk(product, best)
                     except WalkError:
                         continue
+                    j = walked.plan.objective
                     gaps[name].append(max(0.0, (j - best.objective) / best.objective))
-            cells = " | ".join(_cells(g, args.products) for g in gaps.values())
+                    costs[name].append(walked.cost / best.objective - 1)
+                    if args.each:
+                        print(
+                            f"      {product.name}: J* {best.objective:g}, {name} walked: "
+                            f"J {j:g}, episode cost {walked.cost:g}"
+                        )
+            cells = " | ".join(_cells(gaps[k], costs[k], args.products) for k in WALKS)
             print(f"{n:>5} {mode:<8} {cells}")
 
 

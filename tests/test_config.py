@@ -141,8 +141,9 @@ def test_the_large_recipe_doubles_the_step_limit_and_charges_a_time_out() -> Non
 
 
 def test_a_setting_the_run_would_ignore_is_refused(tmp_path: Path) -> None:
-    """policy_average only means something for a run on many products, reward_scale only for
-    a run on one: each is refused where it would be silently ignored."""
+    """policy_average only means something for a run on many products, reward_scale and
+    self_imitation only for a run on one: each is refused where it would be silently
+    ignored."""
     from helpers.command import hrcd
     from hrcd.learn.generalist import GeneralistTrainer
     from hrcd.learn.training import run_config
@@ -152,6 +153,9 @@ def test_a_setting_the_run_would_ignore_is_refused(tmp_path: Path) -> None:
     assert run_config(overrides={"policy_average": 0.0}).policy_average == 0.0
     config = TrainConfig(obs="features", mixer="attention", reward_scale=10.0)
     with pytest.raises(ValueError, match="reward_scale is for a run on one product"):
+        GeneralistTrainer([SMALL], [], config)
+    config = TrainConfig(obs="features", mixer="attention", self_imitation=4)
+    with pytest.raises(ValueError, match="self_imitation is for a run on one product"):
         GeneralistTrainer([SMALL], [], config)
     many = ("train", "--products", "tasks=5-6,count=2", "--out", str(tmp_path / "m"))
     r = hrcd(*many, "--set", "reward_scale=10")

@@ -98,6 +98,8 @@ def check_config(config: TrainConfig) -> None:
             "a run on many products scales each product's rewards by its own J* "
             f"(× {REWARD_SCALE:g}); reward_scale is for a run on one product"
         )
+    if config.self_imitation:  # each product's best plan would need its own reserved slots
+        raise ValueError("self_imitation is for a run on one product")
     if config.algo == "qmix" and config.mixer != "attention":
         raise ValueError(
             "the hypernetwork mixer reads one product's fixed-length state: "
