@@ -27,19 +27,21 @@ def test_buffer_ring_and_trim() -> None:
     assert s.actions.shape[1] == 3 and s.obs.shape[1] == 4
 
 
+def batch(value: int, k: int) -> EpisodeBatch:
+    """k episodes of 3 steps, 2 agents, every action ``value``."""
+    return EpisodeBatch(
+        torch.zeros(k, 4, 2, 2),
+        torch.zeros(k, 4, 1),
+        torch.ones(k, 4, 2, 4, dtype=torch.bool),
+        torch.full((k, 3, 2), value),
+        torch.zeros(k, 3),
+        torch.zeros(k, 3, dtype=torch.bool),
+        torch.ones(k, 3, dtype=torch.bool),
+    )
+
+
 def test_pinned_slots_survive_the_ring() -> None:
     buf = EpisodeBuffer(5, 3, 2, 1, 4)
-
-    def batch(value: int, k: int) -> EpisodeBatch:
-        return EpisodeBatch(
-            torch.zeros(k, 4, 2, 2),
-            torch.zeros(k, 4, 1),
-            torch.ones(k, 4, 2, 4, dtype=torch.bool),
-            torch.full((k, 3, 2), value),
-            torch.zeros(k, 3),
-            torch.zeros(k, 3, dtype=torch.bool),
-            torch.ones(k, 3, dtype=torch.bool),
-        )
 
     buf.pin(batch(9, 2))
     for v in range(7):
@@ -54,17 +56,6 @@ def test_reserved_slots_are_replaced_by_each_pin_and_sampled_once_filled() -> No
     something is pinned a sample draws from the ring alone; each pin replaces the pinned
     episodes, and a sample marks them."""
     buf = EpisodeBuffer(6, 3, 2, 1, 4, reserve=2)
-
-    def batch(value: int, k: int) -> EpisodeBatch:
-        return EpisodeBatch(
-            torch.zeros(k, 4, 2, 2),
-            torch.zeros(k, 4, 1),
-            torch.ones(k, 4, 2, 4, dtype=torch.bool),
-            torch.full((k, 3, 2), value),
-            torch.zeros(k, 3),
-            torch.zeros(k, 3, dtype=torch.bool),
-            torch.ones(k, 3, dtype=torch.bool),
-        )
 
     rng = np.random.default_rng(0)
     for v in range(3):
