@@ -292,9 +292,10 @@ class TrainConfig:
     """Store a finished episode's return as −J of its plan retimed without walking, the J a
     plan is judged by: its last step gets back what walking and waiting cost beyond that
     (off: the env's own return, J plus walking, as in the paper). Not potential-based, on
-    purpose: the grid world's best episode walks the plan with the least walking, which on
-    a wide product is not a J* plan; with the refund the best episodes are those of the
-    best plans. Not with ``train_failures``: a retimed plan has no failures."""
+    purpose: the grid world's best episode need not walk a J* plan, since a plan a little
+    above J* may walk for less; with the refund the best episodes are those of the best
+    plans. But a stall then costs only its discount, and on 20-task products it did worse
+    (docs/learning.md). Not with ``train_failures``: a retimed plan has no failures."""
     episode_limit: Annotated[int, Field(ge=1, le=MAX_STEPS)] | None = None
     """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
     makespan + the grid's height + width, or the walked demonstration's length where that is
