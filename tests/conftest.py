@@ -16,6 +16,29 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Fill numba's on-disk cache of the grid world's kernels once, before the xdist workers
+    start: on a fresh clone every process that steps the compiled env before the cache
+    exists compiles the kernels itself (about 14 s of CPU each), and the suite's first
+    minute starts many such processes at once."""
+    if hasattr(session.config, "workerinput"):  # an xdist worker: the controller did it
+        return
+    from hrcd.env.compiled import available
+
+    if not available():
+        return
+    import numpy as np
+
+    from hrcd import load_product
+    from hrcd.env import VecEnv
+
+    for example in ("ms372p5s_module.yaml", "ms372p5s_team.yaml"):
+        vec = VecEnv(load_product(EXAMPLES / example), 2, backend="numba", lag_weight=1.0)
+        avail = vec.reset()[2]
+        for _ in range(4):
+            avail = vec.step(np.argmax(avail, axis=-1)).avail
+
+
 @pytest.fixture
 def paper_path() -> Path:
     return EXAMPLES / "ms372p5s_module.yaml"

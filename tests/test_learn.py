@@ -241,3 +241,31 @@ def test_jobs_share_the_cores_this_process_may_run_on() -> None:
     finally:
         os.sched_setaffinity(0, cores)
     assert usable_cores() == len(cores) and threads_per_job(1) == len(cores)
+
+
+def test_one_job_at_a_time_runs_here_with_a_lone_workers_threads() -> None:
+    """No worker process for one job at a time: each job runs in this process with the torch
+    threads a lone worker would get, its events reach ``on_event`` and the results come back
+    in job order; this process's torch threads are as they were after, also after a job
+    fails."""
+    from hrcd.learn.parallel import report_event, run_parallel
+
+    def job(n: int) -> tuple[int, int, int]:
+        report_event(("ran", n))
+        if n < 0:
+            raise ValueError("a job failed")
+        return n, os.getpid(), torch.get_num_threads()
+
+    events: list[object] = []
+    done: list[int] = []
+    before = torch.get_num_threads()
+    results = run_parallel(
+        job, [3, 1, 2], 1, on_event=events.append, on_done=lambda j, r: done.append(j)
+    )
+    assert results == [(n, os.getpid(), threads_per_job(1)) for n in (3, 1, 2)]
+    assert events == [("ran", 3), ("ran", 1), ("ran", 2)] and done == [3, 1, 2]
+    assert torch.get_num_threads() == before
+    with pytest.raises(ValueError, match="a job failed"):
+        run_parallel(job, [1, -1, 2], 1)
+    assert torch.get_num_threads() == before
+    report_event("outside a job")  # a no-op

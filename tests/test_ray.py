@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -19,37 +20,42 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 @pytest.mark.slow
-def test_compare_on_ray_gives_the_pool_s_rows(tmp_path: Path) -> None:
+def test_compare_on_ray_gives_a_lone_run_s_rows(tmp_path: Path) -> None:
+    """The same rows as a run trained alone with a compare job's torch threads, which
+    tests/test_report.py proves the process pool gives too."""
+    import torch
+
+    from hrcd import load_product
+    from hrcd.learn.training import run_training
+
     product = tmp_path / "p.yaml"
     product.write_text(yaml.safe_dump(generate(4, "layered", 2).to_dict()))
     # one algorithm: what is proven is the engine, not the learner (each runs in both)
-    common = ["--algos", "qmix", "--seeds", "2", "--episodes", "48", "--jobs", "2"]
-    for engine in ("local", "ray"):
-        r = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "hrcd",
-                "compare",
-                str(product),
-                *common,
-                "--engine",
-                engine,
-                "--out",
-                str(tmp_path / engine),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-        assert r.returncode == 0, r.stderr
-        assert "| qmix |" in r.stdout
-    for seed in (0, 1):
-        run = f"runs/qmix-seed{seed}/metrics.csv"
-        local, ray = _rows(tmp_path / "local" / run), _rows(tmp_path / "ray" / run)
-        assert local and local == ray, seed  # same seed, same rows (not wall time)
-    meta = (tmp_path / "ray" / "compare.json").read_text()
-    assert '"engine": "ray"' in meta
+    r = subprocess.run(
+        [
+            sys.executable, "-m", "hrcd", "compare", str(product), "--algos", "qmix",
+            "--seeds", "2", "--episodes", "48", "--jobs", "2", "--engine", "ray",
+            "--out", str(tmp_path / "ray"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "| qmix |" in r.stdout
+    meta = json.loads((tmp_path / "ray" / "compare.json").read_text())
+    budget = meta["budget"]
+    assert budget["engine"] == "ray"
+    threads = torch.get_num_threads()
+    torch.set_num_threads(budget["threads_per_job"])
+    try:
+        for seed in (0, 1):
+            lone = tmp_path / f"lone{seed}"
+            run_training(load_product(product), product, lone, algo="qmix", seed=seed, episodes=48)
+            ray = _rows(tmp_path / "ray" / f"runs/qmix-seed{seed}/metrics.csv")
+            assert ray and ray == _rows(lone / "metrics.csv"), seed  # not wall time
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_engine_and_address_are_checked(tmp_path: Path) -> None:

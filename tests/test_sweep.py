@@ -429,5 +429,5 @@ def test_sigterm_stops_a_sweep_s_trials_which_ran_at_nice_0(
     assert driver.returncode != 0
     assert len(workers) >= 2 and set(niceness.values()) == {0}, niceness
     sizes = {f: f.stat().st_size for f in metrics.glob("*/metrics.csv")}
-    time.sleep(4)  # a trial still training would append a row every few tenths of a second
+    time.sleep(2)  # a trial still training would append a row every few tenths of a second
     assert {f: f.stat().st_size for f in sizes} == sizes

@@ -1,7 +1,9 @@
 """Independent runs in parallel processes: ``hrcd compare``, the benchmarks, later sweeps.
 
 Workers are spawned (fresh interpreters: each has its own torch, no forked threads) and
-share the machine's cores out as torch threads. A job reports progress with
+share the machine's cores out as torch threads; one job at a time runs in the calling
+process instead, with the torch threads a lone worker would have (a worker of its own would
+only import torch again, seconds per call). A job reports progress with
 :func:`report_event`; the parent passes each event to ``on_event``. If the parent is told
 to stop (Ctrl-C, or SIGTERM, which reaches only the parent) or a job fails, every worker is
 terminated before the call returns: nothing keeps running.
@@ -26,7 +28,7 @@ __all__ = ["report_event", "run_parallel", "sigterm_stops", "threads_per_job"]
 J = TypeVar("J")
 R = TypeVar("R")
 
-_events: Any = None  # the worker's end of the event queue (set by _init_worker)
+_report: Callable[[object], None] | None = None  # where report_event puts an event
 
 
 def threads_per_job(n_jobs: int) -> int:
@@ -35,18 +37,18 @@ def threads_per_job(n_jobs: int) -> int:
 
 
 def _init_worker(threads: int, events: Any) -> None:
-    global _events
+    global _report
     import torch
 
     torch.set_num_threads(threads)
-    _events = events
+    _report = events.put
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it terminates us
 
 
 def report_event(event: object) -> None:
     """From inside a job: hand ``event`` to the parent's ``on_event`` (no-op elsewhere)."""
-    if _events is not None:
-        _events.put(event)
+    if _report is not None:
+        _report(event)
 
 
 @contextmanager
@@ -79,9 +81,11 @@ def run_parallel(
     ``fn`` must be a module-level function (it is sent to the workers by reference). The
     results come back in job order; the first job to fail stops all and raises its error.
     """
+    n = max(1, min(n_jobs, len(jobs)))
+    if n == 1:
+        return _run_here(fn, jobs, on_event, on_done)
     ctx = multiprocessing.get_context("spawn")
     events = ctx.Queue()
-    n = max(1, min(n_jobs, len(jobs)))
     pool = ctx.Pool(n, initializer=_init_worker, initargs=(threads_per_job(n), events))
     results: dict[int, R] = {}
     try:
@@ -106,3 +110,29 @@ def run_parallel(
         pool.join()
         events.close()
     return [results[i] for i in range(len(jobs))]
+
+
+def _run_here(
+    fn: Callable[[J], R],
+    jobs: Sequence[J],
+    on_event: Callable[[Any], None] | None,
+    on_done: Callable[[J, R], None] | None,
+) -> list[R]:
+    """The jobs one after another in this process, as a single worker would run them."""
+    global _report
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(threads_per_job(1))
+    _report = on_event if on_event is not None else (lambda event: None)
+    results = []
+    try:
+        with sigterm_stops():
+            for job in jobs:
+                results.append(fn(job))
+                if on_done is not None:
+                    on_done(job, results[-1])
+    finally:
+        _report = None
+        torch.set_num_threads(threads)
+    return results
