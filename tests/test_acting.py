@@ -46,10 +46,6 @@ def test_random_moves_stand_only_where_no_move_is_allowed() -> None:
 
 
 def test_timeout_charge_stores_a_time_out_as_terminal_with_the_bound_as_its_cost() -> None:
-    import torch
-
-    from hrcd.learn.acting import collect
-
     cfg = TrainConfig(episodes=8, num_envs=4)
     tr = Trainer(SMALL, cfg, TrainSetup(10.0, 0.99, 3))  # 3 steps: every episode times out
     got = {}

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -179,3 +180,50 @@ def test_a_team_s_budget_grows_by_half_per_agent_and_its_plans_are_sampled() -> 
     assert run_config(tasks=9, agents=2).plan_samples == 1
     assert run_config(overrides={"plan_samples": 1}, tasks=9, agents=3).plan_samples == 1
     assert run_config("demonstrations", tasks=9, agents=3).plan_samples == 64
+
+
+def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line(
+    tmp_path: Path, paper_path: Path
+) -> None:
+    """``--recipe demonstrations`` puts the recipe table's fields in the run's config, an
+    explicit ``--set`` wins over the recipe, and the run says it learns from
+    demonstrations. A plan it cannot walk, a recipe it does not know, a recipe for a
+    fine-tuning run, a setting out of range and settings for a resumed run are one-line
+    refusals."""
+    from helpers.command import hrcd
+    from hrcd.recipes import RECIPES
+
+    run = tmp_path / "run"
+    args = ("train", str(paper_path), "--episodes", "16", "--out", str(run))
+    r = hrcd(
+        *args, "--recipe", "demonstrations", "--set", "demonstrations=4",
+        "--set", "epsilon_start=0.2",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    said = " ".join(r.stdout.split())
+    assert "learns from demonstrations, not pure RL: 4 copies of the solver's plan" in said
+    assert "(29 steps)" in said
+    assert "rewards × 100 / J* in the replay" in said and "ε 0.2 → 0.05" in said
+    config = json.loads((run / "config.json").read_text())
+    wanted = dict(RECIPES["demonstrations"]) | {"demonstrations": 4, "epsilon_start": 0.2}
+    assert {key: config[key] for key in wanted} == wanted
+    assert wanted["demonstration_margin"] > 0 and wanted["reward_scale"] == 100.0
+    bad = tmp_path / "bad"
+    r = hrcd(*args[:-1], str(bad), "--set", "demonstrations=4", "--set", "episode_limit=10")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "do not finish in the grid world within 10 steps" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert sorted(f.name for f in bad.iterdir()) == [".lock"]  # nothing else written
+    for extra, says in (
+        (
+            ("--recipe", "fast"),
+            "no recipe 'fast': expected one of pure-rl, thorough, large, demonstrations",
+        ),
+        (("--recipe", "demonstrations", "--init", "generalist"), "from random weights"),
+        (("--set", "plan_samples=0"), "plan_samples must be an integer from 1 to 4,096, got 0"),
+    ):
+        r = hrcd("train", str(paper_path), "--out", str(tmp_path / "refused"), *extra)
+        assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "refused").exists()
+    r = hrcd("train", "--resume", str(run), "--set", "lr=0.01")
+    assert r.returncode == 2 and "give no --set or --recipe" in r.stderr

@@ -359,16 +359,7 @@ def test_a_second_writer_fails_at_once_with_the_owners_pid(tmp_path: Path) -> No
     first = _start("train", str(PAPER), "--out", str(out), "--seconds", "60", log=tmp_path / "log")
     try:
         _wait_for(lambda: (out / ".lock").exists() and (out / ".lock").read_text().strip())
-        second = subprocess.run(
-            [sys.executable, "-m", "hrcd.cli", "train", str(PAPER), "--out", str(out)],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            check=False,
-        )
-        assert second.returncode == 2
-        assert f"in use by process {first.pid}" in second.stderr
-        assert second.stderr.count("\n") == 1
+        refused(hrcd("train", str(PAPER), "--out", str(out)), f"in use by process {first.pid}")
     finally:
         first.kill()
         first.wait()

@@ -13,7 +13,6 @@ import json
 import os
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ import pytest
 import yaml
 
 from helpers.procs import descendants, title
+from helpers.stations import free_port
 from hrcd.learn.sweep_spec import load_sweep
 from hrcd.runs.sweep import SweepError
 
@@ -168,12 +168,6 @@ class Cluster:
     logs: Path
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _start_node(args: list[str], log: Path) -> subprocess.Popen[bytes]:
     """``ray start ... --block`` in a session of its own (the node's processes with it)."""
     proc = subprocess.Popen(
@@ -218,12 +212,12 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
     token.write_text(secrets.token_hex(32))
     with pytest.MonkeyPatch.context() as env:
         env.setenv("RAY_AUTH_TOKEN_PATH", str(token))
-        port = _free_port()
+        port = free_port()
         head = _start_node(
             [
                 "--head",
                 f"--port={port}",
-                f"--ray-client-server-port={_free_port()}",
+                f"--ray-client-server-port={free_port()}",
                 "--num-cpus=1",
                 "--include-dashboard=false",
             ],

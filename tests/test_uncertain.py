@@ -6,13 +6,13 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import subprocess
-import sys
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from helpers.command import hrcd as cli
 from hrcd import generate, load_product, solve
 from hrcd.generate import with_team
 from hrcd.product import Product
@@ -30,12 +30,6 @@ from hrcd.uncertain.strategies import (
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
-
-
-def _hrcd(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "hrcd", *args], capture_output=True, text=True, timeout=300
-    )
 
 
 def _small(seed: int, n: int | None = None) -> Product:
@@ -159,18 +153,16 @@ def test_a_large_product_gets_a_labelled_a_priori_plan() -> None:
 
 
 def test_solve_expected_json_on_the_paper_module() -> None:
-    out = _hrcd("solve", str(PAPER), "--expected", "--json", "--fail-scale", "4")
+    out = cli("solve", str(PAPER), "--expected", "--json", "--fail-scale", "4")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert data["method"] == "dp" and data["fail_scale"] == 4.0
     assert data["deterministic_objective"] == pytest.approx(155.2)
     assert data["expected_objective"] > data["deterministic_objective"]
     assert data["first_decisions"] == {"human": "remove_upper_cover", "robot": None}
-    zero = json.loads(
-        _hrcd("solve", str(PAPER), "--expected", "--json", "--fail-scale", "0").stdout
-    )
+    zero = json.loads(cli("solve", str(PAPER), "--expected", "--json", "--fail-scale", "0").stdout)
     assert zero["expected_objective"] == pytest.approx(155.2, abs=1e-9)
-    text = _hrcd("solve", str(PAPER))
+    text = cli("solve", str(PAPER))
     assert "assumes nothing fails" in text.stdout and "--expected" in text.stdout
 
 
@@ -180,7 +172,7 @@ def test_bad_fail_scale_is_one_line(value: str, tmp_path: Path) -> None:
         ["solve", str(PAPER), "--expected"],
         ["simulate", str(PAPER), "--out", str(tmp_path / "s")],
     ):
-        out = _hrcd(*cmd, f"--fail-scale={value}")
+        out = cli(*cmd, f"--fail-scale={value}")
         assert out.returncode == 2, out
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
         assert "fail-scale" in out.stderr
@@ -188,7 +180,7 @@ def test_bad_fail_scale_is_one_line(value: str, tmp_path: Path) -> None:
 
 
 def test_simulate_cli_json_and_files(tmp_path: Path) -> None:
-    out = _hrcd(
+    out = cli(
         "simulate",
         str(PAPER),
         "--episodes",
@@ -213,10 +205,10 @@ def test_simulate_cli_json_and_files(tmp_path: Path) -> None:
             "takeover_share",
             "finished_share",
         }
-    bad = _hrcd("simulate", str(PAPER), "--strategies", "static,nonsense")
+    bad = cli("simulate", str(PAPER), "--strategies", "static,nonsense")
     assert bad.returncode == 2 and "nonsense" in bad.stderr and bad.stderr.count("\n") == 1
     sim = tmp_path / "sim"
-    ok = _hrcd(
+    ok = cli(
         "simulate",
         str(PAPER),
         "--episodes",
@@ -280,7 +272,7 @@ def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
         __import__("yaml").safe_dump(generate(3, "layered", 7, fail_prob=0.2).to_dict())
     )
     run = tmp_path / "run"
-    out = _hrcd(
+    out = cli(
         "train",
         str(product),
         "--fail-scale",
@@ -305,10 +297,10 @@ def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
         if b.robot is not None:
             assert a.robot is not None
             assert a.robot.fail_prob == pytest.approx(min(0.99, 2 * b.robot.fail_prob))
-    bad = _hrcd("train", str(product), "--set", "lr=fast", "--out", str(tmp_path / "x"))
+    bad = cli("train", str(product), "--set", "lr=fast", "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "lr must be a number in (0, 1]" in bad.stderr
     assert not (tmp_path / "x").exists()
-    sim = _hrcd(
+    sim = cli(
         "simulate",
         str(run / "product.yaml"),
         "--strategies",
@@ -330,11 +322,11 @@ def test_train_with_failures_and_simulate_the_run(tmp_path: Path) -> None:
         # the same episodes without walking: never dearer, never below the lower bound
         assert data["run (retimed)"]["mean"] <= data["run"]["mean"] + 1e-9
         assert data["clairvoyant"]["mean"] <= data["run (retimed)"]["mean"] + 1e-9
-    report = _hrcd("report", str(tmp_path / "sim"))
+    report = cli("report", str(tmp_path / "sim"))
     assert report.returncode == 0, report.stderr
     html = (tmp_path / "sim" / "report.html").read_text()
     assert "Under uncertainty" in html and "run (retimed)" in html and "data:image/png" in html
-    other = _hrcd("simulate", str(PAPER), "--strategies", str(run), "--episodes", "10")
+    other = cli("simulate", str(PAPER), "--strategies", str(run), "--episodes", "10")
     assert other.returncode == 2 and "not on this product" in other.stderr
 
 
@@ -359,6 +351,17 @@ def test_clairvoyant_by_cp_sat_agrees_with_the_dp() -> None:
     assert checked == 80 and failed >= 30
 
 
+@pytest.fixture(scope="module")
+def simulation(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A simulation directory with a failure sweep, for the tests that damage a copy."""
+    sim = tmp_path_factory.mktemp("simulation") / "sim"
+    ok = cli(
+        "simulate", str(PAPER), "--episodes", "100", "--sweep-fail-scale", "0,1", "--out", str(sim)
+    )
+    assert ok.returncode == 0, ok.stderr
+    return sim
+
+
 @pytest.mark.parametrize(
     ("name", "text", "needle"),
     [
@@ -373,15 +376,12 @@ def test_clairvoyant_by_cp_sat_agrees_with_the_dp() -> None:
     ],
 )
 def test_a_damaged_simulation_directory_is_one_line(
-    tmp_path: Path, name: str, text: str, needle: str
+    simulation: Path, tmp_path: Path, name: str, text: str, needle: str
 ) -> None:
     sim = tmp_path / "sim"
-    ok = _hrcd(
-        "simulate", str(PAPER), "--episodes", "100", "--sweep-fail-scale", "0,1", "--out", str(sim)
-    )
-    assert ok.returncode == 0, ok.stderr
+    shutil.copytree(simulation, sim)
     (sim / name).write_text(text)
-    r = _hrcd("report", str(sim))
+    r = cli("report", str(sim))
     assert r.returncode == 2 and needle in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1 and not (sim / "report.html").exists()
 
@@ -395,7 +395,6 @@ def test_the_library_trains_with_a_failure_scale_as_the_command_line(tmp_path: P
     import yaml
 
     import hrcd
-    from helpers.command import hrcd as cli
 
     product = generate(4, "layered", 2, fail_prob=0.1)
     path = tmp_path / "p.yaml"
