@@ -1,9 +1,14 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    from helpers.ray_cluster import Cluster
 
 # Two xdist workers on two cores: one thread each for torch (and MKL) here and in every
 # process a test starts. With more threads than cores, OpenMP's waiting threads spin
@@ -64,3 +69,14 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = tmp / "run"
     run_training(load_product(product), product, run, episodes=32, num_envs=8, eval_interval=8)
     return run
+
+
+@pytest.fixture(scope="session")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    """One two-node Ray cluster for the tests of the ``ray-cluster`` xdist group, which run
+    on one worker in collection order: tests/test_sweep.py's node-kill test comes last, since
+    it takes the worker node away."""
+    from helpers.ray_cluster import two_node_cluster
+
+    with two_node_cluster(tmp_path_factory.mktemp("ray-cluster")) as running:
+        yield running

@@ -1,4 +1,4 @@
-"""hrcd compare on a real local Ray (the ``ray`` extra): the same runs as the process pool."""
+"""hrcd compare on a real Ray cluster (the ``ray`` extra): the same runs as the process pool."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from helpers.ray_cluster import Cluster
 from hrcd import generate
 
 
@@ -20,9 +21,11 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 @pytest.mark.slow
-def test_compare_on_ray_gives_a_lone_run_s_rows(tmp_path: Path) -> None:
-    """The same rows as a run trained alone with a compare job's torch threads, which
-    tests/test_report.py proves the process pool gives too."""
+@pytest.mark.xdist_group("ray-cluster")
+def test_compare_on_a_ray_cluster_gives_a_lone_run_s_rows(cluster: Cluster, tmp_path: Path) -> None:
+    """On the two-node cluster (``--address``): the same rows as a run trained alone with a
+    compare job's torch threads, which tests/test_report.py proves the process pool gives
+    too. (A Ray started by the command itself: tests/test_sweep.py's SIGTERM test.)"""
     import torch
 
     from hrcd import load_product
@@ -35,7 +38,7 @@ def test_compare_on_ray_gives_a_lone_run_s_rows(tmp_path: Path) -> None:
         [
             sys.executable, "-m", "hrcd", "compare", str(product), "--algos", "qmix",
             "--seeds", "2", "--episodes", "48", "--jobs", "2", "--engine", "ray",
-            "--out", str(tmp_path / "ray"),
+            "--address", cluster.address, "--out", str(tmp_path / "ray"),
         ],
         capture_output=True,
         text=True,

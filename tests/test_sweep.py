@@ -1,9 +1,8 @@
 """hrcd sweep on Ray Tune: the sweep file, and real Ray clusters started here (no mocks).
 
-The cluster tests share one two-node cluster on 127.0.0.1 (``ray start --head`` and a second
-``ray start --address``, each in its own session so the fixture can kill it), and run in one
-xdist group, in file order: the node-kill test comes last because it takes the worker node
-away.
+The cluster tests share one two-node cluster on 127.0.0.1 (tests/helpers/ray_cluster.py,
+the ``cluster`` fixture) and run in one xdist group, in file order: the node-kill test comes
+last because it takes the worker node away.
 """
 
 from __future__ import annotations
@@ -11,34 +10,19 @@ from __future__ import annotations
 import csv
 import json
 import os
-import secrets
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 import yaml
 
 from helpers.procs import descendants, title
-from helpers.stations import free_port
+from helpers.ray_cluster import Cluster, kill
 from hrcd.learn.sweep_spec import load_sweep
 from hrcd.runs.sweep import SweepError
-
-RAY = Path(sys.executable).parent / "ray"
-NODE_ENV = {
-    # Ray starts workers at nice 15: beside the other xdist worker's training the trials
-    # would get almost no CPU (hrcd's own local Ray starts them at 0)
-    "RAY_worker_niceness": "0",
-    # a dead node is noticed in about 2 s, not 30
-    "RAY_health_check_initial_delay_ms": "0",
-    "RAY_health_check_period_ms": "500",
-    "RAY_health_check_timeout_ms": "500",
-    "RAY_health_check_failure_threshold": "3",
-}
 
 
 def _write(path: Path, data: object) -> Path:
@@ -158,82 +142,6 @@ def test_resume_needs_a_sweep_directory(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- a real cluster
-
-
-@dataclass
-class Cluster:
-    address: str
-    head: subprocess.Popen[bytes]
-    worker: subprocess.Popen[bytes]
-    logs: Path
-
-
-def _start_node(args: list[str], log: Path) -> subprocess.Popen[bytes]:
-    """``ray start ... --block`` in a session of its own (the node's processes with it)."""
-    proc = subprocess.Popen(
-        [
-            str(RAY),
-            "start",
-            "--block",
-            "--node-ip-address=127.0.0.1",
-            "--disable-usage-stats",
-            *args,
-        ],
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-        env={**os.environ, **NODE_ENV},
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + 60
-    while b"Ray runtime started" not in log.read_bytes():
-        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
-        time.sleep(0.2)
-    return proc
-
-
-def _kill(proc: subprocess.Popen[bytes], sig: int = signal.SIGKILL) -> None:
-    try:
-        os.killpg(proc.pid, sig)
-    except ProcessLookupError:
-        return
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
-    logs = tmp_path_factory.mktemp("ray-cluster")
-    # Ray ≥ 2.52 starts a node only with a token (its default is token authentication): the
-    # cluster's own, in a file every node and every driver started here reads
-    token = logs / "auth_token"
-    token.write_text(secrets.token_hex(32))
-    with pytest.MonkeyPatch.context() as env:
-        env.setenv("RAY_AUTH_TOKEN_PATH", str(token))
-        port = free_port()
-        head = _start_node(
-            [
-                "--head",
-                f"--port={port}",
-                f"--ray-client-server-port={free_port()}",
-                "--num-cpus=1",
-                "--include-dashboard=false",
-            ],
-            logs / "head.log",
-        )
-        address = f"127.0.0.1:{port}"
-        try:
-            worker = _start_node([f"--address={address}", "--num-cpus=1"], logs / "worker.log")
-        except BaseException:
-            _kill(head)
-            raise
-        try:
-            yield Cluster(address, head, worker, logs)
-        finally:
-            _kill(worker)
-            _kill(head)
 
 
 def _hrcd_sweep(*args: str) -> subprocess.Popen[str]:
@@ -394,7 +302,7 @@ def test_a_killed_worker_node_s_trials_are_retried_on_the_head(
     driver = _hrcd_sweep(str(sweep), "--out", str(out), "--address", cluster.address)
     runs = out / "runs"
     _wait(lambda: len(list(runs.glob("*/metrics.csv"))) >= 2, "a trial on each node reports")
-    _kill(cluster.worker)
+    kill(cluster.worker)
     stdout, stderr = _finish(driver)
     outcomes = _outcomes(out)
     assert len(outcomes) == 2 and {o["status"] for o in outcomes.values()} == {"finished"}
