@@ -76,7 +76,8 @@ def run_parallel(
     on_event: Callable[[Any], None] | None = None,
     on_done: Callable[[J, R], None] | None = None,
 ) -> list[R]:
-    """``[fn(job) for job in jobs]``, ``n_jobs`` at a time in worker processes.
+    """``[fn(job) for job in jobs]``, ``n_jobs`` at a time in worker processes (one at a
+    time: in this process).
 
     ``fn`` must be a module-level function (it is sent to the workers by reference). The
     results come back in job order; the first job to fail stops all and raises its error.
