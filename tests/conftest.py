@@ -21,12 +21,12 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
-def pytest_sessionstart(session: pytest.Session) -> None:
+def pytest_configure(config: pytest.Config) -> None:
     """Fill numba's on-disk cache of the grid world's kernels once, before the xdist workers
     start: on a fresh clone every process that steps the compiled env before the cache
-    exists compiles the kernels itself (about 14 s of CPU each), and the suite's first
+    exists compiles the kernels itself (many seconds of CPU each), and the suite's first
     minute starts many such processes at once."""
-    if hasattr(session.config, "workerinput"):  # an xdist worker: the controller did it
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
         return
     from hrcd.env.compiled import available
 
