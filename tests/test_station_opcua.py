@@ -21,6 +21,7 @@ from hrcd.station.opcua_client import open_client
 from hrcd.station.sim import SimError, run_sim
 
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
+AGENTS = ("human", "robot")  # the pair's, in its order
 
 pytestmark = pytest.mark.xdist_group("station")
 
@@ -163,7 +164,7 @@ def _follow_one(station: Station, client: Any, ns: int, via_opcua: bool) -> bool
     state = station.state()
     if state["finished"]:
         return False
-    for who in ("human", "robot"):
+    for who in AGENTS:
         nxt = station.http.get("/api/next", params={"agent": who}).json()
         if nxt["action"] == "start":
             body = {"agent": who, "task": nxt["task"], "event": "start", "time": state["time"]}
@@ -204,6 +205,22 @@ def test_http_and_opcua_interleaved_then_kill_9_and_restart(station: Station) ->
     assert client.get_namespace_index(NAMESPACE) == ns
     assert address_space(client, ns) == before
     assert (station.db.parent / "s.db.opcua.der").read_bytes() == certificate
+    # a refusal's reason stays in its object until that object's next accepted call
+    station_why = client.get_node(node_id("Station/LastError", ns))
+    with pytest.raises(ua.UaStatusCodeError):  # the pack is not finished
+        client.get_node(node_id("Station", ns)).call_method(node_id("Station/NextPack", ns), "", "")
+    whys = [client.get_node(node_id(f"Station/Agents/{a}/LastError", ns)) for a in AGENTS]
+    for agent in AGENTS:
+        with pytest.raises(ua.UaStatusCodeError):
+            client.get_node(node_id(f"Station/Agents/{agent}", ns)).call_method(
+                node_id(f"Station/Agents/{agent}/Done", ns),
+                "no_such_task",
+                ua.Variant(-1, ua.VariantType.Int32),
+            )
+    assert all(why.read_value() for why in whys)
+    assert _follow_one(station, client, ns, via_opcua=True)  # one agent's call, accepted
+    assert sorted(bool(why.read_value()) for why in whys) == [False, True]
+    assert "not finished" in station_why.read_value()
     while _follow_one(station, client, ns, via_opcua=True):
         pass
     assert json.loads(client.get_node(node_id("Station/State", ns)).read_value())["finished"]

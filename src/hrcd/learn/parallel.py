@@ -125,7 +125,7 @@ def _run_here(
 
     threads = torch.get_num_threads()
     torch.set_num_threads(threads_per_job(1))
-    _report = on_event if on_event is not None else (lambda event: None)
+    _report = on_event  # report_event drops events where there is no on_event
     results = []
     try:
         with sigterm_stops():

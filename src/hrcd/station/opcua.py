@@ -11,7 +11,8 @@ Time)``, ``Done(Task, Time)``, ``Fail(Task, Screw, Time)`` and ``Blocked(Task, T
 ``Time`` -1 means the station's clock; ``Screw`` -1 a task without screws; an empty
 ``Serial`` or ``Note`` means none. A method answers the pack's new ``Version``; an event
 the state refuses is ``BadInvalidState`` (an argument out of range ``BadInvalidArgument``)
-with the reason in the agent's (or the station's) ``LastError``, and nothing changes.
+with the reason in the agent's (or the station's) ``LastError``, and nothing changes; that
+object's next accepted call empties it.
 
 An agent's ``JobState`` uses the job-order states of ISA-95 job control (OPC 10031-4) for
 its current job — the task it is doing, else its next planned one: ``Running`` while it
@@ -350,6 +351,8 @@ class _Station:
             except _RefusedError as exc:
                 await self.space.write({prefix + "LastError": str(exc)})
                 return ua.StatusCode(exc.code)  # asyncua answers a raised one as unexpected
+            # only this object's: another client's refusal elsewhere still says why
+            await self.space.write({prefix + "LastError": ""})
             return [ua.Variant(version, _I)]
 
         await parent.add_method(
@@ -401,7 +404,6 @@ class _Station:
         except Conflict as exc:
             raise _RefusedError(ua.StatusCodes.BadInvalidState, str(exc)) from None
         await self._refresh()
-        await self.space.write({"LastError": ""})
         return int(state["version"])
 
     async def _refresh(self) -> None:
