@@ -91,7 +91,7 @@ def main() -> None:
                     costs[name].append(walked.cost / best.objective - 1)
                     if args.each:
                         print(
-                            f"      {product.name}: J* {best.objective:g}, {name} walked: "
+                            f"      {product.name}: J* {best.objective:g}, {name}: "
                             f"J {j:g}, episode cost {walked.cost:g}"
                         )
             cells = " | ".join(_cells(gaps[k], costs[k], args.products) for k in walks)
