@@ -38,6 +38,7 @@ WALKS: dict[str, Callable[[Product, Plan], Walk]] = {
     "demonstration": demonstration_walk,
 }
 OPTIMUM = "env optimum"
+TITLES = {"optimal plan": "the optimal plan walked", "demonstration": "the demonstration"}
 
 
 def _env_best(expansions: int) -> Callable[[Product, Plan], Walk]:
@@ -71,7 +72,7 @@ def main() -> None:
     if args.optimum:
         walks[OPTIMUM] = _env_best(args.expansions)
     head = f"{'walked':>7} {'at J*':>6} {'gap med':>8} {'worst':>7} {'cost med':>9}"
-    titles = ["the optimal plan walked", "the demonstration", OPTIMUM][: len(walks)]
+    titles = [TITLES.get(name, name) for name in walks]
     print(f"{'':14} " + " | ".join(f"{t:<41}" for t in titles).rstrip())
     print(f"{'tasks':>5} {'mode':<8} " + " | ".join([head] * len(walks)))
     for n in (int(x) for x in args.sizes.split(",")):
