@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from hrcd import generate, load_product
+from hrcd.generate import series
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
@@ -92,11 +93,6 @@ def _key(job: Job) -> str:
     return json.dumps([source, seed, sorted(overrides.items())])
 
 
-def _size(i: int, lo: int, hi: int, products: int) -> int:
-    """Product i's task count: spread over the range, as benchmarks/generated.py does."""
-    return lo + round(i * (hi - lo) / max(1, products - 1))
-
-
 def _variant(text: str) -> tuple[str, dict[str, Any]]:
     name, _, settings = text.partition("=")
     if not name:
@@ -148,10 +144,7 @@ def main() -> None:
     if args.product is not None:
         sources = [str(args.product)]
     else:
-        sources = [
-            f"generated:{_size(i, lo, hi, args.products)}:{('layered', 'dag')[i % 2]}:{i}"
-            for i in range(args.products)
-        ]
+        sources = [f"generated:{n}:{m}:{k}" for n, m, k in series(args.products, lo, hi)]
     seeds = range(args.seed, args.seed + args.seeds)
     plan: dict[str, list[Job]] = {
         name: [(src, s, args.seconds, common | own) for src in sources for s in seeds]

@@ -34,7 +34,7 @@ import statistics
 from typing import Any
 
 from hrcd import env_optimum, generate
-from hrcd.generate import with_team
+from hrcd.generate import series, with_team
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
@@ -98,12 +98,10 @@ def main() -> None:
         pairs = [c.split("+") for c in args.teams.split(",")]
         teams = [(int(h), int(r)) for h, r in pairs]
     jobs: list[Job] = []
-    for i in range(args.products):
-        n = lo + round(i * (hi - lo) / max(1, args.products - 1))
-        mode = ("layered", "dag")[i % 2]
+    for i, (n, mode, pseed) in enumerate(series(args.products, lo, hi)):
         team = teams[i % len(teams)]
         for seed in range(args.seed, args.seed + args.seeds):
-            jobs.append((n, mode, i, team, args.algo, seed, args.seconds, init, overrides))
+            jobs.append((n, mode, pseed, team, args.algo, seed, args.seconds, init, overrides))
     seeds = f"{args.seed}" if args.seeds == 1 else f"{args.seed}–{args.seed + args.seeds - 1}"
     print(
         f"{args.algo}, training seeds {seeds}, {args.seconds:g} s per run, overrides "

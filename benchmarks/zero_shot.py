@@ -43,7 +43,7 @@ import torch
 
 from hrcd import generate, load_product
 from hrcd.cli.app import PLAN_SAMPLES
-from hrcd.generate import with_drawn_team
+from hrcd.generate import series, with_drawn_team
 from hrcd.learn.policy import Policy, load_policy_file, policy_path
 from hrcd.product import Product
 from hrcd.runs import RunError
@@ -140,16 +140,8 @@ def main() -> None:
     lo, hi = (int(x) for x in args.tasks.split("-"))
     k0 = args.first_seed
     generated = [
-        teamed(
-            generate(
-                lo + round(i * (hi - lo) / max(1, args.products - 1)),
-                ("layered", "dag")[i % 2],
-                k0 + i,
-            ),
-            teams[i % len(teams)],
-            k0 + i,
-        )
-        for i in range(args.products)
+        teamed(generate(n, mode, seed), teams[i % len(teams)], seed)
+        for i, (n, mode, seed) in enumerate(series(args.products, lo, hi, k0))
     ]
     name = f"generated ({args.products} products, {args.tasks} tasks, seeds from {k0})"
     _set(policy, name, generated, args.samples)

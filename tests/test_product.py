@@ -331,3 +331,16 @@ def test_fail_scale_multiplies_and_caps() -> None:
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ProductError, match="failure scale must be a finite number"):
             scale_failures(p, bad)
+
+
+def test_the_benchmarks_generated_series_spreads_sizes_and_alternates_modes() -> None:
+    """The benchmarks' generated set: both ends of the task range, an even spread between,
+    layered first, one seed per product from the first one."""
+    from hrcd.generate import series
+
+    ten = series(10, 8, 12)
+    assert [n for n, _, _ in ten] == [8, 8, 9, 9, 10, 10, 11, 11, 12, 12]
+    assert [m for _, m, _ in ten] == ["layered", "dag"] * 5
+    assert [k for _, _, k in ten] == list(range(10))
+    assert series(3, 8, 12, first_seed=5) == [(8, "layered", 5), (10, "dag", 6), (12, "layered", 7)]
+    assert series(1, 20, 20) == [(20, "layered", 0)]

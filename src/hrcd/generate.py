@@ -13,7 +13,16 @@ import numpy as np
 
 from hrcd.product import Product, parse_product
 
-__all__ = ["MAX_TEAM", "PAIR", "TOOLS", "composition", "generate", "with_drawn_team", "with_team"]
+__all__ = [
+    "MAX_TEAM",
+    "PAIR",
+    "TOOLS",
+    "composition",
+    "generate",
+    "series",
+    "with_drawn_team",
+    "with_team",
+]
 
 PAIR = (0, 0)
 """The paper's human and robot as a composition (``pair``): no team, tools or zones."""
@@ -86,6 +95,21 @@ def generate(
         "tasks": tasks,
     }
     return parse_product(data, source=name)
+
+
+def series(
+    count: int, smallest: int, largest: int, first_seed: int = 0
+) -> list[tuple[int, Literal["layered", "dag"], int]]:
+    """The ``(n_tasks, mode, seed)`` of ``count`` products for :func:`generate`, the
+    benchmarks' set of generated products: task counts spread evenly from ``smallest`` to
+    ``largest`` (both ends included), the modes alternating from layered, seeds from
+    ``first_seed``."""
+    modes: tuple[Literal["layered", "dag"], ...] = ("layered", "dag")
+    gaps = max(1, count - 1)
+    return [
+        (smallest + round(i * (largest - smallest) / gaps), modes[i % 2], first_seed + i)
+        for i in range(count)
+    ]
 
 
 TOOLS = ("nutrunner", "gripper", "vacuum")
