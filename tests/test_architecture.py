@@ -108,6 +108,19 @@ def test_the_facade_loads_the_env_and_learner_on_first_use() -> None:
     assert _python(code).split() == ["False", "True", "False", "True"]
 
 
+def test_train_refuses_an_unknown_algorithm_before_loading_torch() -> None:
+    """The command line checks ``--algo`` against the torch-free list of algorithms first:
+    a typo is refused in the time it takes to start Python, not to load the learner."""
+    code = (
+        "import sys, atexit; atexit.register(lambda: print('torch' in sys.modules)); "
+        "sys.argv = ['hrcd', 'train', 'no-such.yaml', '--algo', 'ppo']; "
+        "from hrcd.cli import main; main()"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 2 and "--algo: expected one of qmix" in r.stderr
+    assert r.stdout.strip() == "False"
+
+
 SPIN_PROBE = """
 import os, sys
 seen = []

@@ -96,8 +96,6 @@ def train(
     ] = None,
 ) -> None:
     """Train in the grid world; DIR gets config, metrics.csv, checkpoint, plan.json, curve.png."""
-    from hrcd.learn.training import resume_training, run_training
-
     if products is not None:
         if product is not None or resume is not None or init is not None:
             raise UserError("--products trains on many products: give no PRODUCT, --resume, --init")
@@ -115,6 +113,8 @@ def train(
 
             _print_many(resume_generalist(resume, console=console), resume)
             return
+        from hrcd.learn.training import resume_training
+
         result = resume_training(resume, console=console)
         p = load_product(resume / "product.yaml")
         if result.plan is not None:
@@ -134,7 +134,7 @@ def train(
             raise UserError("--device cuda: no CUDA device is available here")
     from hrcd.learn.config import parse_overrides
     from hrcd.learn.policy import load_policy_file, policy_path
-    from hrcd.learn.training import failure_product, run_config
+    from hrcd.learn.training import failure_product, run_config, run_training
 
     try:
         overrides = parse_overrides(settings or [])
