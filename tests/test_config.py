@@ -126,10 +126,13 @@ def test_the_budget_factor_grows_the_default_budget_and_epsilon_not_the_evaluati
 
 def test_the_large_recipe_doubles_the_step_limit_and_charges_a_time_out() -> None:
     from hrcd.learn import with_recipe
+    from hrcd.learn.config import run_budget
     from hrcd.learn.setup import describe_setup, grid_walk
 
     large = with_recipe(TrainConfig(), "large", {})
-    assert (large.budget_factor, large.plan_samples) == (1.5, 16)
+    assert (large.budget_factor, large.plan_samples) == (2.0, 16)
+    budget = run_budget(large, 20)  # twice a 20-task product's usual budget and ε schedule
+    assert (budget["episodes"], budget["epsilon_anneal_episodes"]) == (16000, 8000)
     assert large.timeout_charge and large.shaping_walk == 1.0
     setup, plan = solve_setup(SMALL, large)
     usual, _ = solve_setup(SMALL, TrainConfig())

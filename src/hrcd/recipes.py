@@ -23,15 +23,17 @@ RECIPES: Mapping[str, Mapping[str, Any]] = MappingProxyType(
         # plan the best of 16 rollouts (the greedy one and 15 sampled: hrcd train says so).
         # Measured on generated 8–12-task products (docs/learning.md).
         "thorough": MappingProxyType({"budget_factor": 1.5, "plan_samples": 16}),
-        # Pure RL for products of about 20 tasks: thorough's budget and plans, and a step
-        # limit of 5 optimal makespans instead of 2.5, since at the default limit random
-        # exploration almost never finishes an episode on a 20-task DAG product and the
-        # agents never see what finishing is worth; with it a charged time-out and a walk
-        # term, so that an episode cut off pays for the work it left. Measured on generated
-        # 20-task products (docs/learning.md).
+        # Pure RL for products of about 20 tasks: a step limit of 5 optimal makespans
+        # instead of 2.5, since at the default limit random exploration almost never
+        # finishes an episode on a 20-task DAG product and the agents never see what
+        # finishing is worth; with it a charged time-out and a walk term, so that an episode
+        # cut off pays for the work it left; twice the usual episodes and ε schedule, since
+        # with thorough's 1.5 three of five DAG products kept a plan 4-8 % above J* with
+        # every seed; thorough's 16 rollouts. Measured on generated 20-task products
+        # (docs/learning.md).
         "large": MappingProxyType(
             {
-                "budget_factor": 1.5,
+                "budget_factor": 2.0,
                 "plan_samples": 16,
                 "episode_limit_makespans": 5.0,
                 "timeout_charge": True,
