@@ -108,16 +108,23 @@ def test_the_facade_loads_the_env_and_learner_on_first_use() -> None:
     assert _python(code).split() == ["False", "True", "False", "True"]
 
 
-def test_train_refuses_an_unknown_algorithm_before_loading_torch() -> None:
-    """The command line checks ``--algo`` against the torch-free list of algorithms first:
-    a typo is refused in the time it takes to start Python, not to load the learner."""
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["train", "no-such.yaml", "--algo", "ppo"], "--algo: expected one of qmix"),
+        (["plan", "no-such-run"], "no-such-run: no checkpoint.pt"),
+    ],
+)
+def test_a_mistyped_command_is_refused_before_torch_loads(args: list[str], says: str) -> None:
+    """The command line checks ``--algo`` against the torch-free list of algorithms, and a
+    run directory for its checkpoint, first: a typo is refused in the time it takes to
+    start Python, not to load the learner."""
     code = (
         "import sys, atexit; atexit.register(lambda: print('torch' in sys.modules)); "
-        "sys.argv = ['hrcd', 'train', 'no-such.yaml', '--algo', 'ppo']; "
-        "from hrcd.cli import main; main()"
+        f"sys.argv = ['hrcd', *{args!r}]; from hrcd.cli import main; main()"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert r.returncode == 2 and "--algo: expected one of qmix" in r.stderr
+    assert r.returncode == 2 and says in r.stderr
     assert r.stdout.strip() == "False"
 
 

@@ -32,7 +32,7 @@ from hrcd.limits import (
 from hrcd.product import ProductError, load_product
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.text import print_plan
-from hrcd.runs import RunError
+from hrcd.runs import RunDir, RunError
 
 if TYPE_CHECKING:
     from hrcd.learn.generalist import GeneralistTrainer
@@ -283,6 +283,9 @@ def plan(
         return
     if run_dir is None:
         raise UserError("give a RUN_DIR (or --generalist --product FILE)")
+    run = RunDir(run_dir)
+    if not run.is_generalist():
+        run.require_checkpoint()  # a wrong directory is refused before torch loads
     from hrcd.learn.training import load_rollout, run_plan_samples
 
     other = load_product(product) if product is not None else None

@@ -32,8 +32,7 @@ from hrcd.learn.config import ARCHITECTURE, RETURN_DEFINITION, TrainConfig, obs_
 from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.product import Product
-from hrcd.runs import RunDir, RunError
-from hrcd.runs.rundir import POOL_FILE
+from hrcd.runs import RunError
 
 __all__ = [
     "FINE_TUNE_EPSILON",
@@ -44,7 +43,6 @@ __all__ = [
     "fine_tune_config",
     "generalist_path",
     "input_size",
-    "is_generalist_run",
     "load_policy_file",
     "load_weights",
     "save_policy",
@@ -216,8 +214,3 @@ def policy_path(name: Path | str) -> Path:
     if path.is_dir() and (path / POLICY_FILE).is_file():
         return path / POLICY_FILE
     return path
-
-
-def is_generalist_run(run: RunDir) -> bool:
-    """A run directory of ``hrcd train --products``: a pool of products, none its own."""
-    return (run.path / POOL_FILE).is_file() and not run.product_path.exists()

@@ -33,7 +33,6 @@ from hrcd.learn.policy import (
     POLICY_FILE,
     Policy,
     fine_tune_config,
-    is_generalist_run,
     load_policy_file,
     load_weights,
 )
@@ -270,9 +269,7 @@ def _train(
 # ------------------------------------------------------------------------ loading back
 def load_checkpoint(run: RunDir) -> dict[str, Any]:
     """The checkpoint's contents, loaded with ``weights_only`` (it never executes code)."""
-    path = run.checkpoint_path
-    if not path.exists():
-        raise RunError(f"{run.path}: no checkpoint.pt (not a training run directory)")
+    path = run.require_checkpoint()
     state = load_weights(path, "hrcd checkpoint")
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise RunError(f"{path}: not an hrcd checkpoint (no format: {CHECKPOINT_FORMAT})")
@@ -342,7 +339,7 @@ def load_rollout(
     from the best of that many rollouts (:func:`hrcd.learn.acting.greedy_rollout`).
     """
     run = RunDir(run_dir)
-    if is_generalist_run(run):
+    if run.is_generalist():
         if product is None:
             raise RunError(f"{run_dir}: a run on many products: give the one to plan (--product)")
         setup, rollout = load_policy_file(run.path / POLICY_FILE).plan(product, samples)

@@ -192,6 +192,18 @@ class RunDir:
         for name in self.OUTPUTS:
             (self.path / name).unlink(missing_ok=True)
 
+    def is_generalist(self) -> bool:
+        """Whether this is a run of ``hrcd train --products``: a pool of products, none its
+        own."""
+        return (self.path / POOL_FILE).is_file() and not self.product_path.exists()
+
+    def require_checkpoint(self) -> Path:
+        """The checkpoint's path; a ``RunError`` where there is none. Torch-free, so that
+        the command line refuses a wrong directory before loading the learner."""
+        if not self.checkpoint_path.exists():
+            raise RunError(f"{self.path}: no checkpoint.pt (not a training run directory)")
+        return self.checkpoint_path
+
     def has_run(self) -> bool:
         """Whether a run was trained here (finished or not)."""
         return any(
