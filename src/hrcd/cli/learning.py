@@ -108,7 +108,7 @@ def train(
     if resume is not None:
         if settings or recipe != DEFAULT_RECIPE:
             raise UserError("--resume continues a run as it was set up: give no --set or --recipe")
-        if (resume / "products.json").exists():  # a run on many products
+        if RunDir(resume).is_generalist():
             from hrcd.learn.training import resume_generalist
 
             _print_many(resume_generalist(resume, console=console), resume)
