@@ -42,9 +42,9 @@ from hrcd.generate import series
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
+from hrcd.planning.plan import at_optimum
+from hrcd.planning.plan import gap as relative_gap
 from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
-from hrcd.schedule import at_optimum
-from hrcd.schedule import gap as relative_gap
 
 Job = tuple[str, int, float, dict[str, Any]]
 """(the product: a file, or ``generated:N:MODE:SEED``; training seed; seconds; settings)"""

@@ -28,7 +28,7 @@ from hrcd.learn import TrainConfig, train
 from hrcd.learn.config import ARCHITECTURE, RETURN_DEFINITION, parse_overrides
 from hrcd.learn.parallel import run_parallel
 from hrcd.learn.policy import policy_path
-from hrcd.schedule import at_optimum
+from hrcd.planning.plan import at_optimum
 
 ROOT = Path(__file__).resolve().parents[1]
 

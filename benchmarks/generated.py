@@ -39,9 +39,9 @@ from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
 from hrcd.learn.policy import policy_path
+from hrcd.planning.plan import at_optimum
+from hrcd.planning.plan import gap as relative_gap
 from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
-from hrcd.schedule import at_optimum
-from hrcd.schedule import gap as relative_gap
 
 Job = tuple[int, str, int, tuple[int, int] | None, str, int, float, str | None, dict[str, Any]]
 

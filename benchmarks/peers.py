@@ -62,9 +62,9 @@ from hrcd.learn import TrainConfig, train
 from hrcd.learn.config import obs_options
 from hrcd.learn.parallel import run_parallel
 from hrcd.learn.training import solve_setup
+from hrcd.planning.plan import at_optimum
+from hrcd.planning.plan import gap as relative_gap
 from hrcd.product import Product
-from hrcd.schedule import at_optimum
-from hrcd.schedule import gap as relative_gap
 
 ROOT = Path(__file__).resolve().parents[1]
 PRODUCTS = "examples/ms372p5s_module.yaml,examples/ms372p5s_team.yaml"

@@ -30,9 +30,9 @@ from hrcd import generate
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.parallel import run_parallel
+from hrcd.planning.plan import at_optimum
+from hrcd.planning.solve import solve
 from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
-from hrcd.schedule import at_optimum
-from hrcd.solver import solve
 
 Job = tuple[int, str, int, int, int | None, float, dict[str, Any]]
 

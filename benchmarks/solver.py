@@ -15,7 +15,7 @@ import statistics
 import time
 
 from hrcd import generate, solve
-from hrcd.schedule import Plan
+from hrcd.planning.plan import Plan
 
 
 def main() -> None:

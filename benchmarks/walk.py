@@ -29,9 +29,9 @@ from collections.abc import Callable
 
 from hrcd import env_optimum, generate
 from hrcd.env.walk import Walk, WalkError, demonstration_walk, walk_plan
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import solve
 from hrcd.product import Product
-from hrcd.schedule import Plan
-from hrcd.solver import solve
 
 WALKS: dict[str, Callable[[Product, Plan], Walk]] = {
     "optimal plan": lambda product, best: walk_plan(product, best.agent_orders()),

@@ -22,8 +22,8 @@ With ``--teams``, every generated and sized product is given a team, the composi
 turn (``hrcd.generate.with_drawn_team`` seeded by the product's seed, as a training
 pool gives them), and the examples are the two team files; a policy whose agents
 cannot read a product's team (one trained with agent ids, on another team size) says so in
-its row. Every plan is checked again by the plan checker (``hrcd.schedule.make_plan``, or
-``make_team_plan`` for a team: precedence, who can do what, one task at a time per agent and
+its row. Every plan is checked again by the plan checker (``hrcd.planning.make_plan``, or
+``make_plan`` for a team: precedence, who can do what, one task at a time per agent and
 zone, the tool changes), independently of the grid world, and its J recomputed.
 
 Each row: J* and the two plans' gaps ("unfinished": no rollout reached the end within the
@@ -45,9 +45,9 @@ from hrcd import generate, load_product
 from hrcd.cli.app import PLAN_SAMPLES
 from hrcd.generate import series, with_drawn_team
 from hrcd.learn.policy import Policy, load_policy_file, policy_path
+from hrcd.planning.plan import Plan, gap, make_plan
 from hrcd.product import Product
 from hrcd.runs import RunError
-from hrcd.schedule import Plan, gap, make_plan, make_team_plan
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -64,7 +64,7 @@ def _checked(product: Product, plan: Plan | None) -> bool:
     if product.is_pair:
         again = make_plan(product, plan.schedule)
     else:
-        again = make_team_plan(product, plan.schedule, plan.tool_changes)
+        again = make_plan(product, plan.schedule, plan.tool_changes)
     return math.isclose(again.objective, plan.objective, rel_tol=1e-9, abs_tol=1e-9)
 
 

@@ -92,7 +92,7 @@ def _python(code: str, env: dict[str, str] | None = None) -> str:
 
 def test_product_imports_no_grid_world() -> None:
     code = (
-        "import sys, hrcd.product, hrcd.solver, hrcd.schedule; "
+        "import sys, hrcd.product, hrcd.planning; "
         "print(sorted(m for m in ('pettingzoo', 'gymnasium', 'torch', 'hrcd.env') "
         "if m in sys.modules))"
     )

@@ -379,7 +379,7 @@ def test_the_graph_draws_the_transitive_reduction_and_orders_columns() -> None:
 
 @pytest.mark.parametrize("which", ["71 tasks", "team"])
 def test_graph_with_a_plan_names_every_task_and_agent(which: str, tmp_path: Path) -> None:
-    from hrcd.solver import solve
+    from hrcd.planning.solve import solve
 
     if which == "team":
         src = ROOT / "examples" / "ms372p5s_team.yaml"

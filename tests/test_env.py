@@ -11,8 +11,8 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from hrcd import generate, load_product, make_plan, parse_product, solve
 from hrcd.env import PyMARLEnv, make_env
 from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, ROBOT, Core
+from hrcd.planning.plan import ScheduledTask
 from hrcd.product import Product
-from hrcd.schedule import ScheduledTask
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

@@ -404,7 +404,7 @@ def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
     from hrcd.env.replay import replay
     from hrcd.learn.acting import greedy_rollout
     from hrcd.learn.policy import generalist_path, load_policy_file
-    from hrcd.schedule import check_schedule
+    from hrcd.planning.plan import make_plan
 
     policy = load_policy_file(generalist_path())
     rescued = 0
@@ -412,7 +412,7 @@ def test_sampled_rollouts_keep_the_best_plan_and_replay_to_it() -> None:
         setup, greedy = policy.plan(product)
         _, best = policy.plan(product, 64, setup=setup)
         assert best.plan is not None
-        check_schedule(product, best.plan.schedule)  # precedence, roles, one at a time
+        make_plan(product, best.plan.schedule)  # precedence, roles, one at a time
         rescued += greedy.plan is None
         if greedy.plan is not None:
             assert best.plan.objective <= greedy.plan.objective + 1e-9

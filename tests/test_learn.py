@@ -90,8 +90,8 @@ def test_the_result_is_the_best_evaluated_policy_kept_saved_and_resumed(
     from hrcd.cli import main
     from hrcd.learn.acting import GreedyRollout
     from hrcd.learn.training import load_policy
-    from hrcd.schedule import manual_plan
-    from hrcd.solver import solve
+    from hrcd.planning.retime import manual_plan
+    from hrcd.planning.solve import solve
 
     p = load_product(paper_path)
     best, worse = solve(p), manual_plan(p)
@@ -215,15 +215,15 @@ def test_a_run_solves_for_the_same_plan_on_a_one_core_and_a_four_core_machine(
     """dag-40-seed2 has several optimal plans, and the solver's default worker count (the
     machine's cores) picks among them: a run's step limit and demonstration come from that
     plan, so the run solves with a fixed count."""
-    import hrcd.cpsat
-    import hrcd.solver
+    import hrcd.planning
+    import hrcd.planning.cpsat
 
     product = generate(40, "dag", 2)
     cfg = TrainConfig()
     plans, setups = [], []
     for cores in (1, 4):
-        monkeypatch.setattr(hrcd.cpsat, "usable_cores", lambda n=cores: n)
-        plans.append(hrcd.solver.solve(product).schedule)
+        monkeypatch.setattr(hrcd.planning.cpsat, "usable_cores", lambda n=cores: n)
+        plans.append(hrcd.planning.solve(product).schedule)
         setups.append(solve_setup(product, cfg))
     assert plans[0] != plans[1]  # what the default would do: another plan per machine
     (one, one_plan), (four, four_plan) = setups

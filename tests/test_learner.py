@@ -19,7 +19,7 @@ from hrcd.learn.buffer import EpisodeBatch
 from hrcd.learn.learner import lambda_targets, td_loss, time_major, unroll
 from hrcd.learn.modules import MLPAgent, QMixer, RNNAgent, VDNMixer
 from hrcd.learn.training import solve_setup
-from hrcd.schedule import at_optimum
+from hrcd.planning.plan import at_optimum
 
 SMALL = generate(4, "layered", 2)
 

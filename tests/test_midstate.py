@@ -12,7 +12,7 @@ import pytest
 
 from helpers import oracle
 from hrcd import generate, load_product, solve
-from hrcd.midstate import (
+from hrcd.planning.midstate import (
     ActiveTask,
     DisassemblyState,
     FaultyTask,

@@ -22,10 +22,11 @@ import numpy as np
 import pytest
 
 from hrcd import generate, load_product, solve
+from hrcd.planning.plan import ScheduleError, plan_from_json
+from hrcd.planning.retime import manual_plan
 from hrcd.report.manual import manual_vs_hrc, plan_figures
 from hrcd.report.plots import _boundaries, _on_grid, gantt_chart
 from hrcd.runs.convergence import markdown_table7, summarize_run, table7
-from hrcd.schedule import ScheduleError, manual_plan, plan_from_json
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMIUM_FLAGS = (

@@ -6,8 +6,8 @@ import pytest
 
 from helpers import oracle
 from hrcd import generate, make_plan, parse_product, solve
+from hrcd.planning.plan import ScheduledTask
 from hrcd.product import Product
-from hrcd.schedule import ScheduledTask
 
 
 def _random_products() -> list[Product]:
@@ -132,15 +132,15 @@ LAYERED = [
 ]
 
 
-@pytest.mark.parametrize("enumerate_up_to", [16, 0])  # enumeration, or CP-SAT on every level
+@pytest.mark.parametrize("enumerate_up_to", [2**16, 0])  # enumeration, or CP-SAT on every level
 def test_level_decomposition_equals_the_joint_model(
     enumerate_up_to: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Layered products split exactly into their levels: the same J as the joint model
     wherever the joint model proves optimality (80 products of 6 and 13 tasks)."""
-    import hrcd.solver
+    import hrcd.planning.levels
 
-    monkeypatch.setattr(hrcd.solver, "ENUMERATE_UP_TO", enumerate_up_to)
+    monkeypatch.setattr(hrcd.planning.levels, "ENUMERATE_UP_TO", enumerate_up_to)
     compared = 0
     for p in LAYERED:
         levels = solve(p, method="levels")

@@ -13,8 +13,8 @@ from hrcd.env import PyMARLEnv, VecEnv, env_optimum, make_env
 from hrcd.env.core import ACTIVE, DONE, Core
 from hrcd.env.replay import plan_of, replay
 from hrcd.generate import with_team
+from hrcd.planning.plan import make_plan
 from hrcd.product import Product
-from hrcd.schedule import make_team_plan
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM_EXAMPLE = load_product(EXAMPLES / "ms372p5s_team.yaml")
@@ -118,7 +118,7 @@ def test_zones_hold_one_task_at_a_time_and_rollouts_read_as_checked_plans() -> N
         assert (core.status[b] == DONE).all()
         plan = plan_of(core, b)
         assert plan is not None
-        again = make_team_plan(product, plan.schedule, plan.tool_changes)
+        again = make_plan(product, plan.schedule, plan.tool_changes)
         assert again.objective == pytest.approx(plan.objective)
         assert plan.objective >= star - 1e-9
         changes += len(plan.tool_changes or ())
@@ -167,7 +167,7 @@ def test_env_optimum_with_a_team_is_exact(seed: int) -> None:
     assert best.best_return == pytest.approx(plain.best_return)
     star = solve(product).objective
     assert -star + 1e-9 >= -best.plan.objective >= best.best_return - 1e-9
-    make_team_plan(product, best.plan.schedule, best.plan.tool_changes)  # a checked plan
+    make_plan(product, best.plan.schedule, best.plan.tool_changes)  # a checked plan
 
 
 def test_a_failure_goes_to_whichever_human_takes_it() -> None:
@@ -191,10 +191,10 @@ def test_a_failure_goes_to_whichever_human_takes_it() -> None:
 )
 def test_the_env_s_takeover_is_the_planners(product: Product) -> None:
     """A human finishing a faulty task in the grid world pays and takes what
-    ``hrcd.midstate.takeover`` says (the rule the planners and the station use), for every
+    ``hrcd.planning.midstate.takeover`` says (the rule the planners and the station use), for every
     human, task and count of screws left. The compiled kernels equal the core bit for bit
     (tests/test_vector.py), so all three agree."""
-    from hrcd.midstate import takeover
+    from hrcd.planning.midstate import takeover
 
     core = Core(product, 1)
     checked = 0
@@ -230,5 +230,5 @@ def test_a_team_s_optimal_plan_walks_in_the_grid_world() -> None:
         star = solve(product)
         demo = demonstration_walk(product, star)
         assert demo.plan.objective >= star.objective - 1e-9
-        make_team_plan(product, demo.plan.schedule, demo.plan.tool_changes)
+        make_plan(product, demo.plan.schedule, demo.plan.tool_changes)
         assert len(demo.actions[0]) == 3

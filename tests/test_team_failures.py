@@ -14,9 +14,9 @@ import pytest
 from helpers import oracle
 from hrcd import load_product, parse_product, solve
 from hrcd.limits import TooLargeError
-from hrcd.midstate import DisassemblyState, StateError, parse_state
+from hrcd.planning.midstate import DisassemblyState, StateError, parse_state
+from hrcd.planning.solve import solve_knowing_failures
 from hrcd.product import Product, ProductError
-from hrcd.teamsolver import solve_team_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import Model, State
 from hrcd.uncertain.simulate import simulate
@@ -110,7 +110,7 @@ def test_the_team_clairvoyant_by_cp_sat_agrees_with_the_programme() -> None:
                 for k in range(model.n)
                 if model.can[a][k]
             }
-            plan = solve_team_knowing_failures(p, fails)
+            plan = solve_knowing_failures(p, fails)
             assert plan.optimal
             assert plan.objective == pytest.approx(value, abs=1e-6), p.name
             checked += 1

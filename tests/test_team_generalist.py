@@ -21,8 +21,8 @@ from hrcd.env.features import MEMBER_FEATURES, member_features, task_features
 from hrcd.generate import with_drawn_team, with_team
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.pool import PoolSpec, products_of
+from hrcd.planning.plan import make_plan, plan_from_json
 from hrcd.product import ProductError
-from hrcd.schedule import make_team_plan, plan_from_json
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM = EXAMPLES / "ms372p5s_team.yaml"
@@ -207,7 +207,7 @@ def test_a_run_across_teams_plans_teams_it_never_saw(tmp_path: Path) -> None:
         if r.returncode == 0:
             plan = plan_from_json(product, json.loads(r.stdout))
             if not product.is_pair:
-                again_plan = make_team_plan(product, plan.schedule, plan.tool_changes)
+                again_plan = make_plan(product, plan.schedule, plan.tool_changes)
                 assert again_plan.objective == pytest.approx(plan.objective)
             assert sorted(e.task for e in plan.schedule) == sorted(t.id for t in product.tasks)
         else:
@@ -221,7 +221,7 @@ def test_the_shipped_team_generalist_plans_teams_it_never_saw(tmp_path: Path) ->
     trained on) within 15 % of J*, from the command line; each plan passes the plan checker;
     ``--generalist`` picks it for a team product, the pair's for the pair."""
     from hrcd.learn.policy import generalist_path, load_policy_file
-    from hrcd.teamsolver import solve_team
+    from hrcd.planning.solve import solve
 
     path = generalist_path(team=True)
     assert path.stat().st_size < 2_000_000
@@ -233,9 +233,9 @@ def test_the_shipped_team_generalist_plans_teams_it_never_saw(tmp_path: Path) ->
         r = hrcd("plan", "--generalist", "--product", str(source), "--json")
         assert r.returncode == 0, r.stderr
         plan = plan_from_json(product, json.loads(r.stdout))
-        checked = make_team_plan(product, plan.schedule, plan.tool_changes)
+        checked = make_plan(product, plan.schedule, plan.tool_changes)
         assert checked.objective == pytest.approx(plan.objective)
-        optimum = bound if bound is not None else solve_team(product).objective
+        optimum = bound if bound is not None else solve(product).objective
         assert optimum - 1e-9 <= checked.objective <= optimum * 1.15
         if bound is not None:
             assert checked.objective == pytest.approx(bound)

@@ -15,7 +15,7 @@ import hrcd
 from helpers.command import hrcd as run_hrcd
 from hrcd import generate, load_product
 from hrcd.generate import with_team
-from hrcd.schedule import make_team_plan, plan_from_json
+from hrcd.planning.plan import make_plan, plan_from_json
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM = EXAMPLES / "ms372p5s_team.yaml"
@@ -47,7 +47,7 @@ def test_train_a_team_then_plan_with_the_plan_checker(tmp_path: Path) -> None:
         assert data == json.loads((run / "plan.json").read_text())
         assert {e["agent"] for e in data["schedule"]} <= {a.id for a in product.team}
         plan = plan_from_json(product, data)
-        again = make_team_plan(product, plan.schedule, plan.tool_changes)
+        again = make_plan(product, plan.schedule, plan.tool_changes)
         assert again.objective == pytest.approx(data["objective"])
         assert again.objective >= 153.2 - 1e-9
     else:

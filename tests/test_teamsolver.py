@@ -13,8 +13,8 @@ import yaml
 
 from helpers import oracle
 from hrcd import generate, load_product, parse_product, solve
+from hrcd.planning.plan import ScheduledTask, ScheduleError, ToolChange, make_plan, plan_from_json
 from hrcd.product import ProductError
-from hrcd.schedule import ScheduledTask, ScheduleError, ToolChange, make_team_plan, plan_from_json
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
@@ -87,7 +87,7 @@ def test_the_team_optimum_equals_the_enumerator_on_random_products() -> None:
         plan = solve(p)
         assert plan.optimal, p.source
         assert plan.objective == pytest.approx(oracle.team_optimum(p), abs=1e-6), p.source
-        again = make_team_plan(p, plan.schedule, plan.tool_changes)
+        again = make_plan(p, plan.schedule, plan.tool_changes)
         assert again.objective == pytest.approx(plan.objective)
         changing += bool(plan.tool_changes)
     assert changing > 10  # the plans do change tools: that part of the model is exercised
@@ -149,12 +149,12 @@ def test_tool_changes_take_their_time_and_cost() -> None:
     assert plan.objective == pytest.approx(oracle.team_optimum(p))
     assert plan.tool_changes is not None
     with pytest.raises(ScheduleError, match="1 tool changes given, the sequences need 2"):
-        make_team_plan(p, plan.schedule, plan.tool_changes[:1])
+        make_plan(p, plan.schedule, plan.tool_changes[:1])
     with pytest.raises(ScheduleError, match="does not fit"):
-        make_team_plan(p, plan.schedule, [ToolChange("arm", "b", 2, 4), plan.tool_changes[1]])
+        make_plan(p, plan.schedule, [ToolChange("arm", "b", 2, 4), plan.tool_changes[1]])
     shifted = [ScheduledTask(e.task, e.role, e.start, e.end, "arm") for e in plan.schedule]
     with pytest.raises(ScheduleError, match="does not fit"):
-        make_team_plan(p, shifted, [ToolChange("arm", "b", 0, 3), plan.tool_changes[1]])
+        make_plan(p, shifted, [ToolChange("arm", "b", 0, 3), plan.tool_changes[1]])
 
 
 def test_zones_keep_their_tasks_apart() -> None:
@@ -192,7 +192,7 @@ def test_zones_keep_their_tasks_apart() -> None:
         ScheduledTask("c", "human", 2, 4, "h1"),
     ]
     with pytest.raises(ScheduleError, match="zone 'top' has 'a' and 'b' at once"):
-        make_team_plan(p, together)
+        make_plan(p, together)
 
 
 @pytest.mark.parametrize(
@@ -288,7 +288,6 @@ def test_a_hinted_team_solve_returns_the_same_plan_every_time() -> None:
     """A layered product whose robot changes tools is solved with the free-change plan as
     a hint; among its several optimal plans the solver returns one, whatever the process
     allocated before (a training run's demonstration and step limit come from it)."""
-    from hrcd import teamsolver
     from hrcd.generate import with_drawn_team
     from hrcd.learn.pool import PoolSpec
 
@@ -297,6 +296,6 @@ def test_a_hinted_team_solve_returns_the_same_plan_every_time() -> None:
     plans, ballast = set(), []
     for k in range(6):
         ballast.append(bytearray(1 + 37_000 * k))  # what the process allocated before
-        plan = teamsolver.solve_team(product, workers=2)
+        plan = solve(product, workers=2)
         plans.add(tuple((e.task, e.agent, e.start) for e in plan.schedule))
     assert len(plans) == 1

@@ -334,7 +334,7 @@ def test_clairvoyant_by_cp_sat_agrees_with_the_dp() -> None:
     """Two independent exact methods for a draw known in advance: the DP over the process
     with the outcomes fixed, and CP-SAT with the failed attempts and takeovers as
     intervals."""
-    from hrcd.solver import solve_knowing_failures
+    from hrcd.planning.solve import solve_knowing_failures
 
     checked = failed = 0
     for seed in range(16):

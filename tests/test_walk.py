@@ -10,8 +10,8 @@ import pytest
 from hrcd import generate, load_product
 from hrcd.env.replay import replay
 from hrcd.env.walk import WalkError, demonstration_walk, reorder_walk, walk_plan
-from hrcd.schedule import at_optimum
-from hrcd.solver import solve
+from hrcd.planning.plan import at_optimum
+from hrcd.planning.solve import solve
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

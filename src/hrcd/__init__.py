@@ -4,7 +4,7 @@
     product = hrcd.load_product("examples/ms372p5s_module.yaml")
     plan = hrcd.solve(product)              # exact optimum (OR-Tools CP-SAT)
 
-README.md documents the public API. The grid world (``make_env``, ``env_optimum``) and the
+docs/api.md documents the public API. The grid world (``make_env``, ``env_optimum``) and the
 learner (``train``) load on first use, so that reading and solving products imports
 neither PettingZoo nor torch.
 """
@@ -12,10 +12,12 @@ neither PettingZoo nor torch.
 from typing import TYPE_CHECKING, Any
 
 from hrcd.generate import generate
-from hrcd.midstate import DisassemblyState, StateError, load_state
+from hrcd.planning.midstate import DisassemblyState, StateError, load_state
+from hrcd.planning.model import SolverError
+from hrcd.planning.plan import Plan, ScheduledTask, ScheduleError, make_plan
+from hrcd.planning.retime import manual_plan, retime
+from hrcd.planning.solve import solve
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
-from hrcd.schedule import Plan, ScheduledTask, ScheduleError, make_plan, manual_plan, retime
-from hrcd.solver import SolverError, solve
 from hrcd.version import __version__ as __version__
 
 __all__ = [

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from hrcd.midstate import DisassemblyState
+from hrcd.planning.midstate import DisassemblyState
 from hrcd.product import ROLES, Agent, Product, Role, RoleSpec, Task
 
 
@@ -59,7 +59,7 @@ def optimum(
                     continue
                 if level_order and t.level < level[role]:
                     continue
-                if t.id in faulty:  # written out here, not taken from hrcd.midstate
+                if t.id in faulty:  # written out here, not taken from hrcd.planning.midstate
                     left, units = faulty[t.id], max(1, t.screws)
                     share_cost = spec.verify_cost + spec.cost * left / units
                     steps = spec.verify + max(1, math.ceil(left * spec.duration / units))

@@ -15,12 +15,12 @@ import typer
 from hrcd.cli import authoring, demo, evidence, learning, planning, station, world
 from hrcd.cli.app import UserError, app, fail
 from hrcd.limits import TooLargeError
-from hrcd.midstate import StateError
+from hrcd.planning.midstate import StateError
+from hrcd.planning.model import SolverError
+from hrcd.planning.plan import ScheduleError
 from hrcd.product import ProductError
 from hrcd.report.html import ReportError
 from hrcd.runs import RunError
-from hrcd.schedule import ScheduleError
-from hrcd.solver import SolverError
 from hrcd.station.errors import StationError
 
 __all__ = ["app", "main"]

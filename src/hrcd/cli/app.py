@@ -13,10 +13,10 @@ from rich.console import Console
 
 from hrcd.env.replay import stall_report
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan, at_optimum, gap
 from hrcd.product import Product, load_product
 from hrcd.product.yaml12 import printable
 from hrcd.report.manual import manual_vs_hrc
-from hrcd.schedule import Plan, at_optimum, gap
 
 if TYPE_CHECKING:  # the learner imports torch: only the commands that train load it
     from hrcd.learn.loop import TrainResult
@@ -35,7 +35,7 @@ err_console = Console(stderr=True, markup=False)
 
 PAPER_MODULE = Path(__file__).resolve().parents[3] / "examples" / "ms372p5s_module.yaml"
 
-ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; see the README)")]
+ProductArg = Annotated[Path, typer.Argument(help="product file (YAML; docs/products.md)")]
 
 SettingsOpt = Annotated[
     list[str] | None,

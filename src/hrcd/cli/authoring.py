@@ -12,11 +12,11 @@ import typer
 
 from hrcd.cli.app import ProductArg, UserError, app, console, err_console
 from hrcd.files import write_atomic
+from hrcd.planning.plan import ScheduleError, plan_from_json
 from hrcd.product import load_product
 from hrcd.product.schema import json_schema
 from hrcd.product.yaml12 import dump_yaml
 from hrcd.runs.rundir import read_json
-from hrcd.schedule import ScheduleError, plan_from_json
 from hrcd.sheets import read_table, write_table, write_template
 
 SHEET_SUFFIXES = (".xlsx", ".csv")

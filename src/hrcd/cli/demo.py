@@ -22,10 +22,10 @@ from hrcd.limits import (
     MAX_SECONDS,
 )
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import solve as solve_product
 from hrcd.product import Product, load_product
 from hrcd.report.text import print_plan, product_table
-from hrcd.schedule import Plan
-from hrcd.solver import solve as solve_product
 
 
 @app.command()

@@ -75,7 +75,8 @@ def train(
         typer.Option(
             "--products",
             help="train one policy on many products: a directory of product files, or a "
-            "generator range such as tasks=9-12,modes=dag+layered,count=32 (see the README)",
+            "generator range such as tasks=9-12,modes=dag+layered,count=32 "
+            "(docs/generalization.md)",
         ),
     ] = None,
     held_out: Annotated[

@@ -24,12 +24,12 @@ from hrcd.limits import (
     MAX_SECONDS,
     MAX_SEED,
 )
-from hrcd.midstate import load_state
 from hrcd.numbers import fmt_num
+from hrcd.planning.midstate import load_state
+from hrcd.planning.solve import solve as solve_product
 from hrcd.product import Product, load_product, scale_failures
 from hrcd.report.text import print_plan, product_table, team_table
 from hrcd.runs import RunDir
-from hrcd.solver import solve as solve_product
 
 
 @app.command()
@@ -235,6 +235,7 @@ def _write_simulation(
     p: Product, source: Path, results: list[Any], scales: list[float] | None, out: Path
 ) -> None:
     from hrcd.files import write_atomic
+    from hrcd.planning.retime import manual_plan
     from hrcd.report.plots import fail_sweep, objective_histogram
     from hrcd.runs.rundir import write_json
     from hrcd.runs.simulation import (
@@ -244,7 +245,6 @@ def _write_simulation(
         SWEEP_FIGURE,
         SWEEP_FILE,
     )
-    from hrcd.schedule import manual_plan
 
     out.mkdir(parents=True, exist_ok=True)
     main = results[-1] if scales is None else max(results, key=lambda r: r.fail_scale)
@@ -267,7 +267,7 @@ def _write_simulation(
 def _compare_teams(p: Product, time_limit: float | None, json_out: bool) -> None:
     from rich.table import Table
 
-    from hrcd.teamsizes import compare_teams
+    from hrcd.planning.teamsizes import compare_teams
 
     rows = compare_teams(p, time_limit)
     if json_out:

@@ -259,7 +259,7 @@ def _print_calibration(p: Any, result: Any) -> None:
     from rich.table import Table
 
     from hrcd.numbers import fmt_num
-    from hrcd.solver import solve as solve_product
+    from hrcd.planning.solve import solve as solve_product
 
     table = Table(title=f"What {result.packs} pack(s) measured — {p.name}")
     for col in ("task", "agent", "duration", "n", "fail_prob", "90 % interval", "screws"):

@@ -24,8 +24,8 @@ import numpy.typing as npt
 
 from hrcd.env.core import Core
 from hrcd.env.replay import replay
+from hrcd.planning.plan import Plan
 from hrcd.product import Product
-from hrcd.schedule import Plan
 
 __all__ = ["EnvOptimum", "env_optimum"]
 

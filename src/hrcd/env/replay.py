@@ -14,8 +14,9 @@ import numpy.typing as npt
 
 from hrcd.env.core import ACTIVE, DONE, FAULTY, Core
 from hrcd.env.render import render_rgb
+from hrcd.planning.plan import Plan, ScheduleError
+from hrcd.planning.retime import retime_sequence
 from hrcd.product import Product
-from hrcd.schedule import Plan, ScheduleError, retime, retime_team
 
 __all__ = ["Replay", "plan_of", "replay", "stall_report", "task_orders", "task_starts"]
 
@@ -52,9 +53,7 @@ def task_starts(core: Core, b: int = 0) -> list[tuple[str, str]]:
 def plan_of(core: Core, b: int = 0) -> Plan | None:
     """The plan of environment ``b``'s finished episode (None if it is not finished)."""
     try:
-        if core.product.is_pair:
-            return retime(core.product, task_orders(core, b))  # type: ignore[arg-type]
-        return retime_team(core.product, task_starts(core, b))
+        return retime_sequence(core.product, task_starts(core, b))
     except ScheduleError:
         return None
 

@@ -19,7 +19,7 @@ says so.
 A DAG product's optimal plan often has an agent go back up a level (a task of level 1
 after one of level 2 that does not need it); walked in layer order its timing breaks.
 :func:`demonstration_walk`, the walk the trainer's demonstrations use, also walks the
-solver's best plan in level order (``hrcd.solver.solve(level_order=True)``, most often at
+solver's best plan in level order (``hrcd.planning.solve(level_order=True)``, most often at
 J* too) and keeps the better walk. Which of a product's many optimal plans the solver
 returns decides how often blocks in a row bar the way, so when the walk is still above J*
 a local search reorders each role's tasks (a task moved up to three places earlier in its
@@ -39,9 +39,9 @@ import numpy.typing as npt
 
 from hrcd.env.core import DONE, DOWN, LEFT, RIGHT, STAY, Core
 from hrcd.env.replay import plan_of
+from hrcd.planning.plan import Plan, at_optimum
+from hrcd.planning.solve import MACHINE_FREE_WORKERS, solve
 from hrcd.product import Product, ProductError
-from hrcd.schedule import Plan, at_optimum
-from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = ["SEARCH_WALKS", "Walk", "WalkError", "demonstration_walk", "reorder_walk", "walk_plan"]
 

@@ -21,8 +21,8 @@ from hrcd.learn.learner import Agent
 from hrcd.learn.modules import Hidden
 from hrcd.learn.setup import TrainSetup
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
+from hrcd.planning.plan import Plan
 from hrcd.product import Product
-from hrcd.schedule import Plan
 
 __all__ = [
     "PLAN_TEMPERATURE",

@@ -22,6 +22,8 @@ from hrcd.learn.config import TrainConfig, run_budget
 from hrcd.learn.parallel import report_event, run_parallel, threads_per_job
 from hrcd.learn.training import resume_training, run_config, run_training
 from hrcd.limits import usable_cores
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import MACHINE_FREE_WORKERS, solve
 from hrcd.product import Product, load_product
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import comparison_curves
@@ -35,8 +37,6 @@ from hrcd.runs import (
     write_comparison_meta,
 )
 from hrcd.runs.convergence import write_table7
-from hrcd.schedule import Plan
-from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = ["Comparison", "comparison_settings", "load_comparison", "run_comparison"]
 

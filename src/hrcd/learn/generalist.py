@@ -57,10 +57,10 @@ from hrcd.learn.policy import POLICY_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.learn.sinks import RowsSink
 from hrcd.limits import TooLargeError, format_bytes, memory_limit
+from hrcd.planning.plan import gap
 from hrcd.product import Product
 from hrcd.runs import RunDir
 from hrcd.runs.rundir import ZERO_SHOT, ZERO_SHOT_FILE
-from hrcd.schedule import gap
 
 __all__ = [
     "GENERALIST_EPISODES",

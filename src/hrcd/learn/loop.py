@@ -51,9 +51,9 @@ from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.memory import check_memory
 from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import Sink
+from hrcd.planning.plan import Plan, at_optimum, gap, plan_from_json
 from hrcd.product import Product
 from hrcd.runs import converged_episode
-from hrcd.schedule import Plan, at_optimum, gap, plan_from_json
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "RunLoop", "TrainResult", "Trainer"]
 

@@ -33,6 +33,7 @@ from hrcd.learn.config import EPISODES, TrainConfig, run_budget
 from hrcd.learn.on_ray import ray_session
 from hrcd.learn.parallel import sigterm_stops
 from hrcd.learn.sweep_spec import SweepSpec, load_sweep, product_texts
+from hrcd.planning.plan import gap
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import RunDir, RunError
 from hrcd.runs.sweep import (
@@ -47,7 +48,6 @@ from hrcd.runs.sweep import (
     write_sweep_tables,
     write_trials,
 )
-from hrcd.schedule import gap
 
 __all__ = ["run_sweep"]
 
@@ -86,7 +86,7 @@ def run_sweep(
 
 
 def _prepare(spec: SweepSpec, sweep_file: Path, out: Path) -> None:
-    from hrcd.solver import solve
+    from hrcd.planning.solve import solve
 
     for sub in ("runs", "tune", "products"):
         shutil.rmtree(out / sub, ignore_errors=True)

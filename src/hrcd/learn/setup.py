@@ -21,9 +21,9 @@ from hrcd.learn.config import (
     budget_scale,
     run_budget,
 )
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import MACHINE_FREE_WORKERS, solve
 from hrcd.product import Product
-from hrcd.schedule import Plan
-from hrcd.solver import MACHINE_FREE_WORKERS, solve
 
 __all__ = [
     "TrainSetup",

@@ -41,13 +41,13 @@ from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
 from hrcd.limits import MAX_SAMPLES
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan
 from hrcd.product import Product, scale_failures
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.recipes import recipe as recipe_of
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
 from hrcd.runs.rundir import POOL_FILE, ZERO_SHOT, ZERO_SHOT_FILE, read_metrics_csv
-from hrcd.schedule import Plan
 
 __all__ = [
     "failure_product",

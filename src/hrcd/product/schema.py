@@ -1,4 +1,4 @@
-"""Product files: the YAML schema (README, "Product files"), as the pydantic models that
+"""Product files: the YAML schema (docs/products.md), as the pydantic models that
 check each field, its limits and its JSON Schema; :mod:`hrcd.product.parse` validates a
 file with them and resolves it into the model (:mod:`hrcd.product.model`).
 

@@ -21,8 +21,8 @@ from pathlib import Path
 
 from hrcd.files import atomic_path
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan
 from hrcd.product import Product, Task
-from hrcd.schedule import Plan
 
 __all__ = ["agent_colors", "column_order", "precedence_graph"]
 

@@ -19,6 +19,8 @@ import numpy as np
 from hrcd.env.replay import replay, stall_report
 from hrcd.files import write_atomic
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan, at_optimum, gap
+from hrcd.planning.solve import solve
 from hrcd.product import Product
 from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.graph import precedence_graph
@@ -54,8 +56,6 @@ from hrcd.runs.sweep import (
     read_sweep_dir,
     sweep_cells,
 )
-from hrcd.schedule import Plan, at_optimum, gap
-from hrcd.solver import solve
 
 __all__ = ["ReportError", "write_report"]
 
@@ -363,7 +363,7 @@ def _simulated_product(product: Product) -> str:
     label = "HRC optimum" if product.is_pair else "HRC optimum, this team"
     body = _product_section(product, optimum) + _manual_section(product, [(label, optimum)])
     if not product.is_pair:
-        from hrcd.teamsizes import compare_teams
+        from hrcd.planning.teamsizes import compare_teams
 
         header, rows = team_size_rows(product, compare_teams(product, TEAM_SIZE_SECONDS))
         body += (

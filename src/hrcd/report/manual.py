@@ -17,8 +17,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan, ScheduleError
+from hrcd.planning.retime import manual_plan
 from hrcd.product import Product
-from hrcd.schedule import Plan, ScheduleError, manual_plan
 
 __all__ = ["PlanFigures", "manual_vs_hrc", "plan_figures"]
 

@@ -11,8 +11,8 @@ import numpy as np
 
 from hrcd.algorithms import ALGORITHMS
 from hrcd.files import atomic_path
+from hrcd.planning.plan import Plan
 from hrcd.product import Product
-from hrcd.schedule import Plan
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

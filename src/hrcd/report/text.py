@@ -8,9 +8,9 @@ from rich.console import Console
 from rich.table import Table
 
 from hrcd.numbers import fmt_num
+from hrcd.planning.plan import Plan
+from hrcd.planning.teamsizes import TeamRow
 from hrcd.product import ROLES, Product, Task
-from hrcd.schedule import Plan
-from hrcd.teamsizes import TeamRow
 
 __all__ = [
     "can_do",

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hrcd.planning.plan import Plan
 from hrcd.product import Product, ProductError, load_product
 from hrcd.runs.convergence import RunSummary, summarize_run, table7
 from hrcd.runs.rundir import RunDir, RunError, read_json, write_json
-from hrcd.schedule import Plan
 
 __all__ = ["ComparisonData", "read_comparison", "run_dir", "write_comparison_meta"]
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from hrcd.files import write_atomic
-from hrcd.schedule import at_optimum, gap
+from hrcd.planning.plan import at_optimum, gap
 
 __all__ = [
     "TABLE7_HEADER",

@@ -144,7 +144,7 @@ class NextOut(_Out):
 
 
 class ProductOut(BaseModel):
-    """The product as a product file holds it (README, "Product files")."""
+    """The product as a product file holds it (docs/products.md)."""
 
     model_config = ConfigDict(extra="allow")
 

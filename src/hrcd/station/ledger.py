@@ -27,8 +27,8 @@ from typing import Any
 
 import yaml
 
+from hrcd.planning.plan import Plan, ScheduledTask, ToolChange
 from hrcd.product import ROLES, Product, ProductError, parse_product
-from hrcd.schedule import Plan, ScheduledTask, ToolChange
 from hrcd.station.errors import StationError
 from hrcd.station.machine import Conflict, Event, Machine
 

@@ -11,7 +11,7 @@ event may name its ``role`` instead where the team has one agent of that kind.
 - ``start``: the agent starts the task. It must be free, able to do the task (a task the
   robots were blocked on is the humans'), and the task available: its predecessors done,
   or faulty (then only a human). The task's cost is charged now (a faulty task: that
-  human's takeover cost, :func:`hrcd.midstate.takeover`). A robot whose mounted
+  human's takeover cost, :func:`hrcd.planning.midstate.takeover`). A robot whose mounted
   end-effector is not the task's changes it first: the job takes ``tool_change`` steps
   more and is charged ``tool_change_cost`` more.
 - ``done``: the agent finished the task it is doing.
@@ -34,10 +34,10 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from hrcd.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
+from hrcd.planning.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import solve
 from hrcd.product import Product, Role, Task
-from hrcd.schedule import Plan
-from hrcd.solver import solve
 
 __all__ = ["REPLAN_SECONDS", "Conflict", "Event", "Job", "Machine"]
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from hrcd.limits import TooLargeError
+from hrcd.planning.plan import Plan, ScheduledTask, rest_plan
 from hrcd.product import Role
-from hrcd.schedule import Plan, ScheduledTask, rest_plan
 from hrcd.station.machine import REPLAN_SECONDS, Conflict, Event, Machine
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, State

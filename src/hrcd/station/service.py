@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hrcd.planning.plan import Plan
 from hrcd.product import Product
-from hrcd.schedule import Plan
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
 from hrcd.station.planner import Planned, Planner

@@ -287,7 +287,7 @@ def _true_steps(
     """A job's steps in the real cell: the station's ``left`` with the station's duration
     of it (a takeover's by the takeover rule) replaced by the real one; a tool change that
     came first stays as the station counted it."""
-    from hrcd.midstate import takeover
+    from hrcd.planning.midstate import takeover
 
     def steps(p: Product) -> int:
         spec = p.spec_of(p.task(task), p.agent(who))

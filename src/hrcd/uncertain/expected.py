@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from hrcd.limits import TooLargeError
+from hrcd.planning.plan import Plan, ScheduledTask
+from hrcd.planning.solve import solve
 from hrcd.product import Product, RoleSpec, Task
-from hrcd.schedule import Plan, ScheduledTask
-from hrcd.solver import solve
 from hrcd.uncertain.dp import DEFAULT_MAX_STATES, ExpectedDP
 from hrcd.uncertain.process import IDLE, Model
 from hrcd.uncertain.simulate import run_strategy

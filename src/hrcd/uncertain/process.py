@@ -9,7 +9,7 @@ unit ``f`` (0-based) with probability ``p (1 - p)^f`` and succeeds with ``(1 - p
 failure the robot is released after ``max(1, ceil((f + 1) d / u))`` steps, is charged
 ``(f + 1) / u`` of its cost, and the task becomes *faulty* with ``u - f`` units left; only
 a human completes it, by the takeover rule with that human's spec
-(:func:`hrcd.midstate.takeover`). The policy sees the state below and learns an attempt's
+(:func:`hrcd.planning.midstate.takeover`). The policy sees the state below and learns an attempt's
 outcome when the robot is released (still being busy after a step at which a failure would
 have released it is seen too: it is part of the state).
 
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
+from hrcd.planning.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
 from hrcd.product import Product, RoleSpec, scale_failures
 
 __all__ = ["IDLE", "Model", "Release", "State", "change_job"]
@@ -412,7 +412,7 @@ class Model:
         return np.repeat(units[:, None], len(self.robots), axis=1)
 
     def midstate(self, s: State, time: int, cost: float) -> DisassemblyState:
-        """The disassembly state (:mod:`hrcd.midstate`) of process state ``s`` at ``time``,
+        """The disassembly state (:mod:`hrcd.planning.midstate`) of process state ``s`` at ``time``,
         for replanning. A running robot attempt is reported as if it will succeed; a tool
         change under way as finished (callers replan when none is)."""
         ids = self.ids

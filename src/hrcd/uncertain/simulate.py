@@ -18,9 +18,9 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.limits import TooLargeError
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import solve
 from hrcd.product import Product
-from hrcd.schedule import Plan
-from hrcd.solver import solve
 from hrcd.uncertain.dp import DEFAULT_MAX_STATES, ExpectedDP
 from hrcd.uncertain.process import Model
 from hrcd.uncertain.strategies import (

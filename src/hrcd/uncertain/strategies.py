@@ -20,9 +20,8 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.limits import TooLargeError
-from hrcd.schedule import Plan, ScheduledTask, ToolChange
-from hrcd.solver import solve, solve_knowing_failures
-from hrcd.teamsolver import solve_team_knowing_failures
+from hrcd.planning.plan import Plan, ScheduledTask, ToolChange
+from hrcd.planning.solve import solve, solve_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, Release, State, change_job
 
@@ -296,8 +295,7 @@ def known_outcomes(model: Model, fail_at: npt.NDArray[np.int64]) -> Model:
 class Clairvoyant:
     """The optimal disassembly of each draw, knowing every attempt's outcome in advance:
     by the dynamic programme while it stays small (it is then exact and fast), else by
-    CP-SAT (:func:`hrcd.solver.solve_knowing_failures`, for a team
-    :func:`hrcd.teamsolver.solve_team_knowing_failures`; the two agree, tested), with
+    CP-SAT (:func:`hrcd.planning.solve_knowing_failures`), with
     ``time_limit`` seconds a draw: a draw not proven in time counts at CP-SAT's lower bound,
     so that the row stays a bound no strategy can beat (``unproven`` counts them)."""
 
@@ -323,17 +321,13 @@ class Clairvoyant:
             else:
                 return run_episode(self.model, OptimalPolicy(dp), fail_at)
         m = self.model
-        if m.product.is_pair:
-            fails = {m.ids[k]: m.fail_unit(fail_at, m.robots[0], k) for k in range(m.n)}
-            plan = solve_knowing_failures(m.product, fails, self.time_limit)
-        else:
-            known = {
-                (m.ids[k], m.agent_ids[a]): m.fail_unit(fail_at, a, k)
-                for a in m.robots
-                for k in range(m.n)
-                if m.can[a][k]
-            }
-            plan = solve_team_knowing_failures(m.product, known, self.time_limit)
+        known = {
+            (m.ids[k], m.agent_ids[a]): m.fail_unit(fail_at, a, k)
+            for a in m.robots
+            for k in range(m.n)
+            if m.can[a][k]
+        }
+        plan = solve_knowing_failures(m.product, known, self.time_limit)
         seen: set[str] = set()
         takeovers = 0
         for e in plan.schedule:

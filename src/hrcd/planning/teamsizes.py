@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from hrcd.planning.plan import Plan
+from hrcd.planning.solve import solve
 from hrcd.product import DEFAULT_TEAM, Agent, Product
-from hrcd.schedule import Plan
-from hrcd.solver import solve
 
 __all__ = ["TeamRow", "compare_teams", "compositions"]
 

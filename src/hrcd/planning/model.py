@@ -1,9 +1,20 @@
-"""The exact optimum of a team product: several humans and robots, end-effectors and tool
-changes, zones (README, "Teams").
+"""The exact optimum as one CP-SAT model, for any team (the paper's pair is the default
+team: a human and a robot, no tools, no zones).
 
-The model extends the pair's flexible-job-shop model (:mod:`hrcd.solver`): one optional
-interval per (task, agent that can do it), each with its own start and end tied to the
-task's when present; NoOverlap per agent and per zone.
+The model is the flexible-job-shop pattern of OR-Tools' examples. Task ``i`` has a start
+``s[i]`` and end ``e[i]``; each agent ``k`` that can do it has its own presence literal
+``x[i, k]`` and its *own* start/end variables tied to ``s[i]``/``e[i]`` only when present,
+with an optional interval of that agent's duration. Sharing one start/end between two
+optional intervals of different sizes has returned a wrong "OPTIMAL" in ortools 9.15 with
+presolve on, which is why the variables are kept apart.
+
+    minimise   sum cost[i, k] x[i, k] + sum change_cost[k] c[i, k] + w * makespan
+    s.t.       sum_k x[i, k] = 1                          one agent per task
+               NoOverlap(intervals of agent k)            one task at a time per agent
+               NoOverlap(intervals of zone z)             one task at a time per zone
+               e[p] <= s[i]  for p in after(i)            precedence
+               e[i] <= makespan
+               sum_i d[i, k] x[i, k] <= makespan          (redundant, for the bound)
 
 Tool changes are sequence-dependent setups, so each robot that can change tools carries a
 circuit over its candidate tasks (OR-Tools' ``AddCircuit``, node 0 the robot's start): an
@@ -14,139 +25,94 @@ transition-time matrix between tasks would not be exact: the change before a tas
 on the last task *with* a tool, not on the last task). A task needs a change exactly when
 the tool that reaches it differs from its own; on its incoming arc it then starts no
 earlier than ``tool_change`` steps after the previous task's end (time 0 for the first),
-and the change's cost enters J. This is exact for every sequence and needs no big-M over
-all pairs, only the circuit's arcs.
-
-    minimise   sum cost[i, a] x[i, a] + sum change_cost[a] c[i, a] + w * makespan
+and the change's cost enters J.
 
 Identical agents (the same kind, tools and change times, and no task naming either in its
 ``by``) are interchangeable: of two such agents the first does the task of least index
 among those the two do, so that a solution and its relabelling are not both searched.
 
-A layered product whose robots change no tools at a cost splits into one team problem per
-level, as the pair's does (levels are separated in time and nothing carries across a
-boundary); with tool changes the mounted tools carry from one level into the next, and the
-joint model plans it. Plans are checked by :func:`hrcd.schedule.make_team_plan`, which
-knows nothing of this model.
+Costs may be fractional (Table 5 has 7.2); CP-SAT needs integers, so every coefficient is
+scaled by the smallest power of ten that makes it integral (at most 10^6). Plans are
+checked by :func:`hrcd.planning.plan.make_plan`, which knows nothing of this model.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Mapping
-from dataclasses import replace
 
 from ortools.sat.python import cp_model
 
-from hrcd.cpsat import cp_solver, integer_scale
-from hrcd.midstate import ActiveTask, DisassemblyState, takeover
+from hrcd.planning.cpsat import cp_solver, integer_scale
+from hrcd.planning.midstate import ActiveTask, DisassemblyState, takeover
+from hrcd.planning.plan import (
+    Plan,
+    ScheduledTask,
+    ToolChange,
+    entry_agent,
+    make_plan,
+    names_agents,
+    rest_plan,
+)
+from hrcd.planning.retime import retime
 from hrcd.product import Product, RoleSpec
-from hrcd.schedule import Plan, ScheduledTask, ToolChange, make_team_plan, rest_plan
 
-__all__ = ["TeamSolverError", "solve_team", "solve_team_knowing_failures"]
+__all__ = ["Failures", "SolverError", "greedy_plan", "solve_joint"]
 
-
-class TeamSolverError(RuntimeError):
-    """CP-SAT found no schedule within its time limit."""
-
-
-def solve_team(
-    product: Product,
-    time_limit: float | None = None,
-    *,
-    workers: int = 8,
-    seed: int = 0,
-    method: str = "auto",
-    state: DisassemblyState | None = None,
-) -> Plan:
-    """The optimal plan of a team product (or, with ``time_limit``, the best found and its
-    bound). ``method``: ``joint`` the model above, ``levels`` the decomposition of a layered
-    product without costly tool changes, ``auto`` the decomposition where it is exact.
-
-    With ``state`` the plan is the optimal rest of a disassembly under way (no further
-    failures): the active tasks stay on their agents from ``state.time`` on, a faulty task
-    goes to one of the humans by the takeover rule with that human's spec, each robot
-    starts from the tool the state says is mounted, and J is that of the whole disassembly
-    (:mod:`hrcd.midstate`). The joint model plans it."""
-    if state is not None:
-        if method == "levels":
-            raise ValueError("the levels decomposition plans a whole product, not its rest")
-        return _joint(product, time_limit, workers, seed, state=state)
-    splits = product.mode == "layered" and not any(a.changes_tools for a in product.team)
-    if method == "levels" and not splits:
-        raise ValueError("the levels decomposition needs a layered product without tool changes")
-    if method == "levels" or (method == "auto" and splits and product.n_levels > 1):
-        return _by_levels(product, time_limit, workers, seed)
-    if method == "auto" and product.mode == "layered" and product.n_levels > 1:
-        return _joint_with_relaxation(product, time_limit, workers, seed)
-    return _joint(product, time_limit, workers, seed)
+Failures = Mapping[tuple[str, str], int]
+"""Known outcomes of robot attempts: (task, robot) → the unit the attempt fails on (an
+attempt not listed, or one at ``units`` or more, succeeds)."""
 
 
-def solve_team_knowing_failures(
-    product: Product,
-    fails: Mapping[tuple[str, str], int],
-    time_limit: float | None = None,
-    *,
-    workers: int = 1,
-    seed: int = 0,
-) -> Plan:
-    """The optimum of a team product when each robot attempt's outcome is known in advance
-    (the clairvoyant bound of a failure draw): robot ``r``'s attempt on task ``t`` fails on
-    unit ``fails[t, r]`` (not listed, or ``>= units``: it succeeds), is charged its share
-    and is followed by the takeover of one human of the team, the model choosing which. In
-    the schedule a failed task appears twice: the robot's attempt, then the human's rest."""
-    return _joint(product, time_limit, workers, seed, fails=fails)
+class SolverError(RuntimeError):
+    """CP-SAT found no schedule (cannot happen for a valid product unless time ran out)."""
 
 
-def _joint_with_relaxation(
-    product: Product, time_limit: float | None, workers: int, seed: int
-) -> Plan:
-    """A layered product with costly tool changes: the same product with free changes
-    splits by levels and solves in moments, and its J* is a lower bound (free changes only
-    remove constraints and costs); its plan is the joint model's first hint. The plan is
-    proven optimal once the joint model's J meets either bound."""
-    free = tuple(replace(a, tool_change=0, tool_change_cost=0.0) for a in product.team)
-    relaxed = _by_levels(replace(product, team=free), None, workers, seed)
-    plan = _joint(product, time_limit, workers, seed, hint=relaxed)
-    floor = relaxed.objective if relaxed.optimal else (relaxed.bound or 0.0)
-    bound = max(plan.bound or 0.0, floor)
-    proven = plan.optimal or math.isclose(plan.objective, bound, rel_tol=1e-9, abs_tol=1e-9)
-    return replace(plan, bound=min(bound, plan.objective), optimal=proven)
+def greedy_plan(product: Product) -> Plan:
+    """Every task to its cheapest agent (the first in team order among equals), taken in
+    level order, retimed earliest-start: always feasible."""
+    orders: dict[str, list[str]] = {a.id: [] for a in product.team}
+    for t in sorted(product.tasks, key=lambda t: (t.level, product.index[t.id])):
+        costs = [
+            (spec.cost, k)
+            for k, a in enumerate(product.team)
+            if (spec := product.spec_of(t, a)) is not None
+        ]
+        orders[product.team[min(costs)[1]].id].append(t.id)
+    return retime(product, orders)
 
 
-def _by_levels(product: Product, time_limit: float | None, workers: int, seed: int) -> Plan:
-    schedule: list[ScheduledTask] = []
-    offset, optimal, bound = 0, True, 0.0
-    share = None if time_limit is None else time_limit / product.n_levels
-    for level in product.levels:
-        tasks = tuple(replace(product.tasks[i], after=(), level=0) for i in level)
-        part = _joint(replace(product, tasks=tasks), share, workers, seed)
-        schedule += [replace(e, start=e.start + offset, end=e.end + offset) for e in part.schedule]
-        offset += part.makespan
-        optimal = optimal and part.optimal
-        bound += part.bound if part.bound is not None else part.objective
-    plan = make_team_plan(product, schedule, optimal=optimal)
-    return replace(plan, bound=plan.objective if optimal else min(bound, plan.objective))
-
-
-def _joint(
+def solve_joint(
     product: Product,
     time_limit: float | None,
-    workers: int,
+    workers: int | None,
     seed: int,
-    hint: Plan | None = None,
+    *,
     state: DisassemblyState | None = None,
-    fails: Mapping[tuple[str, str], int] | None = None,
+    fails: Failures | None = None,
+    level_order: bool = False,
+    hint: Plan | None = None,
 ) -> Plan:
+    """The model above: from the start, from ``state`` (the active tasks stay on their
+    agents, a faulty task goes to a human by the takeover rule, each robot starts from its
+    mounted tool, J of the whole disassembly), or knowing the ``fails`` in advance (a
+    failed attempt is charged its share and followed by a human's takeover, the model
+    choosing which human; the schedule lists the attempt, then the rest). ``level_order``:
+    each agent starts its tasks in level order. ``hint``: a plan of a relaxed product to
+    start from; without one a fresh solve starts from :func:`greedy_plan`, which is also
+    what a time limit too short for CP-SAT returns."""
     tasks, team = product.tasks, product.team
     st = state or DisassemblyState()
+    fresh = state is None and not fails
     t0 = st.time
     active = {a.task: a for a in st.active}
     faulty = {f.task: f.screws_left for f in st.faulty}
     planned = [i for i, t in enumerate(tasks) if t.id not in active and t.id not in st.done]
+    humans = [h for h, a in enumerate(team) if a.kind == "human"]
     options: dict[tuple[int, int], RoleSpec] = {}
-    # a robot's known failure on a task: the human (of those who can) who completes it
+    # a robot's known failure on a task: what each human who can would take over
     rests: dict[tuple[int, int], dict[int, RoleSpec]] = {}
     for i in planned:
         t = tasks[i]
@@ -159,16 +125,13 @@ def _joint(
                     options[i, k] = takeover(product, t.id, faulty[t.id], spec)
                 continue
             f = (fails or {}).get((t.id, agent.id), t.units)
-            if agent.kind == "robot" and f < t.units:  # a known failure: a human completes it
+            takers = {h: s for h in humans if (s := product.spec_of(t, team[h])) is not None}
+            if agent.kind == "robot" and f < t.units and takers:
                 u = t.units
                 options[i, k] = RoleSpec(
                     spec.cost * (f + 1) / u, max(1, -(-(f + 1) * spec.duration // u)), 1
                 )
-                rests[i, k] = {
-                    h: takeover(product, t.id, u - f, hs)
-                    for h, human in enumerate(team)
-                    if human.kind == "human" and (hs := product.spec_of(t, human)) is not None
-                }
+                rests[i, k] = {h: takeover(product, t.id, u - f, s) for h, s in takers.items()}
                 continue
             options[i, k] = spec
     scale = integer_scale(
@@ -178,11 +141,9 @@ def _joint(
         + [product.time_cost]
     )
     changing = [k for k, a in enumerate(team) if a.changes_tools]
-    # when each agent is free, and what each robot has mounted then
-    ready = [t0] * len(team)
+    ready = [t0] * len(team)  # when each agent is free
     for a in st.active:
         ready[_agent_index(product, a)] = t0 + a.left
-    mounted = dict(st.tools)
     longest = {key: s.duration for key, s in options.items()}
     for key, rest in rests.items():
         longest[key] += max(r.duration for r in rest.values())
@@ -193,40 +154,42 @@ def _joint(
     start = {i: m.new_int_var(t0, horizon, f"s_{tasks[i].id}") for i in planned}
     end = {i: m.new_int_var(t0, horizon, f"e_{tasks[i].id}") for i in planned}
     makespan = m.new_int_var(max(ready), horizon, "makespan")
+    own: list[list[cp_model.IntervalVar]] = [[] for _ in team]  # each agent's intervals
+    in_zone: dict[int, list[cp_model.IntervalVar]] = {}  # each task's intervals, for zones
+    for a in st.active:  # running tasks stay where they are
+        iv = m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}")
+        own[_agent_index(product, a)].append(iv)
+        in_zone.setdefault(product.index[a.task], []).append(iv)
     x: dict[tuple[int, int], cp_model.IntVar] = {}
     s_of: dict[tuple[int, int], cp_model.IntVar] = {}
     e_of: dict[tuple[int, int], cp_model.IntVar] = {}
-    intervals: dict[tuple[int, int], cp_model.IntervalVar] = {}
+    # after a known failure: (task, robot, human) → its literal, start, end, spec
+    taking: dict[tuple[int, int, int], tuple[cp_model.IntVar, cp_model.IntVar, RoleSpec]] = {}
     for (i, k), spec in options.items():
         name = f"{tasks[i].id}_{team[k].id}"
         x[i, k] = m.new_bool_var(f"x_{name}")
         s_of[i, k] = m.new_int_var(ready[k], horizon, f"s_{name}")
         e_of[i, k] = m.new_int_var(ready[k], horizon, f"e_{name}")
-        intervals[i, k] = m.new_optional_interval_var(
-            s_of[i, k], spec.duration, e_of[i, k], x[i, k], f"iv_{name}"
-        )
+        iv = m.new_optional_interval_var(s_of[i, k], spec.duration, e_of[i, k], x[i, k], name)
+        own[k].append(iv)
+        in_zone.setdefault(i, []).append(iv)
         m.add(start[i] == s_of[i, k]).only_enforce_if(x[i, k])
         if (i, k) not in rests:
             m.add(end[i] == e_of[i, k]).only_enforce_if(x[i, k])
-    y: dict[tuple[int, int, int], cp_model.IntVar] = {}
-    rest_s: dict[tuple[int, int, int], cp_model.IntVar] = {}
-    rest_iv: dict[tuple[int, int, int], cp_model.IntervalVar] = {}
-    for (i, k), rest in rests.items():
-        for h, spec in rest.items():
-            trio = (i, k, h)
-            name = f"{tasks[i].id}_{team[k].id}_{team[h].id}"
-            y[trio] = m.new_bool_var(f"y_{name}")
-            rest_s[trio] = m.new_int_var(t0, horizon, f"rs_{name}")
-            rest_e = m.new_int_var(t0, horizon, f"re_{name}")
-            rest_iv[trio] = m.new_optional_interval_var(
-                rest_s[trio], spec.duration, rest_e, y[trio], f"rest_{name}"
-            )
-            m.add(rest_s[trio] >= e_of[i, k]).only_enforce_if(y[trio])
-            m.add(end[i] == rest_e).only_enforce_if(y[trio])
-        m.add(sum(y[i, k, h] for h in rest) == x[i, k])
-    running: dict[int, cp_model.IntervalVar] = {}  # the active tasks, where they are
-    for a in st.active:
-        running[product.index[a.task]] = m.new_fixed_size_interval_var(t0, a.left, f"run_{a.task}")
+            continue
+        rest = rests[i, k]
+        for h, took in rest.items():  # one human: the takeover is that human's
+            y = x[i, k] if len(rest) == 1 else m.new_bool_var(f"y_{name}_{team[h].id}")
+            r_s = m.new_int_var(t0, horizon, f"rs_{name}_{team[h].id}")
+            r_e = m.new_int_var(t0, horizon, f"re_{name}_{team[h].id}")
+            iv = m.new_optional_interval_var(r_s, took.duration, r_e, y, f"rest_{name}")
+            own[h].append(iv)
+            in_zone[i].append(iv)
+            m.add(r_s >= e_of[i, k]).only_enforce_if(y)
+            m.add(end[i] == r_e).only_enforce_if(y)
+            taking[i, k, h] = (y, r_s, took)
+        if len(rest) > 1:
+            m.add(sum(taking[i, k, h][0] for h in rest) == x[i, k])
     for i in planned:
         m.add_exactly_one(x[i, k] for k in range(len(team)) if (i, k) in x)
         m.add(end[i] <= makespan)
@@ -235,46 +198,59 @@ def _joint(
                 m.add(end[p] <= start[i])
             elif tasks[p].id in active:
                 m.add(start[i] >= t0 + active[tasks[p].id].left)
-    for k in range(len(team)):
-        mine = [iv for (i, kk), iv in intervals.items() if kk == k]
-        mine += [iv for (_, _, h), iv in rest_iv.items() if h == k]
-        mine += [running[product.index[a.task]] for a in st.active if _agent_index(product, a) == k]
-        m.add_no_overlap(mine)
-        # redundant, for the bound: an agent's work fits in the makespan
-        work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
-        rest_work = sum(rests[i, r][h].duration * v for (i, r, h), v in y.items() if h == k)
-        m.add(ready[k] + work + rest_work <= makespan)
-    zones: dict[str, list[int]] = {}
+    for ivs in own:
+        m.add_no_overlap(ivs)
+    zones: dict[str, list[cp_model.IntervalVar]] = {}
     for i, t in enumerate(tasks):
         if t.zone is not None:
-            zones.setdefault(t.zone, []).append(i)
-    for members in zones.values():
-        ivs = [iv for (i, _), iv in intervals.items() if i in members]
-        ivs += [iv for (i, _, _), iv in rest_iv.items() if i in members]
-        ivs += [iv for i, iv in running.items() if i in members]
+            zones.setdefault(t.zone, []).extend(in_zone.get(i, []))
+    for ivs in zones.values():
         m.add_no_overlap(ivs)
+    if level_order:  # each agent starts its tasks of a lower level before those of a higher one
+        for (i, k), s_i in s_of.items():
+            for (j, kk), s_j in s_of.items():
+                if kk == k and tasks[i].level < tasks[j].level:
+                    m.add(s_i <= s_j).only_enforce_if(x[i, k], x[j, k])
+    # Redundant but tightening: each agent's work fits in the makespan. It lifts CP-SAT's
+    # lower bound a lot on large products, where the gap is otherwise loose.
+    for k in range(len(team)):
+        work = [s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k]
+        work += [took.duration * y for (_, _, h), (y, _, took) in taking.items() if h == k]
+        m.add(ready[k] + sum(work) <= makespan)
     changes: dict[tuple[int, int], cp_model.IntVar] = {}
-    ancestors = _ancestors(product)
+    if changing:
+        ancestors = _ancestors(product)
     for k in changing:
-        tool = mounted.get(team[k].id, team[k].start_tool)
+        tool = dict(st.tools).get(team[k].id, team[k].start_tool)
         assert tool is not None
         changes |= _tool_circuit(m, product, k, x, s_of, e_of, ancestors, tool, ready[k])
-        work = sum(s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k)
-        turns = sum(team[k].tool_change * c for (_, kk), c in changes.items() if kk == k)
-        m.add(ready[k] + work + turns <= makespan)
-    if state is None and not fails:  # agents then differ by what they do or will fail on
+        work = [s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k]
+        turns = [team[k].tool_change * c for (_, kk), c in changes.items() if kk == k]
+        m.add(ready[k] + sum(work + turns) <= makespan)
+    if fresh:  # agents then differ by what they do or will fail on
         for one, other in itertools.pairwise(range(len(team))):
             if product.interchangeable(team[one], team[other]):
                 _first_task_order(m, len(tasks), one, other, x)
 
     terms = [round(s.cost * scale) * x[key] for key, s in options.items()]
+    terms += [round(took.cost * scale) * y for y, _, took in taking.values()]
     terms += [round(team[k].tool_change_cost * scale) * c for (_, k), c in changes.items()]
-    terms += [round(rests[i, k][h].cost * scale) * v for (i, k, h), v in y.items()]
     m.minimize(sum(terms) + round(product.time_cost * scale) * makespan)
 
     solver = cp_solver(time_limit, workers, seed)
+    greedy = greedy_plan(product) if fresh and hint is None else None
+    if greedy is not None:  # a feasible start; a very short time limit returns it
+        at = {e.task: e for e in greedy.schedule}
+        for i, t in enumerate(tasks):
+            e = at[t.id]
+            m.add_hint(start[i], e.start)
+            m.add_hint(end[i], e.end)
+            for k, agent in enumerate(team):
+                if (i, k) in x:
+                    m.add_hint(x[i, k], agent.id == e.who)
+        m.add_hint(makespan, greedy.makespan)
     if hint is not None:  # where each task went and when, in a plan of a relaxed product
-        # with a hint, CP-SAT's neighbourhood search picks among equally good plans by
+        # with such a hint, CP-SAT's neighbourhood search picks among equally good plans by
         # something other than the workers' turns (measured: one product's plan changed
         # with what the process had allocated before); without it the plan is the same
         # every time, and the models solved with a hint are small enough not to need it
@@ -286,43 +262,49 @@ def _joint(
             if start_at is not None:
                 m.add_hint(s_of[i, k], start_at)
     status = solver.solve(m)
+    if status == cp_model.UNKNOWN and greedy is not None:  # time ran out before CP-SAT had one
+        bound = max(0.0, min(greedy.objective, solver.best_objective_bound / scale))
+        return dataclasses.replace(greedy, bound=bound if math.isfinite(bound) else 0.0)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        raise TeamSolverError(
-            f"{product.source}: CP-SAT found no team schedule in {time_limit} s "
+        raise SolverError(
+            f"{product.source}: CP-SAT found no schedule in {time_limit} s "
             f"({solver.status_name(status)})"
         )
+    optimal = status == cp_model.OPTIMAL
     schedule = [
         ScheduledTask(
             tasks[i].id,
             team[k].kind,
             solver.value(s_of[i, k]),
             solver.value(e_of[i, k]),
-            team[k].id,
+            entry_agent(product, team[k].id),
         )
         for (i, k) in options
         if solver.boolean_value(x[i, k])
     ]
-    optimal = status == cp_model.OPTIMAL
     expected = solver.objective_value / scale
-    if state is None and not fails:
+    if fresh:
         # the changes follow from each robot's sequence: the checker finds them again, and
         # its J is the model's only if the model charged exactly those
-        plan = make_team_plan(product, schedule, optimal=optimal)
+        plan = make_plan(product, schedule, optimal=optimal)
     else:
-        taken = [key for key, v in y.items() if solver.boolean_value(v)]
+        taken = [key for key, (y, _, _) in taking.items() if solver.boolean_value(y)]
         for i, k, h in taken:  # after a known failure: the human's rest
-            at = solver.value(rest_s[i, k, h])
-            took = rests[i, k][h].duration
-            schedule.append(ScheduledTask(tasks[i].id, "human", at, at + took, team[h].id))
-        extra = sum(rests[i, k][h].cost for i, k, h in taken)
+            _, r_s, took = taking[i, k, h]
+            begin = solver.value(r_s)
+            who = entry_agent(product, team[h].id)
+            schedule.append(ScheduledTask(tasks[i].id, "human", begin, begin + took.duration, who))
+        extra = sum(taking[key][2].cost for key in taken)
         plan = _rest_plan(product, st, schedule, options, x, changes, solver, optimal, extra)
         expected += st.cost
     assert math.isclose(plan.objective, expected, rel_tol=1e-6, abs_tol=1e-6), (
         plan.objective,
         expected,
     )
+    # The bound is CP-SAT's on the scaled objective; report it in J's units, never above J.
     bound = st.cost + solver.best_objective_bound / scale
-    return replace(plan, bound=plan.objective if optimal else min(bound, plan.objective))
+    bound = plan.objective if optimal else min(plan.objective, bound)
+    return dataclasses.replace(plan, bound=bound if math.isfinite(bound) else 0.0)
 
 
 def _agent_index(product: Product, a: ActiveTask) -> int:
@@ -345,7 +327,7 @@ def _rest_plan(
     disassembly."""
     team, tasks = product.team, product.tasks
     schedule = schedule + [
-        ScheduledTask(a.task, a.role, st.time, st.time + a.left, a.who) for a in st.active
+        ScheduledTask(a.task, a.role, st.time, st.time + a.left, a.agent) for a in st.active
     ]
     chosen = sum(s.cost for key, s in options.items() if solver.boolean_value(x[key]))
     total = st.cost + chosen + extra
@@ -357,7 +339,8 @@ def _rest_plan(
             assert tool is not None
             made.append(ToolChange(team[k].id, tool, at - team[k].tool_change, at))
             total += team[k].tool_change_cost
-    return rest_plan(product, schedule, st.time, total, optimal, tuple(made))
+    listed = tuple(made) if names_agents(product) else None
+    return rest_plan(product, schedule, st.time, total, optimal, listed)
 
 
 def _ancestors(product: Product) -> list[set[int]]:

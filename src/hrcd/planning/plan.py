@@ -1,10 +1,10 @@
-"""Plans, the objective J, feasibility checks and earliest-start retiming.
+"""Plans, the objective J and the plan checker.
 
-    J = sum over tasks of cost(task, role) + time_cost * makespan
+    J = sum over tasks of cost(task, agent) + sum of tool-change costs + time_cost * makespan
 
 Every part of hrcd (solver, environment, learned plans) reports and is compared on J. A
-team product's plan (:func:`make_team_plan`) says which agent does each task and lists the
-robots' tool changes; its J adds their costs.
+plan says which agent does each task (a pair's, which role) and lists the robots' tool
+changes; :func:`make_plan` checks every rule of a schedule, knowing nothing of the solver.
 """
 
 from __future__ import annotations
@@ -25,16 +25,13 @@ __all__ = [
     "ScheduledTask",
     "ToolChange",
     "at_optimum",
-    "check_schedule",
+    "entry_agent",
     "gap",
     "make_plan",
-    "make_team_plan",
-    "manual_plan",
+    "names_agents",
     "plan_from_json",
     "required_changes",
     "rest_plan",
-    "retime",
-    "retime_team",
 ]
 
 
@@ -128,7 +125,7 @@ class Plan:
         return {e.task: e.role for e in self.schedule}
 
     def to_json(self) -> dict[str, Any]:
-        """The plan JSON (README, "Plan JSON")."""
+        """The plan JSON (docs/commands.md, "Plan JSON")."""
         out: dict[str, Any] = {
             "product": self.product,
             "objective": self.objective,
@@ -149,13 +146,6 @@ class Plan:
                 for c in sorted(self.tool_changes, key=lambda c: (c.start, c.agent))
             ]
         return out
-
-
-def task_cost(product: Product, task_id: str, role: Role) -> float:
-    spec = product.task(task_id).spec(role)
-    if spec is None:
-        raise ScheduleError(f"task '{task_id}': the {role} cannot do it")
-    return spec.cost
 
 
 def _by_task(
@@ -196,32 +186,76 @@ def _one_at_a_time(groups: Mapping[str, Iterable[ScheduledTask]]) -> None:
                 raise ScheduleError(f"{said} '{a.task}' and '{b.task}' at once")
 
 
-def check_schedule(product: Product, schedule: Iterable[ScheduledTask]) -> None:
-    """Raise :class:`ScheduleError` unless the schedule is feasible for the product."""
-    entries = list(schedule)
+def names_agents(product: Product) -> bool:
+    """Whether the product's plans name their agents. A pair's plan names roles only: its
+    agents are its roles, and its plan JSON has neither ``agent`` nor ``tool_changes``."""
+    return not product.is_pair
 
-    def duration(e: ScheduledTask) -> int:
-        spec = product.task(e.task).spec(e.role)
-        if spec is None:
-            raise ScheduleError(f"task '{e.task}': the {e.role} cannot do it")
-        return spec.duration
 
-    _by_task(product, entries, duration)
-    _one_at_a_time({f"the {r} does": [e for e in entries if e.role == r] for r in ROLES})
+def entry_agent(product: Product, agent_id: str) -> str:
+    """What a schedule entry of ``agent_id``'s names as its agent."""
+    return agent_id if names_agents(product) else ""
 
 
 def make_plan(
     product: Product,
     schedule: Iterable[ScheduledTask],
+    changes: Iterable[ToolChange] | None = None,
     *,
     optimal: bool = False,
     bound: float | None = None,
 ) -> Plan:
-    """Check a schedule and compute its total cost, makespan and J."""
+    """Check a schedule and its tool changes (None: each change placed right before its
+    task) and compute the plan's total cost, makespan and J: task costs plus tool-change
+    costs plus time_cost × makespan. Every rule is checked here, independently of the
+    solver: who can do what, durations, precedence, one task at a time per agent and per
+    zone, and exactly the tool changes the robots' sequences need, each in its gap."""
     entries = tuple(schedule)
-    check_schedule(product, entries)
-    total = sum(task_cost(product, e.task, e.role) for e in entries)
-    return _plan(product, entries, total, optimal, bound)
+    team = {a.id: a for a in product.team}
+    named = names_agents(product)
+
+    def said(e: ScheduledTask) -> str:
+        return e.agent or f"the {e.role}"
+
+    def spec(e: ScheduledTask) -> RoleSpec:
+        agent = team.get(e.who)
+        if agent is None or agent.kind != e.role or (named and not e.agent):
+            raise ScheduleError(f"task '{e.task}': '{e.agent}' is no {e.role} of the team")
+        found = product.spec_of(product.task(e.task), agent)
+        if found is None:
+            raise ScheduleError(f"task '{e.task}': {said(e)} cannot do it")
+        return found
+
+    _by_task(product, entries, lambda e: spec(e).duration)
+    total = sum(spec(e).cost for e in entries)
+    groups: dict[str, list[ScheduledTask]] = {}
+    for e in entries:
+        groups.setdefault(f"{said(e)} does", []).append(e)
+        zone = product.task(e.task).zone
+        if zone is not None:
+            groups.setdefault(f"zone '{zone}' has", []).append(e)
+    _one_at_a_time(groups)
+    needed = required_changes(product, entries)
+    if changes is None:
+        changes = [
+            ToolChange(e.who, tool, e.start - team[e.who].tool_change, e.start)
+            for e, tool, _ in needed
+        ]
+    given = sorted(changes, key=lambda c: (c.agent, c.start))
+    want = sorted(needed, key=lambda n: (n[0].who, n[0].start))
+    if len(given) != len(want):
+        raise ScheduleError(f"{len(given)} tool changes given, the sequences need {len(want)}")
+    for c, (e, tool, free) in zip(given, want, strict=True):
+        agent = team[e.who]
+        if (c.agent, c.tool) != (e.who, tool):
+            raise ScheduleError(f"{e.who} needs the {tool} for '{e.task}': no such change")
+        if c.end - c.start != agent.tool_change or c.start < free or c.end > e.start:
+            raise ScheduleError(
+                f"{e.who}'s change to the {tool} at {c.start}..{c.end} does not fit "
+                f"between {free} and '{e.task}' at {e.start} ({agent.tool_change} steps)"
+            )
+        total += agent.tool_change_cost
+    return _plan(product, entries, total, optimal, bound, tuple(given) if named else None)
 
 
 def _plan(
@@ -254,70 +288,13 @@ def required_changes(
     out = []
     for agent in product.team:
         mounted, free = agent.start_tool, 0
-        for e in sorted((e for e in schedule if e.agent == agent.id), key=lambda e: e.start):
+        for e in sorted((e for e in schedule if e.who == agent.id), key=lambda e: e.start):
             tool = product.task(e.task).tool
             if agent.kind == "robot" and tool is not None and tool != mounted:
                 out.append((e, tool, free))
                 mounted = tool
             free = e.end
     return out
-
-
-def make_team_plan(
-    product: Product,
-    schedule: Iterable[ScheduledTask],
-    changes: Iterable[ToolChange] | None = None,
-    *,
-    optimal: bool = False,
-    bound: float | None = None,
-) -> Plan:
-    """Check a team product's schedule and tool changes (None: each change placed right
-    before its task) and compute the plan's total cost, makespan and J: task costs plus
-    tool-change costs plus time_cost × makespan. Every rule is checked here, independently
-    of the solver: who can do what, durations, precedence, one task at a time per agent and
-    per zone, and exactly the tool changes the robots' sequences need, each in its gap."""
-    entries = tuple(schedule)
-    team = {a.id: a for a in product.team}
-
-    def spec(e: ScheduledTask) -> RoleSpec:
-        agent = team.get(e.agent)
-        if agent is None or agent.kind != e.role:
-            raise ScheduleError(f"task '{e.task}': '{e.agent}' is no {e.role} of the team")
-        found = product.spec_of(product.task(e.task), agent)
-        if found is None:
-            raise ScheduleError(f"task '{e.task}': {e.agent} cannot do it")
-        return found
-
-    _by_task(product, entries, lambda e: spec(e).duration)
-    total = sum(spec(e).cost for e in entries)
-    groups: dict[str, list[ScheduledTask]] = {}
-    for e in entries:
-        groups.setdefault(f"{e.agent} does", []).append(e)
-        zone = product.task(e.task).zone
-        if zone is not None:
-            groups.setdefault(f"zone '{zone}' has", []).append(e)
-    _one_at_a_time(groups)
-    needed = required_changes(product, entries)
-    if changes is None:
-        changes = [
-            ToolChange(e.agent, tool, e.start - team[e.agent].tool_change, e.start)
-            for e, tool, _ in needed
-        ]
-    given = sorted(changes, key=lambda c: (c.agent, c.start))
-    want = sorted(needed, key=lambda n: (n[0].agent, n[0].start))
-    if len(given) != len(want):
-        raise ScheduleError(f"{len(given)} tool changes given, the sequences need {len(want)}")
-    for c, (e, tool, free) in zip(given, want, strict=True):
-        agent = team[e.agent]
-        if (c.agent, c.tool) != (e.agent, tool):
-            raise ScheduleError(f"{e.agent} needs the {tool} for '{e.task}': no such change")
-        if c.end - c.start != agent.tool_change or c.start < free or c.end > e.start:
-            raise ScheduleError(
-                f"{e.agent}'s change to the {tool} at {c.start}..{c.end} does not fit "
-                f"between {free} and '{e.task}' at {e.start} ({agent.tool_change} steps)"
-            )
-        total += agent.tool_change_cost
-    return _plan(product, entries, total, optimal, bound, tuple(given))
 
 
 def rest_plan(
@@ -345,87 +322,6 @@ def rest_plan(
     )
 
 
-def retime(product: Product, orders: Mapping[Role, Sequence[str]]) -> Plan:
-    """The earliest-start schedule of given per-role task orders.
-
-    Each task starts as soon as its role is free and its predecessors have ended; this is
-    the best schedule with those orders (any feasible schedule with the same orders
-    starts every task no earlier). Used to strip walking time from a learned rollout.
-    """
-    queues = {r: list(orders.get(r, ())) for r in ROLES}
-    listed = [t for r in ROLES for t in queues[r]]
-    if sorted(listed) != sorted(t.id for t in product.tasks):
-        raise ScheduleError("the task orders must list every task exactly once")
-    end: dict[str, int] = {}
-    free = dict.fromkeys(ROLES, 0)
-    out: list[ScheduledTask] = []
-    while any(queues.values()):
-        progressed = False
-        for role in ROLES:
-            q = queues[role]
-            if not q:
-                continue
-            task = product.task(q[0])
-            if any(p not in end for p in task.after):
-                continue
-            spec = task.spec(role)
-            if spec is None:
-                raise ScheduleError(f"task '{task.id}': the {role} cannot do it")
-            start = max([free[role], *(end[p] for p in task.after)])
-            end[task.id] = free[role] = start + spec.duration
-            out.append(ScheduledTask(task.id, role, start, start + spec.duration))
-            q.pop(0)
-            progressed = True
-        if not progressed:
-            heads = ", ".join(f"{r}: '{queues[r][0]}'" for r in ROLES if queues[r])
-            raise ScheduleError(f"the task orders wait on each other ({heads})")
-    return make_plan(product, out)
-
-
-def retime_team(product: Product, starts: Sequence[tuple[str, str]]) -> Plan:
-    """The earliest-start schedule of a team product's tasks, taken in the order ``starts``
-    lists them as (task, agent): each starts once its agent is free (and, for a robot, has
-    changed to the task's tool where it must), its predecessors have ended and the last
-    task of its zone so far has ended. With one task order per agent and per zone this is
-    the best schedule keeping those orders. Used to strip walking time from a team's
-    learned rollout; the changes sit right before their tasks."""
-    if sorted(t for t, _ in starts) != sorted(t.id for t in product.tasks):
-        raise ScheduleError("the task orders must list every task exactly once")
-    team = {a.id: a for a in product.team}
-    free = dict.fromkeys(team, 0)
-    mounted = {a.id: a.start_tool for a in product.team}
-    zone_free: dict[str, int] = {}
-    end: dict[str, int] = {}
-    out: list[ScheduledTask] = []
-    for task_id, agent_id in starts:
-        task, agent = product.task(task_id), team[agent_id]
-        spec = product.spec_of(task, agent)
-        if spec is None:
-            raise ScheduleError(f"task '{task_id}': {agent_id} cannot do it")
-        missing = [p for p in task.after if p not in end]
-        if missing:
-            raise ScheduleError(f"task '{task_id}' is listed before '{missing[0]}' it needs")
-        ready = free[agent_id]
-        if agent.kind == "robot" and task.tool is not None and task.tool != mounted[agent_id]:
-            ready += agent.tool_change
-            mounted[agent_id] = task.tool
-        start = max([ready, zone_free.get(task.zone or "", 0), *(end[p] for p in task.after)])
-        end[task_id] = free[agent_id] = start + spec.duration
-        if task.zone is not None:
-            zone_free[task.zone] = end[task_id]
-        out.append(ScheduledTask(task_id, agent.kind, start, end[task_id], agent_id))
-    return make_team_plan(product, out)
-
-
-def manual_plan(product: Product) -> Plan:
-    """Every task by the human, in a precedence-respecting order (the manual-only baseline)."""
-    if any(t.human is None for t in product.tasks):
-        first = next(t.id for t in product.tasks if t.human is None)
-        raise ScheduleError(f"task '{first}': the human cannot do it, no manual-only plan")
-    order = sorted(range(len(product.tasks)), key=lambda i: (product.tasks[i].level, i))
-    return retime(product, {"human": [product.tasks[i].id for i in order], "robot": []})
-
-
 def plan_from_json(product: Product, data: Mapping[str, Any]) -> Plan:
     """A plan read back from its JSON (:meth:`Plan.to_json`), checked again against the product."""
     try:
@@ -445,25 +341,18 @@ def plan_from_json(product: Product, data: Mapping[str, Any]) -> Plan:
         isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound)
     ):
         raise ScheduleError(f"not a plan JSON ('bound' is {printable(repr(bound))[:40]})")
-    if not product.is_pair:
-        try:
-            changes = [
-                ToolChange(str(c["agent"]), str(c["tool"]), int(c["start"]), int(c["end"]))
-                for c in data.get("tool_changes", [])
-            ]
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-            what = printable(repr(exc))
-            raise ScheduleError(f"not a plan JSON ({what} in 'tool_changes')") from None
-        return make_team_plan(
-            product,
-            entries,
-            changes,
-            optimal=bool(data.get("optimal", False)),
-            bound=None if bound is None else float(bound),
-        )
+    try:
+        changes = [
+            ToolChange(str(c["agent"]), str(c["tool"]), int(c["start"]), int(c["end"]))
+            for c in data.get("tool_changes", [])
+        ]
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        what = printable(repr(exc))
+        raise ScheduleError(f"not a plan JSON ({what} in 'tool_changes')") from None
     return make_plan(
         product,
         entries,
+        changes,
         optimal=bool(data.get("optimal", False)),
         bound=None if bound is None else float(bound),
     )

@@ -1,5 +1,5 @@
-"""What the two CP-SAT models (the pair's, :mod:`hrcd.solver`, and a team's,
-:mod:`hrcd.teamsolver`) share: integer scaling of costs and the solver's settings."""
+"""What the CP-SAT models (the joint model, a level's allocation) share: integer scaling of
+costs and the solver's settings."""
 
 from __future__ import annotations
 

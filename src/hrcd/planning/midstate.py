@@ -5,7 +5,7 @@
      "active": [{"task": "remove_m6_screws", "role": "human", "left": 1}],
      "faulty": [{"task": "loosen_m4_screws", "screws_left": 4}]}
 
-A team product's state (README, "Teams") names each active task's ``agent`` and may say
+A team product's state (docs/products.md, "Teams") names each active task's ``agent`` and may say
 which end-effector each robot has mounted, ``"tools": {"arm_a": "gripper"}`` (a robot not
 listed: its start tool, or the tool of the task it is doing); a faulty task is completed
 by one human of the team, the plan choosing which.
