@@ -1,0 +1,47 @@
+"""The README as a reference: its command table is the command line's, its docs map names
+files that exist, and it stays short."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import typer.main
+
+from hrcd.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def _commands() -> dict[str, set[str]]:
+    out = {}
+    for info in app.registered_commands:
+        assert info.callback is not None
+        name = info.name or info.callback.__name__.replace("_", "-")
+        command = typer.main.get_command_from_info(
+            info, pretty_exceptions_short=True, rich_markup_mode=None
+        )
+        opts = [o for p in command.params for o in (*p.opts, *getattr(p, "secondary_opts", ()))]
+        out[name] = {o for o in opts if o.startswith("--")}
+    return out
+
+
+def test_the_command_table_lists_every_command_with_options_it_has() -> None:
+    rows = re.findall(r"^\| `hrcd ([a-z-]+)([^`]*)` \|", README, re.M)
+    commands = _commands()
+    names = [name for name, _ in rows]
+    assert sorted(names) == sorted(commands)  # every command, once
+    for name, usage in rows:
+        unknown = set(re.findall(r"--[a-z-]+", usage)) - commands[name]
+        assert not unknown, f"hrcd {name}: {sorted(unknown)}"
+
+
+def test_the_docs_map_names_files_that_exist_and_every_doc_is_in_it() -> None:
+    named = set(re.findall(r"^\| `(docs/[a-z_]+\.md)` \|", README, re.M))
+    present = {f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md")}
+    assert named == present
+
+
+def test_the_readme_is_read_in_minutes() -> None:
+    assert len(README.splitlines()) <= 250
