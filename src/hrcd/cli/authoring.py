@@ -12,7 +12,7 @@ import typer
 
 from hrcd.cli.app import ProductArg, UserError, app, console, err_console
 from hrcd.files import write_atomic
-from hrcd.planning.plan import ScheduleError, plan_from_json
+from hrcd.planning.plan import ScheduleError, names_agents, plan_from_json
 from hrcd.product import load_product
 from hrcd.product.schema import json_schema
 from hrcd.product.yaml12 import dump_yaml
@@ -63,7 +63,7 @@ def import_(
         typer.echo(text, nl=False)
         return
     write_atomic(out, text)
-    team = "" if product.is_pair else f", {product.team_words()}"
+    team = f", {product.team_words()}" if names_agents(product) else ""
     err_console.print(f"wrote {out} ({len(product.tasks)} tasks, {product.mode} mode{team})")
 
 

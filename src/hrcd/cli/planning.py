@@ -26,6 +26,7 @@ from hrcd.limits import (
 )
 from hrcd.numbers import fmt_num
 from hrcd.planning.midstate import load_state
+from hrcd.planning.plan import names_agents
 from hrcd.planning.solve import solve as solve_product
 from hrcd.product import Product, load_product, scale_failures
 from hrcd.report.text import print_plan, product_table, team_table
@@ -37,7 +38,7 @@ def validate(product: ProductArg) -> None:
     """Check a product file and print a summary table."""
     p = load_product(product)
     console.print(product_table(p))
-    if p.is_pair:
+    if not names_agents(p):
         who = {r: sum(1 for t in p.tasks if r in t.roles) for r in ("human", "robot")}
         able = f"the human can do {who['human']}, the robot {who['robot']}"
     else:
@@ -115,7 +116,7 @@ def solve(
     print_plan(console, p, plan, title=title)
     failing = [t.id for t in p.tasks if t.may_fail]
     if failing:
-        who = "robot" if p.is_pair else "robots"
+        who = "robots" if names_agents(p) else "robot"
         console.print(
             f"note: the {who} may fail on {len(failing)} task(s) ({', '.join(failing[:4])}"
             f"{', ...' if len(failing) > 4 else ''}); this plan assumes nothing fails. "

@@ -126,7 +126,7 @@ def demonstration_walk(
     search of the module docstring while above J*. :class:`WalkError` only when neither
     plan walks."""
     candidates = [optimum]
-    if product.is_pair and not _in_level_order(product, optimum):  # the pair's solver only
+    if not _in_level_order(product, optimum):
         candidates.append(solve(product, level_order=True, workers=MACHINE_FREE_WORKERS))
     tried: list[tuple[Walk, dict[str, list[str]]]] = []
     error: WalkError | None = None

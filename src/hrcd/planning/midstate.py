@@ -36,6 +36,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hrcd.files import read_bounded
+from hrcd.planning.plan import entry_agent
 from hrcd.product import MAX_DURATION, Product, Role, RoleSpec
 from hrcd.product.yaml12 import printable
 
@@ -206,7 +207,7 @@ def parse_state(product: Product, data: object, source: str = "<state>") -> Disa
             raise fail(a.task, f"{a.left} steps left, but it takes the {who} {longest}")
         if agent.kind == "robot" and t.tool is not None:
             mounted[who] = t.tool
-        active.append(ActiveTask(a.task, agent.kind, a.left, "" if product.is_pair else who))
+        active.append(ActiveTask(a.task, agent.kind, a.left, entry_agent(product, who)))
     for f in raw.faulty:
         t = product.task(f.task)
         if not any(product.spec_of(t, a) for a in product.team if a.kind == "human"):

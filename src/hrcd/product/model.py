@@ -151,8 +151,8 @@ class Product:
 
     @cached_property
     def is_pair(self) -> bool:
-        """The paper's problem: the default pair, no tools, zones or per-agent specs. Every
-        part of hrcd plans it; a team product everything but the grid world and learning."""
+        """The paper's problem: the default pair, no tools, zones or per-agent specs (where
+        the pair still differs from other teams: docs/architecture.md)."""
         return self.team == DEFAULT_TEAM and not any(t.tool or t.zone or t.by for t in self.tasks)
 
     def agent(self, agent_id: str) -> Agent:
@@ -174,15 +174,6 @@ class Product:
         no task naming either in its ``by``."""
         named = {who for t in self.tasks for who, _ in t.by}
         return a.id not in named and b.id not in named and replace(a, id="") == replace(b, id="")
-
-    def require_pair(self, what: str) -> None:
-        """Refuse a team product in a part of hrcd that plans the pair only (one line)."""
-        if not self.is_pair:
-            raise ProductError(
-                f"{self.source}: {what} is built for the human-robot pair only so far; this "
-                f"product has {self.team_words()} (hrcd validate, solve, simulate and station "
-                "plan it)"
-            )
 
     def team_words(self) -> str:
         if self.team == DEFAULT_TEAM:

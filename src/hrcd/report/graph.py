@@ -21,7 +21,7 @@ from pathlib import Path
 
 from hrcd.files import atomic_path
 from hrcd.numbers import fmt_num
-from hrcd.planning.plan import Plan
+from hrcd.planning.plan import Plan, names_agents
 from hrcd.product import Product, Task
 
 __all__ = ["agent_colors", "column_order", "precedence_graph"]
@@ -99,7 +99,7 @@ def _unit(values: Sequence[float]) -> float | None:
 
 
 def _who_can(product: Product, task: Task) -> str:
-    if product.is_pair:
+    if not names_agents(product):
         return " ".join(r[0].upper() for r in task.roles)
     able = [a.id for a in product.team if product.spec_of(task, a) is not None]
     text = "all" if len(able) == len(product.team) else " ".join(able)

@@ -19,7 +19,7 @@ import numpy as np
 from hrcd.env.replay import replay, stall_report
 from hrcd.files import write_atomic
 from hrcd.numbers import fmt_num
-from hrcd.planning.plan import Plan, at_optimum, gap
+from hrcd.planning.plan import Plan, at_optimum, gap, names_agents
 from hrcd.planning.solve import solve
 from hrcd.product import Product
 from hrcd.recipes import DEFAULT_RECIPE
@@ -360,9 +360,9 @@ def _simulated_product(product: Product) -> str:
     """A simulated product's own sections: the product, its exact optimum, manual-only
     against it (with its team), and for a team every smaller composition of it."""
     optimum = solve(product, REPORT_SOLVE_SECONDS)
-    label = "HRC optimum" if product.is_pair else "HRC optimum, this team"
+    label = "HRC optimum, this team" if names_agents(product) else "HRC optimum"
     body = _product_section(product, optimum) + _manual_section(product, [(label, optimum)])
-    if not product.is_pair:
+    if names_agents(product):
         from hrcd.planning.teamsizes import compare_teams
 
         header, rows = team_size_rows(product, compare_teams(product, TEAM_SIZE_SECONDS))

@@ -8,7 +8,7 @@ from rich.console import Console
 from rich.table import Table
 
 from hrcd.numbers import fmt_num
-from hrcd.planning.plan import Plan
+from hrcd.planning.plan import Plan, names_agents
 from hrcd.planning.teamsizes import TeamRow
 from hrcd.product import ROLES, Product, Task
 
@@ -35,7 +35,7 @@ def product_rows(product: Product) -> tuple[list[str], list[list[str]]]:
     and the agents that can do it)."""
     precedence = "level" if product.mode == "layered" else "after"
     header = ["id", precedence, "screws", "human cost/steps", "robot cost/steps/fail", "who"]
-    if not product.is_pair:
+    if names_agents(product):
         header[-1:] = ["tool", "zone", "who can"]
     rows = []
     for t in product.tasks:
@@ -45,7 +45,7 @@ def product_rows(product: Product) -> tuple[list[str], list[list[str]]]:
         if h and (h.verify or h.verify_cost):
             hs += f" (verify +{fmt_num(h.verify_cost)} / +{h.verify})"
         rs = f"{fmt_num(r.cost)} / {r.duration} / {fmt_num(r.fail_prob)}" if r else "—"
-        if product.is_pair:
+        if not names_agents(product):
             rows.append([t.id, prec, str(t.screws), hs, rs, " + ".join(t.roles)])
             continue
         who = ", ".join(can_do(product, t))

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from hrcd.planning.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
-from hrcd.planning.plan import Plan
+from hrcd.planning.plan import Plan, entry_agent, names_agents
 from hrcd.planning.solve import solve
 from hrcd.product import Product, Role, Task
 
@@ -146,7 +146,7 @@ class Machine:
 
     def event_agent(self, agent_id: str) -> str:
         """An agent's id as events and jobs carry it (empty for the pair's)."""
-        return "" if self.product.is_pair else agent_id
+        return entry_agent(self.product, agent_id)
 
     @property
     def finished(self) -> bool:
@@ -191,7 +191,7 @@ class Machine:
                 raise Conflict(f"'{ev.task}' is not available: '{waiting[0]}' is not done")
         elif ev.event in ("done", "fail"):
             if ev.event == "fail" and ev.role != "robot":
-                raise Conflict(f"only {'the' if p.is_pair else 'a'} robot reports a failure")
+                raise Conflict(f"only {'a' if names_agents(p) else 'the'} robot reports a failure")
             if mine is None or mine.task != ev.task:
                 doing = f"'{mine.task}'" if mine else "nothing"
                 raise Conflict(f"the {who} is not doing '{ev.task}' (it is doing {doing})")
@@ -208,9 +208,8 @@ class Machine:
                     f"'{ev.task}' cannot be blocked for the robot: the human cannot do it"
                 )
             if ev.task in self.faulty:
-                if p.is_pair:
-                    raise Conflict(f"'{ev.task}' is faulty: it is the human's already")
-                raise Conflict(f"'{ev.task}' is faulty: it is the humans' already")
+                whose = "humans'" if names_agents(p) else "human's"
+                raise Conflict(f"'{ev.task}' is faulty: it is the {whose} already")
             human = next(
                 (j for j in self.active.values() if j.role == "human" and j.task == ev.task), None
             )

@@ -18,6 +18,7 @@ import html
 import json
 from importlib import resources
 
+from hrcd.planning.plan import names_agents
 from hrcd.product import Product
 
 __all__ = ["operator_page"]
@@ -49,7 +50,7 @@ def _panel(agent_id: str, kind: str, label: str, pair: bool) -> str:
 
 def operator_page(product: Product) -> str:
     name = html.escape(product.name)
-    pair = product.is_pair
+    pair = not names_agents(product)
     team = [
         {"id": a.id, "kind": a.kind, "screw": "screw" if pair else f"{a.id}-screw"}
         for a in product.team

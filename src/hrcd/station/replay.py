@@ -11,6 +11,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hrcd.planning.plan import names_agents
 from hrcd.product import Product
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Machine
@@ -32,7 +33,7 @@ def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -
     serial, _ = ledger.labels(pack)
     label = f" (serial {serial})" if serial else ""
     table = Table(title=f"{product.name} — pack {pack}{label} of {ledger.path}")
-    who = "role" if product.is_pair else "agent"
+    who = "agent" if names_agents(product) else "role"
     for col in ("#", "step", "s", who, "task", "event", "charged so far", "J so far"):
         table.add_column(col)
     for rec in ledger.replay(machine, pack):

@@ -39,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.planning.midstate import ActiveTask, DisassemblyState, FaultyTask, takeover
+from hrcd.planning.plan import entry_agent
 from hrcd.product import Product, RoleSpec, scale_failures
 
 __all__ = ["IDLE", "Model", "Release", "State", "change_job"]
@@ -416,14 +417,15 @@ class Model:
         for replanning. A running robot attempt is reported as if it will succeed; a tool
         change under way as finished (callers replan when none is)."""
         ids = self.ids
-        pair = self.product.is_pair
         active = []
         for a, kind in enumerate(self.kinds):
             j, c = self.job(s, a), self.count(s, a)
             if j < 0:
                 continue
             left = c if kind == "human" else self.dur[a][j] - c
-            active.append(ActiveTask(ids[j], kind, left, "" if pair else self.agent_ids[a]))
+            active.append(
+                ActiveTask(ids[j], kind, left, entry_agent(self.product, self.agent_ids[a]))
+            )
         tools = []  # every robot with tools, as a state file read back lists them
         for a in self.robots:
             agent = self.team[a]

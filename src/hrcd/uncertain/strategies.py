@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.limits import TooLargeError
-from hrcd.planning.plan import Plan, ScheduledTask, ToolChange
+from hrcd.planning.plan import Plan, ScheduledTask, ToolChange, entry_agent
 from hrcd.planning.solve import solve, solve_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, Release, State, change_job
@@ -221,7 +221,6 @@ def run_episode(
     strategy.reset()
     s = model.initial if start is None else start
     team = range(len(model.team))
-    pair = model.product.is_pair
     begun = [time] * len(model.team)
     t, cost, takeovers = time, 0.0, 0
     ends: dict[int, tuple[int, int, float]] = {}  # a robot's (duration, units left, cost)
@@ -249,7 +248,7 @@ def run_episode(
             j = st[2 + 2 * a]
             if j == IDLE:
                 continue
-            who = "" if pair else model.agent_ids[a]
+            who = entry_agent(model.product, model.agent_ids[a])
             if model.kinds[a] == "human" or j < IDLE:
                 st[3 + 2 * a] -= 1
                 if st[3 + 2 * a]:
