@@ -51,7 +51,13 @@ def solve_by_levels(
             f"{product.source}: only layered products without costly tool changes split into levels"
         )
     options = [_options(product, level) for level in product.levels]
-    by_cp = [k for k, level in enumerate(product.levels) if not _enumerable(product, level)]
+    zoned = [any(product.tasks[i].zone is not None for i in lv) for lv in product.levels]
+    # the levels CP-SAT solves: the zoned ones, and those with too many allocations
+    by_cp = [
+        k
+        for k, opts in enumerate(options)
+        if zoned[k] or math.prod(len(o) for o in opts) > ENUMERATE_UP_TO
+    ]
     deadline = None if time_limit is None else time.monotonic() + time_limit
     schedule: list[ScheduledTask] = []
     bound, optimal, offset = 0.0, True, 0
@@ -60,7 +66,7 @@ def solve_by_levels(
         if deadline is not None and k in by_cp:
             share = max(0.01, (deadline - time.monotonic()) / max(1, len(by_cp)))
             by_cp.remove(k)
-        if any(product.tasks[i].zone is not None for i in level):
+        if zoned[k]:
             part = _zoned_level(product, level, share, workers, seed)
             entries = [
                 dataclasses.replace(e, start=e.start + offset, end=e.end + offset)
@@ -70,7 +76,8 @@ def solve_by_levels(
             proven, span = part.optimal, part.makespan
         else:
             chosen, level_bound, proven = _allocate(product, options[k], share, workers, seed)
-            entries, span = _back_to_back(product, level, chosen, offset)
+            picked = [dict(o)[k] for o, k in zip(options[k], chosen, strict=True)]
+            entries, span = _back_to_back(product, level, chosen, picked, offset)
         schedule += entries
         optimal &= proven
         bound += level_bound
@@ -93,30 +100,23 @@ def _options(product: Product, level: tuple[int, ...]) -> list[list[tuple[int, R
     ]
 
 
-def _enumerable(product: Product, level: tuple[int, ...]) -> bool:
-    if any(product.tasks[i].zone is not None for i in level):
-        return True  # the joint model plans it, with its own time limit
-    count = math.prod(len(o) for o in _options(product, level))
-    return count <= ENUMERATE_UP_TO
-
-
 def _back_to_back(
-    product: Product, level: tuple[int, ...], chosen: list[int], offset: int
+    product: Product,
+    level: tuple[int, ...],
+    chosen: list[int],
+    specs: list[RoleSpec],
+    offset: int,
 ) -> tuple[list[ScheduledTask], int]:
-    """Each agent's tasks of the level one after another from ``offset``, in level order;
-    the entries and the level's makespan."""
+    """Each agent's tasks of the level (``chosen[j]`` does task ``level[j]``, as
+    ``specs[j]`` says) one after another from ``offset``, in level order; the entries and
+    the level's makespan."""
     clock = [offset] * len(product.team)
     out = []
-    for i, k in zip(level, chosen, strict=True):
+    for i, k, spec in zip(level, chosen, specs, strict=True):
         agent = product.team[k]
-        spec = product.spec_of(product.tasks[i], agent)
-        assert spec is not None
         end = clock[k] + spec.duration
-        out.append(
-            ScheduledTask(
-                product.tasks[i].id, agent.kind, clock[k], end, entry_agent(product, agent.id)
-            )
-        )
+        who = entry_agent(product, agent.id)
+        out.append(ScheduledTask(product.tasks[i].id, agent.kind, clock[k], end, who))
         clock[k] = end
     return out, max(clock) - offset
 
@@ -144,14 +144,17 @@ def _allocate(
         # allocation b gives free task j its option (b // stride_j) % radix_j: for the pair,
         # bit j of b says "the robot" (its options are the human, then the robot)
         strides = np.cumprod([1, *radix[:-1]]).astype(np.int64)
-        digits = (np.arange(count)[:, None] // strides[None, :]) % np.array(radix)[None, :]
-        costs = np.zeros((count, len(free)))
-        load = np.tile(fixed_load, (count, 1))
+        digits = (np.arange(count)[:, None] // strides[None, :]) % np.array(radix, dtype=np.int64)
+        width = max(radix, default=1)
+        cost_of = np.zeros((len(free), width))
+        took = np.zeros((n_agents, len(free), width), dtype=np.int64)
         for col, j in enumerate(free):
-            costs[:, col] = np.array([s.cost for _, s in options[j]])[digits[:, col]]
             for o, (k, spec) in enumerate(options[j]):
-                load[:, k] += np.where(digits[:, col] == o, spec.duration, 0)
-        value = fixed_cost + costs.sum(axis=1) + w * load.max(axis=1)
+                cost_of[col, o] = spec.cost
+                took[k, col, o] = spec.duration
+        cols = np.arange(len(free))[None, :]
+        load = fixed_load[None, :] + took[:, cols, digits].sum(axis=2).T
+        value = fixed_cost + cost_of[cols, digits].sum(axis=1) + w * load.max(axis=1)
         best = int(np.argmin(value))
         for col, j in enumerate(free):
             chosen[j] = options[j][int(digits[best, col])][0]

@@ -226,8 +226,14 @@ def make_plan(
             raise ScheduleError(f"task '{e.task}': {said(e)} cannot do it")
         return found
 
-    _by_task(product, entries, lambda e: spec(e).duration)
-    total = sum(spec(e).cost for e in entries)
+    specs: list[RoleSpec] = []  # each entry's, as _by_task checks them in order
+
+    def duration(e: ScheduledTask) -> int:
+        specs.append(spec(e))
+        return specs[-1].duration
+
+    _by_task(product, entries, duration)
+    total = sum(s.cost for s in specs)
     groups: dict[str, list[ScheduledTask]] = {}
     for e in entries:
         groups.setdefault(f"{said(e)} does", []).append(e)
