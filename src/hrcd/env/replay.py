@@ -18,7 +18,7 @@ from hrcd.planning.plan import Plan, ScheduleError
 from hrcd.planning.retime import retime_sequence
 from hrcd.product import Product
 
-__all__ = ["Replay", "plan_of", "replay", "stall_report", "task_orders", "task_starts"]
+__all__ = ["Replay", "plan_of", "replay", "stall_report", "task_starts"]
 
 
 @dataclass(frozen=True)
@@ -27,19 +27,6 @@ class Replay:
     """The episode's task orders retimed without walking; None if it did not finish."""
     cost: float
     """−return of the episode: the plan's J plus what walking and waiting added."""
-
-
-def task_orders(core: Core, b: int = 0) -> dict[str, list[str]]:
-    """Each agent's tasks (by agent id: ``human`` and ``robot`` for the pair) in the
-    order it started them (faulty takeovers not counted)."""
-    out: dict[str, list[str]] = {}
-    for agent, name in enumerate(core.agent_ids):
-        mine = np.nonzero(core.started_by[b] == agent)[0]
-        out[name] = [
-            core.product.tasks[int(k)].id
-            for k in mine[np.argsort(core.start_t[b, mine], kind="stable")]
-        ]
-    return out
 
 
 def task_starts(core: Core, b: int = 0) -> list[tuple[str, str]]:
