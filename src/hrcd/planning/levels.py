@@ -76,8 +76,7 @@ def solve_by_levels(
             proven, span = part.optimal, part.makespan
         else:
             chosen, level_bound, proven = _allocate(product, options[k], share, workers, seed)
-            picked = [dict(o)[k] for o, k in zip(options[k], chosen, strict=True)]
-            entries, span = _back_to_back(product, level, chosen, picked, offset)
+            entries, span = _back_to_back(product, level, chosen, offset)
         schedule += entries
         optimal &= proven
         bound += level_bound
@@ -103,16 +102,15 @@ def _options(product: Product, level: tuple[int, ...]) -> list[list[tuple[int, R
 def _back_to_back(
     product: Product,
     level: tuple[int, ...],
-    chosen: list[int],
-    specs: list[RoleSpec],
+    chosen: list[tuple[int, RoleSpec]],
     offset: int,
 ) -> tuple[list[ScheduledTask], int]:
-    """Each agent's tasks of the level (``chosen[j]`` does task ``level[j]``, as
-    ``specs[j]`` says) one after another from ``offset``, in level order; the entries and
-    the level's makespan."""
+    """Each agent's tasks of the level (``chosen[j]``: who does task ``level[j]``, and at
+    what) one after another from ``offset``, in level order; the entries and the level's
+    makespan."""
     clock = [offset] * len(product.team)
     out = []
-    for i, k, spec in zip(level, chosen, specs, strict=True):
+    for i, (k, spec) in zip(level, chosen, strict=True):
         agent = product.team[k]
         end = clock[k] + spec.duration
         who = entry_agent(product, agent.id)
@@ -127,8 +125,8 @@ def _allocate(
     time_limit: float | None,
     workers: int | None,
     seed: int,
-) -> tuple[list[int], float, bool]:
-    """(each task's agent, a lower bound on the level's term, proven optimal)."""
+) -> tuple[list[tuple[int, RoleSpec]], float, bool]:
+    """(each task's chosen option, a lower bound on the level's term, proven optimal)."""
     w, n_agents = product.time_cost, len(product.team)
     fixed_cost, fixed_load = 0.0, np.zeros(n_agents, dtype=np.int64)
     for opts in options:
@@ -137,7 +135,7 @@ def _allocate(
             fixed_cost += spec.cost
             fixed_load[k] += spec.duration
     free = [j for j, opts in enumerate(options) if len(opts) > 1]
-    chosen = [opts[0][0] for opts in options]
+    chosen = [opts[0] for opts in options]
     radix = [len(options[j]) for j in free]
     count = math.prod(radix)
     if count <= ENUMERATE_UP_TO:
@@ -157,7 +155,7 @@ def _allocate(
         value = fixed_cost + cost_of[cols, digits].sum(axis=1) + w * load.max(axis=1)
         best = int(np.argmin(value))
         for col, j in enumerate(free):
-            chosen[j] = options[j][int(digits[best, col])][0]
+            chosen[j] = options[j][int(digits[best, col])]
         return chosen, float(value[best]), True
     scale = integer_scale([s.cost for opts in options for _, s in opts] + [w])
     model = cp_model.CpModel()
@@ -178,10 +176,10 @@ def _allocate(
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         # no allocation found in time: every free task to its cheapest agent (feasible)
         for j in free:
-            chosen[j] = min((s.cost, k) for k, s in options[j])[1]
+            chosen[j] = min(options[j], key=lambda option: option[1].cost)
         return chosen, fixed_cost + max(0.0, solver.best_objective_bound / scale), False
     for j in free:
-        chosen[j] = next(k for k, _ in options[j] if solver.boolean_value(x[j, k]))
+        chosen[j] = next(o for o in options[j] if solver.boolean_value(x[j, o[0]]))
     level_bound = fixed_cost + solver.best_objective_bound / scale
     return chosen, level_bound, status == cp_model.OPTIMAL
 
