@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from hrcd import load_product
+from hrcd.experiments.parallel import run_parallel
 from hrcd.learn import TrainConfig, train
 from hrcd.learn.config import ARCHITECTURE, RETURN_DEFINITION, parse_overrides
-from hrcd.learn.parallel import run_parallel
 from hrcd.learn.policy import policy_path
 from hrcd.planning.plan import at_optimum
 

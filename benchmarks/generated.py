@@ -34,10 +34,10 @@ import statistics
 from typing import Any
 
 from hrcd import env_optimum, generate
+from hrcd.experiments.parallel import run_parallel
 from hrcd.generate import series, with_team
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
-from hrcd.learn.parallel import run_parallel
 from hrcd.learn.policy import policy_path
 from hrcd.planning.plan import at_optimum
 from hrcd.planning.plan import gap as relative_gap

@@ -58,9 +58,9 @@ from torchrl.envs.utils import MarlGroupMapType
 from hrcd import load_product, solve
 from hrcd.env import make_env
 from hrcd.env.replay import replay
+from hrcd.experiments.parallel import run_parallel
 from hrcd.learn import TrainConfig, train
 from hrcd.learn.config import obs_options
-from hrcd.learn.parallel import run_parallel
 from hrcd.learn.training import solve_setup
 from hrcd.planning.plan import at_optimum
 from hrcd.planning.plan import gap as relative_gap

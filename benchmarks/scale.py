@@ -27,9 +27,9 @@ import time
 from typing import Any
 
 from hrcd import generate
+from hrcd.experiments.parallel import run_parallel
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
-from hrcd.learn.parallel import run_parallel
 from hrcd.planning.plan import at_optimum
 from hrcd.planning.solve import solve
 from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe

@@ -24,7 +24,7 @@ import statistics
 from pathlib import Path
 
 from hrcd import generate, load_product, solve
-from hrcd.learn.parallel import run_parallel
+from hrcd.experiments.parallel import run_parallel
 from hrcd.product import Product
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.expected import expected_optimum

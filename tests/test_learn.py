@@ -13,8 +13,8 @@ import torch
 
 from helpers import golden
 from hrcd import generate, load_product
+from hrcd.experiments.parallel import threads_per_job
 from hrcd.learn import TrainConfig, Trainer, TrainSetup, train
-from hrcd.learn.parallel import threads_per_job
 from hrcd.learn.training import load_run, run_training, solve_setup
 from hrcd.limits import usable_cores
 from hrcd.runs import converged_episode
@@ -248,7 +248,7 @@ def test_one_job_at_a_time_runs_here_with_a_lone_workers_threads() -> None:
     threads a lone worker would get, its events reach ``on_event`` and the results come back
     in job order; this process's torch threads are as they were after, also after a job
     fails."""
-    from hrcd.learn.parallel import report_event, run_parallel
+    from hrcd.experiments.parallel import report_event, run_parallel
 
     def job(n: int) -> tuple[int, int, int]:
         report_event(("ran", n))

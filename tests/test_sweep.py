@@ -21,7 +21,7 @@ import yaml
 
 from helpers.procs import descendants, title
 from helpers.ray_cluster import Cluster, kill
-from hrcd.learn.sweep_spec import load_sweep
+from hrcd.experiments.sweep_file import load_sweep
 from hrcd.runs.sweep import SweepError
 
 
@@ -134,7 +134,7 @@ def test_hrcd_sweep_refuses_bad_input_with_exit_2_and_writes_nothing(tmp_path: P
 
 
 def test_resume_needs_a_sweep_directory(tmp_path: Path) -> None:
-    from hrcd.learn.on_tune import run_sweep
+    from hrcd.experiments.sweep import run_sweep
 
     with pytest.raises(SweepError, match="no sweep to resume"):
         run_sweep(None, tmp_path / "none", resume=True)
@@ -333,3 +333,57 @@ def test_sigterm_stops_a_sweep_s_trials_which_ran_at_nice_0(
     sizes = {f: f.stat().st_size for f in metrics.glob("*/metrics.csv")}
     time.sleep(2)  # a trial still training would append a row every few tenths of a second
     assert {f: f.stat().st_size for f in sizes} == sizes
+
+
+# ---------------------------------------------------------------------- the local engine
+@pytest.mark.slow
+def test_a_local_sweep_gives_a_lone_run_s_rows_and_resumes_without_rerunning(
+    tmp_path: Path, paper_path: Path
+) -> None:
+    import torch
+
+    from hrcd import load_product
+    from hrcd.learn.training import run_training
+
+    sweep = _sweep(tmp_path, paper_path, episodes=48, grid={"num_envs": [8]})
+    out = tmp_path / "out"
+    args = ("--out", str(out), "--engine", "local", "--jobs", "2")
+    stdout, _ = _finish(_hrcd_sweep(str(sweep), *args))
+    outcomes = _outcomes(out)
+    assert len(outcomes) == 2 and {o["status"] for o in outcomes.values()} == {"finished"}
+    assert "2 at a time on this machine" in stdout and "| 2/2 |" in stdout
+    assert not (out / "tune").exists()  # no Ray involved
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # what each of two jobs on two cores gets
+    try:
+        run_training(
+            load_product(paper_path), paper_path, tmp_path / "lone", seed=1, episodes=48, num_envs=8
+        )
+    finally:
+        torch.set_num_threads(threads)
+    run = out / "runs" / "ms372p5s_module-c00-qmix-seed1"
+    assert _rows(run / "metrics.csv") == _rows(tmp_path / "lone" / "metrics.csv")
+    before = {f: f.stat().st_mtime_ns for f in run.iterdir() if f.is_file()}
+    again, _ = _finish(_hrcd_sweep("--resume", str(out), "--engine", "local"))
+    assert {f: f.stat().st_mtime_ns for f in before} == before  # read back, not rerun
+    assert "| 2/2 |" in again
+
+
+def test_the_local_engine_refuses_asha_and_an_address(tmp_path: Path, paper_path: Path) -> None:
+    sweep = _sweep(tmp_path, paper_path)
+    searched = _sweep(tmp_path, paper_path, grid={"lr": [0.002, 0.001]}).read_text()
+    asha = _write(tmp_path / "a.yaml", searched + "asha: {grace_episodes: 16}\n")
+    sweep = _sweep(tmp_path, paper_path)
+    for args, said in (
+        ([str(asha), "--engine", "local"], "'asha' stops trials early on Ray Tune only"),
+        ([str(sweep), "--engine", "local", "--address", "auto"], "only with --engine ray"),
+        ([str(sweep), "--engine", "spark"], "expected 'local' or 'ray'"),
+    ):
+        out = tmp_path / "out"
+        r = subprocess.run(
+            [sys.executable, "-m", "hrcd", "sweep", *args, "--out", str(out)],
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 2 and said in r.stderr and len(r.stderr.splitlines()) == 1
+        assert not (out / "trials.json").exists()

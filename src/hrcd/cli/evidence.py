@@ -68,13 +68,8 @@ def compare(
         raise UserError(f"--algos: expected some of {', '.join(ALGOS)}, got '{algos}'")
     if len(set(names)) != len(names):
         raise UserError(f"--algos: '{algos}' names an algorithm twice")
-    if engine not in ("local", "ray"):
-        raise UserError(f"--engine: expected 'local' or 'ray', got '{engine}'")
-    if address is not None and engine != "ray":
-        raise UserError("--address: only with --engine ray")
-    if engine == "ray" and importlib.util.find_spec("ray") is None:
-        raise UserError("--engine ray needs the extra: pip install -e '.[ray]'")
-    from hrcd.learn.compare import comparison_settings, run_comparison
+    _check_engine(engine, address)
+    from hrcd.experiments.compare import comparison_settings, run_comparison
     from hrcd.learn.config import parse_overrides
 
     try:
@@ -115,8 +110,12 @@ def sweep(
         Path | None, typer.Argument(help="a sweep file (YAML); none with --resume")
     ] = None,
     out: Annotated[Path | None, typer.Option(help="sweep directory")] = None,
+    engine: Annotated[
+        str, typer.Option(help="ray (Ray Tune: retries, ASHA, clusters) or local (processes)")
+    ] = "ray",
     address: Annotated[
-        str | None, typer.Option(help="a running Ray cluster ('auto'); default a local Ray")
+        str | None,
+        typer.Option(help="with --engine ray: a running Ray cluster ('auto'); default a local Ray"),
     ] = None,
     jobs: Annotated[
         int | None, typer.Option(min=1, max=MAX_JOBS, help="trials at once (default: CPUs)")
@@ -132,18 +131,18 @@ def sweep(
         typer.Option("--check", help="check the sweep file, say what it would run, start nothing"),
     ] = False,
 ) -> None:
-    """Products × settings × algorithms × seeds on Ray Tune: a table per configuration.
+    """Products × settings × algorithms × seeds, on Ray Tune or local processes: a table per
+    configuration.
 
     Every trial is an ordinary run directory under DIR/runs; DIR/table.md holds the Table 7
     columns per product, configuration and algorithm and the best configuration of each."""
-    if importlib.util.find_spec("ray") is None:
-        raise UserError("hrcd sweep needs the extra: pip install -e '.[ray]'")
+    _check_engine(engine, address)
     if (sweep_file is None) == (resume is None):
         raise UserError("give a sweep file, or --resume DIR (not both)")
     if resume is not None and (out is not None or overwrite or check):
         raise UserError("--resume DIR: the sweep's own directory; no --out, --overwrite or --check")
-    from hrcd.learn.on_tune import run_sweep
-    from hrcd.learn.sweep_spec import describe, load_sweep
+    from hrcd.experiments.sweep import run_sweep
+    from hrcd.experiments.sweep_file import describe, load_sweep
 
     if sweep_file is not None:
         spec = load_sweep(sweep_file)  # a bad file fails here, before Ray starts
@@ -157,6 +156,7 @@ def sweep(
     data = run_sweep(
         sweep_file,
         out_dir,
+        engine="local" if engine == "local" else "ray",
         address=address,
         jobs=jobs,
         console=console,
@@ -180,3 +180,13 @@ def report(
     if not directory.is_dir():
         raise UserError(f"{directory}: not a directory")
     console.print(f"wrote {write_report(directory, out)}")
+
+
+def _check_engine(engine: str, address: str | None) -> None:
+    """``--engine`` and ``--address`` as ``hrcd compare`` and ``hrcd sweep`` take them."""
+    if engine not in ("local", "ray"):
+        raise UserError(f"--engine: expected 'local' or 'ray', got '{engine}'")
+    if address is not None and engine != "ray":
+        raise UserError("--address: only with --engine ray")
+    if engine == "ray" and importlib.util.find_spec("ray") is None:
+        raise UserError("--engine ray needs the extra: pip install -e '.[ray]'")

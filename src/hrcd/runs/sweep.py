@@ -45,6 +45,7 @@ __all__ = [
     "best_configurations",
     "best_line",
     "counted",
+    "describe_data",
     "failed_trials",
     "markdown_sweep",
     "read_sweep_dir",
@@ -330,3 +331,12 @@ def write_sweep_tables(data: SweepData) -> None:
     w.writerows(data.table)
     write_atomic(data.out / "table.csv", text.getvalue())
     write_atomic(data.out / "table.md", markdown_sweep(data))
+
+
+def describe_data(data: SweepData) -> str:
+    """The sweep in one line: its trials, products and configurations."""
+    products = len({t.product for t in data.trials})
+    return (
+        f"{counted(len(data.trials), 'trial')} over {counted(products, 'product')} and "
+        f"{counted(len(data.configs), 'configuration')}"
+    )

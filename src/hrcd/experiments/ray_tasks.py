@@ -1,11 +1,11 @@
 """Independent runs as Ray tasks: ``hrcd compare --engine ray`` (``pip install -e '.[ray]'``).
 
-The same contract as :func:`hrcd.learn.parallel.run_parallel`: ``[fn(job) for job in
+The same contract as :func:`hrcd.experiments.parallel.run_parallel`: ``[fn(job) for job in
 jobs]`` in job order, at most ``n_jobs`` at a time, each task one Ray CPU with its torch
 threads set as a local worker's would be (so a seed gives the same rows under either
 engine). Without ``address`` a local Ray is started for the call and stopped after it;
 ``address="auto"`` (or ``ray://...``, ``HOST:PORT``) joins a running cluster and leaves it
-running. Progress events (:func:`hrcd.learn.parallel.report_event`) are not forwarded:
+running. Progress events (:func:`hrcd.experiments.parallel.report_event`) are not forwarded:
 the parent sees each run when it finishes. On an error, Ctrl-C or SIGTERM every task still
 running is cancelled before the call returns.
 """
@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-from hrcd.learn.parallel import sigterm_stops, threads_per_job
+from hrcd.experiments.parallel import sigterm_stops, threads_per_job
 from hrcd.limits import usable_cores
 
 __all__ = ["available", "ray_session", "run_on_ray"]

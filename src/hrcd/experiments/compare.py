@@ -2,7 +2,7 @@
 
 Every (algorithm, seed) is an ordinary run directory under ``DIR/runs/``; the comparison's
 own files (``compare.json``, the Table 7 analogue, the Fig. 9 curves) are described in
-:mod:`hrcd.runs.comparison`. The runs go through :func:`hrcd.learn.parallel.run_parallel`,
+:mod:`hrcd.runs.comparison`. The runs go through :func:`hrcd.experiments.parallel.run_parallel`,
 ``jobs`` at a time; a run's metrics do not depend on how many run beside it: same seed,
 same rows (only the wall seconds differ).
 """
@@ -18,8 +18,8 @@ from typing import Any
 from rich.console import Console
 
 from hrcd.algorithms import algorithm
+from hrcd.experiments.parallel import report_event, run_parallel, threads_per_job
 from hrcd.learn.config import TrainConfig, run_budget
-from hrcd.learn.parallel import report_event, run_parallel, threads_per_job
 from hrcd.learn.training import resume_training, run_config, run_training
 from hrcd.limits import usable_cores
 from hrcd.planning.plan import Plan
@@ -217,7 +217,7 @@ def _run_locked(
             bars.update(job["algo"], advance=1, status=_status(latest, job["algo"]))
 
         if engine == "ray":
-            from hrcd.learn.on_ray import run_on_ray
+            from hrcd.experiments.ray_tasks import run_on_ray
 
             finished = run_on_ray(_train_one, todo, n_jobs, address=address, on_done=on_done)
         else:
