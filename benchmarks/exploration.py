@@ -22,6 +22,7 @@ import torch
 
 from hrcd import generate
 from hrcd.env.core import N_ACTIONS
+from hrcd.env.options import EnvOptions
 from hrcd.env.vector import VecEnv
 from hrcd.learn import TrainConfig
 from hrcd.learn.acting import select_actions
@@ -74,7 +75,9 @@ def main() -> None:
                 limits.append(setup.step_limit)
                 for f in factors:
                     steps = max(1, round(f * setup.step_limit))
-                    vec = VecEnv(product, args.episodes, seed=args.seed, max_steps=steps)
+                    vec = VecEnv(
+                        product, args.episodes, EnvOptions(max_steps=steps), seed=args.seed
+                    )
                     for moves in (False, True):
                         cells[f][moves].append(finished_share(vec, moves, args.seed))
             row = " | ".join(

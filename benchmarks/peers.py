@@ -42,6 +42,7 @@ import contextlib
 import math
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +57,7 @@ from torchrl.envs import EnvBase, PettingZooWrapper
 from torchrl.envs.utils import MarlGroupMapType
 
 from hrcd import load_product, solve
-from hrcd.env import make_env
+from hrcd.env.grid import HRCEnv
 from hrcd.env.replay import replay
 from hrcd.experiments.parallel import run_parallel
 from hrcd.learn import TrainConfig, train
@@ -96,13 +97,8 @@ class GridTask(TaskClass):  # type: ignore[misc]
         product, limit = self._product(), self.config["step_limit"]
 
         def make() -> EnvBase:
-            env = make_env(
-                product,
-                deterministic=True,
-                seed=seed,
-                max_steps=limit,
-                **obs_options(TrainConfig()),
-            )
+            options = replace(obs_options(TrainConfig()), deterministic=True, max_steps=limit)
+            env = HRCEnv(product, options, seed=seed)
             return PettingZooWrapper(
                 env=env,
                 categorical_actions=True,

@@ -26,6 +26,7 @@ import torch
 
 from hrcd import generate
 from hrcd.env.core import ACTIONS, STAY, Core
+from hrcd.env.options import EnvOptions
 from hrcd.learn import TrainConfig, Trainer
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.setup import solve_setup
@@ -99,11 +100,13 @@ def main() -> None:
     core = Core(
         product,
         1,
-        deterministic=True,
-        max_steps=setup.step_limit,
-        agent_id=True,
-        last_action=True,
-        task_view=cfg.obs == "features",
+        EnvOptions(
+            deterministic=True,
+            max_steps=setup.step_limit,
+            agent_id=True,
+            last_action=True,
+            task_view=cfg.obs == "features",
+        ),
     )
     core.reset(np.arange(1), [np.random.default_rng(0)])
     hidden = agent.init_hidden(2, trainer.learner.device)

@@ -11,6 +11,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from hrcd import generate, load_product, make_plan, parse_product, solve
 from hrcd.env import PyMARLEnv, make_env
 from hrcd.env.core import ACTIVE, DONE, FAULTY, HUMAN, ROBOT, Core
+from hrcd.env.options import EnvOptions
 from hrcd.planning.plan import ScheduledTask
 from hrcd.product import Product
 
@@ -103,7 +104,7 @@ def test_invalid_actions_are_penalised_no_ops() -> None:
 def test_observation_is_local() -> None:
     """Changing cells outside the 3×3 view changes nothing the agent sees."""
     p = load_product(EXAMPLES / "ms372p5s_module.yaml")
-    core = Core(p, 1, deterministic=True)
+    core = Core(p, 1, EnvOptions(deterministic=True))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     core.row[0] = (3, 8)
     core.col[0] = (0, 2)
@@ -238,7 +239,7 @@ def test_a_screwless_failure_costs_the_whole_task_and_the_verification() -> None
 
 def test_deterministic_turns_failures_off() -> None:
     p = generate(6, "layered", 3, fail_prob=0.9)
-    core = Core(p, 4, deterministic=True)
+    core = Core(p, 4, EnvOptions(deterministic=True))
     core.reset(np.arange(4), [np.random.default_rng(i) for i in range(4)])
     assert (core.fail_at == core.units).all()
 
@@ -254,7 +255,7 @@ def test_truncation_is_not_termination() -> None:
 
 def test_pymarl_interface() -> None:
     p = generate(5, "dag", 0, fail_prob=0.2)
-    env = PyMARLEnv(p, seed=0, agent_id=True, last_action=True)
+    env = PyMARLEnv(p, EnvOptions(agent_id=True, last_action=True), seed=0)
     info = env.get_env_info()
     obs, state = env.reset()
     assert info["n_agents"] == 2 and info["n_actions"] == 4

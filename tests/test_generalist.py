@@ -18,6 +18,7 @@ from helpers.command import hrcd
 from hrcd import generate
 from hrcd.env import VecEnv
 from hrcd.env.features import VIEW_FEATURES
+from hrcd.env.options import EnvOptions
 from hrcd.learn.config import obs_options
 from hrcd.product import Product, parse_product
 
@@ -36,7 +37,7 @@ def _scaled(product: Product, factor: float, *, time_too: bool) -> Product:
 
 
 def _observations(product: Product, steps: int = 60) -> np.ndarray:
-    env = VecEnv(product, 4, seed=1, agent_id=True, last_action=True, task_view=True)
+    env = VecEnv(product, 4, EnvOptions(agent_id=True, last_action=True, task_view=True), seed=1)
     obs, _, avail = env.reset()
     rng, seen = np.random.default_rng(0), [obs]
     for _ in range(steps):

@@ -11,6 +11,7 @@ from hrcd import generate, solve
 from hrcd.env import env_optimum, make_env
 from hrcd.env.core import DONE, Core
 from hrcd.env.optimum import joint_actions
+from hrcd.env.options import EnvOptions
 from hrcd.generate import with_team
 from hrcd.product import Product
 
@@ -19,10 +20,10 @@ def reachable(product: Product, fail_at: np.ndarray) -> tuple[dict[bytes, list[b
     """The graph of all states reachable under every allowed joint action (``fail_at``: per
     robot and task, the unit each robot fails on)."""
     batch = 32
-    root = Core(product, 1, deterministic=False)
+    root = Core(product, 1, EnvOptions(deterministic=False))
     joint = joint_actions(root.n_agents)
     J = len(joint)
-    core = Core(product, batch * J, deterministic=False, max_steps=10**9)
+    core = Core(product, batch * J, EnvOptions(deterministic=False, max_steps=10**9))
     root.reset(np.array([0]), [np.random.default_rng(0)])
     root.fail_at[0] = fail_at.reshape(root.fail_at.shape[1:])
     kw = core.key_width

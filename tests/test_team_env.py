@@ -11,6 +11,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from hrcd import generate, load_product, solve
 from hrcd.env import PyMARLEnv, VecEnv, env_optimum, make_env
 from hrcd.env.core import ACTIVE, DONE, Core
+from hrcd.env.options import EnvOptions
 from hrcd.env.replay import plan_of, replay
 from hrcd.generate import with_team
 from hrcd.planning.plan import make_plan
@@ -59,7 +60,7 @@ def test_the_team_example_has_its_agents_and_says_who_each_is() -> None:
 def test_vector_equals_single_with_a_team(team: tuple[int, int]) -> None:
     product = team_product(*team, seed=3, tasks=8)
     B, seed = 4, 7
-    vec = VecEnv(product, B, seed=seed, agent_id=True, last_action=True, task_view=True)
+    vec = VecEnv(product, B, EnvOptions(agent_id=True, last_action=True, task_view=True), seed=seed)
     singles = [
         make_env(product, seed=seed + i, agent_id=True, last_action=True, task_view=True)
         for i in range(B)
@@ -97,7 +98,7 @@ def test_zones_hold_one_task_at_a_time_and_rollouts_read_as_checked_plans() -> N
     product = team_product(2, 3, seed=5, tasks=9)
     zoned = [t.zone for t in product.tasks]
     assert len({z for z in zoned if z}) >= 1
-    core = Core(product, 16, deterministic=True)
+    core = Core(product, 16, EnvOptions(deterministic=True))
     core.reset(np.arange(16), [np.random.default_rng(i) for i in range(16)])
     rng = np.random.default_rng(1)
     finished = np.zeros(16, dtype=bool)
@@ -128,7 +129,7 @@ def test_zones_hold_one_task_at_a_time_and_rollouts_read_as_checked_plans() -> N
 def test_a_tool_change_takes_its_steps_and_cost_before_the_task() -> None:
     """The nutrunner arm of the team example starts the upper cover (gripper) with the
     nutrunner mounted: 2 change steps, then the task's 2; the change's cost 1 on top."""
-    core = Core(TEAM_EXAMPLE, 1, deterministic=True)
+    core = Core(TEAM_EXAMPLE, 1, EnvOptions(deterministic=True))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     arm = core.agent_ids.index("nutrunner_arm")
     k = TEAM_EXAMPLE.index["remove_upper_cover"]

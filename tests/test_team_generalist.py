@@ -18,6 +18,7 @@ from hrcd import generate, load_product, parse_product
 from hrcd.env import VecEnv
 from hrcd.env.core import Core
 from hrcd.env.features import MEMBER_FEATURES, member_features, task_features
+from hrcd.env.options import EnvOptions
 from hrcd.generate import with_drawn_team, with_team
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.pool import PoolSpec, products_of
@@ -26,7 +27,7 @@ from hrcd.product import ProductError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM = EXAMPLES / "ms372p5s_team.yaml"
-CAPABILITIES = {"last_action": True, "task_view": True, "capabilities": True}
+CAPABILITIES = EnvOptions(last_action=True, task_view=True, capabilities=True)
 
 
 def _teams() -> list:
@@ -40,7 +41,7 @@ def test_the_capability_observation_has_one_size_for_every_team() -> None:
     is the team-field observation without the agent id."""
     sizes = set()
     for product in _teams():
-        env = VecEnv(product, 3, seed=1, backend="numpy", **CAPABILITIES)
+        env = VecEnv(product, 3, CAPABILITIES, seed=1, backend="numpy")
         obs = env.reset()[0]
         sizes.add(env.obs_size)
         m = len(MEMBER_FEATURES)

@@ -10,6 +10,7 @@ import pytest
 from hrcd import generate, load_product
 from hrcd.env import VecEnv, make_env
 from hrcd.env.features import VIEW_FEATURES
+from hrcd.env.options import EnvOptions
 from hrcd.env.vector import Backend
 from hrcd.generate import with_team
 from hrcd.product import Product
@@ -32,7 +33,11 @@ BACKENDS = ["numpy", "numba"]
 def test_vector_equals_single(product: Product, backend: Backend) -> None:
     B, steps, seed = 6, 700, 100
     vec = VecEnv(
-        product, B, seed=seed, agent_id=True, last_action=True, max_steps=60, backend=backend
+        product,
+        B,
+        EnvOptions(agent_id=True, last_action=True, max_steps=60),
+        seed=seed,
+        backend=backend,
     )
     singles = [
         make_env(product, seed=seed + i, agent_id=True, last_action=True, max_steps=60)
@@ -93,10 +98,10 @@ def test_compiled_equals_numpy(product: Product) -> None:
     failures on: identical obs, state, masks, rewards, dones and shaping potentials, for
     the pair and for teams, and the same retimed J of each finished episode's plan."""
     B, steps = 32, 400 if len(product.tasks) < 100 else 120
-    kw = {"seed": 7, "agent_id": True, "last_action": True, "max_steps": 80}
-    kw |= {"lag_weight": 1.0, "walk_weight": 0.5, "retime": True}
-    ref = VecEnv(product, B, backend="numpy", **kw)  # type: ignore[arg-type]
-    fast = VecEnv(product, B, backend="numba", **kw)  # type: ignore[arg-type]
+    options = EnvOptions(agent_id=True, last_action=True, max_steps=80)
+    kw = {"seed": 7, "lag_weight": 1.0, "walk_weight": 0.5, "retime": True}
+    ref = VecEnv(product, B, options, backend="numpy", **kw)  # type: ignore[arg-type]
+    fast = VecEnv(product, B, options, backend="numba", **kw)  # type: ignore[arg-type]
     a, b = ref.reset(), fast.reset()
     for x, y in zip(a, b, strict=True):
         assert np.array_equal(x, y)
@@ -152,9 +157,10 @@ def test_walk_term_charges_each_task_not_started_half_the_grid() -> None:
 def test_compiled_equals_numpy_with_the_task_view(product: Product, identity: str) -> None:
     """The same with each viewed block's features in the observation, and the agents told
     apart by an id or by what they are."""
-    B, kw = 16, {"seed": 3, identity: True, "last_action": True, "task_view": True}
-    ref = VecEnv(product, B, backend="numpy", max_steps=60, **kw)  # type: ignore[arg-type]
-    fast = VecEnv(product, B, backend="numba", max_steps=60, **kw)  # type: ignore[arg-type]
+    B = 16
+    options = EnvOptions(max_steps=60, last_action=True, task_view=True, **{identity: True})
+    ref = VecEnv(product, B, options, seed=3, backend="numpy")
+    fast = VecEnv(product, B, options, seed=3, backend="numba")
     a, b = ref.reset(), fast.reset()
     assert np.array_equal(a[0], b[0])
     rng, avail = np.random.default_rng(2), a[2]
@@ -170,9 +176,13 @@ def test_the_task_view_shows_each_viewed_block_as_that_agent_sees_it() -> None:
     part of the observation is unchanged, and each block's features are its cost and
     duration for this agent's role, then the other's, over the product's largest."""
     product = CASES[1]
-    plain = VecEnv(product, 4, seed=5, agent_id=True, last_action=True, backend="numpy")
+    plain = VecEnv(product, 4, EnvOptions(agent_id=True, last_action=True), seed=5, backend="numpy")
     viewed = VecEnv(
-        product, 4, seed=5, agent_id=True, last_action=True, task_view=True, backend="numpy"
+        product,
+        4,
+        EnvOptions(agent_id=True, last_action=True, task_view=True),
+        seed=5,
+        backend="numpy",
     )
     p_obs, _, avail = plain.reset()
     v_obs = viewed.reset()[0]

@@ -15,6 +15,7 @@ from hrcd.cli.app import (
     app,
     err_console,
 )
+from hrcd.env.options import EnvOptions
 from hrcd.files import atomic_path, write_atomic
 from hrcd.generate import PAIR, composition, with_drawn_team
 from hrcd.generate import generate as generate_product
@@ -68,7 +69,7 @@ def render(
     from hrcd.env.render import render_ansi, save_figure
 
     p = load_product(product)
-    core = Core(p, 1, deterministic=True)
+    core = Core(p, 1, EnvOptions(deterministic=True))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     if out is None:
         typer.echo(render_ansi(core))

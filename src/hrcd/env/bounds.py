@@ -4,7 +4,8 @@ heuristic) and the shaping potential built on it. Functions of a
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -14,7 +15,36 @@ from hrcd.env.state import DONE, FAULTY, PENDING
 if TYPE_CHECKING:
     from hrcd.env.core import Core
 
-__all__ = ["cost_to_go", "potential"]
+__all__ = ["BoundTables", "cost_to_go", "potential"]
+
+
+@dataclass(frozen=True)
+class BoundTables:
+    """What the cost-to-go bound reads of a product (:mod:`hrcd.env.bounds`, and the
+    compiled kernels the same): per task, the cheapest cost and the shortest duration of
+    any agent, the tasks in row order, and each task's predecessors."""
+
+    min_cost: npt.NDArray[np.float64]
+    min_dur: npt.NDArray[np.int64]
+    topo: npt.NDArray[np.int64]
+    pred_idx: tuple[npt.NDArray[np.int64], ...]
+
+    @classmethod
+    def of(
+        cls,
+        can_do: npt.NDArray[np.bool_],
+        cost: npt.NDArray[np.float64],
+        dur: npt.NDArray[np.int64],
+        row_of: npt.NDArray[np.int64],
+        pred: npt.NDArray[Any],
+    ) -> BoundTables:
+        """From a product's [agent, task] tables, its task rows and its [pred, task] matrix."""
+        return cls(
+            min_cost=np.where(can_do, cost, np.inf).min(axis=0),
+            min_dur=np.where(can_do, dur, np.iinfo(np.int64).max).min(axis=0),
+            topo=np.argsort(row_of, kind="stable"),
+            pred_idx=tuple(np.nonzero(pred[:, k])[0] for k in range(len(row_of))),
+        )
 
 
 def cost_to_go(core: Core) -> npt.NDArray[np.float64]:
@@ -36,15 +66,19 @@ def cost_to_go(core: Core) -> npt.NDArray[np.float64]:
         rem3 = rem[:, None, :]
         faulty_cost = (core.verify_cost[h] + core.cost[h] * rem3 / s).min(axis=1)
         faulty_dur = (core.verify[h] + np.maximum(1, -(-rem3 * core.dur[h] // s))).min(axis=1)
-    cost = np.where(st == PENDING, core._min_cost, 0.0) + np.where(st == FAULTY, faulty_cost, 0)
-    left = np.where(st == PENDING, core._min_dur, 0) + np.where(st == FAULTY, faulty_dur, 0)
+    cost = np.where(st == PENDING, core.bound_tables.min_cost, 0.0) + np.where(
+        st == FAULTY, faulty_cost, 0
+    )
+    left = np.where(st == PENDING, core.bound_tables.min_dur, 0) + np.where(
+        st == FAULTY, faulty_dur, 0
+    )
     b = np.arange(core.num_envs)
     for a in range(core.n_agents):
         working = core.job[:, a] >= 0
         left[b[working], core.job[working, a]] = core.busy[working, a]
     finish = np.zeros(left.shape, dtype=np.int64)
-    for k in core._topo:
-        ps = core._pred_idx[k]
+    for k in core.bound_tables.topo:
+        ps = core.bound_tables.pred_idx[k]
         start = finish[:, ps].max(axis=1) if len(ps) else 0
         finish[:, k] = start + left[:, k]
     return np.asarray(cost.sum(axis=1) + core.product.time_cost * finish.max(axis=1))

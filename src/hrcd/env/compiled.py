@@ -86,11 +86,11 @@ class Tables(NamedTuple):
 
 def tables_of(core: Core) -> Tables:
     lay = core.layout
-    counts = [len(ix) for ix in core._pred_idx]
+    counts = [len(ix) for ix in core.bound_tables.pred_idx]
     ptr = np.zeros(core.n + 1, dtype=np.int64)
     ptr[1:] = np.cumsum(counts)
     idx = (
-        np.concatenate([np.asarray(ix, dtype=np.int64) for ix in core._pred_idx])
+        np.concatenate([np.asarray(ix, dtype=np.int64) for ix in core.bound_tables.pred_idx])
         if ptr[-1]
         else np.zeros(1, dtype=np.int64)
     )
@@ -121,9 +121,9 @@ def tables_of(core: Core) -> Tables:
         pad_task=b(core.pad_task),
         pad_base=b(core.pad_base),
         view_offsets=b(core.view, dtype=np.int64),
-        min_cost=b(core._min_cost, dtype=np.float64),
-        min_dur=b(core._min_dur, dtype=np.int64),
-        topo=b(core._topo, dtype=np.int64),
+        min_cost=b(core.bound_tables.min_cost, dtype=np.float64),
+        min_dur=b(core.bound_tables.min_dur, dtype=np.int64),
+        topo=b(core.bound_tables.topo, dtype=np.int64),
         height=int(lay.height),
         width=int(lay.width),
         pad_w=int(core.pad_w),

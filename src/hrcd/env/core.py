@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env import bounds, observation
+from hrcd.env.bounds import BoundTables
 from hrcd.env.features import member_features, view_features
 from hrcd.env.layout import Layout
 from hrcd.env.observation import (
@@ -39,6 +40,7 @@ from hrcd.env.observation import (
     VIEW_CELLS,
     WAITING,
 )
+from hrcd.env.options import DEFAULT_OPTIONS, EnvOptions
 from hrcd.env.state import ACTIVE, DONE, FAULTY, PENDING, GlobalLayout, StateLayout
 from hrcd.product import ROLES, Product
 
@@ -96,27 +98,17 @@ class StepOut:
 class Core:
     """Batched dynamics, observations, state and masks of the HRC grid world."""
 
-    def __init__(
-        self,
-        product: Product,
-        num_envs: int,
-        *,
-        deterministic: bool = False,
-        max_steps: int | None = None,
-        invalid_penalty: float = 1.0,
-        agent_id: bool = False,
-        last_action: bool = False,
-        task_view: bool = False,
-        capabilities: bool = False,
-    ) -> None:
-        self.product = product
-        self.with_agent_id, self.with_last_action = agent_id, last_action
-        self.with_task_view = task_view
+    def __init__(self, product: Product, num_envs: int, options: EnvOptions = DEFAULT_OPTIONS):
+        self.product, self.options = product, options
+        deterministic, max_steps = options.deterministic, options.max_steps
+        capabilities = options.capabilities
+        self.with_agent_id, self.with_last_action = options.agent_id, options.last_action
+        self.with_task_view = options.task_view
         self.layout = lay = Layout.of(product)
         self.num_envs = B = num_envs
         self.n = n = len(product.tasks)
         self.deterministic = deterministic
-        self.invalid_penalty = invalid_penalty
+        self.invalid_penalty = options.invalid_penalty
         tasks = product.tasks
 
         # the team: agent a is product.team[a]; the pair is (human, robot), so HUMAN and
@@ -216,7 +208,9 @@ class Core:
 
         # per task, what each agent sees of it besides its status (view_features); kept even
         # without task_view, empty, so the compiled kernels take one type
-        self.view_table = view_features(product) if task_view else np.zeros((A, n, 0), np.float32)
+        self.view_table = (
+            view_features(product) if options.task_view else np.zeros((A, n, 0), np.float32)
+        )
         self.team_size = (len(ROLES) + VIEW_CELLS) * self.with_team
         # what each member is (member_features), with ``capabilities``: in place of an id
         self.member_table = (
@@ -225,21 +219,16 @@ class Core:
         self.obs_size = (
             VIEW_CELLS * CELL_FEATURES
             + 1
-            + A * agent_id
-            + len(ACTIONS) * last_action
+            + A * self.with_agent_id
+            + len(ACTIONS) * self.with_last_action
             + VIEW_CELLS * int(self.view_table.shape[2])
             + self.team_size
             + int(self.member_table.shape[1])
         )
         # offsets of each agent's 9 viewed cells in a flat (B, A, obs_size) buffer
-        self._obs_base = (np.arange(B * A) * self.obs_size)[:, None] + np.arange(
-            VIEW_CELLS
-        ) * CELL_FEATURES
-        # cost-to-go bound tables
-        self._min_cost = np.where(self.can_do, self.cost, np.inf).min(axis=0)
-        self._min_dur = np.where(self.can_do, self.dur, np.iinfo(np.int64).max).min(axis=0)
-        self._topo = np.argsort(self.row_of, kind="stable")
-        self._pred_idx = [np.nonzero(self.pred[:, k])[0] for k in range(n)]
+        cells = np.arange(VIEW_CELLS) * CELL_FEATURES
+        self._obs_base = (np.arange(B * A) * self.obs_size)[:, None] + cells
+        self.bound_tables = BoundTables.of(self.can_do, self.cost, self.dur, self.row_of, self.pred)
         self._others = ~np.eye(A, dtype=bool)  # [me, other]
         self.global_layout = GlobalLayout(n, A)
         self.state_size = self.global_layout.size

@@ -33,6 +33,7 @@ import numpy.typing as npt
 
 from hrcd.env.core import ACTIVE, DONE, FAULTY, PENDING, Core
 from hrcd.env.optimum import joint_actions
+from hrcd.env.options import EnvOptions
 from hrcd.limits import TooLargeError
 from hrcd.product import Product
 from hrcd.uncertain.process import Model
@@ -82,12 +83,14 @@ class _Graph:
         p = self.model.product
         failing = self.model.may_fail
         # failures on, so the env's rules for tasks that may fail hold; outcomes canonical
-        root = Core(p, 1, deterministic=not failing)
+        root = Core(p, 1, EnvOptions(deterministic=not failing))
         root.reset(np.array([0]), [np.random.default_rng(0)])
         root.fail_at[:] = root.units
         self.joint = joint_actions(root.n_agents)
         self.batch = batch
-        self.core = Core(p, batch * len(self.joint), deterministic=not failing, max_steps=10**9)
+        self.core = Core(
+            p, batch * len(self.joint), EnvOptions(deterministic=not failing, max_steps=10**9)
+        )
         layout = root.state_layout
         self.key_width = layout.key_width
         self.max_states = max_states

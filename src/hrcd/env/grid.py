@@ -93,6 +93,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from hrcd.env.core import ACTIONS, Core
+from hrcd.env.options import DEFAULT_OPTIONS, EnvOptions
 from hrcd.env.render import render_ansi, render_rgb
 from hrcd.product import Product
 
@@ -111,29 +112,13 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
     def __init__(
         self,
         product: Product,
+        options: EnvOptions = DEFAULT_OPTIONS,
         *,
-        deterministic: bool = False,
         seed: int | None = None,
-        max_steps: int | None = None,
-        invalid_penalty: float = 1.0,
-        agent_id: bool = False,
-        last_action: bool = False,
-        task_view: bool = False,
-        capabilities: bool = False,
         render_mode: str | None = None,
     ) -> None:
         self.product = product
-        self.core = Core(
-            product,
-            1,
-            deterministic=deterministic,
-            max_steps=max_steps,
-            invalid_penalty=invalid_penalty,
-            agent_id=agent_id,
-            last_action=last_action,
-            task_view=task_view,
-            capabilities=capabilities,
-        )
+        self.core = Core(product, 1, options)
         self.possible_agents: list[str] = list(self.core.agent_ids)
         self.agents: list[str] = []
         self.render_mode = render_mode
@@ -216,7 +201,17 @@ class HRCEnv(ParallelEnv[str, dict[str, npt.NDArray[Any]], int]):  # type: ignor
 
 
 def make_env(
-    product: Product, deterministic: bool = False, seed: int | None = None, **kwargs: Any
+    product: Product,
+    deterministic: bool = False,
+    seed: int | None = None,
+    render_mode: str | None = None,
+    **options: Any,
 ) -> HRCEnv:
-    """The PettingZoo ``ParallelEnv`` of a product (see this module's docstring)."""
-    return HRCEnv(product, deterministic=deterministic, seed=seed, **kwargs)
+    """The PettingZoo ``ParallelEnv`` of a product (see this module's docstring); the other
+    keywords are :class:`~hrcd.env.options.EnvOptions` fields."""
+    return HRCEnv(
+        product,
+        EnvOptions(deterministic=deterministic, **options),
+        seed=seed,
+        render_mode=render_mode,
+    )

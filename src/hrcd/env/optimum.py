@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import Core
+from hrcd.env.options import EnvOptions
 from hrcd.env.replay import replay
 from hrcd.planning.plan import Plan
 from hrcd.product import Product
@@ -64,10 +65,10 @@ def env_optimum(
     ``heuristic=False`` makes it plain (batched) Dijkstra, a check on the bound.
     """
     t0 = time.perf_counter()
-    root = Core(product, 1, deterministic=True)
+    root = Core(product, 1, EnvOptions(deterministic=True))
     root.reset(np.array([0]), [np.random.default_rng(0)])
     joint = joint_actions(root.n_agents)
-    core = Core(product, batch * len(joint), deterministic=True, max_steps=10**9)
+    core = Core(product, batch * len(joint), EnvOptions(deterministic=True, max_steps=10**9))
     start = root.snapshot(0)
     start_key = root.key(0)
     rows: dict[bytes, npt.NDArray[np.int64]] = {start_key: start}

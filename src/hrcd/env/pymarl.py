@@ -12,6 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import ACTIONS, Core
+from hrcd.env.options import DEFAULT_OPTIONS, EnvOptions
 from hrcd.env.render import render_ansi
 from hrcd.product import Product
 
@@ -22,21 +23,11 @@ class PyMARLEnv:
     def __init__(
         self,
         product: Product,
+        options: EnvOptions = DEFAULT_OPTIONS,
         *,
         seed: int | None = None,
-        deterministic: bool = False,
-        max_steps: int | None = None,
-        agent_id: bool = False,
-        last_action: bool = False,
     ) -> None:
-        self.core = Core(
-            product,
-            1,
-            deterministic=deterministic,
-            max_steps=max_steps,
-            agent_id=agent_id,
-            last_action=last_action,
-        )
+        self.core = Core(product, 1, options)
         self.n_agents = self.core.n_agents
         self.n_actions = len(ACTIONS)
         self.episode_limit = self.core.max_steps

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import ACTIVE, DONE, FAULTY, Core
+from hrcd.env.options import EnvOptions
 from hrcd.env.render import render_rgb
 from hrcd.planning.plan import Plan, ScheduleError
 from hrcd.planning.retime import retime_sequence
@@ -57,7 +58,7 @@ def replay(
     With ``frames``, an RGB picture of the grid is appended before every step and after the
     last. Actions outside the mask are no-ops (and cost the invalid penalty), as in the env.
     """
-    core = Core(product, 1, deterministic=True, max_steps=max_steps or len(actions) + 1)
+    core = Core(product, 1, EnvOptions(deterministic=True, max_steps=max_steps or len(actions) + 1))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     cost, finished = 0.0, False
     for joint in actions:
@@ -78,7 +79,7 @@ def stall_report(
 ) -> str:
     """Why an episode did not finish, in words: what is left at its end, where each agent
     is and how long it has stood there, and what it could have started."""
-    core = Core(product, 1, deterministic=True, max_steps=max_steps or len(actions) + 1)
+    core = Core(product, 1, EnvOptions(deterministic=True, max_steps=max_steps or len(actions) + 1))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     agents = range(core.n_agents)
     still = [0 for _ in agents]  # steps each agent has stood idle at the same cell, to the end

@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from hrcd.env.compiled import available
 from hrcd.env.core import N_ACTIONS, Core
+from hrcd.env.options import DEFAULT_OPTIONS, EnvOptions
 from hrcd.env.replay import plan_of
 from hrcd.product import Product
 
@@ -76,15 +77,9 @@ class VecEnv:
         self,
         product: Product,
         num_envs: int,
+        options: EnvOptions = DEFAULT_OPTIONS,
         *,
         seed: int = 0,
-        deterministic: bool = False,
-        max_steps: int | None = None,
-        invalid_penalty: float = 1.0,
-        agent_id: bool = False,
-        last_action: bool = False,
-        task_view: bool = False,
-        capabilities: bool = False,
         lag_weight: float | None = None,
         walk_weight: float = 0.0,
         backend: Backend = "auto",
@@ -95,13 +90,7 @@ class VecEnv:
         self.core = Core(
             product,
             num_envs,
-            deterministic=deterministic,
-            max_steps=max_steps,
-            invalid_penalty=invalid_penalty,
-            agent_id=agent_id,
-            last_action=last_action,
-            task_view=task_view,
-            capabilities=capabilities,
+            options,
         )
         self.num_envs = num_envs
         self.rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]

@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.env.core import DONE, DOWN, LEFT, RIGHT, STAY, Core
+from hrcd.env.options import EnvOptions
 from hrcd.env.replay import plan_of
 from hrcd.planning.plan import Plan, at_optimum
 from hrcd.planning.solve import MACHINE_FREE_WORKERS, solve
@@ -71,7 +72,7 @@ def walk_plan(
     product: Product, orders: Mapping[str, Sequence[str]], max_steps: int | None = None
 ) -> Walk:
     """The joint actions that carry out ``orders`` (agent id → task ids in start order)."""
-    core = Core(product, 1, deterministic=True, max_steps=max_steps)
+    core = Core(product, 1, EnvOptions(deterministic=True, max_steps=max_steps))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     index = {t.id: k for k, t in enumerate(product.tasks)}
     agents = range(core.n_agents)

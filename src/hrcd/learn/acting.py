@@ -4,8 +4,8 @@ greedy rollout a plan is read from."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from hrcd.env.core import N_ACTIONS, STAY, Core
+from hrcd.env.options import EnvOptions
 from hrcd.env.replay import plan_of
 from hrcd.env.vector import VecEnv
 from hrcd.learn.buffer import EpisodeBatch, as_batch
@@ -209,7 +210,7 @@ def greedy_rollout(
     device: torch.device,
     max_steps: int | None = None,
     *,
-    options: Mapping[str, bool] | None = None,
+    options: EnvOptions | None = None,
     samples: int = 1,
     temperature: float = 1.0,
     seed: int = 0,
@@ -234,13 +235,8 @@ def greedy_rollout(
     B = samples
 
     def make(envs: int) -> Core:
-        return Core(
-            product,
-            envs,
-            deterministic=True,
-            max_steps=max_steps,
-            **(options or obs_options(TrainConfig())),
-        )
+        given = options or obs_options(TrainConfig())
+        return Core(product, envs, replace(given, deterministic=True, max_steps=max_steps))
 
     if B > 1:  # refused before the rollouts' arrays exist
         check_rollout_memory(product, make(1), B, agent)
@@ -292,10 +288,8 @@ def make_vec(
     return VecEnv(
         product,
         num_envs,
+        replace(obs_options(c), deterministic=deterministic, max_steps=setup.step_limit),
         seed=seed,
-        deterministic=deterministic,
-        max_steps=setup.step_limit,
-        **obs_options(c),
         lag_weight=c.shaping_lag if c.shaping else None,
         walk_weight=c.shaping_walk if c.shaping else 0.0,
         backend=c.env_backend,

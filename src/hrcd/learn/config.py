@@ -15,6 +15,7 @@ import annotated_types as at
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 
 from hrcd.algorithms import ALGOS, algorithm
+from hrcd.env.options import EnvOptions
 from hrcd.limits import MAX_EPISODES, MAX_SAMPLES, MAX_SECONDS, MAX_SEED
 from hrcd.recipes import recipe
 
@@ -106,16 +107,16 @@ def epsilon_at(config: TrainConfig, episode: int, anneal_episodes: int) -> float
     return config.epsilon_start + frac * (config.epsilon_finish - config.epsilon_start)
 
 
-def obs_options(config: TrainConfig) -> dict[str, bool]:
+def obs_options(config: TrainConfig) -> EnvOptions:
     """The grid world's observation options for this config's agents: PyMARL's last action
     always, and its agent id but with ``obs="capabilities"`` (which shows what each agent is
     instead); each viewed block's features with ``features`` and ``capabilities``."""
-    return {
-        "agent_id": not config.by_capability,
-        "last_action": True,
-        "task_view": config.task_view,
-        "capabilities": config.by_capability,
-    }
+    return EnvOptions(
+        agent_id=not config.by_capability,
+        last_action=True,
+        task_view=config.task_view,
+        capabilities=config.by_capability,
+    )
 
 
 def run_budget(config: TrainConfig, tasks: int, agents: int = 2) -> dict[str, int]:

@@ -241,7 +241,7 @@ class GeneralistTrainer(RunLoop):
         products as large as the largest of the first pool (streamed ones are drawn from the
         same range)."""
         c = self.cfg
-        core = Core(max(pool, key=lambda m: len(m.product.tasks)).product, 1, **obs_options(c))
+        core = Core(max(pool, key=lambda m: len(m.product.tasks)).product, 1, obs_options(c))
         limit = max(m.setup.step_limit for m in pool)
         each = memory_estimate(
             c, limit, self.capacity + c.demonstrations, core.obs_size, core.state_size

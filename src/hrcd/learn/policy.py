@@ -118,7 +118,7 @@ class Policy:
     def _check_team(self, product: Product) -> None:
         """Refuse (RunError) a product whose team this policy's agents cannot read: one
         trained with agent ids (``obs="features"``) reads teams of its own size only."""
-        need = Core(product, 1, **obs_options(self.config)).obs_size
+        need = Core(product, 1, obs_options(self.config)).obs_size
         have = input_size(self.agent.state_dict())
         if need != have:
             raise RunError(

@@ -304,7 +304,7 @@ def load_policy(
     state = load_checkpoint(run)
     product = run.read_product()
     cfg = _config(state, run)
-    obs_size = Core(product, 1, **obs_options(cfg)).obs_size
+    obs_size = Core(product, 1, obs_options(cfg)).obs_size
     agent = build_agent(cfg, obs_size, N_ACTIONS)
     weights = state["agent"] if last or not state.get("best_agent") else state["best_agent"]
     try:

@@ -11,7 +11,7 @@ without walking (the takeovers by the humans the policy sent to them, where it p
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ import numpy.typing as npt
 import torch
 
 from hrcd.env.core import FAULTY, PENDING, Core
+from hrcd.env.options import EnvOptions
 from hrcd.learn.config import obs_options
 from hrcd.learn.modules import Hidden
 from hrcd.learn.training import load_policy
@@ -58,7 +59,7 @@ def _run(
     model: Model,
     agent: torch.nn.Module,
     draws: npt.NDArray[np.int64],
-    options: Mapping[str, bool],
+    options: EnvOptions,
 ) -> tuple[Outcomes, Outcomes]:
     unique, inverse = np.unique(draws, axis=0, return_inverse=True)
     inv = inverse.reshape(-1)
@@ -85,7 +86,7 @@ def _grid_episodes(
     model: Model,
     agent: torch.nn.Module,
     rows: npt.NDArray[np.int64],
-    options: Mapping[str, bool],
+    options: EnvOptions,
 ) -> tuple[
     npt.NDArray[np.float64],
     npt.NDArray[np.int64],
@@ -93,7 +94,7 @@ def _grid_episodes(
     list[dict[str, list[str]]],
 ]:
     B = len(rows)
-    core = Core(model.product, B, **options)
+    core = Core(model.product, B, options)
     N = core.n_agents
     envs = np.arange(B)
     core.reset(envs, [np.random.default_rng(0)] * B)
