@@ -173,7 +173,8 @@ def robot_sim(
     agents named) follows /api/next?agent=ID with the product's durations and failure
     model: one process for the whole team, or one per robot with --agent."""
     _needs_station_extra()
-    from hrcd.station.sim import SimError, run_sim
+    from hrcd.station.link import SimError
+    from hrcd.station.sim import run_sim
     from hrcd.station.token import read_token
 
     real = load_product(truth) if truth is not None else None

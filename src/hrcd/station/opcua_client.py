@@ -23,8 +23,8 @@ from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 from asyncua.sync import Client
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
+from hrcd.station.link import SimError, refused
 from hrcd.station.opcua import NAMESPACE, node_id, parse_endpoint
-from hrcd.station.sim import SimError, refused
 
 __all__ = ["OpcuaLink", "open_client"]
 

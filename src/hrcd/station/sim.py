@@ -18,15 +18,15 @@ the station's clock past another's, the other's next event is sent at the statio
 
 from __future__ import annotations
 
-import re
 import time
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import httpx
 import numpy as np
 
 from hrcd.product import Product, parse_product, scale_failures
+from hrcd.station.link import BehindError, Link, RefusedError, SimError, refused
 
 __all__ = [
     "BehindError",
@@ -43,26 +43,6 @@ MAX_RACES = 100
 """Starts in a row another simulator's event may overtake before the simulator gives up."""
 
 
-class SimError(RuntimeError):
-    """The station refused something the simulator did, or cannot be reached (one line)."""
-
-
-class RefusedError(SimError):
-    """The station refused an event as not fitting its state (HTTP 409, OPC UA
-    BadInvalidState)."""
-
-
-class BehindError(RefusedError):
-    """Another simulator's event moved the station's clock past this one's."""
-
-    def __init__(self, message: str, station_time: int) -> None:
-        super().__init__(message)
-        self.station_time = station_time
-
-
-BEHIND = re.compile(r"time \d+ is before the station's time (\d+)")
-
-
 @dataclass(frozen=True)
 class SimResult:
     events: int
@@ -77,28 +57,6 @@ class _Job:
     end: int
     event: str
     screw: int | None
-
-
-class Link(Protocol):
-    """How the simulator talks to a station: its HTTP API or its OPC UA server."""
-
-    def product(self) -> dict[str, Any]: ...
-    def state(self) -> dict[str, Any]: ...
-    def next(self, agent: str) -> dict[str, Any]: ...
-    def event(self, body: dict[str, Any]) -> dict[str, Any]:
-        """Post one event and answer the new state (:class:`SimError` when it is refused,
-        :class:`BehindError` when the station's clock is past its time)."""
-        ...
-
-    def new_pack(self) -> None: ...
-    def close(self) -> None: ...
-
-
-def refused(message: str) -> RefusedError:
-    """The error for a refused event's message (a :class:`BehindError` where it says the
-    station's clock has moved on)."""
-    behind = BEHIND.search(message)
-    return BehindError(message, int(behind.group(1))) if behind else RefusedError(message)
 
 
 class _Http:
