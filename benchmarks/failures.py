@@ -23,11 +23,11 @@ from typing import Any
 import yaml
 
 from hrcd import load_product
-from hrcd.env.expected import env_expected_optimum
+from hrcd.env.value_iteration import env_expected_optimum
 from hrcd.experiments.parallel import run_parallel, threads_per_job
 from hrcd.learn.config import parse_overrides
+from hrcd.learn.strategy import policy_runners
 from hrcd.learn.training import run_training
-from hrcd.learn.uncertain import policy_runners
 from hrcd.product import scale_failures
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import Model

@@ -493,7 +493,7 @@ def test_readers_are_answered_at_once_while_a_replan_runs(tmp_path: Path) -> Non
 
     import uvicorn
 
-    from hrcd.station.app import create_app
+    from hrcd.station.api import create_app
     from hrcd.station.planner import Planner
     from hrcd.station.service import Service
 

@@ -18,7 +18,7 @@ from helpers.command import hrcd
 from helpers.stations import Station, robot_sim, served
 from hrcd import load_product
 from hrcd.station.ledger import LEDGER_VERSION, Ledger
-from hrcd.station.replay import pack_records
+from hrcd.station.records import pack_records
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"

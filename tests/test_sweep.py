@@ -22,7 +22,7 @@ import yaml
 from helpers.procs import descendants, title
 from helpers.ray_cluster import Cluster, kill
 from hrcd.experiments.sweep_file import load_sweep
-from hrcd.runs.sweep import SweepError
+from hrcd.runs.sweep_dir import SweepError
 
 
 def _write(path: Path, data: object) -> Path:

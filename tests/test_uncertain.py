@@ -242,7 +242,7 @@ GRID_PRODUCTS = [
 
 def _check_grid_expected(p: Product, scales: tuple[float, ...]) -> None:
     from hrcd.env import env_optimum
-    from hrcd.env.expected import env_expected_optimum
+    from hrcd.env.value_iteration import env_expected_optimum
 
     assert env_expected_optimum(p, 0.0).expected_cost == pytest.approx(
         -env_optimum(p).best_return, abs=1e-9

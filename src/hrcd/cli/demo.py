@@ -57,7 +57,7 @@ def demo(
         f"{best.seconds:.2f} s over {best.expanded} states"
     )
     if any(t.may_fail for t in p.tasks):
-        from hrcd.report.uncertain import print_simulation
+        from hrcd.report.failures import print_simulation
         from hrcd.uncertain.simulate import simulate as run_simulation
 
         console.rule(Text("Under robot failures (every fail_prob × 4)", style="bold"))

@@ -96,7 +96,7 @@ def solve(
     if expected:
         if from_state is not None:
             raise UserError("--expected plans from the start; --from is not supported with it")
-        from hrcd.report.uncertain import print_expected
+        from hrcd.report.failures import print_expected
         from hrcd.uncertain.expected import expected_optimum
 
         result = expected_optimum(written, fail_scale, time_limit=time_limit)
@@ -165,7 +165,7 @@ def simulate(
             raise UserError(
                 f"--strategies: '{x}' is neither {', '.join(BUILT_IN)} nor a run directory"
             )
-        from hrcd.learn.uncertain import policy_runners
+        from hrcd.learn.strategy import policy_runners
 
         walk, retimed = policy_runners(run)
         name = run.name if run.name not in runners and run.name not in BUILT_IN else str(run)
@@ -193,7 +193,7 @@ def simulate(
         docs = [r.to_json() for r in results]
         typer.echo(json.dumps(docs[0] if len(docs) == 1 else docs, indent=2))
         return
-    from hrcd.report.uncertain import print_simulation
+    from hrcd.report.failures import print_simulation
 
     for r in results:
         print_simulation(console, r)
@@ -239,7 +239,7 @@ def _write_simulation(
     from hrcd.planning.retime import manual_plan
     from hrcd.report.plots import fail_sweep, objective_histogram
     from hrcd.runs.rundir import write_json
-    from hrcd.runs.simulation import (
+    from hrcd.runs.simulation_dir import (
         SIMULATION_FIGURE,
         SIMULATION_FILE,
         SIMULATION_PRODUCT,

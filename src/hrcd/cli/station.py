@@ -63,7 +63,7 @@ def station(
     if replay is not None:
         if not replay.exists():
             raise UserError(f"--replay: {replay}: no such station file")
-        from hrcd.station.replay import pack_records, print_replay, records_csv
+        from hrcd.station.records import pack_records, print_replay, records_csv
 
         ledger = Ledger(replay, migrate=False)
         if csv_out is None and json_out is None:
@@ -83,7 +83,7 @@ def station(
         raise UserError("give a PRODUCT file (or --replay DB)")
     import uvicorn
 
-    from hrcd.station.app import create_app
+    from hrcd.station.api import create_app
     from hrcd.station.service import Service
     from hrcd.station.token import load_or_create_token
 

@@ -28,7 +28,7 @@ from hrcd.learn.config import TrainConfig, run_budget
 from hrcd.limits import usable_cores
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import RunDir
-from hrcd.runs.sweep import (
+from hrcd.runs.sweep_dir import (
     SWEEP_FILE,
     SweepData,
     SweepError,

@@ -5,7 +5,7 @@ the sweep file) or generated ones; configurations are TrainConfig settings, ever
 combination of ``grid`` times ``random.samples`` draws from ``random.space``. The draws are
 made here, once, from ``random.seed``: every seed and product of a configuration trains with
 the same settings, and a resumed sweep with the very ones it started with. Every mistake is
-a :class:`~hrcd.runs.sweep.SweepError` naming the file and the item.
+a :class:`~hrcd.runs.sweep_dir.SweepError` naming the file and the item.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from hrcd.generate import generate
 from hrcd.learn.config import check_override
 from hrcd.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
 from hrcd.product import Product, ProductError, load_product, read_yaml
-from hrcd.runs.sweep import SweepError, SweepTrial, counted, trial_key
+from hrcd.runs.sweep_dir import SweepError, SweepTrial, counted, trial_key
 
 __all__ = ["SweepSpec", "load_sweep"]
 

@@ -32,7 +32,7 @@ from hrcd.experiments.trial import one_line, run_trial, trial_job
 from hrcd.learn.config import EPISODES
 from hrcd.planning.plan import gap
 from hrcd.report.progress import ProgressDisplay
-from hrcd.runs.sweep import (
+from hrcd.runs.sweep_dir import (
     SweepData,
     counted,
     describe_data,

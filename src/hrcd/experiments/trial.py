@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from hrcd.runs import RunDir, RunError
-from hrcd.runs.sweep import SweepData, SweepTrial, run_of
+from hrcd.runs.sweep_dir import SweepData, SweepTrial, run_of
 
 __all__ = ["Report", "one_line", "run_trial", "trial_job"]
 

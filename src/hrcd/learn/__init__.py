@@ -14,12 +14,9 @@ training.py    a run's config, training into a run directory (one product or man
 policy.py      policy files: saving, loading, planning a product with one
 generalist.py  the run on many products (``hrcd train --products``) on that loop
 pool.py        the product pools such a run trains on
-parallel.py    independent runs in parallel processes
-on_ray.py      the same runs as Ray tasks
-compare.py     ``hrcd compare``
-sweep_spec.py  sweep files and their trials
-on_tune.py     ``hrcd sweep`` on Ray Tune
-uncertain.py   a trained policy as a strategy under failures
+strategy.py    a trained policy as a strategy under failures
+
+Comparisons and sweeps of many runs are in :mod:`hrcd.experiments`.
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ from hrcd.report.text import (
 from hrcd.runs import RunDir, RunError, read_comparison
 from hrcd.runs.convergence import TABLE7_HEADER, table7_cells
 from hrcd.runs.rundir import POOL_FILE
-from hrcd.runs.simulation import (
+from hrcd.runs.simulation_dir import (
     SIMULATION_FIGURE,
     SIMULATION_FILE,
     SWEEP_FIGURE,
@@ -47,7 +47,7 @@ from hrcd.runs.simulation import (
     read_simulation_product,
     read_sweep,
 )
-from hrcd.runs.sweep import (
+from hrcd.runs.sweep_dir import (
     TRIALS_FILE,
     best_configurations,
     best_line,
