@@ -38,13 +38,13 @@ from pathlib import Path
 from typing import Any
 
 from hrcd import generate, load_product
+from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.experiments.parallel import run_parallel
-from hrcd.generate import series
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.planning.plan import at_optimum
 from hrcd.planning.plan import gap as relative_gap
-from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
+from hrcd.product.generate import series
 
 Job = tuple[str, int, float, dict[str, Any]]
 """(the product: a file, or ``generated:N:MODE:SEED``; training seed; seconds; settings)"""

@@ -8,7 +8,7 @@
 Products are ``hrcd.generate(n, mode, seed)`` with n spread over the task range, the modes
 alternating (layered, dag) and the product seed = its index; with ``--teams`` (e.g.
 ``1+2,2+2,1+3``) product i is put in a cell of the i-th composition, cycling
-(``hrcd.generate.with_team``: H operators and R robots, the first robot changing tools).
+(``hrcd.product.generate.with_team``: H operators and R robots, the first robot changing tools).
 Every run uses the training seeds ``--seed`` to ``--seed + --seeds − 1``, the default config
 (or ``--recipe``'s, plus ``--set`` overrides) and the wall budget;
 ``--init`` starts every run from a policy's weights (``generalist``: the shipped one), as
@@ -34,14 +34,14 @@ import statistics
 from typing import Any
 
 from hrcd import env_optimum, generate
+from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.experiments.parallel import run_parallel
-from hrcd.generate import series, with_team
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.policy import policy_path
 from hrcd.planning.plan import at_optimum
 from hrcd.planning.plan import gap as relative_gap
-from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
+from hrcd.product.generate import series, with_team
 
 Job = tuple[int, str, int, tuple[int, int] | None, str, int, float, str | None, dict[str, Any]]
 

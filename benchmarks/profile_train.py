@@ -28,8 +28,8 @@ from pathlib import Path
 import torch
 
 from hrcd import load_product
+from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES
 from hrcd.learn import train
-from hrcd.recipes import DEFAULT_RECIPE, RECIPES
 
 ROOT = Path(__file__).resolve().parents[1]
 PARTS = (

@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hrcd.limits import usable_cores
+from hrcd.basics.limits import usable_cores
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "ms372p5s_module.yaml"

@@ -27,12 +27,12 @@ import time
 from typing import Any
 
 from hrcd import generate
+from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.experiments.parallel import run_parallel
 from hrcd.learn import train
 from hrcd.learn.config import parse_overrides
 from hrcd.planning.plan import at_optimum
 from hrcd.planning.solve import solve
-from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 
 Job = tuple[int, str, int, int, int | None, float, dict[str, Any]]
 

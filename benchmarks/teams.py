@@ -3,7 +3,7 @@
     python benchmarks/teams.py [--sizes 10,20,40,71] [--teams 2,3,4,6] [--seeds 2]
                                [--time-limit 60] [--modes dag,layered]
 
-Products are ``hrcd.generate`` products in a cell made by ``hrcd.generate.with_team``: a
+Products are ``hrcd.generate`` products in a cell made by ``hrcd.product.generate.with_team``: a
 team of N is one operator (two from 4 agents on) and N − 1 robots, the first carrying the
 nutrunner, gripper and vacuum cup, the others one tool each. "changes on": the first robot
 changes tools in 2 steps at a cost of 1; "off": its changes take no time and cost nothing
@@ -20,7 +20,7 @@ import statistics
 import time
 
 from hrcd import generate, solve
-from hrcd.generate import with_team
+from hrcd.product.generate import with_team
 
 
 def main() -> None:

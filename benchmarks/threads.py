@@ -5,7 +5,7 @@
 
 ``hrcd train`` gives torch as many threads as the process has cores. Its OpenMP threads
 (libgomp) spin for ``GOMP_SPINCOUNT`` iterations before they sleep; hrcd sets that to
-``hrcd.limits.SPIN_COUNT`` unless the environment does. For libgomp's own default (300,000)
+``hrcd.basics.limits.SPIN_COUNT`` unless the environment does. For libgomp's own default (300,000)
 and for hrcd's, side by side: the episodes per second of one ``hrcd train`` alone, and of
 each of two started at once (two runs, twice the threads the cores have). Each run trains
 for ``--seconds`` of its loop's wall clock (imports and the solver not counted); medians
@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from hrcd.limits import SPIN_COUNT, usable_cores
+from hrcd.basics.limits import SPIN_COUNT, usable_cores
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBGOMP_DEFAULT = "300000"

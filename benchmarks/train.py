@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 
 from hrcd import load_product
+from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.experiments.parallel import run_parallel, threads_per_job
 from hrcd.learn import TrainResult, train
 from hrcd.learn.config import parse_overrides
 from hrcd.learn.policy import policy_path
-from hrcd.recipes import DEFAULT_RECIPE, RECIPES, recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -27,8 +27,8 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd import generate, load_product, solve
+from hrcd.basics.limits import TooLargeError
 from hrcd.env.value_iteration import EnvExpected, env_expected_optimum
-from hrcd.limits import TooLargeError
 from hrcd.product import Product
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import Model

@@ -19,7 +19,7 @@ sampled near-greedily, as ``hrcd plan --product`` reads plans):
   seeds 100 + k).
 
 With ``--teams``, every generated and sized product is given a team, the compositions in
-turn (``hrcd.generate.with_drawn_team`` seeded by the product's seed, as a training
+turn (``hrcd.product.generate.with_drawn_team`` seeded by the product's seed, as a training
 pool gives them), and the examples are the two team files; a policy whose agents
 cannot read a product's team (one trained with agent ids, on another team size) says so in
 its row. Every plan is checked again by the plan checker (``hrcd.planning.make_plan``, or
@@ -43,10 +43,10 @@ import torch
 
 from hrcd import generate, load_product
 from hrcd.cli.app import PLAN_SAMPLES
-from hrcd.generate import series, with_drawn_team
 from hrcd.learn.policy import Policy, load_policy_file, policy_path
 from hrcd.planning.plan import Plan, gap, make_plan
 from hrcd.product import Product
+from hrcd.product.generate import series, with_drawn_team
 from hrcd.runs import RunError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -145,9 +145,9 @@ def test_torch_s_threads_spin_briefly_unless_the_environment_says_otherwise() ->
     """Importing any part of hrcd sets ``GOMP_SPINCOUNT`` before torch loads (libgomp
     reads it once, then): a training run's idle threads then sleep soon instead of
     spinning against another busy process. A value the user set is kept."""
-    from hrcd.limits import SPIN_COUNT
+    from hrcd.basics.limits import SPIN_COUNT
 
     env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
     assert _python(SPIN_PROBE, env=env).split() == [SPIN_COUNT, "True"]
-    kept = "import os, hrcd.limits; print(os.environ['GOMP_SPINCOUNT'])"
+    kept = "import os, hrcd.basics.limits; print(os.environ['GOMP_SPINCOUNT'])"
     assert _python(kept, env={**env, "GOMP_SPINCOUNT": "77"}) == "77"

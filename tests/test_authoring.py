@@ -15,8 +15,8 @@ import yaml
 
 from helpers.command import hrcd
 from hrcd import generate, load_product
-from hrcd.generate import with_team
 from hrcd.product import Product, ProductError, parse_product
+from hrcd.product.generate import with_team
 from hrcd.sheets import read_table, write_table
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -194,7 +194,7 @@ def test_train_with_demonstrations_says_so_and_a_plan_it_cannot_walk_is_one_line
     fine-tuning run, a setting out of range and settings for a resumed run are one-line
     refusals."""
     from helpers.command import hrcd
-    from hrcd.recipes import RECIPES
+    from hrcd.basics.recipes import RECIPES
 
     run = tmp_path / "run"
     args = ("train", str(paper_path), "--episodes", "16", "--out", str(run))

@@ -13,10 +13,10 @@ import torch
 
 from helpers import golden
 from hrcd import generate, load_product
+from hrcd.basics.limits import usable_cores
 from hrcd.experiments.parallel import threads_per_job
 from hrcd.learn import TrainConfig, Trainer, TrainSetup, train
 from hrcd.learn.training import load_run, run_training, solve_setup
-from hrcd.limits import usable_cores
 from hrcd.runs import converged_episode
 
 SMALL = generate(4, "layered", 2)

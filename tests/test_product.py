@@ -336,7 +336,7 @@ def test_fail_scale_multiplies_and_caps() -> None:
 def test_the_benchmarks_generated_series_spreads_sizes_and_alternates_modes() -> None:
     """The benchmarks' generated set: both ends of the task range, an even spread between,
     layered first, one seed per product from the first one."""
-    from hrcd.generate import series
+    from hrcd.product.generate import series
 
     ten = series(10, 8, 12)
     assert [n for n, _, _ in ten] == [8, 8, 9, 9, 10, 10, 11, 11, 12, 12]

@@ -12,8 +12,8 @@ from hrcd.env import env_optimum, make_env
 from hrcd.env.core import DONE, Core
 from hrcd.env.optimum import joint_actions
 from hrcd.env.options import EnvOptions
-from hrcd.generate import with_team
 from hrcd.product import Product
+from hrcd.product.generate import with_team
 
 
 def reachable(product: Product, fail_at: np.ndarray) -> tuple[dict[bytes, list[bytes]], set[bytes]]:  # type: ignore[type-arg]

@@ -13,9 +13,9 @@ from hrcd.env import PyMARLEnv, VecEnv, env_optimum, make_env
 from hrcd.env.core import ACTIVE, DONE, Core
 from hrcd.env.options import EnvOptions
 from hrcd.env.replay import plan_of, replay
-from hrcd.generate import with_team
 from hrcd.planning.plan import make_plan
 from hrcd.product import Product
+from hrcd.product.generate import with_team
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM_EXAMPLE = load_product(EXAMPLES / "ms372p5s_team.yaml")

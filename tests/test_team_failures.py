@@ -13,7 +13,7 @@ import pytest
 
 from helpers import oracle
 from hrcd import load_product, parse_product, solve
-from hrcd.limits import TooLargeError
+from hrcd.basics.limits import TooLargeError
 from hrcd.planning.midstate import DisassemblyState, StateError, parse_state
 from hrcd.planning.solve import solve_knowing_failures
 from hrcd.product import Product, ProductError

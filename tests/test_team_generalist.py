@@ -19,11 +19,11 @@ from hrcd.env import VecEnv
 from hrcd.env.core import Core
 from hrcd.env.features import MEMBER_FEATURES, member_features, task_features
 from hrcd.env.options import EnvOptions
-from hrcd.generate import with_drawn_team, with_team
 from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.pool import PoolSpec, products_of
 from hrcd.planning.plan import make_plan, plan_from_json
 from hrcd.product import ProductError
+from hrcd.product.generate import with_drawn_team, with_team
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM = EXAMPLES / "ms372p5s_team.yaml"

@@ -14,8 +14,8 @@ import yaml
 import hrcd
 from helpers.command import hrcd as run_hrcd
 from hrcd import generate, load_product
-from hrcd.generate import with_team
 from hrcd.planning.plan import make_plan, plan_from_json
+from hrcd.product.generate import with_team
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TEAM = EXAMPLES / "ms372p5s_team.yaml"

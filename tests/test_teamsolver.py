@@ -288,8 +288,8 @@ def test_a_hinted_team_solve_returns_the_same_plan_every_time() -> None:
     """A layered product whose robot changes tools is solved with the free-change plan as
     a hint; among its several optimal plans the solver returns one, whatever the process
     allocated before (a training run's demonstration and step limit come from it)."""
-    from hrcd.generate import with_drawn_team
     from hrcd.learn.pool import PoolSpec
+    from hrcd.product.generate import with_drawn_team
 
     product = with_drawn_team(PoolSpec.parse("tasks=5-6").product(3), 2, 1, 1_000_003)
     assert product.mode == "layered" and any(a.changes_tools for a in product.team)

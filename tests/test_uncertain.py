@@ -14,8 +14,8 @@ import pytest
 
 from helpers.command import hrcd as cli
 from hrcd import generate, load_product, solve
-from hrcd.generate import with_team
 from hrcd.product import Product
+from hrcd.product.generate import with_team
 from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.expected import expected_optimum
 from hrcd.uncertain.process import Model

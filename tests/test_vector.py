@@ -12,8 +12,8 @@ from hrcd.env import VecEnv, make_env
 from hrcd.env.features import VIEW_FEATURES
 from hrcd.env.options import EnvOptions
 from hrcd.env.vector import Backend
-from hrcd.generate import with_team
 from hrcd.product import Product
+from hrcd.product.generate import with_team
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CASES = [

@@ -11,14 +11,14 @@ neither PettingZoo nor torch.
 
 from typing import TYPE_CHECKING, Any
 
-from hrcd.generate import generate
+from hrcd.basics.version import __version__ as __version__
 from hrcd.planning.midstate import DisassemblyState, StateError, load_state
 from hrcd.planning.model import SolverError
 from hrcd.planning.plan import Plan, ScheduledTask, ScheduleError, make_plan
 from hrcd.planning.retime import manual_plan, retime
 from hrcd.planning.solve import solve
 from hrcd.product import ROLES, Product, ProductError, RoleSpec, Task, load_product, parse_product
-from hrcd.version import __version__ as __version__
+from hrcd.product.generate import generate
 
 __all__ = [
     "ROLES",

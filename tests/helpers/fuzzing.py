@@ -119,7 +119,7 @@ def product_texts(draw: st.DrawFn) -> str:
     if source in ("paper", "cover", "team"):
         doc = yaml.safe_load(EXAMPLES[("paper", "cover", "team").index(source)].read_text())
     elif source == "generated team":
-        from hrcd.generate import with_team
+        from hrcd.product.generate import with_team
 
         n, seed = draw(st.integers(1, 10)), draw(st.integers(0, 99))
         mode = draw(st.sampled_from(["layered", "dag"]))
@@ -389,7 +389,7 @@ def sheet_cases(draw: st.DrawFn) -> tuple[str, list[list[Any]], list[list[Any]] 
     """(format, task rows, team rows, cut): an exported product's tables with one to four
     cells, columns or rows changed, as CSV or a workbook (cut: bytes of it kept, 0 all)."""
     from hrcd import generate, load_product
-    from hrcd.generate import with_team
+    from hrcd.product.generate import with_team
     from hrcd.sheets.write import _sheets
 
     source = draw(st.sampled_from(["paper", "cover", "team", "generated", "generated team"]))

@@ -12,9 +12,9 @@ import sys
 
 import typer
 
+from hrcd.basics.limits import TooLargeError
 from hrcd.cli import authoring, demo, evidence, learning, planning, station, world
 from hrcd.cli.app import UserError, app, fail
-from hrcd.limits import TooLargeError
 from hrcd.planning.midstate import StateError
 from hrcd.planning.model import SolverError
 from hrcd.planning.plan import ScheduleError

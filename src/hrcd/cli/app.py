@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Annotated, NoReturn
 import typer
 from rich.console import Console
 
+from hrcd.basics.numbers import fmt_num
 from hrcd.env.replay import stall_report
-from hrcd.numbers import fmt_num
 from hrcd.planning.plan import Plan, at_optimum, gap
 from hrcd.product import Product, load_product
 from hrcd.product.yaml12 import printable

@@ -10,8 +10,8 @@ from typing import Annotated
 
 import typer
 
+from hrcd.basics.files import write_atomic
 from hrcd.cli.app import ProductArg, UserError, app, console, err_console
-from hrcd.files import write_atomic
 from hrcd.planning.plan import ScheduleError, names_agents, plan_from_json
 from hrcd.product import load_product
 from hrcd.product.schema import json_schema

@@ -8,6 +8,10 @@ from typing import Annotated
 import typer
 from rich.text import Text
 
+from hrcd.basics.limits import (
+    MAX_SECONDS,
+)
+from hrcd.basics.numbers import fmt_num
 from hrcd.cli.app import (
     PAPER_MODULE,
     PLAN_SAMPLES,
@@ -18,10 +22,6 @@ from hrcd.cli.app import (
     print_manual,
     print_result,
 )
-from hrcd.limits import (
-    MAX_SECONDS,
-)
-from hrcd.numbers import fmt_num
 from hrcd.planning.plan import Plan
 from hrcd.planning.solve import solve as solve_product
 from hrcd.product import Product, load_product

@@ -8,7 +8,15 @@ from typing import Annotated
 
 import typer
 
-from hrcd.algorithms import ALGOS
+from hrcd.basics.algorithms import ALGOS
+from hrcd.basics.limits import (
+    MAX_EPISODES,
+    MAX_JOBS,
+    MAX_SECONDS,
+    MAX_SEEDS,
+)
+from hrcd.basics.numbers import fmt_num
+from hrcd.basics.recipes import DEFAULT_RECIPE
 from hrcd.cli.app import (
     ProductArg,
     RecipeOpt,
@@ -17,15 +25,7 @@ from hrcd.cli.app import (
     app,
     console,
 )
-from hrcd.limits import (
-    MAX_EPISODES,
-    MAX_JOBS,
-    MAX_SECONDS,
-    MAX_SEEDS,
-)
-from hrcd.numbers import fmt_num
 from hrcd.product import load_product
-from hrcd.recipes import DEFAULT_RECIPE
 
 
 @app.command()
@@ -131,8 +131,7 @@ def sweep(
         typer.Option("--check", help="check the sweep file, say what it would run, start nothing"),
     ] = False,
 ) -> None:
-    """Products × settings × algorithms × seeds, on Ray Tune or local processes: a table per
-    configuration.
+    """Products × settings × algorithms × seeds on Ray Tune or in local processes.
 
     Every trial is an ordinary run directory under DIR/runs; DIR/table.md holds the Table 7
     columns per product, configuration and algorithm and the best configuration of each."""

@@ -10,7 +10,14 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hrcd.algorithms import ALGOS
+from hrcd.basics.algorithms import ALGOS
+from hrcd.basics.limits import (
+    MAX_EPISODES,
+    MAX_SAMPLES,
+    MAX_SECONDS,
+    MAX_SEED,
+)
+from hrcd.basics.recipes import DEFAULT_RECIPE
 from hrcd.cli.app import (
     PLAN_SAMPLES,
     RecipeOpt,
@@ -23,14 +30,7 @@ from hrcd.cli.app import (
     print_result,
 )
 from hrcd.env.replay import stall_report
-from hrcd.limits import (
-    MAX_EPISODES,
-    MAX_SAMPLES,
-    MAX_SECONDS,
-    MAX_SEED,
-)
 from hrcd.product import ProductError, load_product
-from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.text import print_plan
 from hrcd.runs import RunDir, RunError
 

@@ -12,6 +12,11 @@ from typing import Annotated, Any
 
 import typer
 
+from hrcd.basics.limits import (
+    MAX_SECONDS,
+    MAX_SEED,
+)
+from hrcd.basics.numbers import fmt_num
 from hrcd.cli.app import (
     FailScale,
     ProductArg,
@@ -20,11 +25,6 @@ from hrcd.cli.app import (
     console,
     err_console,
 )
-from hrcd.limits import (
-    MAX_SECONDS,
-    MAX_SEED,
-)
-from hrcd.numbers import fmt_num
 from hrcd.planning.midstate import load_state
 from hrcd.planning.plan import names_agents
 from hrcd.planning.solve import solve as solve_product
@@ -235,7 +235,7 @@ def _simulation_progress() -> Iterator[Callable[[str, int, int], None] | None]:
 def _write_simulation(
     p: Product, source: Path, results: list[Any], scales: list[float] | None, out: Path
 ) -> None:
-    from hrcd.files import write_atomic
+    from hrcd.basics.files import write_atomic
     from hrcd.planning.retime import manual_plan
     from hrcd.report.plots import fail_sweep, objective_histogram
     from hrcd.runs.rundir import write_json

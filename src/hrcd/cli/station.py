@@ -9,14 +9,14 @@ from typing import Annotated, Any
 
 import typer
 
+from hrcd.basics.limits import (
+    MAX_SEED,
+)
 from hrcd.cli.app import (
     FailScale,
     UserError,
     app,
     console,
-)
-from hrcd.limits import (
-    MAX_SEED,
 )
 from hrcd.product import load_product, parse_product
 
@@ -70,7 +70,7 @@ def station(
             print_replay(console, ledger)
             return
         records = pack_records(ledger)
-        from hrcd.files import write_atomic
+        from hrcd.basics.files import write_atomic
 
         if csv_out is not None:
             write_atomic(csv_out, records_csv(records))
@@ -100,7 +100,7 @@ def station(
     token_path = token_file or db_path.with_name(db_path.name + ".token")
     token = load_or_create_token(token_path)
     _check_port(host, port)
-    from hrcd.files import LockedError, hold_lock
+    from hrcd.basics.files import LockedError, hold_lock
 
     try:
         with hold_lock(db_path.with_name(db_path.name + ".lock")):
@@ -245,7 +245,7 @@ def calibrate(
     p = load_product(product)
     result = run_calibration(Ledger(db, migrate=False), p, prior_units)
     _print_calibration(p, result)
-    from hrcd.files import write_atomic
+    from hrcd.basics.files import write_atomic
     from hrcd.product.yaml12 import dump_yaml
 
     header = [f"# calibrated by hrcd calibrate from {db.name}: {result.packs} pack(s)"]
@@ -259,7 +259,7 @@ def calibrate(
 def _print_calibration(p: Any, result: Any) -> None:
     from rich.table import Table
 
-    from hrcd.numbers import fmt_num
+    from hrcd.basics.numbers import fmt_num
     from hrcd.planning.solve import solve as solve_product
 
     table = Table(title=f"What {result.packs} pack(s) measured — {p.name}")
@@ -284,7 +284,7 @@ def _print_calibration(p: Any, result: Any) -> None:
         f"{before.makespan} -> {after.makespan} steps)",
         highlight=False,
     )
-    from hrcd.limits import TooLargeError
+    from hrcd.basics.limits import TooLargeError
     from hrcd.uncertain.dp import ExpectedDP
     from hrcd.uncertain.process import Model
 

@@ -9,6 +9,10 @@ import numpy as np
 import typer
 import yaml
 
+from hrcd.basics.files import atomic_path, write_atomic
+from hrcd.basics.limits import (
+    MAX_SEED,
+)
 from hrcd.cli.app import (
     ProductArg,
     UserError,
@@ -16,13 +20,9 @@ from hrcd.cli.app import (
     err_console,
 )
 from hrcd.env.options import EnvOptions
-from hrcd.files import atomic_path, write_atomic
-from hrcd.generate import PAIR, composition, with_drawn_team
-from hrcd.generate import generate as generate_product
-from hrcd.limits import (
-    MAX_SEED,
-)
 from hrcd.product import MAX_TASKS, load_product
+from hrcd.product.generate import PAIR, composition, with_drawn_team
+from hrcd.product.generate import generate as generate_product
 
 
 @app.command()

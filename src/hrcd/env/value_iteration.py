@@ -31,10 +31,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from hrcd.basics.limits import TooLargeError
 from hrcd.env.core import ACTIVE, DONE, FAULTY, PENDING, Core
 from hrcd.env.optimum import joint_actions
 from hrcd.env.options import EnvOptions
-from hrcd.limits import TooLargeError
 from hrcd.product import Product
 from hrcd.uncertain.process import Model
 

@@ -17,15 +17,15 @@ from typing import Any
 
 from rich.console import Console
 
-from hrcd.algorithms import algorithm
+from hrcd.basics.algorithms import algorithm
+from hrcd.basics.limits import usable_cores
+from hrcd.basics.recipes import DEFAULT_RECIPE
 from hrcd.experiments.parallel import report_event, run_parallel, threads_per_job
 from hrcd.learn.config import TrainConfig, run_budget
 from hrcd.learn.training import resume_training, run_config, run_training
-from hrcd.limits import usable_cores
 from hrcd.planning.plan import Plan
 from hrcd.planning.solve import MACHINE_FREE_WORKERS, solve
 from hrcd.product import Product, load_product
-from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.plots import comparison_curves
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import (

@@ -21,7 +21,7 @@ from multiprocessing.pool import AsyncResult
 from types import FrameType
 from typing import Any, TypeVar
 
-from hrcd.limits import usable_cores
+from hrcd.basics.limits import usable_cores
 
 __all__ = ["report_event", "run_parallel", "sigterm_stops", "threads_per_job"]
 

@@ -16,8 +16,8 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
+from hrcd.basics.limits import usable_cores
 from hrcd.experiments.parallel import sigterm_stops, threads_per_job
-from hrcd.limits import usable_cores
 
 __all__ = ["available", "ray_session", "run_on_ray"]
 

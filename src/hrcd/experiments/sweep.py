@@ -20,12 +20,12 @@ from typing import Any, Literal
 
 from rich.console import Console
 
+from hrcd.basics.files import write_atomic
+from hrcd.basics.limits import usable_cores
 from hrcd.experiments.parallel import run_parallel, threads_per_job
 from hrcd.experiments.sweep_file import SweepSpec, load_sweep, product_texts
 from hrcd.experiments.trial import one_line, run_trial, trial_job
-from hrcd.files import write_atomic
 from hrcd.learn.config import TrainConfig, run_budget
-from hrcd.limits import usable_cores
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import RunDir
 from hrcd.runs.sweep_dir import (

@@ -21,11 +21,11 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from hrcd.algorithms import ALGOS
-from hrcd.generate import generate
+from hrcd.basics.algorithms import ALGOS
+from hrcd.basics.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
 from hrcd.learn.config import check_override
-from hrcd.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
 from hrcd.product import Product, ProductError, load_product, read_yaml
+from hrcd.product.generate import generate
 from hrcd.runs.sweep_dir import SweepError, SweepTrial, counted, trial_key
 
 __all__ = ["SweepSpec", "load_sweep"]

@@ -24,7 +24,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from hrcd.algorithms import ALGOS
+from hrcd.basics.algorithms import ALGOS
+from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES
 from hrcd.learn.config import TrainConfig, with_recipe
 from hrcd.learn.loop import Trainer, TrainResult
 from hrcd.learn.policy import load_policy_file
@@ -32,7 +33,6 @@ from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
 from hrcd.learn.training import failure_product, run_config, solve_setup
 from hrcd.product import Product
-from hrcd.recipes import DEFAULT_RECIPE, RECIPES
 from hrcd.runs import RunDir
 
 __all__ = [

@@ -12,6 +12,7 @@ import numpy.typing as npt
 import torch
 from torch import Tensor
 
+from hrcd.basics.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.env.core import N_ACTIONS, STAY, Core
 from hrcd.env.options import EnvOptions
 from hrcd.env.replay import plan_of
@@ -21,7 +22,6 @@ from hrcd.learn.config import TrainConfig, obs_options
 from hrcd.learn.learner import Agent
 from hrcd.learn.modules import Hidden
 from hrcd.learn.setup import TrainSetup
-from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.planning.plan import Plan
 from hrcd.product import Product
 

@@ -14,10 +14,10 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin, get_typ
 import annotated_types as at
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 
-from hrcd.algorithms import ALGOS, algorithm
+from hrcd.basics.algorithms import ALGOS, algorithm
+from hrcd.basics.limits import MAX_EPISODES, MAX_SAMPLES, MAX_SECONDS, MAX_SEED
+from hrcd.basics.recipes import recipe
 from hrcd.env.options import EnvOptions
-from hrcd.limits import MAX_EPISODES, MAX_SAMPLES, MAX_SECONDS, MAX_SEED
-from hrcd.recipes import recipe
 
 __all__ = [
     "ALGOS",

@@ -42,6 +42,7 @@ import numpy as np
 import torch
 from rich.console import Console
 
+from hrcd.basics.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.env.core import N_ACTIONS, Core
 from hrcd.env.features import member_features, task_features
 from hrcd.env.vector import VecEnv
@@ -56,7 +57,6 @@ from hrcd.learn.modules import AttentionMixer
 from hrcd.learn.policy import POLICY_FILE, REWARD_SCALE, save_policy
 from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.learn.sinks import RowsSink
-from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.planning.plan import gap
 from hrcd.product import Product
 from hrcd.runs import RunDir

@@ -1,7 +1,7 @@
 """The learner (PyMARL's ``QLearner``): the networks of one algorithm, their target copies,
 the optimiser, and the TD loss they are trained on.
 
-The algorithms differ only in the parts built here from :mod:`hrcd.algorithms`: a recurrent
+The algorithms differ only in the parts built here from :mod:`hrcd.basics.algorithms`: a recurrent
 or feed-forward agent, and a QMIX mixer, a sum (VDN) or none (independent learners). Each
 update regresses Q_tot(s_t, a_t) on
 
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from hrcd.algorithms import algorithm
+from hrcd.basics.algorithms import algorithm
 from hrcd.learn.buffer import EpisodeBatch
 from hrcd.learn.config import TrainConfig
 from hrcd.learn.modules import AttentionMixer, MLPAgent, QMixer, RNNAgent, VDNMixer

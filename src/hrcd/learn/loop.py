@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from hrcd.basics.files import atomic_path
 from hrcd.env.core import N_ACTIONS
 from hrcd.env.features import member_features, task_features
 from hrcd.env.vector import VecEnv
-from hrcd.files import atomic_path
 from hrcd.learn.acting import (
     PLAN_TEMPERATURE,
     GreedyRollout,

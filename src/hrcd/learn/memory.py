@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from hrcd.basics.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.learn.acting import rollout_memory
 from hrcd.learn.config import TrainConfig
 from hrcd.learn.setup import TrainSetup
-from hrcd.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.product import Product
 
 __all__ = ["check_memory", "memory_estimate"]

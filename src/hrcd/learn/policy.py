@@ -25,8 +25,8 @@ from typing import Any
 
 import torch
 
+from hrcd.basics.files import atomic_path
 from hrcd.env.core import ACTIONS, Core
-from hrcd.files import atomic_path
 from hrcd.learn.acting import PLAN_TEMPERATURE, GreedyRollout, greedy_rollout, q_temperature
 from hrcd.learn.config import ARCHITECTURE, RETURN_DEFINITION, TrainConfig, obs_options
 from hrcd.learn.learner import Agent, build_agent

@@ -11,7 +11,7 @@ with a task count, mode and failure probability drawn from ``(seed, k)`` and gen
 1,000,000 + 100,000 × seed + k; its held-out set uses 2,000,000 + …, so that neither meets
 the small seeds of the examples and benchmarks, nor a pool its own held-out set. With
 ``teams``, the product is then given a composition drawn from them, and
-:func:`hrcd.generate.with_drawn_team` its tools, zones, specialists and tool change (seeded
+:func:`hrcd.product.generate.with_drawn_team` its tools, zones, specialists and tool change (seeded
 by the same number).
 """
 
@@ -24,8 +24,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hrcd.generate import PAIR, composition, generate, with_drawn_team
 from hrcd.product import Product, ProductError, load_product
+from hrcd.product.generate import PAIR, composition, generate, with_drawn_team
 
 __all__ = ["HELD_OUT_COUNT", "PoolSpec", "held_out_products", "products_of"]
 
@@ -46,7 +46,7 @@ class PoolSpec:
     new: int = 64
     seed: int = 0
     teams: tuple[tuple[int, int], ...] = ()
-    """(humans, robots) compositions to draw from (:data:`hrcd.generate.PAIR` for the
+    """(humans, robots) compositions to draw from (:data:`hrcd.product.generate.PAIR` for the
     paper's pair); empty means the pair alone."""
 
     @classmethod

@@ -10,8 +10,8 @@ from typing import Any, Protocol
 
 from rich.console import Console
 
-from hrcd.files import append_csv_row
-from hrcd.numbers import fmt_num
+from hrcd.basics.files import append_csv_row
+from hrcd.basics.numbers import fmt_num
 from hrcd.report.progress import ProgressDisplay
 from hrcd.runs import METRICS, RunDir
 

@@ -14,8 +14,12 @@ from typing import Any
 import yaml
 from rich.console import Console
 
+from hrcd.basics.files import write_atomic, write_csv_rows
+from hrcd.basics.limits import MAX_SAMPLES
+from hrcd.basics.numbers import fmt_num
+from hrcd.basics.recipes import DEFAULT_RECIPE
+from hrcd.basics.recipes import recipe as recipe_of
 from hrcd.env.core import N_ACTIONS, Core
-from hrcd.files import write_atomic, write_csv_rows
 from hrcd.learn.acting import GreedyRollout
 from hrcd.learn.config import (
     FAILURE_BUDGET,
@@ -39,12 +43,8 @@ from hrcd.learn.policy import (
 from hrcd.learn.pool import PoolSpec, held_out_products, products_of
 from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
-from hrcd.limits import MAX_SAMPLES
-from hrcd.numbers import fmt_num
 from hrcd.planning.plan import Plan
 from hrcd.product import Product, scale_failures
-from hrcd.recipes import DEFAULT_RECIPE
-from hrcd.recipes import recipe as recipe_of
 from hrcd.report.plots import learning_curve
 from hrcd.runs import Rollout, RunDir, RunError
 from hrcd.runs.rundir import POOL_FILE, ZERO_SHOT, ZERO_SHOT_FILE, read_metrics_csv
@@ -74,7 +74,7 @@ def run_config(
     agents: int = 2,
 ) -> TrainConfig:
     """The config of a run on a product of ``tasks`` tasks and ``agents`` agents: the
-    recipe's fields (:mod:`hrcd.recipes`), then ``overrides``. With more than two agents
+    recipe's fields (:mod:`hrcd.basics.recipes`), then ``overrides``. With more than two agents
     the plans are read from :data:`~hrcd.learn.config.TEAM_PLAN_SAMPLES` rollouts unless
     the recipe or the overrides set ``plan_samples``.
 

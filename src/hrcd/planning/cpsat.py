@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from ortools.sat.python import cp_model
 
-from hrcd.limits import usable_cores
+from hrcd.basics.limits import usable_cores
 
 __all__ = ["cp_solver", "integer_scale"]
 

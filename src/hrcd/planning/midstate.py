@@ -35,7 +35,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hrcd.files import read_bounded
+from hrcd.basics.files import read_bounded
 from hrcd.planning.plan import entry_agent
 from hrcd.product import MAX_DURATION, Product, Role, RoleSpec
 from hrcd.product.yaml12 import printable

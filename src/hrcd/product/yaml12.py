@@ -11,7 +11,7 @@ from typing import Any
 
 import yaml
 
-from hrcd.files import read_bounded
+from hrcd.basics.files import read_bounded
 
 __all__ = ["dump_yaml", "printable", "read_yaml"]
 

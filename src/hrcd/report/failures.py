@@ -6,7 +6,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from hrcd.numbers import fmt_num
+from hrcd.basics.numbers import fmt_num
 from hrcd.uncertain.expected import ExpectedResult
 from hrcd.uncertain.simulate import Simulation
 

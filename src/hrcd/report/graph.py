@@ -19,8 +19,8 @@ import itertools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from hrcd.files import atomic_path
-from hrcd.numbers import fmt_num
+from hrcd.basics.files import atomic_path
+from hrcd.basics.numbers import fmt_num
 from hrcd.planning.plan import Plan, names_agents
 from hrcd.product import Product, Task
 

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from hrcd.basics.files import write_atomic
+from hrcd.basics.numbers import fmt_num
+from hrcd.basics.recipes import DEFAULT_RECIPE
 from hrcd.env.replay import replay, stall_report
-from hrcd.files import write_atomic
-from hrcd.numbers import fmt_num
 from hrcd.planning.plan import Plan, at_optimum, gap, names_agents
 from hrcd.planning.solve import solve
 from hrcd.product import Product
-from hrcd.recipes import DEFAULT_RECIPE
 from hrcd.report.graph import precedence_graph
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.many import many_products_report

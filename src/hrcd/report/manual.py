@@ -16,7 +16,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from hrcd.numbers import fmt_num
+from hrcd.basics.numbers import fmt_num
 from hrcd.planning.plan import Plan, ScheduleError
 from hrcd.planning.retime import manual_plan
 from hrcd.product import Product

@@ -9,7 +9,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from hrcd.version import __version__
+from hrcd.basics.version import __version__
 
 __all__ = ["STYLE", "card", "esc", "figure", "page", "png", "table"]
 

@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hrcd.algorithms import ALGORITHMS
-from hrcd.files import atomic_path
+from hrcd.basics.algorithms import ALGORITHMS
+from hrcd.basics.files import atomic_path
 from hrcd.planning.plan import Plan
 from hrcd.product import Product
 

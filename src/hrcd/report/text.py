@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from rich.console import Console
 from rich.table import Table
 
-from hrcd.numbers import fmt_num
+from hrcd.basics.numbers import fmt_num
 from hrcd.planning.plan import Plan, names_agents
 from hrcd.planning.teamsizes import TeamRow
 from hrcd.product import ROLES, Product, Task

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hrcd.files import write_atomic
+from hrcd.basics.files import write_atomic
 from hrcd.planning.plan import at_optimum, gap
 
 __all__ = [

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hrcd.files import LockedError, append_csv_row, hold_lock, write_atomic
+from hrcd.basics.files import LockedError, append_csv_row, hold_lock, write_atomic
 from hrcd.planning.plan import Plan, ScheduleError, plan_from_json
 from hrcd.product import Product, ProductError, load_product
 

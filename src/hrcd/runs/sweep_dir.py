@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hrcd.files import write_atomic
+from hrcd.basics.files import write_atomic
 from hrcd.runs.convergence import (
     TABLE7_COLUMNS,
     TABLE7_HEADER,

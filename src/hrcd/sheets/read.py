@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hrcd.files import read_bounded
+from hrcd.basics.files import read_bounded
 from hrcd.product import (
     Product,
     ProductError,

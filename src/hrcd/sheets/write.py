@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from hrcd.files import atomic_path
+from hrcd.basics.files import atomic_path
 from hrcd.product import (
     Product,
     ProductError,

@@ -32,10 +32,10 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from hrcd.basics.version import __version__
 from hrcd.station.machine import Conflict
 from hrcd.station.page import operator_page
 from hrcd.station.service import Service
-from hrcd.version import __version__
 
 __all__ = ["create_app"]
 

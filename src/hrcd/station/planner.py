@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from hrcd.limits import TooLargeError
+from hrcd.basics.limits import TooLargeError
 from hrcd.planning.plan import Plan, ScheduledTask, rest_plan
 from hrcd.product import Role
 from hrcd.station.machine import REPLAN_SECONDS, Conflict, Event, Machine

@@ -19,7 +19,7 @@ import math
 import sys
 from collections.abc import Callable
 
-from hrcd.limits import TooLargeError
+from hrcd.basics.limits import TooLargeError
 from hrcd.uncertain.process import IDLE, Model, State
 
 __all__ = ["DEFAULT_MAX_STATES", "ExpectedDP", "Policy"]

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.limits import TooLargeError
+from hrcd.basics.limits import TooLargeError
 from hrcd.planning.plan import Plan
 from hrcd.planning.solve import solve
 from hrcd.product import Product

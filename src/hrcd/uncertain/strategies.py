@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hrcd.limits import TooLargeError
+from hrcd.basics.limits import TooLargeError
 from hrcd.planning.plan import Plan, ScheduledTask, ToolChange, entry_agent
 from hrcd.planning.solve import solve, solve_knowing_failures
 from hrcd.uncertain.dp import ExpectedDP

@@ -1,7 +1,7 @@
 """Named settings of a training run, asked for by name (``hrcd train --recipe NAME``,
 ``hrcd.learn.train(product, recipe=NAME)``) instead of a line of ``--set`` overrides. A
 recipe is a set of ``hrcd.learn.TrainConfig`` fields; ``--set`` still overrides any of them.
-Torch-free, like :mod:`hrcd.algorithms`: the command line checks a name without loading the
+Torch-free, like :mod:`hrcd.basics.algorithms`: the command line checks a name without loading the
 learner."""
 
 from __future__ import annotations
