@@ -45,3 +45,21 @@ def test_the_docs_map_names_files_that_exist_and_every_doc_is_in_it() -> None:
 
 def test_the_readme_is_read_in_minutes() -> None:
     assert len(README.splitlines()) <= 250
+
+
+def test_every_training_setting_is_in_the_reference_and_its_docstring_is_one_line() -> None:
+    import ast
+    import dataclasses
+
+    from hrcd.learn.config import TrainConfig
+
+    reference = (ROOT / "docs" / "learning.md").read_text()
+    documented = set(re.findall(r"^\| `([a-z_]+)` \| ", reference, re.M))
+    fields = {f.name for f in dataclasses.fields(TrainConfig) if f.init}
+    assert fields <= documented
+    tree = ast.parse((ROOT / "src" / "hrcd" / "learn" / "config.py").read_text())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "TrainConfig")
+    for field, doc in zip(cls.body, cls.body[1:], strict=False):
+        if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr):
+            assert isinstance(doc.value, ast.Constant)
+            assert "\n" not in doc.value.value, ast.unparse(field.target)

@@ -1,6 +1,6 @@
 """Training configuration: one documented field each, the paper's Table 6 where it has a
-value. Where a default differs from Table 6 the field says why; the measurements behind it
-are in docs/learning.md."""
+value. What each setting does, and why a default differs from Table 6: docs/learning.md,
+"Every setting"; the measurements behind them: docs/results.md."""
 
 from __future__ import annotations
 
@@ -140,19 +140,13 @@ class TrainConfig:
     """What one training run does. Defaults follow the paper's Table 6 where it has a value."""
 
     algo: str = "qmix"
-    """qmix (recurrent agents + monotonic mixer), vdn (sum mixer), iql (recurrent, no mixer),
-    dqn (feed-forward independent agents, the paper's baseline)."""
+    """qmix (the paper's QMIX-HRC), vdn, iql or dqn (the paper's baseline)."""
     seed: Annotated[int, Field(ge=0, le=MAX_SEED)] = 0
     """Seeds torch, the exploration generator and the environments."""
     episodes: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
-    """Budget: training episodes at most. None: 4,000 per 10 tasks of the product (at least
-    4,000): the state space and the episodes grow with the tasks, and 4,000 is what the
-    paper module needs."""
+    """Budget: training episodes at most. None: 4,000 per 10 tasks, at least 4,000."""
     budget_factor: Annotated[float, Field(gt=0, le=MAX_BUDGET_FACTOR)] = 1.0
-    """The product-derived episode budget and ε schedule times this (an ``episodes`` or
-    ``epsilon_anneal_episodes`` given stays as given; the evaluation interval does not
-    change). Ours: 1.5 in the ``thorough`` recipe, where ε over 3,000 episodes instead of
-    2,000 lets more seeds leave a worse plan (docs/learning.md)."""
+    """The product-derived episode budget and ε schedule times this."""
     seconds: Annotated[float, Field(ge=0, le=MAX_SECONDS)] | None = None
     """Budget: wall seconds at most (whichever budget ends first)."""
     rnn: Literal["lstm", "gru"] = "lstm"
@@ -162,62 +156,37 @@ class TrainConfig:
     mixing_embed_dim: Width = 32
     """QMixer embedding size (Table 6: Q-mix hidden dim 32)."""
     obs: Literal["paper", "features", "capabilities"] = "paper"
-    """What an agent sees: ``paper`` (the paper's 3×3 view of cell kinds), ``features``
-    (besides that, each viewed block's costs, durations, roles, failure probability, screws
-    and following work, scaled within the product: an agent that can act on a product it was
-    not trained on) or ``capabilities`` (the features, and in place of PyMARL's one-hot agent
-    id the agent's kind and what it can do, :data:`hrcd.env.features.MEMBER_FEATURES`: the
-    input no longer depends on the team's size, so one network acts for any team)."""
+    """What an agent sees: ``paper``, ``features`` (each viewed task too), ``capabilities``."""
     mixer: Literal["hypernet", "attention"] = "hypernet"
-    """QMIX's mixer: ``hypernet`` (the paper's: hypernetworks of the flat global state) or
-    ``attention`` (the state as a set of task and agent entities, each agent attending over
-    the tasks; no weight depends on the number of tasks). Ignored by vdn, iql and dqn."""
+    """QMIX's mixer: ``hypernet`` (the paper's) or ``attention`` (over task and agent entities)."""
     hypernet_layers: Annotated[int, Field(ge=1, le=2)] = 1
     """Hypernetwork depth, 1 or 2 (Table 6: 1)."""
     hypernet_embed: Width = 64
     """Hidden size of 2-layer hypernetworks."""
     gamma: Annotated[float, Field(gt=0, le=1)] | None = None
-    """Discount. None: Table 6's 0.99, raised where the product needs it so that finishing
-    beats stalling: max(0.99, 1 − time_cost / (2·J*)). (Stalling forever costs
-    time_cost / (1 − γ); with 0.99 that is 200 × time_cost, less than J* of many products.)"""
+    """Discount. None: max(0.99, 1 − time_cost / (2·J*)), so that finishing beats stalling."""
     shaping: bool = True
     """Shape rewards with the potential Φ = −(admissible cost-to-go bound) (policy-invariant)."""
     shaping_lag: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 1.0
     """Potential term per row an agent trails the first unfinished layer (× time_cost)."""
     shaping_walk: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 0.0
-    """Potential term per task not started yet, in walks of half the grid's height + width
-    (× time_cost): starting a task then pays at once for the walk the admissible bound
-    leaves out. With ``timeout_charge`` it makes a time-out cost that walk per task left,
-    so that stalling no longer beats finishing."""
+    """Potential term per task not started, in walks of half the grid (× time_cost)."""
     lr: Annotated[float, Field(gt=0, le=1)] = 2e-3
-    """Adam learning rate. Table 6: 0.0005, which stayed at worse plans here; 0.002 with
-    ``updates_per_iteration`` = 8 reaches J* as reliably as 0.001 with twice the updates."""
+    """Adam learning rate (Table 6: 0.0005)."""
     batch_size: Annotated[int, Field(ge=1, le=MAX_BATCH)] = 32
     """Episodes per update (Table 6)."""
     buffer_size: Annotated[int, Field(ge=1, le=MAX_BUFFER)] = 500
-    """Episodes kept in replay. Table 6: 5000, which keeps the first random episodes to the
-    end of a run; the latest ~30 iterations learn faster, and their shorter episodes make
-    updates cheaper."""
+    """Episodes kept in replay (Table 6: 5,000)."""
     target_update_interval: Annotated[int, Field(ge=1, le=MAX_EPISODES)] = 8
-    """Episodes between hard target-network copies, checked after each collected iteration
-    (so any value up to ``num_envs`` copies once per iteration). Table 6 says 200 (episodes,
-    as in PyMARL), with which the paper module never left the manual-only plan."""
+    """Episodes between hard target-network copies (Table 6: 200)."""
     grad_clip: Annotated[float, Field(gt=0, le=MAX_WEIGHT)] = 10.0
     """Gradient norm clip."""
     td_lambda: Fraction = 0.5
-    """TD(λ) targets over the stored episodes (0: one-step targets as in the original QMIX).
-    Ours: λ-returns carry a task's cost back through the episode in one update."""
+    """λ of the TD(λ) targets over stored episodes (0: one-step targets)."""
     hysteresis: Fraction = 1.0
-    """Weight of the squared TD error where the estimate is above its target (1: plain
-    Q-learning; < 1: hysteretic, optimistic about the partner's exploration)."""
+    """Weight of the TD error where the estimate is above its target (1: plain Q-learning)."""
     advantage_learning: Annotated[float, Field(ge=0, lt=1)] = 0.0
-    """α of advantage learning (Bellemare et al., AAAI 2016, "Increasing the Action Gap"):
-    each target is lowered by α times how far the taken joint action's target value is
-    below the greedy one's, which widens the gap between the best action and the others
-    by 1 / (1 − α) at the fixed point without changing which is best. 0: plain Q-learning.
-    Ours, off by default: aimed at the small gap between starting a task now and one step
-    later, it did worse than plain targets on generated products (docs/learning.md, "Why a
-    policy stalls")."""
+    """α of advantage learning, which widens the action gap (0: plain Q-learning)."""
     double_q: bool = True
     """Double-Q targets: argmax from the online net, value from the target net."""
     epsilon_start: Fraction = 1.0
@@ -225,91 +194,43 @@ class TrainConfig:
     epsilon_finish: Fraction = 0.05
     """ε after annealing."""
     explore_moves: bool = False
-    """ε's random actions stand still only where the agent has nothing else to do (no move
-    is available); off: uniform over the available actions, standing included, as in PyMARL.
-    A uniform random walk stands a quarter of its steps and covers a row of blocks slowly,
-    so on a 20-task product it rarely finishes within the step limit (docs/learning.md)."""
+    """ε's random actions stand still only where no move is available."""
     epsilon_anneal_episodes: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
-    """Episodes over which ε falls linearly. None: 2,000 per 10 tasks (at least 2,000), half
-    of the default budget. Leaving a worse plan needs both agents to change at one step;
-    shorter schedules lock more seeds into such a plan."""
+    """Episodes over which ε falls linearly. None: 2,000 per 10 tasks, at least 2,000."""
     num_envs: Annotated[int, Field(ge=1, le=MAX_BATCH)] = 16
     """Episodes collected at once in the vectorized env per iteration."""
     updates_per_iteration: Annotated[int, Field(ge=1, le=MAX_UPDATES)] = 8
     """Gradient updates per collected iteration (once the buffer holds a batch)."""
     eval_interval: Annotated[int, Field(ge=1, le=MAX_EPISODES)] | None = None
-    """Episodes between greedy evaluations of the plan. None: 16 per 10 tasks (at least 16),
-    so that a default budget has some 250 evaluations at any size."""
+    """Episodes between greedy evaluations. None: 16 per 10 tasks, at least 16."""
     plan_samples: Annotated[int, Field(ge=1, le=MAX_SAMPLES)] = 1
-    """Rollouts each evaluation reads the plan from: 1, the default and the paper's, is the
-    greedy rollout; N > 1 keeps the best of the greedy one and N − 1 sampled near-greedily
-    (``hrcd.learn.acting.greedy_rollout``), which finishes plans a greedy rollout stalls on.
-    A decoding choice, not training: it changes what is read off the policy, not the
-    policy, and the convergence figures then measure the sampled plan."""
+    """Rollouts each evaluation reads its plan from (1: the greedy one, the paper's)."""
     stop_after_optimal: Annotated[int, Field(ge=0, le=MAX_EPISODES)] = 15
-    """Stop once the greedy plan has reached J* in this many evaluations in a row (0: never).
-    Not with ``train_failures``: the greedy plan is evaluated without failures, and reaching
-    J* there says nothing of how the agents handle a takeover."""
+    """Stop after this many evaluations in a row at J* (0: never; not with failures)."""
     train_failures: bool = False
-    """Train with the product's robot failures on. Off by default: plans are read off the
-    deterministic env, and with failures on the same budget reached J* less often."""
+    """Train with the product's robot failures on."""
     demonstrations: Annotated[int, Field(ge=0, le=MAX_BUFFER)] = 0
-    """Copies of the solver's optimal plan, walked through the grid world (on a DAG
-    product, the better walk of it and of the best plan in level order:
-    ``hrcd.env.walk.demonstration_walk``), kept in the replay for the whole run: learning
-    from demonstrations, not pure RL (0, the default: pure RL). Each update then samples
-    them at about demonstrations / buffer_size of its batch."""
+    """Copies of the solver's walked optimal plan kept in replay (not pure RL; 0: none)."""
     self_imitation: Annotated[int, Field(ge=0, le=MAX_BUFFER)] = 0
-    """Copies of the run's own best plan so far — the best rollout its evaluations have read
-    (``plan_samples``), walked through the grid world — kept in the replay and replaced
-    whenever an evaluation reads a better one: self-imitation (Oh, Guo, Singh and Lee,
-    ICML 2018), still pure RL, since nothing but the run's own episodes is learned from.
-    With ``demonstration_margin`` their steps carry the margin loss too (0, the default:
-    off)."""
+    """Copies of the run's own best plan so far kept in replay (pure RL; 0: none)."""
     demonstration_margin: Annotated[float, Field(ge=0, le=MAX_WEIGHT)] = 0.0
-    """With ``demonstrations`` or ``self_imitation``: DQfD's large-margin loss on the
-    demonstrated steps, so that each agent's Q-value of the demonstrated action exceeds
-    every other available one's by this much (0, the default: TD learning only). Without it
-    the demonstrations teach the values of the actions they took and nothing of the
-    others."""
+    """DQfD's large margin on demonstrated steps (0: TD learning only)."""
     policy_average: Annotated[float, Field(ge=0, lt=1)] = 0.0
-    """A run on many products (``hrcd train --products``): the policy it evaluates and
-    writes is an exponential moving average of the agent's weights, updated after every
-    gradient step with this decay (0, the default: the latest weights). Its greedy plans
-    swing less from one evaluation to the next (docs/generalization.md). Ignored by a
-    single-product run."""
+    """A run on many products: decay of the weights' moving average it evaluates (0: none)."""
     reward_scale: Annotated[float, Field(gt=0, le=MAX_WEIGHT)] | None = None
-    """The learner stores each reward × reward_scale / J*, so that the optimal episode
-    returns about −reward_scale whatever the product's costs (None, the default: the env's
-    own rewards). A run on many products always scales (``hrcd.learn.policy.REWARD_SCALE``);
-    a run that starts from such a policy's weights (``--init``) takes its scale, so that
-    the Q-values it starts from are in the units it learns in."""
+    """Rewards stored × reward_scale / J* (None: the env's own rewards)."""
     timeout_charge: bool = False
-    """At a time-out, end the stored episode as terminal with the admissible bound of the
-    tasks left as its last cost (needs ``shaping``), instead of bootstrapping from the
-    learned value of the cut-off state. Off: the paper's setting (a time-out is not
-    terminal)."""
+    """End a timed-out episode as terminal, charged the bound of the tasks left."""
     refund_walking: bool = False
-    """Store a finished episode's return as −J of its plan retimed without walking, the J a
-    plan is judged by: its last step gets back what walking and waiting cost beyond that
-    (off: the env's own return, J plus walking, as in the paper). Not potential-based, on
-    purpose: the grid world's best episode need not walk a J* plan, since a plan a little
-    above J* may walk for less; with the refund the best episodes are those of the best
-    plans. But a stall then costs only its discount, and on 20-task products it did worse
-    (docs/learning.md). Not with ``train_failures``: a retimed plan has no failures."""
+    """Store a finished episode's return as −J of its retimed plan (not the env's return)."""
     episode_limit: Annotated[int, Field(ge=1, le=MAX_STEPS)] | None = None
-    """Step limit of training episodes (default: ``episode_limit_makespans`` × the optimal
-    makespan + the grid's height + width, or the walked demonstration's length where that is
-    longer)."""
+    """Step limit of training episodes (None: from the optimal makespan and the grid)."""
     episode_limit_makespans: Annotated[float, Field(gt=0, le=MAX_WEIGHT)] = 2.5
-    """The default step limit in optimal makespans, plus the walk across the grid: long
-    enough to finish with walking, short enough not to spend updates on stalling."""
+    """The default step limit in optimal makespans, plus the walk across the grid."""
     use_masks: bool | None = None
-    """Mask unavailable actions when acting and in targets (default: all but dqn, which like
-    the paper's DQN ignores them and pays the invalid-action penalty)."""
+    """Mask unavailable actions in acting and targets (default: all but dqn)."""
     env_backend: Literal["auto", "numpy", "numba"] = "auto"
-    """The vectorized env's implementation: the compiled kernels (numba, the ``fast`` extra)
-    or the NumPy core; ``auto`` takes numba where installed. Both give identical episodes."""
+    """The vectorized env: ``numba`` (compiled), ``numpy``, or ``auto`` (numba where installed)."""
     device: Annotated[str, Field(pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")] = "cpu"
     """Torch device: cpu, or cuda when asked and present."""
     tensorboard: bool = False
