@@ -194,3 +194,15 @@ def test_level_ordered_plans_match_the_enumerator() -> None:
         above += plan.objective > best + 1e-9
         make_plan(p, plan.schedule)  # feasible from scratch
     assert above > 0
+
+
+def test_small_levels_enumerated_without_arrays_choose_as_the_arrays_do(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The enumeration of small levels in plain Python picks the very allocation the NumPy
+    enumeration picks (same order, same sums), on 80 layered products."""
+    import hrcd.planning.levels
+
+    plain = [solve(p, method="levels").schedule for p in LAYERED]
+    monkeypatch.setattr(hrcd.planning.levels, "SMALL_LEVEL", 0)
+    assert [solve(p, method="levels").schedule for p in LAYERED] == plain

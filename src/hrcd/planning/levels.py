@@ -16,10 +16,12 @@ is a small scheduling problem of its own, solved by the joint model.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 
 import numpy as np
+import numpy.typing as npt
 from ortools.sat.python import cp_model
 
 from hrcd.planning.cpsat import cp_solver, integer_scale
@@ -32,6 +34,9 @@ __all__ = ["ENUMERATE_UP_TO", "solve_by_levels", "splits_by_levels"]
 ENUMERATE_UP_TO = 2**16
 """A level with at most this many allocations is solved by enumerating them; a larger one
 by a small CP-SAT model."""
+SMALL_LEVEL = 16
+"""Up to this many allocations they are enumerated without NumPy, whose set-up per call
+costs more than such a level's whole enumeration."""
 
 
 def splits_by_levels(product: Product) -> bool:
@@ -138,6 +143,8 @@ def _allocate(
     chosen = [opts[0] for opts in options]
     radix = [len(options[j]) for j in free]
     count = math.prod(radix)
+    if count <= min(SMALL_LEVEL, ENUMERATE_UP_TO) and len(free) < 8:
+        return _enumerate_small(options, free, chosen, fixed_cost, fixed_load, w)
     if count <= ENUMERATE_UP_TO:
         # allocation b gives free task j its option (b // stride_j) % radix_j: for the pair,
         # bit j of b says "the robot" (its options are the human, then the robot)
@@ -182,6 +189,35 @@ def _allocate(
         chosen[j] = next(o for o in options[j] if solver.boolean_value(x[j, o[0]]))
     level_bound = fixed_cost + solver.best_objective_bound / scale
     return chosen, level_bound, status == cp_model.OPTIMAL
+
+
+def _enumerate_small(
+    options: list[list[tuple[int, RoleSpec]]],
+    free: list[int],
+    chosen: list[tuple[int, RoleSpec]],
+    fixed_cost: float,
+    fixed_load: npt.NDArray[np.int64],
+    w: float,
+) -> tuple[list[tuple[int, RoleSpec]], float, bool]:
+    """The enumeration above without arrays, for the many small levels of a large layered
+    product: the same allocations in the same order, and the same sums (NumPy adds fewer
+    than eight numbers one after another, as this does), so the same choice."""
+    best_value, best = math.inf, None
+    # the first free task's option varies fastest, as the allocation's lowest digit
+    for combo in itertools.product(*(options[j] for j in reversed(free))):
+        picks = combo[::-1]
+        cost = 0.0
+        load = [int(x) for x in fixed_load]
+        for k, spec in picks:
+            cost += spec.cost
+            load[k] += spec.duration
+        value = fixed_cost + cost + w * max(load)
+        if value < best_value:
+            best_value, best = value, picks
+    assert best is not None
+    for j, pick in zip(free, best, strict=True):
+        chosen[j] = pick
+    return chosen, float(best_value), True
 
 
 def _zoned_level(
