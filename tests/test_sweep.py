@@ -69,12 +69,35 @@ def test_a_sweep_file_expands_to_every_trial(tmp_path: Path, paper_path: Path) -
     assert isinstance(spec.configs["c00"]["lr"], float)
 
 
+def test_series_recipe_and_named_configurations(tmp_path: Path, paper_path: Path) -> None:
+    """The benchmarks' generated set as products, a recipe under every configuration, and
+    configurations by name."""
+    from hrcd.basics.recipes import recipe
+    from hrcd.product.generate import series
+
+    spec = load_sweep(
+        _sweep(
+            tmp_path,
+            paper_path,
+            products=[{"series": {"count": 3, "tasks": [6, 10], "first_seed": 4}}],
+            recipe="thorough",
+            configs={"plain": None, "slow": {"lr": 0.001, "plan_samples": 4}},
+        )
+    )
+    assert list(spec.products) == [f"gen{n}-{m}-s{s}" for n, m, s in series(3, 6, 10, 4)]
+    assert list(spec.configs) == ["plain", "slow"]
+    assert spec.configs["plain"] == recipe("thorough")
+    assert spec.configs["slow"] == recipe("thorough") | {"lr": 0.001, "plan_samples": 4}
+    assert len(spec.trials) == 3 * 2 * 2
+
+
 def test_the_shipped_sweep_files_read() -> None:
     from conftest import EXAMPLES
 
     files = sorted((EXAMPLES / "sweeps").glob("*.yaml"))
-    assert len(files) == 3
-    for f in files:
+    benchmarks = sorted((EXAMPLES.parent / "benchmarks" / "sweeps").glob("*.yaml"))
+    assert len(files) == 3 and len(benchmarks) == 4
+    for f in files + benchmarks:
         assert load_sweep(f).trials
 
 
@@ -106,6 +129,12 @@ def test_the_shipped_sweep_files_read() -> None:
         ({"asha": {"grace_episodes": 10}}, "asha: searches hyperparameters"),
         ({"cpus_per_trial": 0}, "cpus_per_trial"),
         ({"colour": "red"}, "colour: unknown key"),
+        ({"products": [{"series": {"count": 0, "tasks": [8, 12]}}]}, "series.count"),
+        ({"products": [{"series": {"count": 2, "tasks": [12, 8]}}]}, "series.tasks"),
+        ({"recipe": "fast"}, "recipe: expected one of pure-rl"),
+        ({"configs": {"a": {"lr": 2}}}, "configs.a: lr must be a number in (0, 1]"),
+        ({"configs": {"a b": {}}}, "configs: 'a b': name configurations"),
+        ({"configs": {"a": {}}, "grid": {"lr": [0.1]}}, "configs: name the configurations, or"),
     ],
 )
 def test_a_bad_sweep_file_is_one_line_naming_the_item(
@@ -352,6 +381,9 @@ def test_a_local_sweep_gives_a_lone_run_s_rows_and_resumes_without_rerunning(
     outcomes = _outcomes(out)
     assert len(outcomes) == 2 and {o["status"] for o in outcomes.values()} == {"finished"}
     assert "2 at a time on this machine" in stdout and "| 2/2 |" in stdout
+    assert (
+        "| c00 | num_envs=8 | qmix | 2 | 0/2 | 0/2 | unfinished |" in (out / "table.md").read_text()
+    )
     assert not (out / "tune").exists()  # no Ray involved
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # what each of two jobs on two cores gets
@@ -387,3 +419,30 @@ def test_the_local_engine_refuses_asha_and_an_address(tmp_path: Path, paper_path
         )
         assert r.returncode == 2 and said in r.stderr and len(r.stderr.splitlines()) == 1
         assert not (out / "trials.json").exists()
+
+
+def test_across_products_counts_plans_and_j_star_and_takes_median_and_worst_gaps() -> None:
+    import math
+
+    from hrcd.runs.convergence import RunSummary
+    from hrcd.runs.sweep_dir import SweepData, SweepTrial, across_products
+
+    def run(objective: float, optimum: float) -> RunSummary:
+        gap = (objective - optimum) / optimum
+        return RunSummary("qmix", 0, False, math.nan, math.nan, 1.0, math.nan, 0.0, objective,
+                          gap, 10, 1.0)  # fmt: skip
+
+    finals = {"a": (100.0, 100.0), "b": (110.0, 100.0), "c": (math.inf, 50.0)}
+    trials = [SweepTrial(k, k, "c00", "qmix", 0, {}) for k in finals]
+    data = SweepData(
+        Path(),
+        {"c00": {}},
+        {k: opt for k, (_, opt) in finals.items()},
+        {},
+        trials,
+        {},
+        {k: run(*v) for k, v in finals.items()},
+        [],
+    )
+    (row,) = across_products(data)
+    assert row == ["c00", "defaults", "qmix", "3", "2/3", "1/3", "10.00%", "unfinished"]

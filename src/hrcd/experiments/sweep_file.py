@@ -23,15 +23,18 @@ import yaml
 
 from hrcd.basics.algorithms import ALGOS
 from hrcd.basics.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
+from hrcd.basics.recipes import RECIPES, recipe
 from hrcd.learn.config import check_override
 from hrcd.product import Product, ProductError, load_product, read_yaml
-from hrcd.product.generate import generate
+from hrcd.product.generate import generate, series
 from hrcd.runs.sweep_dir import SweepError, SweepTrial, counted, trial_key
 
 __all__ = ["SweepSpec", "load_sweep"]
 
 TOP_KEYS = {
     "products",
+    "recipe",
+    "configs",
     "algos",
     "seeds",
     "episodes",
@@ -108,7 +111,15 @@ def _parse(path: Path, data: object) -> SweepSpec:
     seconds = _budget("seconds", data.get("seconds"), fail)
     if seconds == 0:
         raise fail("seconds", "expected seconds > 0, got 0")
-    configs = _configs(data.get("grid"), data.get("random"), fail)
+    if "configs" in data:
+        if "grid" in data or "random" in data:
+            raise fail("configs", "name the configurations, or give grid and random: not both")
+        configs = _named_configs(data["configs"], fail)
+    else:
+        configs = _configs(data.get("grid"), data.get("random"), fail)
+    if "recipe" in data:
+        base = _recipe(data["recipe"], fail)
+        configs = {c: {**base, **settings} for c, settings in configs.items()}
     count = len(products) * len(configs) * len(algos) * len(seeds)
     if count > MAX_TRIALS:
         raise fail("the sweep", f"{count:,} trials; at most {MAX_TRIALS:,} in one sweep")
@@ -154,8 +165,12 @@ def _products(path: Path, items: object, fail: Any) -> dict[str, Product]:
                 raise fail(where, f"'{file.stem}': name files with letters, digits and _ . -")
         elif isinstance(item, dict) and set(item) == {"generate"}:
             named = _generated(item["generate"], where, fail)
+        elif isinstance(item, dict) and set(item) == {"series"}:
+            named = _series(item["series"], where, fail)
         else:
-            raise fail(where, "expected a file name or {generate: {tasks, mode, seeds}}")
+            raise fail(
+                where, "expected a file name, {generate: {tasks, mode, seeds}} or {series: ...}"
+            )
         for name, product in named.items():
             if name in out:
                 raise fail(where, f"a second product named '{name}'")
@@ -185,6 +200,56 @@ def _generated(spec: object, where: str, fail: Any) -> dict[str, Product]:
     return {
         f"gen{n}-{mode}-s{s}": generate(n, m, s, fail_prob=float(p)) for n in sizes for s in seeds
     }
+
+
+def _series(spec: object, where: str, fail: Any) -> dict[str, Product]:
+    """The benchmarks' generated set (:func:`hrcd.product.generate.series`): ``count``
+    products, task counts spread over ``tasks: [smallest, largest]``, the modes alternating
+    from layered, seeds from ``first_seed``."""
+    keys = {"count", "tasks", "first_seed", "fail_prob"}
+    if not isinstance(spec, dict) or not set(spec) <= keys or not {"count", "tasks"} <= set(spec):
+        raise fail(where, f"series: expected a mapping of {', '.join(sorted(keys))} (count, tasks)")
+    count, tasks, first = spec["count"], spec["tasks"], spec.get("first_seed", 0)
+    if type(count) is not int or not 1 <= count <= 1000:
+        raise fail(where, f"series.count: expected a whole number from 1 to 1000, got {count!r}")
+    if (
+        not isinstance(tasks, list)
+        or len(tasks) != 2
+        or any(type(n) is not int or not 1 <= n <= 200 for n in tasks)
+        or tasks[0] > tasks[1]
+    ):
+        raise fail(where, "series.tasks: expected [smallest, largest], whole numbers 1 to 200")
+    if type(first) is not int or not 0 <= first <= MAX_SEED:
+        raise fail(where, f"series.first_seed: expected a whole number from 0, got {first!r}")
+    p = spec.get("fail_prob", 0.0)
+    if not isinstance(p, int | float) or isinstance(p, bool) or not 0 <= p <= 0.99:
+        raise fail(where, f"series.fail_prob: expected 0 to 0.99, got {p!r}")
+    return {
+        f"gen{n}-{mode}-s{seed}": generate(n, mode, seed, fail_prob=float(p))
+        for n, mode, seed in series(count, tasks[0], tasks[1], first)
+    }
+
+
+def _recipe(name: object, fail: Any) -> dict[str, Any]:
+    if not isinstance(name, str) or name not in RECIPES:
+        raise fail("recipe", f"expected one of {', '.join(RECIPES)}, got {name!r}")
+    return recipe(name)
+
+
+def _named_configs(value: object, fail: Any) -> dict[str, dict[str, Any]]:
+    if not isinstance(value, dict) or not value or len(value) > MAX_TRIALS:
+        raise fail("configs", "expected a mapping of names to TrainConfig settings")
+    out = {}
+    for name, settings in value.items():
+        where = f"configs.{name}"
+        if not isinstance(name, str) or not NAME.match(name):
+            raise fail("configs", f"'{name}': name configurations with letters, digits and _ . -")
+        if settings is None:
+            settings = {}
+        if not isinstance(settings, dict):
+            raise fail(where, "expected a mapping of TrainConfig fields to values")
+        out[name] = {k: _setting(k, v, fail, where) for k, v in settings.items()}
+    return out
 
 
 def _asha(value: object, n_configs: int, fail: Any) -> Asha | None:

@@ -20,12 +20,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from hrcd.basics.files import write_atomic
+from hrcd.planning.plan import at_optimum
 from hrcd.runs.convergence import (
     TABLE7_COLUMNS,
     TABLE7_HEADER,
@@ -282,12 +284,50 @@ def failed_trials(data: SweepData) -> list[tuple[str, str]]:
     ]
 
 
+ACROSS_HEADER = ["config", "settings", "algo", "runs", "with a plan", "at J*", "median gap"]
+ACROSS_HEADER += ["worst gap"]
+
+
+def across_products(data: SweepData) -> list[list[str]]:
+    """Per (configuration, algorithm), every product's runs together: how many have a plan
+    and how many are at J*, and the median and worst gap of their plans to J* (a run
+    without a plan counts as an infinite gap)."""
+    groups: dict[tuple[str, str], list[tuple[RunSummary, float]]] = {}
+    for t in data.trials:
+        if t.key in data.summaries:
+            run = (data.summaries[t.key], data.optima[t.product])
+            groups.setdefault((t.config, t.algo), []).append(run)
+    rows = []
+    for (config, algo), runs in groups.items():
+        gaps = sorted(max(0.0, r.final_gap) for r, _ in runs)
+        planned = sum(math.isfinite(r.final_objective) for r, _ in runs)
+        at = sum(at_optimum(r.final_objective, optimum) for r, optimum in runs)
+        median = statistics.median(gaps)
+        rows.append(
+            [
+                config,
+                settings_text(data.configs.get(config, {})),
+                algo,
+                str(len(runs)),
+                f"{planned}/{len(runs)}",
+                f"{at}/{len(runs)}",
+                _pct(median),
+                _pct(gaps[-1]),
+            ]
+        )
+    return rows
+
+
 def markdown_sweep(data: SweepData) -> str:
-    """The sweep table (Table 7 columns per configuration) and the best configurations."""
+    """The sweep table (Table 7 columns per configuration), every product's runs together
+    per configuration, and the best configurations."""
     head = ["product", "config", "settings", "done", *TABLE7_HEADER]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in data.table:
         lines.append("| " + " | ".join(_cells(r)) + " |")
+    lines += ["", "Across products:", ""]
+    lines += ["| " + " | ".join(ACROSS_HEADER) + " |", "|" + "---|" * len(ACROSS_HEADER)]
+    lines += ["| " + " | ".join(row) + " |" for row in across_products(data)]
     lines += ["", "Best configuration per product and algorithm:", ""]
     lines += [f"- {best_line(b)}" for b in best_configurations(data.table)]
     failed = failed_trials(data)
