@@ -8,7 +8,7 @@ at ε = 1 (every action random, as in the first training episodes) in the vector
 the run's default step limit × each factor of ``--limits``, and prints the share that finish
 every task: with the random action uniform over the available ones (PyMARL's ε-greedy, the
 default) and with ``explore_moves`` (standing only where no move is available). An agent
-that never sees a finished episode never learns what finishing is worth (docs/learning.md,
+that never sees a finished episode never learns what finishing is worth (docs/results.md,
 "Why pure RL does not finish a 20-task product").
 """
 

@@ -105,7 +105,7 @@ class QMixer(nn.Module):
         q = qs.reshape(-1, self.n_agents, 1)
         w1 = torch.abs(self.hyper_w1(s)).view(-1, self.n_agents, self.embed)
         # the per-sample products as broadcasts: bmm over thousands of 1×2 by 2×32 matrices
-        # is much slower on CPU (docs/learning.md, "Where the time goes")
+        # is much slower on CPU (docs/results.md, "Where the time goes")
         hidden = nn.functional.elu((q * w1).sum(dim=1) + self.hyper_b1(s))
         wf = torch.abs(self.hyper_wf(s))
         y = (hidden * wf).sum(dim=-1) + self.v(s).squeeze(-1)
