@@ -62,7 +62,7 @@ MAX_BUDGET_FACTOR = 100.0
 TEAM_PLAN_SAMPLES = 64
 """A run on a product with more than two agents reads its plans from this many rollouts
 unless its config or recipe says otherwise (``plan_samples``): with greedy decoding alone
-an agent idle in the first good plans stays idle (docs/teams.md)."""
+an agent idle in the first good plans stays idle (docs/results.md, "Learning with a team")."""
 FAILURE_BUDGET = 2
 """A run asked for with a failure scale (``hrcd train --fail-scale``, ``hrcd.learn.train(...,
 fail_scale=K)``) defaults to this many times the episodes and ε schedule of one without:
@@ -96,7 +96,8 @@ def budget_scale(tasks: int, agents: int = 2) -> float:
     agents counts for (at least one: a smaller product keeps the paper module's budget and
     stops early once at J*). Each agent beyond the pair's two adds half the budget: the
     joint action space grows fourfold with each, and an agent that is idle in every plan
-    the others find first needs the longer exploration to be found useful (docs/teams.md)."""
+    the others find first needs the longer exploration to be found useful (docs/results.md,
+    "Learning with a team")."""
     return max(1.0, tasks / REFERENCE_TASKS) * max(1.0, agents / 2)
 
 
