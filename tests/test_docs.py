@@ -63,3 +63,25 @@ def test_every_training_setting_is_in_the_reference_and_its_docstring_is_one_lin
         if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr):
             assert isinstance(doc.value, ast.Constant)
             assert "\n" not in doc.value.value, ast.unparse(field.target)
+
+
+def test_every_module_and_name_the_docs_cite_exists() -> None:
+    """A `hrcd.x.y` in the README or docs/ is a module, or a name in one (the package
+    facade's lazily loaded names included)."""
+    import importlib
+    import pkgutil
+
+    import hrcd
+
+    modules = {m.name for m in pkgutil.walk_packages(hrcd.__path__, "hrcd.")} | {"hrcd"}
+    stale = set()
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for cited in set(re.findall(r"`(hrcd(?:\.[A-Za-z_0-9]+)+)", doc.read_text())):
+            parts = cited.split(".")
+            k = max(i for i in range(1, len(parts) + 1) if ".".join(parts[:i]) in modules)
+            obj: object = importlib.import_module(".".join(parts[:k]))
+            for name in parts[k:]:
+                obj = getattr(obj, name, None)
+            if obj is None:
+                stale.add(f"{doc.name}: {cited}")
+    assert not stale, sorted(stale)

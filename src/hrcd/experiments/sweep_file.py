@@ -336,7 +336,12 @@ def _configs(grid: object, random: object, fail: Any) -> dict[str, dict[str, Any
 
 
 def _draws(random: object, fail: Any) -> list[dict[str, Any]]:
-    from ray import tune
+    try:
+        from ray import tune
+    except ImportError:
+        raise fail(
+            "random", "draws from Ray Tune's distributions: pip install -e '.[ray]'"
+        ) from None
 
     if not isinstance(random, dict) or not set(random) <= {"samples", "seed", "space"}:
         raise fail("random", "expected a mapping of samples, seed and space")
