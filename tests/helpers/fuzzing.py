@@ -58,7 +58,9 @@ EXAMPLES = [
 ]
 PAPER = EXAMPLES[0]
 TEAM_EXAMPLE = EXAMPLES[2]
-SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml"))
+SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml")) + sorted(
+    (ROOT / "benchmarks" / "sweeps").glob("*.yaml")
+)  # the benchmarks' use series, recipe and named configurations
 
 VALUES = st.one_of(
     st.sampled_from(
@@ -498,9 +500,10 @@ def check_plan(case: tuple[str, str], tmp: Path) -> str:
 @st.composite
 def sweep_texts(draw: st.DrawFn) -> str:
     """The text of a mutated sweep file (the shipped ones, their products made absolute)."""
-    doc = yaml.safe_load(draw(st.sampled_from(SWEEPS)).read_text())
+    file = draw(st.sampled_from(SWEEPS))
+    doc = yaml.safe_load(file.read_text())
     doc["products"] = [
-        str((SWEEPS[0].parent / p).resolve()) if isinstance(p, str) else p
+        str((file.parent / p).resolve()) if isinstance(p, str) else p
         for p in doc.get("products", [])
     ]
     return mutated_text(draw, doc)
