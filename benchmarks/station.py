@@ -15,7 +15,8 @@ pack runs (each event is committed to SQLite and re-planned before the answer).
 
 Part 2: in-process, the planner's time per event over one simulated disassembly: the paper
 module (the exact policy), generated 40-task and 71-task DAG products, and the two team
-examples (CP-SAT from the state). ``--only-replan`` runs this part alone.
+examples (CP-SAT from the state), with completions on the plan's time and 0–2 steps late.
+``--only-replan`` runs this part alone.
 """
 
 from __future__ import annotations
@@ -148,12 +149,24 @@ def sustained(seconds: float, rate: float, fail_scale: float) -> None:
     )
 
 
-def _replan_times(product: Product, seed: int) -> list[float]:
-    """Plan after every event of one disassembly that follows the plans (no failures)."""
+def _replan_times(product: Product, seed: int, late: int) -> tuple[list[float], int]:
+    """Plan after every event of one disassembly that follows the plans (no failures),
+    each completion 0 to ``late`` steps after the plan's time (seeded); the planner's time
+    per event and how many events kept the standing plan (no solve)."""
     machine, planner = Machine(product), Planner()
     times: list[float] = []
+    kept = 0
     plan = planner.plan(machine).plan
     rng = np.random.default_rng(seed)
+
+    def replan(ev: Event) -> None:
+        nonlocal plan, kept
+        t0 = time.perf_counter()
+        planned = planner.plan(machine, plan, ev)
+        times.append(time.perf_counter() - t0)
+        kept += planned.kept
+        plan = planned.plan
+
     while not machine.finished:
         assert plan is not None
         started = False
@@ -161,26 +174,26 @@ def _replan_times(product: Product, seed: int) -> list[float]:
             nxt = machine.next_for(agent.kind, agent.id, plan)
             if nxt["action"] == "start":
                 who = machine.event_agent(agent.id)
-                machine.apply(Event(agent.kind, nxt["task"], "start", machine.time, agent=who))
-                t0 = time.perf_counter()
-                plan = planner.plan(machine).plan
-                times.append(time.perf_counter() - t0)
+                ev = Event(agent.kind, nxt["task"], "start", machine.time, agent=who)
+                machine.apply(ev)
+                replan(ev)
                 started = True
         if started:
             continue
         job = min(machine.active.values(), key=lambda j: (j.start + j.duration, rng.random()))
-        end = max(machine.time, job.start + job.duration)
-        machine.apply(Event(job.role, job.task, "done", end, agent=job.agent))
-        t0 = time.perf_counter()
-        plan = planner.plan(machine).plan
-        times.append(time.perf_counter() - t0)
-    return times
+        end = max(machine.time, job.start + job.duration) + int(rng.integers(0, late + 1))
+        ev = Event(job.role, job.task, "done", end, agent=job.agent)
+        machine.apply(ev)
+        replan(ev)
+    return times, kept
 
 
 def part2() -> None:
+    """The planner per event: completions on time (the plan is kept where the events follow
+    it) and 0–2 steps late (most events then replan)."""
     print(
-        f"\n{'product':<28} {'tasks':>5} {'planner':>8} {'events':>7} {'median ms':>10} "
-        f"{'p95 ms':>8} {'max ms':>8}"
+        f"\n{'product':<31} {'tasks':>5} {'planner':>8} {'completions':>11} {'events':>7} "
+        f"{'kept':>5} {'median ms':>10} {'p95 ms':>8} {'max ms':>8}"
     )
     cases = [
         ("paper module", load_product(PAPER)),
@@ -191,12 +204,14 @@ def part2() -> None:
     ]
     for name, p in cases:
         method = Planner().plan(Machine(p)).method
-        ms = np.array(_replan_times(p, 0)) * 1000
-        print(
-            f"{name:<28} {len(p.tasks):>5} {method:>8} {len(ms):>7} {statistics.median(ms):>10.1f} "
-            f"{np.percentile(ms, 95):>8.1f} {ms.max():>8.1f}",
-            flush=True,
-        )
+        for late, said in ((0, "on time"), (2, "0-2 late")):
+            times, kept = _replan_times(p, 0, late)
+            ms = np.array(times) * 1000
+            print(
+                f"{name:<31} {len(p.tasks):>5} {method:>8} {said:>11} {len(ms):>7} {kept:>5} "
+                f"{statistics.median(ms):>10.1f} {np.percentile(ms, 95):>8.1f} {ms.max():>8.1f}",
+                flush=True,
+            )
 
 
 def main() -> None:

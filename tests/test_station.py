@@ -500,9 +500,9 @@ def test_readers_are_answered_at_once_while_a_replan_runs(tmp_path: Path) -> Non
     service = Service(load_product(PAPER), tmp_path / "s.db")
     plan = Planner.plan
 
-    def slow(self: Planner, machine: Any) -> Any:
+    def slow(self: Planner, machine: Any, *standing_and_event: Any) -> Any:
         time.sleep(1.5)
-        return plan(self, machine)
+        return plan(self, machine, *standing_and_event)
 
     service.planner.plan = slow.__get__(service.planner)  # type: ignore[method-assign]
     port = free_port()

@@ -254,3 +254,56 @@ def test_the_operator_works_the_team_page_in_chromium(
     finally:
         browser.quit()
         robots.kill()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("example", ["ms372p5s_team.yaml", "pack_cell.yaml"])
+def test_events_that_follow_the_plan_keep_it_and_it_stays_optimal(example: str) -> None:
+    """After a start or a completion exactly as the standing optimal plan said, the planner
+    keeps that plan without a solve; it is as good as a fresh exact solve from the state
+    (checked at every such event), and a completion a step late is replanned."""
+    import numpy as np
+
+    from hrcd.station.machine import Event, Machine
+    from hrcd.station.planner import Planner, on_plan
+
+    product = load_product(Path(__file__).parents[1] / "examples" / example)
+    machine, planner = Machine(product), Planner()
+    plan = planner.plan(machine).plan
+    rng = np.random.default_rng(0)
+    kept = replanned = 0
+    late_checked = False
+    while not machine.finished:
+        assert plan is not None
+        started = [
+            agent
+            for agent in product.team
+            if machine.next_for(agent.kind, agent.id, plan)["action"] == "start"
+        ]
+        if started:
+            agent = started[0]
+            task = machine.next_for(agent.kind, agent.id, plan)["task"]
+            ev = Event(agent.kind, task, "start", machine.time, agent=machine.event_agent(agent.id))
+        else:
+            job = min(machine.active.values(), key=lambda j: (j.start + j.duration, rng.random()))
+            end = max(machine.time, job.start + job.duration)
+            ev = Event(job.role, job.task, "done", end, agent=job.agent)
+            if not late_checked:  # the same completion a step late: off the plan
+                late = machine.copy()
+                late.apply(Event(job.role, job.task, "done", end + 1, agent=job.agent))
+                assert not on_plan(plan, late, Event(job.role, job.task, "done", end + 1))
+                late_checked = True
+        machine.apply(ev)
+        planned = planner.plan(machine, plan, ev)
+        if planned.kept:
+            kept += 1
+            exact = machine.replan()
+            assert exact is not None and planned.plan is not None and not machine.finished
+            # listed from now, as a replan lists it
+            assert min(e.start for e in planned.plan.schedule) >= machine.time
+            assert math.isclose(planned.plan.objective, exact.objective, rel_tol=1e-9)
+        else:
+            replanned += 1
+        plan = planned.plan
+    # an agent that may start its next task before the plan's time does: a replan
+    assert kept >= len(product.tasks) and late_checked

@@ -327,7 +327,7 @@ class Machine:
             (
                 e
                 for e in (plan.schedule if plan else ())
-                if e.who == agent and e.task not in running
+                if e.who == agent and e.task not in running and e.task not in self.done
             ),
             key=lambda e: (e.start, e.task),
         )

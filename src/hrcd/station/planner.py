@@ -11,7 +11,7 @@ are expected to cost). With CP-SAT: the optimal rest assuming no further failure
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from hrcd.basics.limits import TooLargeError
@@ -22,7 +22,7 @@ from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, State
 from hrcd.uncertain.strategies import OptimalPolicy, run_episode
 
-__all__ = ["POLICY_MAX_STATES", "Planned", "Planner"]
+__all__ = ["POLICY_MAX_STATES", "Planned", "Planner", "on_plan"]
 
 ROBOT = 1
 """The robot's place in the pair's team (the station plans the pair)."""
@@ -38,6 +38,8 @@ class Planned:
     method: str
     """``policy`` (the exact expected-cost policy) or ``cp-sat``."""
     expected_objective: float | None = None
+    kept: bool = False
+    """The standing plan, kept: the event happened as it said (no solve)."""
 
 
 class Planner:
@@ -59,11 +61,19 @@ class Planner:
                 self._policies[key] = None
         return self._policies[key]
 
-    def plan(self, machine: Machine) -> Planned:
+    def plan(
+        self, machine: Machine, standing: Plan | None = None, event: Event | None = None
+    ) -> Planned:
+        """The plan after ``event`` moved the machine on from the one ``standing``. A start
+        or a completion that happens just as the standing optimal plan said keeps it: the
+        state is the one the plan leads to, and the rest of an optimal plan is optimal from
+        any state it leads to (no solve, no J given up)."""
         if machine.finished:
             return Planned(None, "done")
         policy = self._policy(machine)
         if policy is None:
+            if standing is not None and event is not None and on_plan(standing, machine, event):
+                return Planned(_from_now(standing, machine), "cp-sat", kept=True)
             return Planned(machine.replan(REPLAN_SECONDS), "cp-sat")
         model, dp = policy
         s = process_state(model, machine)
@@ -112,6 +122,54 @@ class Planner:
                 pass
         waiting = machine.next_for(role, agent, planned.plan)
         return {"action": "wait", "task": waiting.get("task")}
+
+
+def on_plan(plan: Plan, machine: Machine, event: Event) -> bool:
+    """Whether ``event`` (a start or a completion, now applied to ``machine``) happened as
+    the optimal ``plan`` said, and the machine is where the plan leads: every task done
+    ended in the plan by now, every running job is the plan's (its agent, its start after
+    any tool change, its end), nothing the plan starts later was due before now, and no
+    task has failed."""
+    if not plan.optimal or event.event not in ("start", "done") or machine.faulty:
+        return False
+    t = machine.time
+    entries: dict[str, ScheduledTask] = {}
+    for e in plan.schedule:
+        if e.task in entries:  # a failed attempt and its takeover: not the plan's rest
+            return False
+        entries[e.task] = e
+    due = {(c.agent, c.end): c.start for c in plan.tool_changes or ()}
+    if any(entries[k].end > t for k in machine.done if k in entries):
+        return False
+    # a job that ran when the plan was made is listed from then on: its end and agent are
+    # the plan's; one started since was checked against the plan when it started
+    running = {job.task: job for job in machine.active.values()}
+    for job in running.values():
+        entry = entries.get(job.task)
+        if entry is None or job.takeover or entry.who != job.who:
+            return False
+        if entry.end != job.start + job.duration or entry.end <= t:
+            return False
+    for k, e in entries.items():
+        if k not in machine.done and k not in running and due.get((e.who, e.start), e.start) < t:
+            return False
+    if event.event == "done":
+        return entries[event.task].end == t
+    job = running[event.task]
+    return job.start == t and entries[event.task].start == t + job.setup
+
+
+def _from_now(plan: Plan, machine: Machine) -> Plan:
+    """``plan`` as a replan from now lists it: without what is done, the running jobs from
+    now on (the same J: it is the same plan)."""
+    t = machine.time
+    schedule = tuple(
+        replace(e, start=max(e.start, t)) for e in plan.schedule if e.task not in machine.done
+    )
+    changes = plan.tool_changes
+    if changes is not None:
+        changes = tuple(c for c in changes if c.end > t)
+    return replace(plan, schedule=schedule, tool_changes=changes)
 
 
 def _running_robot_cost(model: Model, machine: Machine) -> float:

@@ -153,7 +153,7 @@ class Service:
             before = self.planned.plan
             trial = self.machine.copy()
             trial.apply(ev)
-            planned = self.planner.plan(trial)
+            planned = self.planner.plan(trial, before, ev)
             # committed before the state changes in memory: an answer means it is on disk
             self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan)
             self.machine, self.planned = trial, planned
