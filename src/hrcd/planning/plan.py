@@ -214,8 +214,8 @@ def make_plan(
     team = {a.id: a for a in product.team}
     named = names_agents(product)
 
-    def said(e: ScheduledTask) -> str:
-        return e.agent or f"the {e.role}"
+    def said(e: ScheduledTask) -> str:  # a team's agent by name, the pair's by its role
+        return e.who if named else f"the {e.who}"
 
     def spec(e: ScheduledTask) -> RoleSpec:
         agent = team.get(e.who)
