@@ -11,6 +11,7 @@ reaches the best found are cut; partial J never decreases, so the cut is exact.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from hrcd.planning.midstate import DisassemblyState
 from hrcd.product import ROLES, Agent, Product, Role, RoleSpec, Task
@@ -81,7 +82,9 @@ def optimum(
     return best[0]
 
 
-def team_optimum(product: Product, state: DisassemblyState | None = None) -> float:
+def team_optimum(
+    product: Product, state: DisassemblyState | None = None, horizon: int | None = None
+) -> float:
     """Minimal J of a team product (or of the rest of one from ``state``): the same
     depth-first search, with an agent (not a role) chosen for each task as it is placed.
     Written out here from the product file's rules, not taken from hrcd: an agent can do a
@@ -94,7 +97,9 @@ def team_optimum(product: Product, state: DisassemblyState | None = None) -> flo
     tool the state names, nothing starts before the state's time.
     For a fixed order and allocation the earliest-start schedule is again the best one
     (sorting an optimal schedule by start time gives the order whose greedy schedule is no
-    later anywhere), so the minimum over the tree is the optimum."""
+    later anywhere), so the minimum over the tree is the optimum. With ``horizon``, over
+    the schedules that end by then only (inf: none does); an earliest-start schedule ends
+    no later than any schedule of its order, so the cut is exact."""
     st = state or DisassemblyState()
     tasks = product.tasks
     w = product.time_cost
@@ -154,6 +159,8 @@ def team_optimum(product: Product, state: DisassemblyState | None = None) -> flo
                 change = agent.kind == "robot" and t.tool is not None and t.tool != tools[k]
                 s = max(ready, free[k] + (agent.tool_change if change else 0))
                 e = s + spec.duration
+                if horizon is not None and e > horizon:
+                    continue
                 end[t.id] = e
                 dfs(
                     placed + 1,
@@ -168,3 +175,91 @@ def team_optimum(product: Product, state: DisassemblyState | None = None) -> flo
     tools = tuple(mounted.get(a.id, a.start_tool) for a in product.team)
     dfs(len(end), tuple(free0), tools, zone0, st.cost, max([st.time, *free0]))
     return best[0]
+
+
+def line_optimum(product: Product) -> float:
+    """Minimal J of a line of stations (inf: no line exists), by dynamic programming over
+    the ideals of the precedence order (the tasks done by the end of a station), written
+    out here from the line's rules: the next station takes any nonempty set of tasks whose
+    predecessors are done or in the set, with any layout within its limit, at the cost of
+    :func:`team_optimum` of those tasks by that layout's team (time cost 0, within the
+    cycle time, predecessors inside the set kept, the others done) plus station_cost and
+    the layout's cost; at most ``stations`` stations. J = that + time_cost × C, for the
+    given C or, when it is free, the least over every C up to the longest possible
+    station (all tasks one after another at their longest, a tool change before each)."""
+    line = product.line
+    assert line is not None
+    tasks = product.tasks
+    n = len(tasks)
+    pred = [sum(1 << product.index[p] for p in t.after) for t in tasks]
+    layouts = line.layouts
+    limits = [lay.limit if lay.limit is not None else n for lay in layouts]
+    cache: dict[tuple[int, int, int], float] = {}
+
+    def station_cost(members: int, li: int, cycle: int) -> float:
+        key = (members, li, cycle)
+        if key not in cache:
+            chosen = [t for k, t in enumerate(tasks) if members >> k & 1]
+            ids = {t.id for t in chosen}
+            sub = replace(
+                product,
+                tasks=tuple(
+                    replace(t, after=tuple(p for p in t.after if p in ids)) for t in chosen
+                ),
+                team=layouts[li].team,
+                time_cost=0.0,
+                line=None,
+            )
+            cache[key] = team_optimum(sub, horizon=cycle)
+        return cache[key]
+
+    def best_at(cycle: int) -> float:
+        full = (1 << n) - 1
+        memo: dict[tuple[int, tuple[int, ...], int], float] = {}
+
+        def go(done: int, counts: tuple[int, ...], stations: int) -> float:
+            if done == full:
+                return 0.0
+            if stations == line.stations:
+                return math.inf
+            key = (done, counts, stations)
+            if key in memo:
+                return memo[key]
+            best = math.inf
+            rest = full & ~done
+            sub = rest
+            while sub:
+                ok = all(pred[k] & ~(done | sub) == 0 for k in range(n) if sub >> k & 1)
+                if ok:
+                    for li in range(len(layouts)):
+                        if counts[li] >= limits[li]:
+                            continue
+                        here = station_cost(sub, li, cycle)
+                        if here == math.inf:
+                            continue
+                        more = (*counts[:li], counts[li] + 1, *counts[li + 1 :])
+                        total = here + line.station_cost + layouts[li].cost
+                        best = min(best, total + go(done | sub, more, stations + 1))
+                sub = (sub - 1) & rest
+            memo[key] = best
+            return best
+
+        return go(0, (0,) * len(layouts), 0)
+
+    if line.cycle_time is not None:
+        return best_at(line.cycle_time) + product.time_cost * line.cycle_time
+    longest = sum(
+        max(s.duration for lay in layouts for a in lay.team if (s := _spec_of(t, a)) is not None)
+        for t in tasks
+    )
+    longest += n * max((a.tool_change for lay in layouts for a in lay.team), default=0)
+    return min(best_at(c) + product.time_cost * c for c in range(1, longest + 1))
+
+
+def _spec_of(t: Task, agent: Agent) -> RoleSpec | None:
+    if agent.kind == "robot" and t.tool is not None and t.tool not in agent.tools:
+        return None
+    for who, spec in t.by:
+        if who == agent.id:
+            return spec
+    return t.human if agent.kind == "human" else t.robot

@@ -57,9 +57,16 @@ from hrcd.planning.plan import (
     rest_plan,
 )
 from hrcd.planning.retime import retime
-from hrcd.product import Product, RoleSpec
+from hrcd.product import Agent, Product, RoleSpec
 
-__all__ = ["Failures", "SolverError", "greedy_plan", "solve_joint"]
+__all__ = [
+    "Failures",
+    "SolverError",
+    "ancestors_of",
+    "greedy_plan",
+    "solve_joint",
+    "tool_circuit",
+]
 
 Failures = Mapping[tuple[str, str], int]
 """Known outcomes of robot attempts: (task, robot) → the unit the attempt fails on (an
@@ -219,11 +226,11 @@ def solve_joint(
         m.add(ready[k] + sum(work) <= makespan)
     changes: dict[tuple[int, int], cp_model.IntVar] = {}
     if changing:
-        ancestors = _ancestors(product)
+        ancestors = ancestors_of(product)
     for k in changing:
         tool = dict(st.tools).get(team[k].id, team[k].start_tool)
         assert tool is not None
-        changes |= _tool_circuit(m, product, k, x, s_of, e_of, ancestors, tool, ready[k])
+        changes |= tool_circuit(m, product, team[k], k, x, s_of, e_of, ancestors, tool, ready[k])
         work = [s.duration * x[i, kk] for (i, kk), s in options.items() if kk == k]
         turns = [team[k].tool_change * c for (_, kk), c in changes.items() if kk == k]
         m.add(ready[k] + sum(work + turns) <= makespan)
@@ -343,7 +350,7 @@ def _rest_plan(
     return rest_plan(product, schedule, st.time, total, optimal, listed)
 
 
-def _ancestors(product: Product) -> list[set[int]]:
+def ancestors_of(product: Product) -> list[set[int]]:
     out: list[set[int]] = []
     for i in range(len(product.tasks)):
         found: set[int] = set()
@@ -357,9 +364,10 @@ def _ancestors(product: Product) -> list[set[int]]:
     return out
 
 
-def _tool_circuit(
+def tool_circuit(
     m: cp_model.CpModel,
     product: Product,
+    agent: Agent,
     k: int,
     x: dict[tuple[int, int], cp_model.IntVar],
     s_of: dict[tuple[int, int], cp_model.IntVar],
@@ -368,10 +376,10 @@ def _tool_circuit(
     mounted: str,
     ready: int,
 ) -> dict[tuple[int, int], cp_model.IntVar]:
-    """Robot ``k``'s sequence as a circuit carrying its mounted tool (``mounted`` when it
-    is free, at ``ready``); returns the literal of each of its candidate tasks that says "a
-    change of tool comes right before it"."""
-    agent = product.team[k]
+    """Robot ``agent``'s sequence (its tasks are the keys ``(i, k)`` of ``x``) as a circuit
+    carrying its mounted tool (``mounted`` when it is free, at ``ready``); returns the
+    literal of each of its candidate tasks that says "a change of tool comes right before
+    it"."""
     tools = {tool: j for j, tool in enumerate(agent.tools)}
     mine = [i for (i, kk) in x if kk == k]
     node = {i: j + 1 for j, i in enumerate(mine)}

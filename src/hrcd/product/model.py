@@ -10,11 +10,14 @@ from functools import cached_property
 from typing import Any, Literal
 
 __all__ = [
+    "DEFAULT_LAYOUT",
     "DEFAULT_TEAM",
     "MAX_FAIL_PROB",
     "ROBOT_CANNOT",
     "ROLES",
     "Agent",
+    "Layout",
+    "Line",
     "Product",
     "ProductError",
     "Role",
@@ -93,6 +96,40 @@ DEFAULT_TEAM: tuple[Agent, Agent] = (Agent("human", "human"), Agent("robot", "ro
 
 
 @dataclass(frozen=True)
+class Layout:
+    """What a station of a line can be: its team, and what such a station costs on top of
+    the line's ``station_cost``."""
+
+    id: str
+    team: tuple[Agent, ...]
+    cost: float = 0.0
+    limit: int | None = None
+    """At most this many stations in use have this layout (None: no limit)."""
+
+
+DEFAULT_LAYOUT = "station"
+"""The id of a line's one layout when the file gives none."""
+
+
+@dataclass(frozen=True)
+class Line:
+    """A line of stations: every task at one station, predecessors at the same or an
+    earlier one, each station's schedule within the cycle time."""
+
+    cycle_time: int | None
+    """Steps; None: the cycle time is minimised (J charges the largest station makespan)."""
+    stations: int
+    """The most stations the line may use."""
+    station_cost: float = 0.0
+    layouts: tuple[Layout, ...] = ()
+    given_layouts: bool = True
+    """Whether the file listed the layouts (else the one layout is the file's team)."""
+
+    def layout(self, layout_id: str) -> Layout:
+        return next(lay for lay in self.layouts if lay.id == layout_id)
+
+
+@dataclass(frozen=True)
 class Task:
     """A disassembly task with its per-role specs (``None``: that role cannot do it)."""
 
@@ -144,6 +181,9 @@ class Product:
     description: str = ""
     source: str = field(default="<memory>", compare=False)
     team: tuple[Agent, ...] = DEFAULT_TEAM
+    """The team; of a line with layouts, every agent of every layout (first as listed)."""
+    line: Line | None = None
+    """A line of stations (None: one station, the team above)."""
 
     @cached_property
     def index(self) -> dict[str, int]:
@@ -211,8 +251,10 @@ class Product:
             out["time_cost"] = self.time_cost
         if not minimal or self.step_seconds != 1.0:
             out["step_seconds"] = self.step_seconds
-        if self.team != DEFAULT_TEAM:
+        if self.team != DEFAULT_TEAM and not (self.line and self.line.given_layouts):
             out["team"] = [_agent_dict(a, minimal) for a in self.team]
+        if self.line is not None:
+            out["line"] = _line_dict(self.line, minimal)
         out["tasks"] = [self._task_dict(t, minimal) for t in self.tasks]
         return out
 
@@ -288,6 +330,25 @@ def _agent_dict(a: Agent, minimal: bool) -> dict[str, Any]:
         d |= {"tool_change_cost": a.tool_change_cost} if a.tool_change_cost else {}
     elif a.tool_change or a.tool_change_cost:
         d |= {"tool_change": a.tool_change, "tool_change_cost": a.tool_change_cost}
+    return d
+
+
+def _line_dict(line: Line, minimal: bool) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    if line.cycle_time is not None:
+        d["cycle_time"] = line.cycle_time
+    d["stations"] = line.stations
+    if not minimal or line.station_cost:
+        d["station_cost"] = line.station_cost
+    if line.given_layouts:
+        d["layouts"] = []
+        for lay in line.layouts:
+            ld: dict[str, Any] = {"id": lay.id, "team": [_agent_dict(a, minimal) for a in lay.team]}
+            if not minimal or lay.cost:
+                ld["cost"] = lay.cost
+            if lay.limit is not None:
+                ld["limit"] = lay.limit
+            d["layouts"].append(ld)
     return d
 
 

@@ -12,9 +12,12 @@ from typing import Any, Literal
 from pydantic import ValidationError
 
 from hrcd.product.model import (
+    DEFAULT_LAYOUT,
     DEFAULT_TEAM,
     ROBOT_CANNOT,
     Agent,
+    Layout,
+    Line,
     Product,
     ProductError,
     Role,
@@ -24,7 +27,9 @@ from hrcd.product.model import (
 from hrcd.product.schema import (
     MAX_FILE_BYTES,
     MAX_ID_LENGTH,
+    _AgentIn,
     _HumanIn,
+    _LineIn,
     _ProductIn,
     _RobotIn,
     _TaskIn,
@@ -73,6 +78,22 @@ def _describe(source: str, data: Mapping[Any, Any], exc: ValidationError) -> Pro
         aid = _item_id(data, "team", loc[1])
         where = f" team '{printable(aid)}'" if isinstance(aid, str) else f" team #{loc[1] + 1}"
         loc = loc[2:]
+    elif len(loc) >= 3 and loc[:2] == ["line", "layouts"] and isinstance(loc[2], int):
+        line = data.get("line")
+        layout = _item_id(line, "layouts", loc[2]) if isinstance(line, Mapping) else None
+        where = (
+            f" layout '{printable(layout)}'"
+            if isinstance(layout, str)
+            else f" layout #{loc[2] + 1}"
+        )
+        loc = loc[3:]
+        if len(loc) >= 2 and loc[0] == "team" and isinstance(loc[1], int):
+            layouts = line.get("layouts") if isinstance(line, Mapping) else None
+            at = err["loc"][2]
+            item = layouts[at] if isinstance(layouts, list) and isinstance(at, int) else None
+            aid = _item_id(item, "team", loc[1]) if isinstance(item, Mapping) else None
+            where += f" team '{printable(aid)}'" if isinstance(aid, str) else f" team #{loc[1] + 1}"
+            loc = loc[2:]
     fld = ".".join(str(x) for x in loc)
     msg = str(err["msg"])
     if err["type"] == "extra_forbidden":
@@ -143,14 +164,13 @@ def _spec(
     )
 
 
-def _team(raw: _ProductIn, src: str) -> tuple[Agent, ...]:
-    if raw.team is None:
-        return DEFAULT_TEAM
+def _team(items: list[_AgentIn], src: str, layout: str | None = None) -> tuple[Agent, ...]:
+    """A team as the file lists it (the top-level ``team`` or a layout's)."""
     out: list[Agent] = []
-    for a in raw.team:
+    for a in items:
 
         def bad(fld: str, msg: str, aid: str = a.id) -> ProductError:
-            return _agent_fail(src, aid, fld, msg)
+            return _agent_fail(src, aid, fld, msg, layout)
 
         if any(b.id == a.id for b in out):
             raise bad("id", "duplicate agent id")
@@ -174,10 +194,50 @@ def _team(raw: _ProductIn, src: str) -> tuple[Agent, ...]:
     return tuple(out)
 
 
-def _agent_fail(src: str, agent: str, fld: str, msg: str) -> ProductError:
+def _agent_fail(
+    src: str, agent: str, fld: str, msg: str, layout: str | None = None
+) -> ProductError:
+    where = f"layout '{layout}' team" if layout is not None else "team"
     return ProductError(
-        f"{src}: team '{agent}' field '{fld}': {msg}", agent=agent, field=fld, problem=msg
+        f"{src}: {where} '{agent}' field '{fld}': {msg}", agent=agent, field=fld, problem=msg
     )
+
+
+def _line_fail(src: str, fld: str, msg: str) -> ProductError:
+    return ProductError(f"{src}: field 'line.{fld}': {msg}", field=f"line.{fld}", problem=msg)
+
+
+def _line(raw: _ProductIn, n_tasks: int, src: str) -> tuple[Line | None, tuple[Agent, ...]]:
+    """The line (None without one) and the product's team: the file's, or every agent of
+    every layout (an id in several layouts is one agent, always of one kind)."""
+    if raw.line is None:
+        return None, _team(raw.team, src) if raw.team is not None else DEFAULT_TEAM
+    given: _LineIn = raw.line
+    if given.cycle_time is None and given.stations is None:
+        raise _line_fail(src, "cycle_time", "give cycle_time, stations or both")
+    if given.layouts is not None and raw.team is not None:
+        raise _line_fail(src, "layouts", "a top-level team and layouts: give one or the other")
+    stations = given.stations if given.stations is not None else n_tasks
+    if given.layouts is None:
+        team = _team(raw.team, src) if raw.team is not None else DEFAULT_TEAM
+        layouts: tuple[Layout, ...] = (Layout(DEFAULT_LAYOUT, team),)
+    else:
+        made: list[Layout] = []
+        for raw_layout in given.layouts:
+            lid = raw_layout.id
+            if any(other.id == lid for other in made):
+                raise _line_fail(src, "layouts", f"duplicate layout id '{lid}'")
+            team = _team(raw_layout.team, src, lid)
+            made.append(Layout(lid, team, raw_layout.cost, raw_layout.limit))
+        layouts = tuple(made)
+    union: dict[str, Agent] = {}
+    for lay in layouts:
+        for a in lay.team:
+            seen = union.setdefault(a.id, a)
+            if seen.kind != a.kind:
+                raise _agent_fail(src, a.id, "kind", f"is a {seen.kind} in another layout", lay.id)
+    line = Line(given.cycle_time, stations, given.station_cost, layouts, given.layouts is not None)
+    return line, tuple(union.values())
 
 
 def _per_agent(
@@ -210,23 +270,53 @@ def _per_agent(
     return tuple(out)
 
 
-def _check_team(product: Product, src: str) -> None:
+def _check_team(product: Product, src: str, team: tuple[Agent, ...]) -> None:
     """What only the whole team can say: a tool some robot has, someone for every task, a
     human for every task a robot may fail on."""
-    all_tools = {x for a in product.team for x in a.tools}
+    all_tools = {x for a in team for x in a.tools}
     for t in product.tasks:
         if t.tool is not None and t.tool not in all_tools:
             raise _fail(src, t.id, "tool", f"'{t.tool}' is the tool of no robot of the team")
-        able = [a for a in product.team if product.spec_of(t, a) is not None]
+        able = [a for a in team if product.spec_of(t, a) is not None]
         if not able:
             raise _fail(src, t.id, "human", "nobody of the team can do this task")
-        fails = any(
-            a.kind == "robot" and (spec := product.spec_of(t, a)) is not None and spec.fail_prob > 0
-            for a in able
+        _check_takeover(product, t, able, src)
+
+
+def _check_takeover(product: Product, t: Task, able: list[Agent], src: str) -> None:
+    fails = any(
+        a.kind == "robot" and (spec := product.spec_of(t, a)) is not None and spec.fail_prob > 0
+        for a in able
+    )
+    if fails and not any(a.kind == "human" for a in able):
+        raise _fail(
+            src, t.id, "robot.fail_prob", "robot failures go to a human; no human can do it"
         )
-        if fails and not any(a.kind == "human" for a in able):
+
+
+def _check_line(product: Product, line: Line, src: str) -> None:
+    """The team's checks, line-wide: some agent of some layout for every task, its tool on
+    some robot of some layout, a human beside every robot that may fail on it (in that
+    robot's layout), and, with a cycle time, some agent who can do it within the cycle."""
+    all_tools = {x for lay in line.layouts for a in lay.team for x in a.tools}
+    for t in product.tasks:
+        if t.tool is not None and t.tool not in all_tools:
+            raise _fail(src, t.id, "tool", f"'{t.tool}' is the tool of no robot of any layout")
+        specs = [
+            spec
+            for lay in line.layouts
+            for a in lay.team
+            if (spec := product.spec_of(t, a)) is not None
+        ]
+        if not specs:
+            raise _fail(src, t.id, "human", "no agent of any layout can do this task")
+        for lay in line.layouts:
+            able = [a for a in lay.team if product.spec_of(t, a) is not None]
+            _check_takeover(product, t, able, src)
+        c = line.cycle_time
+        if c is not None and min(s.duration for s in specs) > c:
             raise _fail(
-                src, t.id, "robot.fail_prob", "robot failures go to a human; no human can do it"
+                src, t.id, "duration", f"takes longer than the cycle time {c} for every agent"
             )
 
 
@@ -271,7 +361,7 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
             preds[t.id] = after
 
     specs = {t.id: (_role_spec(t, "human", src), _role_spec(t, "robot", src)) for t in raw.tasks}
-    team = _team(raw, src)
+    line, team = _line(raw, len(ids), src)
     if team == DEFAULT_TEAM:
         for tid, (h, r) in specs.items():
             if h is None and r is None:
@@ -316,8 +406,12 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
         mode=mode,
         source=src,
         team=team,
+        line=line,
     )
-    _check_team(product, src)
+    if line is None:
+        _check_team(product, src, product.team)
+    else:
+        _check_line(product, line, src)
     return product
 
 

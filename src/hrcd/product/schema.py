@@ -23,7 +23,15 @@ from hrcd.product.model import (
     ROBOT_CANNOT,
 )
 
-__all__ = ["MAX_DURATION", "MAX_FILE_BYTES", "MAX_TASKS", "MAX_TEAM", "json_schema"]
+__all__ = [
+    "MAX_CYCLE_TIME",
+    "MAX_DURATION",
+    "MAX_FILE_BYTES",
+    "MAX_LAYOUTS",
+    "MAX_TASKS",
+    "MAX_TEAM",
+    "json_schema",
+]
 
 # ----------------------------------------------------------------------------- limits
 # Every number is finite and bounded so that each later stage stays bounded too: CP-SAT
@@ -45,6 +53,11 @@ MAX_TEAM = 16
 """Agents in one team: the solver's model has one optional interval per (task, agent)."""
 MAX_TOOLS = 16
 """End-effectors of one robot."""
+MAX_LAYOUTS = 8
+"""Layouts of one line: the line model has one optional interval per (task, station,
+layout agent)."""
+MAX_CYCLE_TIME = MAX_TASKS * MAX_DURATION
+"""No station's schedule can need more: every task one after another at its longest."""
 ID_PATTERN = rf"^[A-Za-z0-9_][A-Za-z0-9_.-]{{0,{MAX_ID_LENGTH - 1}}}$"
 """Letters, digits, '_', '.', '-', not starting with '.' or '-' (so never an option or a path
 like '..'): task, agent, tool and zone ids."""
@@ -148,6 +161,34 @@ class _AgentIn(_Strict):
     """Robots: the cost of one change of end-effector."""
 
 
+class _LayoutIn(_Strict):
+    """What a station of a line can be: the team that works there and what it costs."""
+
+    model_config = ConfigDict(title="Layout")
+    id: str = Field(pattern=ID_PATTERN)
+    """Unique id of the layout."""
+    team: list[_AgentIn] = Field(min_length=1, max_length=MAX_TEAM)
+    """The station's humans and robots (one operator is a team)."""
+    cost: float = Field(0.0, ge=0.0, le=MAX_COST)
+    """The cost of a station with this layout, on top of the line's station_cost."""
+    limit: Annotated[int, Field(ge=1, le=MAX_TASKS), WHOLE] | None = None
+    """At most this many stations in use have this layout (e.g. the robots owned)."""
+
+
+class _LineIn(_Strict):
+    """A line of stations: each does its share of the tasks within the cycle time."""
+
+    model_config = ConfigDict(title="Line")
+    cycle_time: Annotated[int, Field(ge=1, le=MAX_CYCLE_TIME), WHOLE] | None = None
+    """Steps: every station's schedule ends within it; omitted, it is minimised."""
+    stations: Annotated[int, Field(ge=1, le=MAX_TASKS), WHOLE] | None = None
+    """The most stations (default: the number of tasks)."""
+    station_cost: float = Field(0.0, ge=0.0, le=MAX_COST)
+    """The cost of each station in use."""
+    layouts: list[_LayoutIn] | None = Field(None, min_length=1, max_length=MAX_LAYOUTS)
+    """What a station can be (default: one layout, 'station', with the file's team)."""
+
+
 class _ProductIn(_Strict):
     """An hrcd product file: one battery product's disassembly tasks, their precedence and
     what each costs and takes for each member of the team."""
@@ -166,6 +207,8 @@ class _ProductIn(_Strict):
     (instead of 'level' or 'after')."""
     team: list[_AgentIn] | None = Field(None, min_length=1, max_length=MAX_TEAM)
     """The cell's humans and robots; default: one human and one robot (the paper's pair)."""
+    line: _LineIn | None = None
+    """A line of stations instead of one station (tasks to stations, a layout per station)."""
 
 
 SCHEMA_ID = "https://hrcd.invalid/product.schema.json"

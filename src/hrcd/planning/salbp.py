@@ -1,0 +1,344 @@
+"""Simple assembly line balancing (one worker per station, a station's time the sum of its
+tasks'): the fewest stations for a cycle time (SALBP-1) and the shortest cycle for a
+number of stations (SALBP-2), exact.
+
+The search is station-oriented branch and bound with memory, after SALOME (Scholl and
+Klein, INFORMS Journal on Computing 9, 1997) and branch, bound and remember (Sewell and
+Jacobson, INFORMS Journal on Computing 24, 2012). A node is the set of tasks assigned to
+the stations opened so far; its children are the maximal loads of the next station (no
+available task fits beside them, which loses no optimum: a task moved to an earlier
+station keeps every later station feasible). A node is cut when its stations plus a lower
+bound on the rest reach the best line known, or when the same set of tasks was reached
+before with no more stations (the memory). The bounds are the classic ones: the work over
+the cycle; tasks over half the cycle, each needing its own station; and the thirds bound
+(tasks over two thirds, between a third and two thirds, exactly a third, weighted 1, 1/2
+and 1/3). The search runs forwards and, when time is short, also backwards (on the
+reversed precedence graph), as SALOME does: some instances are far easier one way.
+
+SALBP-2 tries cycle times upwards from its lower bound (the work over the stations, the
+longest task, and the two tasks of m + 1 largest that must share a station), each a
+SALBP-1 search for a line of at most m stations; the first that has one is optimal.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+from hrcd.planning.model import SolverError
+
+__all__ = [
+    "Balance",
+    "SalbpInstance",
+    "cycle_bound",
+    "min_cycle",
+    "min_stations",
+    "station_bound",
+]
+
+CHECK_EVERY = 512
+"""Nodes between two looks at the clock."""
+
+
+@dataclass(frozen=True)
+class SalbpInstance:
+    durations: Sequence[int]
+    predecessors: Sequence[Sequence[int]]
+    """Each task's direct predecessors (task indices)."""
+
+
+@dataclass(frozen=True)
+class Balance:
+    """A line: each station's tasks (indices), and how far it is proven."""
+
+    loads: tuple[tuple[int, ...], ...]
+    cycle: int
+    """The cycle time it was made for (SALBP-1: the given one; SALBP-2: the optimum found)."""
+    proven: bool
+    lower: int
+    """A proven lower bound on the stations (SALBP-1)."""
+    lower_cycle: int
+    """A proven lower bound on the cycle time for its number of stations (SALBP-2)."""
+
+    @property
+    def stations(self) -> int:
+        return len(self.loads)
+
+
+class _Graph:
+    """An instance in one direction, tasks renumbered so that predecessors come first."""
+
+    def __init__(self, inst: SalbpInstance, backwards: bool) -> None:
+        n = len(inst.durations)
+        preds = [list(p) for p in inst.predecessors]
+        if backwards:
+            succ: list[list[int]] = [[] for _ in range(n)]
+            for i, ps in enumerate(preds):
+                for p in ps:
+                    succ[p].append(i)
+            preds = succ
+        order = _topological_order(preds)
+        self.original = order  # new index -> task index
+        new = {old: k for k, old in enumerate(order)}
+        self.n = n
+        self.t = [inst.durations[old] for old in order]
+        self.pred_mask = [0] * n
+        for k, old in enumerate(order):
+            for p in preds[old]:
+                self.pred_mask[k] |= 1 << new[p]
+        self.total = sum(self.t)
+
+
+def _topological_order(preds: list[list[int]]) -> list[int]:
+    n = len(preds)
+    indegree = [len(p) for p in preds]
+    succ: list[list[int]] = [[] for _ in range(n)]
+    for i, ps in enumerate(preds):
+        for p in ps:
+            succ[p].append(i)
+    ready = [i for i in range(n) if indegree[i] == 0]
+    out = []
+    while ready:
+        i = ready.pop(0)
+        out.append(i)
+        for j in succ[i]:
+            indegree[j] -= 1
+            if indegree[j] == 0:
+                ready.append(j)
+    return out
+
+
+def _bins(times: Sequence[int], cycle: int) -> int:
+    """The better of the half and the thirds bounds on the stations that ``times`` need."""
+    half = sum(1 for x in times if 2 * x > cycle)
+    halves = sum(1 for x in times if 2 * x == cycle)
+    thirds = 0.0
+    for x in times:
+        if 3 * x > 2 * cycle:
+            thirds += 1
+        elif 3 * x == 2 * cycle:
+            thirds += 2 / 3
+        elif 3 * x > cycle:
+            thirds += 1 / 2
+        elif 3 * x == cycle:
+            thirds += 1 / 3
+    return max(half + math.ceil(halves / 2), math.ceil(thirds - 1e-9))
+
+
+def station_bound(times: Sequence[int], cycle: int) -> int:
+    return max(math.ceil(sum(times) / cycle), _bins(times, cycle)) if times else 0
+
+
+class _Search:
+    """Branch and bound with memory for a line of fewer than ``best`` stations."""
+
+    def __init__(self, g: _Graph, cycle: int, best: int, deadline: float | None) -> None:
+        self.g, self.cycle, self.best = g, cycle, best
+        self.deadline = deadline
+        self.found: list[int] | None = None  # each station's task mask
+        self.seen: dict[int, int] = {}
+        self.nodes = 0
+        self.timed_out = False
+        self.stop_at = 0  # stop at the first line of at most this many stations
+
+    def run(self) -> bool:
+        """Search; True when it ended (the best found is then proven)."""
+        try:
+            self._node(0, 0, self.g.total, [])
+        except _StopSearchError:
+            return not self.timed_out
+        return True
+
+    def _bound(self, done: int, left: int) -> int:
+        if left == 0:
+            return 0
+        first = math.ceil(left / self.cycle)
+        if first + 1 >= self.best:  # a cheap bound decides most nodes
+            return first
+        times = [x for k, x in enumerate(self.g.t) if not done >> k & 1]
+        return max(first, _bins(times, self.cycle))
+
+    def _node(self, done: int, stations: int, left: int, loads: list[int]) -> None:
+        self.nodes += 1
+        late = self.deadline is not None and self.nodes % CHECK_EVERY == 0
+        if late and time.monotonic() > self.deadline:  # type: ignore[operator]
+            self.timed_out = True
+            raise _StopSearchError
+        if left == 0:
+            if stations < self.best:
+                self.best, self.found = stations, list(loads)
+                if stations <= self.stop_at:
+                    raise _StopSearchError
+            return
+        if stations + self._bound(done, left) >= self.best:
+            return
+        if self.seen.get(done, 1 << 30) <= stations:
+            return
+        self.seen[done] = stations
+        for mask, load in self._loads(done):
+            if stations + 1 + math.ceil((left - load) / self.cycle) >= self.best:
+                continue
+            loads.append(mask)
+            self._node(done | mask, stations + 1, left - load, loads)
+            loads.pop()
+            if stations + self._bound(done, left) >= self.best:
+                return
+
+    def _loads(self, done: int) -> Iterator[tuple[int, int]]:
+        """The maximal loads of the next station, fuller ones first where cheap to say."""
+        g, cycle = self.g, self.cycle
+        out: list[tuple[int, int]] = []
+
+        def grow(mask: int, load: int, last: int) -> None:
+            have = done | mask
+            fits = False
+            for k in range(g.n):
+                if have >> k & 1 or g.pred_mask[k] & ~have or load + g.t[k] > cycle:
+                    continue
+                fits = True
+                if k > last:
+                    grow(mask | 1 << k, load + g.t[k], k)
+            if not fits:
+                out.append((mask, load))
+
+        grow(0, 0, -1)
+        out.sort(key=lambda ml: -ml[1])
+        yield from out
+
+
+class _StopSearchError(Exception):
+    """Ends the search: a line good enough, or the time is up."""
+
+
+def _greedy(g: _Graph, cycle: int) -> list[int]:
+    """Station by station, the available task of longest time that fits (ties: more
+    tasks after it): an upper bound."""
+    follow = [0] * g.n
+    for k in range(g.n - 1, -1, -1):
+        for j in range(k):
+            if g.pred_mask[k] >> j & 1:
+                follow[j] += 1 + follow[k]
+    done, loads = 0, []
+    full = (1 << g.n) - 1
+    while done != full:
+        mask, load = 0, 0
+        while True:
+            have = done | mask
+            pick = max(
+                (
+                    k
+                    for k in range(g.n)
+                    if not have >> k & 1 and not g.pred_mask[k] & ~have and load + g.t[k] <= cycle
+                ),
+                key=lambda k: (g.t[k], follow[k]),
+                default=None,
+            )
+            if pick is None:
+                break
+            mask |= 1 << pick
+            load += g.t[pick]
+        loads.append(mask)
+        done |= mask
+    return loads
+
+
+def _to_loads(g: _Graph, masks: list[int]) -> tuple[tuple[int, ...], ...]:
+    loads = tuple(tuple(sorted(g.original[k] for k in range(g.n) if m >> k & 1)) for m in masks)
+    return loads
+
+
+def _stations_search(
+    inst: SalbpInstance,
+    cycle: int,
+    best: int,
+    deadline: float | None,
+    stop_at: int,
+) -> tuple[tuple[tuple[int, ...], ...] | None, bool]:
+    """A line of fewer than ``best`` stations (the fewest, or the first of at most
+    ``stop_at``) and whether the search ended: forwards, then, where the time allows it,
+    backwards, each direction given half of what is left."""
+    found = None
+    for backwards in (False, True):
+        g = _Graph(inst, backwards)
+        share = deadline
+        if deadline is not None and not backwards:
+            share = time.monotonic() + (deadline - time.monotonic()) / 2
+        s = _Search(g, cycle, best, share)
+        s.stop_at = stop_at
+        ended = s.run()
+        if s.found is not None:
+            masks = s.found[::-1] if backwards else s.found
+            found, best = _to_loads(g, masks), s.best
+        if ended or (deadline is not None and time.monotonic() > deadline):
+            return found, ended
+    return found, False
+
+
+def min_stations(
+    inst: SalbpInstance, cycle: int, most: int, deadline: float | None
+) -> Balance | None:
+    """SALBP-1: the fewest stations at ``cycle`` (at most ``most``). None: no line of at
+    most ``most`` stations exists (proven); an error when time ran out before
+    one was found (:class:`SolverError`)."""
+    if max(inst.durations) > cycle:
+        return None
+    g = _Graph(inst, False)
+    lower = station_bound(g.t, cycle)
+    if lower > most:
+        return None
+    heuristic = _to_loads(g, _greedy(g, cycle))
+    best = heuristic if len(heuristic) <= most else None
+    if best is not None and len(best) == lower:
+        return Balance(best, cycle, True, lower, cycle)
+    ceiling = len(best) if best is not None else most + 1
+    found, ended = _stations_search(inst, cycle, ceiling, deadline, lower)
+    if found is not None:
+        best = found
+    if best is None:
+        if ended:
+            return None
+        raise SolverError(f"no line of at most {most} stations found in the time given")
+    proven = ended or len(best) == lower
+    return Balance(best, cycle, proven, len(best) if proven else lower, cycle)
+
+
+def cycle_bound(durations: Sequence[int], stations: int) -> int:
+    """A lower bound on the cycle time of ``stations`` stations."""
+    times = sorted(durations, reverse=True)
+    low = max(times[0], math.ceil(sum(times) / stations))
+    if len(times) > stations:  # of the m + 1 longest tasks two share a station
+        low = max(low, times[stations - 1] + times[stations])
+    return low
+
+
+def min_cycle(inst: SalbpInstance, stations: int, deadline: float | None) -> Balance:
+    """SALBP-2: the shortest cycle time of a line of at most ``stations`` stations (with a
+    time limit, the best found and a proven lower bound on the cycle)."""
+    n = len(inst.durations)
+    stations = min(stations, n)
+    low = cycle_bound(inst.durations, stations)
+    g = _Graph(inst, False)
+    # an upper bound: the greedy line's shortest cycle of at most ``stations`` stations
+    hi = sum(inst.durations)
+    a, b = low, hi
+    while a < b:
+        mid = (a + b) // 2
+        if len(_greedy(g, mid)) <= stations:
+            b = mid
+        else:
+            a = mid + 1
+    best_cycle, best = a, _to_loads(g, _greedy(g, a))
+    c = low
+    while c < best_cycle:
+        if deadline is not None and time.monotonic() > deadline:
+            return Balance(best, best_cycle, False, stations, c)
+        if station_bound(inst.durations, c) <= stations:
+            found, ended = _stations_search(inst, c, stations + 1, deadline, stations)
+            if found is not None:
+                return Balance(found, c, True, stations, c)
+            if not ended:
+                return Balance(best, best_cycle, False, stations, c)
+        c += 1
+    return Balance(best, best_cycle, True, stations, best_cycle)

@@ -1,0 +1,258 @@
+"""Lines of stations: the file's rules, the exact optimum against the independent
+enumerator, the line plan checker, and a line of one station as the station itself."""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from helpers import oracle
+from hrcd import generate, load_product, parse_product, solve
+from hrcd.planning.line import line_plan_from_json, make_line_plan
+from hrcd.planning.lines import one_worker, solve_line
+from hrcd.planning.plan import ScheduledTask, ScheduleError
+from hrcd.product import Product, ProductError
+
+ROOT = Path(__file__).resolve().parents[1]
+TOOLS = ("nutrunner", "gripper")
+POOL: list[dict[str, Any]] = [
+    {"id": "op", "kind": "human"},
+    {"id": "op2", "kind": "human"},
+    {"id": "arm", "kind": "robot", "tools": ["nutrunner", "gripper"], "tool_change": 1},
+    {"id": "arm2", "kind": "robot", "tools": ["gripper"], "tool_change_cost": 1.5},
+]
+
+
+def random_line(seed: int, tasks: int, mode: str) -> dict[str, Any]:
+    """A line file (as data): 1–3 layouts of 1–3 agents drawn from a pool, layout costs and
+    limits, tools and changes, zones, per-agent overrides, a given or a free cycle time."""
+    rng = random.Random(seed)
+    doc = generate(tasks, mode, seed).to_dict()  # type: ignore[arg-type]
+    doc["time_cost"] = rng.choice([0, 0.5, 1, 2])
+    layouts = []
+    for k in range(rng.randint(1, 3)):
+        team = [dict(a) for a in rng.sample(POOL, rng.randint(1, 3))]
+        layout: dict[str, Any] = {"id": f"L{k}", "team": team, "cost": rng.choice([0, 2, 5])}
+        if rng.random() < 0.4:
+            layout["limit"] = rng.randint(1, 2)
+        layouts.append(layout)
+    solo = rng.random() < 0.2  # one operator: the line is SALBP
+    if solo:
+        layouts = [{"id": "solo", "team": [{"id": "op", "kind": "human"}], "cost": 1}]
+    line: dict[str, Any] = {"station_cost": rng.choice([0, 1, 4]), "layouts": layouts}
+    for t in doc["tasks"]:
+        if solo and t["human"] is None:
+            t["human"] = {"beta": 1.0}
+        t["screws"] = 0
+        if t["robot"] is not None:
+            t["robot"]["fail_prob"] = 0.0
+            t["robot"]["duration"] = rng.randint(1, 4)
+        if t["human"] is not None:
+            t["human"]["duration"] = rng.randint(1, 5)
+        if rng.random() < 0.5:
+            t["tool"] = rng.choice(TOOLS)
+        if rng.random() < 0.3:
+            t["zone"] = "z0"
+        if rng.random() < 0.2 and t["human"] is not None:
+            t["by"] = {"op2": {"duration": rng.randint(1, 3), "cost": float(rng.randint(0, 9))}}
+    if rng.random() < 0.5:
+        line["cycle_time"] = rng.randint(4, 10)
+        if rng.random() < 0.5:
+            line["stations"] = rng.randint(1, tasks)
+    else:
+        line["stations"] = rng.randint(1, tasks)
+    doc["line"] = line
+    return doc
+
+
+def random_lines(count: int, max_tasks: int) -> list[Product]:
+    out: list[Product] = []
+    seed = 0
+    while len(out) < count:
+        seed += 1
+        n = 2 + seed % (max_tasks - 1)
+        mode = "dag" if seed % 2 else "layered"
+        try:
+            out.append(parse_product(random_line(seed, n, mode), f"line-{seed}"))
+        except ProductError:
+            continue  # a draw no layout can do a task of: drawn again
+    return out
+
+
+@pytest.mark.slow
+def test_the_line_optimum_equals_the_enumerator_on_random_lines() -> None:
+    """220 random lines of 2–5 tasks, both modes, 1–3 layouts, limits, tools, changes,
+    zones, overrides, a given or a free cycle: the solver's J (the CP-SAT line model, or
+    the one-worker search) equals the enumerator's exactly (both say when no line exists),
+    and every plan passes the line plan checker."""
+    products = random_lines(220, 5)
+    kinds = {"given": 0, "free": 0, "none": 0, "several layouts": 0, "one worker": 0}
+    for p in products:
+        assert p.line is not None
+        kinds["one worker"] += one_worker(p)
+        want = oracle.line_optimum(p)
+        plan = solve_line(p, workers=2)
+        if want == float("inf"):
+            assert plan is None, p.source
+            kinds["none"] += 1
+            continue
+        assert plan is not None and plan.optimal, p.source
+        assert plan.objective == pytest.approx(want, abs=1e-6), p.source
+        again = line_plan_from_json(p, plan.to_json())
+        assert again.objective == pytest.approx(plan.objective)
+        kinds["given" if p.line.cycle_time is not None else "free"] += 1
+        kinds["several layouts"] += len({s.layout for s in plan.stations}) > 1
+    assert min(kinds.values()) >= 5, kinds
+
+
+def test_a_line_of_one_station_is_the_station_itself() -> None:
+    """Every shipped example with ``line: {stations: 1}`` (no cycle time, layouts or station
+    cost) has the J* of the example as it is."""
+    checked = 0
+    for path in sorted((ROOT / "examples").glob("*.yaml")):
+        p = load_product(path)
+        if p.line is not None or len(p.tasks) > 40:
+            continue
+        doc = p.to_dict()
+        doc["line"] = {"stations": 1}
+        line = parse_product(doc, str(path))
+        plan = solve_line(line, time_limit=60, workers=2)
+        assert plan is not None and plan.optimal
+        assert plan.objective == pytest.approx(solve(p, 60).objective, abs=1e-6), path
+        checked += 1
+    assert checked >= 3
+
+
+def _small() -> Product:
+    return parse_product(
+        {
+            "name": "three",
+            "time_cost": 0,
+            "line": {
+                "cycle_time": 10,
+                "station_cost": 1,
+                "layouts": [
+                    {"id": "manual", "team": [{"id": "op", "kind": "human"}]},
+                    {
+                        "id": "hrc",
+                        "team": [
+                            {"id": "op", "kind": "human"},
+                            {"id": "arm", "kind": "robot", "tools": ["a", "b"], "tool_change": 1},
+                        ],
+                        "cost": 2,
+                        "limit": 1,
+                    },
+                ],
+            },
+            "tasks": [
+                {"id": "t1", "base_cost": 1, "human": {"duration": 4}, "robot": {"duration": 3}},
+                {"id": "t2", "base_cost": 1, "after": ["t1"], "human": {"duration": 5}},
+                {
+                    "id": "t3",
+                    "base_cost": 2,
+                    "after": ["t1"],
+                    "robot": None,
+                    "human": {"duration": 6},
+                },
+            ],
+        },
+        "three.yaml",
+    )
+
+
+def _e(task: str, start: int, end: int, agent: str = "op") -> ScheduledTask:
+    return ScheduledTask(task, "robot" if agent == "arm" else "human", start, end, agent)
+
+
+def test_the_checker_refuses_what_a_line_forbids() -> None:
+    p = _small()
+    ok = make_line_plan(
+        p, [("manual", [_e("t1", 0, 4), _e("t3", 4, 10)], None), ("manual", [_e("t2", 0, 5)], None)]
+    )
+    assert ok.objective == 6 and ok.cycle_time == 10 and ok.bound == 6
+    bad = {
+        "comes after": [
+            ("manual", [_e("t2", 0, 5)], None),
+            ("manual", [_e("t1", 0, 4), _e("t3", 4, 10)], None),
+        ],
+        "after the cycle time": [
+            ("manual", [_e("t1", 0, 4), _e("t2", 4, 9), _e("t3", 9, 15)], None)
+        ],
+        "is at no station": [("manual", [_e("t1", 0, 4), _e("t3", 4, 10)], None)],
+        "more than 1 stations": [
+            ("hrc", [_e("t1", 0, 3, "arm"), _e("t3", 3, 9)], None),
+            ("hrc", [_e("t2", 0, 5)], None),
+        ],
+        "unknown layout": [("robotic", [_e("t1", 0, 4)], None)],
+        "starts before its predecessor": [
+            ("manual", [_e("t1", 0, 4), _e("t3", 2, 8)], None),
+            ("manual", [_e("t2", 0, 5)], None),
+        ],
+        "is no robot of the team": [
+            ("manual", [_e("t1", 0, 3, "arm"), _e("t3", 4, 10)], None),
+            ("manual", [_e("t2", 0, 5)], None),
+        ],
+        "cannot do it": [
+            ("hrc", [_e("t1", 0, 4), _e("t3", 4, 10, "arm")], None),
+            ("manual", [_e("t2", 0, 5)], None),
+        ],
+    }
+    for words, stations in bad.items():
+        with pytest.raises(ScheduleError, match=words):
+            make_line_plan(p, stations)
+
+
+@pytest.mark.parametrize(
+    ("line", "words"),
+    [
+        ({}, "give cycle_time, stations or both"),
+        ({"cycle_time": 3}, "task 't3' field 'duration': takes longer than the cycle time 3"),
+        (
+            {"stations": 2, "layouts": [{"id": "a", "team": [{"id": "x", "kind": "human"}]}] * 2},
+            "duplicate layout id 'a'",
+        ),
+        (
+            {
+                "stations": 2,
+                "layouts": [
+                    {"id": "a", "team": [{"id": "x", "kind": "human"}]},
+                    {"id": "b", "team": [{"id": "x", "kind": "robot"}]},
+                ],
+            },
+            "layout 'b' team 'x' field 'kind': is a human in another layout",
+        ),
+        (
+            {"stations": 2, "layouts": [{"id": "a", "team": [{"id": "x", "kind": "robot"}]}]},
+            "task 't3' field 'human': no agent of any layout can do this task",
+        ),
+        ({"stations": 0}, "field 'line.stations'"),
+        (
+            {"stations": 2, "layouts": [{"id": "a", "team": [{"id": "x", "kind": "cobot"}]}]},
+            "layout 'a' team 'x' field 'kind'",
+        ),
+        ({"stations": 2, "belts": 1}, "field 'line.belts': unknown key"),
+    ],
+)
+def test_line_files_are_refused_in_one_line(line: dict[str, Any], words: str) -> None:
+    doc = _small().to_dict()
+    doc["line"] = line
+    doc.pop("team", None)
+    with pytest.raises(ProductError, match=words) as err:
+        parse_product(doc, "bad.yaml")
+    assert "\n" not in str(err.value) and str(err.value).startswith("bad.yaml: ")
+
+
+def test_a_top_level_team_with_layouts_is_refused() -> None:
+    doc = _small().to_dict()
+    doc["team"] = [{"id": "op", "kind": "human"}]
+    with pytest.raises(ProductError, match="a top-level team and layouts"):
+        parse_product(doc, "bad.yaml")
+
+
+def test_a_line_file_reads_back_as_it_was_written() -> None:
+    p = _small()
+    assert parse_product(p.to_dict(), "again") == p
+    assert parse_product(p.to_dict(minimal=True), "again") == p
