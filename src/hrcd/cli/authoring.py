@@ -13,7 +13,8 @@ import typer
 from hrcd.basics.files import write_atomic
 from hrcd.cli.app import ProductArg, UserError, app, console, err_console
 from hrcd.planning.plan import ScheduleError, names_agents, plan_from_json
-from hrcd.product import load_product
+from hrcd.product import MAX_TASKS, load_product
+from hrcd.product.alb import read_alb
 from hrcd.product.schema import json_schema
 from hrcd.product.yaml12 import dump_yaml
 from hrcd.runs.rundir import read_json
@@ -31,7 +32,10 @@ def _sheet_path(path: Path, option: str) -> None:
 def import_(
     table: Annotated[
         Path | None,
-        typer.Argument(help="the tasks: a workbook (.xlsx) or a CSV file (docs/authoring.md)"),
+        typer.Argument(
+            help="the tasks: a workbook (.xlsx) or a CSV file (docs/authoring.md), or a "
+            "line-balancing instance (.alb, docs/lines.md)"
+        ),
     ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="write the product file (YAML) here")
@@ -42,6 +46,12 @@ def import_(
     template: Annotated[
         Path | None,
         typer.Option("--template", help="write an empty, annotated sheet (.xlsx or .csv)"),
+    ] = None,
+    stations: Annotated[
+        int | None,
+        typer.Option(
+            "--stations", min=1, max=MAX_TASKS, help=".alb: the SALBP-2 line of this many stations"
+        ),
     ] = None,
 ) -> None:
     """Read a product from a spreadsheet (one row per task) and write its product file."""
@@ -54,10 +64,19 @@ def import_(
         return
     if table is None:
         raise UserError("give a spreadsheet to import (or --template FILE for an empty one)")
-    _sheet_path(table, "import")
+    alb = table.suffix.lower() == ".alb"
+    if not alb:
+        _sheet_path(table, "import")
+        if stations is not None:
+            raise UserError("--stations is for a line-balancing instance (.alb)")
     if out is not None and out.suffix.lower() not in (".yaml", ".yml"):
         raise UserError(f"--out {out}: a product file is YAML (name it .yaml)")
-    product, document = read_table(table, sheet)
+    if alb:
+        product, document, notes = read_alb(table, stations)
+        for note in notes:
+            err_console.print(f"note: {table}: {note}")
+    else:
+        product, document = read_table(table, sheet)
     text = dump_yaml(document)
     if out is None:
         typer.echo(text, nl=False)

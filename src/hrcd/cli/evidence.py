@@ -25,7 +25,7 @@ from hrcd.cli.app import (
     app,
     console,
 )
-from hrcd.product import load_product
+from hrcd.product import load_product, refuse_line
 
 
 @app.command()
@@ -81,7 +81,7 @@ def compare(
             comparison_settings(recipe, given)
         except ValueError as exc:
             raise UserError(f"{flag}: {exc}") from None
-    load_product(product)  # a bad file fails here, before any process starts
+    refuse_line(load_product(product), "hrcd compare")  # a bad file fails here, first
 
     out_dir = out or Path("runs") / f"{product.stem}-compare"
     comp = run_comparison(

@@ -30,7 +30,7 @@ from hrcd.cli.app import (
     print_result,
 )
 from hrcd.env.replay import stall_report
-from hrcd.product import ProductError, load_product
+from hrcd.product import ProductError, load_product, refuse_line
 from hrcd.report.text import print_plan
 from hrcd.runs import RunDir, RunError
 
@@ -160,6 +160,7 @@ def train(
         except ValueError as exc:
             raise UserError(f"{flag}: {exc}") from None
     p = load_product(product)
+    refuse_line(p, "a trained policy")
     run_dir = out or Path("runs") / f"{product.stem}-{algo}-seed{seed}"
     result = run_training(
         p,
@@ -290,6 +291,8 @@ def plan(
     from hrcd.learn.training import load_rollout, run_plan_samples
 
     other = load_product(product) if product is not None else None
+    if other is not None:
+        refuse_line(other, "a trained policy")
     if samples is None and other is None:
         n = run_plan_samples(run_dir)  # as the run read its own plans
     p, rollout, setup = load_rollout(run_dir, other, n, last=last)
@@ -315,6 +318,7 @@ def _plan_with_policy(path: Path | None, product: Path, json_out: bool, samples:
     from hrcd.learn.policy import generalist_path, load_policy_file
 
     p = load_product(product)
+    refuse_line(p, "a trained policy")
     # the shipped generalist for this product: the pair's, or the one for any team
     policy = load_policy_file(path or generalist_path(team=not p.is_pair))
     setup, rollout = policy.plan(p, samples)

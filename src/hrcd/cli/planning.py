@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.table import Table
 
 from hrcd.basics.limits import (
     MAX_SECONDS,
@@ -38,6 +39,18 @@ def validate(product: ProductArg) -> None:
     """Check a product file and print a summary table."""
     p = load_product(product)
     console.print(product_table(p))
+    if p.line is not None:
+        from hrcd.report.line import layouts_table
+
+        console.print(layouts_table(p))
+        line = p.line
+        cycle = "free" if line.cycle_time is None else str(line.cycle_time)
+        console.print(
+            f"{product}: valid line ({p.mode} mode, {len(p.tasks)} tasks; "
+            f"{len(line.layouts)} layout(s), at most {line.stations} stations, cycle time "
+            f"{cycle}; time_cost {fmt_num(p.time_cost)} per step of {fmt_num(p.step_seconds)} s)"
+        )
+        return
     if not names_agents(p):
         who = {r: sum(1 for t in p.tasks if r in t.roles) for r in ("human", "robot")}
         able = f"the human can do {who['human']}, the robot {who['robot']}"
@@ -77,6 +90,14 @@ def solve(
             "makespan, what each agent does)",
         ),
     ] = False,
+    compare_layouts: Annotated[
+        bool,
+        typer.Option(
+            "--compare-layouts",
+            help="a line: the optimum with 0, 1, 2 ... robots owned (J, stations, cycle, "
+            "where the robots go)",
+        ),
+    ] = False,
 ) -> None:
     """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
 
@@ -88,6 +109,19 @@ def solve(
         raise UserError(f"--time-limit: expected seconds from 0 to 1e6, got {time_limit}")
     written = load_product(product)
     p = scale_failures(written, fail_scale)  # also checks the value
+    if p.line is not None:
+        given = {"--expected": expected, "--from": from_state is not None}
+        given["--compare-teams"] = compare_teams
+        refused = next((k for k, v in given.items() if v), None)
+        if refused is not None:
+            raise UserError(
+                f"{product}: {refused} plans one station; a line's J is deterministic "
+                "(plan one station's product for it)"
+            )
+        _solve_line(p, time_limit, json_out, compare_layouts)
+        return
+    if compare_layouts:
+        raise UserError(f"{product}: --compare-layouts compares the layouts of a line (no 'line')")
     if compare_teams:
         if expected or from_state is not None:
             raise UserError("--compare-teams plans whole products: no --expected or --from")
@@ -123,6 +157,32 @@ def solve(
             f"The expected J under failures: hrcd solve {product} --expected",
             highlight=False,
         )
+
+
+def _solve_line(p: Product, time_limit: float | None, json_out: bool, compare: bool) -> None:
+    from hrcd.planning.lines import no_line_words, robots_compared, solve_line
+    from hrcd.report.line import print_line_plan, robot_rows
+
+    if compare:
+        rows = robots_compared(p, time_limit)
+        if json_out:
+            typer.echo(json.dumps([r.to_json() for r in rows], indent=2))
+            return
+        header, cells = robot_rows(rows)
+        table = Table(title=f"What each robot buys — {p.name}")
+        for col in header:
+            table.add_column(col)
+        for row in cells:
+            table.add_row(*row)
+        console.print(table)
+        return
+    plan = solve_line(p, time_limit)
+    if plan is None:
+        raise UserError(no_line_words(p))
+    if json_out:
+        typer.echo(json.dumps(plan.to_json(), indent=2))
+        return
+    print_line_plan(console, p, plan)
 
 
 @app.command()

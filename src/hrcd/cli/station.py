@@ -18,7 +18,7 @@ from hrcd.cli.app import (
     app,
     console,
 )
-from hrcd.product import load_product, parse_product
+from hrcd.product import load_product, parse_product, refuse_line
 
 
 @app.command()
@@ -88,6 +88,7 @@ def station(
     from hrcd.station.token import load_or_create_token
 
     p = load_product(product)
+    refuse_line(p, "a live station")
     endpoint = None
     if opcua is not None:
         if importlib.util.find_spec("asyncua") is None:

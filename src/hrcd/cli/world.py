@@ -20,7 +20,7 @@ from hrcd.cli.app import (
     err_console,
 )
 from hrcd.env.options import EnvOptions
-from hrcd.product import MAX_TASKS, load_product
+from hrcd.product import MAX_TASKS, load_product, refuse_line
 from hrcd.product.generate import PAIR, composition, with_drawn_team
 from hrcd.product.generate import generate as generate_product
 
@@ -69,6 +69,7 @@ def render(
     from hrcd.env.render import render_ansi, save_figure
 
     p = load_product(product)
+    refuse_line(p, "the grid world")
     core = Core(p, 1, EnvOptions(deterministic=True))
     core.reset(np.array([0]), [np.random.default_rng(0)])
     if out is None:

@@ -42,7 +42,7 @@ from hrcd.env.observation import (
 )
 from hrcd.env.options import DEFAULT_OPTIONS, EnvOptions
 from hrcd.env.state import ACTIVE, DONE, FAULTY, PENDING, GlobalLayout, StateLayout
-from hrcd.product import ROLES, Product
+from hrcd.product import ROLES, Product, refuse_line
 
 # the cells' codes (hrcd.env.observation) and the task states (hrcd.env.state) are named
 # here too: the core is where the env's users and the compiled kernels look for them
@@ -99,6 +99,7 @@ class Core:
     """Batched dynamics, observations, state and masks of the HRC grid world."""
 
     def __init__(self, product: Product, num_envs: int, options: EnvOptions = DEFAULT_OPTIONS):
+        refuse_line(product, "the grid world")
         self.product, self.options = product, options
         deterministic, max_steps = options.deterministic, options.max_steps
         capabilities = options.capabilities

@@ -25,7 +25,7 @@ from hrcd.basics.algorithms import ALGOS
 from hrcd.basics.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
 from hrcd.basics.recipes import RECIPES, recipe
 from hrcd.learn.config import check_override
-from hrcd.product import Product, ProductError, load_product, read_yaml
+from hrcd.product import Product, ProductError, load_product, read_yaml, refuse_line
 from hrcd.product.generate import generate, series
 from hrcd.runs.sweep_dir import SweepError, SweepTrial, counted, trial_key
 
@@ -159,6 +159,7 @@ def _products(path: Path, items: object, fail: Any) -> dict[str, Product]:
             file = (path.parent / item) if not Path(item).is_absolute() else Path(item)
             try:
                 named = {file.stem: load_product(file)}
+                refuse_line(named[file.stem], "a sweep")
             except ProductError as exc:
                 raise fail(where, str(exc)) from None
             if not NAME.match(file.stem):

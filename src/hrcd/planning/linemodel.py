@@ -60,9 +60,11 @@ def solve_line_model(
     *,
     lower: float = 0.0,
     hint: LinePlan | None = None,
+    robots: int | None = None,
 ) -> LinePlan | None:
     """The model above; ``lower`` a lower bound on J known from elsewhere, ``hint`` a
-    feasible line plan to start from. None: the model is infeasible (proven); a time limit
+    feasible line plan to start from, ``robots`` the most robots the stations in use may
+    have together (the robots owned). None: the model is infeasible (proven); a time limit
     that ends before any line is found raises :class:`SolverError`."""
     line = line_of(product)
     tasks = product.tasks
@@ -105,6 +107,9 @@ def solve_line_model(
     for li, lay in enumerate(layouts):
         if lay.limit is not None and lay.limit < n_st:
             m.add(sum(y[k, li] for k in range(n_st)) <= lay.limit)
+    if robots is not None:
+        per = [sum(a.kind == "robot" for a in lay.team) for lay in layouts]
+        m.add(sum(per[li] * var for (_, li), var in y.items()) <= robots)
     x = {(i, k): m.new_bool_var(f"x_{tasks[i].id}_{k}") for i in range(n) for k in range(n_st)}
     station = {i: m.new_int_var(0, n_st - 1, f"st_{tasks[i].id}") for i in range(n)}
     start = {i: m.new_int_var(0, horizon, f"s_{tasks[i].id}") for i in range(n)}

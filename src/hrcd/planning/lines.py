@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from hrcd.planning.line import LinePlan, StationEntries, line_of, make_line_plan
 from hrcd.planning.linemodel import solve_line_model
@@ -19,7 +19,10 @@ from hrcd.planning.plan import ScheduledTask
 from hrcd.planning.salbp import Balance, SalbpInstance, cycle_bound, min_cycle, min_stations
 from hrcd.product import Product
 
-__all__ = ["no_line_words", "one_worker", "solve_line"]
+__all__ = ["RobotRow", "no_line_words", "one_worker", "robots_compared", "solve_line"]
+
+COMPARED_ROBOTS = (0, 1, 2, 3)
+"""The robots owned that ``hrcd solve --compare-layouts`` plans a line for."""
 
 
 def one_worker(product: Product) -> bool:
@@ -51,6 +54,39 @@ def solve_line(
     if one_worker(product):
         return _solve_one_worker(product, time_limit)
     return solve_line_model(product, time_limit, workers, seed)
+
+
+@dataclass(frozen=True)
+class RobotRow:
+    """The optimum of a line when the plant owns ``robots`` robots (``plan`` None: no line
+    with so few), and the robots of each station that has some."""
+
+    robots: int
+    plan: LinePlan | None
+    robots_at: dict[int, tuple[str, ...]]
+
+    def to_json(self) -> dict[str, object]:
+        out: dict[str, object] = {"robots": self.robots}
+        if self.plan is None:
+            return out | {"plan": None}
+        at = {str(k): list(v) for k, v in self.robots_at.items()}
+        return out | {"robots_at": at, "plan": self.plan.to_json()}
+
+
+def robots_compared(product: Product, time_limit: float | None = None) -> list[RobotRow]:
+    """The line's optimum for each of :data:`COMPARED_ROBOTS` robots owned: what a first,
+    a second, a third robot buys. ``time_limit`` is for each plan."""
+    line = line_of(product)
+    rows = []
+    for k in COMPARED_ROBOTS:
+        plan = solve_line_model(product, time_limit, None, 0, robots=k)
+        at: dict[int, tuple[str, ...]] = {}
+        for s in plan.stations if plan is not None else ():
+            mine = tuple(a.id for a in line.layout(s.layout).team if a.kind == "robot")
+            if mine:
+                at[s.station] = mine
+        rows.append(RobotRow(k, plan, at))
+    return rows
 
 
 def _solve_one_worker(product: Product, time_limit: float | None) -> LinePlan | None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from hrcd.planning.model import SolverError
@@ -89,6 +89,11 @@ class _Graph:
             for p in preds[old]:
                 self.pred_mask[k] |= 1 << new[p]
         self.total = sum(self.t)
+        self.succ: list[list[int]] = [[] for _ in range(n)]
+        for k in range(n):
+            for j in range(n):
+                if self.pred_mask[j] >> k & 1:
+                    self.succ[k].append(j)
 
 
 def _topological_order(preds: list[list[int]]) -> list[int]:
@@ -131,11 +136,29 @@ def station_bound(times: Sequence[int], cycle: int) -> int:
     return max(math.ceil(sum(times) / cycle), _bins(times, cycle)) if times else 0
 
 
+def _weights(x: int, cycle: int) -> tuple[int, int, int]:
+    """A task's share of the half and thirds bounds: (over half, exactly half, sixths of
+    the thirds bound)."""
+    over, half = int(2 * x > cycle), int(2 * x == cycle)
+    if 3 * x > 2 * cycle:
+        sixths = 6
+    elif 3 * x == 2 * cycle:
+        sixths = 4
+    elif 3 * x > cycle:
+        sixths = 3
+    elif 3 * x == cycle:
+        sixths = 2
+    else:
+        sixths = 0
+    return over, half, sixths
+
+
 class _Search:
     """Branch and bound with memory for a line of fewer than ``best`` stations."""
 
     def __init__(self, g: _Graph, cycle: int, best: int, deadline: float | None) -> None:
         self.g, self.cycle, self.best = g, cycle, best
+        self.w = [_weights(x, cycle) for x in g.t]
         self.deadline = deadline
         self.found: list[int] | None = None  # each station's task mask
         self.seen: dict[int, int] = {}
@@ -145,67 +168,81 @@ class _Search:
 
     def run(self) -> bool:
         """Search; True when it ended (the best found is then proven)."""
+        start = tuple(sum(w[j] for w in self.w) for j in range(3))
         try:
-            self._node(0, 0, self.g.total, [])
+            self._node(0, 0, self.g.total, start, [])
         except _StopSearchError:
             return not self.timed_out
         return True
 
-    def _bound(self, done: int, left: int) -> int:
+    def _bound(self, left: int, bins: tuple[int, ...]) -> int:
         if left == 0:
             return 0
-        first = math.ceil(left / self.cycle)
-        if first + 1 >= self.best:  # a cheap bound decides most nodes
-            return first
-        times = [x for k, x in enumerate(self.g.t) if not done >> k & 1]
-        return max(first, _bins(times, self.cycle))
+        over, half, sixths = bins
+        return max(-(-left // self.cycle), over + (half + 1) // 2, -(-sixths // 6))
 
-    def _node(self, done: int, stations: int, left: int, loads: list[int]) -> None:
-        self.nodes += 1
-        late = self.deadline is not None and self.nodes % CHECK_EVERY == 0
-        if late and time.monotonic() > self.deadline:  # type: ignore[operator]
-            self.timed_out = True
-            raise _StopSearchError
+    def _node(
+        self, done: int, stations: int, left: int, bins: tuple[int, ...], loads: list[int]
+    ) -> None:
+        self._tick()
         if left == 0:
             if stations < self.best:
                 self.best, self.found = stations, list(loads)
                 if stations <= self.stop_at:
                     raise _StopSearchError
             return
-        if stations + self._bound(done, left) >= self.best:
+        if stations + self._bound(left, bins) >= self.best:
             return
         if self.seen.get(done, 1 << 30) <= stations:
             return
         self.seen[done] = stations
-        for mask, load in self._loads(done):
-            if stations + 1 + math.ceil((left - load) / self.cycle) >= self.best:
+        for mask, load, used in self._loads(done):
+            rest = (bins[0] - used[0], bins[1] - used[1], bins[2] - used[2])
+            if stations + 1 + self._bound(left - load, rest) >= self.best:
                 continue
             loads.append(mask)
-            self._node(done | mask, stations + 1, left - load, loads)
+            self._node(done | mask, stations + 1, left - load, rest, loads)
             loads.pop()
-            if stations + self._bound(done, left) >= self.best:
+            if stations + self._bound(left, bins) >= self.best:
                 return
 
-    def _loads(self, done: int) -> Iterator[tuple[int, int]]:
-        """The maximal loads of the next station, fuller ones first where cheap to say."""
+    def _loads(self, done: int) -> list[tuple[int, int, tuple[int, int, int]]]:
+        """The maximal loads of the next station, fullest first. Tasks are taken in
+        increasing (topological) index, so each load comes once; a load is kept when no
+        available task fits beside it. The available tasks are carried along: a task
+        added releases only its own successors."""
         g, cycle = self.g, self.cycle
-        out: list[tuple[int, int]] = []
-
-        def grow(mask: int, load: int, last: int) -> None:
-            have = done | mask
-            fits = False
-            for k in range(g.n):
-                if have >> k & 1 or g.pred_mask[k] & ~have or load + g.t[k] > cycle:
+        avail = [k for k in range(g.n) if not done >> k & 1 and not g.pred_mask[k] & ~done]
+        out: list[tuple[int, int, tuple[int, int, int]]] = []
+        stack: list[tuple[int, int, int, list[int], tuple[int, int, int]]]
+        stack = [(0, 0, -1, avail, (0, 0, 0))]
+        w = self.w
+        while stack:
+            mask, load, last, cands, used = stack.pop()
+            self._tick()
+            room = cycle - load
+            fitting = [k for k in cands if g.t[k] <= room]
+            if not fitting:
+                out.append((mask, load, used))
+                continue
+            for k in fitting:
+                if k <= last:
                     continue
-                fits = True
-                if k > last:
-                    grow(mask | 1 << k, load + g.t[k], k)
-            if not fits:
-                out.append((mask, load))
-
-        grow(0, 0, -1)
+                have = done | mask | 1 << k
+                released = [j for j in g.succ[k] if not g.pred_mask[j] & ~have]
+                rest = [c for c in cands if c != k]
+                wk = w[k]
+                more = (used[0] + wk[0], used[1] + wk[1], used[2] + wk[2])
+                stack.append((mask | 1 << k, load + g.t[k], k, rest + released, more))
         out.sort(key=lambda ml: -ml[1])
-        yield from out
+        return out
+
+    def _tick(self) -> None:
+        self.nodes += 1
+        late = self.deadline is not None and self.nodes % CHECK_EVERY == 0
+        if late and time.monotonic() > self.deadline:  # type: ignore[operator]
+            self.timed_out = True
+            raise _StopSearchError
 
 
 class _StopSearchError(Exception):

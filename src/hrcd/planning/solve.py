@@ -12,7 +12,7 @@ from hrcd.planning.levels import solve_by_levels, splits_by_levels
 from hrcd.planning.midstate import DisassemblyState
 from hrcd.planning.model import Failures, solve_joint
 from hrcd.planning.plan import Plan
-from hrcd.product import Product
+from hrcd.product import Product, refuse_line
 
 __all__ = ["MACHINE_FREE_WORKERS", "solve", "solve_knowing_failures"]
 
@@ -53,6 +53,7 @@ def solve(
     world's agents cannot walk back up a row, so only such plans can be carried out there
     as they are (``hrcd.env.walk``). A layered product's plans are all in level order.
     """
+    refuse_line(product, "the plan of one station")
     if state is not None:
         if level_order:
             raise ValueError("level_order is for a whole product, not a disassembly under way")
@@ -81,6 +82,7 @@ def solve_knowing_failures(
     team, the model choosing which. In the schedule a failed task appears twice: the
     robot's attempt, then the human's rest. A key that is a task id alone (the pair's way
     of saying it) stands for every robot's attempt on that task."""
+    refuse_line(product, "the clairvoyant plan")
     robots = [a.id for a in product.team if a.kind == "robot"]
     known: dict[tuple[str, str], int] = {}
     for key, unit in fails.items():

@@ -15,6 +15,7 @@ from hrcd.product.model import (
     Role,
     RoleSpec,
     Task,
+    refuse_line,
     scale_failures,
 )
 from hrcd.product.parse import load_product, parse_product
@@ -39,5 +40,6 @@ __all__ = [
     "load_product",
     "parse_product",
     "read_yaml",
+    "refuse_line",
     "scale_failures",
 ]

@@ -23,6 +23,7 @@ __all__ = [
     "Role",
     "RoleSpec",
     "Task",
+    "refuse_line",
     "scale_failures",
 ]
 
@@ -350,6 +351,16 @@ def _line_dict(line: Line, minimal: bool) -> dict[str, Any]:
                 ld["limit"] = lay.limit
             d["layouts"].append(ld)
     return d
+
+
+def refuse_line(product: Product, what: str) -> None:
+    """A line file where one station's product is needed: refused in one line (``what``
+    says what plans one station)."""
+    if product.line is not None:
+        raise ProductError(
+            f"{product.source}: a line of stations; {what} is for one station's product "
+            "(hrcd solve plans the line)"
+        )
 
 
 MAX_FAIL_PROB = 0.99

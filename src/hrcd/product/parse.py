@@ -25,6 +25,7 @@ from hrcd.product.model import (
     Task,
 )
 from hrcd.product.schema import (
+    MAX_DURATION,
     MAX_FILE_BYTES,
     MAX_ID_LENGTH,
     _AgentIn,
@@ -362,6 +363,8 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
 
     specs = {t.id: (_role_spec(t, "human", src), _role_spec(t, "robot", src)) for t in raw.tasks}
     line, team = _line(raw, len(ids), src)
+    if line is None:
+        _check_durations(raw, src)
     if team == DEFAULT_TEAM:
         for tid, (h, r) in specs.items():
             if h is None and r is None:
@@ -413,6 +416,26 @@ def _resolve(raw: _ProductIn, src: str) -> Product:
     else:
         _check_line(product, line, src)
     return product
+
+
+def _check_durations(raw: _ProductIn, src: str) -> None:
+    """Outside a line a duration is at most :data:`MAX_DURATION` (the schema allows a
+    line's longer ones)."""
+    for t in raw.tasks:
+        given: list[tuple[str, object]] = [
+            (f"{kind}.duration", spec.duration)
+            for kind, spec in (("human", t.human), ("robot", t.robot))
+            if spec is not None
+        ]
+        given += [
+            (f"by.{printable(who)}.duration", o.get("duration"))
+            for who, o in t.by.items()
+            if o is not None
+        ]
+        for fld, value in given:
+            if isinstance(value, (int, float)) and value > MAX_DURATION:
+                msg = f"Input should be less than or equal to {MAX_DURATION}"
+                raise _fail(src, t.id, fld, msg)
 
 
 def _matrix_preds(m: Sequence[Sequence[int]], ids: list[str], src: str) -> dict[str, list[str]]:

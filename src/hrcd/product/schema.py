@@ -28,6 +28,7 @@ __all__ = [
     "MAX_DURATION",
     "MAX_FILE_BYTES",
     "MAX_LAYOUTS",
+    "MAX_LINE_DURATION",
     "MAX_TASKS",
     "MAX_TEAM",
     "json_schema",
@@ -44,7 +45,11 @@ MAX_BASE_COST = 1e5
 MAX_COST = 1e7
 """An explicit ``cost``, and any multiplier × base_cost."""
 MAX_DURATION = 1000
-"""Time steps of one task for one role."""
+"""Time steps of one task for one role at a station (the grid world's and the station's
+arrays grow with it)."""
+MAX_LINE_DURATION = 100_000
+"""Time steps of one task in a line file (the published line-balancing data sets have task
+times in the thousands); a line is planned, never walked in the grid world."""
 MAX_SCREWS = 100
 MAX_TIME_COST = 1e5
 MIN_STEP_SECONDS, MAX_STEP_SECONDS = 1e-3, 1e5
@@ -56,7 +61,7 @@ MAX_TOOLS = 16
 MAX_LAYOUTS = 8
 """Layouts of one line: the line model has one optional interval per (task, station,
 layout agent)."""
-MAX_CYCLE_TIME = MAX_TASKS * MAX_DURATION
+MAX_CYCLE_TIME = MAX_TASKS * MAX_LINE_DURATION
 """No station's schedule can need more: every task one after another at its longest."""
 ID_PATTERN = rf"^[A-Za-z0-9_][A-Za-z0-9_.-]{{0,{MAX_ID_LENGTH - 1}}}$"
 """Letters, digits, '_', '.', '-', not starting with '.' or '-' (so never an option or a path
@@ -91,8 +96,8 @@ class _HumanIn(_Strict):
     """β: the human's cost is β × base_cost (paper's Table 5: 1 easy .. 5 hard)."""
     cost: float | None = Field(None, ge=0.0, le=MAX_COST)
     """An explicit cost instead of β × base_cost."""
-    duration: Annotated[int, Field(ge=1, le=MAX_DURATION), WHOLE] | None = None
-    """Time steps; default: the task's screws (at least 1)."""
+    duration: Annotated[int, Field(ge=1, le=MAX_LINE_DURATION), WHOLE] | None = None
+    """Time steps; default: the task's screws (at least 1); at most 1000 outside a line."""
     verify: Annotated[int, Field(ge=0, le=MAX_DURATION), WHOLE] = 0
     """Extra steps to verify a task the robot failed on before the human completes it."""
     verify_cost: float = Field(0.0, ge=0.0, le=MAX_COST)
@@ -107,8 +112,8 @@ class _RobotIn(_Strict):
     """α: the robot's cost is α × base_cost; 99 means the robot cannot do the task."""
     cost: float | None = Field(None, ge=0.0, le=MAX_COST)
     """An explicit cost instead of α × base_cost."""
-    duration: Annotated[int, Field(ge=1, le=MAX_DURATION), WHOLE] | None = None
-    """Time steps; default: the task's screws (at least 1)."""
+    duration: Annotated[int, Field(ge=1, le=MAX_LINE_DURATION), WHOLE] | None = None
+    """Time steps; default: the task's screws (at least 1); at most 1000 outside a line."""
     fail_prob: float = Field(0.0, ge=0.0, lt=1.0)
     """The chance that one screw (or the whole attempt of a task without screws) fails; a
     failed task goes to a human."""
