@@ -67,7 +67,7 @@ def run(job: Job) -> dict[str, Any]:
     seconds = time.perf_counter() - t0
     assert plan is not None, job
     found = len(plan.stations) if job.kind != "salbp2" else plan.cycle_time
-    bound = round(plan.bound) if job.kind != "salbp2" else round(plan.bound)
+    bound = round(plan.bound)  # J is the stations (SALBP-1) or the cycle time (SALBP-2)
     return {
         "set": job.kind,
         "graph": job.graph,
@@ -157,7 +157,8 @@ def main() -> None:
             w.writerows(rows)
     print()
     print(
-        f"{'set':>11} {'instances':>9} {'at published':>12} {'proven':>7} {'median s':>9} {'max s':>8}"
+        f"{'set':>11} {'instances':>9} {'at published':>12} {'proven':>7} {'median s':>9} "
+        f"{'max s':>8}"
     )
     for kind in ("salbp1", "salbp2", "disassembly"):
         mine = [r for r in rows if r["set"] == kind]
@@ -174,7 +175,8 @@ def main() -> None:
             f"{max(secs):>8.2f}"
         )
     print(
-        f"(time limit {args.time_limit:g} s per instance, {args.jobs} at a time, method {args.method})"
+        f"(time limit {args.time_limit:g} s per instance, {args.jobs} at a time, "
+        f"method {args.method})"
     )
     if wrong:
         print(f"{len(wrong)} instance(s) against the published optimum", file=sys.stderr)

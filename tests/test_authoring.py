@@ -26,7 +26,7 @@ EXAMPLES = sorted((ROOT / "examples").glob("*.yaml"))
 def products() -> list[Product]:
     """Every example, and generated products of both modes with failures, verification and
     teams with tools and zones."""
-    out = [load_product(p) for p in EXAMPLES]
+    out = [p for p in map(load_product, EXAMPLES) if p.line is None]  # lines stay YAML
     for seed in range(4):
         for mode in ("layered", "dag"):
             g = generate(3 + 3 * seed, mode, seed, fail_prob=0.1 * (seed % 2), max_verify=seed % 3)

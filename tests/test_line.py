@@ -3,15 +3,20 @@ enumerator, the line plan checker, and a line of one station as the station itse
 
 from __future__ import annotations
 
+import itertools
+import json
 import random
 from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 
 from helpers import oracle
+from helpers.command import hrcd
 from hrcd import generate, load_product, parse_product, solve
 from hrcd.planning.line import line_plan_from_json, make_line_plan
+from hrcd.planning.linemodel import solve_line_model
 from hrcd.planning.lines import one_worker, solve_line
 from hrcd.planning.plan import ScheduledTask, ScheduleError
 from hrcd.product import Product, ProductError
@@ -256,3 +261,78 @@ def test_a_line_file_reads_back_as_it_was_written() -> None:
     p = _small()
     assert parse_product(p.to_dict(), "again") == p
     assert parse_product(p.to_dict(minimal=True), "again") == p
+
+
+ALB = ROOT / "benchmarks" / "data" / "salbp" / "graphs" / "Jackson.alb"
+
+
+def test_an_imported_salbp_instance_solves_to_its_published_optimum(tmp_path: Path) -> None:
+    """Jackson at cycle time 10 needs 5 stations (Scholl's table); as SALBP-2 with those 5
+    stations its cycle time is at most 10, and the one-worker search and the CP-SAT line
+    model agree on both."""
+    out = tmp_path / "jackson.yaml"
+    r = hrcd("import", str(ALB), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "skipped section <order strength>" in " ".join(r.stderr.split())
+    doc = yaml.safe_load(out.read_text())
+    doc["line"]["cycle_time"] = 10
+    out.write_text(yaml.safe_dump(doc))
+    r = hrcd("solve", str(out), "--json")
+    plan = json.loads(r.stdout)
+    assert (plan["objective"], plan["stations_used"], plan["optimal"]) == (5, 5, True)
+    assert solve_line_model(load_product(out), None, 2, 0).objective == 5  # type: ignore[union-attr]
+    two = tmp_path / "jackson2.yaml"
+    assert hrcd("import", str(ALB), "--stations", "5", "--out", str(two)).returncode == 0
+    plan = json.loads(hrcd("solve", str(two), "--json").stdout)
+    model = solve_line_model(load_product(two), None, 2, 0)
+    assert plan["optimal"] and plan["objective"] <= 10
+    assert model is not None and model.objective == plan["objective"]
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (("1,2", "1 2 2"), ":20: an OR relation"),
+        (("1,2", "1 2 7"), ":20: the third field of a relation is 1"),
+        (("1 6", "1 six"), ":8: task time: 'six' is not an integer"),
+        (("1 6", "1 0"), ":8: task time: 0 is not in 1..100000"),
+        (("1,2", "1,12"), ":20: task: 12 is not in 1..11"),
+        (("<task times>", "<times>"), "task 1 has no time"),
+    ],
+)
+def test_bad_alb_files_are_refused_with_their_line(
+    tmp_path: Path, change: tuple[str, str], words: str
+) -> None:
+    bad = tmp_path / "bad.alb"
+    bad.write_text(ALB.read_text().replace(change[0], change[1], 1))
+    out = tmp_path / "out.yaml"
+    r = hrcd("import", str(bad), "--out", str(out))
+    assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not out.exists()
+
+
+def test_one_station_commands_refuse_a_line(tmp_path: Path) -> None:
+    line = ROOT / "tests" / "data" / "small_line.yaml"
+    for args in (
+        ("solve", str(line), "--expected"),
+        ("simulate", str(line)),
+        ("render", str(line)),
+        ("train", str(line), "--out", str(tmp_path / "run")),
+        ("export", str(line), "--out", str(tmp_path / "line.csv")),
+    ):
+        r = hrcd(*args)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, (args, r.stderr)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_compare_layouts_prices_each_robot() -> None:
+    """More robots owned never make the line dearer; the small line's robot is worth
+    nothing (the manual stations are cheaper), so every row is the same J."""
+    rows = json.loads(
+        hrcd(
+            "solve", str(ROOT / "tests/data/small_line.yaml"), "--compare-layouts", "--json"
+        ).stdout
+    )
+    js = [r["plan"]["objective"] for r in rows]
+    assert [r["robots"] for r in rows] == [0, 1, 2, 3]
+    assert all(a >= b for a, b in itertools.pairwise(js)) and js[0] == 6

@@ -528,6 +528,8 @@ FUZZ_CASES = {
     "options": 12,
     "run directories": 20,
     "station files": 16,
+    "line files": 30,
+    ".alb files": 30,
     "station HTTP": 90,
     "team station HTTP": 45,
     "station OPC UA": 24,

@@ -1,4 +1,5 @@
-"""A mutation fuzzer over every way into hrcd: product files, mid-disassembly state files,
+"""A mutation fuzzer over every way into hrcd: product files, line files, line-balancing
+instances (``.alb``), mid-disassembly state files,
 sweep files, spreadsheets (``hrcd import``), plan files (``hrcd graph --plan``), ``--set``
 settings, command-line options, run directories and the station's HTTP API.
 
@@ -924,8 +925,92 @@ def finished_run(tmp: Path) -> Path:
     return run
 
 
+SMALL_LINE = ROOT / "tests" / "data" / "small_line.yaml"
+ALB = ROOT / "benchmarks" / "data" / "salbp" / "graphs" / "Jackson.alb"
+
+
+@st.composite
+def line_texts(draw: st.DrawFn) -> str:
+    """The text of a mutated line file: a small line of three layouts, or an imported
+    SALBP-1 or SALBP-2 instance."""
+    from hrcd.product.alb import read_alb
+
+    source = draw(st.sampled_from(["small", "salbp1", "salbp2"]))
+    if source == "small":
+        doc = yaml.safe_load(SMALL_LINE.read_text())
+    else:
+        doc = read_alb(ALB, 4 if source == "salbp2" else None)[1]
+    return mutated_text(draw, doc)
+
+
+def check_line(text: str, tmp: Path) -> str:
+    path = tmp / "line.yaml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    outcomes = {
+        unchanged(["validate", str(path)], tmp),
+        unchanged(["solve", str(path), "--time-limit", "5", "--json"], tmp, solve_json=True),
+    }
+    assert len(outcomes) == 1, (text[:500], outcomes)
+    return outcomes.pop()
+
+
+@st.composite
+def alb_texts(draw: st.DrawFn) -> tuple[str, bool]:
+    """A line-balancing instance with one to four of its lines replaced, deleted, doubled
+    or cut (numbers out of range, words, OR relations, tags), and whether to import it as
+    SALBP-2."""
+    rows = ALB.read_text().splitlines()
+    for _ in range(draw(st.integers(1, 4))):
+        k = draw(st.integers(0, len(rows) - 1))
+        how = draw(st.sampled_from(["replace", "delete", "double", "cut"]))
+        if how == "delete":
+            del rows[k]
+        elif how == "double":
+            rows.insert(k, rows[k])
+        elif how == "cut":
+            rows = rows[:k]
+        else:
+            rows[k] = draw(
+                st.sampled_from(
+                    [
+                        "1 2 2",
+                        "3,1",
+                        "0 5",
+                        "4 -1",
+                        "x y",
+                        "99999999999",
+                        "<task times>",
+                        "<end",
+                        "2 0",
+                        "1,12",
+                        "5 5 5 5",
+                        "",
+                        "<hazardous>",
+                        "1 100001",
+                    ]
+                )
+                | st.text(max_size=12)
+            )
+    return "\n".join(rows) + "\n", draw(st.booleans())
+
+
+def check_alb(case: tuple[str, bool], tmp: Path) -> str:
+    text, salbp2 = case
+    path = tmp / "case.alb"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    out = tmp / "imported.yaml"
+    extra = ["--stations", "4"] if salbp2 else []
+    outcome = unchanged(["import", str(path), "--out", str(out), *extra], tmp)
+    if outcome == "accepted":
+        assert classify(["solve", str(out), "--time-limit", "5", "--json"], True) == "accepted"
+        out.unlink()
+    return outcome
+
+
 SURFACES: list[tuple[str, Any, float]] = [
     ("product files", product_texts, 1.0),
+    ("line files", line_texts, 0.3),
+    (".alb files", alb_texts, 0.3),
     ("state files", state_texts, 0.5),
     ("sweep files", sweep_texts, 0.5),
     ("spreadsheets", sheet_cases, 0.5),
@@ -948,6 +1033,8 @@ def checker(
     example, for its surface)."""
     return {
         "product files": lambda case: check_product(case, tmp),
+        "line files": lambda case: check_line(case, tmp),
+        ".alb files": lambda case: check_alb(case, tmp),
         "state files": lambda case: check_state(case, tmp),
         "sweep files": lambda case: check_sweep(case, tmp),
         "spreadsheets": lambda case: check_sheet(case, tmp),

@@ -95,6 +95,32 @@ class _Graph:
                 if self.pred_mask[j] >> k & 1:
                     self.succ[k].append(j)
 
+    def tails(self, cycle: int) -> list[int]:
+        """Each task's tail bound: the stations it and all the tasks after it need, its own
+        and theirs' times over the cycle (rounded up): no line of m stations has a task
+        before station m + 1 - tail."""
+        after = [0] * self.n  # mask of every task after k
+        for k in range(self.n - 1, -1, -1):
+            for j in self.succ[k]:
+                after[k] |= after[j] | 1 << j
+        return [
+            -(-(self.t[k] + sum(self.t[j] for j in range(self.n) if after[k] >> j & 1)) // cycle)
+            for k in range(self.n)
+        ]
+
+    def heads(self, cycle: int) -> list[int]:
+        """Each task's head bound: the earliest station it can be at (it and all the tasks
+        before it, over the cycle)."""
+        before = [0] * self.n
+        for k in range(self.n):
+            for j in range(self.n):
+                if self.pred_mask[k] >> j & 1:
+                    before[k] |= before[j] | 1 << j
+        return [
+            -(-(self.t[k] + sum(self.t[j] for j in range(self.n) if before[k] >> j & 1)) // cycle)
+            for k in range(self.n)
+        ]
+
 
 def _topological_order(preds: list[list[int]]) -> list[int]:
     n = len(preds)
@@ -159,6 +185,7 @@ class _Search:
     def __init__(self, g: _Graph, cycle: int, best: int, deadline: float | None) -> None:
         self.g, self.cycle, self.best = g, cycle, best
         self.w = [_weights(x, cycle) for x in g.t]
+        self.tail = g.tails(cycle)
         self.deadline = deadline
         self.found: list[int] | None = None  # each station's task mask
         self.seen: dict[int, int] = {}
@@ -196,7 +223,10 @@ class _Search:
         if self.seen.get(done, 1 << 30) <= stations:
             return
         self.seen[done] = stations
-        for mask, load, used in self._loads(done):
+        loads_here = self._loads(done)
+        if stations + max(self.tail[k] for k in self._avail) >= self.best:
+            return
+        for mask, load, used in loads_here:
             rest = (bins[0] - used[0], bins[1] - used[1], bins[2] - used[2])
             if stations + 1 + self._bound(left - load, rest) >= self.best:
                 continue
@@ -213,6 +243,7 @@ class _Search:
         added releases only its own successors."""
         g, cycle = self.g, self.cycle
         avail = [k for k in range(g.n) if not done >> k & 1 and not g.pred_mask[k] & ~done]
+        self._avail = avail
         out: list[tuple[int, int, tuple[int, int, int]]] = []
         stack: list[tuple[int, int, int, list[int], tuple[int, int, int]]]
         stack = [(0, 0, -1, avail, (0, 0, 0))]
@@ -323,6 +354,8 @@ def min_stations(
         return None
     g = _Graph(inst, False)
     lower = station_bound(g.t, cycle)
+    heads, tails = g.heads(cycle), g.tails(cycle)
+    lower = max(lower, max(h + t - 1 for h, t in zip(heads, tails, strict=True)))
     if lower > most:
         return None
     heuristic = _to_loads(g, _greedy(g, cycle))

@@ -41,25 +41,25 @@ def read_alb(path: Path, stations: int | None = None) -> tuple[Product, dict[str
     notes: list[str] = []
     current: str | None = None
     for number, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line:
+        row = raw.strip()
+        if not row:
             continue
-        if line.startswith("<"):
-            tag = line.lower()
+        if row.startswith("<"):
+            tag = row.lower()
             if not tag.endswith(">"):
                 raise ProductError(f"{path}:{number}: a section tag ends with '>'")
             if tag in sections:
-                raise ProductError(f"{path}:{number}: section {line} given twice")
+                raise ProductError(f"{path}:{number}: section {row} given twice")
             if tag == "<end>":
                 break
             current = tag
             sections[tag] = []
             if tag not in _KNOWN:
-                notes.append(f"skipped section {line}")
+                notes.append(f"skipped section {row}")
             continue
         if current is None:
             raise ProductError(f"{path}:{number}: text before the first section")
-        sections[current].append((number, line))
+        sections[current].append((number, row))
     n = _single(path, sections, "<number of tasks>", 1, MAX_TASKS)
     cycle = None if stations is not None else _single(path, sections, "<cycle time>", 1, 10**8)
     times = _times(path, sections, n)

@@ -74,7 +74,13 @@ def _cell_out(value: object) -> object:
 
 
 def write_table(product: Product, path: Path) -> list[Path]:
-    """Write ``product`` as a workbook or CSV files (by ``path``'s suffix); the paths written."""
+    """Write ``product`` as a workbook or CSV files (by ``path``'s suffix); the paths written.
+    A line of stations is refused: the sheets hold one station's product."""
+    if product.line is not None:
+        raise ProductError(
+            f"{product.source}: a line of stations; a spreadsheet holds one station's product "
+            "(keep a line as YAML)"
+        )
     return _write(path, _sheets(product), {})
 
 
