@@ -22,11 +22,11 @@ import csv
 import statistics
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from hrcd.experiments.parallel import run_parallel
+from hrcd.experiments.parallel import run_parallel, threads_per_job
 from hrcd.planning.linemodel import solve_line_model
 from hrcd.planning.lines import solve_line
 from hrcd.product import parse_product
@@ -46,6 +46,8 @@ class Job:
     high: int  # the published optimum, or its range where it is open
     time_limit: float
     method: str
+    workers: int = 1
+    """CP-SAT's workers: the cores over the instances run at once."""
 
 
 def _product(job: Job) -> Any:
@@ -61,9 +63,9 @@ def run(job: Job) -> dict[str, Any]:
     p = _product(job)
     t0 = time.perf_counter()
     if job.method == "cpsat":
-        plan = solve_line_model(p, job.time_limit, 1, 0)
+        plan = solve_line_model(p, job.time_limit, job.workers, 0)
     else:
-        plan = solve_line(p, job.time_limit)
+        plan = solve_line(p, job.time_limit, workers=job.workers)
     seconds = time.perf_counter() - t0
     assert plan is not None, job
     found = len(plan.stations) if job.kind != "salbp2" else plan.cycle_time
@@ -128,7 +130,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="write every row as CSV here")
     args = ap.parse_args()
     graphs = set(args.graphs.split(",")) if args.graphs else None
-    todo = jobs(args.set, args.time_limit, graphs, args.method)
+    todo = [
+        replace(job, workers=threads_per_job(args.jobs))
+        for job in jobs(args.set, args.time_limit, graphs, args.method)
+    ]
     wrong: list[dict[str, Any]] = []
 
     def done(_: Job, row: dict[str, Any]) -> None:

@@ -52,7 +52,7 @@ def solve_line(
     """The optimal plan of a line (``optimal`` when proven; else the best found with a
     proven lower bound); None when no line exists (proven)."""
     if one_worker(product):
-        return _solve_one_worker(product, time_limit)
+        return _solve_one_worker(product, time_limit, workers)
     return solve_line_model(product, time_limit, workers, seed)
 
 
@@ -89,7 +89,9 @@ def robots_compared(product: Product, time_limit: float | None = None) -> list[R
     return rows
 
 
-def _solve_one_worker(product: Product, time_limit: float | None) -> LinePlan | None:
+def _solve_one_worker(
+    product: Product, time_limit: float | None, workers: int | None
+) -> LinePlan | None:
     line = line_of(product)
     layout = line.layouts[0]
     worker = layout.team[0]
@@ -104,7 +106,7 @@ def _solve_one_worker(product: Product, time_limit: float | None) -> LinePlan | 
     deadline = None if time_limit is None else time.monotonic() + time_limit
     w = product.time_cost
     if line.cycle_time is not None:
-        found = min_stations(inst, line.cycle_time, most, deadline)
+        found = min_stations(inst, line.cycle_time, most, deadline, workers)
         if found is None:
             return None
         low = fixed + per_station * found.lower + w * line.cycle_time
@@ -122,7 +124,7 @@ def _solve_one_worker(product: Product, time_limit: float | None) -> LinePlan | 
         if best is not None and (floor(m) >= best[0] or out_of_time):
             lows.append(floor(m))  # every later m's floor is at least this one's
             break
-        found = min_cycle(inst, m, deadline)
+        found = min_cycle(inst, m, deadline, workers)
         lows.append(per_station * m + w * found.lower_cycle)
         cost = per_station * found.stations + w * found.cycle
         if best is None or cost < best[0]:

@@ -95,31 +95,44 @@ class _Graph:
                 if self.pred_mask[j] >> k & 1:
                     self.succ[k].append(j)
 
-    def tails(self, cycle: int) -> list[int]:
-        """Each task's tail bound: the stations it and all the tasks after it need, its own
-        and theirs' times over the cycle (rounded up): no line of m stations has a task
-        before station m + 1 - tail."""
-        after = [0] * self.n  # mask of every task after k
-        for k in range(self.n - 1, -1, -1):
+        after = [0] * n  # mask of every task after k
+        for k in range(n - 1, -1, -1):
             for j in self.succ[k]:
                 after[k] |= after[j] | 1 << j
-        return [
-            -(-(self.t[k] + sum(self.t[j] for j in range(self.n) if after[k] >> j & 1)) // cycle)
-            for k in range(self.n)
-        ]
+        before = [0] * n
+        for k in range(n):
+            for j in range(n):
+                if self.pred_mask[k] >> j & 1:
+                    before[k] |= before[j] | 1 << j
+        self.tail_time = [self.t[k] + _sum_of(self.t, after[k]) for k in range(n)]
+        """Each task's time and that of every task after it."""
+        self.head_time = [self.t[k] + _sum_of(self.t, before[k]) for k in range(n)]
+        """Each task's time and that of every task before it."""
+
+    def tails(self, cycle: int) -> list[int]:
+        """Each task's tail bound: the stations it and all the tasks after it need (their
+        times over the cycle, rounded up): no line of m stations has a task before station
+        m + 1 - tail."""
+        return [-(-x // cycle) for x in self.tail_time]
 
     def heads(self, cycle: int) -> list[int]:
         """Each task's head bound: the earliest station it can be at (it and all the tasks
         before it, over the cycle)."""
-        before = [0] * self.n
-        for k in range(self.n):
-            for j in range(self.n):
-                if self.pred_mask[k] >> j & 1:
-                    before[k] |= before[j] | 1 << j
-        return [
-            -(-(self.t[k] + sum(self.t[j] for j in range(self.n) if before[k] >> j & 1)) // cycle)
-            for k in range(self.n)
-        ]
+        return [-(-x // cycle) for x in self.head_time]
+
+    def precedence_bound(self, cycle: int) -> int:
+        """The stations that some task's head and tail need together."""
+        return max(h + t - 1 for h, t in zip(self.heads(cycle), self.tails(cycle), strict=True))
+
+
+def _sum_of(times: Sequence[int], mask: int) -> int:
+    total, k = 0, 0
+    while mask:
+        if mask & 1:
+            total += times[k]
+        mask >>= 1
+        k += 1
+    return total
 
 
 def _topological_order(preds: list[list[int]]) -> list[int]:
@@ -345,7 +358,11 @@ def _stations_search(
 
 
 def min_stations(
-    inst: SalbpInstance, cycle: int, most: int, deadline: float | None
+    inst: SalbpInstance,
+    cycle: int,
+    most: int,
+    deadline: float | None,
+    workers: int | None = None,
 ) -> Balance | None:
     """SALBP-1: the fewest stations at ``cycle`` (at most ``most``). None: no line of at
     most ``most`` stations exists (proven); an error when time ran out before
@@ -353,9 +370,7 @@ def min_stations(
     if max(inst.durations) > cycle:
         return None
     g = _Graph(inst, False)
-    lower = station_bound(g.t, cycle)
-    heads, tails = g.heads(cycle), g.tails(cycle)
-    lower = max(lower, max(h + t - 1 for h, t in zip(heads, tails, strict=True)))
+    lower = max(station_bound(g.t, cycle), g.precedence_bound(cycle))
     if lower > most:
         return None
     heuristic = _to_loads(g, _greedy(g, cycle))
@@ -363,15 +378,103 @@ def min_stations(
     if best is not None and len(best) == lower:
         return Balance(best, cycle, True, lower, cycle)
     ceiling = len(best) if best is not None else most + 1
-    found, ended = _stations_search(inst, cycle, ceiling, deadline, lower)
+    share = _share(deadline)
+    found, ended = _stations_search(inst, cycle, ceiling, share, lower)
     if found is not None:
         best = found
+    # the rest of the time: CP-SAT, one station fewer each time, until it says there is none
+    while not ended and (best is None or len(best) > lower):
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        target = len(best) - 1 if best is not None else most
+        status, loads, _, _ = _cpsat(inst, target, cycle, cycle, cycle, deadline, workers)
+        if status == "INFEASIBLE":
+            ended = True
+        elif loads is not None:
+            best = loads
+        else:
+            break
     if best is None:
         if ended:
             return None
         raise SolverError(f"no line of at most {most} stations found in the time given")
     proven = ended or len(best) == lower
     return Balance(best, cycle, proven, len(best) if proven else lower, cycle)
+
+
+def _share(deadline: float | None) -> float | None:
+    """The branch and bound's deadline: :data:`SEARCH_SHARE` of the time left."""
+    if deadline is None:
+        return None
+    return time.monotonic() + SEARCH_SHARE * max(0.0, deadline - time.monotonic())
+
+
+SEARCH_SHARE = 0.4
+"""Of an instance's time, what the branch and bound gets before CP-SAT takes over."""
+
+
+def _cpsat(
+    inst: SalbpInstance,
+    stations: int,
+    cycle: int | None,
+    ceiling: int,
+    floor: int,
+    deadline: float | None,
+    workers: int | None,
+) -> tuple[str, tuple[tuple[int, ...], ...] | None, int, int]:
+    """A line of ``stations`` stations as a CP-SAT model: at the given ``cycle`` (is there
+    one?), or, with ``cycle`` None, the least cycle in ``floor`` .. ``ceiling`` (ceiling:
+    a cycle known to have a line). Each task may only go to the stations its head and tail
+    bounds leave it (at ``ceiling``'s cycle, which holds for every shorter one).
+    Returns (CP-SAT's status name, the line found, its cycle, the best lower bound on the
+    cycle)."""
+    from ortools.sat.python import cp_model
+
+    from hrcd.planning.cpsat import cp_solver
+
+    g = _Graph(inst, False)
+    widest = cycle if cycle is not None else ceiling
+    n, m = g.n, stations
+    model = cp_model.CpModel()
+    c = model.new_int_var(floor, widest, "cycle") if cycle is None else cycle
+    x: dict[tuple[int, int], cp_model.IntVar] = {}
+    at = []
+    for k in range(n):
+        first = -(-g.head_time[k] // widest) - 1
+        last = m - -(-g.tail_time[k] // widest)
+        if first > last:
+            return "INFEASIBLE", None, widest, widest + 1
+        for s in range(first, last + 1):
+            x[k, s] = model.new_bool_var(f"x{k}_{s}")
+        model.add_exactly_one(x[k, s] for s in range(first, last + 1))
+        at.append(sum(s * x[k, s] for s in range(first, last + 1)))
+    for k in range(n):
+        for j in range(n):
+            if g.pred_mask[k] >> j & 1:
+                model.add(at[j] <= at[k])
+    for s in range(m):
+        model.add(sum(g.t[k] * var for (k, ss), var in x.items() if ss == s) <= c)
+    if cycle is None:
+        model.minimize(c)
+    left = None if deadline is None else max(0.01, deadline - time.monotonic())
+    solver = cp_solver(left, workers, 0)
+    status = solver.solve(model)
+    name = solver.status_name(status)
+    if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        low = floor if cycle is None or status != cp_model.INFEASIBLE else widest + 1
+        return name, None, widest, low
+    masks = [0] * m
+    for (k, s), var in x.items():
+        if solver.boolean_value(var):
+            masks[s] |= 1 << k
+    loads = _to_loads(g, [mask for mask in masks if mask])
+    found = max(sum(inst.durations[i] for i in load) for load in loads)
+    low = (
+        found
+        if status == cp_model.OPTIMAL
+        else max(floor, math.ceil(solver.best_objective_bound - 1e-9))
+    )
+    return name, loads, found, low
 
 
 def cycle_bound(durations: Sequence[int], stations: int) -> int:
@@ -383,16 +486,19 @@ def cycle_bound(durations: Sequence[int], stations: int) -> int:
     return low
 
 
-def min_cycle(inst: SalbpInstance, stations: int, deadline: float | None) -> Balance:
+def min_cycle(
+    inst: SalbpInstance, stations: int, deadline: float | None, workers: int | None = None
+) -> Balance:
     """SALBP-2: the shortest cycle time of a line of at most ``stations`` stations (with a
-    time limit, the best found and a proven lower bound on the cycle)."""
+    time limit, the best found and a proven lower bound on the cycle). Cycle times are
+    tried upwards from the lower bound by the branch and bound, for its share of the time;
+    then CP-SAT minimises the cycle between the last one refuted and the best found."""
     n = len(inst.durations)
     stations = min(stations, n)
-    low = cycle_bound(inst.durations, stations)
     g = _Graph(inst, False)
+    low = cycle_bound(inst.durations, stations)
     # an upper bound: the greedy line's shortest cycle of at most ``stations`` stations
-    hi = sum(inst.durations)
-    a, b = low, hi
+    a, b = low, sum(inst.durations)
     while a < b:
         mid = (a + b) // 2
         if len(_greedy(g, mid)) <= stations:
@@ -400,15 +506,26 @@ def min_cycle(inst: SalbpInstance, stations: int, deadline: float | None) -> Bal
         else:
             a = mid + 1
     best_cycle, best = a, _to_loads(g, _greedy(g, a))
+    share = _share(deadline)
     c = low
     while c < best_cycle:
-        if deadline is not None and time.monotonic() > deadline:
-            return Balance(best, best_cycle, False, stations, c)
-        if station_bound(inst.durations, c) <= stations:
-            found, ended = _stations_search(inst, c, stations + 1, deadline, stations)
+        if share is not None and time.monotonic() > share:
+            break
+        if max(station_bound(g.t, c), g.precedence_bound(c)) <= stations:
+            found, ended = _stations_search(inst, c, stations + 1, share, stations)
             if found is not None:
                 return Balance(found, c, True, stations, c)
             if not ended:
-                return Balance(best, best_cycle, False, stations, c)
+                break
         c += 1
-    return Balance(best, best_cycle, True, stations, best_cycle)
+    if c >= best_cycle:
+        return Balance(best, best_cycle, True, stations, best_cycle)
+    status, loads, found_cycle, bound = _cpsat(
+        inst, stations, None, best_cycle - 1, c, deadline, workers
+    )
+    if status == "INFEASIBLE":  # nothing shorter than the best found
+        return Balance(best, best_cycle, True, stations, best_cycle)
+    if loads is not None:
+        best, best_cycle = loads, found_cycle
+    proven = status == "OPTIMAL"
+    return Balance(best, best_cycle, proven, stations, best_cycle if proven else max(c, bound))
