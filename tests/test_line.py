@@ -336,3 +336,48 @@ def test_compare_layouts_prices_each_robot() -> None:
     js = [r["plan"]["objective"] for r in rows]
     assert [r["robots"] for r in rows] == [0, 1, 2, 3]
     assert all(a >= b for a, b in itertools.pairwise(js)) and js[0] == 6
+
+
+SMALL_LINE = ROOT / "tests" / "data" / "small_line.yaml"
+
+
+def test_a_line_plan_reports_and_draws_by_station(tmp_path: Path) -> None:
+    out = tmp_path / "line"
+    r = hrcd("solve", str(SMALL_LINE), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    plan = json.loads((out / "line_plan.json").read_text())
+    assert plan["objective"] == 6 and (out / "product.yaml").read_text() == SMALL_LINE.read_text()
+    r = hrcd("report", str(out))
+    assert r.returncode == 0, r.stderr
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png") == 2 + plan["stations_used"]  # balance, graph, Gantts
+    assert "Station 2 (manual)" in page and "Layouts" in page
+    graph = tmp_path / "graph.svg"
+    r = hrcd("graph", str(SMALL_LINE), "--plan", str(out / "line_plan.json"), "--out", str(graph))
+    assert r.returncode == 0, r.stderr
+    assert "S2 op 0–5" in graph.read_text() and "2: manual" in graph.read_text()
+    plan["stations"][0]["schedule"][0]["end"] += 1  # a damaged plan is refused in one line
+    (out / "line_plan.json").write_text(json.dumps(plan))
+    r = hrcd("report", str(out))
+    assert r.returncode == 2 and "station 1" in r.stderr and r.stderr.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_one_station_of_a_line_is_served_live(tmp_path: Path) -> None:
+    """``hrcd station LINE --station 1``: its tasks and its layout's team only; an event
+    for a task of station 2 is refused (409) saying where it is done; the simulated
+    operator finishes the station's pack."""
+    from helpers.stations import Station, robot_sim
+
+    st = Station(tmp_path, SMALL_LINE, extra=["--station", "1"])
+    st.start()
+    try:
+        state = st.state()
+        assert {e["task"] for e in state["plan"]["schedule"]} == {"t1", "t3"}, state["plan"]
+        r = st.post(task="t2", event="start", agent="op", role="human")
+        assert r.status_code == 409 and "done at station 2 of the line" in r.text
+        sim = robot_sim(st, "--human-sim")
+        assert sim.wait(timeout=120) == 0, sim.communicate()
+        assert st.state()["finished"]
+    finally:
+        st.kill()

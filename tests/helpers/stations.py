@@ -10,7 +10,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,10 @@ def free_port() -> int:
 
 
 class Station:
-    def __init__(self, tmp: Path, product: Path = PAPER, opcua: bool = False) -> None:
-        self.tmp, self.product = tmp, product
+    def __init__(
+        self, tmp: Path, product: Path = PAPER, opcua: bool = False, extra: Sequence[str] = ()
+    ) -> None:
+        self.tmp, self.product, self.extra = tmp, product, tuple(extra)
         self.db, self.token_file = tmp / "s.db", tmp / "token"
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -51,6 +53,7 @@ class Station:
                 "--token-file",
                 str(self.token_file),
                 *(["--opcua", self.opcua_url] if self.opcua_url else []),
+                *self.extra,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

@@ -12,6 +12,7 @@ import typer
 
 from hrcd.basics.files import write_atomic
 from hrcd.cli.app import ProductArg, UserError, app, console, err_console
+from hrcd.planning.line import line_plan_from_json
 from hrcd.planning.plan import ScheduleError, names_agents, plan_from_json
 from hrcd.product import MAX_TASKS, load_product
 from hrcd.product.alb import read_alb
@@ -110,7 +111,11 @@ def graph(
     out: Annotated[Path, typer.Option("--out", help="the picture: .svg or .png")],
     plan: Annotated[
         Path | None,
-        typer.Option("--plan", help="a plan JSON (hrcd solve --json): who does each task, when"),
+        typer.Option(
+            "--plan",
+            help="a plan JSON (hrcd solve --json): who does each task, when (a line's: "
+            "coloured by station)",
+        ),
     ] = None,
 ) -> None:
     """Draw the precedence graph: tasks by level, who can do each (or, with --plan, does)."""
@@ -120,6 +125,11 @@ def graph(
         raise UserError(f"--out {out}: the picture is written as SVG or PNG (.svg, .png)")
     p = load_product(product)
     try:
+        if p.line is not None:
+            line_plan = None if plan is None else line_plan_from_json(p, read_json(plan))
+            precedence_graph(p, out, line_plan=line_plan)
+            console.print(f"wrote {out}")
+            return
         done = None if plan is None else plan_from_json(p, read_json(plan))
     except ScheduleError as exc:
         raise UserError(f"--plan {plan}: {exc}") from None

@@ -13,6 +13,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
+from hrcd.basics.files import write_atomic
 from hrcd.basics.limits import (
     MAX_SECONDS,
     MAX_SEED,
@@ -98,6 +99,12 @@ def solve(
             "where the robots go)",
         ),
     ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="a line: write DIR/product.yaml and DIR/line_plan.json (hrcd report DIR)"
+        ),
+    ] = None,
 ) -> None:
     """Exact optimum with OR-Tools CP-SAT (proven optimal, or best found and its gap).
 
@@ -118,8 +125,10 @@ def solve(
                 f"{product}: {refused} plans one station; a line's J is deterministic "
                 "(plan one station's product for it)"
             )
-        _solve_line(p, time_limit, json_out, compare_layouts)
+        _solve_line(p, time_limit, json_out, compare_layouts, out, product)
         return
+    if out is not None:
+        raise UserError(f"{product}: --out writes a line's plan (no 'line' in the file)")
     if compare_layouts:
         raise UserError(f"{product}: --compare-layouts compares the layouts of a line (no 'line')")
     if compare_teams:
@@ -159,10 +168,22 @@ def solve(
         )
 
 
-def _solve_line(p: Product, time_limit: float | None, json_out: bool, compare: bool) -> None:
+def _solve_line(
+    p: Product,
+    time_limit: float | None,
+    json_out: bool,
+    compare: bool,
+    out: Path | None,
+    source: Path,
+) -> None:
+    from hrcd.planning.line import LINE_PLAN_FILE
     from hrcd.planning.lines import no_line_words, robots_compared, solve_line
     from hrcd.report.line import print_line_plan, robot_rows
 
+    if compare and out is not None:
+        raise UserError("--out writes one line plan: not with --compare-layouts")
+    if out is not None and out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: not a directory")
     if compare:
         rows = robots_compared(p, time_limit)
         if json_out:
@@ -179,6 +200,11 @@ def _solve_line(p: Product, time_limit: float | None, json_out: bool, compare: b
     plan = solve_line(p, time_limit)
     if plan is None:
         raise UserError(no_line_words(p))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "product.yaml", source.read_text(encoding="utf-8"))
+        write_atomic(out / LINE_PLAN_FILE, json.dumps(plan.to_json(), indent=2) + "\n")
+        err_console.print(f"wrote {out / LINE_PLAN_FILE} (hrcd report {out})")
     if json_out:
         typer.echo(json.dumps(plan.to_json(), indent=2))
         return

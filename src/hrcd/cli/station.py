@@ -18,7 +18,7 @@ from hrcd.cli.app import (
     app,
     console,
 )
-from hrcd.product import load_product, parse_product, refuse_line
+from hrcd.product import MAX_TASKS, Product, load_product, parse_product, refuse_line
 
 
 @app.command()
@@ -47,6 +47,18 @@ def station(
         str | None,
         typer.Option(
             help="also serve OPC UA there, e.g. opc.tcp://127.0.0.1:4840 (the opcua extra)"
+        ),
+    ] = None,
+    station_no: Annotated[
+        int | None,
+        typer.Option(
+            "--station", min=1, max=MAX_TASKS, help="a line: serve this station of its plan"
+        ),
+    ] = None,
+    line_plan: Annotated[
+        Path | None,
+        typer.Option(
+            help="with --station: the line plan (hrcd solve LINE --json); default: solved"
         ),
     ] = None,
 ) -> None:
@@ -88,7 +100,9 @@ def station(
     from hrcd.station.token import load_or_create_token
 
     p = load_product(product)
-    refuse_line(p, "a live station")
+    elsewhere: dict[str, int] = {}
+    if p.line is not None or station_no is not None or line_plan is not None:
+        p, elsewhere = _line_station(p, station_no, line_plan)
     endpoint = None
     if opcua is not None:
         if importlib.util.find_spec("asyncua") is None:
@@ -97,7 +111,8 @@ def station(
 
         endpoint = parse_endpoint(opcua)
         _check_port(endpoint.host, endpoint.port)
-    db_path = db or product.with_suffix(".station.db")
+    suffix = f".station{station_no}.db" if station_no is not None else ".station.db"
+    db_path = db or product.with_suffix(suffix)
     token_path = token_file or db_path.with_name(db_path.name + ".token")
     token = load_or_create_token(token_path)
     _check_port(host, port)
@@ -105,7 +120,7 @@ def station(
 
     try:
         with hold_lock(db_path.with_name(db_path.name + ".lock")):
-            service = Service(p, db_path)
+            service = Service(p, db_path, elsewhere)
             url = f"http://{host}:{port}/"
             console.print(
                 f"hrcd station — {p.name}: {url} (operator page; API docs {url}docs)\n"
@@ -137,6 +152,34 @@ def station(
             asyncio.run(both())
     except LockedError as exc:
         raise UserError(f"{db_path}: served by another station (process {exc.owner})") from None
+
+
+def _line_station(
+    p: Product, station_no: int | None, line_plan: Path | None
+) -> tuple[Product, dict[str, int]]:
+    """One station of a line: its product and where the line's other tasks are done."""
+    from hrcd.planning.line import line_plan_from_json, line_station
+    from hrcd.planning.lines import no_line_words, solve_line
+    from hrcd.planning.plan import ScheduleError
+    from hrcd.runs.rundir import read_json
+
+    if p.line is None:
+        raise UserError(f"{p.source}: --station and --line-plan serve a station of a line")
+    if station_no is None:
+        refuse_line(p, "a live station (give --station K)")
+    assert station_no is not None
+    if line_plan is not None:
+        try:
+            plan = line_plan_from_json(p, read_json(line_plan))
+        except ScheduleError as exc:
+            raise UserError(f"--line-plan {line_plan}: {exc}") from None
+    else:
+        console.print(f"planning the line of {p.source} (give --line-plan to skip) ...")
+        found = solve_line(p)
+        if found is None:
+            raise UserError(no_line_words(p))
+        plan = found
+    return line_station(p, plan, station_no)
 
 
 @app.command(name="robot-sim")

@@ -29,13 +29,19 @@ from hrcd.product import Layout, Line, Product, ProductError
 from hrcd.product.yaml12 import printable
 
 __all__ = [
+    "LINE_PLAN_FILE",
     "LinePlan",
     "StationPlan",
     "line_of",
     "line_plan_from_json",
+    "line_station",
     "make_line_plan",
     "station_product",
 ]
+
+
+LINE_PLAN_FILE = "line_plan.json"
+"""The line plan in a directory written by ``hrcd solve LINE --out DIR``."""
 
 
 def line_of(product: Product) -> Line:
@@ -68,6 +74,23 @@ def station_product(product: Product, task_ids: Iterable[str], layout: Layout) -
         team=layout.team,
         line=None,
     )
+
+
+def line_station(product: Product, plan: LinePlan, k: int) -> tuple[Product, dict[str, int]]:
+    """Station ``k`` (1-based) of a line plan served on its own: its station product with
+    the line's time cost, and the station of every task done elsewhere on the line."""
+    if not 1 <= k <= len(plan.stations):
+        raise ProductError(
+            f"{product.source}: --station {k}: the line plan has stations 1..{len(plan.stations)}"
+        )
+    s = plan.stations[k - 1]
+    line = line_of(product)
+    sub = station_product(product, [e.task for e in s.plan.schedule], line.layout(s.layout))
+    sub = replace(
+        sub, name=f"{product.name} — station {k} ({s.layout})", time_cost=product.time_cost
+    )
+    at = plan.station_of()
+    return sub, {task: where for task, where in at.items() if where != k}
 
 
 @dataclass(frozen=True)

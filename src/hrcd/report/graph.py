@@ -21,7 +21,8 @@ from pathlib import Path
 
 from hrcd.basics.files import atomic_path
 from hrcd.basics.numbers import fmt_num
-from hrcd.planning.plan import Plan, names_agents
+from hrcd.planning.line import LinePlan
+from hrcd.planning.plan import Plan, ScheduledTask, names_agents
 from hrcd.product import Product, Task
 
 __all__ = ["agent_colors", "column_order", "precedence_graph"]
@@ -30,6 +31,19 @@ _HUMANS = ("#f2a541", "#e5703b", "#c9512a", "#f5c26b")
 _ROBOTS = ("#3c8dbc", "#2ca58d", "#7a68c9", "#1f5f8b", "#5fb3e0", "#4f9d4a", "#a05195")
 _COL = 3.4
 """Column pitch in box heights' units: a box is 2.1 wide, the rest is room for the arrows."""
+_STATIONS = (
+    "#8dd3c7",
+    "#ffffb3",
+    "#bebada",
+    "#fb8072",
+    "#80b1d3",
+    "#fdb462",
+    "#b3de69",
+    "#fccde5",
+    "#d9d9d9",
+    "#bc80bd",
+)
+"""A colour per station of a line plan (repeating after ten)."""
 _SWEEPS = 6
 """Down-and-up barycenter sweeps: the order settles after a few on products up to 100 tasks."""
 
@@ -112,8 +126,11 @@ def _short(text: str, n: int) -> str:
     return text if len(text) <= n else text[: n - 1] + "…"
 
 
-def precedence_graph(product: Product, path: Path, plan: Plan | None = None) -> None:
-    """Draw the precedence graph to ``path`` (.svg or .png, by its suffix)."""
+def precedence_graph(
+    product: Product, path: Path, plan: Plan | None = None, line_plan: LinePlan | None = None
+) -> None:
+    """Draw the precedence graph to ``path`` (.svg or .png, by its suffix); with a line
+    plan, each box coloured by its station and naming who does it there, and when."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -139,7 +156,12 @@ def precedence_graph(product: Product, path: Path, plan: Plan | None = None) -> 
     pos = {n: (x - left, y) for n, (x, y) in pos.items()}
 
     colors = agent_colors(product)
-    done = {} if plan is None else {e.task: e for e in plan.schedule}
+    done: dict[str, ScheduledTask] = {} if plan is None else {e.task: e for e in plan.schedule}
+    station: dict[str, int] = {}
+    if line_plan is not None:
+        for s in line_plan.stations:
+            for e in s.plan.schedule:
+                done[e.task], station[e.task] = e, s.station
     fig_w = max(6.0, 2.4 * len(columns) + 0.6)
     fig_h = max(3.0, 0.42 * tall + 1.4)
     fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
@@ -177,7 +199,10 @@ def precedence_graph(product: Product, path: Path, plan: Plan | None = None) -> 
         for t in product.tasks:
             x, y = pos[t.id]
             entry = done.get(t.id)
-            if entry is not None:
+            if entry is not None and t.id in station:
+                face = _STATIONS[(station[t.id] - 1) % len(_STATIONS)]
+                second = f"S{station[t.id]} {entry.who} {fmt_num(entry.start)}–{fmt_num(entry.end)}"
+            elif entry is not None:
                 face = colors.get(entry.who, "white")
                 second = f"{entry.who} {fmt_num(entry.start)}–{fmt_num(entry.end)}"
             else:
@@ -200,14 +225,29 @@ def precedence_graph(product: Product, path: Path, plan: Plan | None = None) -> 
         title = f"{product.name}: {len(product.tasks)} tasks in {len(columns)} levels"
         if product.mode == "layered":
             title += " (each level after the whole level before)"
-        if plan is not None:
+        if line_plan is not None:
+            title += (
+                f"; line J = {fmt_num(line_plan.objective)}, {len(line_plan.stations)} "
+                f"stations, cycle time {line_plan.cycle_time}"
+            )
+            handles = [
+                Patch(
+                    facecolor=_STATIONS[(s.station - 1) % len(_STATIONS)],
+                    edgecolor="0.25",
+                    label=f"{s.station}: {s.layout}",
+                )
+                for s in line_plan.stations
+            ]
+            ax.legend(handles=handles, loc="upper right", fontsize=7, ncols=min(6, len(handles)))
+        elif plan is not None:
             title += f"; plan J = {fmt_num(plan.objective)}, makespan {fmt_num(plan.makespan)}"
             used = sorted({e.who for e in plan.schedule}, key=list(colors).index)
             handles = [Patch(facecolor=colors[w], edgecolor="0.25", label=w) for w in used]
             ax.legend(handles=handles, loc="upper right", fontsize=7, ncols=min(6, len(used)))
         ax.set_title(_short(title, 160), fontsize=9)
         ax.set_xlim(-1.4, (len(columns) - 1) * _COL + 1.4)
-        ax.set_ylim(-(tall / 2) * 0.9 - 0.8, (tall / 2) * 0.9 + 1.0 + (0.5 if plan else 0))
+        legend = plan is not None or line_plan is not None
+        ax.set_ylim(-(tall / 2) * 0.9 - 0.8, (tall / 2) * 0.9 + 1.0 + (0.5 if legend else 0))
         ax.set_axis_off()
         fig.tight_layout()
         fmt = path.suffix.lower().lstrip(".")

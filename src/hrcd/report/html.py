@@ -20,10 +20,12 @@ from hrcd.basics.files import write_atomic
 from hrcd.basics.numbers import fmt_num
 from hrcd.basics.recipes import DEFAULT_RECIPE
 from hrcd.env.replay import replay, stall_report
+from hrcd.planning.line import LINE_PLAN_FILE
 from hrcd.planning.plan import Plan, at_optimum, gap, names_agents
 from hrcd.planning.solve import solve
 from hrcd.product import Product
 from hrcd.report.graph import precedence_graph
+from hrcd.report.line_page import line_report
 from hrcd.report.manual import manual_vs_hrc
 from hrcd.report.many import many_products_report
 from hrcd.report.parts import card, esc, figure, page, png, table
@@ -432,6 +434,8 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
         title, body = _run_report(directory)
     elif (directory / POOL_FILE).exists():
         title, body = many_products_report(directory)
+    elif (directory / LINE_PLAN_FILE).exists():
+        title, body = line_report(directory)
     elif (directory / SIMULATION_FILE).exists():
         sim = read_simulation(directory)
         title, body = f"Under uncertainty — {sim['product'] if sim else ''}", ""
@@ -441,8 +445,8 @@ def write_report(directory: Path, out: Path | None = None) -> Path:
     else:
         raise ReportError(
             f"{directory}: not a run (no result.json), run on many products (no "
-            "products.json), comparison (no compare.json), sweep (no trials.json) or "
-            "simulation (no simulation.json) directory"
+            "products.json), comparison (no compare.json), sweep (no trials.json), "
+            "simulation (no simulation.json) or line plan (no line_plan.json) directory"
         )
     body += _uncertainty_section(directory)
     path = out or directory / "report.html"

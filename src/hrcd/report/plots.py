@@ -11,6 +11,8 @@ import numpy as np
 
 from hrcd.basics.algorithms import ALGORITHMS
 from hrcd.basics.files import atomic_path
+from hrcd.basics.numbers import fmt_num
+from hrcd.planning.line import LinePlan
 from hrcd.planning.plan import Plan
 from hrcd.product import Product
 
@@ -24,6 +26,7 @@ __all__ = [
     "gantt_chart",
     "learning_curve",
     "objective_histogram",
+    "station_loads",
     "zero_shot_curve",
 ]
 
@@ -212,6 +215,53 @@ def gantt_chart(product: Product, plan: Plan, path: Path, title: str = "") -> No
     ax.set_title(title or f"{product.name}: J = {plan.objective:g}, {plan.makespan * s:g} s")
     ax.grid(axis="x", color="0.9")
     ax.set_axisbelow(True)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def station_loads(product: Product, plan: LinePlan, path: Path) -> None:
+    """The balance of a line plan: per station, each agent's busy time and the station's
+    makespan against the cycle time (dashed), the layout under each station."""
+    plt = _pyplot()
+    s = product.step_seconds
+    fig, ax = plt.subplots(figsize=(max(6.0, min(16.0, 1.0 + 0.9 * len(plan.stations))), 3.6))
+    fig.set_dpi(110)
+    width = 0.8
+    for k, st in enumerate(plan.stations):
+        busy: dict[str, int] = {}
+        for e in st.plan.schedule:
+            busy[e.who] = busy.get(e.who, 0) + e.end - e.start
+        lanes = sorted(busy)
+        w = width / max(1, len(lanes))
+        for j, who in enumerate(lanes):
+            role = next(e.role for e in st.plan.schedule if e.who == who)
+            x = k - width / 2 + w * (j + 0.5)
+            ax.bar(x, busy[who] * s, w * 0.92, color=ROLE_COLORS[role], edgecolor="k", lw=0.5)
+            if len(plan.stations) <= 16:
+                ax.text(x, busy[who] * s, who, rotation=90, fontsize=6, ha="center", va="bottom")
+        ax.plot([k - width / 2, k + width / 2], [st.makespan * s] * 2, color="k", lw=1.6)
+    ax.axhline(plan.cycle_time * s, color="#b3261e", ls="--", lw=1.0)
+    ax.text(
+        len(plan.stations) - 0.5,
+        plan.cycle_time * s,
+        " cycle",
+        color="#b3261e",
+        fontsize=8,
+        va="bottom",
+        ha="right",
+    )
+    ax.set_xticks(
+        range(len(plan.stations)),
+        [f"{st.station}\n{st.layout}" for st in plan.stations],
+        fontsize=7,
+    )
+    ax.set_ylabel("time (s)")
+    ax.set_title(
+        f"{len(plan.stations)} stations, cycle time {fmt_num(plan.cycle_time * s)} s, "
+        f"J = {fmt_num(plan.objective)} (bars: each agent's work; black: the makespan)",
+        fontsize=9,
+    )
+    ax.set_ylim(0, plan.cycle_time * s * 1.12)
     fig.tight_layout()
     _save(fig, path)
 

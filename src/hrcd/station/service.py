@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,7 +50,12 @@ class Committed:
 
 
 class Service:
-    def __init__(self, product: Product, db: Path) -> None:
+    def __init__(
+        self, product: Product, db: Path, elsewhere: Mapping[str, int] | None = None
+    ) -> None:
+        """``elsewhere``: for one station of a line, the station of each task of the line's
+        other stations (an event for one is refused, saying where it is done)."""
+        self.elsewhere = dict(elsewhere or {})
         self.ledger = Ledger(db)
         stored = self.ledger.product()
         previous: Plan | None = None
@@ -139,6 +144,9 @@ class Service:
     # ------------------------------------------------------------------------ writing
     def post(self, body: EventIn) -> dict[str, Any]:
         """Check, apply, replan and commit one event; :class:`Conflict` changes nothing."""
+        where = self.elsewhere.get(str(body.get("task")))
+        if where is not None:
+            raise Conflict(f"task '{body['task']}' is done at station {where} of the line")
         with self._lock:
             kind, who = self.machine.agent_of(body.get("role"), body.get("agent"))
             ev = Event(
