@@ -530,6 +530,7 @@ FUZZ_CASES = {
     "station files": 16,
     "line files": 30,
     ".alb files": 30,
+    "line plan files": 20,
     "station HTTP": 90,
     "team station HTTP": 45,
     "station OPC UA": 24,

@@ -1,5 +1,5 @@
 """A mutation fuzzer over every way into hrcd: product files, line files, line-balancing
-instances (``.alb``), mid-disassembly state files,
+instances (``.alb``), line plan files, mid-disassembly state files,
 sweep files, spreadsheets (``hrcd import``), plan files (``hrcd graph --plan``), ``--set``
 settings, command-line options, run directories and the station's HTTP API.
 
@@ -58,6 +58,8 @@ EXAMPLES = [
     ROOT / "examples" / "ms372p5s_team.yaml",
 ]
 PAPER = EXAMPLES[0]
+SMALL_LINE = ROOT / "tests" / "data" / "small_line.yaml"
+ALB = ROOT / "benchmarks" / "data" / "salbp" / "graphs" / "Jackson.alb"
 TEAM_EXAMPLE = EXAMPLES[2]
 SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml")) + sorted(
     (ROOT / "benchmarks" / "sweeps").glob("*.yaml")
@@ -497,6 +499,41 @@ def check_plan(case: tuple[str, str], tmp: Path) -> str:
     return unchanged(["graph", product, "--plan", str(path), "--out", str(out)], tmp, made=out)
 
 
+@functools.cache
+def _line_plan() -> dict[str, Any]:
+    from hrcd import load_product
+    from hrcd.planning.lines import solve_line
+
+    plan = solve_line(load_product(SMALL_LINE))
+    assert plan is not None
+    return plan.to_json()
+
+
+@st.composite
+def line_plan_texts(draw: st.DrawFn) -> str:
+    """A mutated line plan JSON of the small line's optimum, as ``hrcd report DIR`` and
+    ``hrcd graph LINE --plan`` read it."""
+    return mutated_text(draw, copy.deepcopy(_line_plan()), as_json=True)
+
+
+def check_line_plan(text: str, tmp: Path) -> str:
+    run = tmp / "line"
+    shutil.rmtree(run, ignore_errors=True)
+    run.mkdir()
+    shutil.copy(SMALL_LINE, run / "product.yaml")
+    (run / "line_plan.json").write_text(text, encoding="utf-8", errors="surrogatepass")
+    out = tmp / "graph.svg"
+    out.unlink(missing_ok=True)
+    drawn = unchanged(
+        ["graph", str(SMALL_LINE), "--plan", str(run / "line_plan.json"), "--out", str(out)],
+        tmp,
+        made=out,
+    )
+    reported = unchanged(["report", str(run)], run, made=run / "report.html")
+    assert drawn == reported, (text[:300], drawn, reported)  # the same plan check for both
+    return drawn
+
+
 # ------------------------------------------------------------------------ sweep files
 @st.composite
 def sweep_texts(draw: st.DrawFn) -> str:
@@ -925,10 +962,6 @@ def finished_run(tmp: Path) -> Path:
     return run
 
 
-SMALL_LINE = ROOT / "tests" / "data" / "small_line.yaml"
-ALB = ROOT / "benchmarks" / "data" / "salbp" / "graphs" / "Jackson.alb"
-
-
 @st.composite
 def line_texts(draw: st.DrawFn) -> str:
     """The text of a mutated line file: a small line of three layouts, or an imported
@@ -1011,6 +1044,7 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("product files", product_texts, 1.0),
     ("line files", line_texts, 0.3),
     (".alb files", alb_texts, 0.3),
+    ("line plan files", line_plan_texts, 0.2),
     ("state files", state_texts, 0.5),
     ("sweep files", sweep_texts, 0.5),
     ("spreadsheets", sheet_cases, 0.5),
@@ -1035,6 +1069,7 @@ def checker(
         "product files": lambda case: check_product(case, tmp),
         "line files": lambda case: check_line(case, tmp),
         ".alb files": lambda case: check_alb(case, tmp),
+        "line plan files": lambda case: check_line_plan(case, tmp),
         "state files": lambda case: check_state(case, tmp),
         "sweep files": lambda case: check_sweep(case, tmp),
         "spreadsheets": lambda case: check_sheet(case, tmp),

@@ -172,7 +172,25 @@ def _bins(times: Sequence[int], cycle: int) -> int:
 
 
 def station_bound(times: Sequence[int], cycle: int) -> int:
-    return max(math.ceil(sum(times) / cycle), _bins(times, cycle)) if times else 0
+    """The stations ``times`` need at ``cycle`` whatever the precedence: the best of the
+    work, half, thirds and Martello and Toth's bin-packing bounds."""
+    if not times:
+        return 0
+    return max(math.ceil(sum(times) / cycle), _bins(times, cycle), _martello_toth(times, cycle))
+
+
+def _martello_toth(times: Sequence[int], cycle: int) -> int:
+    """Martello and Toth's L2 bin-packing bound: for each threshold k <= C/2, the tasks
+    over C - k each need a station of their own, those over C/2 too, and the tasks from k
+    to C/2 fill what the latter leave, the rest needing stations of their own."""
+    best = 0
+    for k in sorted({x for x in times if 2 * x <= cycle} | {0}):
+        big = [x for x in times if x > cycle - k]
+        mid = [x for x in times if 2 * x > cycle and x <= cycle - k]
+        small = sum(x for x in times if k <= x and 2 * x <= cycle)
+        room = len(mid) * cycle - sum(mid)
+        best = max(best, len(big) + len(mid) + max(0, -(-(small - room) // cycle)))
+    return best
 
 
 def _weights(x: int, cycle: int) -> tuple[int, int, int]:
@@ -478,11 +496,16 @@ def _cpsat(
 
 
 def cycle_bound(durations: Sequence[int], stations: int) -> int:
-    """A lower bound on the cycle time of ``stations`` stations."""
+    """A lower bound on the cycle time of ``stations`` stations: the work over the
+    stations, the longest task, and, for k = 1, 2, ..., the k + 1 shortest of the k m + 1
+    longest tasks (some station holds k + 1 of them)."""
     times = sorted(durations, reverse=True)
     low = max(times[0], math.ceil(sum(times) / stations))
-    if len(times) > stations:  # of the m + 1 longest tasks two share a station
-        low = max(low, times[stations - 1] + times[stations])
+    k = 1
+    while k * stations < len(times):
+        top = times[: k * stations + 1]
+        low = max(low, sum(top[-(k + 1) :]))
+        k += 1
     return low
 
 
@@ -490,14 +513,22 @@ def min_cycle(
     inst: SalbpInstance, stations: int, deadline: float | None, workers: int | None = None
 ) -> Balance:
     """SALBP-2: the shortest cycle time of a line of at most ``stations`` stations (with a
-    time limit, the best found and a proven lower bound on the cycle). Cycle times are
-    tried upwards from the lower bound by the branch and bound, for its share of the time;
-    then CP-SAT minimises the cycle between the last one refuted and the best found."""
+    time limit, the best found and a proven lower bound on the cycle).
+
+    A line at cycle c is also one at any longer cycle, so the search halves the range
+    between the lower bound and the best line found: a line found lowers the best, a
+    cycle refuted (the branch and bound ended without a line) raises the bound; a probe
+    that runs out of its share of time is tried again nearer the best. What is left of
+    the range after the branch and bound's share of the time goes to CP-SAT."""
     n = len(inst.durations)
     stations = min(stations, n)
     g = _Graph(inst, False)
-    low = cycle_bound(inst.durations, stations)
+
+    def refuted(c: int) -> bool:
+        return max(station_bound(g.t, c), g.precedence_bound(c)) > stations
+
     # an upper bound: the greedy line's shortest cycle of at most ``stations`` stations
+    low = cycle_bound(inst.durations, stations)
     a, b = low, sum(inst.durations)
     while a < b:
         mid = (a + b) // 2
@@ -506,26 +537,35 @@ def min_cycle(
         else:
             a = mid + 1
     best_cycle, best = a, _to_loads(g, _greedy(g, a))
+    while low < best_cycle and refuted(low):
+        low += 1
     share = _share(deadline)
-    c = low
-    while c < best_cycle:
-        if share is not None and time.monotonic() > share:
+    probe_low = low
+    while probe_low < best_cycle:
+        now = time.monotonic()
+        if share is not None and now > share:
             break
-        if max(station_bound(g.t, c), g.precedence_bound(c)) <= stations:
-            found, ended = _stations_search(inst, c, stations + 1, share, stations)
-            if found is not None:
-                return Balance(found, c, True, stations, c)
-            if not ended:
-                break
-        c += 1
-    if c >= best_cycle:
+        mid = (probe_low + best_cycle) // 2
+        if refuted(mid):
+            low = probe_low = mid + 1
+            continue
+        probe = None if share is None else min(share, now + max(0.5, (share - now) / 4))
+        found, ended = _stations_search(inst, mid, stations + 1, probe, stations)
+        if found is not None:
+            best = found
+            best_cycle = max(sum(inst.durations[i] for i in load) for load in found)
+        elif ended:
+            low = probe_low = max(low, mid + 1)
+        else:
+            probe_low = mid + 1  # not refuted in time: try nearer the best
+    if low >= best_cycle:
         return Balance(best, best_cycle, True, stations, best_cycle)
     status, loads, found_cycle, bound = _cpsat(
-        inst, stations, None, best_cycle - 1, c, deadline, workers
+        inst, stations, None, best_cycle - 1, low, deadline, workers
     )
     if status == "INFEASIBLE":  # nothing shorter than the best found
         return Balance(best, best_cycle, True, stations, best_cycle)
     if loads is not None:
         best, best_cycle = loads, found_cycle
     proven = status == "OPTIMAL"
-    return Balance(best, best_cycle, proven, stations, best_cycle if proven else max(c, bound))
+    return Balance(best, best_cycle, proven, stations, best_cycle if proven else max(low, bound))
