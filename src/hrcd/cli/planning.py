@@ -41,9 +41,10 @@ def validate(product: ProductArg) -> None:
     p = load_product(product)
     console.print(product_table(p))
     if p.line is not None:
-        from hrcd.report.line import layouts_table
+        from hrcd.report.line import layouts_table, who_can_table
 
         console.print(layouts_table(p))
+        console.print(who_can_table(p))
         line = p.line
         cycle = "free" if line.cycle_time is None else str(line.cycle_time)
         console.print(

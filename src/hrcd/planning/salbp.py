@@ -89,6 +89,9 @@ class _Graph:
             for p in preds[old]:
                 self.pred_mask[k] |= 1 << new[p]
         self.total = sum(self.t)
+        self.preds: list[list[int]] = [
+            [j for j in range(n) if self.pred_mask[k] >> j & 1] for k in range(n)
+        ]
         self.succ: list[list[int]] = [[] for _ in range(n)]
         for k in range(n):
             for j in range(n):
@@ -254,7 +257,9 @@ class _Search:
         if self.seen.get(done, 1 << 30) <= stations:
             return
         self.seen[done] = stations
-        loads_here = self._loads(done)
+        # a station's load must leave the rest within the stations left under the best
+        least = left - (self.best - 2 - stations) * self.cycle
+        loads_here = self._loads(done, least)
         if stations + max(self.tail[k] for k in self._avail) >= self.best:
             return
         for mask, load, used in loads_here:
@@ -267,14 +272,25 @@ class _Search:
             if stations + self._bound(left, bins) >= self.best:
                 return
 
-    def _loads(self, done: int) -> list[tuple[int, int, tuple[int, int, int]]]:
-        """The maximal loads of the next station, fullest first. Tasks are taken in
-        increasing (topological) index, so each load comes once; a load is kept when no
-        available task fits beside it. The available tasks are carried along: a task
-        added releases only its own successors."""
+    def _loads(self, done: int, least: int = 0) -> list[tuple[int, int, tuple[int, int, int]]]:
+        """The maximal loads of the next station of at least ``least``, fullest first.
+        Tasks are taken in increasing (topological) index, so each load comes once; a load
+        is kept when no available task fits beside it. The available tasks are carried
+        along: a task added releases only its own successors. A partial load is dropped
+        when even every later-numbered task left could not bring it to ``least``."""
         g, cycle = self.g, self.cycle
         avail = [k for k in range(g.n) if not done >> k & 1 and not g.pred_mask[k] & ~done]
         self._avail = avail
+        # a task can join this station only with the chain of its unassigned predecessors:
+        # the longest such chain over the cycle rules it out
+        chain = [0] * g.n
+        for k in range(g.n):
+            if not done >> k & 1:
+                chain[k] = g.t[k] + max((chain[p] for p in g.preds[k]), default=0)
+        later = [0] * (g.n + 1)  # the time of the tasks that may still join, from index k on
+        for k in range(g.n - 1, -1, -1):
+            joins = not done >> k & 1 and chain[k] <= cycle
+            later[k] = later[k + 1] + (g.t[k] if joins else 0)
         out: list[tuple[int, int, tuple[int, int, int]]] = []
         stack: list[tuple[int, int, int, list[int], tuple[int, int, int]]]
         stack = [(0, 0, -1, avail, (0, 0, 0))]
@@ -282,10 +298,13 @@ class _Search:
         while stack:
             mask, load, last, cands, used = stack.pop()
             self._tick()
+            if load + later[last + 1] < least:
+                continue
             room = cycle - load
             fitting = [k for k in cands if g.t[k] <= room]
             if not fitting:
-                out.append((mask, load, used))
+                if load >= least:
+                    out.append((mask, load, used))
                 continue
             for k in fitting:
                 if k <= last:
@@ -395,11 +414,21 @@ def min_stations(
     best = heuristic if len(heuristic) <= most else None
     if best is not None and len(best) == lower:
         return Balance(best, cycle, True, lower, cycle)
+    # the fewest stations first: each target refuted raises the bound, and a tight target
+    # lets the search drop every load that leaves too much idle time
     ceiling = len(best) if best is not None else most + 1
     share = _share(deadline)
-    found, ended = _stations_search(inst, cycle, ceiling, share, lower)
-    if found is not None:
-        best = found
+    ended = False
+    target = lower
+    while target < ceiling:
+        found, ended = _stations_search(inst, cycle, target + 1, share, target)
+        if found is not None:
+            best, ended = found, True  # every smaller target was refuted
+            break
+        if not ended:
+            break
+        lower = target = target + 1
+    ended = ended and (best is None or len(best) <= lower)
     # the rest of the time: CP-SAT, one station fewer each time, until it says there is none
     while not ended and (best is None or len(best) > lower):
         if deadline is not None and time.monotonic() >= deadline:

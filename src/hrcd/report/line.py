@@ -11,7 +11,14 @@ from hrcd.planning.lines import RobotRow
 from hrcd.product import Product
 from hrcd.report.text import plan_table
 
-__all__ = ["layouts_table", "line_summary", "print_line_plan", "robot_rows", "station_rows"]
+__all__ = [
+    "layouts_table",
+    "line_summary",
+    "print_line_plan",
+    "robot_rows",
+    "station_rows",
+    "who_can_table",
+]
 
 STEP_TABLES_UP_TO = 12
 """A plan of at most this many stations also prints each station's step table."""
@@ -39,6 +46,22 @@ def layouts_table(product: Product) -> Table:
             str(lay.limit or "—"),
             f"{able} of {len(product.tasks)}",
         )
+    return table
+
+
+def who_can_table(product: Product) -> Table:
+    """Each task, and for each layout the agents of it that can do the task."""
+    line = line_of(product)
+    table = Table(title="Who can do each task, by layout")
+    table.add_column("task")
+    for lay in line.layouts:
+        table.add_column(lay.id)
+    for t in product.tasks:
+        cells = [
+            ", ".join(a.id for a in lay.team if product.spec_of(t, a) is not None) or "—"
+            for lay in line.layouts
+        ]
+        table.add_row(t.id, *cells)
     return table
 
 
