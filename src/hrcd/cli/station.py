@@ -61,6 +61,23 @@ def station(
             help="with --station: the line plan (hrcd solve LINE --json); default: solved"
         ),
     ] = None,
+    tls: Annotated[
+        bool,
+        typer.Option(
+            "--tls",
+            help="serve HTTPS with a certificate made beside the station file on first start",
+        ),
+    ] = False,
+    tls_cert: Annotated[
+        Path | None, typer.Option("--tls-cert", help="serve HTTPS with this certificate (PEM)")
+    ] = None,
+    tls_key: Annotated[
+        Path | None, typer.Option("--tls-key", help="the private key of --tls-cert (PEM)")
+    ] = None,
+    insecure_http: Annotated[
+        bool,
+        typer.Option("--insecure-http", help="allow plain HTTP on a host that is not loopback"),
+    ] = False,
 ) -> None:
     """Serve a live disassembly: operator page, robot/PLC API, replanning, SQLite ledger.
 
@@ -97,8 +114,22 @@ def station(
 
     from hrcd.station.api import create_app
     from hrcd.station.service import Service
+    from hrcd.station.tls import is_loopback, load_or_create_certificate
     from hrcd.station.token import load_or_create_token
 
+    if (tls_cert is None) != (tls_key is None):
+        raise UserError("--tls-cert and --tls-key go together (the certificate and its key)")
+    https = tls or tls_cert is not None
+    if https and insecure_http:
+        raise UserError("--insecure-http is for a station without TLS")
+    if not https and not is_loopback(host) and not insecure_http:
+        raise UserError(
+            f"--host {host} is reachable from the network: serve HTTPS (--tls, or --tls-cert "
+            "and --tls-key), or say --insecure-http"
+        )
+    for given in (tls_cert, tls_key):
+        if given is not None and not given.is_file():
+            raise UserError(f"{given}: no such file")
     p = load_product(product)
     elsewhere: dict[str, int] = {}
     if p.line is not None or station_no is not None or line_plan is not None:
@@ -121,7 +152,18 @@ def station(
     try:
         with hold_lock(db_path.with_name(db_path.name + ".lock")):
             service = Service(p, db_path, elsewhere)
-            url = f"http://{host}:{port}/"
+            cert, key = (tls_cert, tls_key) if tls_cert is not None else (None, None)
+            if tls and cert is None:
+                cert, key = load_or_create_certificate(db_path, host)
+            url = f"{'https' if https else 'http'}://{host}:{port}/"
+            tls_args: dict[str, Any] = {}
+            if cert is not None:
+                tls_args = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
+            if cert is not None:
+                console.print(
+                    f"HTTPS certificate: {cert} (clients pin it: robot-sim --cafile {cert})",
+                    highlight=False,
+                )
             console.print(
                 f"hrcd station — {p.name}: {url} (operator page; API docs {url}docs)\n"
                 f"token: {token_path}   station file: {db_path} (pack {service.pack}, "
@@ -130,7 +172,7 @@ def station(
             )
             web = create_app(service, token)
             if endpoint is None:
-                uvicorn.run(web, host=host, port=port, log_level="warning")
+                uvicorn.run(web, host=host, port=port, log_level="warning", **tls_args)
                 return
             import asyncio
 
@@ -144,7 +186,7 @@ def station(
 
             async def both() -> None:
                 server = uvicorn.Server(
-                    uvicorn.Config(web, host=host, port=port, log_level="warning")
+                    uvicorn.Config(web, host=host, port=port, log_level="warning", **tls_args)
                 )
                 async with serve_opcua(service, token, endpoint, db_path):
                     await server.serve()
@@ -186,6 +228,13 @@ def _line_station(
 def robot_sim(
     url: Annotated[str, typer.Argument(help="the station, e.g. http://127.0.0.1:8000")],
     token_file: Annotated[Path, typer.Option(help="the station's token file")],
+    cafile: Annotated[
+        Path | None,
+        typer.Option(
+            help="https://: trust this certificate (the station's own, pinned) or CA bundle "
+            "(default: the system's CAs)"
+        ),
+    ] = None,
     seconds_per_step: Annotated[
         float, typer.Option(min=0.0, max=3600.0, help="real seconds per step (0: flat out)")
     ] = 0.0,
@@ -233,6 +282,7 @@ def robot_sim(
             fail_scale=fail_scale,
             packs=packs,
             agents=tuple(agent or ()),
+            cafile=cafile,
         )
     except SimError as exc:
         raise UserError(str(exc)) from None

@@ -18,8 +18,10 @@ the station's clock past another's, the other's next event is sent at the statio
 
 from __future__ import annotations
 
+import ssl
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -60,9 +62,20 @@ class _Job:
 
 
 class _Http:
-    def __init__(self, url: str, token: str, latencies: list[float] | None) -> None:
+    def __init__(
+        self, url: str, token: str, latencies: list[float] | None, cafile: Path | None = None
+    ) -> None:
+        verify: ssl.SSLContext | bool = True
+        if cafile is not None:
+            try:
+                verify = ssl.create_default_context(cafile=str(cafile))
+            except (OSError, ssl.SSLError) as exc:
+                raise SimError(f"--cafile {cafile}: not a certificate ({exc})") from None
         self.http = httpx.Client(
-            base_url=url.rstrip("/"), headers={"Authorization": f"Bearer {token}"}, timeout=60
+            base_url=url.rstrip("/"),
+            headers={"Authorization": f"Bearer {token}"},
+            timeout=60,
+            verify=verify,
         )
         self.latencies = latencies
 
@@ -111,8 +124,11 @@ def _post_at(link: Link, body: dict[str, Any], clock: int) -> tuple[dict[str, An
     raise SimError(f"event: the station's clock keeps moving past step {clock}")
 
 
-def connect(url: str, token: str, latencies: list[float] | None = None) -> Link:
-    """The link for ``url``: ``http://`` the HTTP API, ``opc.tcp://`` the OPC UA server."""
+def connect(
+    url: str, token: str, latencies: list[float] | None = None, cafile: Path | None = None
+) -> Link:
+    """The link for ``url``: ``http://`` or ``https://`` the HTTP API (``cafile``: the
+    certificate or CA to trust), ``opc.tcp://`` the OPC UA server."""
     if url.startswith("opc.tcp://"):
         try:
             from hrcd.station.opcua_client import OpcuaLink
@@ -121,7 +137,7 @@ def connect(url: str, token: str, latencies: list[float] | None = None) -> Link:
         return OpcuaLink(url, token)
     if not url.startswith(("http://", "https://")):
         raise SimError(f"{url}: not a station (http://HOST:PORT or opc.tcp://HOST:PORT)")
-    return _Http(url, token, latencies)
+    return _Http(url, token, latencies, cafile)
 
 
 def run_sim(
@@ -137,11 +153,12 @@ def run_sim(
     packs: int = 1,
     agents: tuple[str, ...] = (),
     truth: Product | None = None,
+    cafile: Path | None = None,
 ) -> SimResult:
     """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
     (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
     in seconds (for the benchmark). The result is the last pack's, with all the events."""
-    client = connect(url, token, latencies)
+    client = connect(url, token, latencies, cafile)
     try:
         station = parse_product(client.product())
         if truth is not None and (
@@ -167,7 +184,10 @@ def run_sim(
             events, failures = events + r.events, failures + r.failures
         return SimResult(events, failures, r.objective, r.time)
     except (httpx.HTTPError, OSError, TimeoutError) as exc:  # a lost station, either link
-        raise SimError(f"{url}: {exc or type(exc).__name__}") from None
+        hint = ""
+        if "CERTIFICATE_VERIFY_FAILED" in str(exc):
+            hint = " (trust the station's certificate: --cafile STATION.db.https.pem)"
+        raise SimError(f"{url}: {exc or type(exc).__name__}{hint}") from None
     finally:
         client.close()
 
