@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import secrets
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
@@ -33,9 +34,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from hrcd.basics.version import __version__
+from hrcd.station.credentials import LEGACY, Backoff, Credential, Credentials, Forbidden
 from hrcd.station.machine import Conflict
 from hrcd.station.page import operator_page
 from hrcd.station.service import Service
+from hrcd.station.tls import is_loopback
 
 __all__ = ["create_app"]
 
@@ -209,23 +212,60 @@ BEARER = HTTPBearer(auto_error=False, description="the station's token (its toke
 """At module level: FastAPI reads the routes' annotations in the module's namespace."""
 
 
-def create_app(service: Service, token: str) -> FastAPI:
+@dataclass(frozen=True)
+class _Auth:
+    token: str
+    credentials: Credentials | None
+    backoff: Backoff
+
+
+def _authorized(
+    request: Request,
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
+) -> Credential:
+    """The credential a request carries (401 without one; 429 while its client is locked
+    out after failed attempts, unless the token was verified before)."""
+    auth: _Auth = request.app.state.auth
+    given = bearer.credentials.strip() if bearer is not None else ""
+    client = request.client.host if request.client is not None else "?"
+    if auth.credentials is None:
+        match = secrets.compare_digest(given.encode(), auth.token.encode())
+        found = Credential(LEGACY, "admin") if match else None
+    else:
+        # a process on the station's own machine is not slowed: it could read the station
+        # file anyway; clients on the network are
+        wait = 0.0 if is_loopback(client) else auth.backoff.locked_for(client)
+        if wait > 0 and not auth.credentials.known(given):
+            raise HTTPException(
+                429,
+                f"too many failed authentications from {client}: wait {wait:.0f} s",
+                headers={"Retry-After": str(max(1, round(wait)))},
+            )
+        found = auth.credentials.verify(given) if given else None
+    if found is None:
+        if not is_loopback(client):
+            auth.backoff.failed(client)
+        raise HTTPException(
+            401,
+            "missing, wrong or revoked token (Authorization: Bearer TOKEN)",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    return found
+
+
+Sender = Annotated[Credential, Depends(_authorized)]
+
+
+def create_app(service: Service, token: str, credentials: Credentials | None = None) -> FastAPI:
+    """The station's app: ``token`` alone (every request that carries it may do all), or
+    the station file's ``credentials`` with their roles (the token among them)."""
     app = FastAPI(
         title="hrcd station",
         version=__version__,
         description="Live plan of a human-robot disassembly: state, next task, events.",
     )
 
-    def authorized(
-        credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
-    ) -> None:
-        given = credentials.credentials if credentials is not None else ""
-        if not secrets.compare_digest(given.strip().encode(), token.encode()):
-            raise HTTPException(
-                401,
-                "missing or wrong token (Authorization: Bearer TOKEN)",
-                headers={"WWW-Authenticate": "Bearer"},
-            )
+    app.state.auth = _Auth(token, credentials, Backoff())
 
     @app.exception_handler(RequestValidationError)
     async def one_line(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -237,9 +277,12 @@ def create_app(service: Service, token: str) -> FastAPI:
     def page() -> str:
         return operator_page(service.product)
 
-    api = APIRouter(prefix="/api", dependencies=[Depends(authorized)])
+    api = APIRouter(prefix="/api", dependencies=[Depends(_authorized)])
     conflict: dict[int | str, dict[str, Any]] = {
         409: {"description": "the event or request does not fit the state"}
+    }
+    forbidden: dict[int | str, dict[str, Any]] = {
+        403: {"description": "the credential may not do this (its role, its agent)"}
     }
     # unset fields stay out of the answers (a plan without a bound, a wait without "doing")
     shape: dict[str, Any] = {"response_model_exclude_unset": True}
@@ -264,23 +307,27 @@ def create_app(service: Service, token: str) -> FastAPI:
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
 
-    @api.post("/events", response_model=StateOut, responses=conflict, **shape)
-    def events(body: EventBody) -> dict[str, Any]:
+    @api.post("/events", response_model=StateOut, responses=conflict | forbidden, **shape)
+    def events(body: EventBody, sender: Sender) -> dict[str, Any]:
         """One event; the new state once it is re-planned and committed."""
         try:
-            return service.post(body.model_dump())
+            return service.post(body.model_dump(), sender)
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
+        except Forbidden as exc:
+            raise HTTPException(403, str(exc)) from None
 
-    @api.post("/packs", response_model=StateOut, responses=conflict, **shape)
-    def next_pack(body: PackBody | None = None) -> dict[str, Any]:
+    @api.post("/packs", response_model=StateOut, responses=conflict | forbidden, **shape)
+    def next_pack(sender: Sender, body: PackBody | None = None) -> dict[str, Any]:
         """Start the next pack of the same product with its serial (409 before this one is
         finished); before the current pack's first event, label that one."""
         labels = body or PackBody()
         try:
-            return service.next_pack(labels.serial, labels.note)
+            return service.next_pack(labels.serial, labels.note, sender)
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
+        except Forbidden as exc:
+            raise HTTPException(403, str(exc)) from None
 
     app.include_router(api)
     app.add_middleware(_BodyLimit)

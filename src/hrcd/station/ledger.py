@@ -29,13 +29,15 @@ import yaml
 
 from hrcd.planning.plan import Plan, ScheduledTask, ToolChange
 from hrcd.product import ROLES, Product, ProductError, parse_product
+from hrcd.station.credentials import Credentials
 from hrcd.station.errors import StationError
 from hrcd.station.machine import Conflict, Event, Machine
 
 __all__ = ["LEDGER_VERSION", "Ledger", "LedgerError", "Record"]
 
-LEDGER_VERSION = 2
-"""The station file's format: 1 the first; 2 adds each pack's serial and note."""
+LEDGER_VERSION = 3
+"""The station file's format: 1 the first; 2 adds each pack's serial and note; 3 the
+credentials and each event's sender."""
 
 
 class LedgerError(StationError):
@@ -49,6 +51,8 @@ class Record:
     event: Event
     state: dict[str, Any]
     plan: dict[str, Any] | None
+    sender: str | None = None
+    """The credential that posted the event (None in a file of format 1 or 2)."""
 
 
 _SCHEMA = """
@@ -59,7 +63,7 @@ CREATE TABLE IF NOT EXISTS packs (
 );
 CREATE TABLE IF NOT EXISTS events (
     seq INTEGER PRIMARY KEY, pack INTEGER NOT NULL, wall REAL NOT NULL, event TEXT NOT NULL,
-    state TEXT NOT NULL, plan TEXT
+    state TEXT NOT NULL, plan TEXT, sender TEXT
 );
 """
 
@@ -101,6 +105,10 @@ class Ledger:
         for column in ("serial", "note"):  # format 1 -> 2
             if column not in columns:
                 self.db.execute(f"ALTER TABLE packs ADD COLUMN {column} TEXT")
+        events = {str(r[1]) for r in self.db.execute("PRAGMA table_info(events)")}
+        if "sender" not in events:  # format 2 -> 3 (the credentials table: CREATE above)
+            self.db.execute("ALTER TABLE events ADD COLUMN sender TEXT")
+        Credentials.create_table(self.db)
         self.db.execute(f"PRAGMA user_version = {LEDGER_VERSION}")
 
     def close(self) -> None:
@@ -176,16 +184,25 @@ class Ledger:
         return self._plan(product, None if row is None else str(row[0]))
 
     # ------------------------------------------------------------------------- events
-    def append(self, pack: int, event: Event, state: dict[str, Any], plan: Plan | None) -> None:
+    def append(
+        self,
+        pack: int,
+        event: Event,
+        state: dict[str, Any],
+        plan: Plan | None,
+        sender: str | None = None,
+    ) -> None:
         with self._transaction():
             self.db.execute(
-                "INSERT INTO events (pack, wall, event, state, plan) VALUES (?, ?, ?, ?, ?)",
+                "INSERT INTO events (pack, wall, event, state, plan, sender) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
                 (
                     pack,
                     time.time(),
                     json.dumps(event.to_json()),
                     json.dumps(state),
                     None if plan is None else json.dumps(plan.to_json()),
+                    sender,
                 ),
             )
 
@@ -194,14 +211,22 @@ class Ledger:
         return int(row[0])
 
     def records(self, pack: int) -> Iterator[Record]:
+        sender = "sender" if self.version >= 3 else "NULL"
         rows = self._rows(
-            "SELECT seq, wall, event, state, plan FROM events WHERE pack = ? ORDER BY seq", (pack,)
+            f"SELECT seq, wall, event, state, plan, {sender} FROM events WHERE pack = ? "
+            "ORDER BY seq",
+            (pack,),
         )
-        for seq, wall, event, state, plan in rows:
+        for seq, wall, event, state, plan, who in rows:
             try:
                 ev = _event(json.loads(event))
                 yield Record(
-                    int(seq), float(wall), ev, json.loads(state), plan and json.loads(plan)
+                    int(seq),
+                    float(wall),
+                    ev,
+                    json.loads(state),
+                    plan and json.loads(plan),
+                    None if who is None else str(who),
                 )
             except (ValueError, KeyError, TypeError, AttributeError) as exc:
                 raise LedgerError(f"{self.path}: event {seq} is damaged ({exc})") from None

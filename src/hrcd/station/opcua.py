@@ -49,6 +49,7 @@ from asyncua.crypto.cert_gen import setup_self_signed_certificate
 from asyncua.crypto.permission_rules import User, UserRole
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
+from hrcd.station.credentials import Credentials
 from hrcd.station.errors import StationError
 from hrcd.station.machine import Conflict
 from hrcd.station.service import Committed, Service
@@ -215,10 +216,13 @@ def snapshot(service: Service, view: Committed | None = None) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- server
 class _Users:
-    """The user-name token's password must be the station's token."""
+    """The user-name token's password must be the station's token, or, with the station
+    file's credentials, the secret of an admin credential (any user name): the OPC UA
+    methods are not checked per role, so only credentials that may do everything open a
+    session."""
 
-    def __init__(self, token: str) -> None:
-        self.token = token
+    def __init__(self, token: str, credentials: Credentials | None = None) -> None:
+        self.token, self.credentials = token, credentials
 
     def get_user(
         self,
@@ -229,7 +233,11 @@ class _Users:
     ) -> User | None:
         if not username or not isinstance(password, str):
             return None
-        if not secrets.compare_digest(password.encode(), self.token.encode()):
+        if self.credentials is not None:
+            found = self.credentials.verify(password)
+            if found is None or found.role != "admin":
+                return None
+        elif not secrets.compare_digest(password.encode(), self.token.encode()):
             return None
         return User(role=UserRole.User, name=username)
 
@@ -419,7 +427,11 @@ class _Station:
 
 @asynccontextmanager
 async def serve_opcua(
-    service: Service, token: str, endpoint: OpcuaEndpoint, db: Path
+    service: Service,
+    token: str,
+    endpoint: OpcuaEndpoint,
+    db: Path,
+    credentials: Credentials | None = None,
 ) -> AsyncIterator[None]:
     """Serve ``service`` over OPC UA at ``endpoint`` while the block runs (in the running
     loop; the certificate made beside ``db`` on the first start)."""
@@ -434,7 +446,7 @@ async def serve_opcua(
         {"commonName": f"hrcd station {service.product.name}"[:64]},
     )
     key.chmod(0o600)
-    server = Server(user_manager=_Users(token))
+    server = Server(user_manager=_Users(token, credentials))
     await server.init()
     server.set_endpoint(endpoint.url)
     server.set_server_name(f"hrcd station — {service.product.name}")

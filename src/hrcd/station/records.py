@@ -34,7 +34,7 @@ def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -
     label = f" (serial {serial})" if serial else ""
     table = Table(title=f"{product.name} — pack {pack}{label} of {ledger.path}")
     who = "agent" if names_agents(product) else "role"
-    for col in ("#", "step", "s", who, "task", "event", "charged so far", "J so far"):
+    for col in ("#", "step", "s", who, "task", "event", "sent by", "charged so far", "J so far"):
         table.add_column(col)
     for rec in ledger.replay(machine, pack):
         ev = rec.event
@@ -46,6 +46,7 @@ def _print_pack(console: Console, ledger: Ledger, product: Product, pack: int) -
             ev.who,
             ev.task,
             what,
+            rec.sender or "—",
             f"{machine.cost:.2f}",
             f"{machine.objective_so_far():.2f}",
         )
@@ -92,6 +93,7 @@ def pack_records(ledger: Ledger) -> list[dict[str, Any]]:
                     "task": ev.task,
                     "event": ev.event,
                     "screw": ev.screw,
+                    "sender": rec.sender,
                 }
             )
         done = machine.finished
@@ -126,7 +128,19 @@ CSV_PACK_COLUMNS = (
     "makespan",
     "failures",
 )
-CSV_EVENT_COLUMNS = ("seq", "step", "seconds", "wall", "agent", "role", "task", "event", "screw")
+CSV_EVENT_COLUMNS = (
+    "seq",
+    "step",
+    "seconds",
+    "wall",
+    "agent",
+    "role",
+    "task",
+    "event",
+    "screw",
+    "sender",
+)
+"""``sender``: the credential that posted the event (empty in a file of format 1 or 2)."""
 
 
 def records_csv(records: list[dict[str, Any]]) -> str:

@@ -28,6 +28,7 @@ from typing import Any
 
 from hrcd.planning.plan import Plan
 from hrcd.product import Product
+from hrcd.station.credentials import LEGACY, Credential, Forbidden
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
 from hrcd.station.planner import Planned, Planner
@@ -142,13 +143,18 @@ class Service:
         return self.planner.next_for(view.machine, kind, who, view.planned)
 
     # ------------------------------------------------------------------------ writing
-    def post(self, body: EventIn) -> dict[str, Any]:
-        """Check, apply, replan and commit one event; :class:`Conflict` changes nothing."""
+    def post(self, body: EventIn, sender: Credential | None = None) -> dict[str, Any]:
+        """Check, apply, replan and commit one event, recording who sent it;
+        :class:`Conflict` and :class:`Forbidden` (``sender`` may not post this agent's
+        events) change nothing. ``sender`` None: the station's own token."""
         where = self.elsewhere.get(str(body.get("task")))
         if where is not None:
             raise Conflict(f"task '{body['task']}' is done at station {where} of the line")
         with self._lock:
             kind, who = self.machine.agent_of(body.get("role"), body.get("agent"))
+            why = None if sender is None else sender.refuses_event(who, kind)
+            if why is not None:
+                raise Forbidden(why)
             ev = Event(
                 kind,
                 body["task"],
@@ -163,7 +169,8 @@ class Service:
             trial.apply(ev)
             planned = self.planner.plan(trial, before, ev)
             # committed before the state changes in memory: an answer means it is on disk
-            self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan)
+            name = LEGACY if sender is None else sender.name
+            self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan, name)
             self.machine, self.planned = trial, planned
             self.last[ev.who] = ev
             self.version += 1
@@ -171,10 +178,15 @@ class Service:
             self._commit()
             return self._view.state
 
-    def next_pack(self, serial: str | None = None, note: str | None = None) -> dict[str, Any]:
+    def next_pack(
+        self, serial: str | None = None, note: str | None = None, sender: Credential | None = None
+    ) -> dict[str, Any]:
         """Start the next pack of the same product (once this one is finished) with its
         serial and note; given a serial or note before the current pack's first event,
         label that one instead."""
+        why = None if sender is None else sender.refuses_packs()
+        if why is not None:
+            raise Forbidden(why)
         with self._lock:
             labelling = serial is not None or note is not None
             if labelling and self.version == 0 and not self.machine.finished:

@@ -1,0 +1,164 @@
+"""Credentials with roles at the station: each controller may post only its own agent's
+events, the operator the humans', a viewer nothing; every event records who sent it; the
+old single-token station file keeps working as the admin credential; failed attempts from
+the network are slowed. A real uvicorn, real robot-sim processes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import socket
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from helpers.command import hrcd
+from helpers.stations import Station, robot_sim
+
+ROOT = Path(__file__).resolve().parents[1]
+TEAM = ROOT / "examples" / "ms372p5s_team.yaml"
+PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
+FORMAT_2 = ROOT / "tests" / "data" / "station_format2.db"
+
+
+def _add(st: Station, name: str, *role: str) -> str:
+    path = st.tmp / f"{name}.secret"
+    r = hrcd("credentials", "add", name, "--db", str(st.db), *role, "--secret-file", str(path))
+    assert r.returncode == 0, r.stderr
+    assert path.stat().st_mode & 0o077 == 0
+    return path.read_text().strip()
+
+
+def _as(st: Station, secret: str) -> httpx.Client:
+    return httpx.Client(base_url=st.url, headers={"Authorization": f"Bearer {secret}"})
+
+
+@pytest.mark.slow
+def test_each_credential_does_only_its_own_agent_s_work(tmp_path: Path) -> None:
+    st = Station(tmp_path, TEAM)
+    st.start()
+    try:
+        arm = _add(st, "gripper-ctl", "--agent", "gripper_arm")
+        nut = _add(st, "nutrunner-ctl", "--agent", "nutrunner_arm")
+        op = _add(st, "terminal", "--operator")
+        screen = _add(st, "screen", "--viewer")
+        version = st.state()["version"]
+        task = st.http.get("/api/next", params={"agent": "nutrunner_arm"}).json().get("task")
+        refusals = {
+            arm: {"task": task or "remove_upper_cover", "event": "start", "agent": "nutrunner_arm"},
+            op: {"task": "remove_upper_cover", "event": "start", "agent": "nutrunner_arm"},
+            screen: {"task": "remove_upper_cover", "event": "start", "agent": "operator"},
+        }
+        for secret, body in refusals.items():
+            with _as(st, secret) as c:
+                r = c.post("/api/events", json=body)
+                assert r.status_code == 403 and "\n" not in r.json()["detail"], r.text
+                assert c.get("/api/state").status_code == 200  # every credential reads
+        with _as(st, screen) as c:
+            assert c.post("/api/packs", json={}).status_code == 403
+        assert st.state()["version"] == version  # a refusal changed nothing
+        # each controller and the operator terminal with its own credential: the pack ends
+        procs = []
+        for agent, secret in (("gripper_arm", arm), ("nutrunner_arm", nut), ("operator", op)):
+            token = tmp_path / f"{agent}.token"
+            token.write_text(secret)
+            procs.append(robot_sim(st, "--agent", agent, "--token-file", str(token)))
+        for p in procs:
+            assert p.wait(timeout=300) == 0, p.communicate()
+        assert st.state()["finished"]
+        out = tmp_path / "records.json"
+        r = hrcd("station", "--replay", str(st.db), "--json", str(out))
+        assert r.returncode == 0, r.stderr
+        events = json.loads(out.read_text())[0]["events"]
+        sent = {
+            "gripper_arm": "gripper-ctl",
+            "nutrunner_arm": "nutrunner-ctl",
+            "operator": "terminal",
+        }
+        assert events and all(e["sender"] == sent[e["agent"]] for e in events), events[:3]
+        # revoked: the next request is refused
+        assert hrcd("credentials", "revoke", "gripper-ctl", "--db", str(st.db)).returncode == 0
+        with _as(st, arm) as c:
+            assert c.get("/api/state").status_code == 401
+        listed = hrcd("credentials", "list", "--db", str(st.db)).stdout
+        assert "gripper-ctl" in listed and arm.split("~")[1] not in listed  # never a secret
+    finally:
+        st.kill(signal.SIGTERM)
+
+
+def test_an_old_single_token_station_file_keeps_its_token_as_admin(tmp_path: Path) -> None:
+    st = Station(tmp_path, PAPER)
+    shutil.copy(FORMAT_2, st.db)
+    shutil.copy(FORMAT_2.with_name(FORMAT_2.name + ".token"), st.token_file)
+    st.start()
+    try:
+        r = st.http.post("/api/packs", json={"serial": "SN-2"})  # the admin's, after pack 1
+        assert r.status_code == 200, r.text
+        listed = hrcd("credentials", "list", "--db", str(st.db)).stdout
+        assert "token-file" in listed and "admin" in listed
+    finally:
+        st.kill(signal.SIGTERM)
+    out = tmp_path / "records.json"
+    assert hrcd("station", "--replay", str(st.db), "--json", str(out)).returncode == 0
+    first = json.loads(out.read_text())[0]
+    assert first["finished"] and {e["sender"] for e in first["events"]} == {None}
+
+
+def _network_address() -> str | None:
+    """An address of this machine that is not loopback (None: it has none)."""
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("192.0.2.1", 9))  # no packet is sent: this picks the outgoing address
+            address = str(s.getsockname()[0])
+    except OSError:
+        return None
+    return None if address.startswith("127.") else address
+
+
+@pytest.mark.slow
+def test_failed_attempts_from_the_network_are_slowed(tmp_path: Path) -> None:
+    address = _network_address()
+    if address is None:
+        pytest.fail("this machine has no address besides loopback to test the backoff on")
+    st = Station(tmp_path, PAPER, extra=["--host", address, "--insecure-http"])
+    st.url = st.url.replace("127.0.0.1", address)
+    st.start()
+    try:
+        good = st.http.get("/api/state")  # verified once: never slowed afterwards
+        assert good.status_code == 200
+        fresh = _add(st, "late-client", "--viewer")
+        codes = []
+        for _ in range(7):
+            r = httpx.get(st.url + "/api/state", headers={"Authorization": "Bearer who~guess"})
+            codes.append(r.status_code)
+        assert codes[:5] == [401] * 5 and 429 in codes[5:], codes
+        with _as(st, fresh) as c:  # a token not verified yet waits out the lockout
+            assert c.get("/api/state").status_code == 429
+            assert st.http.get("/api/state").status_code == 200  # a verified one does not
+            time.sleep(4.5)
+            assert c.get("/api/state").status_code == 200
+    finally:
+        st.kill(signal.SIGTERM)
+
+
+@pytest.mark.slow
+def test_opc_ua_sessions_open_for_admin_credentials_only(tmp_path: Path) -> None:
+    """The OPC UA methods are not checked per role, so a session needs an admin
+    credential's secret (the token file's, or one made with --admin)."""
+    from hrcd.station.opcua_client import open_client
+
+    st = Station(tmp_path, PAPER, opcua=True)
+    st.start()
+    try:
+        boss = _add(st, "line-supervisor", "--admin")
+        screen = _add(st, "screen", "--viewer")
+        assert st.opcua_url is not None
+        client = open_client(st.opcua_url, boss)
+        client.disconnect()
+        with pytest.raises(Exception, match="(?i)denied|identity|user|rejected|Bad"):
+            open_client(st.opcua_url, screen)
+    finally:
+        st.kill(signal.SIGTERM)
