@@ -158,7 +158,7 @@ def test_opc_ua_sessions_open_for_admin_credentials_only(tmp_path: Path) -> None
         assert st.opcua_url is not None
         client = open_client(st.opcua_url, boss)
         client.disconnect()
-        with pytest.raises(Exception, match="(?i)denied|identity|user|rejected|Bad"):
+        with pytest.raises(Exception, match=r"(?i)denied|identity|user|rejected|Bad"):
             open_client(st.opcua_url, screen)
     finally:
         st.kill(signal.SIGTERM)

@@ -1,0 +1,146 @@
+"""Nothing lost under kill -9: the station is killed at random points while a driver works
+its packs over HTTP, restarted on the same file, and the driver goes on. Every event that
+got a success answer is in the ledger, at most one more per kill (posted, committed, its
+answer lost with the process), and after every restart the state is a replay of the
+ledger. ``HRCD_KILLS`` sets the number of kills (the suite: 12)."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from helpers.stations import Station
+from hrcd.product import load_product
+from hrcd.station.ledger import Ledger
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "ms372p5s_module.yaml"
+KILLS = int(os.environ.get("HRCD_KILLS", "12"))
+
+
+class _Driver:
+    """Works the station's plan with no failures: each idle agent starts what /api/next
+    says, the running task that ends first is reported done at its end; every answered
+    event is recorded. A lost station is waited for."""
+
+    def __init__(self, st: Station) -> None:
+        # its own client: the station's is closed and made again at each restart
+        self.http = httpx.Client(base_url=st.url, headers={"Authorization": f"Bearer {st.token}"})
+        self.answered: list[tuple[int, str, str, str, int]] = []  # pack, agent, task, event, time
+        self.stop = threading.Event()
+        self.turn = threading.Lock()  # held for each step: the test holds it to compare
+        self.error: BaseException | None = None
+        self.packs_done = 0
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                try:
+                    with self.turn:
+                        self._step()
+                except (httpx.HTTPError, OSError):
+                    time.sleep(0.05)  # the station is down: wait for its restart
+        except BaseException as exc:  # surfaced by the test
+            self.error = exc
+
+    def _post(self, pack: int, body: dict[str, Any]) -> None:
+        r = self.http.post("/api/events", json=body, timeout=10)
+        if r.status_code == 200:
+            self.answered.append((pack, body["agent"], body["task"], body["event"], body["time"]))
+        elif r.status_code != 409:  # 409: the event was committed before a kill; go on
+            raise AssertionError(r.text)
+
+    def _step(self) -> None:
+        state = self.http.get("/api/state", timeout=10).json()
+        pack, clock = int(state["pack"]), int(state["time"])
+        if state["finished"]:
+            self.packs_done += 1
+            self.http.post("/api/packs", json={}, timeout=10)
+            return
+        busy = {a.get("agent") or a["role"] for a in state["active"]}
+        for who in ("human", "robot"):
+            if who in busy:
+                continue
+            nxt = self.http.get("/api/next", params={"agent": who}, timeout=10).json()
+            if nxt["action"] == "start":
+                self._post(
+                    pack, {"agent": who, "task": nxt["task"], "event": "start", "time": clock}
+                )
+                return
+        if state["active"]:
+            first = min(state["active"], key=lambda a: a["left"])
+            who = first.get("agent") or first["role"]
+            body = {
+                "agent": who,
+                "task": first["task"],
+                "event": "done",
+                "time": clock + first["left"],
+            }
+            self._post(pack, body)
+
+
+def _ledger_events(db: Path) -> list[tuple[int, str, str, str, int]]:
+    ledger = Ledger(db, migrate=False)
+    try:
+        return [
+            (pack, rec.event.who, rec.event.task, rec.event.event, rec.event.time)
+            for pack in ledger.packs()
+            for rec in ledger.records(pack)
+        ]
+    finally:
+        ledger.close()
+
+
+def _replayed_state(db: Path) -> dict[str, Any]:
+    ledger = Ledger(db, migrate=False)
+    try:
+        product = ledger.product()
+        assert product is not None
+        machine, _, _ = ledger.restore(product, ledger.current_pack())
+        return machine.state().to_json()
+    finally:
+        ledger.close()
+
+
+@pytest.mark.slow
+def test_kill_9_at_random_points_loses_no_answered_event(tmp_path: Path) -> None:
+    rng = random.Random(0)
+    st = Station(tmp_path, PAPER)
+    st.start()
+    driver = _Driver(st)
+    worker = threading.Thread(target=driver.run, daemon=True)
+    worker.start()
+    product = load_product(PAPER)
+    try:
+        for _ in range(KILLS):
+            time.sleep(rng.uniform(0.0, 0.4))  # a random point: between or inside requests
+            st.kill(signal.SIGKILL)
+            st.start()
+            with driver.turn:  # no event between reading the state and the ledger
+                state = st.state()
+                replayed = _replayed_state(st.db)
+            assert {k: state[k] for k in replayed} == replayed  # the state is the ledger's
+            assert driver.error is None, driver.error
+    finally:
+        driver.stop.set()
+        worker.join(timeout=30)
+        st.kill(signal.SIGTERM)
+    stored = _ledger_events(st.db)
+    answered = driver.answered
+    assert answered, "the driver posted nothing"
+    missing = [e for e in answered if e not in stored]
+    assert not missing, missing[:3]  # every answered event is on disk
+    assert len(stored) - len(set(answered)) <= KILLS  # at most one unanswered per kill
+    assert driver.packs_done >= 1 or len(stored) >= len(product.tasks)
+    print(  # the figures of the run (pytest -s shows them)
+        f"{KILLS} kills: {len(answered)} events answered, {len(stored)} in the ledger, "
+        f"{driver.packs_done} pack(s) finished"
+    )
