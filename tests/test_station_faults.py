@@ -144,3 +144,65 @@ def test_kill_9_at_random_points_loses_no_answered_event(tmp_path: Path) -> None
         f"{KILLS} kills: {len(answered)} events answered, {len(stored)} in the ledger, "
         f"{driver.packs_done} pack(s) finished"
     )
+
+
+def test_a_full_station_file_refuses_with_503_and_changes_nothing(tmp_path: Path) -> None:
+    """SQLite's own limit on the file's pages stands in for a full disk: the write fails
+    inside the station's transaction, the answer is 503 with one line, the state and the
+    file stay as they were, and the same event is taken once the file has room."""
+    import uvicorn
+
+    from helpers.stations import free_port
+    from hrcd.station.api import create_app
+    from hrcd.station.service import Service
+
+    service = Service(load_product(PAPER), tmp_path / "s.db")
+    port = free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(service, "t0k"), host="127.0.0.1", port=port, log_level="error")
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    http = httpx.Client(
+        base_url=f"http://127.0.0.1:{port}", headers={"Authorization": "Bearer t0k"}, timeout=30
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not server.started and time.monotonic() < deadline:
+            time.sleep(0.05)
+        db = service.ledger.db
+        db.execute(f"PRAGMA max_page_count = {db.execute('PRAGMA page_count').fetchone()[0]}")
+        refused = None
+        for _ in range(40):  # the file fills within a few events
+            state = http.get("/api/state").json()
+            if state["finished"]:
+                break
+            busy = {a["role"] for a in state["active"]}
+            body: dict[str, Any] | None = None
+            for who in ("human", "robot"):
+                nxt = http.get("/api/next", params={"agent": who}).json()
+                if who not in busy and nxt["action"] == "start":
+                    body = {"agent": who, "task": nxt["task"], "event": "start"}
+                    body["time"] = state["time"]
+                    break
+            if body is None:
+                first = min(state["active"], key=lambda a: a["left"])
+                body = {"agent": first["role"], "task": first["task"], "event": "done"}
+                body["time"] = state["time"] + first["left"]
+            stored = len(_ledger_events(tmp_path / "s.db"))
+            r = http.post("/api/events", json=body)
+            if r.status_code == 503:
+                refused = body
+                assert "cannot be written" in r.json()["detail"] and "\n" not in r.text
+                assert http.get("/api/state").json() == state  # nothing changed
+                assert len(_ledger_events(tmp_path / "s.db")) == stored
+                break
+            assert r.status_code == 200, r.text
+        assert refused is not None, "the file never filled"
+        db.execute("PRAGMA max_page_count = 1073741823")  # room again
+        assert http.post("/api/events", json=refused).status_code == 200
+    finally:
+        http.close()
+        server.should_exit = True
+        thread.join(timeout=30)
+        service.close()

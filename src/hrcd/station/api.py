@@ -35,6 +35,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from hrcd.basics.version import __version__
 from hrcd.station.credentials import LEGACY, Backoff, Credential, Credentials, Forbidden
+from hrcd.station.errors import Unavailable
 from hrcd.station.machine import Conflict
 from hrcd.station.page import operator_page
 from hrcd.station.service import Service
@@ -316,6 +317,8 @@ def create_app(service: Service, token: str, credentials: Credentials | None = N
             raise HTTPException(409, str(exc)) from None
         except Forbidden as exc:
             raise HTTPException(403, str(exc)) from None
+        except Unavailable as exc:
+            raise HTTPException(503, str(exc)) from None
 
     @api.post("/packs", response_model=StateOut, responses=conflict | forbidden, **shape)
     def next_pack(sender: Sender, body: PackBody | None = None) -> dict[str, Any]:
@@ -328,6 +331,8 @@ def create_app(service: Service, token: str, credentials: Credentials | None = N
             raise HTTPException(409, str(exc)) from None
         except Forbidden as exc:
             raise HTTPException(403, str(exc)) from None
+        except Unavailable as exc:
+            raise HTTPException(503, str(exc)) from None
 
     app.include_router(api)
     app.add_middleware(_BodyLimit)

@@ -30,7 +30,7 @@ import yaml
 from hrcd.planning.plan import Plan, ScheduledTask, ToolChange
 from hrcd.product import ROLES, Product, ProductError, parse_product
 from hrcd.station.credentials import Credentials
-from hrcd.station.errors import StationError
+from hrcd.station.errors import StationError, Unavailable
 from hrcd.station.machine import Conflict, Event, Machine
 
 __all__ = ["LEDGER_VERSION", "Ledger", "LedgerError", "Record"]
@@ -298,7 +298,7 @@ class Ledger:
             raise LedgerError(f"{self.path}: a stored plan is damaged ({exc})") from None
 
     def _transaction(self) -> Any:
-        return _Transaction(self.db)
+        return _Transaction(self.db, self.path)
 
     def _rows(self, sql: str, args: tuple[Any, ...] = ()) -> list[Any]:
         """A query's rows; a damaged file is a :class:`LedgerError` naming it."""
@@ -330,11 +330,35 @@ def _event(e: Any) -> Event:
 
 
 class _Transaction:
-    def __init__(self, db: sqlite3.Connection) -> None:
-        self.db = db
+    """One write; a file that cannot take it (full, read-only, locked too long) rolls it
+    back and says so as :class:`Unavailable`."""
+
+    def __init__(self, db: sqlite3.Connection, path: Path) -> None:
+        self.db, self.path = db, path
 
     def __enter__(self) -> None:
-        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            self.db.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise _unavailable(self.path, exc) from None
 
-    def __exit__(self, kind: object, *_: object) -> None:
-        self.db.execute("ROLLBACK" if kind is not None else "COMMIT")
+    def __exit__(self, kind: object, exc: object, _: object) -> None:
+        if kind is not None:
+            if self.db.in_transaction:
+                self.db.execute("ROLLBACK")
+            if isinstance(exc, sqlite3.OperationalError):
+                raise _unavailable(self.path, exc) from None
+            return
+        try:
+            self.db.execute("COMMIT")
+        except sqlite3.OperationalError as error:
+            if self.db.in_transaction:
+                self.db.execute("ROLLBACK")
+            raise _unavailable(self.path, error) from None
+
+
+def _unavailable(path: Path, exc: sqlite3.OperationalError) -> Unavailable:
+    return Unavailable(
+        f"{path}: the station file cannot be written ({exc}): nothing was recorded; "
+        "send it again once the file can be written"
+    )

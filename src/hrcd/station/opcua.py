@@ -50,7 +50,7 @@ from asyncua.crypto.permission_rules import User, UserRole
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from hrcd.station.credentials import Credentials
-from hrcd.station.errors import StationError
+from hrcd.station.errors import StationError, Unavailable
 from hrcd.station.machine import Conflict
 from hrcd.station.service import Committed, Service
 
@@ -411,6 +411,8 @@ class _Station:
             state = await self.loop.run_in_executor(None, change)
         except Conflict as exc:
             raise _RefusedError(ua.StatusCodes.BadInvalidState, str(exc)) from None
+        except Unavailable as exc:
+            raise _RefusedError(ua.StatusCodes.BadResourceUnavailable, str(exc)) from None
         await self._refresh()
         return int(state["version"])
 
