@@ -66,7 +66,7 @@ def _serve(tmp: Path) -> tuple[subprocess.Popen[bytes], str, str, str]:
     db, tok = tmp / "s.db", tmp / "s.token"
     command = [sys.executable, "-m", "hrcd", "station", str(PAPER), "--db", str(db)]
     command += ["--port", str(port), "--token-file", str(tok)]
-    command += ["--opcua", f"opc.tcp://127.0.0.1:{ua_port}"]
+    command += ["--opcua", f"opc.tcp://127.0.0.1:{ua_port}", "--opcua-trust", "first-use"]
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     for _ in range(300):

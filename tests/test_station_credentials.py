@@ -162,3 +162,33 @@ def test_opc_ua_sessions_open_for_admin_credentials_only(tmp_path: Path) -> None
             open_client(st.opcua_url, screen)
     finally:
         st.kill(signal.SIGTERM)
+
+
+@pytest.mark.slow
+def test_opc_ua_clients_need_a_trusted_certificate(tmp_path: Path) -> None:
+    """A station on its trust list refuses an unknown client certificate, takes one put
+    there with hrcd credentials trust, and refuses it again once untrusted."""
+    from hrcd.station.link import SimError
+    from hrcd.station.opcua_client import open_client
+
+    st = Station(tmp_path, PAPER, opcua=True)
+    st.trust = "list"
+    st.start()
+    try:
+        assert st.opcua_url is not None
+        mine = tmp_path / "ctl.der"
+        with pytest.raises(SimError, match="refused"):
+            open_client(st.opcua_url, st.token, certificate=mine)  # made, not trusted yet
+        assert mine.exists() and mine.with_suffix(".pem").exists()
+        r = hrcd("credentials", "trust", str(mine), "--db", str(st.db))
+        assert r.returncode == 0, r.stderr
+        fingerprint = r.stdout.split("SHA-256 ")[1].split(")")[0]
+        open_client(st.opcua_url, st.token, certificate=mine).disconnect()
+        assert fingerprint[:16] in hrcd("credentials", "list", "--db", str(st.db)).stdout
+        assert hrcd("credentials", "untrust", fingerprint, "--db", str(st.db)).returncode == 0
+        with pytest.raises(SimError, match="refused"):
+            open_client(st.opcua_url, st.token, certificate=mine)
+        with pytest.raises(SimError, match="refused"):  # a certificate made per connection
+            open_client(st.opcua_url, st.token)
+    finally:
+        st.kill(signal.SIGTERM)

@@ -31,6 +31,7 @@ class Station:
         self, tmp: Path, product: Path = PAPER, opcua: bool = False, extra: Sequence[str] = ()
     ) -> None:
         self.tmp, self.product, self.extra = tmp, product, tuple(extra)
+        self.trust = "first-use"  # the tests' clients make a certificate per connection
         self.db, self.token_file = tmp / "s.db", tmp / "token"
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -52,7 +53,11 @@ class Station:
                 str(self.port),
                 "--token-file",
                 str(self.token_file),
-                *(["--opcua", self.opcua_url] if self.opcua_url else []),
+                *(
+                    ["--opcua", self.opcua_url, "--opcua-trust", self.trust]
+                    if self.opcua_url
+                    else []
+                ),
                 *self.extra,
             ],
             stdout=subprocess.PIPE,

@@ -81,6 +81,13 @@ def station(
         bool,
         typer.Option("--insecure-http", help="allow plain HTTP on a host that is not loopback"),
     ] = False,
+    opcua_trust: Annotated[
+        str,
+        typer.Option(
+            help="OPC UA client certificates: 'list' (only those hrcd credentials trust put "
+            "there) or 'first-use' (an unknown one is put on the list)"
+        ),
+    ] = "list",
 ) -> None:
     """Serve a live disassembly: operator page, robot/PLC API, replanning, SQLite ledger.
 
@@ -118,6 +125,9 @@ def station(
     from hrcd.station.api import create_app
     from hrcd.station.service import Service
     from hrcd.station.tls import is_loopback, load_or_create_certificate
+
+    if opcua_trust not in ("list", "first-use"):
+        raise UserError(f"--opcua-trust: 'list' or 'first-use', not '{opcua_trust}'")
     from hrcd.station.token import load_or_create_token
 
     if (tls_cert is None) != (tls_key is None):
@@ -195,7 +205,8 @@ def station(
                 server = uvicorn.Server(
                     uvicorn.Config(web, host=host, port=port, log_level="warning", **tls_args)
                 )
-                async with serve_opcua(service, token, endpoint, db_path, credentials):
+                first_use = opcua_trust == "first-use"
+                async with serve_opcua(service, token, endpoint, db_path, credentials, first_use):
                     await server.serve()
 
             asyncio.run(both())
@@ -315,6 +326,55 @@ def credentials_list(db: StationFile) -> None:
         gone = "—" if revoked is None else time.strftime("%Y-%m-%d %H:%M", time.localtime(revoked))
         table.add_row(name, role, agent or "—", when, gone)
     console.print(table)
+    trusted = Table(title="Trusted OPC UA client certificates")
+    trusted.add_column("SHA-256", overflow="fold")
+    for col in ("subject", "added", "how"):
+        trusted.add_column(col)
+    for fingerprint, subject, added, how in _credentials(db).trusted():
+        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(added))
+        trusted.add_row(fingerprint, subject, when, how)
+    console.print(trusted)
+
+
+@credentials_app.command("trust")
+def credentials_trust(
+    certificate: Annotated[Path, typer.Argument(help="a client's certificate (DER or PEM)")],
+    db: StationFile,
+) -> None:
+    """Put an OPC UA client's certificate on the station's trust list."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives.serialization import Encoding
+
+    try:
+        data = certificate.read_bytes()
+    except OSError as exc:
+        raise UserError(f"{certificate}: cannot read it ({exc.strerror})") from None
+    try:
+        cert = (
+            x509.load_pem_x509_certificate(data)
+            if data.lstrip().startswith(b"-----BEGIN")
+            else x509.load_der_x509_certificate(data)
+        )
+    except ValueError:
+        raise UserError(f"{certificate}: not a certificate (DER or PEM)") from None
+    subject = cert.subject.rfc4514_string()
+    fingerprint = _credentials(db).trust(cert.public_bytes(Encoding.DER), subject)
+    typer.echo(f"trusted {subject} (SHA-256 {fingerprint})")
+
+
+@credentials_app.command("untrust")
+def credentials_untrust(
+    fingerprint: Annotated[str, typer.Argument(help="its SHA-256 (hrcd credentials list)")],
+    db: StationFile,
+) -> None:
+    """Take a client certificate off the trust list: its next session is refused."""
+    from hrcd.station.credentials import CredentialError
+
+    try:
+        _credentials(db).untrust(fingerprint)
+    except CredentialError as exc:
+        raise UserError(str(exc)) from None
+    console.print(f"untrusted {fingerprint}")
 
 
 @credentials_app.command("revoke")
@@ -340,6 +400,13 @@ def robot_sim(
         typer.Option(
             help="https://: trust this certificate (the station's own, pinned) or CA bundle "
             "(default: the system's CAs)"
+        ),
+    ] = None,
+    opcua_cert: Annotated[
+        Path | None,
+        typer.Option(
+            help="opc.tcp://: this client's certificate (DER, its key beside it as .pem), "
+            "made there if missing, for the station's trust list"
         ),
     ] = None,
     seconds_per_step: Annotated[
@@ -390,6 +457,7 @@ def robot_sim(
             packs=packs,
             agents=tuple(agent or ()),
             cafile=cafile,
+            opcua_cert=opcua_cert,
         )
     except SimError as exc:
         raise UserError(str(exc)) from None

@@ -55,6 +55,10 @@ _SCHEMA = """
 CREATE TABLE IF NOT EXISTS credentials (
     name TEXT PRIMARY KEY, role TEXT NOT NULL, agent TEXT, salt BLOB NOT NULL,
     hash BLOB NOT NULL, created REAL NOT NULL, revoked REAL
+);
+CREATE TABLE IF NOT EXISTS trusted (
+    fingerprint TEXT PRIMARY KEY, subject TEXT NOT NULL, der BLOB NOT NULL, added REAL NOT NULL,
+    how TEXT NOT NULL
 )
 """
 
@@ -104,7 +108,8 @@ class Credentials:
             self.db = sqlite3.connect(
                 path, check_same_thread=False, isolation_level=None, timeout=10
             )
-            self.db.execute(_SCHEMA)
+            for statement in _SCHEMA.split(";"):
+                self.db.execute(statement)
         except sqlite3.DatabaseError as exc:
             raise CredentialError(f"{path}: not a station file ({exc})") from None
         self._lock = threading.RLock()
@@ -115,7 +120,43 @@ class Credentials:
 
     @staticmethod
     def create_table(db: sqlite3.Connection) -> None:
-        db.execute(_SCHEMA)
+        for statement in _SCHEMA.split(";"):
+            db.execute(statement)
+
+    # ------------------------------------------------ OPC UA client certificates
+    def trust(self, der: bytes, subject: str, how: str = "added") -> str:
+        """Put a client certificate (DER) on the OPC UA trust list; its SHA-256 fingerprint."""
+        fingerprint = hashlib.sha256(der).hexdigest()
+        with self._lock:
+            self.db.execute(
+                "INSERT OR REPLACE INTO trusted (fingerprint, subject, der, added, how) "
+                "VALUES (?, ?, ?, ?, ?)",
+                (fingerprint, subject, der, time.time(), how),
+            )
+        return fingerprint
+
+    def untrust(self, fingerprint: str) -> None:
+        with self._lock:
+            gone = self.db.execute(
+                "DELETE FROM trusted WHERE fingerprint = ?", (fingerprint.lower(),)
+            ).rowcount
+        if not gone:
+            raise CredentialError(f"no trusted certificate {fingerprint[:64]}")
+
+    def is_trusted(self, der: bytes) -> bool:
+        with self._lock:
+            row = self.db.execute(
+                "SELECT 1 FROM trusted WHERE fingerprint = ?", (hashlib.sha256(der).hexdigest(),)
+            ).fetchone()
+        return row is not None
+
+    def trusted(self) -> list[tuple[str, str, float, str]]:
+        """(fingerprint, subject, added, how) of every trusted client certificate."""
+        with self._lock:
+            rows = self.db.execute(
+                "SELECT fingerprint, subject, added, how FROM trusted ORDER BY added"
+            ).fetchall()
+        return [(str(r[0]), str(r[1]), float(r[2]), str(r[3])) for r in rows]
 
     def add(self, name: str, role: Role, agent: str | None = None) -> str:
         """A new credential; returns its secret (shown once: only its hash is kept)."""

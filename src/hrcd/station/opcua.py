@@ -242,6 +242,23 @@ class _Users:
         return User(role=UserRole.User, name=username)
 
 
+def _trust_list(credentials: Credentials, first_use: bool) -> Any:
+    """The session's check of a client certificate against the station's trust list."""
+    from asyncua.common.utils import ServiceError
+    from cryptography.hazmat.primitives.serialization import Encoding
+
+    async def check(certificate: Any, _: Any) -> None:
+        der = certificate.public_bytes(Encoding.DER)
+        if credentials.is_trusted(der):
+            return
+        if first_use:
+            credentials.trust(der, certificate.subject.rfc4514_string(), "first use")
+            return
+        raise ServiceError(ua.StatusCodes.BadCertificateUntrusted)
+
+    return check
+
+
 class _Space:
     """The station's nodes and the values last written to them (a write only on change,
     so a subscription hears of each change once)."""
@@ -434,9 +451,12 @@ async def serve_opcua(
     endpoint: OpcuaEndpoint,
     db: Path,
     credentials: Credentials | None = None,
+    first_use: bool = False,
 ) -> AsyncIterator[None]:
     """Serve ``service`` over OPC UA at ``endpoint`` while the block runs (in the running
-    loop; the certificate made beside ``db`` on the first start)."""
+    loop; the certificate made beside ``db`` on the first start). With ``credentials``, a
+    client's certificate must be on their trust list (``first_use``: an unknown one is put
+    on it, and the session goes on)."""
     logging.getLogger("asyncua").setLevel(logging.ERROR)
     cert, key = certificate_files(db)
     await setup_self_signed_certificate(
@@ -455,6 +475,8 @@ async def serve_opcua(
     await server.set_application_uri(APPLICATION_URI)
     server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
     server.set_identity_tokens([ua.UserNameIdentityToken])
+    if credentials is not None:
+        server.set_certificate_validator(_trust_list(credentials, first_use))
     await server.load_certificate(str(cert))
     await server.load_private_key(str(key))
     ns = await server.register_namespace(NAMESPACE)

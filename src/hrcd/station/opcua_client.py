@@ -31,9 +31,17 @@ __all__ = ["OpcuaLink", "open_client"]
 CLIENT_URI = "urn:hrcd:client"
 
 
-def open_client(url: str, token: str, user: str = "hrcd", timeout: float = 10) -> Client:
+def open_client(
+    url: str,
+    token: str,
+    user: str = "hrcd",
+    timeout: float = 10,
+    certificate: Path | None = None,
+) -> Client:
     """A connected sync client of the station at ``url`` (:class:`SimError` if it cannot
-    connect or is refused)."""
+    connect or is refused). ``certificate``: the client's own certificate (DER; its key
+    beside it, ``.pem``), made there if it does not exist and kept, so that the station
+    can trust it; without one, a certificate made for the connection."""
     endpoint = parse_endpoint(url)
     logging.getLogger("asyncua").setLevel(logging.ERROR)  # its notes on our own certificates
     client = Client(url, timeout=timeout)
@@ -43,6 +51,8 @@ def open_client(url: str, token: str, user: str = "hrcd", timeout: float = 10) -
     try:
         with tempfile.TemporaryDirectory(prefix="hrcd-opcua-") as tmp:
             cert, key = Path(tmp) / "client.der", Path(tmp) / "client.pem"
+            if certificate is not None:
+                cert, key = certificate, certificate.with_suffix(".pem")
             asyncio.run(
                 setup_self_signed_certificate(
                     key,
@@ -73,9 +83,9 @@ class OpcuaLink:
     """The simulator's link to a station over OPC UA (the HTTP link's answers, read from
     the station's variables and methods)."""
 
-    def __init__(self, url: str, token: str) -> None:
+    def __init__(self, url: str, token: str, certificate: Path | None = None) -> None:
         self.url = url
-        self.client = open_client(url, token, user="robot-sim")
+        self.client = open_client(url, token, user="robot-sim", certificate=certificate)
         self.ns = self.client.get_namespace_index(NAMESPACE)
 
     def node(self, path: str) -> Any:

@@ -125,7 +125,11 @@ def _post_at(link: Link, body: dict[str, Any], clock: int) -> tuple[dict[str, An
 
 
 def connect(
-    url: str, token: str, latencies: list[float] | None = None, cafile: Path | None = None
+    url: str,
+    token: str,
+    latencies: list[float] | None = None,
+    cafile: Path | None = None,
+    opcua_cert: Path | None = None,
 ) -> Link:
     """The link for ``url``: ``http://`` or ``https://`` the HTTP API (``cafile``: the
     certificate or CA to trust), ``opc.tcp://`` the OPC UA server."""
@@ -134,7 +138,7 @@ def connect(
             from hrcd.station.opcua_client import OpcuaLink
         except ImportError:
             raise SimError("OPC UA needs the opcua extra: pip install -e '.[opcua]'") from None
-        return OpcuaLink(url, token)
+        return OpcuaLink(url, token, opcua_cert)
     if not url.startswith(("http://", "https://")):
         raise SimError(f"{url}: not a station (http://HOST:PORT or opc.tcp://HOST:PORT)")
     return _Http(url, token, latencies, cafile)
@@ -154,11 +158,12 @@ def run_sim(
     agents: tuple[str, ...] = (),
     truth: Product | None = None,
     cafile: Path | None = None,
+    opcua_cert: Path | None = None,
 ) -> SimResult:
     """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
     (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
     in seconds (for the benchmark). The result is the last pack's, with all the events."""
-    client = connect(url, token, latencies, cafile)
+    client = connect(url, token, latencies, cafile, opcua_cert)
     try:
         station = parse_product(client.product())
         if truth is not None and (
