@@ -206,3 +206,34 @@ def test_a_full_station_file_refuses_with_503_and_changes_nothing(tmp_path: Path
         server.should_exit = True
         thread.join(timeout=30)
         service.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("interface", ["http", "opcua"])
+def test_robot_sim_reconnects_after_kill_9_and_finishes_the_pack(
+    tmp_path: Path, interface: str
+) -> None:
+    """The station is killed three times while robot-sim works a pack (over HTTP, or as
+    a controller over OPC UA); robot-sim reconnects to each restart and finishes the
+    pack, its J that of the station's ledger."""
+    from helpers.stations import robot_sim
+
+    st = Station(tmp_path, PAPER, opcua=interface == "opcua")
+    st.start()
+    url = st.opcua_url if interface == "opcua" else st.url
+    assert url is not None
+    sim = robot_sim(st, "--human-sim", "--seconds-per-step", "0.1", "--reconnect", "60", url=url)
+    try:
+        for _ in range(3):
+            time.sleep(0.8)
+            st.kill(signal.SIGKILL)
+            st.start()
+        assert sim.wait(timeout=300) == 0, sim.communicate()
+        assert st.state()["finished"]
+        replayed = _replayed_state(st.db)
+        state = st.state()
+        assert {k: state[k] for k in replayed} == replayed
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+        st.kill(signal.SIGTERM)

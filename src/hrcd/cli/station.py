@@ -409,6 +409,15 @@ def robot_sim(
             "made there if missing, for the station's trust list"
         ),
     ] = None,
+    reconnect: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            max=86_400.0,
+            help="seconds to keep reconnecting to a lost station (a restart), the pack "
+            "going on from its state (0: a lost station ends it)",
+        ),
+    ] = 0.0,
     seconds_per_step: Annotated[
         float, typer.Option(min=0.0, max=3600.0, help="real seconds per step (0: flat out)")
     ] = 0.0,
@@ -458,6 +467,7 @@ def robot_sim(
             agents=tuple(agent or ()),
             cafile=cafile,
             opcua_cert=opcua_cert,
+            reconnect=reconnect,
         )
     except SimError as exc:
         raise UserError(str(exc)) from None

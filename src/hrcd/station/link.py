@@ -7,11 +7,15 @@ from __future__ import annotations
 import re
 from typing import Any, Protocol
 
-__all__ = ["BEHIND", "BehindError", "Link", "RefusedError", "SimError", "refused"]
+__all__ = ["BEHIND", "BehindError", "Link", "LostError", "RefusedError", "SimError", "refused"]
 
 
 class SimError(RuntimeError):
     """The station refused something the simulator did, or cannot be reached (one line)."""
+
+
+class LostError(SimError):
+    """The station cannot be reached, or its session is gone (a restart): reconnect."""
 
 
 class RefusedError(SimError):

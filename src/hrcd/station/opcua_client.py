@@ -23,12 +23,19 @@ from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 from asyncua.sync import Client
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
-from hrcd.station.link import SimError, refused
+from hrcd.station.link import LostError, SimError, refused
 from hrcd.station.opcua import NAMESPACE, node_id, parse_endpoint
 
 __all__ = ["OpcuaLink", "open_client"]
 
 CLIENT_URI = "urn:hrcd:client"
+REFUSALS = {
+    ua.StatusCodes.BadInvalidState,
+    ua.StatusCodes.BadInvalidArgument,
+    ua.StatusCodes.BadTypeMismatch,
+    ua.StatusCodes.BadArgumentsMissing,
+}
+"""The status codes of an event the station refused (the rest: the session is lost)."""
 
 
 def open_client(
@@ -116,6 +123,8 @@ class OpcuaLink:
                 node_id(f"Station/Agents/{agent}/{method}", self.ns), *args, at
             )
         except ua.UaStatusCodeError as exc:
+            if exc.code not in REFUSALS:  # the session or the server is gone
+                raise LostError(f"{method}({task}): {type(exc).__name__}") from None
             why = self.node(f"Agents/{agent}/LastError").read_value()
             raise refused(f"{method}({task}): {type(exc).__name__}: {why}") from None
         return self.state()

@@ -18,6 +18,7 @@ the station's clock past another's, the other's next event is sent at the statio
 
 from __future__ import annotations
 
+import contextlib
 import ssl
 import time
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ import httpx
 import numpy as np
 
 from hrcd.product import Product, parse_product, scale_failures
-from hrcd.station.link import BehindError, Link, RefusedError, SimError, refused
+from hrcd.station.link import BehindError, Link, LostError, RefusedError, SimError, refused
 
 __all__ = [
     "BehindError",
@@ -109,6 +110,8 @@ class _Http:
             except ValueError:
                 detail = r.text
             message = f"{r.request.method} {r.request.url.path}: {r.status_code} {detail}"
+            if r.status_code == 503:
+                raise LostError(message)
             raise refused(message) if r.status_code == 409 else SimError(message)
         return r.json()
 
@@ -159,13 +162,29 @@ def run_sim(
     truth: Product | None = None,
     cafile: Path | None = None,
     opcua_cert: Path | None = None,
+    reconnect: float = 0.0,
 ) -> SimResult:
     """Work the station at ``url`` to the end of its pack, and of ``packs`` - 1 more after it
     (each started with ``POST /api/packs``); ``latencies`` receives each event's round trip
-    in seconds (for the benchmark). The result is the last pack's, with all the events."""
-    client = connect(url, token, latencies, cafile, opcua_cert)
+    in seconds (for the benchmark). The result is the last pack's, with all the events.
+    ``reconnect``: a lost station (a restart, a lost session, a 503) is connected to again
+    for up to that many seconds, and the pack goes on from its state (the jobs under way
+    resumed); 0: a lost station ends the simulation."""
     try:
-        station = parse_product(client.product())
+        client = connect(url, token, latencies, cafile, opcua_cert)
+    except SimError:
+        if reconnect <= 0:
+            raise
+        client = _reconnect(None, url, token, latencies, cafile, opcua_cert, reconnect)
+    try:
+        try:
+            about = client.product()
+        except Exception as exc:  # not up yet (a restart): wait for it as for a lost one
+            if reconnect <= 0 or not _lost(exc):
+                raise
+            client = _reconnect(client, url, token, latencies, cafile, opcua_cert, reconnect)
+            about = client.product()
+        station = parse_product(about)
         if truth is not None and (
             [t.id for t in truth.tasks] != [t.id for t in station.tasks]
             or [a.id for a in truth.team] != [a.id for a in station.team]
@@ -181,12 +200,20 @@ def run_sim(
         else:
             mine = tuple(a.id for a in product.team if a.kind == "robot" or human)
         events = failures = 0
-        for i in range(packs):
-            if i:
-                client.new_pack()
-            planned = None if truth is None else station
-            r = _loop(client, product, planned, mine, seconds_per_step, seed + i, max_steps)
+        i = 0
+        while i < packs:
+            try:
+                if i and client.state()["finished"]:
+                    client.new_pack()
+                planned = None if truth is None else station
+                r = _loop(client, product, planned, mine, seconds_per_step, seed + i, max_steps)
+            except Exception as exc:
+                if reconnect <= 0 or not _lost(exc):
+                    raise
+                client = _reconnect(client, url, token, latencies, cafile, opcua_cert, reconnect)
+                continue  # the same pack, from the station's state
             events, failures = events + r.events, failures + r.failures
+            i += 1
         return SimResult(events, failures, r.objective, r.time)
     except (httpx.HTTPError, OSError, TimeoutError) as exc:  # a lost station, either link
         hint = ""
@@ -195,6 +222,41 @@ def run_sim(
         raise SimError(f"{url}: {exc or type(exc).__name__}{hint}") from None
     finally:
         client.close()
+
+
+def _lost(exc: BaseException) -> bool:
+    """Whether ``exc`` says the station is gone or cannot write, not that it refused."""
+    if isinstance(exc, RefusedError):
+        return False
+    if isinstance(exc, (LostError, httpx.HTTPError, OSError, TimeoutError, ConnectionError)):
+        return True
+    return type(exc).__module__.startswith("asyncua")  # the OPC UA session's own errors
+
+
+def _reconnect(
+    old: Link | None,
+    url: str,
+    token: str,
+    latencies: list[float] | None,
+    cafile: Path | None,
+    opcua_cert: Path | None,
+    seconds: float,
+) -> Link:
+    if old is not None:
+        with contextlib.suppress(Exception):  # the old link's server is gone: nothing to close
+            old.close()
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            client = connect(url, token, latencies, cafile, opcua_cert)
+            client.state()
+            return client
+        except Exception as exc:
+            if not _lost(exc) and not isinstance(exc, SimError):
+                raise
+            if time.monotonic() > deadline:
+                raise SimError(f"{url}: lost, and not back within {seconds:g} s") from None
+            time.sleep(0.5)
 
 
 def _loop(
@@ -213,6 +275,10 @@ def _loop(
     state = client.state()
     clock = int(state["time"])
     events = failures = 0
+    for a in state["active"]:  # jobs under way when this simulator (re)connected
+        who = a.get("agent") or a["role"]
+        if who in mine:
+            jobs[who] = _plan_job(product, who, a["task"], clock, int(a["left"]), rng)
     while not state["finished"]:
         busy = {a.get("agent") or a["role"] for a in state["active"]}
         for who in mine:
