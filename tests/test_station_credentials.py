@@ -145,21 +145,40 @@ def test_failed_attempts_from_the_network_are_slowed(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_opc_ua_sessions_open_for_admin_credentials_only(tmp_path: Path) -> None:
-    """The OPC UA methods are not checked per role, so a session needs an admin
-    credential's secret (the token file's, or one made with --admin)."""
-    from hrcd.station.opcua_client import open_client
+def test_opc_ua_calls_are_checked_against_the_session_s_credential(tmp_path: Path) -> None:
+    """A session opens with a credential's name and secret; each method call is checked
+    against its role as over HTTP: BadUserAccessDenied with the reason, nothing changed."""
+    from hrcd.station.link import RefusedError, SimError
+    from hrcd.station.opcua_client import OpcuaLink, open_client
 
-    st = Station(tmp_path, PAPER, opcua=True)
+    st = Station(tmp_path, TEAM, opcua=True)
     st.start()
     try:
-        boss = _add(st, "line-supervisor", "--admin")
-        screen = _add(st, "screen", "--viewer")
         assert st.opcua_url is not None
-        client = open_client(st.opcua_url, boss)
-        client.disconnect()
-        with pytest.raises(Exception, match=r"(?i)denied|identity|user|rejected|Bad"):
-            open_client(st.opcua_url, screen)
+        arm = _add(st, "gripper-ctl", "--agent", "gripper_arm")
+        screen = _add(st, "screen", "--viewer")
+        with pytest.raises(SimError, match="refused"):  # a name that is not its secret's
+            open_client(st.opcua_url, screen, user="gripper-ctl")
+        version = st.state()["version"]
+        task = st.http.get("/api/next", params={"agent": "nutrunner_arm"}).json()["task"]
+        for secret, agent in ((screen, "operator"), (arm, "nutrunner_arm")):
+            link = OpcuaLink(st.opcua_url, secret)
+            try:
+                body = {"agent": agent, "task": task, "event": "start"}
+                with pytest.raises(RefusedError, match="BadUserAccessDenied"):
+                    link.event(body)
+                assert link.state()["version"] == version  # reading is every role's
+            finally:
+                link.close()
+        assert st.state()["version"] == version
+        mine = st.http.get("/api/next", params={"agent": "gripper_arm"}).json()
+        if mine["action"] == "start":  # its own agent's event is taken
+            link = OpcuaLink(st.opcua_url, arm)
+            try:
+                state = link.event({"agent": "gripper_arm", "task": mine["task"], "event": "start"})
+                assert state["version"] == version + 1
+            finally:
+                link.close()
     finally:
         st.kill(signal.SIGTERM)
 

@@ -238,6 +238,14 @@ class Credentials:
         self._verified[key] = (stored, credential)
         return credential
 
+    def by_name(self, name: str) -> Credential | None:
+        """The credential of that name, unless revoked (an OPC UA session's, checked at
+        each call)."""
+        row = self._row(name)
+        if row is None or row[4] is not None:
+            return None
+        return Credential(name, row[0], row[1])  # type: ignore[arg-type]
+
     def known(self, token: str) -> bool:
         """Whether ``token`` was verified before (its credential unchanged)."""
         return self.verify(token, cached_only=True) is not None

@@ -32,6 +32,7 @@ Every variable is read-only to clients. A client's own certificate only secures 
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import json
 import logging
 import re
@@ -49,7 +50,7 @@ from asyncua.crypto.cert_gen import setup_self_signed_certificate
 from asyncua.crypto.permission_rules import User, UserRole
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
-from hrcd.station.credentials import Credentials
+from hrcd.station.credentials import LEGACY, Credential, Credentials, Forbidden
 from hrcd.station.errors import StationError, Unavailable
 from hrcd.station.machine import Conflict
 from hrcd.station.service import Committed, Service
@@ -215,11 +216,37 @@ def snapshot(service: Service, view: Committed | None = None) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- server
+_CALLER: contextvars.ContextVar[str | None] = contextvars.ContextVar("hrcd_caller", default=None)
+"""The credential of the session whose method call is being handled."""
+
+
+def _know_the_caller() -> None:
+    """asyncua hands a method's callback its arguments, not the session that called it;
+    its session's ``call`` runs the callbacks in the same task, so wrapping it to set the
+    session's user name in a context variable lets the station check the caller's role."""
+    from asyncua.server.internal_session import InternalSession
+
+    if getattr(InternalSession.call, "_hrcd", False):
+        return
+    original = InternalSession.call
+
+    async def call(self: Any, params: Any) -> Any:
+        user = getattr(self, "user", None)
+        token = _CALLER.set(getattr(user, "name", None))
+        try:
+            return await original(self, params)
+        finally:
+            _CALLER.reset(token)
+
+    call._hrcd = True  # type: ignore[attr-defined]
+    InternalSession.call = call
+
+
 class _Users:
-    """The user-name token's password must be the station's token, or, with the station
-    file's credentials, the secret of an admin credential (any user name): the OPC UA
-    methods are not checked per role, so only credentials that may do everything open a
-    session."""
+    """The user-name token's password must be the station's token (any user name), or,
+    with the station file's credentials, the secret of the credential the user name names
+    (the token file's: any user name); each method call is then checked against that
+    credential's role."""
 
     def __init__(self, token: str, credentials: Credentials | None = None) -> None:
         self.token, self.credentials = token, credentials
@@ -235,11 +262,12 @@ class _Users:
             return None
         if self.credentials is not None:
             found = self.credentials.verify(password)
-            if found is None or found.role != "admin":
+            if found is None or (found.name != LEGACY and found.name != username):
                 return None
-        elif not secrets.compare_digest(password.encode(), self.token.encode()):
+            return User(role=UserRole.User, name=found.name)
+        if not secrets.compare_digest(password.encode(), self.token.encode()):
             return None
-        return User(role=UserRole.User, name=username)
+        return User(role=UserRole.User, name=LEGACY)
 
 
 def _trust_list(credentials: Credentials, first_use: bool) -> Any:
@@ -300,8 +328,11 @@ class _RefusedError(Exception):
 class _Station:
     """The address space over one service, refreshed after every commit."""
 
-    def __init__(self, server: Server, service: Service, ns: int) -> None:
+    def __init__(
+        self, server: Server, service: Service, ns: int, credentials: Credentials | None = None
+    ) -> None:
         self.server, self.service, self.ns = server, service, ns
+        self.credentials = credentials
         self.space = _Space(server, ns)
         self.loop = asyncio.get_running_loop()
         self.dirty = asyncio.Event()
@@ -406,7 +437,8 @@ class _Station:
                 )
             body: dict[str, Any] = {"agent": agent, "task": task, "event": event}
             body |= {"time": None if at < 0 else at, "screw": None if screw < 0 else screw}
-            return await self._write(lambda: self.service.post(body))
+            sender = self._caller()
+            return await self._write(lambda: self.service.post(body, sender))
 
         return handle
 
@@ -418,7 +450,20 @@ class _Station:
             )
         if len(note) > 1000:
             raise _RefusedError(ua.StatusCodes.BadInvalidArgument, "Note: at most 1000 characters")
-        return await self._write(lambda: self.service.next_pack(serial or None, note or None))
+        sender = self._caller()
+        return await self._write(
+            lambda: self.service.next_pack(serial or None, note or None, sender)
+        )
+
+    def _caller(self) -> Credential | None:
+        """The calling session's credential (None: the station's own token)."""
+        name = _CALLER.get()
+        if self.credentials is None or name is None or name == LEGACY:
+            return None
+        found = self.credentials.by_name(name)
+        if found is None:  # revoked while its session was open
+            raise _RefusedError(ua.StatusCodes.BadUserAccessDenied, f"'{name}' is revoked")
+        return found
 
     async def _write(self, change: Callable[[], dict[str, Any]]) -> int:
         """Run a change in a worker thread (a replan may take seconds: the server keeps
@@ -430,6 +475,8 @@ class _Station:
             raise _RefusedError(ua.StatusCodes.BadInvalidState, str(exc)) from None
         except Unavailable as exc:
             raise _RefusedError(ua.StatusCodes.BadResourceUnavailable, str(exc)) from None
+        except Forbidden as exc:
+            raise _RefusedError(ua.StatusCodes.BadUserAccessDenied, str(exc)) from None
         await self._refresh()
         return int(state["version"])
 
@@ -477,10 +524,11 @@ async def serve_opcua(
     server.set_identity_tokens([ua.UserNameIdentityToken])
     if credentials is not None:
         server.set_certificate_validator(_trust_list(credentials, first_use))
+        _know_the_caller()
     await server.load_certificate(str(cert))
     await server.load_private_key(str(key))
     ns = await server.register_namespace(NAMESPACE)
-    station = _Station(server, service, ns)
+    station = _Station(server, service, ns, credentials)
     await station.build()
     async with server:
         try:

@@ -34,6 +34,7 @@ REFUSALS = {
     ua.StatusCodes.BadInvalidArgument,
     ua.StatusCodes.BadTypeMismatch,
     ua.StatusCodes.BadArgumentsMissing,
+    ua.StatusCodes.BadUserAccessDenied,
 }
 """The status codes of an event the station refused (the rest: the session is lost)."""
 
@@ -41,14 +42,18 @@ REFUSALS = {
 def open_client(
     url: str,
     token: str,
-    user: str = "hrcd",
+    user: str | None = None,
     timeout: float = 10,
     certificate: Path | None = None,
 ) -> Client:
     """A connected sync client of the station at ``url`` (:class:`SimError` if it cannot
     connect or is refused). ``certificate``: the client's own certificate (DER; its key
     beside it, ``.pem``), made there if it does not exist and kept, so that the station
-    can trust it; without one, a certificate made for the connection."""
+    can trust it; without one, a certificate made for the connection. ``user``: the
+    session's user name, by default the credential's name in the token (``NAME~...``), or
+    ``hrcd`` for the station's own token."""
+    if user is None:
+        user = token.split("~", 1)[0] if "~" in token else "hrcd"
     endpoint = parse_endpoint(url)
     logging.getLogger("asyncua").setLevel(logging.ERROR)  # its notes on our own certificates
     client = Client(url, timeout=timeout)
@@ -92,7 +97,7 @@ class OpcuaLink:
 
     def __init__(self, url: str, token: str, certificate: Path | None = None) -> None:
         self.url = url
-        self.client = open_client(url, token, user="robot-sim", certificate=certificate)
+        self.client = open_client(url, token, certificate=certificate)
         self.ns = self.client.get_namespace_index(NAMESPACE)
 
     def node(self, path: str) -> Any:
