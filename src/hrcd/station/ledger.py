@@ -96,6 +96,13 @@ class Ledger:
                             self.db.execute(statement)
                     self._migrate()
                 self.version = LEDGER_VERSION
+        except sqlite3.OperationalError as exc:
+            if "readonly" in str(exc) or "read-only" in str(exc):
+                raise LedgerError(
+                    f"{path}: the station file cannot be written (read-only): make it "
+                    "writable, or give another --db"
+                ) from None
+            raise LedgerError(f"{path}: not a station file ({exc})") from None
         except sqlite3.DatabaseError as exc:
             raise LedgerError(f"{path}: not a station file ({exc})") from None
 
