@@ -211,3 +211,85 @@ def test_opc_ua_clients_need_a_trusted_certificate(tmp_path: Path) -> None:
             open_client(st.opcua_url, st.token)
     finally:
         st.kill(signal.SIGTERM)
+
+
+ROLES = {
+    "admin": ("--admin",),
+    "operator": ("--operator",),
+    "viewer": ("--viewer",),
+    "operator-agent": ("--agent", "operator"),
+    "nutrunner": ("--agent", "nutrunner_arm"),
+    "gripper": ("--agent", "gripper_arm"),
+}
+AGENTS = {"operator": "human", "nutrunner_arm": "robot", "gripper_arm": "robot"}
+
+
+def _may_post(role: str, agent: str) -> bool:
+    granted = {"admin": set(AGENTS), "operator": {"operator"}, "viewer": set()}
+    granted |= {"operator-agent": {"operator"}, "nutrunner": {"nutrunner_arm"}}
+    granted |= {"gripper": {"gripper_arm"}}
+    return agent in granted[role]
+
+
+@pytest.mark.slow
+def test_the_access_matrix_over_http_and_opc_ua(tmp_path: Path) -> None:
+    """Every credential role × every endpoint or method × every agent, over HTTP and OPC
+    UA, against one real station: a call the role may not make is refused (403,
+    BadUserAccessDenied) and changes nothing; one it may make is never refused for its
+    credential (it may still not fit the state: 409, BadInvalidState)."""
+    from hrcd.station.link import RefusedError
+    from hrcd.station.opcua_client import OpcuaLink
+
+    st = Station(tmp_path, TEAM, opcua=True)
+    st.start()
+    tried = refused = 0
+    try:
+        assert st.opcua_url is not None
+        secrets_ = {role: _add(st, role, *flags) for role, flags in ROLES.items()}
+        for role, secret in secrets_.items():
+            with _as(st, secret) as c:
+                for path in ("/api/state", "/api/product", "/api/next?agent=operator"):
+                    assert c.get(path).status_code == 200, (role, path)
+                    tried += 1
+                for agent in AGENTS:
+                    for event in ("start", "done", "fail", "blocked"):
+                        version = st.state()["version"]
+                        body = {"agent": agent, "task": "no_such_task", "event": event}
+                        r = c.post("/api/events", json=body)
+                        tried += 1
+                        if _may_post(role, agent):
+                            assert r.status_code == 409, (role, agent, event, r.text)
+                        else:
+                            refused += 1
+                            assert r.status_code == 403, (role, agent, event, r.text)
+                        assert st.state()["version"] == version
+                r = c.post("/api/packs", json={})
+                tried += 1
+                allowed = role in ("admin", "operator")
+                refused += not allowed
+                assert r.status_code == (409 if allowed else 403), (role, r.text)
+            link = OpcuaLink(st.opcua_url, secret)
+            try:
+                assert link.state()["version"] == st.state()["version"]
+                tried += 1
+                for agent in AGENTS:
+                    for event in ("start", "done", "fail", "blocked"):
+                        body = {"agent": agent, "task": "no_such_task", "event": event}
+                        tried += 1
+                        with pytest.raises(RefusedError) as err:
+                            link.event(body)
+                        denied = "BadUserAccessDenied" in str(err.value)
+                        assert denied != _may_post(role, agent), (role, agent, event, err.value)
+                        refused += denied
+                with pytest.raises(Exception) as err:
+                    link.new_pack()
+                tried += 1
+                denied = "BadUserAccessDenied" in str(err.value)
+                assert denied == (role not in ("admin", "operator")), (role, err.value)
+                refused += denied
+            finally:
+                link.close()
+        assert st.state()["version"] == 0  # nothing of all that changed the pack
+    finally:
+        st.kill(signal.SIGTERM)
+    print(f"access matrix: {tried} calls tried, {refused} refused for the credential")

@@ -197,7 +197,7 @@ def station(
 
             console.print(
                 f"OPC UA: {endpoint.url} (Basic256Sha256 Sign & Encrypt, certificate "
-                f"{certificate_files(db_path)[0]}; user-name token, the password the token)",
+                f"{certificate_files(db_path)[0]}; user name and secret of a credential)",
                 highlight=False,
             )
 

@@ -24,9 +24,11 @@ specification's object types.
 
 Security: one endpoint, Basic256Sha256 with Sign & Encrypt, with a certificate the station
 makes on its first start and keeps beside its file (``DB.opcua.der``, key ``DB.opcua.pem``;
-made again when it expires, after a year). Sessions authenticate with a user-name token
-whose password is the station's token (any user name); anonymous sessions are refused.
-Every variable is read-only to clients. A client's own certificate only secures its channel.
+made again when it expires, after a year). Sessions authenticate with a user-name token:
+a credential's name and secret (the station's token: any user name); anonymous sessions
+are refused, and each method call is checked against the caller's role. A client's
+certificate must be on the station's trust list (or is put there in first-use mode).
+Every variable is read-only to clients.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 (Basic256Sha256, Sign & Encrypt) with a certificate of its own, a user-name token whose
 password is the station's token. ``robot-sim opc.tcp://...`` drives the station with it.
 
-The client's certificate is made for the connection and thrown away: the station accepts
-any client certificate for the channel and authenticates the session by its token. The
+The client's certificate is made for the connection and thrown away, or kept in a file
+given (for the station's trust list); the session authenticates by its credential. The
 station's certificate is taken from its endpoint (a plant's client would pin the station's
 ``DB.opcua.der`` instead).
 """
