@@ -533,6 +533,7 @@ FUZZ_CASES = {
     "line plan files": 20,
     "station HTTP": 90,
     "team station HTTP": 45,
+    "station HTTP by role": 40,
     "station OPC UA": 24,
 }
 """Cases per surface in the suite (the long run: ``python tests/helpers/fuzzing.py --cases

@@ -846,6 +846,55 @@ def team_http_requests(draw: st.DrawFn) -> tuple[str, str, Any]:
     return _requests(draw, TEAM_AGENTS, by_agent=True)
 
 
+STATION_ROLES = {
+    "operator": ("--operator",),
+    "viewer": ("--viewer",),
+    "nutrunner": ("--agent", "nutrunner_arm"),
+    "admin": ("--admin",),
+}
+"""The credentials the team station's requests are also sent with (one per role)."""
+
+
+@st.composite
+def role_http_requests(draw: st.DrawFn) -> tuple[str, tuple[str, str, Any]]:
+    """A team station's request, sent with one role's credential."""
+    return draw(st.sampled_from(sorted(STATION_ROLES))), draw(team_http_requests())
+
+
+_ROLE_CLIENTS: dict[tuple[str, str], Any] = {}
+
+
+def _as_role(station: Any, role: str) -> Any:
+    """A station whose requests carry ``role``'s credential (made once, in its file)."""
+    key = (str(station.db), role)
+    if key not in _ROLE_CLIENTS:
+        import httpx
+
+        secret_file = station.tmp / f"fuzz-{role}.secret"
+        if not secret_file.exists():
+            args = ["credentials", "add", f"fuzz-{role}", "--db", str(station.db)]
+            code, _, err = run_cli([*args, *STATION_ROLES[role], "--secret-file", str(secret_file)])
+            assert code == 0, err
+        headers = {"Authorization": f"Bearer {secret_file.read_text().strip()}"}
+        _ROLE_CLIENTS[key] = httpx.Client(base_url=station.url, headers=headers)
+
+    class _Role:
+        http = _ROLE_CLIENTS[key]
+
+        @staticmethod
+        def state() -> dict[str, Any]:
+            return dict(station.state())
+
+    return _Role()
+
+
+def check_role_http(station: Any, case: tuple[str, tuple[str, str, Any]]) -> str:
+    """:func:`check_http` with one role's credential: a refusal (403 among them) changes
+    nothing."""
+    role, request = case
+    return check_http(_as_role(station, role), request)
+
+
 def _follow(station: Any, state: dict[str, Any], who: str, event: str) -> tuple[str, str, Any]:
     """The request a worker following the plan sends now: start its next task, or end
     (done; for a robot maybe fail or blocked) the one it is doing; a finished pack is
@@ -1055,6 +1104,7 @@ SURFACES: list[tuple[str, Any, float]] = [
     ("station files", station_file_damage, 0.2),
     ("station HTTP", http_requests, 1.0),
     ("team station HTTP", team_http_requests, 0.5),
+    ("station HTTP by role", role_http_requests, 0.5),
     ("station OPC UA", opcua_calls, 0.3),
 ]
 """Each surface's case strategy and its share of ``--cases``."""
@@ -1080,6 +1130,7 @@ def checker(
         "station files": lambda case: check_station_file(case, tmp),
         "station HTTP": lambda case: check_http(station, case),
         "team station HTTP": lambda case: check_http(team_station, case),
+        "station HTTP by role": lambda case: check_role_http(team_station, case),
         "station OPC UA": lambda case: check_opcua(station, case),
     }[surface]
 

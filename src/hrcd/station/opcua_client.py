@@ -1,6 +1,6 @@
 """A client of the station's OPC UA server, as a controller would be one: a secure channel
-(Basic256Sha256, Sign & Encrypt) with a certificate of its own, a user-name token whose
-password is the station's token. ``robot-sim opc.tcp://...`` drives the station with it.
+(Basic256Sha256, Sign & Encrypt) with a certificate of its own, a user-name token of a
+credential's name and secret. ``robot-sim opc.tcp://...`` drives the station with it.
 
 The client's certificate is made for the connection and thrown away, or kept in a file
 given (for the station's trust list); the session authenticates by its credential. The
