@@ -1,7 +1,7 @@
 """The station under load: event latency over HTTP, and the replanning time per event.
 
     python benchmarks/station.py [--sustain 60] [--rate 200] [--packs 20] [--fail-scale 4]
-                                 [--only-replan]
+                                 [--only-replan] [--secure]
 
 Part 0: one station under a paced stream of ``--rate`` events per second for ``--sustain``
 seconds (the events of one simulated pack, replayed pack after pack): achieved rate and
@@ -17,12 +17,17 @@ Part 2: in-process, the planner's time per event over one simulated disassembly:
 module (the exact policy), generated 40-task and 71-task DAG products, and the two team
 examples (CP-SAT from the state), with completions on the plan's time and 0–2 steps late.
 ``--only-replan`` runs this part alone.
+
+``--secure``: part 0 twice, side by side: as above, and with the station on HTTPS (its own
+certificate, pinned by the client) and one credential per agent (each event sent with its
+agent's), then stops.
 """
 
 from __future__ import annotations
 
 import argparse
 import socket
+import ssl
 import statistics
 import subprocess
 import sys
@@ -49,7 +54,7 @@ def _port() -> int:
         return int(s.getsockname()[1])
 
 
-def _serve(tmp: Path, i: int) -> tuple[subprocess.Popen[bytes], str, str]:
+def _serve(tmp: Path, i: int, tls: bool = False) -> tuple[subprocess.Popen[bytes], str, str]:
     port = _port()
     db, tok = tmp / f"s{i}.db", tmp / f"s{i}.token"
     proc = subprocess.Popen(
@@ -65,16 +70,19 @@ def _serve(tmp: Path, i: int) -> tuple[subprocess.Popen[bytes], str, str]:
             str(port),
             "--token-file",
             str(tok),
+            *(["--tls"] if tls else []),
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    url = f"http://127.0.0.1:{port}"
+    url = f"{'https' if tls else 'http'}://127.0.0.1:{port}"
+    cert = db.with_name(db.name + ".https.pem")
     for _ in range(300):
         try:
-            if httpx.get(url + "/docs", timeout=1).status_code == 200:
+            verify = ssl.create_default_context(cafile=str(cert)) if tls else True
+            if httpx.get(url + "/docs", timeout=1, verify=verify).status_code == 200:
                 return proc, url, tok.read_text().strip()
-        except httpx.HTTPError:
+        except (httpx.HTTPError, OSError, ssl.SSLError):
             time.sleep(0.1)
     raise SystemExit("the station did not start")
 
@@ -106,20 +114,53 @@ def part1(packs: int, fail_scale: float) -> None:
     )
 
 
-def sustained(seconds: float, rate: float, fail_scale: float) -> None:
+def sustained(seconds: float, rate: float, fail_scale: float, secure: bool = False) -> None:
     """One station, events posted at ``rate`` per second for ``seconds``: the events of one
     simulated pack (with its failures) replayed on pack after pack (``POST /api/packs``
-    between them), as a PLC would stream them."""
+    between them), as a PLC would stream them. ``secure``: over HTTPS, each event with its
+    agent's credential (the packs with the operator's)."""
     import json
     import sqlite3
 
     with tempfile.TemporaryDirectory() as tmp:
-        proc, url, token = _serve(Path(tmp), 0)
+        proc, url, token = _serve(Path(tmp), 0, tls=secure)
+        db_path = Path(tmp) / "s0.db"
+        cafile = db_path.with_name(db_path.name + ".https.pem") if secure else None
+        verify: ssl.SSLContext | bool = True
+        if cafile is not None:
+            verify = ssl.create_default_context(cafile=str(cafile))
         try:
-            run_sim(url, token, human=True, seed=1, fail_scale=fail_scale)
-            with sqlite3.connect(Path(tmp) / "s0.db") as db:
+            run_sim(url, token, human=True, seed=1, fail_scale=fail_scale, cafile=cafile)
+            with sqlite3.connect(db_path) as db:
                 script = [json.loads(r[0]) for r in db.execute("SELECT event FROM events")]
-            http = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"})
+            secrets = {"human": token, "robot": token}
+            if secure:
+                for who, role in (("human", "--operator"), ("robot", "--agent")):
+                    flags = [role, "robot"] if role == "--agent" else [role]
+                    out = subprocess.run(
+                        [
+                            sys.executable,
+                            "-m",
+                            "hrcd",
+                            "credentials",
+                            "add",
+                            f"{who}-ctl",
+                            "--db",
+                            str(db_path),
+                            *flags,
+                        ],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    secrets[who] = out.stdout.strip()
+            clients = {
+                who: httpx.Client(
+                    base_url=url, headers={"Authorization": f"Bearer {secret}"}, verify=verify
+                )
+                for who, secret in secrets.items()
+            }
+            http = clients["human"]
             lat: list[float] = []
             errors = packs = 0
             start = time.perf_counter()
@@ -133,7 +174,7 @@ def sustained(seconds: float, rate: float, fail_scale: float) -> None:
                     if pause > 0:
                         time.sleep(pause)
                     t0 = time.perf_counter()
-                    r = http.post("/api/events", json=body)
+                    r = clients[body["role"]].post("/api/events", json=body)
                     lat.append(time.perf_counter() - t0)
                     errors += r.status_code != 200
             wall = time.perf_counter() - start
@@ -141,8 +182,9 @@ def sustained(seconds: float, rate: float, fail_scale: float) -> None:
             proc.terminate()
             proc.wait()
     ms = np.array(lat) * 1000
+    how = "HTTPS, per-agent credentials" if secure else "HTTP, the token"
     print(
-        f"sustained: {len(lat):,} events in {wall:.1f} s ({len(lat) / wall:.0f} events/s, "
+        f"sustained ({how}): {len(lat):,} events in {wall:.1f} s ({len(lat) / wall:.0f} events/s, "
         f"target {rate:g}) over {packs} packs of {len(script)} events; {errors} refused; "
         f"latency p50 {np.percentile(ms, 50):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms, "
         f"max {ms.max():.1f} ms"
@@ -221,7 +263,14 @@ def main() -> None:
     ap.add_argument("--sustain", type=float, default=60.0, help="seconds of the paced run")
     ap.add_argument("--rate", type=float, default=200.0, help="events per second")
     ap.add_argument("--only-replan", action="store_true", help="part 2 alone")
+    ap.add_argument(
+        "--secure", action="store_true", help="part 0 over HTTP and over HTTPS with credentials"
+    )
     args = ap.parse_args()
+    if args.secure:
+        sustained(args.sustain, args.rate, args.fail_scale)
+        sustained(args.sustain, args.rate, args.fail_scale, secure=True)
+        return
     if args.only_replan:
         part2()
         return
