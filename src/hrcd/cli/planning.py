@@ -169,6 +169,15 @@ def solve(
         )
 
 
+def _print_rows(title: str, header: list[str], cells: list[list[str]]) -> None:
+    table = Table(title=title)
+    for col in header:
+        table.add_column(col)
+    for row in cells:
+        table.add_row(*row)
+    console.print(table)
+
+
 def _solve_line(
     p: Product,
     time_limit: float | None,
@@ -190,13 +199,7 @@ def _solve_line(
         if json_out:
             typer.echo(json.dumps([r.to_json() for r in rows], indent=2))
             return
-        header, cells = robot_rows(rows)
-        table = Table(title=f"What each robot buys — {p.name}")
-        for col in header:
-            table.add_column(col)
-        for row in cells:
-            table.add_row(*row)
-        console.print(table)
+        _print_rows(f"What each robot buys — {p.name}", *robot_rows(rows))
         return
     plan = solve_line(p, time_limit)
     if plan is None:
@@ -353,7 +356,6 @@ def _write_simulation(
 
 
 def _compare_teams(p: Product, time_limit: float | None, json_out: bool) -> None:
-    from rich.table import Table
 
     from hrcd.planning.teamsizes import compare_teams
 
@@ -372,10 +374,4 @@ def _compare_teams(p: Product, time_limit: float | None, json_out: bool) -> None
         return
     from hrcd.report.text import team_size_rows
 
-    header, cells = team_size_rows(p, rows)
-    table = Table(title=f"Team sizes — {p.name}")
-    for col in header:
-        table.add_column(col)
-    for row in cells:
-        table.add_row(*row)
-    console.print(table)
+    _print_rows(f"Team sizes — {p.name}", *team_size_rows(p, rows))
