@@ -29,10 +29,13 @@ from typing import Any
 from hrcd.experiments.parallel import run_parallel, threads_per_job
 from hrcd.planning.linemodel import solve_line_model
 from hrcd.planning.lines import solve_line
+from hrcd.planning.model import SolverError
 from hrcd.product import parse_product
 from hrcd.product.alb import read_alb
 
 DATA = Path(__file__).resolve().parent / "data" / "salbp"
+NO_LINE = 10**9
+"""What a run that found no line in its time reports as found (a miss)."""
 DISASSEMBLY = (("P8-40.alb", 40, 4), ("P10-40.alb", 40, 5), ("P25-18.alb", 18, 9))
 """McGovern and Gupta's cases: file, cycle time, the published fewest stations."""
 
@@ -62,21 +65,26 @@ def _product(job: Job) -> Any:
 def run(job: Job) -> dict[str, Any]:
     p = _product(job)
     t0 = time.perf_counter()
-    if job.method == "cpsat":
-        plan = solve_line_model(p, job.time_limit, job.workers, 0)
-    else:
-        plan = solve_line(p, job.time_limit, workers=job.workers)
+    try:
+        if job.method == "cpsat":
+            plan = solve_line_model(p, job.time_limit, job.workers, 0)
+        else:
+            plan = solve_line(p, job.time_limit, workers=job.workers)
+    except SolverError:  # no line at all in the time given: counted, not an error
+        plan = None
     seconds = time.perf_counter() - t0
-    assert plan is not None, job
-    found = len(plan.stations) if job.kind != "salbp2" else plan.cycle_time
-    bound = round(plan.bound)  # J is the stations (SALBP-1) or the cycle time (SALBP-2)
+    if plan is None:
+        found, bound, proven = NO_LINE, 0, False
+    else:
+        found = len(plan.stations) if job.kind != "salbp2" else plan.cycle_time
+        bound, proven = round(plan.bound), plan.optimal  # J: the stations, or the cycle
     return {
         "set": job.kind,
         "graph": job.graph,
         "given": job.value,
         "found": found,
         "bound": bound,
-        "proven": plan.optimal,
+        "proven": proven,
         "seconds": round(seconds, 3),
         "published": f"{job.low}" if job.low == job.high else f"[{job.low},{job.high}]",
         "low": job.low,
