@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.table import Table
 
 from hrcd.basics.files import write_atomic
 from hrcd.basics.limits import (
@@ -31,7 +30,7 @@ from hrcd.planning.midstate import load_state
 from hrcd.planning.plan import names_agents
 from hrcd.planning.solve import solve as solve_product
 from hrcd.product import Product, load_product, scale_failures
-from hrcd.report.text import print_plan, product_table, team_table
+from hrcd.report.text import print_plan, product_table, rows_table, team_table
 from hrcd.runs import RunDir
 
 
@@ -169,15 +168,6 @@ def solve(
         )
 
 
-def _print_rows(title: str, header: list[str], cells: list[list[str]]) -> None:
-    table = Table(title=title)
-    for col in header:
-        table.add_column(col)
-    for row in cells:
-        table.add_row(*row)
-    console.print(table)
-
-
 def _solve_line(
     p: Product,
     time_limit: float | None,
@@ -199,7 +189,7 @@ def _solve_line(
         if json_out:
             typer.echo(json.dumps([r.to_json() for r in rows], indent=2))
             return
-        _print_rows(f"What each robot buys — {p.name}", *robot_rows(rows))
+        console.print(rows_table(f"What each robot buys — {p.name}", *robot_rows(rows)))
         return
     plan = solve_line(p, time_limit)
     if plan is None:
@@ -374,4 +364,4 @@ def _compare_teams(p: Product, time_limit: float | None, json_out: bool) -> None
         return
     from hrcd.report.text import team_size_rows
 
-    _print_rows(f"Team sizes — {p.name}", *team_size_rows(p, rows))
+    console.print(rows_table(f"Team sizes — {p.name}", *team_size_rows(p, rows)))

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
 
 from ortools.sat.python import cp_model
 
@@ -31,7 +30,7 @@ from hrcd.planning.cpsat import cp_solver, integer_scale
 from hrcd.planning.line import LinePlan, StationEntries, line_of, make_line_plan
 from hrcd.planning.model import SolverError, ancestors_of, tool_circuit
 from hrcd.planning.plan import ScheduledTask
-from hrcd.product import Agent, Layout, Product, RoleSpec
+from hrcd.product import Agent, Product, RoleSpec
 
 __all__ = ["cycle_horizon", "solve_line_model"]
 
@@ -58,14 +57,11 @@ def solve_line_model(
     workers: int | None,
     seed: int,
     *,
-    lower: float = 0.0,
-    hint: LinePlan | None = None,
     robots: int | None = None,
 ) -> LinePlan | None:
-    """The model above; ``lower`` a lower bound on J known from elsewhere, ``hint`` a
-    feasible line plan to start from, ``robots`` the most robots the stations in use may
-    have together (the robots owned). None: the model is infeasible (proven); a time limit
-    that ends before any line is found raises :class:`SolverError`."""
+    """The model above; ``robots`` the most robots the stations in use may have together
+    (the robots owned). None: the model is infeasible (proven); a time limit that ends
+    before any line is found raises :class:`SolverError`."""
     line = line_of(product)
     tasks = product.tasks
     n = len(tasks)
@@ -179,18 +175,13 @@ def solve_line_model(
         round((line.station_cost + layouts[li].cost) * scale) * var for (_, li), var in y.items()
     ]
     objective = cp_model.LinearExpr.sum(terms) + round(product.time_cost * scale) * cycle
-    m.add(objective >= math.ceil(lower * scale - 1e-6))
     m.minimize(objective)
-    if hint is not None:
-        _hint(m, product, hint, x, y, p_lit, s_of, slots, layouts)
 
     solver = cp_solver(time_limit, workers, seed)
     status = solver.solve(m)
     if status == cp_model.INFEASIBLE:
         return None
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        if hint is not None:
-            return hint
         raise SolverError(
             f"{product.source}: CP-SAT found no line in {time_limit} s "
             f"({solver.status_name(status)})"
@@ -213,43 +204,10 @@ def solve_line_model(
         ]
         stations.append((layouts[li].id, schedule, None))
     optimal = status == cp_model.OPTIMAL
-    bound = max(lower, solver.best_objective_bound / scale)
+    bound = solver.best_objective_bound / scale
     plan = make_line_plan(product, stations, optimal=optimal, bound=bound)
     expected = solver.objective_value / scale
     assert math.isclose(plan.objective, expected, rel_tol=1e-6, abs_tol=1e-6) or (
         given is None and plan.objective < expected  # a station may end before the cycle
     ), (plan.objective, expected)
     return plan
-
-
-def _hint(
-    m: cp_model.CpModel,
-    product: Product,
-    hint: LinePlan,
-    x: dict[tuple[int, int], cp_model.IntVar],
-    y: dict[tuple[int, int], cp_model.IntVar],
-    p_lit: dict[tuple[int, int], cp_model.IntVar],
-    s_of: dict[tuple[int, int], cp_model.IntVar],
-    slots: Sequence[tuple[int, int, Agent]],
-    layouts: Sequence[Layout],
-) -> None:
-    """Start CP-SAT from a known line plan."""
-    ids = [lay.id for lay in layouts]
-    chosen: dict[tuple[str, int, str], int] = {}
-    for s in hint.stations:
-        k = s.station - 1
-        for li, lid in enumerate(ids):
-            if (k, li) in y:
-                m.add_hint(y[k, li], lid == s.layout)
-        for e in s.plan.schedule:
-            chosen[e.task, k, e.who] = e.start
-    at = hint.station_of()
-    for (i, k), var in x.items():
-        m.add_hint(var, at.get(product.tasks[i].id) == k + 1)
-    for (i, j), lit in p_lit.items():
-        k, li, agent = slots[j]
-        begin = chosen.get((product.tasks[i].id, k, agent.id))
-        on = begin is not None and ids[li] == hint.stations[k].layout
-        m.add_hint(lit, on)
-        if begin is not None and on:
-            m.add_hint(s_of[i, j], begin)

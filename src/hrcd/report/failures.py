@@ -7,6 +7,7 @@ from rich.table import Table
 from rich.text import Text
 
 from hrcd.basics.numbers import fmt_num
+from hrcd.report.text import rows_table
 from hrcd.uncertain.expected import ExpectedResult
 from hrcd.uncertain.simulate import Simulation
 
@@ -86,12 +87,7 @@ def print_simulation(console: Console, sim: Simulation) -> None:
         f"{sim.product} — {sim.episodes:,} episodes, failures × {fmt_num(sim.fail_scale)}, "
         f"seed {sim.seed} (common draws)"
     )
-    table = Table(title=title)
-    for col in header:
-        table.add_column(col)
-    for row in rows:
-        table.add_row(*row)
-    console.print(table)
+    console.print(rows_table(title, header, rows))
     extra = f"J* = {fmt_num(sim.deterministic_objective)} if nothing fails"
     if sim.expected_optimum is not None:
         extra += f"; E[J]* = {sim.expected_optimum:.2f} (exact)"

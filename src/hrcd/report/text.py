@@ -20,6 +20,7 @@ __all__ = [
     "product_rows",
     "product_table",
     "product_title",
+    "rows_table",
     "step_rows",
     "team_table",
 ]
@@ -68,6 +69,16 @@ def team_table(product: Product) -> Table:
         change = f"{a.tool_change} / {fmt_num(a.tool_change_cost)}" if len(a.tools) > 1 else "—"
         able = sum(product.spec_of(t, a) is not None for t in product.tasks)
         table.add_row(a.id, a.kind, tools or "—", change, f"{able} tasks")
+    return table
+
+
+def rows_table(title: str, header: Sequence[str], rows: Sequence[Sequence[str]]) -> Table:
+    """A titled table of (header, rows) as the ``*_rows`` functions give them."""
+    table = Table(title=title)
+    for col in header:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row)
     return table
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import secrets
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
@@ -256,6 +257,18 @@ def _authorized(
 
 Sender = Annotated[Credential, Depends(_authorized)]
 
+_REFUSALS: tuple[tuple[type[Exception], int], ...] = ((Conflict, 409), (Forbidden, 403))
+_REFUSALS += ((Unavailable, 503),)
+
+
+def _answered(change: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """A change's new state, or its refusal as the HTTP status that says why."""
+    try:
+        return change()
+    except (Conflict, Forbidden, Unavailable) as exc:
+        code = next(code for kind, code in _REFUSALS if isinstance(exc, kind))
+        raise HTTPException(code, str(exc)) from None
+
 
 def create_app(service: Service, token: str, credentials: Credentials | None = None) -> FastAPI:
     """The station's app: ``token`` alone (every request that carries it may do all), or
@@ -311,28 +324,14 @@ def create_app(service: Service, token: str, credentials: Credentials | None = N
     @api.post("/events", response_model=StateOut, responses=conflict | forbidden, **shape)
     def events(body: EventBody, sender: Sender) -> dict[str, Any]:
         """One event; the new state once it is re-planned and committed."""
-        try:
-            return service.post(body.model_dump(), sender)
-        except Conflict as exc:
-            raise HTTPException(409, str(exc)) from None
-        except Forbidden as exc:
-            raise HTTPException(403, str(exc)) from None
-        except Unavailable as exc:
-            raise HTTPException(503, str(exc)) from None
+        return _answered(lambda: service.post(body.model_dump(), sender))
 
     @api.post("/packs", response_model=StateOut, responses=conflict | forbidden, **shape)
     def next_pack(sender: Sender, body: PackBody | None = None) -> dict[str, Any]:
         """Start the next pack of the same product with its serial (409 before this one is
         finished); before the current pack's first event, label that one."""
         labels = body or PackBody()
-        try:
-            return service.next_pack(labels.serial, labels.note, sender)
-        except Conflict as exc:
-            raise HTTPException(409, str(exc)) from None
-        except Forbidden as exc:
-            raise HTTPException(403, str(exc)) from None
-        except Unavailable as exc:
-            raise HTTPException(503, str(exc)) from None
+        return _answered(lambda: service.next_pack(labels.serial, labels.note, sender))
 
     app.include_router(api)
     app.add_middleware(_BodyLimit)

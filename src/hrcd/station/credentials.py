@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import re
 import secrets
 import sqlite3
 import threading
@@ -160,9 +161,7 @@ class Credentials:
 
     def add(self, name: str, role: Role, agent: str | None = None) -> str:
         """A new credential; returns its secret (shown once: only its hash is kept)."""
-        import re
-
-        if name == LEGACY or not re.fullmatch(ID_PATTERN.strip("^$"), name):
+        if name == LEGACY or not re.fullmatch(ID_PATTERN, name):
             raise CredentialError(
                 f"credential name '{name[:40]}': letters, digits, '_', '.', '-' (not '{LEGACY}')"
             )
