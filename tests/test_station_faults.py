@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import random
 import signal
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -228,7 +229,12 @@ def test_robot_sim_reconnects_after_kill_9_and_finishes_the_pack(
             time.sleep(0.8)
             st.kill(signal.SIGKILL)
             st.start()
-        assert sim.wait(timeout=300) == 0, sim.communicate()
+        try:
+            rc = sim.wait(timeout=180)
+        except subprocess.TimeoutExpired:
+            sim.send_signal(signal.SIGABRT)  # its threads' stacks, by faulthandler
+            rc = None
+        assert rc == 0, sim.communicate()
         assert st.state()["finished"]
         replayed = _replayed_state(st.db)
         state = st.state()

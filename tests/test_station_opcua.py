@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -294,3 +296,22 @@ def test_a_team_pack_over_opcua_by_robot_sim(tmp_path: Path) -> None:
         assert mounted == (state.get("tools") or {})
     finally:
         st.kill()
+
+
+def test_a_client_left_open_does_not_keep_its_process_alive(untouched: Station) -> None:
+    """A session left open (a station killed between the connect and the first read
+    leaves one behind in robot-sim's reconnect loop) does not stop the process from
+    exiting: the client's event loop runs in a daemon thread."""
+    script = (
+        "import sys; from hrcd.station.opcua_client import open_client; "
+        "open_client(sys.argv[1], sys.argv[2]); print('connected', flush=True)"
+    )
+    url = untouched.opcua_url or ""
+    done = subprocess.run(
+        [sys.executable, "-c", script, url, untouched.token],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "connected"

@@ -127,6 +127,7 @@ def robot_sim(st: Station, *args: str, url: str | None = None) -> subprocess.Pop
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # a hung one's stacks on SIGABRT
     )
 
 

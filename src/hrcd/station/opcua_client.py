@@ -20,7 +20,7 @@ from typing import Any
 from asyncua import ua
 from asyncua.crypto.cert_gen import setup_self_signed_certificate
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
-from asyncua.sync import Client
+from asyncua.sync import Client, ThreadLoop
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from hrcd.station.link import LostError, SimError, refused
@@ -56,7 +56,14 @@ def open_client(
         user = token.split("~", 1)[0] if "~" in token else "hrcd"
     endpoint = parse_endpoint(url)
     logging.getLogger("asyncua").setLevel(logging.ERROR)  # its notes on our own certificates
-    client = Client(url, timeout=timeout)
+    # The client's event loop runs in a daemon thread of our own, stopped by close(): a
+    # client left behind by a station killed mid-handshake cannot keep the process alive,
+    # and no call waits longer than its request timeout and a margin.
+    loop = ThreadLoop(timeout + 5)
+    loop.daemon = True
+    loop.start()
+    client = Client(url, timeout=timeout, tloop=loop)
+    client.close_tloop = True  # disconnect() stops it
     client.application_uri = CLIENT_URI
     client.set_user(user)
     client.set_password(token)
@@ -82,12 +89,15 @@ def open_client(
                 mode=ua.MessageSecurityMode.SignAndEncrypt,
             )
         client.connect()
-    except ua.UaError as exc:
-        client.tloop.stop()
-        raise SimError(f"{url}: the station refused the session ({type(exc).__name__})") from None
-    except (OSError, TimeoutError) as exc:
-        client.tloop.stop()
-        raise SimError(f"{url}: cannot reach the station ({exc or type(exc).__name__})") from None
+    except BaseException as exc:
+        loop.stop()
+        if isinstance(exc, ua.UaError):
+            why = f"the station refused the session ({type(exc).__name__})"
+            raise SimError(f"{url}: {why}") from None
+        if isinstance(exc, (OSError, TimeoutError)):
+            why = f"cannot reach the station ({exc or type(exc).__name__})"
+            raise SimError(f"{url}: {why}") from None
+        raise
     return client
 
 
@@ -98,7 +108,11 @@ class OpcuaLink:
     def __init__(self, url: str, token: str, certificate: Path | None = None) -> None:
         self.url = url
         self.client = open_client(url, token, certificate=certificate)
-        self.ns = self.client.get_namespace_index(NAMESPACE)
+        try:
+            self.ns = self.client.get_namespace_index(NAMESPACE)
+        except BaseException:
+            self.close()
+            raise
 
     def node(self, path: str) -> Any:
         return self.client.get_node(node_id("Station/" + path, self.ns))
@@ -143,4 +157,4 @@ class OpcuaLink:
             raise SimError(f"NextPack: {type(exc).__name__}: {why}") from None
 
     def close(self) -> None:
-        self.client.disconnect()
+        self.client.disconnect()  # its loop is stopped even when the station is gone

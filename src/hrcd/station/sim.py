@@ -247,11 +247,15 @@ def _reconnect(
             old.close()
     deadline = time.monotonic() + seconds
     while True:
+        client = None
         try:
             client = connect(url, token, latencies, cafile, opcua_cert)
             client.state()
             return client
         except Exception as exc:
+            if client is not None:  # connected, then lost again: its session is gone too
+                with contextlib.suppress(Exception):
+                    client.close()
             if not _lost(exc) and not isinstance(exc, SimError):
                 raise
             if time.monotonic() > deadline:
