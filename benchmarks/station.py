@@ -15,7 +15,9 @@ pack runs (each event is committed to SQLite and re-planned before the answer).
 
 Part 2: in-process, the planner's time per event over one simulated disassembly: the paper
 module (the exact policy), generated 40-task and 71-task DAG products, and the two team
-examples (CP-SAT from the state), with completions on the plan's time and 0–2 steps late.
+examples (CP-SAT from the state), with completions on the plan's time and 0–2 steps late;
+CP-SAT as the station runs it (the answer by 30 ms, the proof in the background: how many
+answers were unproven and the most J one gave up) beside waiting for every proof.
 ``--only-replan`` runs this part alone.
 
 ``--secure``: part 0 twice, side by side: as above, and with the station on HTTPS (its own
@@ -41,7 +43,7 @@ import numpy as np
 from hrcd import generate, load_product
 from hrcd.product import Product
 from hrcd.station.machine import Event, Machine
-from hrcd.station.planner import Planner
+from hrcd.station.planner import ANSWER_SECONDS, Planner
 from hrcd.station.sim import run_sim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -191,12 +193,18 @@ def sustained(seconds: float, rate: float, fail_scale: float, secure: bool = Fal
     )
 
 
-def _replan_times(product: Product, seed: int, late: int) -> tuple[list[float], int]:
+def _replan_times(
+    product: Product, seed: int, late: int, answer_by: float | None
+) -> tuple[list[float], int, list[float]]:
     """Plan after every event of one disassembly that follows the plans (no failures),
-    each completion 0 to ``late`` steps after the plan's time (seeded); the planner's time
-    per event and how many events kept the standing plan (no solve)."""
+    each completion 0 to ``late`` steps after the plan's time (seeded): the planner's time
+    per event, how many events kept the standing plan (no solve), and for each answer of
+    an unproven rest (``answer_by``) the J it gives up against an exact solve from the
+    same state. The disassembly goes on with the exact plan, as the station's background
+    proof puts it in place (in the exact solve's time, the other mode's column)."""
     machine, planner = Machine(product), Planner()
     times: list[float] = []
+    given_up: list[float] = []
     kept = 0
     plan = planner.plan(machine).plan
     rng = np.random.default_rng(seed)
@@ -204,10 +212,15 @@ def _replan_times(product: Product, seed: int, late: int) -> tuple[list[float], 
     def replan(ev: Event) -> None:
         nonlocal plan, kept
         t0 = time.perf_counter()
-        planned = planner.plan(machine, plan, ev)
+        planned = planner.plan(machine, plan, ev, answer_by)
         times.append(time.perf_counter() - t0)
         kept += planned.kept
         plan = planned.plan
+        if plan is not None and not plan.optimal:
+            exact = machine.replan()
+            assert exact is not None and exact.optimal
+            given_up.append(plan.objective - exact.objective)
+            plan = exact
 
     while not machine.finished:
         assert plan is not None
@@ -227,15 +240,17 @@ def _replan_times(product: Product, seed: int, late: int) -> tuple[list[float], 
         ev = Event(job.role, job.task, "done", end, agent=job.agent)
         machine.apply(ev)
         replan(ev)
-    return times, kept
+    return times, kept, given_up
 
 
 def part2() -> None:
-    """The planner per event: completions on time (the plan is kept where the events follow
-    it) and 0–2 steps late (most events then replan)."""
+    """The planner per event, as the station runs it (an answer by ANSWER_SECONDS, the
+    proof in the background) and waiting for every proof: completions on time (the plan
+    is kept where the events follow it) and 0–2 steps late (most events then replan)."""
     print(
-        f"\n{'product':<31} {'tasks':>5} {'planner':>8} {'completions':>11} {'events':>7} "
-        f"{'kept':>5} {'median ms':>10} {'p95 ms':>8} {'max ms':>8}"
+        f"\n{'product':<31} {'tasks':>5} {'planner':>8} {'completions':>11} {'answer':>7} "
+        f"{'events':>7} {'kept':>5} {'median ms':>10} {'p95 ms':>8} {'max ms':>8} "
+        f"{'unproven':>9} {'J given up':>11}"
     )
     cases = [
         ("paper module", load_product(PAPER)),
@@ -247,13 +262,19 @@ def part2() -> None:
     for name, p in cases:
         method = Planner().plan(Machine(p)).method
         for late, said in ((0, "on time"), (2, "0-2 late")):
-            times, kept = _replan_times(p, 0, late)
-            ms = np.array(times) * 1000
-            print(
-                f"{name:<31} {len(p.tasks):>5} {method:>8} {said:>11} {len(ms):>7} {kept:>5} "
-                f"{statistics.median(ms):>10.1f} {np.percentile(ms, 95):>8.1f} {ms.max():>8.1f}",
-                flush=True,
-            )
+            for answer_by, mode in ((None, "proof"), (ANSWER_SECONDS, "30 ms")):
+                if method == "policy" and answer_by is not None:
+                    continue  # the policy answers at once
+                times, kept, given_up = _replan_times(p, 0, late, answer_by)
+                ms = np.array(times) * 1000
+                gap = f"{max(given_up):.1f}" if given_up else "-"
+                print(
+                    f"{name:<31} {len(p.tasks):>5} {method:>8} {said:>11} {mode:>7} "
+                    f"{len(ms):>7} {kept:>5} {statistics.median(ms):>10.1f} "
+                    f"{np.percentile(ms, 95):>8.1f} {ms.max():>8.1f} {len(given_up):>9} "
+                    f"{gap:>11}",
+                    flush=True,
+                )
 
 
 def main() -> None:

@@ -307,3 +307,49 @@ def test_events_that_follow_the_plan_keep_it_and_it_stays_optimal(example: str) 
         plan = planned.plan
     # an agent that may start its next task before the plan's time does: a replan
     assert kept >= len(product.tasks) and late_checked
+
+
+def _proven(service: Any, seconds: float = 60) -> dict[str, Any]:
+    """The service's state once its standing plan is proven optimal."""
+    deadline = time.monotonic() + seconds
+    while not service.state()["plan"]["optimal"]:
+        assert time.monotonic() < deadline, "the background proof did not land"
+        time.sleep(0.02)
+    return dict(service.state())
+
+
+def test_an_answer_before_the_proof_is_replaced_by_the_proven_plan(tmp_path: Path) -> None:
+    """With an answer due before CP-SAT can prove the rest, events are answered with the
+    best rest found and the station proves it in the background: whatever the order of
+    events and proofs, the plan that stands once the proof is done is an exact solve's J
+    from the state, and it is the plan the file gives back after a restart."""
+    from hrcd.station.service import Service
+
+    product = load_product(ROOT / "examples" / "pack_cell.yaml")
+    db = tmp_path / "cell.db"
+    service = Service(product, db, answer_by=0.0)
+    unproven = 0
+    try:
+        for _ in range(6):  # every agent's planned start, then the first job done a step late
+            for agent in product.team:
+                nxt = service.next(agent=agent.id)
+                if nxt["action"] == "start":
+                    state = service.post({"agent": agent.id, "task": nxt["task"], "event": "start"})
+                    unproven += not state["plan"]["optimal"]
+            machine = service.committed().machine
+            job = min(machine.active.values(), key=lambda j: (j.start + j.duration, j.task))
+            end = job.start + job.duration + 1
+            done = {"agent": job.agent or job.role, "task": job.task, "event": "done", "time": end}
+            unproven += not service.post(done)["plan"]["optimal"]
+        state = _proven(service)
+        exact = service.committed().machine.replan()
+        assert exact is not None
+        assert math.isclose(state["plan"]["objective"], exact.objective, rel_tol=1e-9)
+        assert unproven > 0  # the answers came before their proofs
+    finally:
+        service.close()
+    again = Service(product, db)
+    try:
+        assert again.state()["plan"] == state["plan"]
+    finally:
+        again.close()

@@ -1,13 +1,15 @@
 """What the CP-SAT models (the joint model, a level's allocation) share: integer scaling of
-costs and the solver's settings."""
+costs, the solver's settings and a solve that answers by a deadline."""
 
 from __future__ import annotations
+
+import threading
 
 from ortools.sat.python import cp_model
 
 from hrcd.basics.limits import usable_cores
 
-__all__ = ["cp_solver", "integer_scale"]
+__all__ = ["cp_solver", "integer_scale", "solve_answering_by"]
 
 
 def integer_scale(values: list[float]) -> int:
@@ -34,3 +36,42 @@ def cp_solver(time_limit: float | None, workers: int | None, seed: int) -> cp_mo
     if time_limit is not None:
         solver.parameters.max_time_in_seconds = float(time_limit)
     return solver
+
+
+class _FirstAfter(cp_model.CpSolverSolutionCallback):
+    """Stops the search at the first solution found once the deadline has passed."""
+
+    def __init__(self, deadline: threading.Event) -> None:
+        super().__init__()
+        self.deadline = deadline
+        self.found = threading.Event()
+
+    def on_solution_callback(self) -> None:
+        self.found.set()
+        if self.deadline.is_set():
+            self.stop_search()
+
+
+def solve_answering_by(
+    solver: cp_model.CpSolver, model: cp_model.CpModel, seconds: float | None
+) -> int:
+    """``solver.solve(model)``, stopped ``seconds`` after it began with its best solution so
+    far, or at its first one after that if it had none yet (the time limit still ends it).
+    The result is then FEASIBLE where it was not proven; None: solve to the end."""
+    if seconds is None:
+        return int(solver.solve(model))
+    deadline = threading.Event()
+    callback = _FirstAfter(deadline)
+
+    def due() -> None:
+        deadline.set()
+        if callback.found.is_set():
+            solver.stop_search()
+
+    timer = threading.Timer(seconds, due)
+    timer.daemon = True
+    timer.start()
+    try:
+        return int(solver.solve(model, callback))
+    finally:
+        timer.cancel()

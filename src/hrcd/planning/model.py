@@ -45,7 +45,7 @@ from collections.abc import Mapping
 
 from ortools.sat.python import cp_model
 
-from hrcd.planning.cpsat import cp_solver, integer_scale
+from hrcd.planning.cpsat import cp_solver, integer_scale, solve_answering_by
 from hrcd.planning.midstate import ActiveTask, DisassemblyState, takeover
 from hrcd.planning.plan import (
     Plan,
@@ -101,15 +101,18 @@ def solve_joint(
     fails: Failures | None = None,
     level_order: bool = False,
     hint: Plan | None = None,
+    answer_by: float | None = None,
 ) -> Plan:
     """The model above: from the start, from ``state`` (the active tasks stay on their
     agents, a faulty task goes to a human by the takeover rule, each robot starts from its
     mounted tool, J of the whole disassembly), or knowing the ``fails`` in advance (a
     failed attempt is charged its share and followed by a human's takeover, the model
     choosing which human; the schedule lists the attempt, then the rest). ``level_order``:
-    each agent starts its tasks in level order. ``hint``: a plan of a relaxed product to
-    start from; without one a fresh solve starts from :func:`greedy_plan`, which is also
-    what a time limit too short for CP-SAT returns."""
+    each agent starts its tasks in level order. ``hint``: a plan to start from (of a
+    relaxed product, or the plan that stood before the state's last event); without one a
+    fresh solve starts from :func:`greedy_plan`, which is also what a time limit too short
+    for CP-SAT returns. ``answer_by``: seconds after which the best plan found so far is
+    returned, unproven (:func:`~hrcd.planning.cpsat.solve_answering_by`)."""
     tasks, team = product.tasks, product.team
     st = state or DisassemblyState()
     fresh = state is None and not fails
@@ -257,6 +260,7 @@ def solve_joint(
                     m.add_hint(x[i, k], agent.id == e.who)
         m.add_hint(makespan, greedy.makespan)
     if hint is not None:  # where each task went and when, in a plan of a relaxed product
+        # or the standing plan (its tasks done or under way are not the model's)
         # with such a hint, CP-SAT's neighbourhood search picks among equally good plans by
         # something other than the workers' turns (measured: one product's plan changed
         # with what the process had allocated before); without it the plan is the same
@@ -268,7 +272,7 @@ def solve_joint(
             m.add_hint(var, start_at is not None)
             if start_at is not None:
                 m.add_hint(s_of[i, k], start_at)
-    status = solver.solve(m)
+    status = solve_answering_by(solver, m, answer_by)
     if status == cp_model.UNKNOWN and greedy is not None:  # time ran out before CP-SAT had one
         bound = max(0.0, min(greedy.objective, solver.best_objective_bound / scale))
         return dataclasses.replace(greedy, bound=bound if math.isfinite(bound) else 0.0)

@@ -33,6 +33,8 @@ def solve(
     method: Literal["auto", "joint", "levels"] = "auto",
     state: DisassemblyState | None = None,
     level_order: bool = False,
+    answer_by: float | None = None,
+    hint: Plan | None = None,
 ) -> Plan:
     """Optimal plan of ``product``; with ``time_limit`` (seconds) the best found and its bound.
 
@@ -52,14 +54,23 @@ def solve(
     lower level after one of a higher level): the best plan among those, not J*. The grid
     world's agents cannot walk back up a row, so only such plans can be carried out there
     as they are (``hrcd.env.walk``). A layered product's plans are all in level order.
+
+    ``answer_by`` (with ``state``): the best plan found by then, or the first one found
+    after it, proven optimal or not (a station answering an event while its cell waits);
+    ``hint`` (with ``state``): a plan to start from, such as the one standing before the
+    event (a hint changes which of several optimal plans is found).
     """
     refuse_line(product, "the plan of one station")
+    if state is None and (answer_by is not None or hint is not None):
+        raise ValueError("answer_by and hint are for the rest of a disassembly under way")
     if state is not None:
         if level_order:
             raise ValueError("level_order is for a whole product, not a disassembly under way")
         if method == "levels":
             raise ValueError("the levels decomposition plans a whole product, not its rest")
-        return solve_joint(product, time_limit, workers, seed, state=state)
+        return solve_joint(
+            product, time_limit, workers, seed, state=state, answer_by=answer_by, hint=hint
+        )
     if method == "levels" or (method == "auto" and splits_by_levels(product)):
         return solve_by_levels(product, time_limit, workers, seed)
     if method == "auto" and product.mode == "layered" and product.n_levels > 1:

@@ -213,6 +213,16 @@ class Ledger:
                 ),
             )
 
+    def replace_plan(self, pack: int, plan: Plan) -> None:
+        """Store ``plan`` as the plan after ``pack``'s last event (a better one, proven
+        after the event was answered)."""
+        with self._transaction():
+            self.db.execute(
+                "UPDATE events SET plan = ? WHERE seq = "
+                "(SELECT MAX(seq) FROM events WHERE pack = ?)",
+                (json.dumps(plan.to_json()), pack),
+            )
+
     def count(self, pack: int) -> int:
         row = self._one("SELECT COUNT(*) FROM events WHERE pack = ?", (pack,))
         return int(row[0])

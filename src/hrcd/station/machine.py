@@ -303,11 +303,20 @@ class Machine:
         tasks = tuple(humans_only(t) if t.id in self.blocked else t for t in self.product.tasks)
         return dataclasses.replace(self.product, tasks=tasks)
 
-    def replan(self, time_limit: float = REPLAN_SECONDS) -> Plan | None:
-        """The optimal rest from now (None once everything is done)."""
+    def replan(
+        self,
+        time_limit: float = REPLAN_SECONDS,
+        answer_by: float | None = None,
+        hint: Plan | None = None,
+    ) -> Plan | None:
+        """The optimal rest from now (None once everything is done); with ``answer_by``
+        (seconds) the best rest found by then from ``hint``, perhaps not proven optimal."""
         if self.finished:
             return None
-        return solve(self.planning_product(), time_limit, state=self.state(), workers=1, seed=0)
+        product, state = self.planning_product(), self.state()
+        return solve(
+            product, time_limit, state=state, workers=1, seed=0, answer_by=answer_by, hint=hint
+        )
 
     def objective_so_far(self) -> float:
         """What has been charged plus time_cost × the time elapsed (J, once finished)."""

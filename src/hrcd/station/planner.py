@@ -7,6 +7,10 @@ is the policy's decision in the current state, and the plan shown is what the po
 from now if nothing else fails (its J is that; ``expected_objective`` adds what failures
 are expected to cost). With CP-SAT: the optimal rest assuming no further failures, and
 ``/api/next`` starts each role's next planned task once it may start.
+
+With CP-SAT the answer to an event need not wait for the proof: ``answer_by`` seconds into
+the solve (started from the standing plan) the best rest found so far is the answer, and
+the station proves the rest in the background (:class:`hrcd.station.service.Service`).
 """
 
 from __future__ import annotations
@@ -22,10 +26,15 @@ from hrcd.uncertain.dp import ExpectedDP
 from hrcd.uncertain.process import IDLE, Model, State
 from hrcd.uncertain.strategies import OptimalPolicy, run_episode
 
-__all__ = ["POLICY_MAX_STATES", "Planned", "Planner", "on_plan"]
+__all__ = ["ANSWER_SECONDS", "POLICY_MAX_STATES", "Planned", "Planner", "on_plan"]
 
 ROBOT = 1
 """The robot's place in the pair's team (the station plans the pair)."""
+
+ANSWER_SECONDS = 0.03
+"""How long the station's answer to an event waits for CP-SAT before it answers with the
+best rest found (the proof goes on in the background): a robot's next job in well under
+0.1 s (measured in docs/results.md, "Replanning per event")."""
 
 POLICY_MAX_STATES = 500_000
 """A product whose policy needs more states than this is planned by CP-SAT (the policy is
@@ -62,19 +71,25 @@ class Planner:
         return self._policies[key]
 
     def plan(
-        self, machine: Machine, standing: Plan | None = None, event: Event | None = None
+        self,
+        machine: Machine,
+        standing: Plan | None = None,
+        event: Event | None = None,
+        answer_by: float | None = None,
     ) -> Planned:
         """The plan after ``event`` moved the machine on from the one ``standing``. A start
         or a completion that happens just as the standing optimal plan said keeps it: the
         state is the one the plan leads to, and the rest of an optimal plan is optimal from
-        any state it leads to (no solve, no J given up)."""
+        any state it leads to (no solve, no J given up). ``answer_by``: a CP-SAT replan
+        answers by then with its best rest so far (``plan.optimal`` says if it is proven)."""
         if machine.finished:
             return Planned(None, "done")
         policy = self._policy(machine)
         if policy is None:
             if standing is not None and event is not None and on_plan(standing, machine, event):
                 return Planned(_from_now(standing, machine), "cp-sat", kept=True)
-            return Planned(machine.replan(REPLAN_SECONDS), "cp-sat")
+            hint = standing if answer_by is not None else None
+            return Planned(machine.replan(REPLAN_SECONDS, answer_by, hint), "cp-sat")
         model, dp = policy
         s = process_state(model, machine)
         trace: list[ScheduledTask] = []

@@ -9,6 +9,12 @@ Every request that changes something goes through :meth:`Service.post`: the even
 checked, applied, re-planned and committed to the file before the answer; a conflict
 changes nothing. ``changes`` says, for the operator page, what the last replan changed.
 
+An event that CP-SAT must replan for is answered with the best rest found in
+:data:`~hrcd.station.planner.ANSWER_SECONDS` (started from the standing plan); where that
+rest is not proven optimal, a thread of the station's solves the state to the end and, if
+no event has come since, puts its plan in place (and in the file, as the plan after that
+event), telling the listeners as a commit does. Only the latest such state is solved.
+
 Writers take turns (one lock); readers take no lock: they see the last committed state, a
 snapshot replaced whole after each commit, so ``/api/state`` and ``/api/next`` answer at
 once while an event's replan (up to CP-SAT's time limit) runs. Each commit is told to the
@@ -26,12 +32,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hrcd.planning.model import SolverError
 from hrcd.planning.plan import Plan
 from hrcd.product import Product
 from hrcd.station.credentials import LEGACY, Credential, Forbidden
+from hrcd.station.errors import Unavailable
 from hrcd.station.ledger import Ledger, LedgerError
 from hrcd.station.machine import Conflict, Event, Machine
-from hrcd.station.planner import Planned, Planner
+from hrcd.station.planner import ANSWER_SECONDS, Planned, Planner
 
 __all__ = ["Committed", "EventIn", "Service"]
 
@@ -52,11 +60,19 @@ class Committed:
 
 class Service:
     def __init__(
-        self, product: Product, db: Path, elsewhere: Mapping[str, int] | None = None
+        self,
+        product: Product,
+        db: Path,
+        elsewhere: Mapping[str, int] | None = None,
+        answer_by: float | None = ANSWER_SECONDS,
     ) -> None:
         """``elsewhere``: for one station of a line, the station of each task of the line's
-        other stations (an event for one is refused, saying where it is done)."""
+        other stations (an event for one is refused, saying where it is done).
+        ``answer_by``: how long an event's replan may take before it answers with the best
+        rest so far and goes on in the background (None: every answer waits for the proof)."""
         self.elsewhere = dict(elsewhere or {})
+        self.answer_by = answer_by
+        self._prover: _Prover | None = None
         self.ledger = Ledger(db)
         stored = self.ledger.product()
         previous: Plan | None = None
@@ -87,9 +103,40 @@ class Service:
         self._lock = threading.Lock()  # writers, one at a time
         self._listeners: list[Callable[[], None]] = []
         self._commit()
+        self._prove_later(previous)  # a restart after an answer whose proof was not done
 
     def close(self) -> None:
+        if self._prover is not None:
+            self._prover.stop()
         self.ledger.close()
+
+    def _prove_later(self, before: Plan | None) -> None:
+        """Have the prover solve the current state if its plan is CP-SAT's, unproven."""
+        plan = self.planned.plan
+        if plan is None or plan.optimal or self.planned.method != "cp-sat":
+            return
+        if self._prover is None:
+            self._prover = _Prover(self._proven)
+        self._prover.ask(_Asked(self.pack, self.version, self.machine, plan, before))
+
+    def _proven(self, asked: _Asked, plan: Plan) -> None:
+        """The prover's plan for ``asked``: in place if no event came since and it is
+        better or proven (the same J, proven optimal)."""
+        with self._lock:
+            current = self.planned.plan
+            if (self.pack, self.version) != (asked.pack, asked.version) or current is None:
+                return
+            if current.optimal or plan.objective > current.objective + 1e-9:
+                return
+            if plan.objective >= current.objective - 1e-9 and not plan.optimal:
+                return
+            try:
+                self.ledger.replace_plan(self.pack, plan)
+            except Unavailable:
+                return  # the file cannot be written: the answered plan stands
+            self.planned = Planned(plan, "cp-sat")
+            self.changes = _changes(asked.before, plan)
+            self._commit()
 
     def clock(self) -> int:
         """The step the wall clock is at (the station's time never goes back)."""
@@ -167,7 +214,7 @@ class Service:
             before = self.planned.plan
             trial = self.machine.copy()
             trial.apply(ev)
-            planned = self.planner.plan(trial, before, ev)
+            planned = self.planner.plan(trial, before, ev, self.answer_by)
             # committed before the state changes in memory: an answer means it is on disk
             name = LEGACY if sender is None else sender.name
             self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan, name)
@@ -176,6 +223,7 @@ class Service:
             self.version += 1
             self.changes = _changes(before, planned.plan)
             self._commit()
+            self._prove_later(before)
             return self._view.state
 
     def next_pack(
@@ -228,3 +276,54 @@ def _changes(before: Plan | None, after: Plan | None) -> list[str]:
     if not math.isclose(before.objective, after.objective):
         out.append(f"planned J {before.objective:.2f} → {after.objective:.2f}")
     return out
+
+
+@dataclass(frozen=True)
+class _Asked:
+    """A state whose answered plan is to be proven: the pack and event count it is of,
+    the machine then (not changed after its commit), its plan and the plan before it."""
+
+    pack: int
+    version: int
+    machine: Machine
+    plan: Plan
+    before: Plan | None
+
+
+class _Prover:
+    """One daemon thread that solves the latest asked state to the end; an older one not
+    yet begun is dropped (an event came since: its own answer is newer)."""
+
+    def __init__(self, done: Callable[[_Asked, Plan], None]) -> None:
+        self.done = done
+        self._asked: _Asked | None = None
+        self._stopped = False
+        self._wake = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name="hrcd-prover", daemon=True)
+        self._thread.start()
+
+    def ask(self, asked: _Asked) -> None:
+        with self._wake:
+            self._asked = asked
+            self._wake.notify()
+
+    def stop(self) -> None:
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while self._asked is None and not self._stopped:
+                    self._wake.wait()
+                if self._stopped:
+                    return
+                asked, self._asked = self._asked, None
+            assert asked is not None
+            try:
+                plan = asked.machine.replan()
+            except SolverError:  # none found in the time limit: the answered plan stands
+                continue
+            if plan is not None:
+                self.done(asked, plan)
