@@ -6,8 +6,10 @@ One station of the paper module (``hrcd station --opcua``, a real process, its o
 file) and a subscriber (asyncua's client over Basic256Sha256 Sign & Encrypt) with a
 data-change subscription on ``Station/Version`` (publishing interval ``--interval`` ms).
 The events of one simulated pack (with its failures) are replayed on pack after pack at
-``--rate`` events per second for ``--sustain`` seconds, once sent as OPC UA method calls
-and once as HTTP ``POST /api/events``, in the same run. Latency is from the moment an
+``--rate`` events per second for ``--sustain`` seconds, sent as OPC UA method calls in
+the station's own token's session, as method calls in one session per agent (a credential
+each: the operator's and the robot controller's, ``hrcd credentials add``), and as HTTP
+``POST /api/events``, in the same run. Latency is from the moment an
 event is sent to the moment the subscriber is notified of the version it made: p50, p99,
 max; an event whose notification never came is counted as lost.
 """
@@ -78,6 +80,14 @@ def _serve(tmp: Path) -> tuple[subprocess.Popen[bytes], str, str, str]:
     raise SystemExit("the station did not start")
 
 
+def _credential(db: Path, who: str) -> str:
+    """A new credential for the pair's ``who``: the operator's, or the robot's agent's."""
+    role = ["--operator"] if who == "human" else ["--agent", who]
+    command = [sys.executable, "-m", "hrcd", "credentials", "add", f"{who}-ctl", "--db", str(db)]
+    done = subprocess.run([*command, *role], capture_output=True, text=True, check=True)
+    return done.stdout.strip()
+
+
 def _stream(
     send: Any, new_pack: Any, script: list[dict[str, Any]], rate: float, seconds: float
 ) -> tuple[dict[tuple[int, int], float], int, float]:
@@ -122,8 +132,12 @@ def main() -> None:
             ns = sender.get_namespace_index(NAMESPACE)
             station = sender.get_node(node_id("Station", ns))
 
-            def by_opcua(body: dict[str, Any]) -> bool:
+            secrets = {who: _credential(Path(tmp) / "s.db", who) for who in ("human", "robot")}
+            sessions = {who: open_client(opc, secret) for who, secret in secrets.items()}
+
+            def by_opcua(body: dict[str, Any], per_agent: bool = False) -> bool:
                 who = body.get("agent") or body["role"]
+                client = sessions[who] if per_agent else sender
                 args_: list[Any] = [body["task"]]
                 if body["event"] == "fail":
                     screw = body.get("screw")
@@ -131,7 +145,7 @@ def main() -> None:
                 args_.append(ua.Variant(body["time"], ua.VariantType.Int32))
                 method = node_id(f"Station/Agents/{who}/{body['event'].capitalize()}", ns)
                 try:
-                    sender.get_node(node_id(f"Station/Agents/{who}", ns)).call_method(
+                    client.get_node(node_id(f"Station/Agents/{who}", ns)).call_method(
                         method, *args_
                     )
                     return True
@@ -141,6 +155,13 @@ def main() -> None:
             def opcua_pack() -> None:
                 station.call_method(node_id("Station/NextPack", ns), "", "")
 
+            def per_agent(body: dict[str, Any]) -> bool:
+                return by_opcua(body, per_agent=True)
+
+            def operator_pack() -> None:  # the operator's credential may start a pack
+                node = sessions["human"].get_node(node_id("Station", ns))
+                node.call_method(node_id("Station/NextPack", ns), "", "")
+
             def by_http(body: dict[str, Any]) -> bool:
                 return http.post("/api/events", json=body).status_code == 200
 
@@ -149,6 +170,7 @@ def main() -> None:
 
             for name, send, new_pack in (
                 ("OPC UA method", by_opcua, opcua_pack),
+                ("OPC UA per agent", per_agent, operator_pack),
                 ("HTTP POST", by_http, http_pack),
             ):
                 listener = open_client(opc, token, user="subscriber")
@@ -172,7 +194,8 @@ def main() -> None:
                     f"{ms.max():>8.1f}",
                     flush=True,
                 )
-            sender.disconnect()
+            for client in (sender, *sessions.values()):
+                client.disconnect()
             http.close()
         finally:
             proc.terminate()

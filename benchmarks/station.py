@@ -17,7 +17,7 @@ Part 2: in-process, the planner's time per event over one simulated disassembly:
 module (the exact policy), generated 40-task and 71-task DAG products, and the two team
 examples (CP-SAT from the state), with completions on the plan's time and 0–2 steps late;
 CP-SAT as the station runs it (the answer by 30 ms, the proof in the background: how many
-answers were unproven and the most J one gave up) beside waiting for every proof.
+answers were unproven, the most J one gave up, and the pack's J if every proof came too late) beside waiting for every proof.
 ``--only-replan`` runs this part alone.
 
 ``--secure``: part 0 twice, side by side: as above, and with the station on HTTPS (its own
@@ -194,14 +194,15 @@ def sustained(seconds: float, rate: float, fail_scale: float, secure: bool = Fal
 
 
 def _replan_times(
-    product: Product, seed: int, late: int, answer_by: float | None
-) -> tuple[list[float], int, list[float]]:
+    product: Product, seed: int, late: int, answer_by: float | None, proof: bool = True
+) -> tuple[list[float], int, list[float], float]:
     """Plan after every event of one disassembly that follows the plans (no failures),
     each completion 0 to ``late`` steps after the plan's time (seeded): the planner's time
     per event, how many events kept the standing plan (no solve), and for each answer of
-    an unproven rest (``answer_by``) the J it gives up against an exact solve from the
-    same state. The disassembly goes on with the exact plan, as the station's background
-    proof puts it in place (in the exact solve's time, the other mode's column)."""
+    an unproven rest (``answer_by``) the J it gives up (%) against an exact solve from the
+    same state; and the pack's realized J. The disassembly goes on with the exact plan, as
+    the station's background proof puts it in place (in the exact solve's time, the other
+    mode's column), or without ``proof`` with the answer (every proof too late)."""
     machine, planner = Machine(product), Planner()
     times: list[float] = []
     given_up: list[float] = []
@@ -219,8 +220,9 @@ def _replan_times(
         if plan is not None and not plan.optimal:
             exact = machine.replan()
             assert exact is not None and exact.optimal
-            given_up.append(plan.objective - exact.objective)
-            plan = exact
+            given_up.append(100 * (plan.objective - exact.objective) / exact.objective)
+            if proof:
+                plan = exact
 
     while not machine.finished:
         assert plan is not None
@@ -240,7 +242,7 @@ def _replan_times(
         ev = Event(job.role, job.task, "done", end, agent=job.agent)
         machine.apply(ev)
         replan(ev)
-    return times, kept, given_up
+    return times, kept, given_up, machine.objective_so_far()
 
 
 def part2() -> None:
@@ -248,9 +250,9 @@ def part2() -> None:
     proof in the background) and waiting for every proof: completions on time (the plan
     is kept where the events follow it) and 0–2 steps late (most events then replan)."""
     print(
-        f"\n{'product':<31} {'tasks':>5} {'planner':>8} {'completions':>11} {'answer':>7} "
+        f"\n{'product':<31} {'tasks':>5} {'planner':>8} {'completions':>11} {'answer':>8} "
         f"{'events':>7} {'kept':>5} {'median ms':>10} {'p95 ms':>8} {'max ms':>8} "
-        f"{'unproven':>9} {'J given up':>11}"
+        f"{'unproven':>9} {'J given up':>11} {'pack J':>8}"
     )
     cases = [
         ("paper module", load_product(PAPER)),
@@ -262,17 +264,19 @@ def part2() -> None:
     for name, p in cases:
         method = Planner().plan(Machine(p)).method
         for late, said in ((0, "on time"), (2, "0-2 late")):
-            for answer_by, mode in ((None, "proof"), (ANSWER_SECONDS, "30 ms")):
+            modes = ((None, True, "proof"), (ANSWER_SECONDS, True, "30 ms"))
+            modes += ((ANSWER_SECONDS, False, "no proof"),)
+            for answer_by, proof, mode in modes:
                 if method == "policy" and answer_by is not None:
                     continue  # the policy answers at once
-                times, kept, given_up = _replan_times(p, 0, late, answer_by)
+                times, kept, given_up, realized = _replan_times(p, 0, late, answer_by, proof)
                 ms = np.array(times) * 1000
-                gap = f"{max(given_up):.1f}" if given_up else "-"
+                gap = f"{max(given_up):.2f} %" if given_up else "-"
                 print(
-                    f"{name:<31} {len(p.tasks):>5} {method:>8} {said:>11} {mode:>7} "
+                    f"{name:<31} {len(p.tasks):>5} {method:>8} {said:>11} {mode:>8} "
                     f"{len(ms):>7} {kept:>5} {statistics.median(ms):>10.1f} "
                     f"{np.percentile(ms, 95):>8.1f} {ms.max():>8.1f} {len(given_up):>9} "
-                    f"{gap:>11}",
+                    f"{gap:>11} {realized:>8.1f}",
                     flush=True,
                 )
 

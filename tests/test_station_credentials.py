@@ -79,6 +79,16 @@ def test_each_credential_does_only_its_own_agent_s_work(tmp_path: Path) -> None:
             "operator": "terminal",
         }
         assert events and all(e["sender"] == sent[e["agent"]] for e in events), events[:3]
+        recent = st.state()["recent"]  # the page's "Last events", newest first
+        last = events[-1]
+        assert len(recent) == 8 and recent[0] == {
+            "agent": last["agent"],
+            "task": last["task"],
+            "event": last["event"],
+            "time": last["step"],
+            "sender": last["sender"],
+        }
+        assert all(e["sender"] == sent[e["agent"]] for e in recent)
         # revoked: the next request is refused
         assert hrcd("credentials", "revoke", "gripper-ctl", "--db", str(st.db)).returncode == 0
         with _as(st, arm) as c:

@@ -243,3 +243,47 @@ def test_robot_sim_reconnects_after_kill_9_and_finishes_the_pack(
         if sim.poll() is None:
             sim.kill()
         st.kill(signal.SIGTERM)
+
+
+def test_a_controller_s_subscription_resumes_after_kill_9(tmp_path: Path) -> None:
+    """A controller subscribed to the station's Version with asyncua's reconnecting client
+    (``open_client(..., auto_reconnect=True)``): the station is killed and restarted, and
+    the next event's version reaches the subscription made anew in the new session."""
+    from hrcd.station.opcua import NAMESPACE, node_id
+    from hrcd.station.opcua_client import open_client
+
+    st = Station(tmp_path, PAPER, opcua=True)
+    st.start()
+    assert st.opcua_url is not None
+    seen: list[int] = []
+
+    class Handler:
+        def datachange_notification(self, node: Any, value: Any, data: Any) -> None:
+            seen.append(int(value))
+
+    def wait_for(version: int) -> None:
+        deadline = time.monotonic() + 60
+        while version not in seen:
+            assert time.monotonic() < deadline, (version, seen)
+            time.sleep(0.05)
+
+    client = open_client(st.opcua_url, st.token, auto_reconnect=True)
+    try:
+        ns = client.get_namespace_index(NAMESPACE)
+        sub = client.create_subscription(10, Handler())
+        sub.subscribe_data_change(client.get_node(node_id("Station/Version", ns)))
+        nxt = st.http.get("/api/next", params={"role": "human"}).json()
+        assert st.post(role="human", task=nxt["task"], event="start").status_code == 200
+        wait_for(1)
+        st.kill(signal.SIGKILL)
+        st.start()
+        nxt = st.http.get("/api/next", params={"role": "robot"}).json()
+        if nxt["action"] == "start":
+            r = st.post(role="robot", task=nxt["task"], event="start")
+        else:
+            r = st.post(role="human", task=st.state()["active"][0]["task"], event="done")
+        assert r.status_code == 200, r.text
+        wait_for(2)
+    finally:
+        client.disconnect()
+        st.kill(signal.SIGTERM)

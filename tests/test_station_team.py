@@ -251,6 +251,12 @@ def test_the_operator_works_the_team_page_in_chromium(
         assert final["finished"], final
         assert math.isfinite(final["objective_so_far"])
         assert robots.wait(timeout=60) == 0, robots.communicate()
+        for _ in range(40):  # the page lists the last events and who sent them
+            items = [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#recent li")]
+            if len(items) == 8:
+                break
+            time.sleep(0.25)
+        assert len(items) == 8 and all(i.endswith("sent by token-file") for i in items), items
     finally:
         browser.quit()
         robots.kill()

@@ -88,6 +88,14 @@ def station(
             "there) or 'first-use' (an unknown one is put on the list)"
         ),
     ] = "list",
+    wait_for_proof: Annotated[
+        bool,
+        typer.Option(
+            "--wait-for-proof",
+            help="answer each event only once CP-SAT has proven the rest (default: the best "
+            "rest found in 30 ms, proven in the background)",
+        ),
+    ] = False,
 ) -> None:
     """Serve a live disassembly: operator page, robot/PLC API, replanning, SQLite ledger.
 
@@ -164,7 +172,10 @@ def station(
 
     try:
         with hold_lock(db_path.with_name(db_path.name + ".lock")):
-            service = Service(p, db_path, elsewhere)
+            from hrcd.station.planner import ANSWER_SECONDS
+
+            answer_by = None if wait_for_proof else ANSWER_SECONDS
+            service = Service(p, db_path, elsewhere, answer_by)
             from hrcd.station.credentials import Credentials
 
             credentials = Credentials(db_path)

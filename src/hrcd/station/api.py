@@ -115,6 +115,14 @@ class FaultyOut(_Out):
     screws_left: int
 
 
+class RecentOut(_Out):
+    agent: str = Field(description="the team member (the pair's: human or robot)")
+    task: str
+    event: Literal["start", "done", "fail", "blocked"]
+    time: int
+    sender: str | None = Field(description="the credential that sent it")
+
+
 class StateOut(_Out):
     """The mid-disassembly state, the plan of the rest and what the last event changed."""
 
@@ -140,6 +148,9 @@ class StateOut(_Out):
     pack: int
     serial: str | None = Field(None, description="the pack's serial (None: not given)")
     note: str | None = None
+    recent: list[RecentOut] = Field(
+        default_factory=list, description="the pack's last events, newest first"
+    )
 
 
 class NextOut(_Out):

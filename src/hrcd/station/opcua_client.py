@@ -45,13 +45,16 @@ def open_client(
     user: str | None = None,
     timeout: float = 10,
     certificate: Path | None = None,
+    auto_reconnect: bool = False,
 ) -> Client:
     """A connected sync client of the station at ``url`` (:class:`SimError` if it cannot
     connect or is refused). ``certificate``: the client's own certificate (DER; its key
     beside it, ``.pem``), made there if it does not exist and kept, so that the station
     can trust it; without one, a certificate made for the connection. ``user``: the
     session's user name, by default the credential's name in the token (``NAME~...``), or
-    ``hrcd`` for the station's own token."""
+    ``hrcd`` for the station's own token. ``auto_reconnect``: asyncua's supervisor connects
+    again after the station is lost (a restart) and makes the client's subscriptions anew
+    in the new session."""
     if user is None:
         user = token.split("~", 1)[0] if "~" in token else "hrcd"
     endpoint = parse_endpoint(url)
@@ -88,7 +91,7 @@ def open_client(
                 str(key),
                 mode=ua.MessageSecurityMode.SignAndEncrypt,
             )
-        client.connect()
+        client.tloop.post(client.aio_obj.connect(auto_reconnect=auto_reconnect))
     except BaseException as exc:
         loop.stop()
         if isinstance(exc, ua.UaError):

@@ -83,6 +83,7 @@ def operator_page(product: Product) -> str:
 <section class="wide"><h2>The rest of the plan ({lanes})</h2>
 <div class="gantt" id="gantt"></div></section>
 <section class="wide"><h2>What the last replan changed</h2><ul id="changes"></ul></section>
+<section class="wide"><h2>Last events</h2><ul id="recent"></ul></section>
 </main><script>const PAGE = {data};
 {_asset("page.js")}</script></body></html>
 """

@@ -45,6 +45,9 @@ __all__ = ["Committed", "EventIn", "Service"]
 
 EventIn = dict[str, Any]
 
+RECENT = 8
+"""The pack's last events the state lists, newest first, each with who sent it."""
+
 
 @dataclass(frozen=True)
 class Committed:
@@ -99,7 +102,9 @@ class Service:
         self.changes: list[str] = _changes(previous, self.planned.plan)
         self.version = self.ledger.count(self.pack)
         self.labels = self.ledger.labels(self.pack)
-        self.last = {rec.event.who: rec.event for rec in self.ledger.records(self.pack)}
+        records = list(self.ledger.records(self.pack))
+        self.last = {rec.event.who: rec.event for rec in records}
+        self.recent = [_recent(r.event, r.sender) for r in records[-RECENT:]][::-1]
         self._lock = threading.Lock()  # writers, one at a time
         self._listeners: list[Callable[[], None]] = []
         self._commit()
@@ -176,6 +181,7 @@ class Service:
         out["version"] = self.version
         out["pack"] = self.pack
         out["serial"], out["note"] = self.labels
+        out["recent"] = list(self.recent)
         return out
 
     def next(
@@ -220,6 +226,7 @@ class Service:
             self.ledger.append(self.pack, ev, trial.state().to_json(), planned.plan, name)
             self.machine, self.planned = trial, planned
             self.last[ev.who] = ev
+            self.recent = [_recent(ev, name), *self.recent[: RECENT - 1]]
             self.version += 1
             self.changes = _changes(before, planned.plan)
             self._commit()
@@ -254,9 +261,21 @@ class Service:
             self.ledger.label(self.pack, serial, note)
             self.machine, self.planned, self.first = machine, planned, planned.plan
             self.changes, self.version, self.labels = [], 0, (serial, note)
-            self.last = {}
+            self.last, self.recent = {}, []
             self._commit()
             return self._view.state
+
+
+def _recent(event: Event, sender: str | None) -> dict[str, Any]:
+    """An event as the state lists it: the agent, the task, the event, the step and the
+    credential that sent it (None: a file from before credentials)."""
+    return {
+        "agent": event.who,
+        "task": event.task,
+        "event": event.event,
+        "time": event.time,
+        "sender": sender,
+    }
 
 
 def _changes(before: Plan | None, after: Plan | None) -> list[str]:

@@ -97,6 +97,12 @@ function draw(state, next) {
   }
   $("changes").innerHTML = "";
   for (const c of state.changes) { const li = document.createElement("li"); li.textContent = c; $("changes").appendChild(li); }
+  $("recent").innerHTML = "";
+  for (const r of state.recent || []) {  // who sent each event: the credential's name
+    const li = document.createElement("li"); li.className = "recent";
+    show(li, clock(r.time) + " · " + r.agent + " " + r.event + " ", r.task, " — sent by " + (r.sender || "?"));
+    $("recent").appendChild(li);
+  }
 }
 async function refresh() {
   try {
