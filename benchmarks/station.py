@@ -17,7 +17,8 @@ Part 2: in-process, the planner's time per event over one simulated disassembly:
 module (the exact policy), generated 40-task and 71-task DAG products, and the two team
 examples (CP-SAT from the state), with completions on the plan's time and 0–2 steps late;
 CP-SAT as the station runs it (the answer by 30 ms, the proof in the background: how many
-answers were unproven, the most J one gave up, and the pack's J if every proof came too late) beside waiting for every proof.
+answers were unproven, the most J one gave up, and the pack's J if every proof came too
+late) beside waiting for every proof.
 ``--only-replan`` runs this part alone.
 
 ``--secure``: part 0 twice, side by side: as above, and with the station on HTTPS (its own
