@@ -265,8 +265,8 @@ def part2() -> None:
     for name, p in cases:
         method = Planner().plan(Machine(p)).method
         for late, said in ((0, "on time"), (2, "0-2 late")):
-            modes = ((None, True, "proof"), (ANSWER_SECONDS, True, "30 ms"))
-            modes += ((ANSWER_SECONDS, False, "no proof"),)
+            modes: list[tuple[float | None, bool, str]] = [(None, True, "proof")]
+            modes += [(ANSWER_SECONDS, True, "30 ms"), (ANSWER_SECONDS, False, "no proof")]
             for answer_by, proof, mode in modes:
                 if method == "policy" and answer_by is not None:
                     continue  # the policy answers at once
