@@ -41,7 +41,9 @@ if TYPE_CHECKING:
 @app.command()
 def train(
     product: Annotated[Path | None, typer.Argument(help="product file (YAML)")] = None,
-    algo: Annotated[str, typer.Option(help="qmix, vdn, iql or dqn")] = "qmix",
+    algo: Annotated[
+        str, typer.Option(help="qmix, vdn, iql, dqn, or the online pqn-qmix or pqn-vdn")
+    ] = "qmix",
     seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="random seed")] = 0,
     out: Annotated[Path | None, typer.Option(help="run directory")] = None,
     episodes: Annotated[

@@ -264,6 +264,11 @@ class TrainConfig:
                 f"self_imitation must be fewer than buffer_size ({self.buffer_size}), "
                 f"got {self.self_imitation}"
             )
+        if algorithm(self.algo).online and (self.demonstrations or self.self_imitation):
+            raise ValueError(
+                f"{self.algo} learns from each round as it comes and keeps no replay: "
+                "demonstrations and self_imitation are for the replay algorithms"
+            )
         if self.demonstration_margin and not (self.demonstrations or self.self_imitation):
             raise ValueError("demonstration_margin needs demonstrations or self_imitation")
         if self.refund_walking and self.train_failures:

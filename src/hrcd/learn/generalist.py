@@ -42,6 +42,7 @@ import numpy as np
 import torch
 from rich.console import Console
 
+from hrcd.basics.algorithms import algorithm
 from hrcd.basics.limits import TooLargeError, format_bytes, memory_limit
 from hrcd.env.core import N_ACTIONS, Core
 from hrcd.env.features import member_features, task_features
@@ -151,7 +152,12 @@ class GeneralistTrainer(RunLoop):
         self._check_memory(solved)
         first = solved[0]
         vec = make_vec(first.product, config, first.setup, 1, 0, True)
-        self.learner = QLearner(
+        if algorithm(config.algo).online:
+            raise ValueError(
+                f"{config.algo}: a run on many products (--products) learns with a replay; "
+                "give qmix or vdn (the online learner trains on one product)"
+            )
+        self.learner: QLearner = QLearner(
             config,
             vec.obs_size,
             vec.state_size,

@@ -44,8 +44,9 @@ Agent = RNNAgent | MLPAgent
 
 def build_agent(config: TrainConfig, n_obs: int, n_actions: int) -> Agent:
     """The agent network of ``config.algo`` (both agents share it; the id is in the input)."""
-    if algorithm(config.algo).recurrent:
-        return RNNAgent(n_obs, n_actions, config.hidden_dim, config.rnn)
+    algo = algorithm(config.algo)
+    if algo.recurrent:
+        return RNNAgent(n_obs, n_actions, config.hidden_dim, config.rnn, norm=algo.online)
     return MLPAgent(n_obs, n_actions, config.hidden_dim)
 
 

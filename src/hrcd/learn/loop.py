@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from hrcd.basics.algorithms import algorithm
 from hrcd.basics.files import atomic_path
 from hrcd.env.core import N_ACTIONS
 from hrcd.env.features import member_features, task_features
@@ -49,6 +50,7 @@ from hrcd.learn.buffer import EpisodeBuffer
 from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
 from hrcd.learn.learner import Agent, QLearner
 from hrcd.learn.memory import check_memory
+from hrcd.learn.online import OnlineLearner
 from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import Sink
 from hrcd.planning.plan import Plan, at_optimum, gap, plan_from_json
@@ -106,7 +108,7 @@ class RunLoop:
     measures (:meth:`evaluate_row`) and what of it a checkpoint keeps (:meth:`extra_state`)."""
 
     cfg: TrainConfig
-    learner: QLearner
+    learner: QLearner | OnlineLearner
 
     def __init__(
         self, config: TrainConfig, *, sinks: Sequence[Sink] = (), checkpoint: Path | None = None
@@ -164,13 +166,14 @@ class RunLoop:
     def collect_into(
         self,
         vec: VecEnv,
-        buffer: EpisodeBuffer,
+        buffer: EpisodeBuffer | None,
         setup: TrainSetup,
         scale: float | None,
         eps: float,
     ) -> tuple[list[float], int]:
         """One round of ``num_envs`` ε-greedy episodes of ``vec`` into ``buffer`` (rewards ×
-        ``scale`` / J*): their returns and environment steps."""
+        ``scale`` / J*), or for the online learner (no ``buffer``) the round it learns from
+        next: their returns and environment steps."""
         c = self.cfg
         batch, rets, lengths = collect(
             vec,
@@ -184,7 +187,12 @@ class RunLoop:
             explore_moves=c.explore_moves,
             refund_walking=c.refund_walking,
         )
-        buffer.add(scaled_rewards(batch, scale, setup.optimum))
+        scaled = scaled_rewards(batch, scale, setup.optimum)
+        if buffer is not None:
+            buffer.add(scaled)
+        else:
+            assert isinstance(self.learner, OnlineLearner)
+            self.learner.begin_round(scaled)
         self.episode += c.num_envs
         return rets.tolist(), int(lengths.sum())
 
@@ -295,7 +303,8 @@ class Trainer(RunLoop):
         pinned = config.demonstrations + config.self_imitation
         capacity = min(config.buffer_size, setup.episodes + config.num_envs + pinned)
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
-        self.learner = QLearner(
+        online = algorithm(config.algo).online
+        self.learner = (OnlineLearner if online else QLearner)(
             config,
             self.vec.obs_size,
             self.vec.state_size,
@@ -305,17 +314,21 @@ class Trainer(RunLoop):
             self.vec.core.n_agents,
             member_features(product),
         )
-        self.buffer = EpisodeBuffer(
-            capacity,
-            self.vec.core.max_steps,
-            self.vec.obs_size,
-            self.vec.state_size,
-            N_ACTIONS,
-            one_hot_obs=config.obs == "paper",
-            n_agents=self.vec.core.n_agents,
-            reserve=config.self_imitation,
+        self.buffer: EpisodeBuffer | None = (
+            None
+            if online
+            else EpisodeBuffer(
+                capacity,
+                self.vec.core.max_steps,
+                self.vec.obs_size,
+                self.vec.state_size,
+                N_ACTIONS,
+                one_hot_obs=config.obs == "paper",
+                n_agents=self.vec.core.n_agents,
+                reserve=config.self_imitation,
+            )
         )
-        if config.demonstrations:
+        if config.demonstrations and self.buffer is not None:  # an online run keeps none
             demo = demonstration_batch(
                 product, config, setup, self.agent, self.learner.device, config.demonstrations
             )
@@ -362,9 +375,17 @@ class Trainer(RunLoop):
         return self.collect_into(self.vec, self.buffer, self.setup, self.cfg.reward_scale, eps)
 
     def ready(self) -> bool:
+        if isinstance(self.learner, OnlineLearner):
+            return self.learner.has_round
+        assert self.buffer is not None
         return self.buffer.size >= self.cfg.batch_size
 
     def update(self) -> float:
+        """A replay learner's gradient step on a sampled batch, or the online learner's
+        pass over its round."""
+        if isinstance(self.learner, OnlineLearner):
+            return self.learner.update(self.rng)
+        assert self.buffer is not None
         return self.learner.update(*self.buffer.sample_marked(self.cfg.batch_size, self.rng))
 
     def evaluate_row(
@@ -420,7 +441,7 @@ class Trainer(RunLoop):
         """With ``self_imitation``: the best plan found so far, walked, in the replay's
         reserved slots in place of the one before (TrainConfig.self_imitation)."""
         c = self.cfg
-        if not c.self_imitation:
+        if not c.self_imitation or self.buffer is None:
             return
         walked = scripted_batch(
             self.product,

@@ -20,7 +20,9 @@ class RNNAgent(nn.Module):
     PyTorch's fused recurrent kernels use: batch-first input costs them two transposed copies.
     """
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden: int, cell: str = "lstm") -> None:
+    def __init__(
+        self, obs_dim: int, n_actions: int, hidden: int, cell: str = "lstm", norm: bool = False
+    ) -> None:
         super().__init__()
         self.fc1 = nn.Linear(obs_dim, hidden)
         self.rnn: nn.LSTM | nn.GRU = (
@@ -28,6 +30,10 @@ class RNNAgent(nn.Module):
         )
         self.fc2 = nn.Linear(hidden, n_actions)
         self.hidden = hidden
+        # LayerNorm after the input layer and after the recurrent one (the online learner's,
+        # which has no target network); identity otherwise, adding no weights
+        self.norm_in: nn.Module = nn.LayerNorm(hidden) if norm else nn.Identity()
+        self.norm_out: nn.Module = nn.LayerNorm(hidden) if norm else nn.Identity()
 
     def init_hidden(self, batch: int, device: torch.device) -> Hidden:
         h = torch.zeros(1, batch, self.hidden, device=device)
@@ -39,11 +45,11 @@ class RNNAgent(nn.Module):
 
     def forward_seq(self, obs: Tensor, hidden: Hidden = None) -> tuple[Tensor, Hidden]:
         """obs (T, N, obs_dim) → Q (T, N, A), hidden state reset when ``hidden`` is None."""
-        x = torch.relu(self.fc1(obs))
+        x = torch.relu(self.norm_in(self.fc1(obs)))
         if hidden is None:
             hidden = self.init_hidden(obs.shape[1], obs.device)
         y, hidden = self.rnn(x, hidden)
-        return self.fc2(y), hidden
+        return self.fc2(self.norm_out(y)), hidden
 
 
 class MLPAgent(nn.Module):

@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 from rich.console import Console
 
+from hrcd.basics.algorithms import algorithm
 from hrcd.basics.files import write_atomic, write_csv_rows
 from hrcd.basics.limits import MAX_SAMPLES
 from hrcd.basics.numbers import fmt_num
@@ -78,14 +79,19 @@ def run_config(
     the plans are read from :data:`~hrcd.learn.config.TEAM_PLAN_SAMPLES` rollouts unless
     the recipe or the overrides set ``plan_samples``.
 
-    Starting from a policy's weights (``start``), the base is
+    An algorithm with its own defaults (the online ones,
+    :attr:`hrcd.basics.algorithms.Algorithm.defaults`) starts from them instead of
+    TrainConfig's. Starting from a policy's weights (``start``), the base is
     :func:`~hrcd.learn.policy.fine_tune_config` (its architecture and return, ε from 0.2).
     With ``fail_scale`` the run trains with failures on, and its budget and ε schedule
     default to :data:`~hrcd.learn.config.FAILURE_BUDGET` times the usual (a given
     ``episodes`` or ``epsilon_anneal_episodes`` stays as given). ``hrcd train``,
     :func:`hrcd.learn.train`, ``hrcd compare`` and sweeps decide their config here."""
-    base = TrainConfig() if start is None else fine_tune_config(TrainConfig(), start)
     chosen = dict(overrides or {})
+    algo = algorithm(str(chosen.get("algo", TrainConfig.algo)))
+    base = replace(TrainConfig(), **dict(algo.defaults))  # an online algorithm's own start
+    if start is not None:
+        base = fine_tune_config(base, start)
     if chosen.get("policy_average"):  # a setting the run would otherwise ignore
         raise ValueError(
             "policy_average averages the weights a run on many products writes (--products); "
