@@ -49,7 +49,6 @@ class Algorithm:
 PQN_DEFAULTS: tuple[tuple[str, Any], ...] = (
     ("rnn", "gru"),
     ("num_envs", 128),  # a round: episodes collected in parallel, learned from once
-    ("buffer_size", 128),  # no replay: the round is all there is
     ("batch_size", 32),  # episodes per minibatch
     ("updates_per_iteration", 2),  # passes over each round
     ("td_lambda", 0.65),

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hrcd.basics.algorithms import ALGOS
+from hrcd.basics.algorithms import ALGORITHMS, ALGOS
 from hrcd.basics.limits import (
     MAX_EPISODES,
     MAX_SAMPLES,
@@ -104,6 +104,10 @@ def train(
             raise UserError("--products trains on many products: give no PRODUCT, --resume, --init")
         if recipe != DEFAULT_RECIPE:
             raise UserError("--recipe is for a run on one product (--products has its own)")
+        if algo in ALGORITHMS and ALGORITHMS[algo].online:
+            raise UserError(
+                f"--products learns with a replay: give qmix or vdn ({algo} trains on one product)"
+            )
         _train_many(products, held_out, algo, seed, out, episodes, seconds, settings, overwrite)
         return
     if held_out is not None:

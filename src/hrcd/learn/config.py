@@ -249,7 +249,7 @@ class TrainConfig:
                 f"demonstrations must be fewer than buffer_size ({self.buffer_size}), "
                 f"got {self.demonstrations}"
             )
-        if self.batch_size > self.buffer_size:
+        if self.batch_size > self.buffer_size and not algorithm(self.algo).online:
             raise ValueError(
                 f"batch_size must be at most buffer_size ({self.buffer_size}): a batch is "
                 f"sampled from the replay; got {self.batch_size}"

@@ -302,8 +302,10 @@ class Trainer(RunLoop):
         # a short run needs no larger replay than its episodes, beside the pinned demonstrations
         pinned = config.demonstrations + config.self_imitation
         capacity = min(config.buffer_size, setup.episodes + config.num_envs + pinned)
-        check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
         online = algorithm(config.algo).online
+        if online:  # no replay: one round is held at a time
+            capacity = config.num_envs
+        check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
         self.learner = (OnlineLearner if online else QLearner)(
             config,
             self.vec.obs_size,
