@@ -22,6 +22,7 @@ from hrcd.env.core import N_ACTIONS
 from hrcd.learn import TrainConfig, train
 from hrcd.learn.acting import collect, make_vec
 from hrcd.learn.buffer import EpisodeBatch
+from hrcd.learn.learner import build_agent, build_mixer
 from hrcd.learn.online import OnlineLearner
 from hrcd.learn.setup import solve_setup
 from hrcd.learn.training import run_config
@@ -34,7 +35,8 @@ def _round(algo: str, envs: int = 6) -> tuple[OnlineLearner, EpisodeBatch, Train
     cfg = run_config(overrides={"algo": algo, "num_envs": envs})
     setup, _ = solve_setup(SMALL, cfg)
     vec = make_vec(SMALL, cfg, setup, envs, 0, True)
-    learner = OnlineLearner(cfg, vec.obs_size, vec.state_size, N_ACTIONS, setup.gamma)
+    agent = build_agent(cfg, vec.obs_size, N_ACTIONS)
+    learner = OnlineLearner(cfg, agent, build_mixer(cfg, vec.state_size), setup.gamma)
     batch, _, _ = collect(
         vec, learner.agent, 0.5, np.random.default_rng(0), masked=True, device=learner.device
     )

@@ -48,7 +48,7 @@ from hrcd.learn.acting import (
 )
 from hrcd.learn.buffer import EpisodeBuffer
 from hrcd.learn.config import TrainConfig, epsilon_at, obs_options
-from hrcd.learn.learner import Agent, QLearner
+from hrcd.learn.learner import Agent, QLearner, build_agent, build_mixer
 from hrcd.learn.memory import check_memory
 from hrcd.learn.online import OnlineLearner
 from hrcd.learn.setup import TrainSetup
@@ -306,16 +306,14 @@ class Trainer(RunLoop):
         if online:  # no replay: one round is held at a time
             capacity = config.num_envs
         check_memory(product, config, setup, capacity, self.vec.obs_size, self.vec.state_size)
-        self.learner = (OnlineLearner if online else QLearner)(
-            config,
-            self.vec.obs_size,
-            self.vec.state_size,
-            N_ACTIONS,
-            setup.gamma,
-            task_features(product),
-            self.vec.core.n_agents,
-            member_features(product),
-        )
+        shape = (self.vec.obs_size, self.vec.state_size, N_ACTIONS)
+        team = (task_features(product), self.vec.core.n_agents, member_features(product))
+        if online:
+            agent = build_agent(config, shape[0], N_ACTIONS)
+            mixer = build_mixer(config, shape[1], *team)
+            self.learner = OnlineLearner(config, agent, mixer, setup.gamma)
+        else:
+            self.learner = QLearner(config, *shape, setup.gamma, *team)
         self.buffer: EpisodeBuffer | None = (
             None
             if online

@@ -29,7 +29,7 @@ from torch import Tensor, nn
 
 from hrcd.learn.buffer import EpisodeBatch
 from hrcd.learn.config import TrainConfig
-from hrcd.learn.learner import Agent, build_agent, build_mixer, lambda_targets, time_major, unroll
+from hrcd.learn.learner import Agent, lambda_targets, time_major, unroll
 
 __all__ = ["OnlineLearner"]
 
@@ -40,22 +40,15 @@ class OnlineLearner:
     is the online one (:meth:`update_targets` does nothing)."""
 
     def __init__(
-        self,
-        config: TrainConfig,
-        n_obs: int,
-        n_state: int,
-        n_actions: int,
-        gamma: float,
-        task_features: np.ndarray | None = None,
-        n_agents: int = 2,
-        members: np.ndarray | None = None,
+        self, config: TrainConfig, agent: Agent, mixer: nn.Module | None, gamma: float
     ) -> None:
-        self.cfg, self.gamma = config, gamma
-        self.device = torch.device(config.device)
-        self.agent: Agent = build_agent(config, n_obs, n_actions).to(self.device)
-        mixer = build_mixer(config, n_state, task_features, n_agents, members)
+        """``agent`` and ``mixer`` as :func:`~hrcd.learn.learner.build_agent` and
+        :func:`~hrcd.learn.learner.build_mixer` make them for ``config``."""
         if mixer is None:
             raise ValueError(f"{config.algo}: the online learner mixes the agents' values")
+        self.cfg, self.gamma = config, gamma
+        self.device = torch.device(config.device)
+        self.agent: Agent = agent.to(self.device)
         self.mixer: nn.Module = mixer.to(self.device)
         self.params = list(self.agent.parameters()) + list(self.mixer.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
