@@ -76,6 +76,7 @@ class Service:
         self.elsewhere = dict(elsewhere or {})
         self.answer_by = answer_by
         self._prover: _Prover | None = None
+        self._closed = False
         self.ledger = Ledger(db)
         stored = self.ledger.product()
         previous: Plan | None = None
@@ -113,7 +114,9 @@ class Service:
     def close(self) -> None:
         if self._prover is not None:
             self._prover.stop()
-        self.ledger.close()
+        with self._lock:  # a proof that lands from now on finds the station closed
+            self._closed = True
+            self.ledger.close()
 
     def _prove_later(self, before: Plan | None) -> None:
         """Have the prover solve the current state if its plan is CP-SAT's, unproven."""
@@ -129,7 +132,9 @@ class Service:
         better or proven (the same J, proven optimal)."""
         with self._lock:
             current = self.planned.plan
-            if (self.pack, self.version) != (asked.pack, asked.version) or current is None:
+            if self._closed or current is None:
+                return
+            if (self.pack, self.version) != (asked.pack, asked.version):
                 return
             if current.optimal or plan.objective > current.objective + 1e-9:
                 return
