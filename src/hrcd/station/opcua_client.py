@@ -91,7 +91,9 @@ def open_client(
                 str(key),
                 mode=ua.MessageSecurityMode.SignAndEncrypt,
             )
-        client.tloop.post(client.aio_obj.connect(auto_reconnect=auto_reconnect))
+        # a station restarts in seconds: try again every second or two, not back off to 30 s
+        connecting = client.aio_obj.connect(auto_reconnect=auto_reconnect, reconnect_max_delay=2.0)
+        client.tloop.post(connecting)
     except BaseException as exc:
         loop.stop()
         if isinstance(exc, ua.UaError):
