@@ -267,7 +267,7 @@ def test_a_controller_s_subscription_resumes_after_kill_9(tmp_path: Path) -> Non
             assert time.monotonic() < deadline, (version, seen)
             time.sleep(0.05)
 
-    client = open_client(st.opcua_url, st.token, auto_reconnect=True)
+    client = open_client(st.opcua_url, st.token, timeout=4, auto_reconnect=True)
     try:
         ns = client.get_namespace_index(NAMESPACE)
         sub = client.create_subscription(10, Handler())
