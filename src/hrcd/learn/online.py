@@ -64,9 +64,6 @@ class OnlineLearner:
     def has_round(self) -> bool:
         return self._round is not None
 
-    def end_round(self) -> None:
-        self._round = self._targets = None
-
     def targets(self, batch: EpisodeBatch) -> Tensor:
         """Q(λ) targets (B, T) of ``batch`` from the online networks, without gradient."""
         n = batch.actions.shape[-1]

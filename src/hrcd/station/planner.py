@@ -88,6 +88,8 @@ class Planner:
         if policy is None:
             if standing is not None and event is not None and on_plan(standing, machine, event):
                 return Planned(_from_now(standing, machine), "cp-sat", kept=True)
+            # the standing plan as a hint only for an early answer: a solve to the end
+            # stays the hint-free one, whose plan is the same every time
             hint = standing if answer_by is not None else None
             return Planned(machine.replan(REPLAN_SECONDS, answer_by, hint), "cp-sat")
         model, dp = policy

@@ -125,7 +125,7 @@ class Service:
             return
         if self._prover is None:
             self._prover = _Prover(self._proven)
-        self._prover.ask(_Asked(self.pack, self.version, self.machine, plan, before))
+        self._prover.ask(_Asked(self.pack, self.version, self.machine, before))
 
     def _proven(self, asked: _Asked, plan: Plan) -> None:
         """The prover's plan for ``asked``: in place if no event came since and it is
@@ -136,9 +136,9 @@ class Service:
                 return
             if (self.pack, self.version) != (asked.pack, asked.version):
                 return
-            if current.optimal or plan.objective > current.objective + 1e-9:
-                return
-            if plan.objective >= current.objective - 1e-9 and not plan.optimal:
+            better = plan.objective < current.objective - 1e-9
+            proven = plan.optimal and plan.objective <= current.objective + 1e-9
+            if current.optimal or not (better or proven):
                 return
             try:
                 self.ledger.replace_plan(self.pack, plan)
@@ -305,12 +305,11 @@ def _changes(before: Plan | None, after: Plan | None) -> list[str]:
 @dataclass(frozen=True)
 class _Asked:
     """A state whose answered plan is to be proven: the pack and event count it is of,
-    the machine then (not changed after its commit), its plan and the plan before it."""
+    the machine then (not changed after its commit) and the plan before its event."""
 
     pack: int
     version: int
     machine: Machine
-    plan: Plan
     before: Plan | None
 
 
