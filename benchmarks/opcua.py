@@ -32,8 +32,8 @@ import httpx
 import numpy as np
 from asyncua import ua
 
-from hrcd.station.opcua import NAMESPACE, node_id
 from hrcd.station.opcua_client import open_client
+from hrcd.station.opcua_space import NAMESPACE, node_id
 from hrcd.station.sim import run_sim
 
 ROOT = Path(__file__).resolve().parents[1]

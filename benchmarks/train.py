@@ -43,8 +43,8 @@ from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES, recipe
 from hrcd.experiments.parallel import run_parallel, threads_per_job
 from hrcd.learn import TrainResult, train
 from hrcd.learn.config import parse_overrides
-from hrcd.learn.loop import Trainer
 from hrcd.learn.policy import policy_path
+from hrcd.learn.trainer import Trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -67,7 +67,7 @@ def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.Monk
     """hrcd plan builds the agent network from the checkpoint: no trainer, no solver run."""
     import hrcd.learn.setup as setup
     import hrcd.learn.training as training
-    from hrcd.learn.loop import Trainer
+    from hrcd.learn.trainer import Trainer
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("loading a run must not solve or build a trainer")

@@ -249,8 +249,8 @@ def test_a_controller_s_subscription_resumes_after_kill_9(tmp_path: Path) -> Non
     """A controller subscribed to the station's Version with asyncua's reconnecting client
     (``open_client(..., auto_reconnect=True)``): the station is killed and restarted, and
     the next event's version reaches the subscription made anew in the new session."""
-    from hrcd.station.opcua import NAMESPACE, node_id
     from hrcd.station.opcua_client import open_client
+    from hrcd.station.opcua_space import NAMESPACE, node_id
 
     st = Station(tmp_path, PAPER, opcua=True)
     st.start()

@@ -19,8 +19,8 @@ from asyncua import Client, ua
 from helpers.stations import ROOT, Station, robot_sim, served
 from hrcd.station.ledger import Ledger
 from hrcd.station.link import SimError
-from hrcd.station.opcua import AGENT, NAMESPACE, STATION, node_id
 from hrcd.station.opcua_client import open_client
+from hrcd.station.opcua_space import AGENT, NAMESPACE, STATION, node_id
 from hrcd.station.sim import run_sim
 
 TEAM = ROOT / "examples" / "ms372p5s_team.yaml"

@@ -968,7 +968,7 @@ def check_opcua(station: Any, call: tuple[str, str, list[Any]]) -> str:
     no longer agrees with the HTTP state is a crash."""
     from asyncua import ua
 
-    from hrcd.station.opcua import NAMESPACE, node_id
+    from hrcd.station.opcua_space import NAMESPACE, node_id
 
     client = station.ua()
     ns = client.get_namespace_index(NAMESPACE)

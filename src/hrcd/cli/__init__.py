@@ -13,7 +13,7 @@ import sys
 import typer
 
 from hrcd.basics.limits import TooLargeError
-from hrcd.cli import authoring, demo, evidence, learning, planning, station, world
+from hrcd.cli import authoring, credentials, demo, evidence, learning, planning, station, world
 from hrcd.cli.app import UserError, app, fail
 from hrcd.planning.midstate import StateError
 from hrcd.planning.model import SolverError
@@ -26,7 +26,7 @@ from hrcd.station.errors import StationError
 __all__ = ["app", "main"]
 
 # the command modules register themselves on import; this keeps them imported (and ordered)
-COMMAND_GROUPS = (planning, authoring, station, world, learning, evidence, demo)
+COMMAND_GROUPS = (planning, authoring, station, credentials, world, learning, evidence, demo)
 
 
 def _reflow(doc: str) -> str:

@@ -27,10 +27,11 @@ from typing import Any
 from hrcd.basics.algorithms import ALGOS
 from hrcd.basics.recipes import DEFAULT_RECIPE, RECIPES
 from hrcd.learn.config import TrainConfig, with_recipe
-from hrcd.learn.loop import Trainer, TrainResult
+from hrcd.learn.loop import TrainResult
 from hrcd.learn.policy import load_policy_file
 from hrcd.learn.setup import TrainSetup
 from hrcd.learn.sinks import CSVSink, Sink, TensorBoardSink
+from hrcd.learn.trainer import Trainer
 from hrcd.learn.training import failure_product, run_config, solve_setup
 from hrcd.product import Product
 from hrcd.runs import RunDir

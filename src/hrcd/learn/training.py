@@ -33,7 +33,7 @@ from hrcd.learn.config import (
 )
 from hrcd.learn.generalist import GeneralistTrainer, check_config
 from hrcd.learn.learner import Agent, build_agent
-from hrcd.learn.loop import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Trainer, TrainResult
+from hrcd.learn.loop import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, TrainResult
 from hrcd.learn.policy import (
     POLICY_FILE,
     Policy,
@@ -44,6 +44,7 @@ from hrcd.learn.policy import (
 from hrcd.learn.pool import PoolSpec, held_out_products, products_of
 from hrcd.learn.setup import TrainSetup, describe_setup, grid_walk, solve_setup
 from hrcd.learn.sinks import CallbackSink, CSVSink, ProgressSink, Sink, TensorBoardSink
+from hrcd.learn.trainer import Trainer
 from hrcd.planning.plan import Plan
 from hrcd.product import Product, scale_failures
 from hrcd.report.plots import learning_curve

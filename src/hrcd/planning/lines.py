@@ -14,9 +14,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from hrcd.planning.line import LinePlan, StationEntries, line_of, make_line_plan
+from hrcd.planning.linebounds import cycle_bound
 from hrcd.planning.linemodel import solve_line_model
 from hrcd.planning.plan import ScheduledTask
-from hrcd.planning.salbp import Balance, SalbpInstance, cycle_bound, min_cycle, min_stations
+from hrcd.planning.salbp import Balance, SalbpInstance, min_cycle, min_stations
 from hrcd.product import Product
 
 __all__ = ["RobotRow", "no_line_words", "one_worker", "robots_compared", "solve_line"]

@@ -24,7 +24,7 @@ from asyncua.sync import Client, ThreadLoop
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from hrcd.station.link import LostError, SimError, refused
-from hrcd.station.opcua import NAMESPACE, node_id, parse_endpoint
+from hrcd.station.opcua_space import NAMESPACE, node_id, parse_endpoint
 
 __all__ = ["OpcuaLink", "open_client"]
 

@@ -1,0 +1,192 @@
+"""A simple line (one worker per station, a station's time the sum of its tasks'): its
+precedence graph in one direction, and the lower bounds on it: the stations a set of task
+times needs at a cycle time whatever the precedence, the stations a task's predecessors
+and successors need with it, and the cycle time a number of stations needs. These are the
+bounds of the line-balancing literature (Scholl and Klein, INFORMS Journal on Computing 9,
+1997; Martello and Toth's bin-packing bound L2) that the exact search cuts and proves by.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+__all__ = [
+    "LineGraph",
+    "SalbpInstance",
+    "cycle_bound",
+    "half_thirds_bound",
+    "martello_toth",
+    "station_bound",
+    "sum_of",
+    "task_weights",
+]
+
+
+@dataclass(frozen=True)
+class SalbpInstance:
+    durations: Sequence[int]
+    predecessors: Sequence[Sequence[int]]
+    """Each task's direct predecessors (task indices)."""
+
+
+class LineGraph:
+    """An instance in one direction, tasks renumbered so that predecessors come first."""
+
+    def __init__(self, inst: SalbpInstance, backwards: bool) -> None:
+        n = len(inst.durations)
+        preds = [list(p) for p in inst.predecessors]
+        if backwards:
+            succ: list[list[int]] = [[] for _ in range(n)]
+            for i, ps in enumerate(preds):
+                for p in ps:
+                    succ[p].append(i)
+            preds = succ
+        order = topological_order(preds)
+        self.original = order  # new index -> task index
+        new = {old: k for k, old in enumerate(order)}
+        self.n = n
+        self.t = [inst.durations[old] for old in order]
+        self.pred_mask = [0] * n
+        for k, old in enumerate(order):
+            for p in preds[old]:
+                self.pred_mask[k] |= 1 << new[p]
+        self.total = sum(self.t)
+        self.preds: list[list[int]] = [
+            [j for j in range(n) if self.pred_mask[k] >> j & 1] for k in range(n)
+        ]
+        self.succ: list[list[int]] = [[] for _ in range(n)]
+        for k in range(n):
+            for j in range(n):
+                if self.pred_mask[j] >> k & 1:
+                    self.succ[k].append(j)
+
+        after = [0] * n  # mask of every task after k
+        for k in range(n - 1, -1, -1):
+            for j in self.succ[k]:
+                after[k] |= after[j] | 1 << j
+        before = [0] * n
+        for k in range(n):
+            for j in range(n):
+                if self.pred_mask[k] >> j & 1:
+                    before[k] |= before[j] | 1 << j
+        self.tail_time = [self.t[k] + sum_of(self.t, after[k]) for k in range(n)]
+        """Each task's time and that of every task after it."""
+        self.head_time = [self.t[k] + sum_of(self.t, before[k]) for k in range(n)]
+        """Each task's time and that of every task before it."""
+
+    def tails(self, cycle: int) -> list[int]:
+        """Each task's tail bound: the stations it and all the tasks after it need (their
+        times over the cycle, rounded up): no line of m stations has a task before station
+        m + 1 - tail."""
+        return [-(-x // cycle) for x in self.tail_time]
+
+    def heads(self, cycle: int) -> list[int]:
+        """Each task's head bound: the earliest station it can be at (it and all the tasks
+        before it, over the cycle)."""
+        return [-(-x // cycle) for x in self.head_time]
+
+    def precedence_bound(self, cycle: int) -> int:
+        """The stations that some task's head and tail need together."""
+        return max(h + t - 1 for h, t in zip(self.heads(cycle), self.tails(cycle), strict=True))
+
+
+def sum_of(times: Sequence[int], mask: int) -> int:
+    total, k = 0, 0
+    while mask:
+        if mask & 1:
+            total += times[k]
+        mask >>= 1
+        k += 1
+    return total
+
+
+def topological_order(preds: list[list[int]]) -> list[int]:
+    n = len(preds)
+    indegree = [len(p) for p in preds]
+    succ: list[list[int]] = [[] for _ in range(n)]
+    for i, ps in enumerate(preds):
+        for p in ps:
+            succ[p].append(i)
+    ready = [i for i in range(n) if indegree[i] == 0]
+    out = []
+    while ready:
+        i = ready.pop(0)
+        out.append(i)
+        for j in succ[i]:
+            indegree[j] -= 1
+            if indegree[j] == 0:
+                ready.append(j)
+    return out
+
+
+def half_thirds_bound(times: Sequence[int], cycle: int) -> int:
+    """The better of the half and the thirds bounds on the stations that ``times`` need."""
+    half = sum(1 for x in times if 2 * x > cycle)
+    halves = sum(1 for x in times if 2 * x == cycle)
+    thirds = 0.0
+    for x in times:
+        if 3 * x > 2 * cycle:
+            thirds += 1
+        elif 3 * x == 2 * cycle:
+            thirds += 2 / 3
+        elif 3 * x > cycle:
+            thirds += 1 / 2
+        elif 3 * x == cycle:
+            thirds += 1 / 3
+    return max(half + math.ceil(halves / 2), math.ceil(thirds - 1e-9))
+
+
+def station_bound(times: Sequence[int], cycle: int) -> int:
+    """The stations ``times`` need at ``cycle`` whatever the precedence: the best of the
+    work, half, thirds and Martello and Toth's bin-packing bounds."""
+    if not times:
+        return 0
+    work = math.ceil(sum(times) / cycle)
+    return max(work, half_thirds_bound(times, cycle), martello_toth(times, cycle))
+
+
+def martello_toth(times: Sequence[int], cycle: int) -> int:
+    """Martello and Toth's L2 bin-packing bound: for each threshold k <= C/2, the tasks
+    over C - k each need a station of their own, those over C/2 too, and the tasks from k
+    to C/2 fill what the latter leave, the rest needing stations of their own."""
+    best = 0
+    for k in sorted({x for x in times if 2 * x <= cycle} | {0}):
+        big = [x for x in times if x > cycle - k]
+        mid = [x for x in times if 2 * x > cycle and x <= cycle - k]
+        small = sum(x for x in times if k <= x and 2 * x <= cycle)
+        room = len(mid) * cycle - sum(mid)
+        best = max(best, len(big) + len(mid) + max(0, -(-(small - room) // cycle)))
+    return best
+
+
+def task_weights(x: int, cycle: int) -> tuple[int, int, int]:
+    """A task's share of the half and thirds bounds: (over half, exactly half, sixths of
+    the thirds bound)."""
+    over, half = int(2 * x > cycle), int(2 * x == cycle)
+    if 3 * x > 2 * cycle:
+        sixths = 6
+    elif 3 * x == 2 * cycle:
+        sixths = 4
+    elif 3 * x > cycle:
+        sixths = 3
+    elif 3 * x == cycle:
+        sixths = 2
+    else:
+        sixths = 0
+    return over, half, sixths
+
+
+def cycle_bound(durations: Sequence[int], stations: int) -> int:
+    """A lower bound on the cycle time of ``stations`` stations: the work over the
+    stations, the longest task, and, for k = 1, 2, ..., the k + 1 shortest of the k m + 1
+    longest tasks (some station holds k + 1 of them)."""
+    times = sorted(durations, reverse=True)
+    low = max(times[0], math.ceil(sum(times) / stations))
+    k = 1
+    while k * stations < len(times):
+        top = times[: k * stations + 1]
+        low = max(low, sum(top[-(k + 1) :]))
+        k += 1
+    return low
