@@ -19,7 +19,7 @@ Part 2: episodes per second of ``static``, ``replan`` and ``optimal`` on the pap
 fail_scale 4, side by side: the per-episode stepper on every draw, and the simulator, which
 runs each distinct draw once (what ``hrcd simulate`` does); their ratio.
 
-``strategies`` — Where adapting to failures pays: static, replan and optimal side by side.
+``strategies`` — where adapting to failures pays: static, replan and optimal side by side.
 
     python benchmarks/uncertain.py strategies [--products 30] [--draws 2000] [--jobs 2]
 

@@ -17,6 +17,7 @@ __all__ = [
     "MAX_SECONDS",
     "MAX_SEED",
     "MAX_SEEDS",
+    "PLAN_SAMPLES",
     "SPIN_COUNT",
     "TooLargeError",
     "format_bytes",
@@ -35,6 +36,11 @@ MAX_SECONDS = 10_000_000.0
 MAX_SAMPLES = 4096
 """Rollouts a plan is read from at most (``plan_samples``, ``hrcd plan --samples``); the
 memory check bounds them further by the product."""
+
+PLAN_SAMPLES = 64
+"""Rollouts ``hrcd plan --product`` reads a plan from: the greedy one and 63 sampled (a
+policy planning a product it never saw stalls or errs where it is nearly indifferent, and a
+near-greedy sample steps past that; docs/generalization.md)."""
 MAX_SEEDS = 1000
 """Seeds per algorithm of one comparison."""
 MAX_JOBS = 256
@@ -46,7 +52,7 @@ idle thread spins before it sleeps. libgomp's own default (300,000) makes a trai
 with more threads than free cores crawl: beside a second run each took a seventh of its
 speed or less. Set here because every ``import hrcd...`` loads this module before any hrcd
 module imports torch, and libgomp reads it once, when torch loads; measured in
-``benchmarks/threads.py``."""
+``benchmarks/train.py threads``."""
 
 os.environ.setdefault("GOMP_SPINCOUNT", SPIN_COUNT)
 

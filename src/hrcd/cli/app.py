@@ -72,12 +72,6 @@ class UserError(Exception):
     """A problem with what the user asked for; printed as one line, exit status 2."""
 
 
-PLAN_SAMPLES = 64
-"""Rollouts ``hrcd plan --product`` reads a plan from: the greedy one and 63 sampled (a
-policy planning a product it never saw stalls or errs where it is nearly indifferent, and a
-near-greedy sample steps past that; docs/generalization.md)."""
-
-
 def print_result(result: TrainResult, run_dir: Path) -> None:
     """The result's gap (the best evaluated policy's plan), and the last policy's where it
     is worse; why a rollout stalls where none finished."""

@@ -10,11 +10,11 @@ from rich.text import Text
 
 from hrcd.basics.limits import (
     MAX_SECONDS,
+    PLAN_SAMPLES,
 )
 from hrcd.basics.numbers import fmt_num
 from hrcd.cli.app import (
     PAPER_MODULE,
-    PLAN_SAMPLES,
     UserError,
     app,
     console,

@@ -16,10 +16,10 @@ from hrcd.basics.limits import (
     MAX_SAMPLES,
     MAX_SECONDS,
     MAX_SEED,
+    PLAN_SAMPLES,
 )
 from hrcd.basics.recipes import DEFAULT_RECIPE
 from hrcd.cli.app import (
-    PLAN_SAMPLES,
     RecipeOpt,
     SettingsOpt,
     UserError,
