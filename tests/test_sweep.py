@@ -91,6 +91,31 @@ def test_series_recipe_and_named_configurations(tmp_path: Path, paper_path: Path
     assert len(spec.trials) == 3 * 2 * 2
 
 
+def test_series_in_cells_and_a_policy_to_start_from(tmp_path: Path, paper_path: Path) -> None:
+    """``series.teams`` puts product i of the set in the i-th cell, cycling, as a team
+    product; ``init`` names a shipped policy or a policy file beside the sweep file."""
+    from hrcd.experiments.sweep_file import GENERALISTS
+    from hrcd.learn.policy import GENERALISTS as SHIPPED
+    from hrcd.product.generate import generate, series, with_team
+
+    spec = load_sweep(
+        _sweep(
+            tmp_path,
+            paper_path,
+            products=[{"series": {"count": 3, "tasks": [8, 10], "teams": ["1+2", "2+2"]}}],
+            init="team-generalist",
+        )
+    )
+    cells = [(1, 2), (2, 2), (1, 2)]
+    expected = [(n, m, s, cells[i]) for i, (n, m, s) in enumerate(series(3, 8, 10, 0))]
+    assert list(spec.products) == [f"gen{n}-{m}-s{s}-{h}+{r}" for n, m, s, (h, r) in expected]
+    for (n, m, s, (h, r)), product in zip(expected, spec.products.values(), strict=True):
+        assert product == with_team(generate(n, m, s), h, r, seed=s)  # type: ignore[arg-type]
+    assert spec.init == "team-generalist" and set(GENERALISTS) == set(SHIPPED)
+    (tmp_path / "p.pt").write_bytes(b"")
+    assert load_sweep(_sweep(tmp_path, paper_path, init="p.pt")).init == str(tmp_path / "p.pt")
+
+
 def test_the_shipped_sweep_files_read() -> None:
     from conftest import EXAMPLES
 
@@ -132,6 +157,16 @@ def test_the_shipped_sweep_files_read() -> None:
         ({"products": [{"series": {"count": 0, "tasks": [8, 12]}}]}, "series.count"),
         ({"products": [{"series": {"count": 2, "tasks": [12, 8]}}]}, "series.tasks"),
         ({"recipe": "fast"}, "recipe: expected one of pure-rl"),
+        (
+            {"products": [{"series": {"count": 2, "tasks": [8, 9], "teams": ["1+x"]}}]},
+            "series.teams: expected a list of cells H+R",
+        ),
+        (
+            {"products": [{"series": {"count": 2, "tasks": [8, 9], "teams": ["5+1"]}}]},
+            "series.teams: 1 to 4 operators",
+        ),
+        ({"init": "nowhere.pt"}, "init: nowhere.pt: no policy file or run directory"),
+        ({"init": "generalist", "recipe": "thorough"}, "recipe: a recipe is for runs from"),
         ({"configs": {"a": {"lr": 2}}}, "configs.a: lr must be a number in (0, 1]"),
         ({"configs": {"a b": {}}}, "configs: 'a b': name configurations"),
         ({"configs": {"a": {}}, "grid": {"lr": [0.1]}}, "configs: name the configurations, or"),
@@ -399,6 +434,47 @@ def test_a_local_sweep_gives_a_lone_run_s_rows_and_resumes_without_rerunning(
     again, _ = _finish(_hrcd_sweep("--resume", str(out), "--engine", "local"))
     assert {f: f.stat().st_mtime_ns for f in before} == before  # read back, not rerun
     assert "| 2/2 |" in again
+
+
+def test_a_sweep_from_a_policy_gives_a_lone_fine_tuning_run_s_rows(
+    tmp_path: Path, paper_path: Path
+) -> None:
+    """``init: generalist``: every trial starts from the shipped policy's weights, as
+    ``hrcd train --init generalist`` does (the same rows)."""
+    import torch
+
+    from hrcd import load_product
+    from hrcd.learn.policy import policy_path
+    from hrcd.learn.training import run_training
+
+    sweep = _sweep(tmp_path, paper_path, episodes=48, seeds=[3], init="generalist")
+    out = tmp_path / "out"
+    _finish(_hrcd_sweep(str(sweep), "--out", str(out), "--engine", "local", "--jobs", "2"))
+    assert {o["status"] for o in _outcomes(out).values()} == {"finished"}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        run_training(
+            load_product(paper_path),
+            paper_path,
+            tmp_path / "lone",
+            seed=3,
+            episodes=48,
+            init=policy_path("generalist"),
+        )
+    finally:
+        torch.set_num_threads(threads)
+    run = out / "runs" / "ms372p5s_module-c00-qmix-seed3"
+    got, lone = _rows(run / "metrics.csv"), _rows(tmp_path / "lone" / "metrics.csv")
+    # the same episodes, returns, plans and ε (0.2 at the start: a fine-tuning run's); the
+    # loss to float rounding (the policy's weights are read in another process)
+    assert [{k: v for k, v in r.items() if k != "loss"} for r in got] == [
+        {k: v for k, v in r.items() if k != "loss"} for r in lone
+    ]
+    assert [float(r["loss"]) for r in got] == pytest.approx(
+        [float(r["loss"]) for r in lone], nan_ok=True
+    )
+    assert float(got[0]["epsilon"]) <= 0.2
 
 
 def test_the_local_engine_refuses_asha_and_an_address(tmp_path: Path, paper_path: Path) -> None:

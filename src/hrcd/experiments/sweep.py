@@ -148,6 +148,7 @@ def _prepare(spec: SweepSpec, sweep_file: Path, out: Path) -> None:
         "seconds": spec.seconds,
         "cpus_per_trial": spec.cpus_per_trial,
         "retries": spec.retries,
+        "init": spec.init,
         "asha": None
         if spec.asha is None
         else {

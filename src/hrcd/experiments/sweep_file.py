@@ -26,7 +26,8 @@ from hrcd.basics.limits import MAX_EPISODES, MAX_SEED, MAX_SEEDS
 from hrcd.basics.recipes import RECIPES, recipe
 from hrcd.learn.config import check_override
 from hrcd.product import Product, ProductError, load_product, read_yaml, refuse_line
-from hrcd.product.generate import generate, series
+from hrcd.product.generate import generate, series, with_team
+from hrcd.runs.rundir import POLICY_FILE
 from hrcd.runs.sweep_dir import SweepError, SweepTrial, counted, trial_key
 
 __all__ = ["SweepSpec", "load_sweep"]
@@ -44,10 +45,12 @@ TOP_KEYS = {
     "asha",
     "cpus_per_trial",
     "retries",
+    "init",
 }
 BUDGET_FIELDS = {"algo", "seed", "episodes", "seconds"}  # set by the sweep's own keys
 SPACES = ("uniform", "loguniform", "randint", "choice")
 NAME = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
+TEAM = re.compile(r"([1-9])\+([1-9])")
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,9 @@ class SweepSpec:
     cpus_per_trial: int = 1
     retries: int = 1
     trials: list[SweepTrial] = field(default_factory=list)
+    init: str | None = None
+    """The policy every trial starts from (``hrcd train --init``): ``generalist``,
+    ``team-generalist``, or a policy file or run directory's absolute path."""
 
 
 MAX_SWEEP_BYTES = 1024 * 1024
@@ -117,7 +123,10 @@ def _parse(path: Path, data: object) -> SweepSpec:
         configs = _named_configs(data["configs"], fail)
     else:
         configs = _configs(data.get("grid"), data.get("random"), fail)
+    init = _init(path, data.get("init"), fail)
     if "recipe" in data:
+        if init is not None:  # as hrcd train: a fine-tuning run learns the policy's return
+            raise fail("recipe", "a recipe is for runs from random weights; not with init")
         base = _recipe(data["recipe"], fail)
         configs = {c: {**base, **settings} for c, settings in configs.items()}
     count = len(products) * len(configs) * len(algos) * len(seeds)
@@ -146,6 +155,7 @@ def _parse(path: Path, data: object) -> SweepSpec:
         cpus,
         retries,
         trials,
+        init,
     )
 
 
@@ -207,7 +217,7 @@ def _series(spec: object, where: str, fail: Any) -> dict[str, Product]:
     """The benchmarks' generated set (:func:`hrcd.product.generate.series`): ``count``
     products, task counts spread over ``tasks: [smallest, largest]``, the modes alternating
     from layered, seeds from ``first_seed``."""
-    keys = {"count", "tasks", "first_seed", "fail_prob"}
+    keys = {"count", "tasks", "first_seed", "fail_prob", "teams"}
     if not isinstance(spec, dict) or not set(spec) <= keys or not {"count", "tasks"} <= set(spec):
         raise fail(where, f"series: expected a mapping of {', '.join(sorted(keys))} (count, tasks)")
     count, tasks, first = spec["count"], spec["tasks"], spec.get("first_seed", 0)
@@ -225,10 +235,53 @@ def _series(spec: object, where: str, fail: Any) -> dict[str, Product]:
     p = spec.get("fail_prob", 0.0)
     if not isinstance(p, int | float) or isinstance(p, bool) or not 0 <= p <= 0.99:
         raise fail(where, f"series.fail_prob: expected 0 to 0.99, got {p!r}")
-    return {
-        f"gen{n}-{mode}-s{seed}": generate(n, mode, seed, fail_prob=float(p))
-        for n, mode, seed in series(count, tasks[0], tasks[1], first)
-    }
+    teams = _compositions(spec.get("teams"), where, fail)
+    out = {}
+    for i, (n, mode, seed) in enumerate(series(count, tasks[0], tasks[1], first)):
+        product = generate(n, mode, seed, fail_prob=float(p))
+        if not teams:
+            out[f"gen{n}-{mode}-s{seed}"] = product
+            continue
+        humans, robots = teams[i % len(teams)]
+        out[f"gen{n}-{mode}-s{seed}-{humans}+{robots}"] = with_team(
+            product, humans, robots, seed=seed
+        )
+    return out
+
+
+def _compositions(value: object, where: str, fail: Any) -> list[tuple[int, int]]:
+    """``teams: [H+R, ...]``: product i of a series in the i-th cell, cycling (H operators
+    and R robots, :func:`hrcd.product.generate.with_team`)."""
+    if value is None:
+        return []
+    found = (
+        [TEAM.fullmatch(c) if isinstance(c, str) else None for c in value]
+        if isinstance(value, list) and value
+        else [None]
+    )
+    if any(m is None for m in found):
+        raise fail(where, "series.teams: expected a list of cells H+R, e.g. [1+2, 2+2]")
+    cells = [(int(m.group(1)), int(m.group(2))) for m in found if m is not None]
+    if any(not 1 <= h <= 4 or not 1 <= r <= 4 for h, r in cells):
+        raise fail(where, "series.teams: 1 to 4 operators and 1 to 4 robots a cell")
+    return cells
+
+
+GENERALISTS = ("generalist", "team-generalist")
+"""The shipped policies' names (:data:`hrcd.learn.policy.GENERALISTS`)."""
+
+
+def _init(path: Path, value: object, fail: Any) -> str | None:
+    if value is None:
+        return None
+    if value in GENERALISTS:
+        return str(value)
+    if not isinstance(value, str) or not value:
+        raise fail("init", f"expected {' or '.join(GENERALISTS)} or a policy file, got {value!r}")
+    start = (path.parent / value).resolve()
+    if not (start.is_file() or (start / POLICY_FILE).is_file()):
+        raise fail("init", f"{value}: no policy file or run directory with {POLICY_FILE} there")
+    return str(start)
 
 
 def _recipe(name: object, fail: Any) -> dict[str, Any]:

@@ -32,12 +32,14 @@ def trial_job(out: Path, data: SweepData, t: SweepTrial) -> dict[str, Any]:
         "threads": int(data.budget["cpus_per_trial"]),
         "product": t.product,
         "report_rows": bool(data.budget.get("asha")),
+        "init": data.budget.get("init"),
     }
 
 
 def run_trial(job: Mapping[str, Any], report: Report) -> None:
     """Train (or continue) the trial's run directory, telling ``report`` each evaluation
     (where the job asks for rows) and the end."""
+    from hrcd.learn.policy import policy_path
     from hrcd.learn.training import resume_training, run_training
     from hrcd.product import load_product
 
@@ -71,6 +73,7 @@ def run_trial(job: Mapping[str, Any], report: Report) -> None:
             seconds=job["seconds"],
             on_row=on_row,
             overwrite=True,  # a retried trial: what the failed attempt left is not kept
+            init=policy_path(job["init"]) if job.get("init") else None,
             **job["settings"],
         )
     objective = None if result.plan is None else result.plan.objective

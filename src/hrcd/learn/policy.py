@@ -33,6 +33,7 @@ from hrcd.learn.learner import Agent, build_agent
 from hrcd.learn.setup import TrainSetup, planning_config, solve_setup
 from hrcd.product import Product
 from hrcd.runs import RunError
+from hrcd.runs.rundir import POLICY_FILE
 
 __all__ = [
     "FINE_TUNE_EPSILON",
@@ -48,7 +49,6 @@ __all__ = [
     "save_policy",
 ]
 
-POLICY_FILE = "policy.pt"
 FORMAT, VERSION = "hrcd-policy", 1
 FINE_TUNE_EPSILON = 0.2
 """ε at the start of a run that starts from a policy's weights (``--init``); measured on the

@@ -189,7 +189,8 @@ def _cell(med: float, q1: float, q3: float, fmt: str) -> str:
         return "unfinished"
 
     def f(x: float) -> str:
-        return "∞" if math.isinf(x) else format(x, fmt)
+        # a J a rounding error below J* is at it: no "-0.00%"
+        return "∞" if math.isinf(x) else format(x if round(x, 9) else 0.0, fmt)
 
     return f"{f(med)} [{f(q1)}–{f(q3)}]"
 

@@ -39,6 +39,7 @@ from hrcd.product import Product, ProductError, load_product
 
 __all__ = [
     "METRICS",
+    "POLICY_FILE",
     "POOL_FILE",
     "RESULT_KEYS",
     "ZERO_SHOT",
@@ -66,6 +67,9 @@ the greedy plan (NaN when its rollout did not finish)."""
 
 _INT_COLUMNS = ("episode", "env_steps")
 
+POLICY_FILE = "policy.pt"
+"""A run's learned policy on its own (:mod:`hrcd.learn.policy`): what ``--init`` and
+``hrcd plan --product`` read."""
 POOL_FILE = "products.json"
 """What a run on many products (``hrcd train --products``) trained and evaluated on."""
 ZERO_SHOT_FILE = "zero_shot.csv"

@@ -338,7 +338,7 @@ def markdown_sweep(data: SweepData) -> str:
 
 
 def _pct(x: float) -> str:
-    return "unfinished" if math.isinf(x) else f"{x:.2%}"
+    return "unfinished" if math.isinf(x) else f"{x if round(x, 9) else 0.0:.2%}"
 
 
 def _cells(r: Mapping[str, Any]) -> list[str]:
