@@ -121,7 +121,7 @@ def test_the_shipped_sweep_files_read() -> None:
 
     files = sorted((EXAMPLES / "sweeps").glob("*.yaml"))
     benchmarks = sorted((EXAMPLES.parent / "benchmarks" / "sweeps").glob("*.yaml"))
-    assert len(files) == 3 and len(benchmarks) == 6
+    assert len(files) == 3 and len(benchmarks) == 16
     for f in files + benchmarks:
         assert load_sweep(f).trials
 
