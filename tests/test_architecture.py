@@ -66,7 +66,7 @@ def test_report_of_a_run_imports_no_torch(finished_run: Path, tmp_path: Path) ->
 def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """hrcd plan builds the agent network from the checkpoint: no trainer, no solver run."""
     import hrcd.learn.setup as setup
-    import hrcd.learn.training as training
+    from hrcd.learn.checkpoint import load_run
     from hrcd.learn.trainer import Trainer
 
     def refuse(*args: object, **kwargs: object) -> None:
@@ -74,7 +74,7 @@ def test_plan_loads_only_the_policy(finished_run: Path, monkeypatch: pytest.Monk
 
     monkeypatch.setattr(setup, "solve", refuse)  # what solve_setup calls
     monkeypatch.setattr(Trainer, "__init__", refuse)
-    _, plan, optimum = training.load_run(finished_run)
+    _, plan, optimum = load_run(finished_run)
     assert optimum == json.loads((finished_run / "result.json").read_text())["optimum"]
     if (finished_run / "plan.json").exists():
         assert plan is not None and plan.to_json() == json.loads(

@@ -16,7 +16,8 @@ from hrcd import generate, load_product
 from hrcd.basics.limits import usable_cores
 from hrcd.experiments.parallel import threads_per_job
 from hrcd.learn import TrainConfig, Trainer, TrainSetup, train
-from hrcd.learn.training import load_run, run_training, solve_setup
+from hrcd.learn.checkpoint import load_run
+from hrcd.learn.training import run_training, solve_setup
 from hrcd.runs import converged_episode
 
 SMALL = generate(4, "layered", 2)
@@ -89,7 +90,7 @@ def test_the_result_is_the_best_evaluated_policy_kept_saved_and_resumed(
     policy's plan beside it (--last)."""
     from hrcd.cli import main
     from hrcd.learn.acting import GreedyRollout
-    from hrcd.learn.training import load_policy
+    from hrcd.learn.checkpoint import load_policy
     from hrcd.planning.retime import manual_plan
     from hrcd.planning.solve import solve
 

@@ -63,7 +63,7 @@ ALB = ROOT / "benchmarks" / "data" / "salbp" / "graphs" / "Jackson.alb"
 TEAM_EXAMPLE = EXAMPLES[2]
 SWEEPS = sorted((ROOT / "examples" / "sweeps").glob("*.yaml")) + sorted(
     (ROOT / "benchmarks" / "sweeps").glob("*.yaml")
-)  # the benchmarks' use series, recipe and named configurations
+)  # the benchmarks' use series (in team cells too), recipes, named configurations, init
 
 VALUES = st.one_of(
     st.sampled_from(

@@ -294,7 +294,7 @@ def plan(
     run = RunDir(run_dir)
     if not run.is_generalist():
         run.require_checkpoint()  # a wrong directory is refused before torch loads
-    from hrcd.learn.training import load_rollout, run_plan_samples
+    from hrcd.learn.checkpoint import load_rollout, run_plan_samples
 
     other = load_product(product) if product is not None else None
     if other is not None:

@@ -20,9 +20,9 @@ import torch
 
 from hrcd.env.core import FAULTY, PENDING, Core
 from hrcd.env.options import EnvOptions
+from hrcd.learn.checkpoint import load_policy
 from hrcd.learn.config import obs_options
 from hrcd.learn.modules import Hidden
-from hrcd.learn.training import load_policy
 from hrcd.runs import RunError
 from hrcd.uncertain.process import Model
 from hrcd.uncertain.simulate import Outcomes
