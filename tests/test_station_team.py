@@ -216,7 +216,7 @@ def test_the_operator_works_the_team_page_in_chromium(
 ) -> None:
     """Chromium opens the team's page: one panel per agent and a Gantt lane per agent; the
     operator's buttons are clicked while a simulator drives both robots, to the end."""
-    from selenium.common.exceptions import WebDriverException
+    from selenium.common.exceptions import StaleElementReferenceException, WebDriverException
     from selenium.webdriver.common.by import By
 
     st = team_station
@@ -227,9 +227,11 @@ def test_the_operator_works_the_team_page_in_chromium(
         for agent in ("operator", "nutrunner_arm", "gripper_arm"):
             assert browser.find_element(By.ID, f"{agent}-now") is not None
         for _ in range(40):  # the first draw: a bar in each of the three lanes
-            tops = {
-                b.value_of_css_property("top") for b in browser.find_elements(By.CLASS_NAME, "bar")
-            }
+            try:
+                bars = browser.find_elements(By.CLASS_NAME, "bar")
+                tops = {b.value_of_css_property("top") for b in bars}
+            except StaleElementReferenceException:  # the chart was drawn again meanwhile
+                tops = set()
             if len(tops) >= 3:
                 break
             time.sleep(0.25)
@@ -252,7 +254,10 @@ def test_the_operator_works_the_team_page_in_chromium(
         assert math.isfinite(final["objective_so_far"])
         assert robots.wait(timeout=60) == 0, robots.communicate()
         for _ in range(40):  # the page lists the last events and who sent them
-            items = [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#recent li")]
+            try:
+                items = [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#recent li")]
+            except StaleElementReferenceException:  # the list was drawn again meanwhile
+                items = []
             if len(items) == 8:
                 break
             time.sleep(0.25)

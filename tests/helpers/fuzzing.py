@@ -914,6 +914,22 @@ def _follow(station: Any, state: dict[str, Any], who: str, event: str) -> tuple[
     return "GET", "/api/state", None
 
 
+PROVEN_KEYS = ("plan", "changes")
+"""What a station's background proof may put in place at any moment, between any two
+requests: a plan proven optimal, no worse than the one answered, and what it changed."""
+
+
+def unchanged_but_a_proof(before: dict[str, Any], after: dict[str, Any]) -> bool:
+    """``after`` is ``before``, or ``before`` with its answered plan replaced by a proof."""
+    rest = [{k: v for k, v in state.items() if k not in PROVEN_KEYS} for state in (before, after)]
+    if rest[0] != rest[1]:
+        return False
+    if after["plan"] == before["plan"]:
+        return bool(after["changes"] == before["changes"])
+    old, new = before["plan"], after["plan"]
+    return bool(old and new and new["optimal"] and new["objective"] <= old["objective"] + 1e-9)
+
+
 def check_http(station: Any, request: tuple[str, str, Any]) -> str:
     """Accepted (2xx) or refused (4xx, one line, the state unchanged); a 5xx, a dropped
     connection or a state that no longer reads is a crash."""
@@ -930,7 +946,10 @@ def check_http(station: Any, request: tuple[str, str, Any]) -> str:
     after = station.state()  # it still answers
     if r.status_code >= 400:
         assert "\n" not in r.text, (request, r.text[:300])
-        assert after == before, (request, "a refused request changed the state")
+        assert unchanged_but_a_proof(before, after), (
+            request,
+            "a refused request changed the state",
+        )
         return "refused"
     assert 200 <= r.status_code < 300, (request, r.status_code)
     return "accepted"
@@ -992,7 +1011,10 @@ def check_opcua(station: Any, call: tuple[str, str, list[Any]]) -> str:
     except ua.UaStatusCodeError as exc:
         name = type(exc).__name__
         assert name not in ("BadUnexpectedError", "BadInternalError"), (call, name)
-        assert station.state() == before, (call, "a refused call changed the state")
+        assert unchanged_but_a_proof(before, station.state()), (
+            call,
+            "a refused call changed the state",
+        )
         outcome = "refused"
     after = station.state()
     seen = json.loads(client.get_node(node_id("Station/State", ns)).read_value())
