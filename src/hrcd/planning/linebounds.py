@@ -49,28 +49,22 @@ class LineGraph:
         self.n = n
         self.t = [inst.durations[old] for old in order]
         self.pred_mask = [0] * n
-        for k, old in enumerate(order):
-            for p in preds[old]:
-                self.pred_mask[k] |= 1 << new[p]
-        self.total = sum(self.t)
-        self.preds: list[list[int]] = [
-            [j for j in range(n) if self.pred_mask[k] >> j & 1] for k in range(n)
-        ]
+        # each task's direct predecessors and successors, both in increasing index
+        self.preds: list[list[int]] = [sorted({new[p] for p in preds[old]}) for old in order]
         self.succ: list[list[int]] = [[] for _ in range(n)]
-        for k in range(n):
-            for j in range(n):
-                if self.pred_mask[j] >> k & 1:
-                    self.succ[k].append(j)
-
+        for k, ps in enumerate(self.preds):
+            for p in ps:
+                self.pred_mask[k] |= 1 << p
+                self.succ[p].append(k)
+        self.total = sum(self.t)
         after = [0] * n  # mask of every task after k
         for k in range(n - 1, -1, -1):
             for j in self.succ[k]:
                 after[k] |= after[j] | 1 << j
         before = [0] * n
         for k in range(n):
-            for j in range(n):
-                if self.pred_mask[k] >> j & 1:
-                    before[k] |= before[j] | 1 << j
+            for j in self.preds[k]:
+                before[k] |= before[j] | 1 << j
         self.tail_time = [self.t[k] + sum_of(self.t, after[k]) for k in range(n)]
         """Each task's time and that of every task after it."""
         self.head_time = [self.t[k] + sum_of(self.t, before[k]) for k in range(n)]
@@ -93,13 +87,9 @@ class LineGraph:
 
 
 def sum_of(times: Sequence[int], mask: int) -> int:
-    total, k = 0, 0
-    while mask:
-        if mask & 1:
-            total += times[k]
-        mask >>= 1
-        k += 1
-    return total
+    """The times of the tasks in ``mask`` (bit k: task k)."""
+    bits = bin(mask)[:1:-1]  # the binary digits, lowest first
+    return sum(t for t, bit in zip(times, bits, strict=False) if bit == "1")
 
 
 def topological_order(preds: list[list[int]]) -> list[int]:

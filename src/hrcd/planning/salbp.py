@@ -22,6 +22,7 @@ SALBP-1 search for a line of at most m stations; the first that has one is optim
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from dataclasses import dataclass
@@ -152,13 +153,12 @@ class _Search:
             if load + later[last + 1] < least:
                 continue
             room = cycle - load
-            fitting = [k for k in cands if g.t[k] <= room]
-            if not fitting:
-                if load >= least:
-                    out.append((mask, load, used))
-                continue
-            for k in fitting:
-                if k <= last:
+            maximal = True
+            for k in cands:
+                if g.t[k] > room:
+                    continue
+                maximal = False
+                if k <= last:  # the load with k comes from the branch that took k first
                     continue
                 have = done | mask | 1 << k
                 released = [j for j in g.succ[k] if not g.pred_mask[j] & ~have]
@@ -166,6 +166,8 @@ class _Search:
                 wk = w[k]
                 more = (used[0] + wk[0], used[1] + wk[1], used[2] + wk[2])
                 stack.append((mask | 1 << k, load + g.t[k], k, rest + released, more))
+            if maximal and load >= least:
+                out.append((mask, load, used))
         out.sort(key=lambda ml: -ml[1])
         return out
 
@@ -183,33 +185,32 @@ class _StopSearchError(Exception):
 
 def _greedy(g: LineGraph, cycle: int) -> list[int]:
     """Station by station, the available task of longest time that fits (ties: more
-    tasks after it): an upper bound."""
+    tasks after it, then the lowest index): an upper bound."""
     follow = [0] * g.n
     for k in range(g.n - 1, -1, -1):
-        for j in range(k):
-            if g.pred_mask[k] >> j & 1:
-                follow[j] += 1 + follow[k]
-    done, loads = 0, []
-    full = (1 << g.n) - 1
-    while done != full:
+        for j in g.preds[k]:
+            follow[j] += 1 + follow[k]
+    waiting = [len(p) for p in g.preds]
+    avail = [k for k in range(g.n) if not waiting[k]]  # in increasing index
+    loads = []
+    while avail:
         mask, load = 0, 0
         while True:
-            have = done | mask
             pick = max(
-                (
-                    k
-                    for k in range(g.n)
-                    if not have >> k & 1 and not g.pred_mask[k] & ~have and load + g.t[k] <= cycle
-                ),
+                (k for k in avail if load + g.t[k] <= cycle),
                 key=lambda k: (g.t[k], follow[k]),
                 default=None,
             )
             if pick is None:
                 break
+            avail.remove(pick)
             mask |= 1 << pick
             load += g.t[pick]
+            for j in g.succ[pick]:
+                waiting[j] -= 1
+                if not waiting[j]:
+                    bisect.insort(avail, j)
         loads.append(mask)
-        done |= mask
     return loads
 
 
@@ -219,7 +220,7 @@ def _to_loads(g: LineGraph, masks: list[int]) -> tuple[tuple[int, ...], ...]:
 
 
 def _stations_search(
-    inst: SalbpInstance,
+    graphs: tuple[LineGraph, LineGraph],
     cycle: int,
     best: int,
     deadline: float | None,
@@ -229,8 +230,7 @@ def _stations_search(
     ``stop_at``) and whether the search ended: forwards, then, where the time allows it,
     backwards, each direction given half of what is left."""
     found = None
-    for backwards in (False, True):
-        g = LineGraph(inst, backwards)
+    for backwards, g in zip((False, True), graphs, strict=True):
         share = deadline
         if deadline is not None and not backwards:
             share = time.monotonic() + (deadline - time.monotonic()) / 2
@@ -258,6 +258,7 @@ def min_stations(
     if max(inst.durations) > cycle:
         return None
     g = LineGraph(inst, False)
+    graphs = (g, LineGraph(inst, True))  # the search's two directions, made once
     lower = max(station_bound(g.t, cycle), g.precedence_bound(cycle))
     if lower > most:
         return None
@@ -272,7 +273,7 @@ def min_stations(
     ended = False
     target = lower
     while target < ceiling:
-        found, ended = _stations_search(inst, cycle, target + 1, share, target)
+        found, ended = _stations_search(graphs, cycle, target + 1, share, target)
         if found is not None:
             best, ended = found, True  # every smaller target was refuted
             break
@@ -347,11 +348,13 @@ def _cpsat(
         model.add_exactly_one(x[k, s] for s in range(first, last + 1))
         at.append(sum(s * x[k, s] for s in range(first, last + 1)))
     for k in range(n):
-        for j in range(n):
-            if g.pred_mask[k] >> j & 1:
-                model.add(at[j] <= at[k])
+        for j in g.preds[k]:
+            model.add(at[j] <= at[k])
+    at_station: list[list[tuple[int, cp_model.IntVar]]] = [[] for _ in range(m)]
+    for (k, s), var in x.items():
+        at_station[s].append((g.t[k], var))
     for s in range(m):
-        model.add(sum(g.t[k] * var for (k, ss), var in x.items() if ss == s) <= c)
+        model.add(sum(t * var for t, var in at_station[s]) <= c)
     if cycle is None:
         model.minimize(c)
     left = None if deadline is None else max(0.01, deadline - time.monotonic())
@@ -389,6 +392,7 @@ def min_cycle(
     n = len(inst.durations)
     stations = min(stations, n)
     g = LineGraph(inst, False)
+    graphs = (g, LineGraph(inst, True))  # the search's two directions, made once
 
     def refuted(c: int) -> bool:
         return max(station_bound(g.t, c), g.precedence_bound(c)) > stations
@@ -416,7 +420,7 @@ def min_cycle(
             low = probe_low = mid + 1
             continue
         probe = None if share is None else min(share, now + max(0.5, (share - now) / 4))
-        found, ended = _stations_search(inst, mid, stations + 1, probe, stations)
+        found, ended = _stations_search(graphs, mid, stations + 1, probe, stations)
         if found is not None:
             best = found
             best_cycle = max(sum(inst.durations[i] for i in load) for load in found)
