@@ -22,10 +22,10 @@ EXAMPLES = ROOT / "examples"
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Fill numba's on-disk cache of the grid world's kernels once, before the xdist workers
-    start: on a fresh clone every process that steps the compiled env before the cache
-    exists compiles the kernels itself (many seconds of CPU each), and the suite's first
-    minute starts many such processes at once."""
+    """Fill numba's on-disk cache of the grid world's kernels and of the line search once,
+    before the xdist workers start: on a fresh clone every process that uses them before
+    the cache exists compiles them itself (many seconds of CPU each), and the suite's
+    first minute starts many such processes at once."""
     if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
         return
     from hrcd.env.compiled import available
@@ -42,6 +42,10 @@ def pytest_configure(config: pytest.Config) -> None:
         avail = vec.reset()[2]
         for _ in range(4):
             avail = vec.step(np.argmax(avail, axis=-1)).avail
+    from hrcd.planning.linebounds import LineGraph, SalbpInstance
+    from hrcd.planning.salbp_compiled import CompiledSearch
+
+    CompiledSearch(LineGraph(SalbpInstance([2, 1, 1], [[], [0], [0]]), False), 2, 3, None).run()
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ bounds of the line-balancing literature (Scholl and Klein, INFORMS Journal on Co
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -65,16 +66,45 @@ class LineGraph:
         for k in range(n):
             for j in self.preds[k]:
                 before[k] |= before[j] | 1 << j
+        self.after = after
+        """Each task's successors, direct or not (a mask)."""
         self.tail_time = [self.t[k] + sum_of(self.t, after[k]) for k in range(n)]
         """Each task's time and that of every task after it."""
         self.head_time = [self.t[k] + sum_of(self.t, before[k]) for k in range(n)]
         """Each task's time and that of every task before it."""
 
+    @functools.cached_property
+    def dominators(self) -> list[list[int]]:
+        """For each task j, the tasks that potentially dominate it (Jackson's rule), by
+        increasing time: task i takes no less time and every task after j is after i, ties
+        broken by time, then by the number of tasks after, then by the lower index."""
+        n, after = self.n, self.after
+        size = [a.bit_count() for a in after]
+        out: list[list[int]] = []
+        for j in range(n):
+            key = (self.t[j], size[j], -j)
+            doms = [
+                i
+                for i in range(n)
+                if i != j
+                and self.t[i] >= self.t[j]
+                and not after[j] & ~after[i]
+                and (self.t[i], size[i], -i) > key
+            ]
+            doms.sort(key=lambda i: self.t[i])
+            out.append(doms)
+        return out
+
     def tails(self, cycle: int) -> list[int]:
-        """Each task's tail bound: the stations it and all the tasks after it need (their
-        times over the cycle, rounded up): no line of m stations has a task before station
-        m + 1 - tail."""
-        return [-(-x // cycle) for x in self.tail_time]
+        """Each task's tail bound: the stations it and all the tasks after it need (the
+        better of their times over the cycle, rounded up, and the half and thirds bounds
+        of their times): no line of m stations has a task before station m + 1 - tail."""
+        out = []
+        for k in range(self.n):
+            times = [self.t[j] for j in _members(self.after[k])]
+            times.append(self.t[k])
+            out.append(max(-(-self.tail_time[k] // cycle), half_thirds_bound(times, cycle)))
+        return out
 
     def heads(self, cycle: int) -> list[int]:
         """Each task's head bound: the earliest station it can be at (it and all the tasks
@@ -84,6 +114,11 @@ class LineGraph:
     def precedence_bound(self, cycle: int) -> int:
         """The stations that some task's head and tail need together."""
         return max(h + t - 1 for h, t in zip(self.heads(cycle), self.tails(cycle), strict=True))
+
+
+def _members(mask: int) -> list[int]:
+    bits = bin(mask)[:1:-1]  # the binary digits, lowest first
+    return [k for k, bit in enumerate(bits) if bit == "1"]
 
 
 def sum_of(times: Sequence[int], mask: int) -> int:

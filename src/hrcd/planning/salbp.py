@@ -12,12 +12,14 @@ bound on the rest reach the best line known, or when the same set of tasks was r
 before with no more stations (the memory). The bounds are the classic ones: the work over
 the cycle; tasks over half the cycle, each needing its own station; and the thirds bound
 (tasks over two thirds, between a third and two thirds, exactly a third, weighted 1, 1/2
-and 1/3). The search runs forwards and, when time is short, also backwards (on the
-reversed precedence graph), as SALOME does: some instances are far easier one way.
+and 1/3). The search runs forwards and backwards (on the reversed precedence graph), as
+SALOME does: some instances are far easier one way. This module's search is the Python
+one, the reference; after its first half second the compiled search of
+:mod:`hrcd.planning.salbp_kernel` takes over where numba is installed.
 
-SALBP-2 tries cycle times upwards from its lower bound (the work over the stations, the
-longest task, and the two tasks of m + 1 largest that must share a station), each a
-SALBP-1 search for a line of at most m stations; the first that has one is optimal.
+SALBP-2 halves the range of cycle times between its lower bound (the work over the
+stations, the longest task, and the two tasks of m + 1 largest that must share a station)
+and the best line found, each probe a SALBP-1 search for a line of at most m stations.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import math
 import time
 from dataclasses import dataclass
 
+from hrcd.planning import salbp_kernel
 from hrcd.planning.linebounds import (
     LineGraph,
     SalbpInstance,
@@ -35,6 +38,7 @@ from hrcd.planning.linebounds import (
     task_weights,
 )
 from hrcd.planning.model import SolverError
+from hrcd.planning.salbp_compiled import CompiledSearch
 
 __all__ = [
     "Balance",
@@ -163,9 +167,11 @@ class _Search:
                 have = done | mask | 1 << k
                 released = [j for j in g.succ[k] if not g.pred_mask[j] & ~have]
                 rest = [c for c in cands if c != k]
+                for j in released:  # kept in increasing index: children in a fixed order
+                    bisect.insort(rest, j)
                 wk = w[k]
                 more = (used[0] + wk[0], used[1] + wk[1], used[2] + wk[2])
-                stack.append((mask | 1 << k, load + g.t[k], k, rest + released, more))
+                stack.append((mask | 1 << k, load + g.t[k], k, rest, more))
             if maximal and load >= least:
                 out.append((mask, load, used))
         out.sort(key=lambda ml: -ml[1])
@@ -227,8 +233,54 @@ def _stations_search(
     stop_at: int,
 ) -> tuple[tuple[tuple[int, ...], ...] | None, bool]:
     """A line of fewer than ``best`` stations (the fewest, or the first of at most
-    ``stop_at``) and whether the search ended: forwards, then, where the time allows it,
-    backwards, each direction given half of what is left."""
+    ``stop_at``) and whether the search ended. The Python search first, for at most
+    :data:`PYTHON_FIRST` seconds where numba is installed (most instances end there, and
+    the compiled search's first use compiles it); then the compiled one. Some instances
+    are far easier one way than the other: the Python search runs forwards with half its
+    time, then backwards; the compiled search runs both by turns, each going on where it
+    stopped, in slices that double."""
+    if not salbp_kernel.available():
+        return _python_search(graphs, cycle, best, deadline, stop_at)
+    first = time.monotonic() + PYTHON_FIRST
+    found, ended = _python_search(graphs, cycle, best, min(first, deadline or first), stop_at)
+    if ended:
+        return found, ended
+    if deadline is not None and time.monotonic() >= deadline:
+        return found, False
+    if found is not None:
+        best = len(found)
+    searches = [CompiledSearch(g, cycle, best, deadline) for g in graphs]
+    span = FIRST_SLICE
+    while True:
+        for backwards, s in enumerate(searches):
+            s.best, s.stop_at = best, stop_at
+            now = time.monotonic()
+            until = now + span if deadline is None else min(deadline, now + span)
+            ended = s.run(until)
+            if s.found is not None and s.best < best:
+                masks = s.found[::-1] if backwards else s.found
+                found, best = _to_loads(s.g, masks), s.best
+            if ended:
+                return found, True
+            if deadline is not None and time.monotonic() >= deadline:
+                return found, False
+        span *= 2
+
+
+FIRST_SLICE = 0.25
+"""Seconds of the compiled search's first turn in each direction (each next turn twice)."""
+
+PYTHON_FIRST = 0.5
+"""Seconds the Python search has before the compiled search takes over."""
+
+
+def _python_search(
+    graphs: tuple[LineGraph, LineGraph],
+    cycle: int,
+    best: int,
+    deadline: float | None,
+    stop_at: int,
+) -> tuple[tuple[tuple[int, ...], ...] | None, bool]:
     found = None
     for backwards, g in zip((False, True), graphs, strict=True):
         share = deadline
@@ -308,7 +360,7 @@ def _share(deadline: float | None) -> float | None:
     return time.monotonic() + SEARCH_SHARE * max(0.0, deadline - time.monotonic())
 
 
-SEARCH_SHARE = 0.4
+SEARCH_SHARE = 0.75
 """Of an instance's time, what the branch and bound gets before CP-SAT takes over."""
 
 

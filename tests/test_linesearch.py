@@ -1,0 +1,103 @@
+"""The one-worker line search: the compiled search against the Python search (the
+reference), resumed in slices, and on published instances it proves."""
+
+from __future__ import annotations
+
+import random
+import time
+from pathlib import Path
+
+import pytest
+
+from hrcd import parse_product
+from hrcd.planning import salbp, salbp_kernel
+from hrcd.planning.linebounds import LineGraph, SalbpInstance
+from hrcd.planning.lines import solve_line
+from hrcd.planning.salbp_compiled import CompiledSearch
+from hrcd.product.alb import read_alb
+
+pytestmark = pytest.mark.skipif(not salbp_kernel.available(), reason="the fast extra")
+
+GRAPHS = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "salbp" / "graphs"
+
+
+def random_instance(rng: random.Random) -> tuple[SalbpInstance, int]:
+    n = rng.randint(1, 16)
+    durations = [rng.randint(1, 10) for _ in range(n)]
+    preds = [sorted(rng.sample(range(i), rng.randint(0, min(i, 2)))) for i in range(n)]
+    return SalbpInstance(durations, preds), max(durations) + rng.randint(0, 12)
+
+
+def assert_a_line(g: LineGraph, masks: list[int], cycle: int) -> None:
+    """Every task at one station, within the cycle, never before a predecessor."""
+    at = {k: s for s, m in enumerate(masks) for k in range(g.n) if m >> k & 1}
+    assert sorted(at) == list(range(g.n))
+    assert sum(m.bit_count() for m in masks) == g.n
+    for m in masks:
+        assert sum(g.t[k] for k in range(g.n) if m >> k & 1) <= cycle
+    for k in range(g.n):
+        assert all(at[p] <= at[k] for p in g.preds[k])
+
+
+def test_the_compiled_search_finds_the_fewest_stations_the_python_search_proves() -> None:
+    """300 random instances, each direction, with Jackson's dominance and without: the
+    same fewest stations, both searches ending, every compiled line a line."""
+    rng = random.Random(7)
+    compared = 0
+    for _ in range(300):
+        inst, cycle = random_instance(rng)
+        for backwards in (False, True):
+            g = LineGraph(inst, backwards)
+            ceiling = len(salbp._greedy(g, cycle)) + 1
+            ref = salbp._Search(g, cycle, ceiling, None)
+            assert ref.run()
+            for dominance in (True, False):
+                s = CompiledSearch(g, cycle, ceiling, None, dominance=dominance)
+                assert s.run()
+                assert s.best == ref.best
+                assert s.found is not None
+                assert_a_line(g, s.found, cycle)
+                compared += 1
+    assert compared == 1200
+
+
+def test_a_search_resumed_in_short_slices_ends_where_one_call_ends() -> None:
+    """The kernel keeps its whole state between calls: a search stopped and resumed every
+    millisecond (Barthol2 at cycle time 99, looking for its published 43 stations) visits
+    the nodes of one uninterrupted call and finds its line."""
+    product = read_alb(GRAPHS / "Barthol2.alb")[0]
+    durations = [t.human.duration for t in product.tasks if t.human is not None]
+    g = LineGraph(SalbpInstance(durations, product.predecessors), False)
+
+    def search() -> CompiledSearch:
+        s = CompiledSearch(g, 99, 44, None)
+        s.stop_at = 43
+        return s
+
+    whole = search()
+    assert whole.run()
+    sliced = search()
+    calls = 1
+    while not sliced.run(time.monotonic() + 0.001):
+        calls += 1
+    assert calls > 10
+    assert whole.found is not None
+    assert_a_line(g, whole.found, 99)
+    assert (sliced.best, sliced.found, sliced.nodes) == (43, whole.found, whole.nodes)
+
+
+@pytest.mark.parametrize(
+    ("graph", "cycle", "stations"),
+    [("Barthol2", 97, 44), ("Barthol2", 99, 43), ("Scholl", 2787, 25), ("Arcus2", 11570, 13)],
+)
+def test_published_instances_that_need_the_search_are_proven(
+    graph: str, cycle: int, stations: int
+) -> None:
+    """Instances whose greedy line and bounds leave a gap, solved to the published optimum
+    (Scholl's table) and proven; Barthol2 at 97 and 99 are among those SALOME-1 left
+    unproven in an hour."""
+    _, doc, _ = read_alb(GRAPHS / f"{graph}.alb")
+    doc["line"]["cycle_time"] = cycle
+    plan = solve_line(parse_product(doc, graph), 60, workers=1)
+    assert plan is not None
+    assert (len(plan.stations), plan.optimal) == (stations, True)
