@@ -95,16 +95,20 @@ class LineGraph:
             out.append(doms)
         return out
 
+    @functools.cached_property
+    def _tail_times(self) -> list[list[int]]:
+        """Each task's time and the times of every task after it (the cycle does not
+        change them, and every search and probe asks for its tails)."""
+        return [[self.t[j] for j in _members(self.after[k])] + [self.t[k]] for k in range(self.n)]
+
     def tails(self, cycle: int) -> list[int]:
         """Each task's tail bound: the stations it and all the tasks after it need (the
         better of their times over the cycle, rounded up, and the half and thirds bounds
         of their times): no line of m stations has a task before station m + 1 - tail."""
-        out = []
-        for k in range(self.n):
-            times = [self.t[j] for j in _members(self.after[k])]
-            times.append(self.t[k])
-            out.append(max(-(-self.tail_time[k] // cycle), half_thirds_bound(times, cycle)))
-        return out
+        return [
+            max(-(-self.tail_time[k] // cycle), half_thirds_bound(times, cycle))
+            for k, times in enumerate(self._tail_times)
+        ]
 
     def heads(self, cycle: int) -> list[int]:
         """Each task's head bound: the earliest station it can be at (it and all the tasks
@@ -123,8 +127,7 @@ def _members(mask: int) -> list[int]:
 
 def sum_of(times: Sequence[int], mask: int) -> int:
     """The times of the tasks in ``mask`` (bit k: task k)."""
-    bits = bin(mask)[:1:-1]  # the binary digits, lowest first
-    return sum(t for t, bit in zip(times, bits, strict=False) if bit == "1")
+    return sum(times[k] for k in _members(mask))
 
 
 def topological_order(preds: list[list[int]]) -> list[int]:

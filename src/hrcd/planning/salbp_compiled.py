@@ -83,7 +83,7 @@ class CompiledSearch:
         new = {old: k for k, old in enumerate(perm)}
         preds = [sorted(new[p] for p in g.preds[old]) for old in perm]
         succ = [sorted(new[j] for j in g.succ[old]) for old in perm]
-        doms = [[new[i] for i in g.dominators[old]] for old in perm] if dominance else []
+        doms = [[new[i] for i in g.dominators[old]] if dominance else [] for old in perm]
         t = np.array([g.t[old] for old in perm], dtype=np.int64)
         predw = np.zeros((n, nw), dtype=np.uint64)
         for k, ps in enumerate(preds):
@@ -91,8 +91,7 @@ class CompiledSearch:
         tails = g.tails(cycle)
         tail = np.array([tails[old] for old in perm], dtype=np.int64)
         w3 = np.array([task_weights(x, cycle) for x in t], dtype=np.int64).reshape(n, 3)
-        dom_ptr, dom_idx = _csr(doms if dominance else [[] for _ in range(n)])
-        self._g = (t, predw, *_csr(preds), *_csr(succ), dom_ptr, dom_idx, w3, tail, cycle)
+        self._g = (t, predw, *_csr(preds), *_csr(succ), *_csr(doms), w3, tail, cycle)
         self._w0 = w3.sum(axis=0)
         self._ended = False
         self._budget = 1024

@@ -363,9 +363,15 @@ def kernel() -> Any:
         jit = numba.njit(cache=True, nogil=True)
         g = globals()
         # callees first, so that numba resolves each call to a compiled function
-        for name in ("_bound", "_hash", "_remember", "_has", "_skipped", "_fits_from"):
-            g[name] = jit(g[name])
-        for name in ("_dominated",):
+        for name in (
+            "_bound",
+            "_hash",
+            "_remember",
+            "_has",
+            "_skipped",
+            "_fits_from",
+            "_dominated",
+        ):
             g[name] = jit(g[name])
         for name in ("_open", "_next", "_run"):
             g[name] = jit(g[name])
