@@ -225,26 +225,33 @@ def _to_loads(g: LineGraph, masks: list[int]) -> tuple[tuple[int, ...], ...]:
     return loads
 
 
+PYTHON_FIRST = 0.5
+"""Seconds the Python search has before the compiled search takes over."""
+
+
 def _stations_search(
     graphs: tuple[LineGraph, LineGraph],
     cycle: int,
     best: int,
     deadline: float | None,
     stop_at: int,
+    python_first: float = PYTHON_FIRST,
 ) -> tuple[tuple[tuple[int, ...], ...] | None, bool]:
     """A line of fewer than ``best`` stations (the fewest, or the first of at most
     ``stop_at``) and whether the search ended. The Python search first, for at most
-    :data:`PYTHON_FIRST` seconds where numba is installed (most instances end there, and
-    the compiled search's first use compiles it); then the compiled one. Some instances
+    ``python_first`` seconds where numba is installed (most instances end there, and the
+    compiled search's first use compiles it); then the compiled one. Some instances
     are far easier one way than the other: the Python search runs forwards with half its
     time, then backwards; the compiled search runs both by turns, each going on where it
     stopped, in slices that double."""
     if not salbp_kernel.available():
         return _python_search(graphs, cycle, best, deadline, stop_at)
-    first = time.monotonic() + PYTHON_FIRST
-    found, ended = _python_search(graphs, cycle, best, min(first, deadline or first), stop_at)
-    if ended:
-        return found, ended
+    found, ended = None, False
+    if python_first > 0:
+        first = time.monotonic() + python_first
+        found, ended = _python_search(graphs, cycle, best, min(first, deadline or first), stop_at)
+        if ended:
+            return found, ended
     if deadline is not None and time.monotonic() >= deadline:
         return found, False
     if found is not None:
@@ -269,9 +276,6 @@ def _stations_search(
 
 FIRST_SLICE = 0.25
 """Seconds of the compiled search's first turn in each direction (each next turn twice)."""
-
-PYTHON_FIRST = 0.5
-"""Seconds the Python search has before the compiled search takes over."""
 
 
 def _python_search(
@@ -463,6 +467,9 @@ def min_cycle(
         low += 1
     share = _share(deadline)
     probe_low = low
+    # once a probe outlasts the Python search's first half second, the instance is one
+    # the compiled search is for, and the next probes go to it at once
+    python_first = PYTHON_FIRST
     while probe_low < best_cycle:
         now = time.monotonic()
         if share is not None and now > share:
@@ -472,7 +479,9 @@ def min_cycle(
             low = probe_low = mid + 1
             continue
         probe = None if share is None else min(share, now + max(0.5, (share - now) / 4))
-        found, ended = _stations_search(graphs, mid, stations + 1, probe, stations)
+        found, ended = _stations_search(graphs, mid, stations + 1, probe, stations, python_first)
+        if time.monotonic() - now > python_first:
+            python_first = 0.0
         if found is not None:
             best = found
             best_cycle = max(sum(inst.durations[i] for i in load) for load in found)
