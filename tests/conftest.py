@@ -45,7 +45,10 @@ def pytest_configure(config: pytest.Config) -> None:
     from hrcd.planning.linebounds import LineGraph, SalbpInstance
     from hrcd.planning.salbp_compiled import CompiledSearch
 
-    CompiledSearch(LineGraph(SalbpInstance([2, 1, 1], [[], [0], [0]]), False), 2, 3, None).run()
+    inst = SalbpInstance([2, 1, 1], [[], [0], [0]])
+    search = CompiledSearch((LineGraph(inst, False), LineGraph(inst, True)), 2, 3, None)
+    search.run()
+    search.beam(1, 1, 1.0)
 
 
 @pytest.fixture

@@ -40,19 +40,23 @@ def assert_a_line(g: LineGraph, masks: list[int], cycle: int) -> None:
 
 
 def test_the_compiled_search_finds_the_fewest_stations_the_python_search_proves() -> None:
-    """300 random instances, each direction, with Jackson's dominance and without: the
-    same fewest stations, both searches ending, every compiled line a line."""
+    """300 random instances, the compiled search from each end of the line, with
+    Jackson's dominance and without: the Python search's fewest stations, both searches
+    ending, every compiled line a line."""
     rng = random.Random(7)
     compared = 0
     for _ in range(300):
         inst, cycle = random_instance(rng)
-        for backwards in (False, True):
-            g = LineGraph(inst, backwards)
-            ceiling = len(salbp._greedy(g, cycle)) + 1
-            ref = salbp._Search(g, cycle, ceiling, None)
-            assert ref.run()
+        graphs = (LineGraph(inst, False), LineGraph(inst, True))
+        g = graphs[0]
+        ceiling = len(salbp._greedy(g, cycle)) + 1
+        ref = salbp._Search(g, cycle, ceiling, None)
+        assert ref.run()
+        for back_first in (False, True):
             for dominance in (True, False):
-                s = CompiledSearch(g, cycle, ceiling, None, dominance=dominance)
+                s = CompiledSearch(
+                    graphs, cycle, ceiling, None, dominance=dominance, back_first=back_first
+                )
                 assert s.run()
                 assert s.best == ref.best
                 assert s.found is not None
@@ -61,16 +65,43 @@ def test_the_compiled_search_finds_the_fewest_stations_the_python_search_proves(
     assert compared == 1200
 
 
+def test_the_beam_finds_only_lines_and_never_fewer_stations_than_the_optimum() -> None:
+    """On 300 random instances the beam search from each end, at widths 1 to 64, returns
+    a line or nothing; a line it returns has no fewer stations than the exact optimum,
+    and at width 64 it finds the optimum on most instances."""
+    rng = random.Random(11)
+    optimal = tried = 0
+    for _ in range(300):
+        inst, cycle = random_instance(rng)
+        graphs = (LineGraph(inst, False), LineGraph(inst, True))
+        g = graphs[0]
+        ceiling = len(salbp._greedy(g, cycle)) + 1
+        ref = salbp._Search(g, cycle, ceiling, None)
+        assert ref.run()
+        for back_first in (False, True):
+            for width in (1, 4, 64):
+                s = CompiledSearch(graphs, cycle, ceiling, None, back_first=back_first)
+                masks = s.beam(width, salbp.PER_NODE, 10.0)
+                if masks is not None:
+                    assert_a_line(g, masks, cycle)
+                    assert ref.best <= len(masks) < ceiling
+                if width == 64:
+                    tried += 1
+                    optimal += masks is not None and len(masks) == ref.best
+    assert optimal >= 0.9 * tried
+
+
 def test_a_search_resumed_in_short_slices_ends_where_one_call_ends() -> None:
     """The kernel keeps its whole state between calls: a search stopped and resumed every
     millisecond (Barthol2 at cycle time 99, looking for its published 43 stations) visits
     the nodes of one uninterrupted call and finds its line."""
     product = read_alb(GRAPHS / "Barthol2.alb")[0]
     durations = [t.human.duration for t in product.tasks if t.human is not None]
-    g = LineGraph(SalbpInstance(durations, product.predecessors), False)
+    inst = SalbpInstance(durations, product.predecessors)
+    g = LineGraph(inst, False)
 
     def search() -> CompiledSearch:
-        s = CompiledSearch(g, 99, 44, None)
+        s = CompiledSearch((g, LineGraph(inst, True)), 99, 44, None)
         s.stop_at = 43
         return s
 
@@ -88,14 +119,22 @@ def test_a_search_resumed_in_short_slices_ends_where_one_call_ends() -> None:
 
 @pytest.mark.parametrize(
     ("graph", "cycle", "stations"),
-    [("Barthol2", 97, 44), ("Barthol2", 99, 43), ("Scholl", 2787, 25), ("Arcus2", 11570, 13)],
+    [
+        ("Barthol2", 97, 44),
+        ("Barthol2", 99, 43),
+        ("Scholl", 2787, 25),
+        ("Arcus2", 11570, 13),
+        ("Barthol2", 89, 48),
+        ("Scholl", 1787, 39),
+    ],
 )
 def test_published_instances_that_need_the_search_are_proven(
     graph: str, cycle: int, stations: int
 ) -> None:
     """Instances whose greedy line and bounds leave a gap, solved to the published optimum
     (Scholl's table) and proven; Barthol2 at 97 and 99 are among those SALOME-1 left
-    unproven in an hour."""
+    unproven in an hour; Barthol2 at 89 and Scholl at 1787 have so little idle time that
+    the depth-first search does not find their lines in a minute, and the beam does."""
     _, doc, _ = read_alb(GRAPHS / f"{graph}.alb")
     doc["line"]["cycle_time"] = cycle
     plan = solve_line(parse_product(doc, graph), 60, workers=1)

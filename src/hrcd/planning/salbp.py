@@ -243,7 +243,8 @@ def _stations_search(
     compiled search's first use compiles it); then the compiled one. Some instances
     are far easier one way than the other: the Python search runs forwards with half its
     time, then backwards; the compiled search runs both by turns, each going on where it
-    stopped, in slices that double."""
+    stopped, in slices that double, and after each turn a beam search from the same end,
+    twice as wide each time, looks for a line of ``stop_at`` stations."""
     if not salbp_kernel.available():
         return _python_search(graphs, cycle, best, deadline, stop_at)
     found, ended = None, False
@@ -256,26 +257,40 @@ def _stations_search(
         return found, False
     if found is not None:
         best = len(found)
-    searches = [CompiledSearch(g, cycle, best, deadline) for g in graphs]
-    span = FIRST_SLICE
+    searches = [CompiledSearch(graphs, cycle, best, deadline, back_first=b) for b in (False, True)]
+    span, width = FIRST_SLICE, FIRST_WIDTH
     while True:
-        for backwards, s in enumerate(searches):
+        for s in searches:
             s.best, s.stop_at = best, stop_at
             now = time.monotonic()
             until = now + span if deadline is None else min(deadline, now + span)
             ended = s.run(until)
             if s.found is not None and s.best < best:
-                masks = s.found[::-1] if backwards else s.found
-                found, best = _to_loads(s.g, masks), s.best
+                found, best = _to_loads(s.g, s.found), s.best
             if ended:
                 return found, True
             if deadline is not None and time.monotonic() >= deadline:
                 return found, False
+            now = time.monotonic()
+            seconds = span if deadline is None else min(span, deadline - now)
+            masks = s.beam(width, PER_NODE, seconds) if width <= MOST_WIDTH else None
+            if masks is not None:
+                found, best = _to_loads(s.g, masks), len(masks)
+                if best <= stop_at:
+                    return found, True
+            if deadline is not None and time.monotonic() >= deadline:
+                return found, False
         span *= 2
+        if not any(s.beam_capped for s in searches):
+            width *= 2
 
 
 FIRST_SLICE = 0.25
 """Seconds of the compiled search's first turn in each direction (each next turn twice)."""
+
+FIRST_WIDTH, MOST_WIDTH, PER_NODE = 64, 4096, 8
+"""The beam search's first width (each next turn twice, up to the most), and the loads
+it takes of each node."""
 
 
 def _python_search(

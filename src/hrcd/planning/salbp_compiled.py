@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrcd.planning.linebounds import LineGraph, task_weights
-from hrcd.planning.salbp_kernel import ENDED, GOOD_ENOUGH, kernel
+from hrcd.planning.salbp_kernel import ENDED, GOOD_ENOUGH, beam_kernel, kernel
 
 __all__ = ["CompiledSearch", "priority_order"]
 
@@ -37,6 +37,24 @@ def _csr(lists: list[list[int]]) -> tuple[I64, I64]:
     return ptr, idx
 
 
+def _enumeration(lead: tuple[int, ...], n: int, nw: int) -> tuple[npt.NDArray[np.generic], ...]:
+    """A node's enumeration of loads (``lead``: one per depth of the search, or one)."""
+    depth = n + 2
+    return (
+        np.zeros((*lead, depth, nw), dtype=np.uint64),  # mask
+        np.zeros((*lead, depth, nw), dtype=np.uint64),  # candidates
+        np.zeros((*lead, depth), dtype=np.int64),  # load
+        np.zeros((*lead, depth), dtype=np.int64),  # last position
+        np.zeros((*lead, depth, 3), dtype=np.int64),  # bin sums
+        np.zeros((*lead, depth), dtype=np.int64),  # cursor
+        # depth of the enumeration, entering, which loads: those within the idle time's
+        # share (0) or the others (1), the share
+        np.zeros((*lead, 4), dtype=np.int64),
+        np.zeros((*lead, n + 1), dtype=np.int64),  # later
+        np.zeros((*lead, nw), dtype=np.uint64),  # the tasks the load must hold
+    )
+
+
 def priority_order(g: LineGraph) -> list[int]:
     """A topological order that takes, of the tasks ready, the longest first (ties: more
     tasks after it, then the lower index): tasks join a load in this order, so that a
@@ -59,39 +77,57 @@ def priority_order(g: LineGraph) -> list[int]:
 class CompiledSearch:
     """The compiled branch and bound for a line of fewer than ``best`` stations, with the
     Python search's interface: :meth:`run`, ``found`` (each station's task mask, in the
-    graph's numbering), ``best``, ``nodes`` and ``timed_out``; ``stop_at``: stop at the
-    first line of at most this many stations."""
+    forward graph's numbering, first station first), ``best``, ``nodes`` and
+    ``timed_out``; ``stop_at``: stop at the first line of at most this many stations.
+    ``graphs``: the instance forwards and backwards; ``back_first``: fill the line from its
+    last station."""
 
     def __init__(
         self,
-        g: LineGraph,
+        graphs: tuple[LineGraph, LineGraph],
         cycle: int,
         best: int,
         deadline: float | None,
         *,
         dominance: bool = True,
+        back_first: bool = False,
     ) -> None:
+        g, back = graphs
         self.g, self.cycle, self.best, self.deadline = g, cycle, best, deadline
         self.found: list[int] | None = None
         self.nodes = 0
         self.timed_out = False
         self.stop_at = 0
-        self._dominance = dominance
+        self.beam_capped = False
+        self._dominance, self._back = dominance, back_first
         n, nw = g.n, max(1, (g.n + 63) // 64)
         self._nw = nw
         self._perm = perm = priority_order(g)  # kernel index -> graph index
         new = {old: k for k, old in enumerate(perm)}
+        # the backward graph's index -> kernel index
+        task_at = {task: k for k, task in enumerate(g.original)}
+        from_back = [new[task_at[task]] for task in back.original]
+        to_back = {k: b for b, k in enumerate(from_back)}
         preds = [sorted(new[p] for p in g.preds[old]) for old in perm]
         succ = [sorted(new[j] for j in g.succ[old]) for old in perm]
         doms = [[new[i] for i in g.dominators[old]] if dominance else [] for old in perm]
+        back_doms = [
+            [from_back[i] for i in back.dominators[to_back[k]]] if dominance else []
+            for k in range(n)
+        ]
         t = np.array([g.t[old] for old in perm], dtype=np.int64)
-        predw = np.zeros((n, nw), dtype=np.uint64)
-        for k, ps in enumerate(preds):
-            predw[k] = _words(sum(1 << p for p in ps), nw)
-        tails = g.tails(cycle)
+        predw, succw = np.zeros((n, nw), dtype=np.uint64), np.zeros((n, nw), dtype=np.uint64)
+        for k in range(n):
+            predw[k] = _words(sum(1 << p for p in preds[k]), nw)
+            succw[k] = _words(sum(1 << j for j in succ[k]), nw)
+        tails, heads = g.tails(cycle), back.tails(cycle)
         tail = np.array([tails[old] for old in perm], dtype=np.int64)
+        head = np.array([heads[to_back[k]] for k in range(n)], dtype=np.int64)
         w3 = np.array([task_weights(x, cycle) for x in t], dtype=np.int64).reshape(n, 3)
-        self._g = (t, predw, *_csr(preds), *_csr(succ), *_csr(doms), w3, tail, cycle)
+        self._g = (
+            *(t, predw, *_csr(preds), *_csr(succ), *_csr(doms), w3, tail, cycle),
+            *(succw, *_csr(back_doms), head),
+        )
         self._w0 = w3.sum(axis=0)
         self._ended = False
         self._budget = 1024
@@ -109,7 +145,7 @@ class CompiledSearch:
         st[1], st[2] = min(int(st[1]), self.best), self.stop_at
         while True:
             began, before = time.monotonic(), int(st[5])
-            code = run(self._g, st, *self._arrays, self._budget, self._dominance)
+            code = run(self._g, st, *self._arrays, self._budget, self._dominance, self._back)
             self.nodes = int(st[3])
             if st[4] and int(st[1]) < self.best:
                 self.best = int(st[1])
@@ -129,6 +165,57 @@ class CompiledSearch:
             rate = (int(st[5]) - before) / max(now - began, 1e-6)
             self._budget = int(min(max(rate * CALL_SECONDS, 64), 1 << 24))
 
+    def beam(self, width: int, per_node: int, seconds: float) -> list[int] | None:
+        """A line of fewer than ``best`` stations found by the kernel's beam search from
+        this search's end (each station's task mask, first station first), or None: the
+        beam died out, or it ran past about ``seconds`` (``beam_capped`` then True)."""
+        n, nw = self.g.n, self._nw
+        levels = max(1, self.best - 1)
+        beam = (
+            np.zeros((width, nw), dtype=np.uint64),
+            np.zeros(width, dtype=np.int64),
+            np.zeros((width, 3), dtype=np.int64),
+        )
+        beam[1][0], beam[2][0] = self.g.total, self._w0
+        wide = width * per_node
+        cands = (
+            np.zeros((wide, nw), dtype=np.uint64),
+            np.zeros(wide, dtype=np.int64),
+            np.zeros((wide, 3), dtype=np.int64),
+            np.zeros(wide, dtype=np.int64),
+            np.zeros((wide, nw), dtype=np.uint64),
+            np.zeros(wide, dtype=np.int64),
+        )
+        hist = (
+            np.zeros((levels, width), dtype=np.int64),
+            np.zeros((levels, width, nw), dtype=np.uint64),
+        )
+        spare = _enumeration((), n, nw)
+        sol = np.full(n, -1, dtype=np.int64)
+        chain = np.zeros(n + 1, dtype=np.int64)
+        taken = np.zeros(1, dtype=np.int64)
+        steps = max(64, int(seconds * self._budget / CALL_SECONDS))
+        began = time.monotonic()
+        stations = beam_kernel()(
+            self._g,
+            self.best,
+            per_node,
+            self._back,
+            self._dominance,
+            steps,
+            *(beam, cands, hist, spare, chain, sol, taken),
+        )
+        # the kernel's steps a second here: the next call's budget, the exact search's too
+        rate = int(taken[0]) / max(time.monotonic() - began, 1e-6)
+        self._budget = int(min(max(rate * CALL_SECONDS, 64), 1 << 24))
+        self.beam_capped = stations < 0
+        if stations <= 0:
+            return None
+        masks = [0] * int(stations)
+        for k, station in enumerate(sol):
+            masks[int(station)] |= 1 << self._perm[k]
+        return masks
+
     def _allocate(self) -> None:
         n, nw = self.g.n, self._nw
         depth = n + 2
@@ -138,17 +225,7 @@ class CompiledSearch:
         left[0] = self.g.total
         bins[0] = self._w0
         node = (done, left, bins, np.zeros((depth, nw), dtype=np.uint64))
-        enum = (
-            np.zeros((depth, depth, nw), dtype=np.uint64),  # mask
-            np.zeros((depth, depth, nw), dtype=np.uint64),  # candidates
-            np.zeros((depth, depth), dtype=np.int64),  # load
-            np.zeros((depth, depth), dtype=np.int64),  # last task
-            np.zeros((depth, depth, 3), dtype=np.int64),  # bin sums
-            np.zeros((depth, depth), dtype=np.int64),  # cursor
-            np.zeros((depth, 2), dtype=np.int64),  # depth of the enumeration, entering
-            np.zeros((depth, n + 1), dtype=np.int64),  # later
-            np.zeros((depth, nw), dtype=np.uint64),  # the tasks the load must hold
-        )
+        enum = _enumeration((depth,), n, nw)
         cap = 1 << max(10, (MEMORY_BYTES // (8 * (nw + 1))).bit_length() - 1)
         mem = (
             np.zeros((cap, nw), dtype=np.uint64),
