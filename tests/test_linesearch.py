@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -39,26 +40,33 @@ def assert_a_line(g: LineGraph, masks: list[int], cycle: int) -> None:
         assert all(at[p] <= at[k] for p in g.preds[k])
 
 
+def solved_instances(seed: int) -> Iterator[tuple[tuple[LineGraph, LineGraph], int, int, int]]:
+    """300 random instances: both directions' graphs, the cycle, the greedy line's stations
+    plus one, and the fewest stations as the Python search proves them."""
+    rng = random.Random(seed)
+    for _ in range(300):
+        inst, cycle = random_instance(rng)
+        graphs = (LineGraph(inst, False), LineGraph(inst, True))
+        ceiling = len(salbp._greedy(graphs[0], cycle)) + 1
+        ref = salbp._Search(graphs[0], cycle, ceiling, None)
+        assert ref.run()
+        yield graphs, cycle, ceiling, ref.best
+
+
 def test_the_compiled_search_finds_the_fewest_stations_the_python_search_proves() -> None:
     """300 random instances, the compiled search from each end of the line, with
     Jackson's dominance and without: the Python search's fewest stations, both searches
     ending, every compiled line a line."""
-    rng = random.Random(7)
     compared = 0
-    for _ in range(300):
-        inst, cycle = random_instance(rng)
-        graphs = (LineGraph(inst, False), LineGraph(inst, True))
+    for graphs, cycle, ceiling, fewest in solved_instances(7):
         g = graphs[0]
-        ceiling = len(salbp._greedy(g, cycle)) + 1
-        ref = salbp._Search(g, cycle, ceiling, None)
-        assert ref.run()
         for back_first in (False, True):
             for dominance in (True, False):
                 s = CompiledSearch(
                     graphs, cycle, ceiling, None, dominance=dominance, back_first=back_first
                 )
                 assert s.run()
-                assert s.best == ref.best
+                assert s.best == fewest
                 assert s.found is not None
                 assert_a_line(g, s.found, cycle)
                 compared += 1
@@ -69,25 +77,19 @@ def test_the_beam_finds_only_lines_and_never_fewer_stations_than_the_optimum() -
     """On 300 random instances the beam search from each end, at widths 1 to 64, returns
     a line or nothing; a line it returns has no fewer stations than the exact optimum,
     and at width 64 it finds the optimum on most instances."""
-    rng = random.Random(11)
     optimal = tried = 0
-    for _ in range(300):
-        inst, cycle = random_instance(rng)
-        graphs = (LineGraph(inst, False), LineGraph(inst, True))
+    for graphs, cycle, ceiling, fewest in solved_instances(11):
         g = graphs[0]
-        ceiling = len(salbp._greedy(g, cycle)) + 1
-        ref = salbp._Search(g, cycle, ceiling, None)
-        assert ref.run()
         for back_first in (False, True):
             for width in (1, 4, 64):
                 s = CompiledSearch(graphs, cycle, ceiling, None, back_first=back_first)
                 masks = s.beam(width, salbp.PER_NODE, 10.0)
                 if masks is not None:
                     assert_a_line(g, masks, cycle)
-                    assert ref.best <= len(masks) < ceiling
+                    assert fewest <= len(masks) < ceiling
                 if width == 64:
                     tried += 1
-                    optimal += masks is not None and len(masks) == ref.best
+                    optimal += masks is not None and len(masks) == fewest
     assert optimal >= 0.9 * tried
 
 
