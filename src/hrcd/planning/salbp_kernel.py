@@ -123,8 +123,7 @@ def _task(p: int, n: int, back: bool) -> int:
 def _open(
     g: tuple[Any, ...],
     done: Any,
-    firsts: int,
-    lasts: int,
+    stations: int,
     best: int,
     back: bool,
     chain: Any,
@@ -133,7 +132,7 @@ def _open(
 ) -> bool:
     """Readies a node's enumeration of the next station's loads, the first station left
     (``back`` False) or the last; False: the head and tail bounds leave some task no
-    station. ``firsts``/``lasts``: the stations made at each end. ``lv``: the node's
+    station. ``stations``: those made so far (at that end). ``lv``: the node's
     enumeration state, (mask, candidates, load, last position, bin sums, cursor, the tasks
     the load must hold) per depth of the enumeration."""
     t, cycle, tail, head = g[0], g[10], g[9], g[14]
@@ -142,6 +141,7 @@ def _open(
     imask, icands, iload, ilast, iused, must = lv[0], lv[1], lv[2], lv[3], lv[4], lv[6]
     n, nw = t.shape[0], done.shape[0]
     m = best - 1  # the stations of the line looked for
+    firsts, lasts = (0, stations) if back else (stations, 0)
     must[:] = 0
     icands[0, :] = 0
     for k in range(n):
@@ -242,8 +242,6 @@ def _next(
         icands[c, k >> 6] &= ~bit
         for q in range(after_ptr[k], after_ptr[k + 1]):
             j = after_idx[q]
-            if _has(done, j):  # at the other end's stations
-                continue
             ready = True
             for w in range(nw):
                 if ready_w[j, w] & ~(done[w] | imask[c, w]):
@@ -336,9 +334,8 @@ def _start(
     """Opens the node at depth ``d`` and readies its loads (False: the bounds cut it)."""
     done, left = node[0], node[1]
     imask, icands, iload, ilast, iused, icur, at, later, must = enum
-    firsts, lasts = (0, d) if back else (d, 0)
     lv = (imask[d], icands[d], iload[d], ilast[d], iused[d], icur[d], must[d])
-    if not _open(g, done[d], firsts, lasts, best, back, chain, later[d], lv):
+    if not _open(g, done[d], d, best, back, chain, later[d], lv):
         return False
     at[d, 0], at[d, 1], at[d, 2], at[d, 3] = 0, 1, 0, _share(g[10], best - 1 - d, left[d])
     return True
@@ -475,8 +472,7 @@ def _beam(
     for d in range(m):
         nc = 0
         for i in range(count):
-            firsts, lasts = (0, d) if back else (d, 0)
-            if not _open(g, done[i], firsts, lasts, best, back, chain, later, lv):
+            if not _open(g, done[i], d, best, back, chain, later, lv):
                 continue
             least = left[i] - (best - 2 - d) * cycle
             share = _share(cycle, m - d, left[i])
