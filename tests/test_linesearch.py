@@ -29,6 +29,12 @@ def random_instance(rng: random.Random) -> tuple[SalbpInstance, int]:
     return SalbpInstance(durations, preds), max(durations) + rng.randint(0, 12)
 
 
+def _published(graph: str) -> SalbpInstance:
+    product = read_alb(GRAPHS / f"{graph}.alb")[0]
+    durations = [t.human.duration for t in product.tasks if t.human is not None]
+    return SalbpInstance(durations, product.predecessors)
+
+
 def assert_a_line(g: LineGraph, masks: list[int], cycle: int) -> None:
     """Every task at one station, within the cycle, never before a predecessor."""
     at = {k: s for s, m in enumerate(masks) for k in range(g.n) if m >> k & 1}
@@ -97,9 +103,7 @@ def test_a_search_resumed_in_short_slices_ends_where_one_call_ends() -> None:
     """The kernel keeps its whole state between calls: a search stopped and resumed every
     millisecond (Barthol2 at cycle time 99, looking for its published 43 stations) visits
     the nodes of one uninterrupted call and finds its line."""
-    product = read_alb(GRAPHS / "Barthol2.alb")[0]
-    durations = [t.human.duration for t in product.tasks if t.human is not None]
-    inst = SalbpInstance(durations, product.predecessors)
+    inst = _published("Barthol2")
     g = LineGraph(inst, False)
 
     def search() -> CompiledSearch:
@@ -117,6 +121,45 @@ def test_a_search_resumed_in_short_slices_ends_where_one_call_ends() -> None:
     assert whole.found is not None
     assert_a_line(g, whole.found, 99)
     assert (sliced.best, sliced.found, sliced.nodes) == (43, whole.found, whole.nodes)
+
+
+def test_a_stations_search_resumed_in_short_slices_finds_the_fewest_stations() -> None:
+    """The search a SALBP-2 probe keeps between rounds (the Python search, then the
+    compiled one and the beam, in turns), stopped and resumed every fifth of a
+    millisecond: on 300 random instances, with the Python search first and without, the
+    Python search's fewest stations as a line; on Barthol2 at cycle time 99, over many
+    calls, a line of its published 43 stations."""
+    for graphs, cycle, ceiling, fewest in solved_instances(13):
+        g = graphs[0]
+        time_of = {task: g.t[k] for k, task in enumerate(g.original)}
+        for python_first in (0.0, 0.0002):
+            s = salbp._StationsSearch(graphs, cycle, ceiling, 0, python_first)
+            while not s.run(time.monotonic() + 0.0002):
+                pass
+            assert s.found is not None and len(s.found) == s.best == fewest
+            assert sorted(task for load in s.found for task in load) == sorted(time_of)
+            assert all(sum(time_of[task] for task in load) <= cycle for load in s.found)
+    inst = _published("Barthol2")
+    s = salbp._StationsSearch((LineGraph(inst, False), LineGraph(inst, True)), 99, 44, 43)
+    calls = 1
+    while not s.run(time.monotonic() + 0.0002):
+        calls += 1
+    assert calls > 10
+    assert s.found is not None and len(s.found) == 43
+    assert all(sum(inst.durations[task] for task in load) <= 99 for load in s.found)
+
+
+def test_salbp2_probes_cut_short_and_resumed_never_claim_a_wrong_cycle() -> None:
+    """Arcus2 with 17 stations (published shortest cycle 8855) in 4 s: probes run out
+    of time and later rounds go on with them; the line found is no shorter than the
+    optimum, the bound no longer, and a proof only of the optimum."""
+    inst = _published("Arcus2")
+    durations = inst.durations
+    balance = salbp.min_cycle(inst, 17, time.monotonic() + 4.0, workers=1)
+    assert len(balance.loads) <= 17
+    assert max(sum(durations[k] for k in load) for load in balance.loads) == balance.cycle
+    assert balance.lower_cycle <= 8855 <= balance.cycle
+    assert not balance.proven or balance.cycle == 8855
 
 
 @pytest.mark.parametrize(

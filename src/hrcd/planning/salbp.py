@@ -19,7 +19,8 @@ one, the reference; after its first half second the compiled search of
 
 SALBP-2 halves the range of cycle times between its lower bound (the work over the
 stations, the longest task, and the two tasks of m + 1 largest that must share a station)
-and the best line found, each probe a SALBP-1 search for a line of at most m stations.
+and the best line found, each probe a SALBP-1 search for a line of at most m stations;
+a probe that runs out of time is taken up again, where it stopped, in a later round.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from hrcd.planning import salbp_kernel
@@ -229,60 +231,105 @@ PYTHON_FIRST = 0.5
 """Seconds the Python search has before the compiled search takes over."""
 
 
+class _StationsSearch:
+    """The search for a line of fewer than ``best`` stations at ``cycle`` (the fewest, or
+    the first of at most ``stop_at``), in steps that each call of :meth:`run` goes on
+    with: a SALBP-2 probe that ran out of time takes up its work where it left it.
+
+    The Python search first, for at most ``python_first`` seconds where numba is
+    installed (most instances end there, and the compiled search's first use compiles
+    it); then the compiled one. Some instances are far easier one way than the other: the
+    Python search runs forwards with half its time, then backwards; the compiled search
+    runs both by turns, in slices that double, and after each slice a beam search from
+    the same end, twice as wide each turn, looks for a line of ``stop_at`` stations."""
+
+    def __init__(
+        self,
+        graphs: tuple[LineGraph, LineGraph],
+        cycle: int,
+        best: int,
+        stop_at: int,
+        python_first: float = PYTHON_FIRST,
+    ) -> None:
+        self.graphs, self.cycle, self.best, self.stop_at = graphs, cycle, best, stop_at
+        self.found: tuple[tuple[int, ...], ...] | None = None
+        self.ended = False
+        self._python_first = python_first
+        self._until: float | None = None
+        self._steps = self._compiled_steps()
+
+    def run(self, deadline: float | None) -> bool:
+        """Search until ``deadline``; True when the search ended (``found`` is then the
+        fewest stations, or a line of at most ``stop_at``, or None: there is none)."""
+        if self.ended:
+            return True
+        if not salbp_kernel.available():
+            found, self.ended = _python_search(
+                self.graphs, self.cycle, self.best, deadline, self.stop_at
+            )
+            self._take(found)
+            return self.ended
+        self._until = deadline
+        # each step runs until the deadline at most; between steps, a look at the clock
+        return all(deadline is None or time.monotonic() < deadline for _ in self._steps)
+
+    def _take(self, found: tuple[tuple[int, ...], ...] | None) -> None:
+        if found is not None and len(found) < self.best:
+            self.found, self.best = found, len(found)
+
+    def _slice(self, span: float) -> float | None:
+        now = time.monotonic()
+        return now + span if self._until is None else min(self._until, now + span)
+
+    def _compiled_steps(self) -> Iterator[None]:
+        if self._python_first > 0:
+            found, self.ended = _python_search(
+                self.graphs, self.cycle, self.best, self._slice(self._python_first), self.stop_at
+            )
+            self._take(found)
+            if self.ended:
+                return
+            yield
+        searches = [
+            CompiledSearch(self.graphs, self.cycle, self.best, None, back_first=b)
+            for b in (False, True)
+        ]
+        span, width = FIRST_SLICE, FIRST_WIDTH
+        while True:
+            for s in searches:
+                s.best, s.stop_at = self.best, self.stop_at
+                self.ended = s.run(self._slice(span))
+                if s.found is not None and s.best < self.best:
+                    self._take(_to_loads(s.g, s.found))
+                if self.ended:
+                    return
+                yield
+                if width <= MOST_WIDTH:
+                    until = self._slice(span)
+                    seconds = span if until is None else until - time.monotonic()
+                    masks = s.beam(width, PER_NODE, seconds)
+                    if masks is not None:
+                        self._take(_to_loads(s.g, masks))
+                        if self.best <= self.stop_at:
+                            self.ended = True
+                            return
+                    yield
+            span *= 2
+            if not any(s.beam_capped for s in searches):
+                width *= 2
+
+
 def _stations_search(
     graphs: tuple[LineGraph, LineGraph],
     cycle: int,
     best: int,
     deadline: float | None,
     stop_at: int,
-    python_first: float = PYTHON_FIRST,
 ) -> tuple[tuple[tuple[int, ...], ...] | None, bool]:
-    """A line of fewer than ``best`` stations (the fewest, or the first of at most
-    ``stop_at``) and whether the search ended. The Python search first, for at most
-    ``python_first`` seconds where numba is installed (most instances end there, and the
-    compiled search's first use compiles it); then the compiled one. Some instances
-    are far easier one way than the other: the Python search runs forwards with half its
-    time, then backwards; the compiled search runs both by turns, each going on where it
-    stopped, in slices that double, and after each turn a beam search from the same end,
-    twice as wide each time, looks for a line of ``stop_at`` stations."""
-    if not salbp_kernel.available():
-        return _python_search(graphs, cycle, best, deadline, stop_at)
-    found, ended = None, False
-    if python_first > 0:
-        first = time.monotonic() + python_first
-        found, ended = _python_search(graphs, cycle, best, min(first, deadline or first), stop_at)
-        if ended:
-            return found, ended
-    if deadline is not None and time.monotonic() >= deadline:
-        return found, False
-    if found is not None:
-        best = len(found)
-    searches = [CompiledSearch(graphs, cycle, best, deadline, back_first=b) for b in (False, True)]
-    span, width = FIRST_SLICE, FIRST_WIDTH
-    while True:
-        for s in searches:
-            s.best, s.stop_at = best, stop_at
-            now = time.monotonic()
-            until = now + span if deadline is None else min(deadline, now + span)
-            ended = s.run(until)
-            if s.found is not None and s.best < best:
-                found, best = _to_loads(s.g, s.found), s.best
-            if ended:
-                return found, True
-            if deadline is not None and time.monotonic() >= deadline:
-                return found, False
-            now = time.monotonic()
-            seconds = span if deadline is None else min(span, deadline - now)
-            masks = s.beam(width, PER_NODE, seconds) if width <= MOST_WIDTH else None
-            if masks is not None:
-                found, best = _to_loads(s.g, masks), len(masks)
-                if best <= stop_at:
-                    return found, True
-            if deadline is not None and time.monotonic() >= deadline:
-                return found, False
-        span *= 2
-        if not any(s.beam_capped for s in searches):
-            width *= 2
+    """:class:`_StationsSearch` run once: the line found and whether the search ended."""
+    s = _StationsSearch(graphs, cycle, best, stop_at)
+    ended = s.run(deadline)
+    return s.found, ended
 
 
 FIRST_SLICE = 0.25
@@ -458,8 +505,10 @@ def min_cycle(
     A line at cycle c is also one at any longer cycle, so the search halves the range
     between the lower bound and the best line found: a line found lowers the best, a
     cycle refuted (the branch and bound ended without a line) raises the bound; a probe
-    that runs out of its share of time is tried again nearer the best. What is left of
-    the range after the branch and bound's share of the time goes to CP-SAT."""
+    that runs out of its share of time is kept, and the round goes on nearer the best.
+    When a round reaches the best with the range still open, the next starts again from
+    the bound, each probe going on with the kept probe nearest its cycle. What is left
+    of the range after the branch and bound's share of the time goes to CP-SAT."""
     n = len(inst.durations)
     stations = min(stations, n)
     g = LineGraph(inst, False)
@@ -482,28 +531,39 @@ def min_cycle(
         low += 1
     share = _share(deadline)
     probe_low = low
+    # the probes that ran out of time, by cycle: a later round goes on with them
+    probes: dict[int, _StationsSearch] = {}
     # once a probe outlasts the Python search's first half second, the instance is one
     # the compiled search is for, and the next probes go to it at once
     python_first = PYTHON_FIRST
-    while probe_low < best_cycle:
+    while low < best_cycle:
         now = time.monotonic()
         if share is not None and now > share:
             break
+        if probe_low >= best_cycle:  # a round ended with cycles neither found nor refuted
+            probe_low = low
         mid = (probe_low + best_cycle) // 2
         if refuted(mid):
             low = probe_low = mid + 1
             continue
+        # of the cycles this round may probe, one that ran out of time before, nearest mid
+        mid = min((c for c in probes if c >= probe_low), key=lambda c: abs(c - mid), default=mid)
         probe = None if share is None else min(share, now + max(0.5, (share - now) / 4))
-        found, ended = _stations_search(graphs, mid, stations + 1, probe, stations, python_first)
+        s = probes.pop(mid, None) or _StationsSearch(
+            graphs, mid, stations + 1, stations, python_first
+        )
+        ended = s.run(probe)
         if time.monotonic() - now > python_first:
             python_first = 0.0
-        if found is not None:
-            best = found
-            best_cycle = max(sum(inst.durations[i] for i in load) for load in found)
+        if s.found is not None:
+            best = s.found
+            best_cycle = max(sum(inst.durations[i] for i in load) for load in best)
         elif ended:
             low = probe_low = max(low, mid + 1)
         else:
+            probes[mid] = s
             probe_low = mid + 1  # not refuted in time: try nearer the best
+        probes = {c: p for c, p in probes.items() if low <= c < best_cycle}
     if low >= best_cycle:
         return Balance(best, best_cycle, True, stations, best_cycle)
     status, loads, found_cycle, bound = _cpsat(
