@@ -241,7 +241,8 @@ class _StationsSearch:
     it); then the compiled one. Some instances are far easier one way than the other: the
     Python search runs forwards with half its time, then backwards; the compiled search
     runs both by turns, in slices that double, and after each slice a beam search from
-    the same end, twice as wide each turn, looks for a line of ``stop_at`` stations."""
+    the same end, twice as wide each turn, looks for a line of ``stop_at`` stations.
+    Without numba each call runs the Python search anew."""
 
     def __init__(
         self,
