@@ -257,7 +257,7 @@ class _StationsSearch:
         self.ended = False
         self._python_first = python_first
         self._until: float | None = None
-        self._steps = self._compiled_steps()
+        self._steps = self._search_steps()
 
     def run(self, deadline: float | None) -> bool:
         """Search until ``deadline``; True when the search ended (``found`` is then the
@@ -282,7 +282,10 @@ class _StationsSearch:
         now = time.monotonic()
         return now + span if self._until is None else min(self._until, now + span)
 
-    def _compiled_steps(self) -> Iterator[None]:
+    def _seconds(self, span: float) -> float:
+        return span if self._until is None else min(span, self._until - time.monotonic())
+
+    def _search_steps(self) -> Iterator[None]:
         if self._python_first > 0:
             found, self.ended = _python_search(
                 self.graphs, self.cycle, self.best, self._slice(self._python_first), self.stop_at
@@ -306,9 +309,7 @@ class _StationsSearch:
                     return
                 yield
                 if width <= MOST_WIDTH:
-                    until = self._slice(span)
-                    seconds = span if until is None else until - time.monotonic()
-                    masks = s.beam(width, PER_NODE, seconds)
+                    masks = s.beam(width, PER_NODE, self._seconds(span))
                     if masks is not None:
                         self._take(_to_loads(s.g, masks))
                         if self.best <= self.stop_at:
