@@ -80,23 +80,66 @@ def test_the_compiled_search_finds_the_fewest_stations_the_python_search_proves(
 
 
 def test_the_beam_finds_only_lines_and_never_fewer_stations_than_the_optimum() -> None:
-    """On 300 random instances the beam search from each end, at widths 1 to 64, returns
-    a line or nothing; a line it returns has no fewer stations than the exact optimum,
-    and at width 64 it finds the optimum on most instances."""
+    """On 300 random instances the beam search from each end, at widths 1 to 64 and with
+    each node's loads chosen from its first few or from many (the search's two beams),
+    returns a line or nothing; a line it returns has no fewer stations than the exact
+    optimum, and at width 64 it finds the optimum on most instances."""
     optimal = tried = 0
     for graphs, cycle, ceiling, fewest in solved_instances(11):
         g = graphs[0]
         for back_first in (False, True):
             for width in (1, 4, 64):
-                s = CompiledSearch(graphs, cycle, ceiling, None, back_first=back_first)
-                masks = s.beam(width, salbp.PER_NODE, 10.0)
-                if masks is not None:
-                    assert_a_line(g, masks, cycle)
-                    assert fewest <= len(masks) < ceiling
-                if width == 64:
-                    tried += 1
-                    optimal += masks is not None and len(masks) == fewest
+                for scan, _ in salbp.SCANS:
+                    s = CompiledSearch(graphs, cycle, ceiling, None, back_first=back_first)
+                    masks = s.beam(width, salbp.PER_NODE, 10.0, scan)
+                    if masks is not None:
+                        assert_a_line(g, masks, cycle)
+                        assert fewest <= len(masks) < ceiling
+                    if width == 64:
+                        tried += 1
+                        optimal += masks is not None and len(masks) == fewest
     assert optimal >= 0.9 * tried
+
+
+def test_a_beam_of_width_one_over_all_loads_is_hoffmann_s_heuristic() -> None:
+    """With one node kept and each node's loads all scanned, each station of the beam's
+    line holds as much time as the fullest maximal load of the tasks left (the Python
+    search's loads, enumerated apart), from the first station or from the last; with
+    only each node's first load scanned, some station holds less."""
+    emptier = 0
+    for graphs, cycle, _, _ in solved_instances(5):
+        n = graphs[0].n
+        for back_first, g in zip((False, True), graphs, strict=True):
+            loads = {}
+            for scan in (1, 1 << 20):
+                s = CompiledSearch(
+                    graphs, cycle, n + 1, None, back_first=back_first, dominance=False
+                )
+                masks = s.beam(1, 1, 10.0, scan)
+                assert masks is not None
+                assert_a_line(graphs[0], masks, cycle)
+                ref = salbp._Search(g, cycle, n + 1, None)
+                order = masks[::-1] if back_first else masks
+                # the stations in the order the beam filled them, as tasks of ``g``
+                stations = [_in_graph(graphs[0], g, m) for m in order]
+                done, fullest = 0, []
+                for m in stations:
+                    fullest.append(ref._loads(done)[0][1] == sum(g.t[k] for k in _bits(m)))
+                    done |= m
+                loads[scan] = fullest
+            assert all(loads[1 << 20])
+            emptier += not all(loads[1])
+    assert emptier > 0
+
+
+def _bits(mask: int) -> Iterator[int]:
+    return (k for k in range(mask.bit_length()) if mask >> k & 1)
+
+
+def _in_graph(forward: LineGraph, g: LineGraph, mask: int) -> int:
+    """A station's tasks (a mask over ``forward``'s tasks) as a mask over ``g``'s."""
+    index = {task: k for k, task in enumerate(g.original)}
+    return sum(1 << index[forward.original[k]] for k in _bits(mask))
 
 
 def test_a_search_resumed_in_short_slices_ends_where_one_call_ends() -> None:

@@ -240,8 +240,9 @@ class _StationsSearch:
     installed (most instances end there, and the compiled search's first use compiles
     it); then the compiled one. Some instances are far easier one way than the other: the
     Python search runs forwards with half its time, then backwards; the compiled search
-    runs both by turns, in slices that double, and after each slice a beam search from
-    the same end, twice as wide each turn, looks for a line of ``stop_at`` stations.
+    runs both by turns, in slices that double, and after each slice two beam searches
+    from the same end (:data:`SCANS`), twice as wide each turn, look for a line of
+    ``stop_at`` stations.
     Without numba each call runs the Python search anew."""
 
     def __init__(
@@ -298,8 +299,10 @@ class _StationsSearch:
             CompiledSearch(self.graphs, self.cycle, self.best, None, back_first=b)
             for b in (False, True)
         ]
-        span, width = FIRST_SLICE, FIRST_WIDTH
+        span = FIRST_SLICE
+        widths = [FIRST_WIDTH] * len(SCANS)  # each beam's, doubled while it is not capped
         while True:
+            capped = [False] * len(SCANS)
             for s in searches:
                 s.best, s.stop_at = self.best, self.stop_at
                 self.ended = s.run(self._slice(span))
@@ -308,8 +311,11 @@ class _StationsSearch:
                 if self.ended:
                     return
                 yield
-                if width <= MOST_WIDTH:
-                    masks = s.beam(width, PER_NODE, self._seconds(span))
+                for b, (scan, share) in enumerate(SCANS):
+                    if widths[b] > MOST_WIDTH:
+                        continue
+                    masks = s.beam(widths[b], PER_NODE, self._seconds(span * share), scan)
+                    capped[b] = capped[b] or s.beam_capped
                     if masks is not None:
                         self._take(_to_loads(s.g, masks))
                         if self.best <= self.stop_at:
@@ -317,8 +323,7 @@ class _StationsSearch:
                             return
                     yield
             span *= 2
-            if not any(s.beam_capped for s in searches):
-                width *= 2
+            widths = [w if cap else 2 * w for w, cap in zip(widths, capped, strict=True)]
 
 
 def _stations_search(
@@ -340,6 +345,14 @@ FIRST_SLICE = 0.25
 FIRST_WIDTH, MOST_WIDTH, PER_NODE = 64, 4096, 8
 """The beam search's first width (each next turn twice, up to the most), and the loads
 it takes of each node."""
+
+SCANS = ((PER_NODE, 1.0), (512, 0.25))
+"""The beams of each turn: the loads of a node each chooses from, and its time as a share
+of the turn's slice. The first takes a node's first ``PER_NODE`` loads (made one at a
+time, they share most of their tasks); the second the fullest of its first 512 (each
+station near Hoffmann's fullest load: on Arcus1 it finds lines at the optimum that the
+first does not), with a quarter of the time, for scanning many loads a node costs the
+large graphs' beams their width."""
 
 
 def _python_search(

@@ -165,10 +165,14 @@ class CompiledSearch:
             rate = (int(st[5]) - before) / max(now - began, 1e-6)
             self._budget = int(min(max(rate * CALL_SECONDS, 64), 1 << 24))
 
-    def beam(self, width: int, per_node: int, seconds: float) -> list[int] | None:
+    def beam(
+        self, width: int, per_node: int, seconds: float, scan: int | None = None
+    ) -> list[int] | None:
         """A line of fewer than ``best`` stations found by the kernel's beam search from
         this search's end (each station's task mask, first station first), or None: the
-        beam died out, or it ran past about ``seconds`` (``beam_capped`` then True)."""
+        beam died out, or it ran past about ``seconds`` (``beam_capped`` then True). Each
+        node keeps the ``per_node`` fullest of its first ``scan`` loads (default: its first
+        ``per_node``)."""
         n, nw = self.g.n, self._nw
         levels = max(1, self.best - 1)
         beam = (
@@ -200,6 +204,7 @@ class CompiledSearch:
             self._g,
             self.best,
             per_node,
+            max(per_node, scan or 0),
             self._back,
             self._dominance,
             steps,

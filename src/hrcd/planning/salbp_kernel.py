@@ -443,6 +443,7 @@ def _beam(
     g: tuple[Any, ...],
     best: int,
     per_node: int,
+    scan: int,
     back: bool,
     use_dom: bool,
     cap: int,
@@ -455,9 +456,12 @@ def _beam(
     spent: Any,
 ) -> int:
     """A beam search for a line of fewer than ``best`` stations: station by station from
-    one end, each node's first ``per_node`` loads (those within the node's share of idle
-    time first), of all children the ones with the least time left kept (as many as the
-    beam holds; ties by the hash of the set, which spreads the beam). Returns the line's
+    one end, of each node's first ``scan`` loads (those within the node's share of idle
+    time first) the ``per_node`` fullest, of all children the ones with the least time
+    left kept (as many as the beam holds; ties by the hash of the set, which spreads the
+    beam). A node's loads made one at a time share most of their tasks, the fullest of
+    many do not: with ``scan`` large the beam of width one is Hoffmann's heuristic (each
+    station the fullest load; Hoffmann, Management Science 9, 1963). Returns the line's
     stations (each task's station in ``sol``), 0 when the beam died out, -1 past ``cap``
     steps (the steps taken: in ``spent[0]``). It proves nothing: where the line it finds
     has the lower bound's stations, the bound proves it."""
@@ -476,11 +480,11 @@ def _beam(
                 continue
             least = left[i] - (best - 2 - d) * cycle
             share = _share(cycle, m - d, left[i])
-            made = 0
+            made, seen, base = 0, 0, nc
             for phase in range(2):
                 lo, hi = (max(least, share), cycle) if phase == 0 else (least, share - 1)
                 at[0], at[1] = 0, 1
-                while lo <= hi and made < per_node and nc < c_left.shape[0]:
+                while lo <= hi and seen < scan:
                     got, taken = _next(
                         g, done[i], lo, hi, use_dom, back, later, lv, at, cap - steps
                     )
@@ -496,14 +500,23 @@ def _beam(
                     b0, b1, b2 = bins[i, 0] - u[0], bins[i, 1] - u[1], bins[i, 2] - u[2]
                     if d + 1 + _bound(nl, b0, b1, b2, cycle) >= best:
                         continue
+                    seen += 1
+                    slot = base + made
+                    if made == per_node:  # full: the new load replaces the emptiest kept
+                        slot = base
+                        for q in range(base + 1, base + made):
+                            if c_left[q] > c_left[slot]:
+                                slot = q
+                        if nl >= c_left[slot]:
+                            continue
                     for w in range(nw):
-                        c_done[nc, w] = done[i, w] | lv[0][e, w]
-                        c_load[nc, w] = lv[0][e, w]
-                    c_left[nc], c_parent[nc] = nl, i
-                    c_bins[nc, 0], c_bins[nc, 1], c_bins[nc, 2] = b0, b1, b2
+                        c_done[slot, w] = done[i, w] | lv[0][e, w]
+                        c_load[slot, w] = lv[0][e, w]
+                    c_left[slot], c_parent[slot] = nl, i
+                    c_bins[slot, 0], c_bins[slot, 1], c_bins[slot, 2] = b0, b1, b2
                     if nl == 0:  # a line of d + 1 stations: read it back up the beam
                         stations = d + 1
-                        load, parent = c_load[nc], i
+                        load, parent = c_load[slot], i
                         for level in range(d, -1, -1):
                             at_station = stations - 1 - level if back else level
                             for k in range(n):
@@ -514,9 +527,12 @@ def _beam(
                                 parent = h_parent[level - 1, parent]
                         return stations
                     bnd = min(_bound(nl, b0, b1, b2, cycle), 255)
-                    c_key[nc] = (((nl << 8) | bnd) << 24) | _hash(c_done[nc], np.int64(0xFFFFFF))
-                    nc += 1
-                    made += 1
+                    c_key[slot] = (((nl << 8) | bnd) << 24) | _hash(
+                        c_done[slot], np.int64(0xFFFFFF)
+                    )
+                    if made < per_node:
+                        made += 1
+            nc += made
         if nc == 0:
             return 0
         order = np.argsort(c_key[:nc])
