@@ -11,13 +11,15 @@ PettingZoo ``ParallelEnv`` through TorchRL's ``PettingZooWrapper``: every agent 
 (the mixer's), the global state (``return_state``), each agent's action mask, PyMARL's agent
 id and last action in each observation as hrcd's agents have them, the deterministic env
 (failures off) and hrcd's own step limit for the product. BenchMARL learns from the env's
-reward as it is; hrcd's QMIX-HRC adds its potential-based shaping (which leaves the
-optimal policies as they are) and reads a team's plans from 64 rollouts (its default).
+reward as it is (but in the ``shaped`` rows); hrcd's QMIX-HRC adds its potential-based
+shaping (which leaves the optimal policies as they are) and reads a team's plans from 64
+rollouts (its default).
 
 Rows, each one run of ``--seconds`` wall seconds on one torch thread (``--jobs`` runs at a
 time):
 
-- ``hrcd qmix``: ``hrcd.learn.train`` with its defaults;
+- ``hrcd qmix`` / ``hrcd pqn-qmix``: ``hrcd.learn.train`` with its defaults (QMIX-HRC, and
+  the online Q(λ) learner);
 - ``benchmarl qmix`` / ``benchmarl mappo``: BenchMARL's own configuration files (its
   defaults: 6,000 frames per iteration, for QMIX 1,000 optimiser steps of 128 frames per
   iteration, ε 0.8 → 0.01 over a third of 3 M frames; MLP agents);
@@ -27,7 +29,11 @@ time):
   recurrent); for QMIX 16 optimiser steps of 32 episodes' worth of frames (2,048) per
   iteration, ε 1 → 0.05 over 100,000 frames (about hrcd's 2,000 episodes), hard target
   updates every 200 steps (PyMARL's), a 200,000-frame replay; for MAPPO 4 epochs of
-  minibatches of 320 frames per iteration.
+  minibatches of 320 frames per iteration;
+- ``... tuned shaped``: the tuned settings, learning from the reward hrcd's QMIX-HRC
+  learns from (the env's reward plus γΦ(s') − Φ(s), its potential with the default
+  ``shaping_lag``) with hrcd's γ for the product, so that the table tells the learner apart
+  from the reward.
 
 Each peer run is evaluated greedily after every iteration, and its episode's task orders
 are retimed into a plan exactly as hrcd reads a plan from its policies
@@ -71,10 +77,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PRODUCTS = "examples/ms372p5s_module.yaml,examples/ms372p5s_team.yaml"
 RUNS = (
     "hrcd qmix",
+    "hrcd pqn-qmix",
     "benchmarl qmix",
     "benchmarl qmix tuned",
+    "benchmarl qmix tuned shaped",
     "benchmarl mappo",
     "benchmarl mappo tuned",
+    "benchmarl mappo tuned shaped",
 )
 Job = tuple[str, str, int, float]
 
@@ -83,10 +92,38 @@ class _OutOfTimeError(Exception):
     """A peer run's wall budget is spent (raised from its callback to end the run)."""
 
 
+class ShapedGridEnv(HRCEnv):
+    """The grid world with the reward hrcd's QMIX-HRC learns from: r + γΦ(s') − Φ(s), Φ
+    the env's shaping potential with ``lag_weight`` (the learner's ``shaping_lag``)."""
+
+    def __init__(
+        self, product: Product, options: Any, seed: int | None, gamma: float, lag_weight: float
+    ) -> None:
+        super().__init__(product, options, seed=seed)
+        self.gamma, self.lag_weight = gamma, lag_weight
+        self._phi = 0.0
+
+    def _potential(self) -> float:
+        return float(self.core.potential(self.lag_weight)[0])
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        out = super().reset(seed=seed, options=options)
+        self._phi = self._potential()
+        return out
+
+    def step(self, actions: dict[str, int]) -> Any:
+        obs, rewards, term, trunc, infos = super().step(actions)
+        phi = self._potential()
+        shaped = {a: r + self.gamma * phi - self._phi for a, r in rewards.items()}
+        self._phi = phi
+        return obs, shaped, term, trunc, infos
+
+
 class GridTask(TaskClass):  # type: ignore[misc]
     """hrcd's grid world of the product file ``config["product"]``, its episodes cut at
     ``config["step_limit"]``, as a BenchMARL task (BenchMARL pickles a task: it holds the
-    file's path, not the product)."""
+    file's path, not the product). With ``config["gamma"]`` the rewards are hrcd's shaped
+    ones (:class:`ShapedGridEnv`, with ``config["lag_weight"]``)."""
 
     def _product(self) -> Product:
         return load_product(self.config["product"])
@@ -95,10 +132,15 @@ class GridTask(TaskClass):  # type: ignore[misc]
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
     ) -> Any:
         product, limit = self._product(), self.config["step_limit"]
+        gamma = self.config.get("gamma")
 
         def make() -> EnvBase:
             options = replace(obs_options(TrainConfig()), deterministic=True, max_steps=limit)
-            env = HRCEnv(product, options, seed=seed)
+            env = (
+                HRCEnv(product, options, seed=seed)
+                if gamma is None
+                else ShapedGridEnv(product, options, seed, gamma, self.config["lag_weight"])
+            )
             return PettingZooWrapper(
                 env=env,
                 categorical_actions=True,
@@ -194,8 +236,12 @@ class PlanProbe(Callback):  # type: ignore[misc]
                 raise _OutOfTimeError  # the first plan at J* is what this table measures
 
 
-def _peer(path: Path, algo: str, tuned: bool, seed: int, seconds: float) -> dict[str, Any]:
-    """One BenchMARL run: frames and seconds to the first greedy plan at J*, best gap."""
+def _peer(
+    path: Path, algo: str, tuned: bool, seed: int, seconds: float, shaped: bool = False
+) -> dict[str, Any]:
+    """One BenchMARL run: frames and seconds to the first greedy plan at J*, best gap. With
+    ``shaped``, hrcd's shaped reward and its γ for the product (the learner told apart from
+    the reward)."""
     product = load_product(path)
     config = ExperimentConfig.get_from_yaml()
     # evaluation runs only with a logger: csv files in a temporary folder
@@ -229,10 +275,15 @@ def _peer(path: Path, algo: str, tuned: bool, seed: int, seconds: float) -> dict
         else config.on_policy_collected_frames_per_batch
     )
     config.evaluation_interval = per_batch  # a greedy episode after every iteration
-    limit = solve_setup(product, TrainConfig())[0].step_limit  # hrcd's own for the product
+    setup = solve_setup(product, TrainConfig())[0]  # hrcd's step limit and γ for the product
+    limit = setup.step_limit
+    task: dict[str, Any] = {"product": str(path), "step_limit": limit}
+    if shaped:
+        task |= {"gamma": setup.gamma, "lag_weight": TrainConfig().shaping_lag}
+        config.gamma = setup.gamma
     probe = PlanProbe(product, limit, seconds)
     experiment = Experiment(
-        task=GridTask(product.name.replace(" ", "_"), {"product": str(path), "step_limit": limit}),
+        task=GridTask(product.name.replace(" ", "_"), task),
         algorithm_config=algorithm,
         model_config=model,
         critic_model_config=MlpConfig.get_from_yaml(),
@@ -251,8 +302,8 @@ def _peer(path: Path, algo: str, tuned: bool, seed: int, seconds: float) -> dict
     }
 
 
-def _hrcd(product: Product, seed: int, seconds: float) -> dict[str, Any]:
-    r = train(product, "qmix", seed=seed, seconds=seconds)
+def _hrcd(product: Product, algo: str, seed: int, seconds: float) -> dict[str, Any]:
+    r = train(product, algo, seed=seed, seconds=seconds)
     first = next((m for m in r.metrics if at_optimum(m["plan_objective"], r.optimum)), None)
     gaps = [m["gap"] for m in r.metrics if not math.isnan(m["gap"])]
     return {
@@ -268,11 +319,11 @@ def _one(job: Job) -> dict[str, Any]:
     path, name, seed, seconds = job
     torch.manual_seed(seed)
     product = load_product(ROOT / path)
-    if name == "hrcd qmix":
-        out = _hrcd(product, seed, seconds)
+    library, algo, *rest = name.split()
+    if library == "hrcd":
+        out = _hrcd(product, algo, seed, seconds)
     else:
-        _, algo, *rest = name.split()
-        out = _peer(ROOT / path, algo, bool(rest), seed, seconds)
+        out = _peer(ROOT / path, algo, "tuned" in rest, seed, seconds, "shaped" in rest)
     return {"product": product.name, "agents": len(product.team), "run": name, **out}
 
 
