@@ -205,6 +205,30 @@ def test_salbp2_probes_cut_short_and_resumed_never_claim_a_wrong_cycle() -> None
     assert not balance.proven or balance.cycle == 8855
 
 
+@pytest.mark.parametrize("most", [0, 10**6])
+def test_a_salbp2_model_larger_than_cpsat_most_leaves_all_the_time_to_the_search(
+    most: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Arcus2 with 17 stations in 3 s, the search not done: CP-SAT gets the last quarter
+    only where its model is at most ``CPSAT_MOST`` booleans; without it the line is the
+    search's, its bound the search's, and not claimed optimal."""
+    inst = _published("Arcus2")
+    started: list[int] = []
+    real = salbp._cpsat
+
+    def cpsat(*args: object, **kwargs: object) -> tuple[str, object, int, int]:
+        started.append(1)
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(salbp, "_cpsat", cpsat)
+    monkeypatch.setattr(salbp, "CPSAT_MOST", most)
+    balance = salbp.min_cycle(inst, 17, time.monotonic() + 3.0, workers=1)
+    assert bool(started) == (most > 0)
+    assert max(sum(inst.durations[k] for k in load) for load in balance.loads) == balance.cycle
+    assert balance.lower_cycle <= 8855 <= balance.cycle
+    assert not balance.proven or balance.cycle == 8855
+
+
 @pytest.mark.parametrize(
     ("graph", "cycle", "stations"),
     [

@@ -445,6 +445,33 @@ SEARCH_SHARE = 0.75
 """Of an instance's time, what the branch and bound gets before CP-SAT takes over."""
 
 
+def _windows(g: LineGraph, stations: int, cycle: int) -> list[tuple[int, int]] | None:
+    """Each task's first and last station (from 0) in a line of ``stations`` stations at
+    ``cycle``, from its head and tail times; None where a task has none."""
+    out = []
+    for k in range(g.n):
+        first = -(-g.head_time[k] // cycle) - 1
+        last = stations - -(-g.tail_time[k] // cycle)
+        if first > last:
+            return None
+        out.append((first, last))
+    return out
+
+
+CPSAT_MOST = 2500
+"""The most station-assignment booleans of a SALBP-2 line for which CP-SAT gets the last
+quarter of the time; a larger model leaves all of it to the search. On the published set's
+graphs the models are up to about 1,800 booleans (Barthold, Wee-mag, Arcus2 and smaller)
+or from about 3,100 (Barthol2, Scholl); on the second kind CP-SAT's quarter improved and
+proved nothing in a minute, and the search needs that time (docs/results.md)."""
+
+
+def _assignment_size(g: LineGraph, stations: int, cycle: int) -> int:
+    """The booleans of :func:`_cpsat`'s model of ``stations`` stations at ``cycle``."""
+    windows = _windows(g, stations, cycle)
+    return 0 if windows is None else sum(last - first + 1 for first, last in windows)
+
+
 def _cpsat(
     inst: SalbpInstance,
     stations: int,
@@ -467,15 +494,14 @@ def _cpsat(
     g = LineGraph(inst, False)
     widest = cycle if cycle is not None else ceiling
     n, m = g.n, stations
+    windows = _windows(g, m, widest)
+    if windows is None:
+        return "INFEASIBLE", None, widest, widest + 1
     model = cp_model.CpModel()
     c = model.new_int_var(floor, widest, "cycle") if cycle is None else cycle
     x: dict[tuple[int, int], cp_model.IntVar] = {}
     at = []
-    for k in range(n):
-        first = -(-g.head_time[k] // widest) - 1
-        last = m - -(-g.tail_time[k] // widest)
-        if first > last:
-            return "INFEASIBLE", None, widest, widest + 1
+    for k, (first, last) in enumerate(windows):
         for s in range(first, last + 1):
             x[k, s] = model.new_bool_var(f"x{k}_{s}")
         model.add_exactly_one(x[k, s] for s in range(first, last + 1))
@@ -523,7 +549,8 @@ def min_cycle(
     that runs out of its share of time is kept, and the round goes on nearer the best.
     When a round reaches the best with the range still open, the next starts again from
     the bound, each probe going on with the kept probe nearest its cycle. What is left
-    of the range after the branch and bound's share of the time goes to CP-SAT."""
+    of the range after the branch and bound's share of the time goes to CP-SAT, unless
+    its model would be larger than :data:`CPSAT_MOST`."""
     n = len(inst.durations)
     stations = min(stations, n)
     g = LineGraph(inst, False)
@@ -544,7 +571,8 @@ def min_cycle(
     best_cycle, best = a, _to_loads(g, _greedy(g, a))
     while low < best_cycle and refuted(low):
         low += 1
-    share = _share(deadline)
+    cpsat = _assignment_size(g, stations, best_cycle) <= CPSAT_MOST
+    share = _share(deadline) if cpsat else deadline
     probe_low = low
     # the probes that ran out of time, by cycle: a later round goes on with them
     probes: dict[int, _StationsSearch] = {}
@@ -581,6 +609,8 @@ def min_cycle(
         probes = {c: p for c, p in probes.items() if low <= c < best_cycle}
     if low >= best_cycle:
         return Balance(best, best_cycle, True, stations, best_cycle)
+    if not cpsat:
+        return Balance(best, best_cycle, False, stations, low)
     status, loads, found_cycle, bound = _cpsat(
         inst, stations, None, best_cycle - 1, low, deadline, workers
     )
