@@ -21,13 +21,17 @@ def hrcd(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_validate_and_solve(paper_path: Path) -> None:
     r = hrcd("validate", str(paper_path))
-    assert r.returncode == 0 and "valid (layered mode, 10 tasks" in r.stdout
+    # the console wraps at its width, and the line names the file: where it wraps moves
+    # with the length of the path
+    said = " ".join(r.stdout.split())
+    assert r.returncode == 0 and "valid (layered mode, 10 tasks" in said
     r = hrcd("solve", str(paper_path), "--json")
     assert r.returncode == 0
     plan = json.loads(r.stdout)
     assert plan["optimal"] is True and plan["objective"] == 155.2 and plan["makespan"] == 24
     r = hrcd("solve", str(paper_path))
-    assert r.returncode == 0 and "proven optimal" in r.stdout and "Loosen the M4" in r.stdout
+    said = " ".join(r.stdout.split())
+    assert r.returncode == 0 and "proven optimal" in said and "Loosen the M4" in said
 
 
 def test_generate_round_trips(tmp_path: Path) -> None:
