@@ -140,11 +140,18 @@ def test_failed_attempts_from_the_network_are_slowed(tmp_path: Path) -> None:
         good = st.http.get("/api/state")  # verified once: never slowed afterwards
         assert good.status_code == 200
         fresh = _add(st, "late-client", "--viewer")
-        codes = []
-        for _ in range(7):
-            r = httpx.get(st.url + "/api/state", headers={"Authorization": "Bearer who~guess"})
-            codes.append(r.status_code)
-        assert codes[:5] == [401] * 5 and 429 in codes[5:], codes
+
+        def guess() -> int:
+            bad = {"Authorization": "Bearer who~guess"}
+            return httpx.get(st.url + "/api/state", headers=bad).status_code
+
+        assert [guess() for _ in range(5)] == [401] * 5  # the fifth locks out for 1 s
+        # each lockout waited out, the next failure doubles it: 2 s, then 4 s, a window
+        # wide enough for the checks below on a busy machine
+        for lockout in (1.0, 2.0):
+            time.sleep(lockout + 0.1)
+            assert guess() == 401
+        assert guess() == 429
         with _as(st, fresh) as c:  # a token not verified yet waits out the lockout
             assert c.get("/api/state").status_code == 429
             assert st.http.get("/api/state").status_code == 200  # a verified one does not
