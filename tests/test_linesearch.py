@@ -210,8 +210,8 @@ def test_a_salbp2_model_larger_than_cpsat_most_leaves_all_the_time_to_the_search
     most: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Arcus2 with 17 stations in 3 s, the search not done: CP-SAT gets the last quarter
-    only where its model is at most ``CPSAT_MOST`` booleans; without it the line is the
-    search's, its bound the search's, and not claimed optimal."""
+    only where its model is at most ``CPSAT_MOST`` booleans; either way the line is a line
+    at its cycle, the bound no longer than the optimum, and a proof only of the optimum."""
     inst = _published("Arcus2")
     started: list[int] = []
     real = salbp._cpsat

@@ -461,7 +461,7 @@ def _windows(g: LineGraph, stations: int, cycle: int) -> list[tuple[int, int]] |
 CPSAT_MOST = 2500
 """The most station-assignment booleans of a SALBP-2 line for which CP-SAT gets the last
 quarter of the time; a larger model leaves all of it to the search. On the published set's
-graphs the models are up to about 1,800 booleans (Barthold, Wee-mag, Arcus2 and smaller)
+graphs the models are up to about 1,850 booleans (Barthold, Wee-mag, Arcus2 and smaller)
 or from about 3,100 (Barthol2, Scholl); on the second kind CP-SAT's quarter of a minute
 proved nothing and gave no shorter line than the search's alone, and the search needs
 that time (docs/results.md)."""
